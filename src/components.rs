@@ -1,0 +1,146 @@
+//! Particle components: small newtypes, SI units.
+//!
+//! A fluid particle carries the four quantities the model rests on, [`Position`],
+//! [`Velocity`], [`Entropy`] and [`Volume`], plus what the systems derive from them.
+//! Vector components are generic over the dimension `D` (see [`crate::dim`]).
+
+use crate::dim::{Dim, Vector};
+use bevy_ecs::prelude::*;
+
+/// Position `r_i` (m).
+#[derive(Component, Copy, Clone, Debug, Default, PartialEq)]
+pub struct Position<D: Dim>(pub D::Vector);
+
+/// Velocity `u_i` (m/s). Between the drift and the closing kick of a step it holds the
+/// predicted end-of-step velocity that the dissipative force is evaluated with.
+#[derive(Component, Copy, Clone, Debug, Default, PartialEq)]
+pub struct Velocity<D: Dim>(pub D::Vector);
+
+/// Total force on the particle, `m_i du_i/dt` (N): the pressure system (II.19) opens it each
+/// step, the dissipation and body-force systems add to it.
+#[derive(Component, Copy, Clone, Debug, Default, PartialEq)]
+pub struct Force<D: Dim>(pub D::Vector);
+
+/// The dissipative force `Q_i^V` alone (N), kept for the entropy equation (II.12).
+#[derive(Component, Copy, Clone, Debug, Default, PartialEq)]
+pub struct ViscousForce<D: Dim>(pub D::Vector);
+
+/// This particle's share of the dissipation rate (W): half of `-u_ij . Q_ij` summed over its
+/// pairs, so that `sum_i ViscousHeating_i = Phi_D = -sum_i u_i . Q_i^V` (A.7). It is the
+/// frame-independent heating of the pairwise entropy form.
+#[derive(Component, Copy, Clone, Debug, Default, PartialEq)]
+pub struct ViscousHeating(pub f64);
+
+/// Specific entropy `s_i` (J/(kg K)).
+#[derive(Component, Copy, Clone, Debug, Default, PartialEq)]
+pub struct Entropy(pub f64);
+
+/// `ds_i/dt` (J/(kg K s)), from II.12.
+#[derive(Component, Copy, Clone, Debug, Default, PartialEq)]
+pub struct EntropyRate(pub f64);
+
+/// Thermodynamic volume `V_i = 1 / sum_j W_ij` (m^n), II.16.
+#[derive(Component, Copy, Clone, Debug, Default, PartialEq)]
+pub struct Volume(pub f64);
+
+/// Mass `m_i` (kg), constant.
+#[derive(Component, Copy, Clone, Debug, Default, PartialEq)]
+pub struct Mass(pub f64);
+
+/// Density `rho_i = m_i / V_i` (kg/m^n), II.13.
+#[derive(Component, Copy, Clone, Debug, Default, PartialEq)]
+pub struct Density(pub f64);
+
+/// Pressure `p_i = rho^2 de/drho |_s` (Pa), II.3.
+#[derive(Component, Copy, Clone, Debug, Default, PartialEq)]
+pub struct Pressure(pub f64);
+
+/// Temperature `T_i = de/ds |_rho` (K), II.4.
+#[derive(Component, Copy, Clone, Debug, Default, PartialEq)]
+pub struct Temperature(pub f64);
+
+/// A stable particle id, global across a run (and, later, across processes).
+#[derive(Component, Copy, Clone, Debug, Default, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct ParticleId(pub u64);
+
+/// Marks a fluid particle: the systems of this crate act on entities with this marker.
+#[derive(Component, Copy, Clone, Debug, Default, PartialEq, Eq)]
+pub struct Fluid;
+
+/// Where the particle sits in this step's cell-ordered arrays (written by the neighbour
+/// system). Pair systems gather into and scatter from those arrays through it.
+#[derive(Component, Copy, Clone, Debug, Default, PartialEq, Eq)]
+pub struct DenseIndex(pub u32);
+
+/// The half-step state of the kick-drift-kick integrator: `u_(n+1/2)` (m/s) and
+/// `s_(n+1/2)` (J/(kg K)).
+#[derive(Component, Copy, Clone, Debug, Default, PartialEq)]
+pub struct HalfStep<D: Dim> {
+    /// `u_(n+1/2)` (m/s).
+    pub velocity: D::Vector,
+    /// `s_(n+1/2)` (J/(kg K)).
+    pub entropy: f64,
+}
+
+/// Everything a fluid particle needs, with derived quantities zeroed until the first
+/// evaluation.
+#[derive(Bundle, Clone, Debug)]
+pub struct FluidParticle<D: Dim> {
+    /// Stable id.
+    pub id: ParticleId,
+    /// Fluid marker.
+    pub fluid: Fluid,
+    /// `r` (m).
+    pub position: Position<D>,
+    /// `u` (m/s).
+    pub velocity: Velocity<D>,
+    /// `m` (kg).
+    pub mass: Mass,
+    /// `s` (J/(kg K)).
+    pub entropy: Entropy,
+    /// `V` (m^n).
+    pub volume: Volume,
+    /// `rho` (kg/m^n).
+    pub density: Density,
+    /// `p` (Pa).
+    pub pressure: Pressure,
+    /// `T` (K).
+    pub temperature: Temperature,
+    /// Total force (N).
+    pub force: Force<D>,
+    /// Dissipative force (N).
+    pub viscous_force: ViscousForce<D>,
+    /// Share of the dissipation (W).
+    pub heating: ViscousHeating,
+    /// `ds/dt`.
+    pub entropy_rate: EntropyRate,
+    /// Slot in the cell-ordered arrays.
+    pub dense: DenseIndex,
+    /// Integrator state.
+    pub half_step: HalfStep<D>,
+}
+
+impl<D: Dim> FluidParticle<D> {
+    /// A fluid particle with id `id` at `position` (m), velocity `velocity` (m/s), mass `mass`
+    /// (kg) and specific entropy `entropy` (J/(kg K)).
+    pub fn new(id: u64, position: D::Vector, velocity: D::Vector, mass: f64, entropy: f64) -> Self {
+        Self {
+            id: ParticleId(id),
+            fluid: Fluid,
+            position: Position(position),
+            velocity: Velocity(velocity),
+            mass: Mass(mass),
+            entropy: Entropy(entropy),
+            volume: Volume(0.0),
+            density: Density(0.0),
+            pressure: Pressure(0.0),
+            temperature: Temperature(0.0),
+            force: Force(D::Vector::ZERO),
+            viscous_force: ViscousForce(D::Vector::ZERO),
+            heating: ViscousHeating(0.0),
+            entropy_rate: EntropyRate(0.0),
+            dense: DenseIndex(0),
+            half_step: HalfStep { velocity, entropy },
+        }
+    }
+}

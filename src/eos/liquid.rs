@@ -1,0 +1,135 @@
+use super::{EquationOfState, ThermoState};
+
+/// The barotropic (mechanical) part of a weakly-compressible liquid.
+#[derive(Copy, Clone, Debug, PartialEq)]
+pub enum Mechanical {
+    /// `p = c0^2 (rho - rho0) + p_b`.
+    Linear,
+    /// Tait / Cole: `p = (rho0 c0^2 / gamma) ((rho/rho0)^gamma - 1) + p_b`.
+    Tait {
+        /// Exponent `gamma` (7 for water).
+        gamma: f64,
+    },
+}
+
+/// A weakly-compressible liquid: a barotropic mechanical energy plus a thermal part that
+/// depends on the entropy only,
+/// `e(rho, s) = e_mech(rho) + c_v T0 exp((s - s0) / c_v)`,
+/// where `e_mech = int_rho0^rho p(rho') / rho'^2 drho'` exactly, so `p = rho^2 de/drho` is the
+/// mechanical pressure, independent of `s`, and `T = T0 exp((s - s0) / c_v)` depends on `s`
+/// only. Viscous heating therefore raises `T` without feeding back into the flow.
+#[derive(Copy, Clone, Debug, PartialEq)]
+pub struct WeaklyCompressible {
+    /// Rest density `rho0` (kg/m^n).
+    pub rho0: f64,
+    /// Reference sound speed `c0` (m/s).
+    pub c0: f64,
+    /// Background pressure `p_b` (Pa).
+    pub background_pressure: f64,
+    /// The mechanical part.
+    pub mechanical: Mechanical,
+    /// Specific heat at constant volume `c_v` (J/(kg K)); water: 4182.
+    pub cv: f64,
+    /// Temperature at the reference entropy (K).
+    pub t0: f64,
+    /// Reference entropy `s0` (J/(kg K)).
+    pub s0: f64,
+}
+
+impl WeaklyCompressible {
+    /// Linear liquid, `p = c0^2 (rho - rho0)`, water's thermal constants (`c_v = 4182`,
+    /// `T0 = 293.15 K` at `s0 = 0`).
+    pub fn linear(rho0: f64, c0: f64) -> Self {
+        Self {
+            rho0,
+            c0,
+            background_pressure: 0.0,
+            mechanical: Mechanical::Linear,
+            cv: 4182.0,
+            t0: 293.15,
+            s0: 0.0,
+        }
+    }
+
+    /// Tait liquid with exponent `gamma`, water's thermal constants.
+    pub fn tait(rho0: f64, c0: f64, gamma: f64) -> Self {
+        Self {
+            mechanical: Mechanical::Tait { gamma },
+            ..Self::linear(rho0, c0)
+        }
+    }
+
+    /// Sets the background pressure `p_b` (Pa).
+    pub fn with_background_pressure(mut self, pb: f64) -> Self {
+        self.background_pressure = pb;
+        self
+    }
+
+    /// Sets the thermal part: `c_v` (J/(kg K)) and `T0` (K) at `s0` (J/(kg K)).
+    pub fn with_thermal(mut self, cv: f64, t0: f64, s0: f64) -> Self {
+        self.cv = cv;
+        self.t0 = t0;
+        self.s0 = s0;
+        self
+    }
+
+    /// `e_mech(rho)`, `p(rho)` and `c^2(rho)`.
+    #[inline]
+    fn mechanical(&self, rho: f64) -> (f64, f64, f64) {
+        let (rho0, c2, pb) = (self.rho0, self.c0 * self.c0, self.background_pressure);
+        match self.mechanical {
+            Mechanical::Linear => {
+                let e = c2 * ((rho / rho0).ln() + rho0 / rho - 1.0) + pb * (1.0 / rho0 - 1.0 / rho);
+                (e, c2 * (rho - rho0) + pb, c2)
+            }
+            Mechanical::Tait { gamma } => {
+                let b = rho0 * c2 / gamma;
+                let x = (rho / rho0).powf(gamma - 1.0);
+                let e =
+                    b / ((gamma - 1.0) * rho0) * (x - 1.0) + (pb - b) * (1.0 / rho0 - 1.0 / rho);
+                (e, b * (x * rho / rho0 - 1.0) + pb, c2 * x)
+            }
+        }
+    }
+}
+
+impl EquationOfState for WeaklyCompressible {
+    fn energy(&self, rho: f64, s: f64) -> f64 {
+        self.mechanical(rho).0 + self.cv * self.t0 * ((s - self.s0) / self.cv).exp()
+    }
+
+    #[inline]
+    fn state(&self, rho: f64, s: f64) -> ThermoState {
+        let (e_mech, p, c2) = self.mechanical(rho);
+        let t = self.t0 * ((s - self.s0) / self.cv).exp();
+        ThermoState {
+            energy: e_mech + self.cv * t,
+            pressure: p,
+            temperature: t,
+            sound_speed: c2.max(0.0).sqrt(),
+        }
+    }
+
+    fn reference_density(&self) -> f64 {
+        self.rho0
+    }
+
+    fn reference_sound_speed(&self) -> f64 {
+        self.c0
+    }
+
+    fn entropy_for_temperature(&self, _rho: f64, t: f64) -> f64 {
+        self.s0 + self.cv * (t / self.t0).ln()
+    }
+
+    fn describe(&self) -> String {
+        let mech = match self.mechanical {
+            Mechanical::Linear => "linear".to_string(),
+            Mechanical::Tait { gamma } => format!("tait(gamma={gamma})"),
+        };
+        format!(
+            "weakly_compressible({mech}, rho0={}, c0={}, p_b={}, c_v={}, T0={}, s0={})",
+            self.rho0, self.c0, self.background_pressure, self.cv, self.t0, self.s0
+        )
+    }
+}

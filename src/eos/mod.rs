@@ -1,0 +1,142 @@
+//! Equations of state: the specific internal energy `e(rho, s)` and what follows from it,
+//! `p = rho^2 de/drho |_s` (II.3), `T = de/ds |_rho` (II.4), `c^2 = dp/drho |_s`.
+//!
+//! Densities are in kg/m^n (n the dimension: a 2D "density" is a mass per area), entropies in
+//! J/(kg K), energies in J/kg, pressures in Pa (N/m^(n-1) in 2D), temperatures in K.
+
+mod ideal_gas;
+mod liquid;
+
+pub use ideal_gas::IdealGas;
+pub use liquid::{Mechanical, WeaklyCompressible};
+
+use bevy_ecs::prelude::Resource;
+
+/// The thermodynamic state of a particle at `(rho, s)`.
+#[derive(Copy, Clone, Debug, Default, PartialEq)]
+pub struct ThermoState {
+    /// Specific internal energy `e` (J/kg).
+    pub energy: f64,
+    /// Pressure `p` (Pa).
+    pub pressure: f64,
+    /// Temperature `T` (K).
+    pub temperature: f64,
+    /// Isentropic sound speed `c` (m/s).
+    pub sound_speed: f64,
+}
+
+/// An equation of state given by its specific internal energy `e(rho, s)`.
+///
+/// Implementations must be exact: `pressure == rho^2 de/drho` and `temperature == de/ds`
+/// (the crate's tests check both against finite differences of `energy`), otherwise the
+/// energy budget of II.7-II.11 does not close.
+pub trait EquationOfState: Send + Sync + std::fmt::Debug + 'static {
+    /// `e(rho, s)` (J/kg).
+    fn energy(&self, rho: f64, s: f64) -> f64;
+    /// `p, T, c` and `e` at `(rho, s)`, in one call (the EOS system's per-particle call).
+    fn state(&self, rho: f64, s: f64) -> ThermoState;
+    /// A reference density `rho_0` (kg/m^n): the rest density of a liquid.
+    fn reference_density(&self) -> f64;
+    /// A reference sound speed `c_0` (m/s), for the acoustic time-step limit.
+    fn reference_sound_speed(&self) -> f64;
+    /// The specific entropy at which a particle of density `rho` has temperature `t`
+    /// (J/(kg K)), for initialising scenes.
+    fn entropy_for_temperature(&self, rho: f64, t: f64) -> f64;
+    /// Name and parameters, for run metadata.
+    fn describe(&self) -> String;
+}
+
+/// The scene's equation of state, as a resource.
+#[derive(Resource, Debug)]
+pub struct Eos(pub Box<dyn EquationOfState>);
+
+impl Eos {
+    /// Wraps an equation of state.
+    pub fn new(eos: impl EquationOfState) -> Self {
+        Self(Box::new(eos))
+    }
+}
+
+impl std::ops::Deref for Eos {
+    type Target = dyn EquationOfState;
+    fn deref(&self) -> &Self::Target {
+        &*self.0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `p = rho^2 de/drho` and `T = de/ds` against central differences of `e`. With step
+    /// `eps` relative, the truncation error is `O(eps^2)` and round-off `O(1e-16/eps)`:
+    /// eps = 1e-5 gives ~1e-10 relative; the check allows 1e-7 of the scale `|p| + rho c^2`.
+    fn check_derivatives(eos: &dyn EquationOfState, rho: f64, s: f64) {
+        let st = eos.state(rho, s);
+        let drho = 1e-5 * rho;
+        let dedrho = (eos.energy(rho + drho, s) - eos.energy(rho - drho, s)) / (2.0 * drho);
+        let p_fd = rho * rho * dedrho;
+        let scale = st.pressure.abs() + rho * st.sound_speed * st.sound_speed;
+        assert!(
+            (p_fd - st.pressure).abs() <= 1e-7 * scale,
+            "{eos:?}: p = {} but rho^2 de/drho = {p_fd} at rho = {rho}, s = {s}",
+            st.pressure
+        );
+        let ds = 1e-4;
+        let deds = (eos.energy(rho, s + ds) - eos.energy(rho, s - ds)) / (2.0 * ds);
+        assert!(
+            (deds - st.temperature).abs() <= 1e-7 * st.temperature.abs().max(1.0),
+            "{eos:?}: T = {} but de/ds = {deds}",
+            st.temperature
+        );
+        // c^2 = dp/drho at constant s.
+        let dp =
+            (eos.state(rho + drho, s).pressure - eos.state(rho - drho, s).pressure) / (2.0 * drho);
+        assert!(
+            (dp - st.sound_speed * st.sound_speed).abs() <= 1e-6 * st.sound_speed.powi(2),
+            "{eos:?}: c^2 = {} but dp/drho = {dp}",
+            st.sound_speed.powi(2)
+        );
+        assert!((st.energy - eos.energy(rho, s)).abs() <= 1e-15 * st.energy.abs());
+    }
+
+    fn all() -> Vec<Box<dyn EquationOfState>> {
+        vec![
+            Box::new(WeaklyCompressible::linear(1000.0, 20.0)),
+            Box::new(WeaklyCompressible::linear(1000.0, 20.0).with_background_pressure(400.0)),
+            Box::new(WeaklyCompressible::tait(1000.0, 20.0, 7.0)),
+            Box::new(WeaklyCompressible::tait(1000.0, 20.0, 7.0).with_background_pressure(1e3)),
+            Box::new(IdealGas::new(1.4, 717.5, 1.2, 2.15e5, 0.0)),
+        ]
+    }
+
+    #[test]
+    fn pressure_temperature_and_sound_speed_are_derivatives_of_e() {
+        for eos in all() {
+            let rho0 = eos.reference_density();
+            for f in [0.9, 0.99, 1.0, 1.01, 1.2] {
+                for s in [-300.0, 0.0, 10.0, 500.0] {
+                    check_derivatives(&*eos, f * rho0, s);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn entropy_for_temperature_inverts_temperature() {
+        for eos in all() {
+            let rho = 1.01 * eos.reference_density();
+            let s = eos.entropy_for_temperature(rho, 350.0);
+            approx::assert_relative_eq!(eos.state(rho, s).temperature, 350.0, max_relative = 1e-12);
+        }
+    }
+
+    #[test]
+    fn liquid_pressure_vanishes_at_rest_density_without_background() {
+        let eos = WeaklyCompressible::linear(1000.0, 20.0);
+        assert_eq!(eos.state(1000.0, 0.0).pressure, 0.0);
+        assert_eq!(eos.energy(1000.0, 0.0), eos.cv * eos.t0);
+        let tait = WeaklyCompressible::tait(1000.0, 20.0, 7.0).with_background_pressure(5.0);
+        approx::assert_relative_eq!(tait.state(1000.0, 0.0).pressure, 5.0, max_relative = 1e-12);
+    }
+}

@@ -1,0 +1,94 @@
+//! Typed errors: every way a scene or a run can be wrong, naming the step, the particle and
+//! the quantity.
+
+use thiserror::Error;
+
+/// What went wrong in a scene or a run.
+#[derive(Error, Debug, Clone, PartialEq)]
+pub enum SphError {
+    /// A parameter is out of its valid range.
+    #[error("invalid parameter `{name}` = {value}: {reason}")]
+    InvalidParameter {
+        /// The parameter's name.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+        /// What it must satisfy.
+        reason: &'static str,
+    },
+    /// A particle component holds an invalid value before the run.
+    #[error("particle {id}: `{quantity}` = {value} is invalid: {reason}")]
+    InvalidParticle {
+        /// Particle id.
+        id: u64,
+        /// Which component.
+        quantity: &'static str,
+        /// Its value.
+        value: f64,
+        /// What it must satisfy.
+        reason: &'static str,
+    },
+    /// The scene has no fluid particles.
+    #[error("the scene has no fluid particles")]
+    EmptyScene,
+    /// A particle left a non-periodic domain.
+    #[error(
+        "step {step}, t = {time:.6e} s: particle {id} at {position:?} is outside the domain \
+         [{lower:?}, {upper:?}]"
+    )]
+    OutsideDomain {
+        /// Step.
+        step: u64,
+        /// Simulated time (s).
+        time: f64,
+        /// Particle id.
+        id: u64,
+        /// Its position (m).
+        position: Vec<f64>,
+        /// Domain lower corner (m).
+        lower: Vec<f64>,
+        /// Domain upper corner (m).
+        upper: Vec<f64>,
+    },
+    /// A state quantity became NaN or infinite.
+    #[error(
+        "step {step}, t = {time:.6e} s: non-finite `{quantity}` for particle {id} at \
+         {position:?} (found by {stage})"
+    )]
+    NonFinite {
+        /// Step.
+        step: u64,
+        /// Simulated time (s).
+        time: f64,
+        /// Particle id.
+        id: u64,
+        /// Its position (m).
+        position: Vec<f64>,
+        /// Which quantity.
+        quantity: &'static str,
+        /// The system set that found it.
+        stage: &'static str,
+    },
+    /// The kernel support does not fit the periodic box.
+    #[error(
+        "the kernel support radius {radius} m exceeds half the periodic box length {length} m \
+         along axis {axis}: a particle would interact with two images of a neighbour"
+    )]
+    SupportTooLarge {
+        /// Support radius (m).
+        radius: f64,
+        /// Box length (m).
+        length: f64,
+        /// Axis (0 = x).
+        axis: usize,
+    },
+    /// The schedule could not be built (for example an ambiguity between systems).
+    #[error("the schedule could not be built: {0}")]
+    Schedule(String),
+    /// A system could not run (for example a resource it needs is missing).
+    #[error("a system could not run: {0}")]
+    System(String),
+}
+
+/// `Result` with [`SphError`].
+pub type SphResult<T> = Result<T, SphError>;

@@ -1,0 +1,41 @@
+use super::{Kernel, KernelKind};
+use std::f64::consts::PI;
+
+/// Cubic B-spline M4: `w(q) = 1 - 3q^2/2 + 3q^3/4` for `q < 1`, `(2 - q)^3 / 4` for `q < 2`;
+/// `f(q) = 3 - 9q/4` and `3 (2 - q)^2 / (4q)`. `sigma_2 = 10 / (7 pi)`, `sigma_3 = 1 / pi`.
+#[derive(Copy, Clone, Debug, Default)]
+pub struct CubicSpline;
+
+impl Kernel for CubicSpline {
+    const KIND: KernelKind = KernelKind::CubicSpline;
+    const SUPPORT: f64 = 2.0;
+    fn sigma(n: usize) -> f64 {
+        match n {
+            2 => 10.0 / (7.0 * PI),
+            3 => 1.0 / PI,
+            _ => unimplemented!("ecsph supports n = 2 and n = 3"),
+        }
+    }
+    #[inline(always)]
+    fn w(q: f64) -> f64 {
+        if q < 1.0 {
+            1.0 - 1.5 * q * q + 0.75 * q * q * q
+        } else if q < 2.0 {
+            let t = 2.0 - q;
+            0.25 * t * t * t
+        } else {
+            0.0
+        }
+    }
+    #[inline(always)]
+    fn f(q: f64) -> f64 {
+        if q < 1.0 {
+            3.0 - 2.25 * q
+        } else if q < 2.0 {
+            let t = 2.0 - q;
+            0.75 * t * t / q
+        } else {
+            0.0
+        }
+    }
+}

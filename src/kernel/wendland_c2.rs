@@ -1,0 +1,38 @@
+use super::{Kernel, KernelKind};
+use std::f64::consts::PI;
+
+/// Wendland C2: `w(q) = (1 - q/2)^4 (2q + 1)` for `q < 2`, so `f(q) = 5 (1 - q/2)^3`.
+/// `sigma_2 = 7 / (4 pi)`, `sigma_3 = 21 / (16 pi)` (Dehnen & Aly 2012, with support `2h`).
+#[derive(Copy, Clone, Debug, Default)]
+pub struct WendlandC2;
+
+impl Kernel for WendlandC2 {
+    const KIND: KernelKind = KernelKind::WendlandC2;
+    const SUPPORT: f64 = 2.0;
+    fn sigma(n: usize) -> f64 {
+        match n {
+            2 => 7.0 / (4.0 * PI),
+            3 => 21.0 / (16.0 * PI),
+            _ => unimplemented!("ecsph supports n = 2 and n = 3"),
+        }
+    }
+    #[inline(always)]
+    fn w(q: f64) -> f64 {
+        if q < 2.0 {
+            let t = 1.0 - 0.5 * q;
+            let t2 = t * t;
+            t2 * t2 * (2.0 * q + 1.0)
+        } else {
+            0.0
+        }
+    }
+    #[inline(always)]
+    fn f(q: f64) -> f64 {
+        if q < 2.0 {
+            let t = 1.0 - 0.5 * q;
+            5.0 * t * t * t
+        } else {
+            0.0
+        }
+    }
+}

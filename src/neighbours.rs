@@ -1,0 +1,401 @@
+//! The cell list and the CSR neighbour list the pair systems iterate.
+//!
+//! Each step the neighbour system bins the fluid particles into cells at least one support
+//! radius wide, sorts them by cell with a stable counting sort (dense index = rank in cell
+//! order) and lists, for every particle `i`, the `j != i` with `|r_ij| < R` in CSR form.
+//! Pair loops then read positions and gathered fields as contiguous arrays in cell order,
+//! which keeps neighbours close in memory. The order of every list is fixed by the cell
+//! order and the stencil order, never by thread scheduling, so results do not depend on the
+//! number of threads.
+
+use crate::dim::{Dim, Vector};
+use crate::resources::Domain;
+use bevy_ecs::prelude::Resource;
+use rayon::prelude::*;
+
+/// Particles per parallel block of the neighbour build; fixed, so that the output does not
+/// depend on the thread count.
+const BLOCK: usize = 512;
+
+/// The cell-ordered particle arrays and the neighbour list of the current step.
+#[derive(Resource, Debug, Clone)]
+pub struct NeighbourList<D: Dim> {
+    /// Positions in cell order (m).
+    pub positions: Vec<D::Vector>,
+    /// Particle ids in cell order.
+    pub ids: Vec<u64>,
+    /// `dense[k]`: the dense (cell-order) index of the `k`-th particle in query order.
+    pub dense: Vec<u32>,
+    /// CSR offsets: the neighbours of `i` are `neighbours[offsets[i]..offsets[i+1]]`.
+    pub offsets: Vec<u32>,
+    /// Neighbour dense indices.
+    pub neighbours: Vec<u32>,
+    /// Support radius the list was built for (m).
+    pub radius: f64,
+    /// The domain, for minimum-image separations.
+    pub domain: Domain<D>,
+    blocks: Vec<(Vec<u32>, Vec<u32>)>,
+    cell_of: Vec<u32>,
+    cell_start: Vec<u32>,
+}
+
+impl<D: Dim> Default for NeighbourList<D> {
+    fn default() -> Self {
+        Self {
+            positions: Vec::new(),
+            ids: Vec::new(),
+            dense: Vec::new(),
+            offsets: vec![0],
+            neighbours: Vec::new(),
+            radius: 0.0,
+            domain: Domain::unbounded(),
+            blocks: Vec::new(),
+            cell_of: Vec::new(),
+            cell_start: Vec::new(),
+        }
+    }
+}
+
+/// Cell grid geometry.
+#[derive(Clone, Copy, Debug)]
+struct Grid {
+    origin: [f64; 3],
+    inv_size: [f64; 3],
+    count: [usize; 3],
+    periodic: [bool; 3],
+}
+
+impl Grid {
+    fn new<D: Dim>(points: &[D::Vector], domain: &Domain<D>, radius: f64) -> Self {
+        let mut g = Grid {
+            origin: [0.0; 3],
+            inv_size: [0.0; 3],
+            count: [1; 3],
+            periodic: [false; 3],
+        };
+        let mut size = [radius; 3];
+        let mut extent = [0.0; 3];
+        for k in 0..D::N {
+            if domain.is_periodic(k) {
+                g.periodic[k] = true;
+                g.origin[k] = domain.lower.get(k);
+                extent[k] = domain.length(k);
+            } else {
+                let (lo, hi) = points
+                    .iter()
+                    .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                        (lo.min(p.get(k)), hi.max(p.get(k)))
+                    });
+                g.origin[k] = if lo.is_finite() { lo } else { 0.0 };
+                extent[k] = if hi >= lo { hi - lo } else { 0.0 };
+            }
+        }
+        // Keep the grid at most a few cells per particle: a sparse cloud gets wider cells
+        // (any width >= R is correct with the 3^n stencil).
+        let cap = (4 * points.len() + 64) as f64;
+        let cells = |size: &[f64; 3]| -> f64 {
+            (0..D::N)
+                .map(|k| (extent[k] / size[k]).floor().max(1.0))
+                .product()
+        };
+        let total = cells(&size);
+        if total > cap {
+            let scale = (total / cap).powf(1.0 / D::N as f64);
+            for s in size.iter_mut().take(D::N) {
+                *s *= scale;
+            }
+        }
+        for k in 0..D::N {
+            let n = if g.periodic[k] {
+                (extent[k] / size[k]).floor().max(1.0) as usize
+            } else {
+                (extent[k] / size[k]).floor() as usize + 1
+            };
+            g.count[k] = n.max(1);
+            g.inv_size[k] = if g.periodic[k] {
+                g.count[k] as f64 / extent[k]
+            } else {
+                1.0 / size[k]
+            };
+        }
+        g
+    }
+
+    #[inline]
+    fn coords<V: Vector>(&self, p: V, n: usize) -> [usize; 3] {
+        let mut c = [0usize; 3];
+        for (k, ck) in c.iter_mut().enumerate().take(n) {
+            let x = ((p.get(k) - self.origin[k]) * self.inv_size[k]).floor();
+            *ck = (x.max(0.0) as usize).min(self.count[k] - 1);
+        }
+        c
+    }
+
+    #[inline]
+    fn linear(&self, c: [usize; 3]) -> usize {
+        c[0] + self.count[0] * (c[1] + self.count[1] * c[2])
+    }
+
+    fn total(&self) -> usize {
+        self.count[0] * self.count[1] * self.count[2]
+    }
+
+    /// The distinct cells around `c`, in a fixed order, into `out`.
+    fn stencil(&self, c: [usize; 3], n: usize, out: &mut Vec<u32>) {
+        out.clear();
+        let range = |k: usize| -> Vec<usize> {
+            if k >= n {
+                return vec![0];
+            }
+            let m = self.count[k] as isize;
+            let mut v = Vec::with_capacity(3);
+            for d in -1isize..=1 {
+                let x = c[k] as isize + d;
+                let x = if self.periodic[k] {
+                    x.rem_euclid(m)
+                } else if x < 0 || x >= m {
+                    continue;
+                } else {
+                    x
+                };
+                if !v.contains(&(x as usize)) {
+                    v.push(x as usize);
+                }
+            }
+            v
+        };
+        let (r0, r1, r2) = (range(0), range(1), range(2));
+        for &z in &r2 {
+            for &y in &r1 {
+                for &x in &r0 {
+                    out.push(self.linear([x, y, z]) as u32);
+                }
+            }
+        }
+    }
+}
+
+impl<D: Dim> NeighbourList<D> {
+    /// Number of particles.
+    pub fn len(&self) -> usize {
+        self.positions.len()
+    }
+
+    /// Whether the list is empty.
+    pub fn is_empty(&self) -> bool {
+        self.positions.is_empty()
+    }
+
+    /// Number of stored pairs (each unordered pair counted twice).
+    pub fn pair_count(&self) -> usize {
+        self.neighbours.len()
+    }
+
+    /// The neighbours of dense index `i`.
+    #[inline(always)]
+    pub fn of(&self, i: usize) -> &[u32] {
+        &self.neighbours[self.offsets[i] as usize..self.offsets[i + 1] as usize]
+    }
+
+    /// Minimum-image separation `r_i - r_j` of dense indices `i`, `j` (m).
+    #[inline(always)]
+    pub fn separation(&self, i: usize, j: usize) -> D::Vector {
+        self.domain.separation(self.positions[i], self.positions[j])
+    }
+
+    /// Rebuilds the list for `points` (in query order), `ids` alongside, support radius `R`.
+    /// Reuses its allocations.
+    pub fn rebuild(&mut self, points: &[D::Vector], ids: &[u64], domain: &Domain<D>, radius: f64) {
+        let n = points.len();
+        self.radius = radius;
+        self.domain = domain.clone();
+        let grid = Grid::new::<D>(points, domain, radius);
+
+        // Stable counting sort by cell.
+        self.cell_of.clear();
+        self.cell_of.extend(
+            points
+                .iter()
+                .map(|p| grid.linear(grid.coords(*p, D::N)) as u32),
+        );
+        self.cell_start.clear();
+        self.cell_start.resize(grid.total() + 1, 0);
+        for &c in &self.cell_of {
+            self.cell_start[c as usize + 1] += 1;
+        }
+        for c in 0..grid.total() {
+            self.cell_start[c + 1] += self.cell_start[c];
+        }
+        self.dense.clear();
+        self.dense.resize(n, 0);
+        self.positions.clear();
+        self.positions.resize(n, D::Vector::ZERO);
+        self.ids.clear();
+        self.ids.resize(n, 0);
+        {
+            let mut fill = self.cell_start.clone();
+            for k in 0..n {
+                let c = self.cell_of[k] as usize;
+                let d = fill[c] as usize;
+                fill[c] += 1;
+                self.dense[k] = d as u32;
+                self.positions[d] = points[k];
+                self.ids[d] = ids[k];
+            }
+        }
+
+        // Neighbours per block of dense indices, in parallel; blocks are fixed-size so the
+        // concatenation is the same for any number of threads.
+        let nblocks = n.div_ceil(BLOCK);
+        self.blocks.resize_with(nblocks, Default::default);
+        let r2 = radius * radius;
+        let (positions, cell_start, domain) = (&self.positions, &self.cell_start, &self.domain);
+        self.blocks
+            .par_iter_mut()
+            .enumerate()
+            .for_each(|(b, (counts, list))| {
+                counts.clear();
+                list.clear();
+                let mut stencil = Vec::with_capacity(27);
+                let mut last_cell = u32::MAX;
+                for i in b * BLOCK..((b + 1) * BLOCK).min(n) {
+                    let pi = positions[i];
+                    let c = grid.coords(pi, D::N);
+                    let lc = grid.linear(c) as u32;
+                    if lc != last_cell {
+                        grid.stencil(c, D::N, &mut stencil);
+                        last_cell = lc;
+                    }
+                    let before = list.len();
+                    for &cell in &stencil {
+                        let (s, e) = (cell_start[cell as usize], cell_start[cell as usize + 1]);
+                        for j in s..e {
+                            if j as usize != i
+                                && domain
+                                    .separation(pi, positions[j as usize])
+                                    .length_squared()
+                                    < r2
+                            {
+                                list.push(j);
+                            }
+                        }
+                    }
+                    counts.push((list.len() - before) as u32);
+                }
+            });
+        self.offsets.clear();
+        self.offsets.reserve(n + 1);
+        self.offsets.push(0);
+        self.neighbours.clear();
+        let mut acc = 0u32;
+        for (counts, list) in &self.blocks[..nblocks] {
+            for &c in counts {
+                acc += c;
+                self.offsets.push(acc);
+            }
+            self.neighbours.extend_from_slice(list);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dim::{D2, D3};
+    use crate::testing::SplitMix64;
+    use glam::{DVec2, DVec3};
+
+    fn brute<D: Dim>(points: &[D::Vector], domain: &Domain<D>, r: f64) -> Vec<Vec<usize>> {
+        (0..points.len())
+            .map(|i| {
+                (0..points.len())
+                    .filter(|&j| j != i && domain.separation(points[i], points[j]).length() < r)
+                    .collect()
+            })
+            .collect()
+    }
+
+    fn check<D: Dim>(points: &[D::Vector], domain: &Domain<D>, r: f64) -> usize {
+        let ids: Vec<u64> = (0..points.len() as u64).collect();
+        let mut list = NeighbourList::<D>::default();
+        list.rebuild(points, &ids, domain, r);
+        let expect = brute(points, domain, r);
+        let mut pairs = 0;
+        for (k, want) in expect.iter().enumerate() {
+            let i = list.dense[k] as usize;
+            assert_eq!(list.ids[i], k as u64);
+            let mut got: Vec<usize> = list
+                .of(i)
+                .iter()
+                .map(|&j| list.ids[j as usize] as usize)
+                .collect();
+            // The list is in stencil order; compare as sets.
+            got.sort_unstable();
+            assert_eq!(&got, want, "neighbours of particle {k}");
+            pairs += got.len();
+        }
+        pairs
+    }
+
+    #[test]
+    fn matches_brute_force_in_a_periodic_box_2d() {
+        let mut rng = SplitMix64::new(7);
+        let pts: Vec<DVec2> = (0..600)
+            .map(|_| DVec2::new(rng.uniform(), 2.0 * rng.uniform()))
+            .collect();
+        let domain = Domain::<D2>::periodic(DVec2::ZERO, DVec2::new(1.0, 2.0));
+        // Enough pairs that wrap-around is exercised.
+        assert!(check(&pts, &domain, 0.11) > 6000);
+        // Small boxes: 2 and 3 cells per axis, where stencil cells repeat.
+        check(&pts, &domain, 0.45);
+        check(&pts, &domain, 0.3);
+    }
+
+    #[test]
+    fn matches_brute_force_periodic_and_open_3d() {
+        let mut rng = SplitMix64::new(11);
+        let pts: Vec<DVec3> = (0..500)
+            .map(|_| DVec3::new(rng.uniform(), rng.uniform(), rng.uniform()))
+            .collect();
+        let periodic = Domain::<D3>::periodic(DVec3::ZERO, DVec3::ONE);
+        assert!(check(&pts, &periodic, 0.15) > 3000);
+        let mut mixed = Domain::<D3>::bounded(DVec3::ZERO, DVec3::ONE);
+        mixed.periodic = [true, false, true];
+        check(&pts, &mixed, 0.2);
+        check(&pts, &Domain::<D3>::unbounded(), 0.2);
+    }
+
+    #[test]
+    fn sparse_cloud_gets_a_bounded_grid() {
+        // Two clusters far apart: the cell count must not explode.
+        let mut pts: Vec<DVec2> = (0..50).map(|k| DVec2::new(k as f64 * 0.01, 0.0)).collect();
+        pts.push(DVec2::new(1e9, 1e9));
+        let n = check(&pts, &Domain::<D2>::unbounded(), 0.025);
+        assert_eq!(
+            n,
+            2 * 49 + 2 * 48,
+            "ordered pairs at distance 0.01 and 0.02"
+        );
+    }
+
+    #[test]
+    fn order_is_deterministic_and_cell_sorted() {
+        let mut rng = SplitMix64::new(3);
+        let pts: Vec<DVec2> = (0..2000)
+            .map(|_| DVec2::new(rng.uniform(), rng.uniform()))
+            .collect();
+        let ids: Vec<u64> = (0..2000).collect();
+        let domain = Domain::<D2>::periodic(DVec2::ZERO, DVec2::ONE);
+        let mut a = NeighbourList::<D2>::default();
+        a.rebuild(&pts, &ids, &domain, 0.05);
+        let single = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let mut b = NeighbourList::<D2>::default();
+        single.install(|| b.rebuild(&pts, &ids, &domain, 0.05));
+        assert_eq!(a.neighbours, b.neighbours);
+        assert_eq!(a.offsets, b.offsets);
+        assert_eq!(a.dense, b.dense);
+    }
+}

@@ -1,0 +1,355 @@
+//! Resources: the parameters and the global state of a scene.
+
+use crate::dim::{Dim, Vector};
+use crate::error::SphError;
+use bevy_ecs::prelude::*;
+use glam::DVec3;
+
+/// The simulation box. Periodic axes wrap; the others bound the particles when their limits
+/// are finite (a particle outside is an error) and are open when infinite.
+#[derive(Resource, Clone, Debug, PartialEq)]
+pub struct Domain<D: Dim> {
+    /// Lower corner (m).
+    pub lower: D::Vector,
+    /// Upper corner (m).
+    pub upper: D::Vector,
+    /// Which axes are periodic (entries past `n` are ignored).
+    pub periodic: [bool; 3],
+}
+
+impl<D: Dim> Domain<D> {
+    /// A box periodic along every axis.
+    pub fn periodic(lower: D::Vector, upper: D::Vector) -> Self {
+        Self {
+            lower,
+            upper,
+            periodic: [true; 3],
+        }
+    }
+
+    /// A closed, non-periodic box: particles must stay inside.
+    pub fn bounded(lower: D::Vector, upper: D::Vector) -> Self {
+        Self {
+            lower,
+            upper,
+            periodic: [false; 3],
+        }
+    }
+
+    /// No box at all (a free blob): the cell grid follows the particles.
+    pub fn unbounded() -> Self {
+        Self {
+            lower: D::Vector::splat(f64::NEG_INFINITY),
+            upper: D::Vector::splat(f64::INFINITY),
+            periodic: [false; 3],
+        }
+    }
+
+    /// Box length along axis `k` (m).
+    pub fn length(&self, k: usize) -> f64 {
+        self.upper.get(k) - self.lower.get(k)
+    }
+
+    /// Whether axis `k` is periodic.
+    pub fn is_periodic(&self, k: usize) -> bool {
+        self.periodic[k]
+    }
+
+    /// The minimum-image separation `a - b` (m).
+    #[inline(always)]
+    pub fn separation(&self, a: D::Vector, b: D::Vector) -> D::Vector {
+        let mut d = a - b;
+        for k in 0..D::N {
+            if self.periodic[k] {
+                let l = self.length(k);
+                let x = d.get(k);
+                if x > 0.5 * l {
+                    d.set(k, x - l);
+                } else if x < -0.5 * l {
+                    d.set(k, x + l);
+                }
+            }
+        }
+        d
+    }
+
+    /// `r` wrapped into the box along the periodic axes.
+    #[inline(always)]
+    pub fn wrap(&self, mut r: D::Vector) -> D::Vector {
+        for k in 0..D::N {
+            if self.periodic[k] {
+                let (lo, l) = (self.lower.get(k), self.length(k));
+                let x = r.get(k);
+                if x < lo || x >= lo + l {
+                    let mut y = x - l * ((x - lo) / l).floor();
+                    // Round-off can land exactly on the upper face.
+                    if y >= lo + l {
+                        y -= l;
+                    }
+                    r.set(k, y);
+                }
+            }
+        }
+        r
+    }
+
+    /// Whether `r` lies inside the box along the non-periodic axes.
+    pub fn contains(&self, r: D::Vector) -> bool {
+        (0..D::N).all(|k| {
+            self.periodic[k] || (r.get(k) >= self.lower.get(k) && r.get(k) <= self.upper.get(k))
+        })
+    }
+
+    /// Checks the box itself and that a support radius fits it.
+    pub fn validate(&self, radius: f64) -> Result<(), SphError> {
+        for k in 0..D::N {
+            if self.periodic[k] {
+                let l = self.length(k);
+                if !(l.is_finite() && l > 0.0) {
+                    return Err(SphError::InvalidParameter {
+                        name: "domain length",
+                        value: l,
+                        reason: "a periodic axis needs a finite, positive length",
+                    });
+                }
+                if 2.0 * radius > l {
+                    return Err(SphError::SupportTooLarge {
+                        radius,
+                        length: l,
+                        axis: k,
+                    });
+                }
+            } else if self.upper.get(k) < self.lower.get(k) {
+                return Err(SphError::InvalidParameter {
+                    name: "domain upper",
+                    value: self.upper.get(k),
+                    reason: "the upper corner must not lie below the lower corner",
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Simulated time and step count.
+#[derive(Resource, Clone, Debug, Default, PartialEq)]
+pub struct Clock {
+    /// Simulated time `t` (s).
+    pub time: f64,
+    /// Completed steps.
+    pub step: u64,
+    /// The step to take next (s), set by the time-step system.
+    pub dt: f64,
+    /// Which limit set `dt`.
+    pub limit: DtLimit,
+    /// Whether forces have been evaluated once, so that the integrator may kick.
+    pub ready: bool,
+}
+
+/// Which constraint set the time step.
+#[derive(Copy, Clone, Debug, Default, PartialEq, Eq, Hash)]
+pub enum DtLimit {
+    /// Not yet computed.
+    #[default]
+    None,
+    /// Acoustic CFL: `C_cfl h / (c + |u|max)`.
+    Acoustic,
+    /// Viscous: `C_nu rho h^2 / mu_L`, `mu_L = 2 mu + lambda`.
+    Viscous,
+    /// Force: `C_f sqrt(h / |a|max)`.
+    Force,
+    /// The user's maximum step.
+    Maximum,
+    /// A fixed step set by the user.
+    Fixed,
+}
+
+impl DtLimit {
+    /// Lower-case name for tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            DtLimit::None => "none",
+            DtLimit::Acoustic => "acoustic",
+            DtLimit::Viscous => "viscous",
+            DtLimit::Force => "force",
+            DtLimit::Maximum => "maximum",
+            DtLimit::Fixed => "fixed",
+        }
+    }
+}
+
+/// Time-step control (DESIGN §2):
+/// `dt = min(C_cfl h / (c0 + |u|max), C_nu rho_min h^2 / mu_L, C_f sqrt(h / |a|max), dt_max)`.
+#[derive(Resource, Copy, Clone, Debug, PartialEq)]
+pub struct TimeStepping {
+    /// Acoustic CFL factor `C_cfl`.
+    pub cfl: f64,
+    /// Viscous factor `C_nu`.
+    pub viscous: f64,
+    /// Force factor `C_f`.
+    pub force: f64,
+    /// Upper bound on `dt` (s).
+    pub dt_max: f64,
+    /// A fixed step (s), overriding the limits (for convergence studies).
+    pub fixed: Option<f64>,
+}
+
+impl Default for TimeStepping {
+    fn default() -> Self {
+        Self {
+            cfl: 0.25,
+            viscous: 0.125,
+            force: 0.25,
+            dt_max: f64::INFINITY,
+            fixed: None,
+        }
+    }
+}
+
+/// Dissipation models.
+#[derive(Copy, Clone, Debug, Default, PartialEq)]
+pub enum DissipationModel {
+    /// Monaghan-Cleary-Gingold (II.43): central pair forces, `lambda = mu`, bulk viscosity
+    /// `kappa = mu (1 + 2/n)`. The default.
+    #[default]
+    MonaghanClearyGingold,
+    /// Morris, Fox & Zhu 1997 (II.46, `C = 2 mu`): forces along `u_ij`, `lambda = -mu`.
+    Morris,
+    /// The general Newtonian form (III.55) with a free second viscosity `lambda` (Pa s).
+    Newtonian {
+        /// Second (Lamé) viscosity `lambda` (Pa s).
+        lambda: f64,
+    },
+}
+
+impl DissipationModel {
+    /// Lower-case name for metadata.
+    pub fn name(self) -> &'static str {
+        match self {
+            DissipationModel::MonaghanClearyGingold => "mcg",
+            DissipationModel::Morris => "morris",
+            DissipationModel::Newtonian { .. } => "newtonian",
+        }
+    }
+}
+
+/// The viscosity of the scene: model and dynamic viscosity `mu` (Pa s).
+#[derive(Resource, Copy, Clone, Debug, PartialEq)]
+pub struct Dissipation {
+    /// The pair-force model.
+    pub model: DissipationModel,
+    /// Dynamic (shear) viscosity `mu` (Pa s).
+    pub mu: f64,
+}
+
+impl Dissipation {
+    /// The second viscosity the model implies (Pa s): `mu` for MCG, `-mu` for Morris.
+    pub fn lambda(&self) -> f64 {
+        match self.model {
+            DissipationModel::MonaghanClearyGingold => self.mu,
+            DissipationModel::Morris => -self.mu,
+            DissipationModel::Newtonian { lambda } => lambda,
+        }
+    }
+
+    /// Longitudinal viscosity `mu_L = 2 mu + lambda` (Pa s): the rate at which a compression
+    /// wave diffuses, and so what the viscous time-step limit must use (`3 mu` for MCG).
+    pub fn longitudinal(&self) -> f64 {
+        2.0 * self.mu + self.lambda()
+    }
+
+    /// Bulk viscosity `kappa = lambda + 2 mu / n` (II.41) (Pa s).
+    pub fn bulk<D: Dim>(&self) -> f64 {
+        self.lambda() + 2.0 * self.mu / D::N as f64
+    }
+}
+
+/// How viscous heating enters the entropy equation (II.12).
+#[derive(Resource, Copy, Clone, Debug, Default, PartialEq, Eq)]
+pub enum EntropyForm {
+    /// `m_i T_i ds_i/dt = sum_j` half of each pair's dissipation `-u_ij . Q_ij`
+    /// (`(n+2) mu sum_j F (u_ij.e_ij)^2 V_i V_j` for MCG). The default: it is invariant under a
+    /// Galilean boost and never negative for MCG and Morris, so every particle's entropy obeys
+    /// the second law in every frame; the total is the same as the paper's form.
+    #[default]
+    PairwiseSplit,
+    /// The paper's II.12, `m_i T_i ds_i/dt = -u_i . Q_i^V`: same total, but frame-dependent per
+    /// particle and may be negative.
+    Paper,
+}
+
+impl EntropyForm {
+    /// Lower-case name for metadata.
+    pub fn name(self) -> &'static str {
+        match self {
+            EntropyForm::PairwiseSplit => "pairwise_split",
+            EntropyForm::Paper => "paper",
+        }
+    }
+}
+
+/// A uniform body force per unit mass `f` (m/s^2), e.g. gravity; its potential is
+/// `U(r) = -f . r` (II.7).
+#[derive(Resource, Copy, Clone, Debug, Default, PartialEq)]
+pub struct BodyForce<D: Dim>(pub D::Vector);
+
+/// Whole-system diagnostics of one step (SI units; 2D extensive quantities per metre of
+/// depth).
+#[derive(Resource, Clone, Debug, Default, PartialEq)]
+pub struct Diagnostics {
+    /// Step.
+    pub step: u64,
+    /// Time (s).
+    pub time: f64,
+    /// The next step (s).
+    pub dt: f64,
+    /// Which limit set it.
+    pub dt_limit: DtLimit,
+    /// Kinetic energy `sum m u^2 / 2` (J).
+    pub kinetic: f64,
+    /// Internal energy `sum m e(rho, s)` (J).
+    pub internal: f64,
+    /// Potential energy `sum m U(r)` (J).
+    pub potential: f64,
+    /// `kinetic + internal + potential` (J).
+    pub total: f64,
+    /// Linear momentum `sum m u` (kg m/s).
+    pub momentum: DVec3,
+    /// Angular momentum about the origin `sum m r x u` (kg m^2/s).
+    pub angular_momentum: DVec3,
+    /// Dissipation rate `Phi_D = -sum u_i . Q_i^V` (W), A.7.
+    pub dissipation: f64,
+    /// Largest speed (m/s).
+    pub max_speed: f64,
+    /// Smallest density.
+    pub min_density: f64,
+    /// Largest density.
+    pub max_density: f64,
+    /// Number of fluid particles.
+    pub particles: u64,
+}
+
+/// Every step's [`Diagnostics`], in order.
+#[derive(Resource, Clone, Debug, Default)]
+pub struct DiagnosticsLog(pub Vec<Diagnostics>);
+
+/// The first error a system hit this step; later sets are skipped once it is set.
+#[derive(Resource, Clone, Debug, Default)]
+pub struct RunStatus {
+    /// The error, if any.
+    pub error: Option<SphError>,
+}
+
+impl RunStatus {
+    /// Records `e` unless an earlier error is already recorded.
+    pub fn fail(&mut self, e: SphError) {
+        if self.error.is_none() {
+            self.error = Some(e);
+        }
+    }
+}
+
+/// Run condition: no system has failed this step.
+pub fn healthy(status: Res<RunStatus>) -> bool {
+    status.error.is_none()
+}

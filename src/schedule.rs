@@ -1,0 +1,520 @@
+//! The step schedule and the [`Simulation`] that owns it.
+//!
+//! One run of the [`SphStep`] schedule advances one time step. Its [`SphSystems`] sets are
+//! chained in the algorithm's order; a user system placed in a set runs at that point of every
+//! step, exactly like a built-in one. Ambiguity detection is on: two systems with conflicting
+//! data access and no order between them are a build error, not a race.
+
+use crate::components::*;
+use crate::dim::{Dim, Vector, pow_n};
+use crate::eos::{Eos, EquationOfState};
+use crate::error::{SphError, SphResult};
+use crate::kernel::{KernelKind, SmoothingKernel};
+use crate::neighbours::NeighbourList;
+use crate::resources::*;
+use crate::systems;
+use bevy_ecs::prelude::*;
+use bevy_ecs::schedule::{
+    InternedScheduleLabel, LogLevel, ScheduleBuildSettings, ScheduleLabel, SingleThreadedExecutor,
+};
+use bevy_ecs::system::{RunSystemOnce, ScheduleSystem};
+use std::marker::PhantomData;
+
+/// The schedule that advances one step.
+#[derive(ScheduleLabel, Clone, Debug, PartialEq, Eq, Hash)]
+pub struct SphStep;
+
+/// The stages of a step, in order. Every built-in system lives in one of them.
+#[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum SphSystems {
+    /// First half kick, drift and prediction (skipped before the first force evaluation).
+    Drift,
+    /// Cell list and neighbour pairs.
+    Neighbours,
+    /// Summation density and volume (II.13, II.16).
+    Density,
+    /// Pressure and temperature from the equation of state (II.3, II.4).
+    Eos,
+    /// Pressure force (II.19); opens the force accumulator.
+    Pressure,
+    /// Dissipative force (II.43 / II.46 / III.55).
+    Dissipation,
+    /// Body forces and any user force.
+    BodyForces,
+    /// Entropy rate (II.12).
+    Entropy,
+    /// Closing half kick (skipped before the first force evaluation).
+    Kick,
+    /// Next time step and the non-finite check.
+    Timestep,
+    /// Whole-system diagnostics.
+    Diagnostics,
+    /// Output and probes.
+    Output,
+}
+
+impl SphSystems {
+    /// Every set, in order.
+    pub const ALL: [SphSystems; 12] = [
+        SphSystems::Drift,
+        SphSystems::Neighbours,
+        SphSystems::Density,
+        SphSystems::Eos,
+        SphSystems::Pressure,
+        SphSystems::Dissipation,
+        SphSystems::BodyForces,
+        SphSystems::Entropy,
+        SphSystems::Kick,
+        SphSystems::Timestep,
+        SphSystems::Diagnostics,
+        SphSystems::Output,
+    ];
+}
+
+fn clock_ready(clock: Res<Clock>) -> bool {
+    clock.ready
+}
+
+/// Builds a [`Simulation`]: the scene's physics, and only the systems it asks for.
+///
+/// Without [`dissipation`](Self::dissipation) the scene is inviscid (no dissipation system);
+/// without [`entropy`](Self::entropy) it is isentropic (no entropy system); without
+/// [`body_force`](Self::body_force) there is no body-force system.
+#[derive(Debug)]
+pub struct SimulationBuilder<D: Dim> {
+    domain: Domain<D>,
+    kernel: SmoothingKernel,
+    eos: Option<Eos>,
+    dissipation: Option<Dissipation>,
+    entropy: Option<EntropyForm>,
+    body_force: Option<D::Vector>,
+    time_stepping: TimeStepping,
+    name: String,
+}
+
+impl<D: Dim> SimulationBuilder<D> {
+    /// The simulation box (default: unbounded).
+    pub fn domain(mut self, domain: Domain<D>) -> Self {
+        self.domain = domain;
+        self
+    }
+    /// Kernel and smoothing length `h` (m) (default Wendland C2; `h` must be set).
+    pub fn kernel(mut self, kind: KernelKind, h: f64) -> Self {
+        self.kernel = SmoothingKernel::new(kind, h);
+        self
+    }
+    /// The equation of state (required).
+    pub fn eos(mut self, eos: impl EquationOfState) -> Self {
+        self.eos = Some(Eos::new(eos));
+        self
+    }
+    /// A dissipation model with shear viscosity `mu` (Pa s).
+    pub fn dissipation(mut self, model: DissipationModel, mu: f64) -> Self {
+        self.dissipation = Some(Dissipation { model, mu });
+        self
+    }
+    /// Viscous heating into the entropy (II.12) in the given form.
+    pub fn entropy(mut self, form: EntropyForm) -> Self {
+        self.entropy = Some(form);
+        self
+    }
+    /// A uniform body force per unit mass (m/s^2).
+    pub fn body_force(mut self, f: D::Vector) -> Self {
+        self.body_force = Some(f);
+        self
+    }
+    /// Time-step control.
+    pub fn time_stepping(mut self, t: TimeStepping) -> Self {
+        self.time_stepping = t;
+        self
+    }
+    /// The scene's name, for metadata.
+    pub fn name(mut self, name: impl Into<String>) -> Self {
+        self.name = name.into();
+        self
+    }
+
+    fn validate(&self) -> SphResult<()> {
+        let positive = |name: &'static str, value: f64| {
+            if value.is_finite() && value > 0.0 {
+                Ok(())
+            } else {
+                Err(SphError::InvalidParameter {
+                    name,
+                    value,
+                    reason: "must be finite and positive",
+                })
+            }
+        };
+        positive("h", self.kernel.h)?;
+        positive("time_stepping.cfl", self.time_stepping.cfl)?;
+        positive("time_stepping.viscous", self.time_stepping.viscous)?;
+        positive("time_stepping.force", self.time_stepping.force)?;
+        if !(self.time_stepping.dt_max > 0.0) {
+            return Err(SphError::InvalidParameter {
+                name: "time_stepping.dt_max",
+                value: self.time_stepping.dt_max,
+                reason: "must be positive",
+            });
+        }
+        if let Some(dt) = self.time_stepping.fixed {
+            positive("time_stepping.fixed", dt)?;
+        }
+        let eos = self.eos.as_ref().ok_or(SphError::InvalidParameter {
+            name: "eos",
+            value: f64::NAN,
+            reason: "an equation of state is required (SimulationBuilder::eos)",
+        })?;
+        positive("eos reference density", eos.reference_density())?;
+        positive("eos reference sound speed", eos.reference_sound_speed())?;
+        if let Some(d) = &self.dissipation {
+            if !(d.mu.is_finite() && d.mu >= 0.0) {
+                return Err(SphError::InvalidParameter {
+                    name: "mu",
+                    value: d.mu,
+                    reason: "must be finite and >= 0",
+                });
+            }
+            if !d.lambda().is_finite() {
+                return Err(SphError::InvalidParameter {
+                    name: "lambda",
+                    value: d.lambda(),
+                    reason: "must be finite",
+                });
+            }
+        }
+        if let Some(f) = self.body_force {
+            if !f.is_finite() {
+                return Err(SphError::InvalidParameter {
+                    name: "body_force",
+                    value: f64::NAN,
+                    reason: "must be finite",
+                });
+            }
+        }
+        self.domain.validate(self.kernel.radius())
+    }
+
+    /// Checks the parameters and assembles World and schedule.
+    pub fn build(self) -> SphResult<Simulation<D>> {
+        self.validate()?;
+        let mut world = World::new();
+        world.insert_resource(self.domain.clone());
+        world.insert_resource(self.kernel);
+        world.insert_resource(self.eos.expect("validated"));
+        world.insert_resource(self.time_stepping);
+        world.insert_resource(Clock::default());
+        world.insert_resource(RunStatus::default());
+        world.insert_resource(NeighbourList::<D>::default());
+        world.insert_resource(systems::eos::EosSummary::default());
+        world.insert_resource(Diagnostics::default());
+        world.insert_resource(DiagnosticsLog::default());
+
+        let mut schedule = Schedule::new(SphStep);
+        // Rayon runs inside the pair systems; bevy's own task pool would compete for the cores.
+        schedule.set_executor(SingleThreadedExecutor::new());
+        schedule.set_build_settings(ScheduleBuildSettings {
+            ambiguity_detection: LogLevel::Error,
+            ..Default::default()
+        });
+        {
+            use SphSystems::*;
+            schedule.configure_sets(
+                (
+                    Drift,
+                    Neighbours,
+                    Density,
+                    Eos,
+                    Pressure,
+                    Dissipation,
+                    BodyForces,
+                    Entropy,
+                    Kick,
+                    Timestep,
+                    Diagnostics,
+                    Output,
+                )
+                    .chain(),
+            );
+        }
+        for set in SphSystems::ALL {
+            schedule.configure_sets(set.run_if(healthy));
+        }
+        schedule.configure_sets((SphSystems::Drift, SphSystems::Kick).run_if(clock_ready));
+
+        use systems::*;
+        schedule.add_systems((
+            integrate::kick_drift::<D>.in_set(SphSystems::Drift),
+            neighbours::find_neighbours::<D>.in_set(SphSystems::Neighbours),
+            density::summation_density::<D>.in_set(SphSystems::Density),
+            eos::equation_of_state.in_set(SphSystems::Eos),
+            pressure::pressure_force::<D>.in_set(SphSystems::Pressure),
+            integrate::kick::<D>.in_set(SphSystems::Kick),
+            timestep::time_step::<D>.in_set(SphSystems::Timestep),
+            diagnostics::diagnostics::<D>.in_set(SphSystems::Diagnostics),
+        ));
+        if let Some(d) = self.dissipation {
+            world.insert_resource(d);
+            let system = match d.model {
+                DissipationModel::MonaghanClearyGingold => {
+                    dissipation::monaghan_cleary_gingold::mcg_dissipation::<D>.into_configs()
+                }
+                DissipationModel::Morris => {
+                    dissipation::morris1997::morris_dissipation::<D>.into_configs()
+                }
+                DissipationModel::Newtonian { .. } => {
+                    dissipation::espanol_revenga2003::newtonian_dissipation::<D>.into_configs()
+                }
+            };
+            schedule.add_systems(system.in_set(SphSystems::Dissipation));
+        }
+        if let Some(form) = self.entropy {
+            world.insert_resource(form);
+            schedule.add_systems(entropy::entropy_rate::<D>.in_set(SphSystems::Entropy));
+        }
+        if let Some(f) = self.body_force {
+            world.insert_resource(BodyForce::<D>(f));
+            schedule.add_systems(body_force::body_force::<D>.in_set(SphSystems::BodyForces));
+        }
+        Ok(Simulation {
+            world,
+            schedule,
+            name: self.name,
+            _d: PhantomData,
+        })
+    }
+}
+
+/// A scene: the [`World`] of particles and resources plus the [`SphStep`] schedule.
+pub struct Simulation<D: Dim> {
+    world: World,
+    schedule: Schedule,
+    name: String,
+    _d: PhantomData<D>,
+}
+
+impl<D: Dim> std::fmt::Debug for Simulation<D> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Simulation")
+            .field("name", &self.name)
+            .field("dim", &D::NAME)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<D: Dim> Simulation<D> {
+    /// Starts a builder.
+    pub fn builder() -> SimulationBuilder<D> {
+        SimulationBuilder {
+            domain: Domain::unbounded(),
+            kernel: SmoothingKernel::new(KernelKind::WendlandC2, f64::NAN),
+            eos: None,
+            dissipation: None,
+            entropy: None,
+            body_force: None,
+            time_stepping: TimeStepping::default(),
+            name: "scene".into(),
+        }
+    }
+
+    /// The scene's name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The World.
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// The World, mutably (spawn particles, insert resources).
+    pub fn world_mut(&mut self) -> &mut World {
+        &mut self.world
+    }
+
+    /// The step schedule, for ordering a user system finely or inspecting the systems.
+    pub fn schedule_mut(&mut self) -> &mut Schedule {
+        &mut self.schedule
+    }
+
+    /// The schedule's label.
+    pub fn label(&self) -> InternedScheduleLabel {
+        self.schedule.label()
+    }
+
+    /// Adds systems into `set`; they run at that point of every step (and in the first force
+    /// evaluation, for the force sets).
+    pub fn add_systems<M>(
+        &mut self,
+        set: SphSystems,
+        systems: impl IntoScheduleConfigs<ScheduleSystem, M>,
+    ) -> &mut Self {
+        self.schedule.add_systems(systems.in_set(set));
+        self
+    }
+
+    /// Spawns one fluid particle.
+    pub fn spawn(&mut self, particle: FluidParticle<D>) -> Entity {
+        self.world.spawn(particle).id()
+    }
+
+    /// Spawns fluid particles at `positions` with velocities `velocity(r)` (m/s), ids from
+    /// the number of particles already present, mass `rho0 dx^n` (kg) and the entropy that
+    /// gives temperature... the EOS reference state (`s` such that `T = T0`).
+    pub fn spawn_fluid(
+        &mut self,
+        positions: &[D::Vector],
+        dx: f64,
+        velocity: impl Fn(D::Vector) -> D::Vector,
+    ) {
+        let first = self
+            .world
+            .query_filtered::<(), With<Fluid>>()
+            .iter(&self.world)
+            .count() as u64;
+        let rho0 = self.world.resource::<Eos>().reference_density();
+        let mass = rho0 * pow_n::<D>(dx);
+        let batch: Vec<FluidParticle<D>> = positions
+            .iter()
+            .enumerate()
+            .map(|(k, &r)| FluidParticle::new(first + k as u64, r, velocity(r), mass, 0.0))
+            .collect();
+        self.world.spawn_batch(batch);
+    }
+
+    /// Sets every mass to `rho0 V_i` with `V_i` from the current positions (II.16), so that
+    /// summation density starts at `rho0` exactly; removes the lattice offset of
+    /// summation density at small `h/dx`.
+    pub fn calibrate_masses(&mut self, rho0: f64) -> SphResult<()> {
+        self.run_once(systems::neighbours::find_neighbours::<D>)?;
+        self.run_once(systems::density::summation_density::<D>)?;
+        for (mut m, v) in self
+            .world
+            .query::<(&mut Mass, &Volume)>()
+            .iter_mut(&mut self.world)
+        {
+            m.0 = rho0 * v.0;
+        }
+        Ok(())
+    }
+
+    fn run_once<M>(&mut self, system: impl IntoSystem<(), (), M>) -> SphResult<()> {
+        self.world
+            .run_system_once(system)
+            .map_err(|e| SphError::System(e.to_string()))?;
+        self.take_error()
+    }
+
+    fn take_error(&mut self) -> SphResult<()> {
+        match self.world.resource_mut::<RunStatus>().error.take() {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    }
+
+    fn validate_particles(&mut self) -> SphResult<()> {
+        let mut n = 0;
+        for (id, r, u, m, s) in self
+            .world
+            .query_filtered::<(&ParticleId, &Position<D>, &Velocity<D>, &Mass, &Entropy), With<Fluid>>()
+            .iter(&self.world)
+        {
+            n += 1;
+            let bad = |quantity, value: f64, reason| SphError::InvalidParticle { id: id.0, quantity, value, reason };
+            if !r.0.is_finite() {
+                return Err(bad("position", f64::NAN, "must be finite"));
+            }
+            if !u.0.is_finite() {
+                return Err(bad("velocity", f64::NAN, "must be finite"));
+            }
+            if !(m.0.is_finite() && m.0 > 0.0) {
+                return Err(bad("mass", m.0, "must be finite and positive"));
+            }
+            if !s.0.is_finite() {
+                return Err(bad("entropy", s.0, "must be finite"));
+            }
+        }
+        if n == 0 {
+            Err(SphError::EmptyScene)
+        } else {
+            Ok(())
+        }
+    }
+
+    /// Builds the schedule (reporting ambiguities), checks the particles and evaluates the
+    /// forces of the initial state. Called by the first [`step`](Self::step) if needed.
+    pub fn initialize(&mut self) -> SphResult<()> {
+        if self.world.resource::<Clock>().ready {
+            return Ok(());
+        }
+        self.schedule
+            .initialize(&mut self.world)
+            .map_err(|e| SphError::Schedule(e.to_string(self.schedule.graph(), &self.world)))?;
+        self.validate_particles()?;
+        self.schedule.run(&mut self.world);
+        self.take_error()
+    }
+
+    /// Advances one step.
+    pub fn step(&mut self) -> SphResult<()> {
+        self.initialize()?;
+        self.schedule.run(&mut self.world);
+        self.take_error()
+    }
+
+    /// Advances `n` steps.
+    pub fn run_steps(&mut self, n: u64) -> SphResult<()> {
+        for _ in 0..n {
+            self.step()?;
+        }
+        Ok(())
+    }
+
+    /// Advances until `t_end` (s), shortening the last step to land on it.
+    pub fn run_until(&mut self, t_end: f64) -> SphResult<()> {
+        self.initialize()?;
+        loop {
+            let clock = self.world.resource::<Clock>();
+            let left = t_end - clock.time;
+            if left <= 1e-12 * t_end.abs().max(clock.dt) {
+                return Ok(());
+            }
+            if clock.dt > left {
+                self.world.resource_mut::<Clock>().dt = left;
+            }
+            self.step()?;
+        }
+    }
+
+    /// The clock.
+    pub fn clock(&self) -> &Clock {
+        self.world.resource::<Clock>()
+    }
+
+    /// The latest diagnostics.
+    pub fn diagnostics(&self) -> &Diagnostics {
+        self.world.resource::<Diagnostics>()
+    }
+
+    /// Every step's diagnostics.
+    pub fn diagnostics_log(&self) -> &[Diagnostics] {
+        &self.world.resource::<DiagnosticsLog>().0
+    }
+
+    /// The names of the systems in the step schedule, in execution order (after
+    /// [`initialize`](Self::initialize)).
+    pub fn system_names(&self) -> Vec<String> {
+        self.schedule
+            .systems()
+            .map(|it| it.map(|(_, s)| s.name().to_string()).collect())
+            .unwrap_or_default()
+    }
+
+    /// Number of fluid particles.
+    pub fn particle_count(&mut self) -> usize {
+        self.world
+            .query_filtered::<(), With<Fluid>>()
+            .iter(&self.world)
+            .count()
+    }
+}

@@ -1,0 +1,253 @@
+//! The test kit: lattices, seeded perturbations, hand-built Worlds and tolerance helpers, so
+//! that a system test is a few lines.
+//!
+//! ```
+//! use ecsph::prelude::*;
+//! use ecsph::testing::*;
+//! use bevy_ecs::system::RunSystemOnce;
+//!
+//! // A periodic 2D lattice at rest density: summation density gives rho0 back.
+//! let mut world = LatticeWorld::<D2>::new([16, 16], 0.1, 2.0).rho0(1000.0).build();
+//! world.run_system_once(find_neighbours::<D2>).unwrap();
+//! world.run_system_once(summation_density::<D2>).unwrap();
+//! for rho in world.query::<&Density>().iter(&world) {
+//!     assert_rel_close(rho.0, 1000.0, 1e-2);
+//! }
+//! ```
+
+use crate::components::*;
+use crate::dim::{Dim, Vector, pow_n};
+use crate::eos::{Eos, WeaklyCompressible};
+use crate::kernel::{KernelKind, SmoothingKernel};
+use crate::neighbours::NeighbourList;
+use crate::resources::*;
+use bevy_ecs::prelude::*;
+
+/// SplitMix64 (Steele, Lea & Flood 2014): a tiny, fast, seedable generator for test data
+/// and initial perturbations; not for statistics that need a long period.
+#[derive(Clone, Debug)]
+pub struct SplitMix64(u64);
+
+impl SplitMix64 {
+    /// A generator with seed `seed`.
+    pub fn new(seed: u64) -> Self {
+        Self(seed)
+    }
+    /// The next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    /// Uniform in `[0, 1)`.
+    pub fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+    /// Uniform in `[-1, 1)` per component.
+    pub fn vector<V: Vector>(&mut self) -> V {
+        let mut v = V::ZERO;
+        for k in 0..V::DIM {
+            v.set(k, 2.0 * self.uniform() - 1.0);
+        }
+        v
+    }
+}
+
+/// Cell-centred points of a regular lattice: `counts[k]` points along axis `k`, spacing `dx`
+/// (m), starting at `dx/2` (so the lattice tiles the periodic box `[0, counts * dx)`).
+pub fn lattice<D: Dim>(counts: [usize; 3], dx: f64) -> Vec<D::Vector> {
+    let nz = if D::N == 3 { counts[2] } else { 1 };
+    let mut out = Vec::with_capacity(counts[0] * counts[1] * nz);
+    for k in 0..nz {
+        for j in 0..counts[1] {
+            for i in 0..counts[0] {
+                let c = [
+                    (i as f64 + 0.5) * dx,
+                    (j as f64 + 0.5) * dx,
+                    (k as f64 + 0.5) * dx,
+                ];
+                out.push(D::Vector::from_slice(&c[..D::N]));
+            }
+        }
+    }
+    out
+}
+
+/// A 2D hexagonal lattice of spacing `dx` (m) with `nx` points per row and `ny` rows (even
+/// for periodicity), rows `dx sqrt(3)/2` apart, odd rows shifted by `dx/2`.
+pub fn hex_lattice(nx: usize, ny: usize, dx: f64) -> Vec<glam::DVec2> {
+    let dy = dx * 3f64.sqrt() / 2.0;
+    (0..ny)
+        .flat_map(|j| {
+            (0..nx).map(move |i| {
+                let shift = if j % 2 == 1 { 0.5 } else { 0.0 };
+                glam::DVec2::new((i as f64 + 0.25 + shift) * dx, (j as f64 + 0.5) * dy)
+            })
+        })
+        .collect()
+}
+
+/// Moves every point by a uniform random offset of at most `amplitude` (m) per axis.
+pub fn perturb<V: Vector>(points: &mut [V], amplitude: f64, seed: u64) {
+    let mut rng = SplitMix64::new(seed);
+    for p in points {
+        *p += rng.vector::<V>() * amplitude;
+    }
+}
+
+/// Relative error `|a - b| / |b|` (absolute when `b == 0`).
+pub fn rel_err(a: f64, b: f64) -> f64 {
+    if b == 0.0 {
+        a.abs()
+    } else {
+        ((a - b) / b).abs()
+    }
+}
+
+/// Asserts `|a - b| <= tol |b|`, printing both.
+#[track_caller]
+pub fn assert_rel_close(a: f64, b: f64, tol: f64) {
+    assert!(
+        rel_err(a, b) <= tol,
+        "{a} differs from {b} by {:.3e} (relative), more than {tol:.1e}",
+        rel_err(a, b)
+    );
+}
+
+/// Asserts `|a - b| <= tol`, printing both.
+#[track_caller]
+pub fn assert_abs_close(a: f64, b: f64, tol: f64) {
+    assert!(
+        (a - b).abs() <= tol,
+        "{a} differs from {b} by {:.3e}, more than {tol:.1e}",
+        (a - b).abs()
+    );
+}
+
+/// The resources every built-in system may read, with defaults: a kernel, a domain, the
+/// clock, the run status, an empty neighbour list, a linear liquid (`rho0 = 1000`,
+/// `c0 = 10`), time stepping and diagnostics.
+pub fn insert_default_resources<D: Dim>(
+    world: &mut World,
+    kernel: SmoothingKernel,
+    domain: Domain<D>,
+) {
+    world.insert_resource(kernel);
+    world.insert_resource(domain);
+    world.insert_resource(Clock::default());
+    world.insert_resource(RunStatus::default());
+    world.insert_resource(NeighbourList::<D>::default());
+    world.insert_resource(Eos::new(WeaklyCompressible::linear(1000.0, 10.0)));
+    world.insert_resource(crate::systems::eos::EosSummary::default());
+    world.insert_resource(TimeStepping::default());
+    world.insert_resource(Diagnostics::default());
+    world.insert_resource(DiagnosticsLog::default());
+}
+
+/// Builds a World holding a (periodic, by default) lattice of fluid particles: the
+/// smallest scene a system test needs.
+#[derive(Clone, Debug)]
+pub struct LatticeWorld<D: Dim> {
+    counts: [usize; 3],
+    dx: f64,
+    h_over_dx: f64,
+    kernel: KernelKind,
+    rho0: f64,
+    perturbation: Option<(f64, u64)>,
+    periodic: bool,
+    velocity: Option<fn(D::Vector) -> D::Vector>,
+}
+
+impl<D: Dim> LatticeWorld<D> {
+    /// `counts` points per axis (the first `n` used), spacing `dx` (m), `h = h_over_dx * dx`.
+    pub fn new(counts: impl Into<Counts>, dx: f64, h_over_dx: f64) -> Self {
+        Self {
+            counts: counts.into().0,
+            dx,
+            h_over_dx,
+            kernel: KernelKind::WendlandC2,
+            rho0: 1000.0,
+            perturbation: None,
+            periodic: true,
+            velocity: None,
+        }
+    }
+    /// The kernel (Wendland C2 by default).
+    pub fn kernel(mut self, kind: KernelKind) -> Self {
+        self.kernel = kind;
+        self
+    }
+    /// Rest density (kg/m^n); masses are `rho0 dx^n`.
+    pub fn rho0(mut self, rho0: f64) -> Self {
+        self.rho0 = rho0;
+        self
+    }
+    /// Perturbs positions by up to `amplitude * dx` per axis with seed `seed`.
+    pub fn perturbed(mut self, amplitude: f64, seed: u64) -> Self {
+        self.perturbation = Some((amplitude, seed));
+        self
+    }
+    /// An unbounded domain instead of a periodic box.
+    pub fn open(mut self) -> Self {
+        self.periodic = false;
+        self
+    }
+    /// Initial velocity field `u(r)` (m/s).
+    pub fn velocity(mut self, u: fn(D::Vector) -> D::Vector) -> Self {
+        self.velocity = Some(u);
+        self
+    }
+    /// The box length along each axis (m).
+    pub fn lengths(&self) -> D::Vector {
+        let l = [
+            self.counts[0] as f64 * self.dx,
+            self.counts[1] as f64 * self.dx,
+            self.counts[2] as f64 * self.dx,
+        ];
+        D::Vector::from_slice(&l[..D::N])
+    }
+    /// Builds the World.
+    pub fn build(&self) -> World {
+        let mut world = World::new();
+        let domain = if self.periodic {
+            Domain::<D>::periodic(D::Vector::ZERO, self.lengths())
+        } else {
+            Domain::<D>::unbounded()
+        };
+        let kernel = SmoothingKernel::new(self.kernel, self.h_over_dx * self.dx);
+        insert_default_resources::<D>(&mut world, kernel, domain);
+        let mut points = lattice::<D>(self.counts, self.dx);
+        if let Some((a, seed)) = self.perturbation {
+            perturb(&mut points, a * self.dx, seed);
+        }
+        let mass = self.rho0 * pow_n::<D>(self.dx);
+        let particles: Vec<FluidParticle<D>> = points
+            .into_iter()
+            .enumerate()
+            .map(|(k, p)| {
+                let u = self.velocity.map_or(D::Vector::ZERO, |f| f(p));
+                FluidParticle::new(k as u64, p, u, mass, 0.0)
+            })
+            .collect();
+        world.spawn_batch(particles);
+        world
+    }
+}
+
+/// Points per axis for [`LatticeWorld::new`]: `[nx, ny]` or `[nx, ny, nz]`.
+#[derive(Copy, Clone, Debug)]
+pub struct Counts(pub [usize; 3]);
+
+impl From<[usize; 2]> for Counts {
+    fn from(c: [usize; 2]) -> Self {
+        Counts([c[0], c[1], 1])
+    }
+}
+
+impl From<[usize; 3]> for Counts {
+    fn from(c: [usize; 3]) -> Self {
+        Counts(c)
+    }
+}

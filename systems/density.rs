@@ -1,0 +1,108 @@
+//! Density and volume by summation, the self term included:
+//! `V_i = 1 / sum_j W_ij` (II.16, m^n) and `rho_i = m_i sum_j W_ij = m_i / V_i` (II.13, kg/m^n).
+
+use crate::components::{DenseIndex, Density, Fluid, Mass, Volume};
+use crate::dim::{Dim, Vector};
+use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
+use crate::neighbours::NeighbourList;
+use crate::with_kernel;
+use bevy_ecs::prelude::*;
+use rayon::prelude::*;
+
+/// `sum_j W_ij` over the neighbour list, the self term `W(0)` included (m^-n).
+pub fn kernel_sums<D: Dim, K: Kernel>(list: &NeighbourList<D>, h: f64, out: &mut Vec<f64>) {
+    let kern = KernelEval::<D, K>::new(h);
+    out.clear();
+    out.resize(list.len(), 0.0);
+    out.par_iter_mut()
+        .enumerate()
+        .with_min_len(256)
+        .for_each(|(i, s)| {
+            let mut sum = kern.w0();
+            for &j in list.of(i) {
+                sum += kern.w(list.separation(i, j as usize).length());
+            }
+            *s = sum;
+        });
+}
+
+/// II.13 and II.16: writes [`Volume`] and [`Density`] of every fluid particle.
+pub fn summation_density<D: Dim>(
+    list: Res<NeighbourList<D>>,
+    kernel: Res<SmoothingKernel>,
+    mut particles: Query<(&DenseIndex, &Mass, &mut Volume, &mut Density), With<Fluid>>,
+    mut sums: Local<Vec<f64>>,
+) {
+    with_kernel!(kernel.kind, K => kernel_sums::<D, K>(&list, kernel.h, &mut sums));
+    for (d, m, mut v, mut rho) in &mut particles {
+        let s = sums[d.0 as usize];
+        v.0 = 1.0 / s;
+        rho.0 = m.0 * s;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dim::{D2, D3};
+    use crate::kernel::KernelKind;
+    use crate::systems::neighbours::find_neighbours;
+    use crate::testing::{LatticeWorld, rel_err};
+    use bevy_ecs::system::RunSystemOnce;
+
+    fn max_density_error<D: Dim>(world: &mut World, rho0: f64) -> f64 {
+        world.run_system_once(find_neighbours::<D>).unwrap();
+        world.run_system_once(summation_density::<D>).unwrap();
+        world
+            .query::<&Density>()
+            .iter(world)
+            .map(|r| rel_err(r.0, rho0))
+            .fold(0.0, f64::max)
+    }
+
+    /// On a periodic lattice with `m = rho0 dx^n`, `rho_i = rho0 dx^n sum_j W_ij` is a lattice
+    /// quadrature of `int W = 1`: its error falls quickly with `h/dx` (Wendland C2: ~1% at
+    /// 1.3, far below at 2), so the test checks the value and that it converges.
+    #[test]
+    fn lattice_gives_rest_density_to_kernel_accuracy() {
+        let e13 = max_density_error::<D2>(
+            &mut LatticeWorld::<D2>::new([20, 20], 0.05, 1.3).build(),
+            1000.0,
+        );
+        let e20 = max_density_error::<D2>(
+            &mut LatticeWorld::<D2>::new([20, 20], 0.05, 2.0).build(),
+            1000.0,
+        );
+        assert!(e13 < 0.02, "h/dx = 1.3: {e13}");
+        assert!(
+            e20 < 0.25 * e13,
+            "no convergence: {e13} at 1.3, {e20} at 2.0"
+        );
+        let e3 = max_density_error::<D3>(
+            &mut LatticeWorld::<D3>::new([10, 10, 10], 0.1, 2.0).build(),
+            1.0e3,
+        );
+        assert!(e3 < 5e-3, "3D h/dx = 2: {e3}");
+        for kind in KernelKind::ALL {
+            let e = max_density_error::<D2>(
+                &mut LatticeWorld::<D2>::new([24, 24], 0.05, 2.0)
+                    .kernel(kind)
+                    .build(),
+                1000.0,
+            );
+            assert!(e < 1e-2, "{kind}: {e}");
+        }
+    }
+
+    #[test]
+    fn volume_times_density_is_mass() {
+        let mut world = LatticeWorld::<D2>::new([10, 10], 0.1, 1.5)
+            .perturbed(0.3, 9)
+            .build();
+        world.run_system_once(find_neighbours::<D2>).unwrap();
+        world.run_system_once(summation_density::<D2>).unwrap();
+        for (m, v, rho) in world.query::<(&Mass, &Volume, &Density)>().iter(&world) {
+            assert!(rel_err(v.0 * rho.0, m.0) < 1e-14);
+        }
+    }
+}

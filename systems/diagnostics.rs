@@ -1,0 +1,102 @@
+//! Whole-system diagnostics each step: energies (II.7), momenta, dissipation rate (A.7),
+//! extremes. Sums run in query order on one thread, so they do not depend on the thread
+//! count.
+
+use crate::components::{Density, Entropy, Fluid, Mass, Position, Velocity, ViscousHeating};
+use crate::dim::{Dim, Vector};
+use crate::eos::Eos;
+use crate::resources::{BodyForce, Clock, Diagnostics, DiagnosticsLog};
+use bevy_ecs::prelude::*;
+use glam::DVec3;
+
+/// Computes [`Diagnostics`] and appends them to the [`DiagnosticsLog`].
+#[allow(clippy::type_complexity)]
+pub fn diagnostics<D: Dim>(
+    clock: Res<Clock>,
+    eos: Res<Eos>,
+    body: Option<Res<BodyForce<D>>>,
+    mut diag: ResMut<Diagnostics>,
+    mut log: ResMut<DiagnosticsLog>,
+    particles: Query<
+        (
+            &Mass,
+            &Position<D>,
+            &Velocity<D>,
+            &Density,
+            &Entropy,
+            &ViscousHeating,
+        ),
+        With<Fluid>,
+    >,
+) {
+    let g = body.map(|b| b.0);
+    let mut d = Diagnostics {
+        step: clock.step,
+        time: clock.time,
+        dt: clock.dt,
+        dt_limit: clock.limit,
+        min_density: f64::INFINITY,
+        max_density: f64::NEG_INFINITY,
+        ..Default::default()
+    };
+    let mut u2_max = 0.0f64;
+    for (m, r, u, rho, s, heat) in &particles {
+        let (m, r, u) = (m.0, r.0, u.0);
+        let u2 = u.length_squared();
+        d.kinetic += 0.5 * m * u2;
+        d.internal += m * eos.energy(rho.0, s.0);
+        if let Some(g) = g {
+            d.potential -= m * g.dot(r);
+        }
+        d.momentum += u.to_3d() * m;
+        d.angular_momentum += r.cross3(u) * m;
+        d.dissipation += heat.0;
+        u2_max = u2_max.max(u2);
+        d.min_density = d.min_density.min(rho.0);
+        d.max_density = d.max_density.max(rho.0);
+        d.particles += 1;
+    }
+    d.max_speed = u2_max.sqrt();
+    d.total = d.kinetic + d.internal + d.potential;
+    if d.particles == 0 {
+        d.min_density = 0.0;
+        d.max_density = 0.0;
+        d.angular_momentum = DVec3::ZERO;
+    }
+    log.0.push(d.clone());
+    *diag = d;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dim::D2;
+    use crate::testing::LatticeWorld;
+    use bevy_ecs::system::RunSystemOnce;
+    use glam::DVec2;
+
+    #[test]
+    fn sums_match_hand_computation() {
+        let mut world = LatticeWorld::<D2>::new([2, 1], 1.0, 0.5).rho0(2.0).build();
+        world.insert_resource(BodyForce::<D2>(DVec2::new(0.0, -10.0)));
+        for (mut u, mut rho) in world
+            .query::<(&mut Velocity<D2>, &mut Density)>()
+            .iter_mut(&mut world)
+        {
+            u.0 = DVec2::new(0.0, 1.0);
+            rho.0 = 1000.0;
+        }
+        world.run_system_once(diagnostics::<D2>).unwrap();
+        let d = world.resource::<Diagnostics>().clone();
+        // Two particles of mass 2 at (0.5, 0.5) and (1.5, 0.5), both with u = (0, 1).
+        assert_eq!(d.particles, 2);
+        assert_eq!(d.kinetic, 2.0);
+        assert_eq!(d.potential, 2.0 * 2.0 * 10.0 * 0.5);
+        assert_eq!(d.momentum, DVec3::new(0.0, 4.0, 0.0));
+        assert_eq!(d.angular_momentum, DVec3::new(0.0, 0.0, 2.0 * (0.5 + 1.5)));
+        // Linear liquid at rho0 = 1000, s = 0: e = c_v T0.
+        assert!((d.internal - 4.0 * 4182.0 * 293.15).abs() < 1e-6);
+        assert_eq!(d.total, d.kinetic + d.internal + d.potential);
+        assert_eq!(world.resource::<DiagnosticsLog>().0.len(), 1);
+    }
+}

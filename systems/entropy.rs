@@ -1,0 +1,133 @@
+//! Entropy equation (II.12): `m_i T_i ds_i/dt = h_i` (no heat flux, `q_i = 0`), with the
+//! heating `h_i` (W) chosen by [`EntropyForm`]:
+//! - [`EntropyForm::PairwiseSplit`] (default): `h_i` = [`ViscousHeating`], half of each pair's
+//!   dissipation; for MCG `(n+2) mu sum_j F (u_ij . e_ij)^2 V_i V_j`;
+//! - [`EntropyForm::Paper`]: `h_i = -u_i . Q_i^V`.
+//!
+//! Both sum to `Phi_D`, so `sum_i m_i T_i ds_i/dt = -sum_i u_i . Q_i^V` (II.11) and total
+//! energy is conserved; the split is also invariant under a Galilean boost and, for MCG and
+//! Morris, never negative.
+
+use crate::components::{
+    EntropyRate, Fluid, Mass, Temperature, Velocity, ViscousForce, ViscousHeating,
+};
+use crate::dim::{Dim, Vector};
+use crate::resources::EntropyForm;
+use bevy_ecs::prelude::*;
+
+/// II.12: writes [`EntropyRate`] `ds/dt = h_i / (m_i T_i)` (J/(kg K s)).
+pub fn entropy_rate<D: Dim>(
+    form: Res<EntropyForm>,
+    mut particles: Query<
+        (
+            &Mass,
+            &Temperature,
+            &Velocity<D>,
+            &ViscousForce<D>,
+            &ViscousHeating,
+            &mut EntropyRate,
+        ),
+        With<Fluid>,
+    >,
+) {
+    let form = *form;
+    for (m, t, u, q, heat, mut sdot) in &mut particles {
+        let h = match form {
+            EntropyForm::PairwiseSplit => heat.0,
+            EntropyForm::Paper => -u.0.dot(q.0),
+        };
+        sdot.0 = h / (m.0 * t.0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dim::D2;
+    use crate::resources::{Dissipation, DissipationModel};
+    use crate::systems::density::summation_density;
+    use crate::systems::dissipation::monaghan_cleary_gingold::mcg_dissipation;
+    use crate::systems::eos::equation_of_state;
+    use crate::systems::neighbours::find_neighbours;
+    use crate::testing::{LatticeWorld, SplitMix64};
+    use bevy_ecs::system::RunSystemOnce;
+    use glam::DVec2;
+
+    /// `(m T ds/dt)` per particle in query order, for `form`, with the velocities boosted by
+    /// `boost`.
+    fn heating(mu: f64, form: EntropyForm, boost: DVec2) -> Vec<f64> {
+        let mut world = LatticeWorld::<D2>::new([12, 12], 0.1, 1.5)
+            .perturbed(0.3, 21)
+            .build();
+        let mut rng = SplitMix64::new(22);
+        for mut u in world.query::<&mut Velocity<D2>>().iter_mut(&mut world) {
+            u.0 = rng.vector::<DVec2>() + boost;
+        }
+        world.insert_resource(Dissipation {
+            model: DissipationModel::MonaghanClearyGingold,
+            mu,
+        });
+        world.insert_resource(form);
+        world.run_system_once(find_neighbours::<D2>).unwrap();
+        world.run_system_once(summation_density::<D2>).unwrap();
+        world.run_system_once(equation_of_state).unwrap();
+        world.run_system_once(mcg_dissipation::<D2>).unwrap();
+        world.run_system_once(entropy_rate::<D2>).unwrap();
+        world
+            .query::<(&Mass, &Temperature, &EntropyRate)>()
+            .iter(&world)
+            .map(|(m, t, s)| m.0 * t.0 * s.0)
+            .collect()
+    }
+
+    #[test]
+    fn both_forms_give_the_same_total() {
+        let split: f64 = heating(1e-2, EntropyForm::PairwiseSplit, DVec2::ZERO)
+            .iter()
+            .sum();
+        let paper: f64 = heating(1e-2, EntropyForm::Paper, DVec2::ZERO).iter().sum();
+        assert!(split > 0.0);
+        assert!((split - paper).abs() < 1e-12 * split, "{split} vs {paper}");
+    }
+
+    #[test]
+    fn split_is_boost_invariant_and_non_negative_paper_form_is_not() {
+        let boost = DVec2::new(5.0, -3.0);
+        let a = heating(1e-2, EntropyForm::PairwiseSplit, DVec2::ZERO);
+        let b = heating(1e-2, EntropyForm::PairwiseSplit, boost);
+        let scale = a.iter().cloned().fold(0.0, f64::max);
+        for (x, y) in a.iter().zip(&b) {
+            assert!(*x >= 0.0);
+            // u_ij is unchanged by the boost; only round-off of u_i - u_j differs.
+            assert!((x - y).abs() < 1e-12 * scale, "{x} vs {y}");
+        }
+        let p0 = heating(1e-2, EntropyForm::Paper, DVec2::ZERO);
+        let p1 = heating(1e-2, EntropyForm::Paper, boost);
+        let changed = p0
+            .iter()
+            .zip(&p1)
+            .filter(|(x, y)| (*x - *y).abs() > 1e-6 * scale)
+            .count();
+        assert!(
+            changed > p0.len() / 2,
+            "the paper's form should depend on the frame"
+        );
+        assert!(
+            p1.iter().any(|&x| x < 0.0),
+            "boosted paper form should cool some particles"
+        );
+        let (t0, t1): (f64, f64) = (p0.iter().sum(), p1.iter().sum());
+        assert!((t0 - t1).abs() < 1e-10 * t0, "totals {t0} vs {t1}");
+    }
+
+    #[test]
+    fn no_viscosity_no_entropy_change() {
+        for form in [EntropyForm::PairwiseSplit, EntropyForm::Paper] {
+            assert!(
+                heating(0.0, form, DVec2::new(1.0, 2.0))
+                    .iter()
+                    .all(|&h| h == 0.0)
+            );
+        }
+    }
+}

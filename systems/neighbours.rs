@@ -1,0 +1,115 @@
+//! Neighbour search: rebuilds the cell-ordered [`NeighbourList`] and each particle's
+//! [`DenseIndex`] every step.
+
+use crate::components::{DenseIndex, Fluid, ParticleId, Position};
+use crate::dim::{Dim, Vector};
+use crate::error::SphError;
+use crate::kernel::SmoothingKernel;
+use crate::neighbours::NeighbourList;
+use crate::resources::{Clock, Domain, RunStatus};
+use bevy_ecs::prelude::*;
+
+/// Scratch of the neighbour system, kept between steps so no step allocates.
+#[derive(Default)]
+pub struct NeighbourScratch<D: Dim> {
+    points: Vec<D::Vector>,
+    ids: Vec<u64>,
+}
+
+/// Bins the fluid particles, sorts them by cell and lists the pairs within the kernel
+/// support `R = support * h`. Fails (through [`RunStatus`]) on a non-finite position or a
+/// particle outside a bounded domain.
+pub fn find_neighbours<D: Dim>(
+    mut list: ResMut<NeighbourList<D>>,
+    kernel: Res<SmoothingKernel>,
+    domain: Res<Domain<D>>,
+    clock: Res<Clock>,
+    mut status: ResMut<RunStatus>,
+    mut particles: Query<(&Position<D>, &ParticleId, &mut DenseIndex), With<Fluid>>,
+    mut scratch: Local<NeighbourScratch<D>>,
+) {
+    let NeighbourScratch { points, ids } = &mut *scratch;
+    points.clear();
+    ids.clear();
+    for (r, id, _) in &particles {
+        if !r.0.is_finite() || !domain.contains(r.0) {
+            let position: Vec<f64> = (0..D::N).map(|k| r.0.get(k)).collect();
+            status.fail(if r.0.is_finite() {
+                SphError::OutsideDomain {
+                    step: clock.step,
+                    time: clock.time,
+                    id: id.0,
+                    position,
+                    lower: (0..D::N).map(|k| domain.lower.get(k)).collect(),
+                    upper: (0..D::N).map(|k| domain.upper.get(k)).collect(),
+                }
+            } else {
+                SphError::NonFinite {
+                    step: clock.step,
+                    time: clock.time,
+                    id: id.0,
+                    position,
+                    quantity: "position",
+                    stage: "Neighbours",
+                }
+            });
+            return;
+        }
+        points.push(r.0);
+        ids.push(id.0);
+    }
+    list.rebuild(points, ids, &domain, kernel.radius());
+    for ((_, _, mut dense), &d) in particles.iter_mut().zip(&list.dense) {
+        dense.0 = d;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dim::D2;
+    use crate::testing::LatticeWorld;
+    use bevy_ecs::system::RunSystemOnce;
+    use glam::DVec2;
+
+    #[test]
+    fn dense_index_is_a_permutation_and_lists_are_symmetric() {
+        let mut world = LatticeWorld::<D2>::new([12, 9], 0.1, 1.3)
+            .perturbed(0.2, 5)
+            .build();
+        world.run_system_once(find_neighbours::<D2>).unwrap();
+        let dense: Vec<u32> = world
+            .query::<&DenseIndex>()
+            .iter(&world)
+            .map(|d| d.0)
+            .collect();
+        let list = world.resource::<NeighbourList<D2>>();
+        let mut seen = vec![false; list.len()];
+        for d in dense.iter().map(|&d| DenseIndex(d)) {
+            assert!(!seen[d.0 as usize]);
+            seen[d.0 as usize] = true;
+        }
+        assert!(seen.iter().all(|&s| s));
+        for i in 0..list.len() {
+            for &j in list.of(i) {
+                assert!(
+                    list.of(j as usize).contains(&(i as u32)),
+                    "pair ({i}, {j}) is one-sided"
+                );
+            }
+        }
+        // ~ pi (1.3 * 2)^2 = 21 neighbours on average at h/dx = 1.3.
+        let mean = list.pair_count() as f64 / list.len() as f64;
+        assert!((18.0..24.0).contains(&mean), "mean neighbour count {mean}");
+    }
+
+    #[test]
+    fn particle_outside_a_bounded_domain_is_reported() {
+        let mut world = LatticeWorld::<D2>::new([4, 4], 0.1, 1.3).build();
+        world.insert_resource(Domain::<D2>::bounded(DVec2::ZERO, DVec2::splat(0.3)));
+        world.run_system_once(find_neighbours::<D2>).unwrap();
+        let err = world.resource::<RunStatus>().error.clone().unwrap();
+        assert!(matches!(err, SphError::OutsideDomain { .. }), "{err}");
+        assert!(err.to_string().contains("outside the domain"));
+    }
+}

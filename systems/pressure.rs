@@ -1,0 +1,146 @@
+//! Pressure force (II.19): `m_i du_i/dt = sum_j (p_j V_j^2 + p_i V_i^2) F(r_ij) r_ij` (N),
+//! using `grad_i W_ij = -r_ij F(r_ij)` (II.14).
+//!
+//! It opens the force accumulator: it *assigns* [`Force`]; the later force sets add to it.
+
+use crate::components::{DenseIndex, Fluid, Force, Pressure, Volume};
+use crate::dim::{Dim, Vector};
+use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
+use crate::neighbours::NeighbourList;
+use crate::systems::gather;
+use crate::with_kernel;
+use bevy_ecs::prelude::*;
+use rayon::prelude::*;
+
+/// Scratch of the pressure system.
+#[derive(Default)]
+pub struct PressureScratch<D: Dim> {
+    pv2: Vec<f64>,
+    force: Vec<D::Vector>,
+}
+
+/// The pair sum of II.19 for `pv2[i] = p_i V_i^2`, into `out` (N).
+pub fn pressure_sums<D: Dim, K: Kernel>(
+    list: &NeighbourList<D>,
+    h: f64,
+    pv2: &[f64],
+    out: &mut Vec<D::Vector>,
+) {
+    let kern = KernelEval::<D, K>::new(h);
+    out.clear();
+    out.resize(list.len(), D::Vector::ZERO);
+    out.par_iter_mut()
+        .enumerate()
+        .with_min_len(256)
+        .for_each(|(i, f)| {
+            let mut acc = D::Vector::ZERO;
+            let pi = pv2[i];
+            for &j in list.of(i) {
+                let j = j as usize;
+                let rij = list.separation(i, j);
+                acc += rij * ((pv2[j] + pi) * kern.f(rij.length()));
+            }
+            *f = acc;
+        });
+}
+
+/// II.19: sets [`Force`] to the pressure force.
+pub fn pressure_force<D: Dim>(
+    list: Res<NeighbourList<D>>,
+    kernel: Res<SmoothingKernel>,
+    mut particles: Query<(&DenseIndex, &Pressure, &Volume, &mut Force<D>), With<Fluid>>,
+    mut scratch: Local<PressureScratch<D>>,
+) {
+    let PressureScratch { pv2, force } = &mut *scratch;
+    gather(
+        pv2,
+        list.len(),
+        particles.iter().map(|(d, p, v, _)| (d.0, p.0 * v.0 * v.0)),
+    );
+    with_kernel!(kernel.kind, K => pressure_sums::<D, K>(&list, kernel.h, pv2, force));
+    for (d, _, _, mut f) in &mut particles {
+        f.0 = force[d.0 as usize];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::components::Position;
+    use crate::dim::D2;
+    use crate::systems::{
+        density::summation_density, eos::equation_of_state, neighbours::find_neighbours,
+    };
+    use crate::testing::LatticeWorld;
+    use bevy_ecs::system::RunSystemOnce;
+    use glam::{DVec2, DVec3};
+
+    fn evaluate(world: &mut World) {
+        world.run_system_once(find_neighbours::<D2>).unwrap();
+        world.run_system_once(summation_density::<D2>).unwrap();
+        world.run_system_once(equation_of_state).unwrap();
+        world.run_system_once(pressure_force::<D2>).unwrap();
+    }
+
+    #[test]
+    fn pressure_forces_cancel_in_pairs() {
+        let mut world = LatticeWorld::<D2>::new([16, 16], 0.1, 1.5)
+            .perturbed(0.3, 1)
+            .open()
+            .build();
+        evaluate(&mut world);
+        let (mut sum, mut torque, mut scale) = (DVec2::ZERO, DVec3::ZERO, 0.0);
+        for (r, f) in world.query::<(&Position<D2>, &Force<D2>)>().iter(&world) {
+            sum += f.0;
+            torque += r.0.cross3(f.0);
+            scale += f.0.length();
+        }
+        assert!(scale > 0.0);
+        assert!(
+            sum.length() < 1e-13 * scale,
+            "net force {sum} vs scale {scale}"
+        );
+        // Central forces: no net torque either.
+        assert!(torque.length() < 1e-13 * scale * 1.6, "net torque {torque}");
+    }
+
+    /// A uniform pressure on a periodic lattice exerts no force (the lattice is symmetric);
+    /// a pressure gradient `p = G x` pushes towards low pressure with `F / V ~ -G`.
+    #[test]
+    fn uniform_pressure_no_force_gradient_pushes_down_the_gradient() {
+        let mut world = LatticeWorld::<D2>::new([20, 20], 0.05, 2.0).build();
+        evaluate(&mut world);
+        for f in world.query::<&Force<D2>>().iter(&world) {
+            assert!(f.0.length() < 1e-9, "{}", f.0);
+        }
+        // Open lattice, p = G x: interior particles feel -G V (kernel accuracy ~1e-2).
+        let mut world = LatticeWorld::<D2>::new([30, 30], 0.05, 2.0).open().build();
+        world.run_system_once(find_neighbours::<D2>).unwrap();
+        world.run_system_once(summation_density::<D2>).unwrap();
+        let g = 1.0e3;
+        for (r, mut p) in world
+            .query::<(&Position<D2>, &mut Pressure)>()
+            .iter_mut(&mut world)
+        {
+            p.0 = g * r.0.x;
+        }
+        world.run_system_once(pressure_force::<D2>).unwrap();
+        let mut checked = 0;
+        for (r, v, f) in world
+            .query::<(&Position<D2>, &Volume, &Force<D2>)>()
+            .iter(&world)
+        {
+            let c = DVec2::splat(0.75);
+            if (r.0 - c).abs().max_element() < 0.3 {
+                let grad = -f.0 / v.0;
+                assert!(
+                    (grad.x - g).abs() < 0.02 * g && grad.y.abs() < 0.02 * g,
+                    "{grad} at {}",
+                    r.0
+                );
+                checked += 1;
+            }
+        }
+        assert!(checked > 100);
+    }
+}
