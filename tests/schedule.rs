@@ -1,0 +1,264 @@
+//! The step schedule: only the systems a scene asks for, ambiguity detection, user systems
+//! composed like built-in ones, thread-count independence, and typed errors.
+
+mod common;
+
+use bevy_ecs::prelude::*;
+use common::*;
+use ecsph::prelude::*;
+
+fn liquid() -> WeaklyCompressible {
+    WeaklyCompressible::linear(1.0, 10.0)
+}
+
+fn has(names: &[String], needle: &str) -> bool {
+    names.iter().any(|n| n.contains(needle))
+}
+
+#[test]
+fn a_minimal_scene_schedules_only_what_it_needs() {
+    let mut sim = periodic_box(8, 1.3, None, 0.0, None, liquid(), TimeStepping::default());
+    sim.initialize().unwrap();
+    let names = sim.system_names();
+    for needed in [
+        "kick_drift",
+        "find_neighbours",
+        "summation_density",
+        "equation_of_state",
+        "pressure_force",
+        "kick",
+        "time_step",
+        "diagnostics",
+    ] {
+        assert!(has(&names, needed), "{needed} missing from {names:?}");
+    }
+    for absent in ["dissipation", "entropy_rate", "body_force"] {
+        assert!(
+            !has(&names, absent),
+            "{absent} scheduled in an inviscid isentropic scene: {names:?}"
+        );
+    }
+    assert_eq!(names.len(), 8, "{names:?}");
+
+    let mut full = Simulation::<D2>::builder()
+        .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
+        .kernel(KernelKind::WendlandC2, 0.05)
+        .eos(liquid())
+        .dissipation(DissipationModel::Morris, 1e-3)
+        .entropy(EntropyForm::Paper)
+        .body_force(DVec2::new(0.0, -9.81))
+        .build()
+        .unwrap();
+    full.spawn_fluid(
+        &ecsph::testing::lattice::<D2>([20, 20, 1], 0.05),
+        0.05,
+        |_| DVec2::ZERO,
+    );
+    full.initialize().unwrap();
+    let names = full.system_names();
+    for needed in ["morris_dissipation", "entropy_rate", "body_force"] {
+        assert!(has(&names, needed), "{needed} missing from {names:?}");
+    }
+    // Systems run in the algorithm's order.
+    let pos = |s: &str| names.iter().position(|n| n.contains(s)).unwrap();
+    assert!(pos("kick_drift") < pos("find_neighbours"));
+    assert!(pos("pressure_force") < pos("morris_dissipation"));
+    assert!(pos("morris_dissipation") < pos("body_force"));
+    assert!(pos("entropy_rate") < pos("integrate::kick<"));
+}
+
+/// A user force written like the built-in body force.
+fn push_right(mut particles: Query<(&Mass, &mut Force<D2>), With<Fluid>>) {
+    for (m, mut f) in &mut particles {
+        f.0.x += 2.0 * m.0;
+    }
+}
+
+#[test]
+fn conflicting_user_system_without_a_set_is_an_error_in_a_set_it_is_accepted() {
+    let mut sim = periodic_box(8, 1.3, None, 0.0, None, liquid(), TimeStepping::default());
+    sim.schedule_mut().add_systems(push_right);
+    let err = sim.initialize().unwrap_err();
+    let SphError::Schedule(msg) = &err else {
+        panic!("expected a schedule error, got {err}")
+    };
+    assert!(msg.contains("push_right"), "{msg}");
+    assert!(
+        msg.to_lowercase().contains("ambigu") || msg.contains("conflict"),
+        "{msg}"
+    );
+
+    let mut sim = periodic_box(8, 1.3, None, 0.0, None, liquid(), TimeStepping::default());
+    sim.add_systems(SphSystems::BodyForces, push_right);
+    sim.initialize().unwrap();
+}
+
+/// A user system in the body-force set gives exactly the trajectory of the built-in body
+/// force with the same acceleration.
+#[test]
+fn user_force_equals_builtin_body_force() {
+    let run = |builtin: bool| {
+        let dx = 1.0 / 10.0;
+        let mut b = Simulation::<D2>::builder()
+            .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
+            .kernel(KernelKind::WendlandC2, 1.3 * dx)
+            .eos(liquid())
+            .dissipation(DissipationModel::MonaghanClearyGingold, 1e-3);
+        if builtin {
+            b = b.body_force(DVec2::new(2.0, 0.0));
+        }
+        let mut sim = b.build().unwrap();
+        if !builtin {
+            sim.add_systems(SphSystems::BodyForces, push_right);
+        }
+        sim.spawn_fluid(&ecsph::testing::lattice::<D2>([10, 10, 1], dx), dx, |_| {
+            DVec2::ZERO
+        });
+        sim.run_steps(10).unwrap();
+        (state(&mut sim), sim.clock().time)
+    };
+    let ((a, t), (b, _)) = (run(true), run(false));
+    assert_eq!(a, b);
+    // A uniform lattice accelerated as a whole: no pressure or viscous force, so u = (2 t, 0).
+    for (_, _, u, _) in &a {
+        assert!(
+            (u.x - 2.0 * t).abs() < 1e-12 && u.y.abs() < 1e-12,
+            "{u} at t = {t}"
+        );
+    }
+}
+
+/// Results are bit-identical with 1 and 2 threads.
+#[test]
+fn results_do_not_depend_on_the_thread_count() {
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut sim = periodic_box(
+                40,
+                1.3,
+                Some(DissipationModel::MonaghanClearyGingold),
+                1e-2,
+                Some(EntropyForm::PairwiseSplit),
+                liquid(),
+                TimeStepping::default(),
+            );
+            set_velocities(&mut sim, 0.3, 9, |_| DVec2::ZERO);
+            sim.run_steps(15).unwrap();
+            (state(&mut sim), sim.diagnostics().clone())
+        })
+    };
+    let (one, d1) = run(1);
+    let (two, d2) = run(2);
+    assert_eq!(one, two);
+    assert_eq!(d1, d2);
+}
+
+#[test]
+fn bad_scenes_are_typed_errors() {
+    let base = || {
+        Simulation::<D2>::builder()
+            .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
+            .kernel(KernelKind::WendlandC2, 0.05)
+            .eos(liquid())
+    };
+    // No particles.
+    let mut sim = base().build().unwrap();
+    assert_eq!(sim.initialize().unwrap_err(), SphError::EmptyScene);
+    // Non-positive h, negative mu, missing EOS, support wider than half the box.
+    assert!(matches!(
+        base()
+            .kernel(KernelKind::WendlandC2, 0.0)
+            .build()
+            .unwrap_err(),
+        SphError::InvalidParameter { name: "h", .. }
+    ));
+    assert!(matches!(
+        base()
+            .dissipation(DissipationModel::MonaghanClearyGingold, -1.0)
+            .build()
+            .unwrap_err(),
+        SphError::InvalidParameter { name: "mu", .. }
+    ));
+    assert!(matches!(
+        Simulation::<D2>::builder()
+            .kernel(KernelKind::WendlandC2, 0.05)
+            .build()
+            .unwrap_err(),
+        SphError::InvalidParameter { name: "eos", .. }
+    ));
+    assert!(matches!(
+        base()
+            .kernel(KernelKind::WendlandC2, 0.3)
+            .build()
+            .unwrap_err(),
+        SphError::SupportTooLarge { axis: 0, .. }
+    ));
+    // A particle with zero mass; a NaN velocity.
+    let mut sim = base().build().unwrap();
+    sim.spawn(FluidParticle::new(
+        7,
+        DVec2::splat(0.5),
+        DVec2::ZERO,
+        0.0,
+        0.0,
+    ));
+    let err = sim.initialize().unwrap_err();
+    assert!(
+        matches!(
+            err,
+            SphError::InvalidParticle {
+                id: 7,
+                quantity: "mass",
+                ..
+            }
+        ),
+        "{err}"
+    );
+    let mut sim = base().build().unwrap();
+    sim.spawn(FluidParticle::new(
+        3,
+        DVec2::splat(0.5),
+        DVec2::new(f64::NAN, 0.0),
+        1.0,
+        0.0,
+    ));
+    assert!(matches!(
+        sim.initialize().unwrap_err(),
+        SphError::InvalidParticle {
+            id: 3,
+            quantity: "velocity",
+            ..
+        }
+    ));
+    // A particle leaving a bounded box stops the run with the step and the particle named.
+    let mut sim = Simulation::<D2>::builder()
+        .domain(Domain::bounded(DVec2::ZERO, DVec2::ONE))
+        .kernel(KernelKind::WendlandC2, 0.05)
+        .eos(liquid())
+        .build()
+        .unwrap();
+    sim.spawn(FluidParticle::new(
+        0,
+        DVec2::new(0.5, 0.5),
+        DVec2::ZERO,
+        1e-3,
+        0.0,
+    ));
+    sim.spawn(FluidParticle::new(
+        1,
+        DVec2::new(0.99, 0.5),
+        DVec2::new(50.0, 0.0),
+        1e-3,
+        0.0,
+    ));
+    let err = sim.run_steps(100).unwrap_err();
+    assert!(
+        matches!(err, SphError::OutsideDomain { id: 1, .. }),
+        "{err}"
+    );
+    assert!(err.to_string().contains("particle 1"), "{err}");
+}
