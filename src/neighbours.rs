@@ -74,7 +74,8 @@ impl Grid {
             periodic: [false; 3],
         };
         let mut size = [radius; 3];
-        let mut extent = [0.0; 3];
+        let mut extent = [0.0f64; 3];
+        #[allow(clippy::needless_range_loop)] // k indexes four arrays and the vectors
         for k in 0..D::N {
             if domain.is_periodic(k) {
                 g.periodic[k] = true;

@@ -183,14 +183,14 @@ impl<D: Dim> SimulationBuilder<D> {
                 });
             }
         }
-        if let Some(f) = self.body_force {
-            if !f.is_finite() {
-                return Err(SphError::InvalidParameter {
-                    name: "body_force",
-                    value: f64::NAN,
-                    reason: "must be finite",
-                });
-            }
+        if let Some(f) = self.body_force
+            && !f.is_finite()
+        {
+            return Err(SphError::InvalidParameter {
+                name: "body_force",
+                value: f64::NAN,
+                reason: "must be finite",
+            });
         }
         self.domain.validate(self.kernel.radius())
     }

@@ -10,7 +10,6 @@ use bevy_ecs::prelude::*;
 use glam::DVec3;
 
 /// Computes [`Diagnostics`] and appends them to the [`DiagnosticsLog`].
-#[allow(clippy::type_complexity)]
 pub fn diagnostics<D: Dim>(
     clock: Res<Clock>,
     eos: Res<Eos>,

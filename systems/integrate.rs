@@ -20,7 +20,6 @@ use crate::resources::{Clock, Domain};
 use bevy_ecs::prelude::*;
 
 /// Stage 1: half kick, drift, prediction.
-#[allow(clippy::type_complexity)]
 pub fn kick_drift<D: Dim>(
     clock: Res<Clock>,
     domain: Res<Domain<D>>,
