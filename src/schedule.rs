@@ -358,9 +358,11 @@ impl<D: Dim> Simulation<D> {
         self.world.spawn(particle).id()
     }
 
-    /// Spawns fluid particles at `positions` with velocities `velocity(r)` (m/s), ids from
-    /// the number of particles already present, mass `rho0 dx^n` (kg) and the entropy that
-    /// gives temperature... the EOS reference state (`s` such that `T = T0`).
+    /// Spawns fluid particles at `positions` (m) with velocities `velocity(r)` (m/s), ids
+    /// counting on from the fluid particles already present, mass `rho0 dx^n` (kg, `rho0` the
+    /// EOS reference density) and entropy 0 (the reference entropy of
+    /// [`WeaklyCompressible`](crate::eos::WeaklyCompressible) by default; set [`Entropy`]
+    /// afterwards for another thermal state).
     pub fn spawn_fluid(
         &mut self,
         positions: &[D::Vector],

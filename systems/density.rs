@@ -73,6 +73,7 @@ mod tests {
             &mut LatticeWorld::<D2>::new([20, 20], 0.05, 2.0).build(),
             1000.0,
         );
+        eprintln!("max |rho/rho0 - 1|: h/dx 1.3 {e13:.3e}, 2.0 {e20:.3e}");
         assert!(e13 < 0.02, "h/dx = 1.3: {e13}");
         assert!(
             e20 < 0.25 * e13,

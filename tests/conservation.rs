@@ -107,6 +107,40 @@ fn angular_momentum_conserved_by_mcg_only() {
     assert!(lambda_mu < 1e-12, "lambda = mu: {lambda_mu:.3e}");
 }
 
+/// The same in 3D: a free ball of radius 0.5 m spinning about a tilted axis, plus noise.
+#[test]
+fn angular_momentum_conserved_by_mcg_in_3d() {
+    let dx = 0.1;
+    let run = |model| {
+        let mut sim = Simulation::<D3>::builder()
+            .kernel(KernelKind::WendlandC2, 1.3 * dx)
+            .eos(WeaklyCompressible::linear(1.0, 10.0))
+            .dissipation(model, 2e-2)
+            .build()
+            .unwrap();
+        let pts: Vec<DVec3> = ecsph::testing::lattice::<D3>([10, 10, 10], dx)
+            .into_iter()
+            .map(|p| p - DVec3::splat(0.5))
+            .filter(|p| p.length() < 0.5)
+            .collect();
+        sim.spawn_fluid(&pts, dx, |_| DVec3::ZERO);
+        sim.calibrate_masses(1.0).unwrap();
+        let axis = DVec3::new(0.3, -0.5, 1.0);
+        set_velocities(&mut sim, 0.05, 8, |r: DVec3| axis.cross(r));
+        sim.run_steps(40).unwrap();
+        let log = sim.diagnostics_log();
+        let l0 = log[0].angular_momentum;
+        log.iter()
+            .map(|d| (d.angular_momentum - l0).length() / l0.length())
+            .fold(0.0, f64::max)
+    };
+    let mcg = run(DissipationModel::MonaghanClearyGingold);
+    let morris = run(DissipationModel::Morris);
+    eprintln!("3D |dL|/|L|: mcg {mcg:.3e}, morris {morris:.3e}");
+    assert!(mcg < 1e-12, "MCG 3D: {mcg:.3e}");
+    assert!(morris > 1e-5, "Morris 3D: {morris:.3e}");
+}
+
 /// Maximum `|E(t) - E(0)|` over a run to `t_end` at fixed `dt`, relative to the initial
 /// kinetic energy, and the fraction of kinetic energy dissipated.
 fn energy_error(dt: f64, t_end: f64) -> (f64, f64) {
