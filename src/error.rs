@@ -88,6 +88,60 @@ pub enum SphError {
     /// A system could not run (for example a resource it needs is missing).
     #[error("a system could not run: {0}")]
     System(String),
+    /// The output directory already holds another run's tables.
+    #[error(
+        "output directory {path} already holds Parquet tables of another run; choose another \
+         directory, or OnExisting::Overwrite / OnExisting::Append explicitly"
+    )]
+    OutputExists {
+        /// The directory.
+        path: String,
+    },
+    /// A file-system operation failed (unwritable path, disk full, ...).
+    #[error("{operation} {path}: {message}")]
+    Io {
+        /// What was being done.
+        operation: &'static str,
+        /// The path.
+        path: String,
+        /// The operating system's message.
+        message: String,
+    },
+    /// Parquet or Arrow could not encode or decode a table.
+    #[error("parquet {path}: {message}")]
+    Parquet {
+        /// The file.
+        path: String,
+        /// The library's message.
+        message: String,
+    },
+    /// A snapshot does not fit the simulation it is loaded into.
+    #[error("cannot restart from {path}: {reason}")]
+    Restart {
+        /// The file.
+        path: String,
+        /// What does not match.
+        reason: String,
+    },
+}
+
+impl SphError {
+    /// An [`SphError::Io`] from an `std::io::Error`.
+    pub fn io(operation: &'static str, path: &std::path::Path, e: std::io::Error) -> Self {
+        SphError::Io {
+            operation,
+            path: path.display().to_string(),
+            message: e.to_string(),
+        }
+    }
+
+    /// An [`SphError::Parquet`] from any library error.
+    pub fn parquet(path: &std::path::Path, e: impl std::fmt::Display) -> Self {
+        SphError::Parquet {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        }
+    }
 }
 
 /// `Result` with [`SphError`].

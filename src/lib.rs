@@ -6,6 +6,7 @@ pub mod eos;
 pub mod error;
 pub mod kernel;
 pub mod neighbours;
+pub mod output;
 pub mod resources;
 pub mod schedule;
 pub mod testing;
@@ -23,6 +24,7 @@ pub mod prelude {
     pub use crate::error::{SphError, SphResult};
     pub use crate::kernel::{Kernel, KernelEval, KernelKind, SmoothingKernel};
     pub use crate::neighbours::NeighbourList;
+    pub use crate::output::{Codec, Every, OnExisting, OutputConfig, ParticleColumns, RunMetadata};
     pub use crate::resources::*;
     pub use crate::schedule::{Simulation, SimulationBuilder, SphStep, SphSystems};
     pub use crate::systems::body_force::body_force;
@@ -35,6 +37,7 @@ pub mod prelude {
     pub use crate::systems::eos::{EosSummary, equation_of_state};
     pub use crate::systems::integrate::{kick, kick_drift};
     pub use crate::systems::neighbours::find_neighbours;
+    pub use crate::systems::output::write_output;
     pub use crate::systems::pressure::pressure_force;
     pub use crate::systems::timestep::time_step;
     pub use glam::{DVec2, DVec3};

@@ -37,6 +37,7 @@ pub struct NeighbourList<D: Dim> {
     blocks: Vec<(Vec<u32>, Vec<u32>)>,
     cell_of: Vec<u32>,
     cell_start: Vec<u32>,
+    order: Vec<u32>,
 }
 
 impl<D: Dim> Default for NeighbourList<D> {
@@ -52,6 +53,7 @@ impl<D: Dim> Default for NeighbourList<D> {
             blocks: Vec::new(),
             cell_of: Vec::new(),
             cell_start: Vec::new(),
+            order: Vec::new(),
         }
     }
 }
@@ -227,22 +229,34 @@ impl<D: Dim> NeighbourList<D> {
         for c in 0..grid.total() {
             self.cell_start[c + 1] += self.cell_start[c];
         }
-        self.dense.clear();
-        self.dense.resize(n, 0);
-        self.positions.clear();
-        self.positions.resize(n, D::Vector::ZERO);
-        self.ids.clear();
-        self.ids.resize(n, 0);
+        // order[d] = query index of the particle at dense index d: by cell, then by id
+        // within a cell, so the order (and every pair sum) does not depend on the order in
+        // which the particles happen to be stored, e.g. after a restart.
+        self.order.clear();
+        self.order.resize(n, 0);
         {
             let mut fill = self.cell_start.clone();
             for k in 0..n {
                 let c = self.cell_of[k] as usize;
-                let d = fill[c] as usize;
+                self.order[fill[c] as usize] = k as u32;
                 fill[c] += 1;
-                self.dense[k] = d as u32;
-                self.positions[d] = points[k];
-                self.ids[d] = ids[k];
             }
+        }
+        for c in 0..grid.total() {
+            let (s, e) = (self.cell_start[c] as usize, self.cell_start[c + 1] as usize);
+            if e - s > 1 {
+                self.order[s..e].sort_unstable_by_key(|&k| ids[k as usize]);
+            }
+        }
+        self.dense.clear();
+        self.dense.resize(n, 0);
+        self.positions.clear();
+        self.positions
+            .extend(self.order.iter().map(|&k| points[k as usize]));
+        self.ids.clear();
+        self.ids.extend(self.order.iter().map(|&k| ids[k as usize]));
+        for (d, &k) in self.order.iter().enumerate() {
+            self.dense[k as usize] = d as u32;
         }
 
         // Neighbours per block of dense indices, in parallel; blocks are fixed-size so the
@@ -398,5 +412,13 @@ mod tests {
         assert_eq!(a.neighbours, b.neighbours);
         assert_eq!(a.offsets, b.offsets);
         assert_eq!(a.dense, b.dense);
+        // The same particles stored in another order give the same cell-ordered arrays.
+        let rev_pts: Vec<DVec2> = pts.iter().rev().cloned().collect();
+        let rev_ids: Vec<u64> = ids.iter().rev().cloned().collect();
+        let mut c = NeighbourList::<D2>::default();
+        c.rebuild(&rev_pts, &rev_ids, &domain, 0.05);
+        assert_eq!(a.ids, c.ids);
+        assert_eq!(a.positions, c.positions);
+        assert_eq!(a.neighbours, c.neighbours);
     }
 }

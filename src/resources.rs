@@ -176,6 +176,20 @@ impl DtLimit {
             DtLimit::Fixed => "fixed",
         }
     }
+
+    /// Parses [`DtLimit::name`].
+    pub fn from_name(name: &str) -> Option<Self> {
+        [
+            DtLimit::None,
+            DtLimit::Acoustic,
+            DtLimit::Viscous,
+            DtLimit::Force,
+            DtLimit::Maximum,
+            DtLimit::Fixed,
+        ]
+        .into_iter()
+        .find(|l| l.name() == name)
+    }
 }
 
 /// Time-step control (DESIGN §2):

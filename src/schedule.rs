@@ -11,6 +11,7 @@ use crate::eos::{Eos, EquationOfState};
 use crate::error::{SphError, SphResult};
 use crate::kernel::{KernelKind, SmoothingKernel};
 use crate::neighbours::NeighbourList;
+use crate::output::{OutputConfig, ParquetOutput, ParticleColumns, RunMetadata};
 use crate::resources::*;
 use crate::systems;
 use bevy_ecs::prelude::*;
@@ -90,9 +91,16 @@ pub struct SimulationBuilder<D: Dim> {
     body_force: Option<D::Vector>,
     time_stepping: TimeStepping,
     name: String,
+    output: Option<OutputConfig>,
 }
 
 impl<D: Dim> SimulationBuilder<D> {
+    /// Parquet output (see [`crate::output`]); the directory is prepared by `build`.
+    pub fn output(mut self, config: OutputConfig) -> Self {
+        self.output = Some(config);
+        self
+    }
+
     /// The simulation box (default: unbounded).
     pub fn domain(mut self, domain: Domain<D>) -> Self {
         self.domain = domain;
@@ -195,10 +203,68 @@ impl<D: Dim> SimulationBuilder<D> {
         self.domain.validate(self.kernel.radius())
     }
 
-    /// Checks the parameters and assembles World and schedule.
+    /// The run metadata written into every output file.
+    fn metadata(&self) -> RunMetadata {
+        let mut m = RunMetadata::default();
+        let vec = |v: D::Vector| format!("{:?}", (0..D::N).map(|k| v.get(k)).collect::<Vec<_>>());
+        m.set("version", env!("CARGO_PKG_VERSION"));
+        m.set("scene", &self.name);
+        m.set("dimension", D::NAME);
+        m.set(
+            "units",
+            "SI (m, kg, s, K); 2D extensive quantities per metre of depth",
+        );
+        m.set("kernel", self.kernel.kind.name());
+        m.set("h", self.kernel.h);
+        m.set("domain_lower", vec(self.domain.lower));
+        m.set("domain_upper", vec(self.domain.upper));
+        m.set("periodic", format!("{:?}", &self.domain.periodic[..D::N]));
+        m.set(
+            "eos",
+            self.eos.as_ref().map_or("none".into(), |e| e.describe()),
+        );
+        match &self.dissipation {
+            Some(d) => {
+                m.set("dissipation", d.model.name());
+                m.set("mu", d.mu);
+                m.set("lambda", d.lambda());
+                m.set("kappa", d.bulk::<D>());
+            }
+            None => m.set("dissipation", "none"),
+        }
+        m.set(
+            "entropy",
+            self.entropy.map_or("none (isentropic)", |f| f.name()),
+        );
+        m.set("body_force", self.body_force.map_or("none".into(), vec));
+        m.set(
+            "integrator",
+            "kick-drift-kick, dissipation at the predicted end-of-step velocity",
+        );
+        m.set("density", "summation (II.13)");
+        let t = &self.time_stepping;
+        m.set(
+            "time_stepping",
+            format!(
+                "cfl={}, viscous={}, force={}, dt_max={}, fixed={:?}",
+                t.cfl, t.viscous, t.force, t.dt_max, t.fixed
+            ),
+        );
+        if let Some(o) = &self.output {
+            m.set("codec", o.codec.name());
+        }
+        m
+    }
+
+    /// Checks the parameters and assembles World and schedule; prepares the output
+    /// directory.
     pub fn build(self) -> SphResult<Simulation<D>> {
         self.validate()?;
         let mut world = World::new();
+        world.insert_resource(self.metadata());
+        let mut columns = ParticleColumns::default();
+        register_particle_columns::<D>(&mut columns);
+        world.insert_resource(columns);
         world.insert_resource(self.domain.clone());
         world.insert_resource(self.kernel);
         world.insert_resource(self.eos.expect("validated"));
@@ -276,6 +342,10 @@ impl<D: Dim> SimulationBuilder<D> {
             world.insert_resource(BodyForce::<D>(f));
             schedule.add_systems(body_force::body_force::<D>.in_set(SphSystems::BodyForces));
         }
+        if let Some(config) = self.output {
+            world.insert_resource(ParquetOutput::open(config)?);
+            schedule.add_systems(output::write_output::<D>.in_set(SphSystems::Output));
+        }
         Ok(Simulation {
             world,
             schedule,
@@ -314,6 +384,7 @@ impl<D: Dim> Simulation<D> {
             body_force: None,
             time_stepping: TimeStepping::default(),
             name: "scene".into(),
+            output: None,
         }
     }
 
@@ -376,6 +447,9 @@ impl<D: Dim> Simulation<D> {
             .count() as u64;
         let rho0 = self.world.resource::<Eos>().reference_density();
         let mass = rho0 * pow_n::<D>(dx);
+        self.world
+            .resource_mut::<RunMetadata>()
+            .set("particle_spacing", dx);
         let batch: Vec<FluidParticle<D>> = positions
             .iter()
             .enumerate()
@@ -457,11 +531,53 @@ impl<D: Dim> Simulation<D> {
         self.take_error()
     }
 
-    /// Advances one step.
+    /// Advances one step. With output every `dt` of simulated time, the step is shortened
+    /// to land on the next output time.
     pub fn step(&mut self) -> SphResult<()> {
         self.initialize()?;
+        let next = self
+            .world
+            .get_resource::<ParquetOutput>()
+            .and_then(|o| o.next_time());
+        if let Some(t_out) = next {
+            let mut clock = self.world.resource_mut::<Clock>();
+            let left = t_out - clock.time;
+            if left > 0.0 && clock.dt > left {
+                clock.dt = left;
+            }
+        }
         self.schedule.run(&mut self.world);
         self.take_error()
+    }
+
+    /// Ends the run's output explicitly: writes a final snapshot (unless one was just
+    /// written at this step) and the remaining diagnostics rows. Returns every file written.
+    pub fn finish(&mut self) -> SphResult<Vec<std::path::PathBuf>> {
+        let Some(mut out) = self.world.remove_resource::<ParquetOutput>() else {
+            return Ok(Vec::new());
+        };
+        let step = self.world.resource::<Clock>().step;
+        let mut result = Ok(());
+        if out.last_snapshot() != Some(step) && self.world.resource::<Clock>().ready {
+            result = out.write_snapshot::<D>(&mut self.world).map(|_| ());
+        }
+        let result = result.and_then(|_| out.flush_diagnostics::<D>(&mut self.world).map(|_| ()));
+        let files = out.files.clone();
+        self.world.insert_resource(out);
+        result.map(|_| files)
+    }
+
+    /// Loads a `particles/` snapshot (written by a run of the same dimension) into this
+    /// simulation, which must hold no particles yet, and continues from it: stepping on
+    /// reproduces the original run bit for bit.
+    pub fn restart_from(&mut self, path: impl AsRef<std::path::Path>) -> SphResult<()> {
+        let path = path.as_ref();
+        let snapshot = crate::output::restart::read_snapshot(path)?;
+        snapshot.restore::<D>(&mut self.world, path)?;
+        self.schedule
+            .initialize(&mut self.world)
+            .map_err(|e| SphError::Schedule(e.to_string(self.schedule.graph(), &self.world)))?;
+        self.validate_particles()
     }
 
     /// Advances `n` steps.

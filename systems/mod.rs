@@ -14,6 +14,7 @@
 //! | `Kick` | [`integrate::kick`] | closing half kick |
 //! | `Timestep` | [`timestep::time_step`] | CFL, viscous and force limits |
 //! | `Diagnostics` | [`diagnostics::diagnostics`] | II.7, A.7, momenta |
+//! | `Output` | [`output::write_output`] | Parquet tables |
 
 pub mod body_force;
 pub mod density;
@@ -23,6 +24,7 @@ pub mod entropy;
 pub mod eos;
 pub mod integrate;
 pub mod neighbours;
+pub mod output;
 pub mod pressure;
 pub mod timestep;
 

@@ -1,0 +1,592 @@
+//! Parquet output: tidy tables for polars, pandas and DuckDB.
+//!
+//! A run directory holds two tables, each a directory of Parquet files that readers scan as
+//! one dataset (`pl.scan_parquet("out/run/particles/")`,
+//! `duckdb.read_parquet('out/run/particles/*.parquet')`):
+//!
+//! - `particles/`: one row per particle per snapshot, one file and one row group per
+//!   snapshot (`step-<step>.r<rank>.parquet`), columns `step, time, id` and then every
+//!   registered column ([`ParticleColumns`]). Rows are in cell order (spatially sorted).
+//! - `diagnostics/`: one row per step (or every M steps), written at each snapshot and at the
+//!   end (`steps-<first>-<last>.r<rank>.parquet`).
+//!
+//! Every file carries the run metadata (crate version, dimension, kernel, h, spacing, mu,
+//! lambda, EOS, models, integrator, scene, units) in its key-value metadata, under keys
+//! prefixed `ecsph.`.
+//!
+//! Crash safety: a file is encoded under `.staging/` and renamed into its table only once its
+//! footer is written, so a reader never sees a partial file, even after `SIGKILL`.
+//! File names carry the rank, so runs split over processes write one dataset.
+
+mod columns;
+pub mod restart;
+
+pub use columns::{Extract, ParticleColumn, ParticleColumns};
+
+use crate::dim::Dim;
+use crate::error::{SphError, SphResult};
+use crate::neighbours::NeighbourList;
+use crate::resources::{Clock, Diagnostics, DiagnosticsLog};
+use arrow_array::{ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
+use arrow_schema::{DataType, Field, Schema, SchemaRef};
+use bevy_ecs::prelude::*;
+use parquet::arrow::ArrowWriter;
+use parquet::basic::{Compression, ZstdLevel};
+use parquet::file::metadata::KeyValue;
+use parquet::file::properties::WriterProperties;
+use std::fs;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// When to write a particle snapshot.
+#[derive(Copy, Clone, Debug, PartialEq)]
+pub enum Every {
+    /// Every `n` steps (and at step 0).
+    Steps(u64),
+    /// Every `dt` seconds of simulated time (and at t = 0); steps are shortened to land on
+    /// the output times.
+    Time(f64),
+}
+
+/// What to do when the output directory already holds tables.
+#[derive(Copy, Clone, Debug, Default, PartialEq, Eq)]
+pub enum OnExisting {
+    /// Refuse ([`SphError::OutputExists`]). The default: nothing is overwritten silently.
+    #[default]
+    Error,
+    /// Delete the existing `particles/` and `diagnostics/` files first.
+    Overwrite,
+    /// Keep them and add files (a restarted run continuing in place); a file that would
+    /// replace an existing one is an error.
+    Append,
+}
+
+/// Compression codec of the Parquet pages.
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+pub enum Codec {
+    /// zstd at the given level (default level 1; see BENCHMARKS.md).
+    Zstd(i32),
+    /// Snappy.
+    Snappy,
+    /// No compression.
+    None,
+}
+
+impl Default for Codec {
+    fn default() -> Self {
+        Codec::Zstd(1)
+    }
+}
+
+impl Codec {
+    fn compression(self) -> SphResult<Compression> {
+        Ok(match self {
+            Codec::Zstd(level) => Compression::ZSTD(ZstdLevel::try_new(level).map_err(|_| {
+                SphError::InvalidParameter {
+                    name: "zstd level",
+                    value: level as f64,
+                    reason: "must be in 1..=22",
+                }
+            })?),
+            Codec::Snappy => Compression::SNAPPY,
+            Codec::None => Compression::UNCOMPRESSED,
+        })
+    }
+
+    /// Name for metadata.
+    pub fn name(self) -> String {
+        match self {
+            Codec::Zstd(l) => format!("zstd({l})"),
+            Codec::Snappy => "snappy".into(),
+            Codec::None => "none".into(),
+        }
+    }
+}
+
+/// Where and when to write.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OutputConfig {
+    /// The run directory (holds `particles/` and `diagnostics/`).
+    pub dir: PathBuf,
+    /// Snapshot cadence.
+    pub every: Every,
+    /// A diagnostics row every this many steps.
+    pub diagnostics_every: u64,
+    /// Page compression.
+    pub codec: Codec,
+    /// Policy for an existing directory.
+    pub on_existing: OnExisting,
+    /// This process's rank (0 for a single process).
+    pub rank: u32,
+}
+
+impl OutputConfig {
+    /// Output into `dir`, a snapshot every 100 steps, diagnostics every step, zstd-1.
+    pub fn new(dir: impl Into<PathBuf>) -> Self {
+        Self {
+            dir: dir.into(),
+            every: Every::Steps(100),
+            diagnostics_every: 1,
+            codec: Codec::default(),
+            on_existing: OnExisting::Error,
+            rank: 0,
+        }
+    }
+    /// A snapshot every `n` steps.
+    pub fn every_steps(mut self, n: u64) -> Self {
+        self.every = Every::Steps(n);
+        self
+    }
+    /// A snapshot every `dt` seconds of simulated time.
+    pub fn every_time(mut self, dt: f64) -> Self {
+        self.every = Every::Time(dt);
+        self
+    }
+    /// A diagnostics row every `m` steps.
+    pub fn diagnostics_every(mut self, m: u64) -> Self {
+        self.diagnostics_every = m;
+        self
+    }
+    /// The codec.
+    pub fn codec(mut self, codec: Codec) -> Self {
+        self.codec = codec;
+        self
+    }
+    /// The policy for an existing directory.
+    pub fn on_existing(mut self, policy: OnExisting) -> Self {
+        self.on_existing = policy;
+        self
+    }
+
+    fn validate(&self) -> SphResult<()> {
+        match self.every {
+            Every::Steps(0) => Err(SphError::InvalidParameter {
+                name: "output every steps",
+                value: 0.0,
+                reason: "must be >= 1",
+            }),
+            Every::Time(dt) if !(dt.is_finite() && dt > 0.0) => Err(SphError::InvalidParameter {
+                name: "output every time",
+                value: dt,
+                reason: "must be finite and positive",
+            }),
+            _ if self.diagnostics_every == 0 => Err(SphError::InvalidParameter {
+                name: "diagnostics_every",
+                value: 0.0,
+                reason: "must be >= 1",
+            }),
+            _ => self.codec.compression().map(|_| ()),
+        }
+    }
+}
+
+/// Run-level metadata written into every file (`ecsph.<key>`).
+#[derive(Resource, Clone, Debug, Default, PartialEq)]
+pub struct RunMetadata(pub Vec<(String, String)>);
+
+impl RunMetadata {
+    /// The value of `key` (without the `ecsph.` prefix).
+    pub fn get(&self, key: &str) -> Option<&str> {
+        self.0
+            .iter()
+            .find(|(k, _)| k == key)
+            .map(|(_, v)| v.as_str())
+    }
+    /// Sets `key` to `value`.
+    pub fn set(&mut self, key: &str, value: impl ToString) {
+        let value = value.to_string();
+        match self.0.iter_mut().find(|(k, _)| k == key) {
+            Some(kv) => kv.1 = value,
+            None => self.0.push((key.to_string(), value)),
+        }
+    }
+}
+
+/// Key-value metadata prefix.
+pub const META_PREFIX: &str = "ecsph.";
+
+/// The state of a run's Parquet output (a resource).
+#[derive(Resource, Debug)]
+pub struct ParquetOutput {
+    config: OutputConfig,
+    props: WriterProperties,
+    next_time: f64,
+    last_snapshot: Option<u64>,
+    diagnostics_flushed: usize,
+    /// Files written so far, in order.
+    pub files: Vec<PathBuf>,
+}
+
+fn is_parquet(p: &Path) -> bool {
+    p.extension().is_some_and(|e| e == "parquet")
+}
+
+fn parquet_files(dir: &Path) -> SphResult<Vec<PathBuf>> {
+    if !dir.exists() {
+        return Ok(Vec::new());
+    }
+    let mut out = Vec::new();
+    for e in fs::read_dir(dir).map_err(|e| SphError::io("reading", dir, e))? {
+        let p = e.map_err(|e| SphError::io("reading", dir, e))?.path();
+        if is_parquet(&p) {
+            out.push(p);
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// The files of one table of a run directory, sorted by name.
+pub fn table_files(run_dir: &Path, table: &str) -> SphResult<Vec<PathBuf>> {
+    parquet_files(&run_dir.join(table))
+}
+
+impl ParquetOutput {
+    /// Prepares the run directory under the [`OnExisting`] policy: creates `particles/`,
+    /// `diagnostics/` and `.staging/`, refuses or clears existing tables.
+    pub fn open(config: OutputConfig) -> SphResult<Self> {
+        config.validate()?;
+        let dir = &config.dir;
+        let existing: Vec<PathBuf> = [
+            parquet_files(&dir.join("particles"))?,
+            parquet_files(&dir.join("diagnostics"))?,
+        ]
+        .concat();
+        if !existing.is_empty() {
+            match config.on_existing {
+                OnExisting::Error => {
+                    return Err(SphError::OutputExists {
+                        path: dir.display().to_string(),
+                    });
+                }
+                OnExisting::Overwrite => {
+                    for f in &existing {
+                        fs::remove_file(f).map_err(|e| SphError::io("removing", f, e))?;
+                    }
+                }
+                OnExisting::Append => {}
+            }
+        }
+        for sub in ["particles", "diagnostics", ".staging"] {
+            let d = dir.join(sub);
+            fs::create_dir_all(&d).map_err(|e| SphError::io("creating directory", &d, e))?;
+        }
+        // Leftovers of a killed run are never part of a table; clear them.
+        for f in parquet_files(&dir.join(".staging"))? {
+            let _ = fs::remove_file(f);
+        }
+        let props = WriterProperties::builder()
+            .set_compression(config.codec.compression()?)
+            // One row group per snapshot: readers skip whole snapshots by `step` statistics.
+            .set_max_row_group_row_count(None)
+            .build();
+        Ok(Self {
+            config,
+            props,
+            next_time: 0.0,
+            last_snapshot: None,
+            diagnostics_flushed: 0,
+            files: Vec::new(),
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &OutputConfig {
+        &self.config
+    }
+
+    /// The next output time (s), for [`Every::Time`].
+    pub fn next_time(&self) -> Option<f64> {
+        match self.config.every {
+            Every::Time(_) => Some(self.next_time),
+            Every::Steps(_) => None,
+        }
+    }
+
+    /// The step of the last snapshot written.
+    pub fn last_snapshot(&self) -> Option<u64> {
+        self.last_snapshot
+    }
+
+    /// Whether a snapshot is due at this step and time.
+    pub fn due(&self, step: u64, time: f64) -> bool {
+        if self.last_snapshot == Some(step) {
+            return false;
+        }
+        match self.config.every {
+            Every::Steps(n) => step.is_multiple_of(n),
+            Every::Time(dt) => time >= self.next_time - 1e-9 * dt,
+        }
+    }
+
+    fn props_with(&self, metadata: &RunMetadata, extra: &[(&str, String)]) -> WriterProperties {
+        let mut kv: Vec<KeyValue> = metadata
+            .0
+            .iter()
+            .map(|(k, v)| KeyValue::new(format!("{META_PREFIX}{k}"), v.clone()))
+            .collect();
+        kv.extend(
+            extra
+                .iter()
+                .map(|(k, v)| KeyValue::new(format!("{META_PREFIX}{k}"), v.clone())),
+        );
+        let mut p = self.props.clone();
+        let mut b = p.into_builder();
+        b = b.set_key_value_metadata(Some(kv));
+        p = b.build();
+        p
+    }
+
+    /// Encodes `batch` under `.staging/` and renames it to `table/name` once complete.
+    fn commit(
+        &mut self,
+        table: &str,
+        name: &str,
+        batch: &RecordBatch,
+        props: WriterProperties,
+    ) -> SphResult<PathBuf> {
+        let target = self.config.dir.join(table).join(name);
+        if target.exists() {
+            return Err(SphError::OutputExists {
+                path: target.display().to_string(),
+            });
+        }
+        let staging = self.config.dir.join(".staging").join(name);
+        let file = fs::File::create(&staging).map_err(|e| SphError::io("creating", &staging, e))?;
+        let result = encode(std::io::BufWriter::new(file), batch, props, &staging)
+            .and_then(|w| {
+                w.into_inner()
+                    .map_err(|e| SphError::io("writing", &staging, e.into_error()))
+            })
+            .and_then(|f| {
+                f.sync_all()
+                    .map_err(|e| SphError::io("syncing", &staging, e))
+            });
+        if let Err(e) = result {
+            let _ = fs::remove_file(&staging);
+            return Err(e);
+        }
+        fs::rename(&staging, &target).map_err(|e| SphError::io("renaming", &staging, e))?;
+        self.files.push(target.clone());
+        Ok(target)
+    }
+
+    /// Writes a particle snapshot of `world` now, stamped with its [`Clock`].
+    pub fn write_snapshot<D: Dim>(&mut self, world: &mut World) -> SphResult<PathBuf> {
+        let Clock {
+            step,
+            time,
+            dt: dt_next,
+            limit,
+            ..
+        } = world.resource::<Clock>().clone();
+        let ids = std::mem::take(&mut world.resource_mut::<NeighbourList<D>>().ids);
+        let batch = {
+            let mut cols = world
+                .remove_resource::<ParticleColumns>()
+                .unwrap_or_default();
+            let arrays = cols.extract(world, &ids);
+            let mut fields = vec![
+                Field::new("step", DataType::UInt64, false),
+                Field::new("time", DataType::Float64, false),
+                Field::new("id", DataType::UInt64, false),
+            ];
+            fields.extend(cols.fields());
+            world.insert_resource(cols);
+            let n = ids.len();
+            let mut all: Vec<ArrayRef> = vec![
+                Arc::new(UInt64Array::from(vec![step; n])),
+                Arc::new(Float64Array::from(vec![time; n])),
+                Arc::new(UInt64Array::from(ids.clone())),
+            ];
+            all.extend(arrays);
+            RecordBatch::try_new(Arc::new(Schema::new(fields)), all)
+        };
+        world.resource_mut::<NeighbourList<D>>().ids = ids;
+        let path = self.config.dir.join("particles");
+        let batch = batch.map_err(|e| SphError::parquet(&path, e))?;
+        let metadata = world
+            .get_resource::<RunMetadata>()
+            .cloned()
+            .unwrap_or_default();
+        let props = self.props_with(
+            &metadata,
+            &[
+                ("step", step.to_string()),
+                ("time", format!("{time:e}")),
+                ("dt_next", format!("{dt_next:e}")),
+                ("dt_limit", limit.name().to_string()),
+            ],
+        );
+        let name = format!("step-{step:012}.r{:04}.parquet", self.config.rank);
+        let written = self.commit("particles", &name, &batch, props)?;
+        self.last_snapshot = Some(step);
+        if let Every::Time(dt) = self.config.every {
+            while self.next_time <= time + 1e-9 * dt {
+                self.next_time += dt;
+            }
+        }
+        Ok(written)
+    }
+
+    /// Writes the diagnostics rows logged since the last flush, if any.
+    pub fn flush_diagnostics<D: Dim>(&mut self, world: &mut World) -> SphResult<Option<PathBuf>> {
+        let every = self.config.diagnostics_every;
+        let rows: Vec<Diagnostics> = {
+            let log = world.resource::<DiagnosticsLog>();
+            log.0[self.diagnostics_flushed.min(log.0.len())..]
+                .iter()
+                .filter(|d| d.step.is_multiple_of(every))
+                .cloned()
+                .collect()
+        };
+        let logged = world.resource::<DiagnosticsLog>().0.len();
+        if rows.is_empty() {
+            self.diagnostics_flushed = logged;
+            return Ok(None);
+        }
+        let batch = diagnostics_batch::<D>(&rows)
+            .map_err(|e| SphError::parquet(&self.config.dir.join("diagnostics"), e))?;
+        let metadata = world
+            .get_resource::<RunMetadata>()
+            .cloned()
+            .unwrap_or_default();
+        let props = self.props_with(&metadata, &[]);
+        let name = format!(
+            "steps-{:012}-{:012}.r{:04}.parquet",
+            rows[0].step,
+            rows.last().expect("not empty").step,
+            self.config.rank
+        );
+        let path = self.commit("diagnostics", &name, &batch, props)?;
+        self.diagnostics_flushed = logged;
+        Ok(Some(path))
+    }
+}
+
+/// Encodes one batch into `w` as a complete Parquet file (footer written); returns `w`.
+/// A failure of `w` itself (disk full, ...) is reported as [`SphError::Io`], anything else
+/// as [`SphError::Parquet`].
+pub fn encode<W: Write + Send>(
+    w: W,
+    batch: &RecordBatch,
+    props: WriterProperties,
+    path: &Path,
+) -> SphResult<W> {
+    let seen = Arc::new(std::sync::Mutex::new(None));
+    let classify =
+        |e: parquet::errors::ParquetError| match seen.lock().ok().and_then(|mut s| s.take()) {
+            Some(io) => SphError::io("writing", path, io),
+            None => SphError::parquet(path, e),
+        };
+    let sink = Sink {
+        inner: w,
+        error: seen.clone(),
+    };
+    let mut writer = ArrowWriter::try_new(sink, batch.schema(), Some(props)).map_err(&classify)?;
+    writer.write(batch).map_err(&classify)?;
+    Ok(writer.into_inner().map_err(&classify)?.inner)
+}
+
+/// Remembers the first I/O error of the wrapped writer, which the Parquet writer passes on
+/// only as text.
+struct Sink<W> {
+    inner: W,
+    error: Arc<std::sync::Mutex<Option<std::io::Error>>>,
+}
+
+impl<W> Sink<W> {
+    fn record(&self, e: &std::io::Error) {
+        if let Ok(mut slot) = self.error.lock()
+            && slot.is_none()
+        {
+            *slot = Some(std::io::Error::new(e.kind(), e.to_string()));
+        }
+    }
+}
+
+impl<W: Write> Write for Sink<W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.inner.write(buf).inspect_err(|e| self.record(e))
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush().inspect_err(|e| self.record(e))
+    }
+}
+
+/// The schema of the `diagnostics/` table for dimension `D`.
+pub fn diagnostics_schema<D: Dim>() -> SchemaRef {
+    let mut fields = vec![
+        Field::new("step", DataType::UInt64, false),
+        Field::new("time", DataType::Float64, false),
+        Field::new("dt", DataType::Float64, false),
+        Field::new("dt_limit", DataType::Utf8, false),
+        Field::new("kinetic", DataType::Float64, false),
+        Field::new("internal", DataType::Float64, false),
+        Field::new("potential", DataType::Float64, false),
+        Field::new("total", DataType::Float64, false),
+    ];
+    for c in momentum_names::<D>() {
+        fields.push(Field::new(c, DataType::Float64, false));
+    }
+    for name in ["dissipation", "max_speed", "rho_min", "rho_max"] {
+        fields.push(Field::new(name, DataType::Float64, false));
+    }
+    fields.push(Field::new("particles", DataType::UInt64, false));
+    Arc::new(Schema::new(fields))
+}
+
+/// Linear then angular momentum column names: `px, py, lz` in 2D, six columns in 3D.
+fn momentum_names<D: Dim>() -> Vec<&'static str> {
+    if D::N == 2 {
+        vec!["px", "py", "lz"]
+    } else {
+        vec!["px", "py", "pz", "lx", "ly", "lz"]
+    }
+}
+
+fn diagnostics_batch<D: Dim>(
+    rows: &[Diagnostics],
+) -> Result<RecordBatch, arrow_schema::ArrowError> {
+    let f = |g: &dyn Fn(&Diagnostics) -> f64| -> ArrayRef {
+        Arc::new(rows.iter().map(g).collect::<Float64Array>())
+    };
+    let mut cols: Vec<ArrayRef> = vec![
+        Arc::new(rows.iter().map(|d| d.step).collect::<UInt64Array>()),
+        f(&|d| d.time),
+        f(&|d| d.dt),
+        Arc::new(
+            rows.iter()
+                .map(|d| Some(d.dt_limit.name()))
+                .collect::<StringArray>(),
+        ),
+        f(&|d| d.kinetic),
+        f(&|d| d.internal),
+        f(&|d| d.potential),
+        f(&|d| d.total),
+    ];
+    if D::N == 2 {
+        cols.push(f(&|d| d.momentum.x));
+        cols.push(f(&|d| d.momentum.y));
+        cols.push(f(&|d| d.angular_momentum.z));
+    } else {
+        for k in 0..3 {
+            cols.push(f(&|d| d.momentum[k]));
+        }
+        for k in 0..3 {
+            cols.push(f(&|d| d.angular_momentum[k]));
+        }
+    }
+    cols.push(f(&|d| d.dissipation));
+    cols.push(f(&|d| d.max_speed));
+    cols.push(f(&|d| d.min_density));
+    cols.push(f(&|d| d.max_density));
+    cols.push(Arc::new(
+        rows.iter().map(|d| d.particles).collect::<UInt64Array>(),
+    ));
+    RecordBatch::try_new(diagnostics_schema::<D>(), cols)
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,267 @@
+//! Reading snapshots back: restart a run from a `particles/` file.
+
+use super::META_PREFIX;
+use crate::components::{EntropyRate, Fluid, FluidParticle, Force};
+use crate::dim::{Dim, Vector};
+use crate::error::{SphError, SphResult};
+use crate::resources::{Clock, DtLimit};
+use arrow_array::{Array, Float64Array, RecordBatch, UInt64Array};
+use bevy_ecs::prelude::*;
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use std::collections::HashMap;
+use std::path::Path;
+
+/// A snapshot read into memory: its rows and its `ecsph.` metadata (prefix removed).
+#[derive(Debug, Clone)]
+pub struct Snapshot {
+    /// All rows.
+    pub batch: RecordBatch,
+    /// Run metadata.
+    pub metadata: HashMap<String, String>,
+}
+
+/// Reads a Parquet file from any `ChunkReader` (a file, or `bytes::Bytes` in memory).
+pub fn read_snapshot_from<R: parquet::file::reader::ChunkReader + 'static>(
+    reader: R,
+    path: &Path,
+) -> SphResult<Snapshot> {
+    let builder =
+        ParquetRecordBatchReaderBuilder::try_new(reader).map_err(|e| SphError::parquet(path, e))?;
+    let metadata: HashMap<String, String> = builder
+        .metadata()
+        .file_metadata()
+        .key_value_metadata()
+        .map(|kv| {
+            kv.iter()
+                .filter_map(|k| {
+                    Some((
+                        k.key.strip_prefix(META_PREFIX)?.to_string(),
+                        k.value.clone()?,
+                    ))
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    let schema = builder.schema().clone();
+    let reader = builder.build().map_err(|e| SphError::parquet(path, e))?;
+    let batches: Vec<RecordBatch> = reader
+        .collect::<Result<_, _>>()
+        .map_err(|e| SphError::parquet(path, e))?;
+    let batch = arrow_select_concat(&schema, &batches).map_err(|e| SphError::parquet(path, e))?;
+    Ok(Snapshot { batch, metadata })
+}
+
+fn arrow_select_concat(
+    schema: &arrow_schema::SchemaRef,
+    batches: &[RecordBatch],
+) -> Result<RecordBatch, arrow_schema::ArrowError> {
+    if batches.len() == 1 {
+        return Ok(batches[0].clone());
+    }
+    // Few batches per snapshot: rebuild the columns by hand rather than pull in arrow-select.
+    let mut columns = Vec::new();
+    for (k, field) in schema.fields().iter().enumerate() {
+        let arrays: Vec<&dyn Array> = batches.iter().map(|b| b.column(k).as_ref()).collect();
+        columns.push(concat_column(field.data_type(), &arrays)?);
+    }
+    RecordBatch::try_new(schema.clone(), columns)
+}
+
+fn concat_column(
+    dt: &arrow_schema::DataType,
+    arrays: &[&dyn Array],
+) -> Result<arrow_array::ArrayRef, arrow_schema::ArrowError> {
+    use arrow_array::StringArray;
+    use std::sync::Arc;
+    Ok(match dt {
+        arrow_schema::DataType::Float64 => Arc::new(
+            arrays
+                .iter()
+                .flat_map(|a| {
+                    a.as_any()
+                        .downcast_ref::<Float64Array>()
+                        .expect("type")
+                        .iter()
+                })
+                .collect::<Float64Array>(),
+        ),
+        arrow_schema::DataType::UInt64 => Arc::new(
+            arrays
+                .iter()
+                .flat_map(|a| {
+                    a.as_any()
+                        .downcast_ref::<UInt64Array>()
+                        .expect("type")
+                        .iter()
+                })
+                .collect::<UInt64Array>(),
+        ),
+        arrow_schema::DataType::Utf8 => Arc::new(
+            arrays
+                .iter()
+                .flat_map(|a| {
+                    a.as_any()
+                        .downcast_ref::<StringArray>()
+                        .expect("type")
+                        .iter()
+                })
+                .collect::<StringArray>(),
+        ),
+        other => {
+            return Err(arrow_schema::ArrowError::NotYetImplemented(format!(
+                "concatenating {other}"
+            )));
+        }
+    })
+}
+
+/// Reads a snapshot file.
+pub fn read_snapshot(path: &Path) -> SphResult<Snapshot> {
+    let file = std::fs::File::open(path).map_err(|e| SphError::io("opening", path, e))?;
+    read_snapshot_from(file, path)
+}
+
+impl Snapshot {
+    fn f64_column(&self, name: &str, path: &Path) -> SphResult<&Float64Array> {
+        let col = self
+            .batch
+            .column_by_name(name)
+            .ok_or_else(|| SphError::Restart {
+                path: path.display().to_string(),
+                reason: format!("column `{name}` is missing"),
+            })?;
+        let arr = col
+            .as_any()
+            .downcast_ref::<Float64Array>()
+            .ok_or_else(|| SphError::Restart {
+                path: path.display().to_string(),
+                reason: format!(
+                    "column `{name}` has type {}, expected Float64",
+                    col.data_type()
+                ),
+            })?;
+        if arr.null_count() > 0 {
+            return Err(SphError::Restart {
+                path: path.display().to_string(),
+                reason: format!("column `{name}` has {} missing values", arr.null_count()),
+            });
+        }
+        Ok(arr)
+    }
+
+    fn u64_column(&self, name: &str, path: &Path) -> SphResult<&UInt64Array> {
+        let col = self
+            .batch
+            .column_by_name(name)
+            .ok_or_else(|| SphError::Restart {
+                path: path.display().to_string(),
+                reason: format!("column `{name}` is missing"),
+            })?;
+        col.as_any()
+            .downcast_ref::<UInt64Array>()
+            .ok_or_else(|| SphError::Restart {
+                path: path.display().to_string(),
+                reason: format!(
+                    "column `{name}` has type {}, expected UInt64",
+                    col.data_type()
+                ),
+            })
+    }
+
+    fn meta_f64(&self, key: &str, path: &Path) -> SphResult<f64> {
+        self.metadata
+            .get(key)
+            .and_then(|v| v.parse().ok())
+            .ok_or_else(|| SphError::Restart {
+                path: path.display().to_string(),
+                reason: format!("metadata `{META_PREFIX}{key}` is missing or not a number"),
+            })
+    }
+
+    /// Spawns the snapshot's fluid particles into `world` with the integrator state (force,
+    /// entropy rate, next `dt`) and sets the [`Clock`], so that stepping on continues exactly
+    /// as the original run did.
+    pub fn restore<D: Dim>(&self, world: &mut World, path: &Path) -> SphResult<()> {
+        let restart = |reason: String| SphError::Restart {
+            path: path.display().to_string(),
+            reason,
+        };
+        let dim = self
+            .metadata
+            .get("dimension")
+            .map(String::as_str)
+            .unwrap_or("missing");
+        if dim != D::NAME {
+            return Err(restart(format!(
+                "the snapshot is {dim}, the simulation is {}",
+                D::NAME
+            )));
+        }
+        if world
+            .query_filtered::<(), With<Fluid>>()
+            .iter(world)
+            .next()
+            .is_some()
+        {
+            return Err(restart(
+                "the simulation already holds fluid particles".into(),
+            ));
+        }
+        let axes = ["x", "y", "z"];
+        let vel = ["vx", "vy", "vz"];
+        let force = ["fx", "fy", "fz"];
+        let pos: Vec<&Float64Array> = (0..D::N)
+            .map(|k| self.f64_column(axes[k], path))
+            .collect::<SphResult<_>>()?;
+        let u: Vec<&Float64Array> = (0..D::N)
+            .map(|k| self.f64_column(vel[k], path))
+            .collect::<SphResult<_>>()?;
+        let f: Vec<&Float64Array> = (0..D::N)
+            .map(|k| self.f64_column(force[k], path))
+            .collect::<SphResult<_>>()?;
+        let (m, s, sdot) = (
+            self.f64_column("m", path)?,
+            self.f64_column("s", path)?,
+            self.f64_column("ds_dt", path)?,
+        );
+        let ids = self.u64_column("id", path)?;
+        let step = self.meta_f64("step", path)? as u64;
+        let time = self.meta_f64("time", path)?;
+        let dt = self.meta_f64("dt_next", path)?;
+        let limit = self
+            .metadata
+            .get("dt_limit")
+            .and_then(|n| DtLimit::from_name(n))
+            .unwrap_or_default();
+        let vec = |cols: &[&Float64Array], row: usize| {
+            let mut v = D::Vector::ZERO;
+            for (k, c) in cols.iter().enumerate() {
+                v.set(k, c.value(row));
+            }
+            v
+        };
+        let particles: Vec<(FluidParticle<D>,)> = (0..self.batch.num_rows())
+            .map(|row| {
+                let mut p = FluidParticle::<D>::new(
+                    ids.value(row),
+                    vec(&pos, row),
+                    vec(&u, row),
+                    m.value(row),
+                    s.value(row),
+                );
+                p.force = Force(vec(&f, row));
+                p.entropy_rate = EntropyRate(sdot.value(row));
+                (p,)
+            })
+            .collect();
+        world.spawn_batch(particles);
+        *world.resource_mut::<Clock>() = Clock {
+            time,
+            step,
+            dt,
+            limit,
+            ready: true,
+        };
+        Ok(())
+    }
+}
