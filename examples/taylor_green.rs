@@ -6,13 +6,18 @@
 //! exact pressure `p = -(U^2/4)(cos 4 pi x + cos 4 pi y)` through the EOS, which avoids the
 //! acoustic transient of a start at uniform density.
 //!
+//! Writes `particles/` and `diagnostics/` Parquet tables and `kinetic_energy.png` (kinetic
+//! energy against the analytic decay) into `--out` (default `out/taylor_green`).
+//!
 //! ```text
 //! cargo run --release --example taylor_green -- --nx 50 --t-end 0.5
 //! ```
 
 use clap::Parser;
+use ecsph::output::table_files;
 use ecsph::prelude::*;
 use ecsph::testing::lattice;
+use indicatif::{ProgressBar, ProgressStyle};
 use std::f64::consts::PI;
 use std::time::Instant;
 
@@ -49,6 +54,13 @@ struct Args {
     /// Rayon threads (0: rayon's default).
     #[arg(long, default_value_t = 0)]
     threads: usize,
+    /// Output directory (Parquet tables and the chart).
+    #[arg(long, default_value = "out/taylor_green")]
+    out: std::path::PathBuf,
+    /// Refuse to replace the tables of an earlier run in `--out` (by default this example
+    /// replaces its own output, and says so).
+    #[arg(long)]
+    keep: bool,
 }
 
 fn exact_velocity(r: DVec2, decay: f64) -> DVec2 {
@@ -80,8 +92,26 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let eos = WeaklyCompressible::linear(rho0, args.c0)
         .with_background_pressure(args.background_pressure);
 
+    let replacing = !table_files(&args.out, "particles")?.is_empty()
+        || !table_files(&args.out, "diagnostics")?.is_empty();
+    let policy = if args.keep {
+        OnExisting::Error
+    } else {
+        OnExisting::Overwrite
+    };
+    if replacing && !args.keep {
+        eprintln!(
+            "replacing the earlier run's tables in {}",
+            args.out.display()
+        );
+    }
     let mut sim = Simulation::<D2>::builder()
         .name("taylor_green")
+        .output(
+            OutputConfig::new(&args.out)
+                .every_time(args.t_end / args.rows as f64)
+                .on_existing(policy),
+        )
         .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
         .kernel(kernel, args.h_over_dx * dx)
         .eos(eos)
@@ -114,10 +144,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     let mut times = Vec::new();
     let mut log_umax = Vec::new();
+    let mut chart = vec![(0.0, 1.0)];
+    // A progress bar on stderr; indicatif hides it when stderr is not a terminal.
+    let progress = ProgressBar::new(1000).with_style(ProgressStyle::with_template(
+        "{bar:40} t = {msg} [{elapsed} / ~{duration}]",
+    )?);
     let started = Instant::now();
     for row in 1..=args.rows {
         let t = args.t_end * row as f64 / args.rows as f64;
-        sim.run_until(t)?;
+        while sim.clock().time < t * (1.0 - 1e-12) {
+            sim.step()?;
+            let now = sim.clock().time;
+            progress.set_position((1000.0 * now / args.t_end) as u64);
+            progress.set_message(format!("{now:.4}"));
+        }
         let d = sim.diagnostics();
         let exact = (2.0 * b * d.time).exp();
         println!(
@@ -131,8 +171,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         );
         times.push(d.time);
         log_umax.push(d.max_speed.ln());
+        chart.push((d.time, d.kinetic / k0));
     }
+    progress.finish_and_clear();
     let wall = started.elapsed().as_secs_f64();
+    let files = sim.finish()?;
     let steps = sim.clock().step;
 
     // L1 = mean | |u_i| - |u_exact(r_i, t)| | / mean |u_exact|.
@@ -158,6 +201,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .sum::<f64>()
         / times.iter().map(|t| (t - tm) * (t - tm)).sum::<f64>();
     let rate = (n as f64 * steps as f64) / wall;
+    let png = args.out.join("kinetic_energy.png");
+    plot(&png, &chart, b, args.t_end, args.nx)?;
+    println!(
+        "# wrote {} Parquet files and {} under {}",
+        files.len(),
+        png.display(),
+        args.out.display()
+    );
     println!(
         "# wall {wall:.2} s, {steps} steps, {rate:.3e} particle-steps/s, {} threads",
         rayon::current_num_threads()
@@ -166,5 +217,65 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "RESULT case=taylor_green nx={} t_end={} l1={l1:.4} decay_fit={slope:.4} decay_exact={b:.4} particle_steps_per_s={rate:.3e}",
         args.nx, args.t_end
     );
+    Ok(())
+}
+
+/// Kinetic energy against the analytic decay, as a PNG (pure-Rust rendering, embedded font).
+fn plot(
+    path: &std::path::Path,
+    points: &[(f64, f64)],
+    b: f64,
+    t_end: f64,
+    nx: usize,
+) -> Result<(), Box<dyn std::error::Error>> {
+    use plotters::prelude::*;
+    plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular())
+        .map_err(|_| "cannot load the embedded font")?;
+    let root = BitMapBackend::new(path, (800, 560)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let y_min = points
+        .iter()
+        .map(|p| p.1)
+        .fold((2.0 * b * t_end).exp(), f64::min)
+        * 0.95;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            format!(
+                "Taylor-Green vortex, Re = {:.0}, nx = {nx}",
+                -8.0 * PI * PI / b
+            ),
+            ("sans-serif", 24),
+        )
+        .margin(16)
+        .x_label_area_size(48)
+        .y_label_area_size(64)
+        .build_cartesian_2d(0.0..t_end, y_min..1.02)?;
+    chart
+        .configure_mesh()
+        .x_desc("t (s)")
+        .y_desc("E_k / E_k(0)")
+        .label_style(("sans-serif", 16))
+        .draw()?;
+    let exact: Vec<(f64, f64)> = (0..=200)
+        .map(|k| {
+            let t = t_end * k as f64 / 200.0;
+            (t, (2.0 * b * t).exp())
+        })
+        .collect();
+    chart
+        .draw_series(LineSeries::new(exact, BLACK.stroke_width(2)))?
+        .label("exact exp(2bt)")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+    chart
+        .draw_series(points.iter().map(|&p| Circle::new(p, 5, RED.filled())))?
+        .label("ecsph (MCG)")
+        .legend(|(x, y)| Circle::new((x + 10, y), 5, RED.filled()));
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 16))
+        .draw()?;
+    root.present()?;
     Ok(())
 }
