@@ -30,24 +30,39 @@ struct Args {
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args = Args::parse();
     let dx = 1.0 / args.n as f64;
-    let mut world = LatticeWorld::<D2>::new([args.n, args.n], dx, 1.3).perturbed(0.1, 1).build();
+    let mut world = LatticeWorld::<D2>::new([args.n, args.n], dx, 1.3)
+        .perturbed(0.1, 1)
+        .build();
     // Realistic, incompressible-looking values: random velocities, densities near rho0.
     let mut rng = SplitMix64::new(2);
-    for (mut u, mut rho, mut p) in world.query::<(&mut Velocity<D2>, &mut Density, &mut Pressure)>().iter_mut(&mut world) {
+    for (mut u, mut rho, mut p) in world
+        .query::<(&mut Velocity<D2>, &mut Density, &mut Pressure)>()
+        .iter_mut(&mut world)
+    {
         u.0 = rng.vector::<DVec2>();
         rho.0 = 1000.0 * (1.0 + 0.01 * rng.uniform());
         p.0 = 100.0 * (rho.0 - 1000.0);
     }
-    world.run_system_once(find_neighbours::<D2>).map_err(|e| e.to_string())?;
+    world
+        .run_system_once(find_neighbours::<D2>)
+        .map_err(|e| e.to_string())?;
     let mut cols = ParticleColumns::default();
     register_particle_columns::<D2>(&mut cols);
     world.insert_resource(cols);
     let rows = args.n * args.n;
-    println!("# one snapshot of {rows} rows, {} columns", 3 + world.resource::<ParticleColumns>().names().len());
-    println!("{:>10} {:>12} {:>12} {:>12}", "codec", "seconds", "rows/s", "bytes/row");
+    println!(
+        "# one snapshot of {rows} rows, {} columns",
+        3 + world.resource::<ParticleColumns>().names().len()
+    );
+    println!(
+        "{:>10} {:>12} {:>12} {:>12}",
+        "codec", "seconds", "rows/s", "bytes/row"
+    );
     // The share of gathering the columns from the ECS (before any encoding).
     let ids = world.resource::<NeighbourList<D2>>().ids.clone();
-    let mut cols = world.remove_resource::<ParticleColumns>().expect("registered");
+    let mut cols = world
+        .remove_resource::<ParticleColumns>()
+        .expect("registered");
     let mut gather = f64::INFINITY;
     let mut arrays = Vec::new();
     for _ in 0..args.repeat {
@@ -56,14 +71,25 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         gather = gather.min(start.elapsed().as_secs_f64());
     }
     world.insert_resource(cols);
-    println!("# gathering {} columns from the World: {gather:.3} s", arrays.len());
+    println!(
+        "# gathering {} columns from the World: {gather:.3} s",
+        arrays.len()
+    );
     let mut results = Vec::new();
-    for (name, codec) in [("zstd1", Codec::Zstd(1)), ("snappy", Codec::Snappy), ("none", Codec::None)] {
+    for (name, codec) in [
+        ("zstd1", Codec::Zstd(1)),
+        ("snappy", Codec::Snappy),
+        ("none", Codec::None),
+    ] {
         let dir = args.out.join(name);
         let mut best = f64::INFINITY;
         let mut bytes = 0;
         for rep in 0..args.repeat {
-            let mut out = ParquetOutput::open(OutputConfig::new(&dir).codec(codec).on_existing(OnExisting::Overwrite))?;
+            let mut out = ParquetOutput::open(
+                OutputConfig::new(&dir)
+                    .codec(codec)
+                    .on_existing(OnExisting::Overwrite),
+            )?;
             world.resource_mut::<Clock>().step = rep as u64;
             let start = Instant::now();
             let path = out.write_snapshot::<D2>(&mut world)?;
@@ -75,7 +101,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         results.push((name, rate, per_row));
     }
     for (name, rate, per_row) in results {
-        println!("RESULT case=output_bench codec={name} rows={rows} rows_per_s={rate:.3e} bytes_per_row={per_row:.1} gather_s={gather:.3}");
+        println!(
+            "RESULT case=output_bench codec={name} rows={rows} rows_per_s={rate:.3e} bytes_per_row={per_row:.1} gather_s={gather:.3}"
+        );
     }
     Ok(())
 }

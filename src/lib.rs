@@ -10,6 +10,7 @@ pub mod output;
 pub mod resources;
 pub mod schedule;
 pub mod testing;
+pub mod validation;
 
 #[path = "../systems/mod.rs"]
 pub mod systems;

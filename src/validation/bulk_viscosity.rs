@@ -1,0 +1,334 @@
+//! Measuring the viscosities a dissipation model carries (DESIGN §2, paper II.39-II.42).
+//!
+//! A sinusoidal velocity `u = U e sin(k . r)` in a periodic box feels the viscous force
+//! density `-(2 mu + lambda) k^2 u` when `e` is along `k` (longitudinal) and `-mu k^2 u` when
+//! `e` is normal to `k` (transverse). So the longitudinal coefficient `a_L = 2 mu + lambda` and
+//! the transverse one `a_T = mu` give the bulk viscosity `kappa = lambda + 2 mu / n` as
+//! `kappa / mu = a_L / a_T - 2 (1 - 1/n)`.
+//!
+//! Two measurements:
+//! - **static**: the discrete force of the model on such a field on a lattice;
+//! - **dynamic**: the decay of a shear wave (kinetic energy `~ exp(-2 a_T k^2 t / rho)`) and of
+//!   a standing acoustic wave (wave energy `~ exp(-a_L k^2 t / rho)`) in a simulation, with
+//!   the inviscid run's rate subtracted.
+//!
+//! On a lattice the discrete operators are anisotropic (DESIGN §4: +8% along x, -8% along the
+//! diagonal for Wendland C2 at h/dx = 2). The anisotropy of a square lattice varies as
+//! `cos 4 theta`, so the mean of the axis and the diagonal cancels it; on a cubic lattice the
+//! weights 2/5 (axis) and 3/5 (body diagonal) cancel the cubic harmonic of degree 4. Both are
+//! available as [`directions`].
+
+use crate::components::*;
+use crate::dim::{Dim, Vector};
+use crate::eos::{EquationOfState, WeaklyCompressible};
+use crate::error::SphResult;
+use crate::kernel::{KernelKind, SmoothingKernel};
+use crate::resources::{Dissipation, DissipationModel, Domain, TimeStepping};
+use crate::schedule::Simulation;
+use crate::systems::dissipation::espanol_revenga2003::newtonian_dissipation;
+use crate::systems::dissipation::monaghan_cleary_gingold::mcg_dissipation;
+use crate::systems::dissipation::morris1997::morris_dissipation;
+use crate::testing::{LatticeWorld, lattice};
+use bevy_ecs::prelude::*;
+use bevy_ecs::system::RunSystemOnce;
+use std::f64::consts::PI;
+
+/// Polarisation of the wave relative to its wave vector.
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+pub enum Polarization {
+    /// `e` along `k`: compression, coefficient `2 mu + lambda`.
+    Longitudinal,
+    /// `e` normal to `k`: shear, coefficient `mu`.
+    Transverse,
+}
+
+/// A wave direction `(m1, m2, m3)` (the wave vector is `2 pi m / L`) and its weight.
+pub type Direction = ([i32; 3], f64);
+
+/// Wave directions whose weighted mean cancels the lattice anisotropy of lowest degree:
+/// axis and diagonal with weights 1/2 in 2D, axis and body diagonal with 2/5 and 3/5 in 3D.
+pub fn directions<D: Dim>() -> Vec<Direction> {
+    if D::N == 2 {
+        vec![([1, 0, 0], 0.5), ([1, 1, 0], 0.5)]
+    } else {
+        vec![([1, 0, 0], 0.4), ([1, 1, 1], 0.6)]
+    }
+}
+
+/// `kappa / mu = a_L / a_T - 2 (1 - 1/n)` in dimension `D`.
+pub fn kappa_over_mu<D: Dim>(a_l: f64, a_t: f64) -> f64 {
+    a_l / a_t - 2.0 * (1.0 - 1.0 / D::N as f64)
+}
+
+/// The theoretical `kappa / mu` of a model: `lambda / mu + 2 / n`.
+pub fn expected_kappa_over_mu<D: Dim>(model: DissipationModel, mu: f64) -> f64 {
+    Dissipation { model, mu }.bulk::<D>() / mu
+}
+
+/// A wave measurement: the periodic unit box with `n` particles per side.
+#[derive(Copy, Clone, Debug, PartialEq)]
+pub struct WaveSetup {
+    /// Particles per side.
+    pub n: usize,
+    /// `h / dx`.
+    pub h_over_dx: f64,
+    /// Kernel.
+    pub kernel: KernelKind,
+    /// Dissipation model.
+    pub model: DissipationModel,
+    /// Shear viscosity (Pa s); density is 1 kg/m^n.
+    pub mu: f64,
+}
+
+/// Unit wave vector and polarisation for direction `m` (`L = 1`): `(k, e)`.
+fn wave<D: Dim>(m: [i32; 3], pol: Polarization) -> (D::Vector, D::Vector) {
+    let mut k = D::Vector::ZERO;
+    for i in 0..D::N {
+        k.set(i, 2.0 * PI * m[i] as f64);
+    }
+    let khat = k / k.length();
+    let e = match pol {
+        Polarization::Longitudinal => khat,
+        Polarization::Transverse => {
+            // A unit vector normal to k: rotate in the plane of the first two axes, which
+            // works for every direction used here (m3 <= m1, m2 and m1 or m2 nonzero).
+            let mut t = D::Vector::ZERO;
+            t.set(0, -khat.get(1));
+            t.set(1, khat.get(0));
+            if D::N == 3 && t.length_squared() < 1e-24 {
+                t.set(0, 1.0);
+            }
+            t / t.length()
+        }
+    };
+    (k, e)
+}
+
+/// Static coefficient `a = -sum f . u / (|k|^2 sum u . u)` (Pa s) of the model's discrete force
+/// density `f_i = Q_i^V / V_i` on the field `e sin(k . r)` on the periodic lattice.
+pub fn static_coefficient<D: Dim>(setup: &WaveSetup, m: [i32; 3], pol: Polarization) -> f64 {
+    let dx = 1.0 / setup.n as f64;
+    let (k, e) = wave::<D>(m, pol);
+    let mut world = LatticeWorld::<D>::new([setup.n; 3], dx, setup.h_over_dx)
+        .kernel(setup.kernel)
+        .rho0(1.0)
+        .build();
+    for (r, mut u) in world
+        .query::<(&Position<D>, &mut Velocity<D>)>()
+        .iter_mut(&mut world)
+    {
+        u.0 = e * k.dot(r.0).sin();
+    }
+    world.insert_resource(Dissipation {
+        model: setup.model,
+        mu: setup.mu,
+    });
+    world
+        .run_system_once(crate::systems::neighbours::find_neighbours::<D>)
+        .expect("neighbours");
+    world
+        .run_system_once(crate::systems::density::summation_density::<D>)
+        .expect("density");
+    match setup.model {
+        DissipationModel::MonaghanClearyGingold => world.run_system_once(mcg_dissipation::<D>),
+        DissipationModel::Morris => world.run_system_once(morris_dissipation::<D>),
+        DissipationModel::Newtonian { .. } => world.run_system_once(newtonian_dissipation::<D>),
+    }
+    .expect("dissipation");
+    let (mut fu, mut uu) = (0.0, 0.0);
+    for (u, q, v) in world
+        .query::<(&Velocity<D>, &ViscousForce<D>, &Volume)>()
+        .iter(&world)
+    {
+        fu += (q.0 / v.0).dot(u.0);
+        uu += u.0.dot(u.0);
+    }
+    -fu / (k.length_squared() * uu)
+}
+
+/// Direction-averaged static `(a_L, a_T)` (Pa s).
+pub fn static_coefficients<D: Dim>(setup: &WaveSetup) -> (f64, f64) {
+    directions::<D>()
+        .iter()
+        .fold((0.0, 0.0), |(l, t), &(m, w)| {
+            (
+                l + w * static_coefficient::<D>(setup, m, Polarization::Longitudinal),
+                t + w * static_coefficient::<D>(setup, m, Polarization::Transverse),
+            )
+        })
+}
+
+/// The outcome of one decaying-wave run.
+#[derive(Copy, Clone, Debug, PartialEq)]
+pub struct Decay {
+    /// Fitted rate `d ln E / dt` of the viscous run (1/s).
+    pub rate: f64,
+    /// The same for the inviscid run (1/s), the integrator's own damping.
+    pub background: f64,
+    /// The coefficient it implies (Pa s).
+    pub coefficient: f64,
+}
+
+/// Parameters of a dynamic (decaying-wave) measurement.
+#[derive(Copy, Clone, Debug, PartialEq)]
+pub struct DynamicSetup {
+    /// The wave and model.
+    pub wave: WaveSetup,
+    /// Sound speed (m/s).
+    pub c0: f64,
+    /// Velocity amplitude (m/s); keep `U / c0 ~ 1e-3` for a linear wave.
+    pub amplitude: f64,
+    /// Run length, in units of the viscous decay time of the measured energy.
+    pub decay_times: f64,
+}
+
+/// Wave energy `sum m u^2/2 + sum m (e(rho, s) - e(rho0, s))` (J): kinetic plus the
+/// compression energy, exact for the liquid EOS (its thermal part cancels).
+fn wave_energy<D: Dim>(sim: &mut Simulation<D>, eos: &WeaklyCompressible) -> f64 {
+    let world = sim.world_mut();
+    world
+        .query_filtered::<(&Mass, &Velocity<D>, &Density, &Entropy), With<Fluid>>()
+        .iter(world)
+        .map(|(m, u, rho, s)| {
+            m.0 * (0.5 * u.0.length_squared() + eos.energy(rho.0, s.0) - eos.energy(eos.rho0, s.0))
+        })
+        .sum()
+}
+
+/// Least-squares solution of `sum_j A_ij x_j = b_i` for a small dense system (Gaussian
+/// elimination with partial pivoting).
+fn solve(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Vec<f64> {
+    let n = b.len();
+    for c in 0..n {
+        let p = (c..n)
+            .max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs()))
+            .expect("rows");
+        a.swap(c, p);
+        b.swap(c, p);
+        for r in c + 1..n {
+            let f = a[r][c] / a[c][c];
+            for k in c..n {
+                a[r][k] -= f * a[c][k];
+            }
+            b[r] -= f * b[c];
+        }
+    }
+    let mut x = vec![0.0; n];
+    for c in (0..n).rev() {
+        x[c] = (b[c] - (c + 1..n).map(|k| a[c][k] * x[k]).sum::<f64>()) / a[c][c];
+    }
+    x
+}
+
+/// Fits `ln E = a + rate t [+ c sin(2 w t) + d cos(2 w t)]` and returns `rate`. A standing
+/// acoustic wave's energy carries a small oscillation at twice its frequency `w` (the
+/// kinetic/compression split is not exact at every instant); fitting it out removes its
+/// bias on windows of a few periods. `w = None` fits a line.
+pub fn fit_rate(samples: &[(f64, f64)], w: Option<f64>) -> f64 {
+    let basis = |t: f64| -> Vec<f64> {
+        match w {
+            Some(w) => vec![1.0, t, (2.0 * w * t).sin(), (2.0 * w * t).cos()],
+            None => vec![1.0, t],
+        }
+    };
+    let m = basis(0.0).len();
+    let mut ata = vec![vec![0.0; m]; m];
+    let mut atb = vec![0.0; m];
+    for &(t, y) in samples {
+        let phi = basis(t);
+        for i in 0..m {
+            atb[i] += phi[i] * y;
+            for j in 0..m {
+                ata[i][j] += phi[i] * phi[j];
+            }
+        }
+    }
+    solve(ata, atb)[1]
+}
+
+/// Runs the wave with viscosity `mu` (0 for the background) and fits `d ln E / dt`.
+fn decay_rate<D: Dim>(
+    setup: &DynamicSetup,
+    m: [i32; 3],
+    pol: Polarization,
+    mu: f64,
+    t_end: f64,
+) -> SphResult<f64> {
+    let w = &setup.wave;
+    let dx = 1.0 / w.n as f64;
+    let eos = WeaklyCompressible::linear(1.0, setup.c0);
+    let mut b = Simulation::<D>::builder()
+        .domain(Domain::periodic(D::Vector::ZERO, D::Vector::splat(1.0)))
+        .kernel(w.kernel, w.h_over_dx * dx)
+        .eos(eos)
+        .time_stepping(TimeStepping::default());
+    if mu > 0.0 {
+        b = b.dissipation(w.model, mu);
+    }
+    let mut sim = b.build()?;
+    let (k, e) = wave::<D>(m, pol);
+    let amp = setup.amplitude;
+    sim.spawn_fluid(&lattice::<D>([w.n; 3], dx), dx, |r| {
+        e * (amp * k.dot(r).sin())
+    });
+    sim.calibrate_masses(1.0)?;
+    sim.initialize()?;
+    let samples = 60;
+    let mut pts = Vec::with_capacity(samples + 1);
+    pts.push((0.0, wave_energy(&mut sim, &eos).ln()));
+    for s in 1..=samples {
+        sim.run_until(t_end * s as f64 / samples as f64)?;
+        pts.push((sim.clock().time, wave_energy(&mut sim, &eos).ln()));
+    }
+    let omega = match pol {
+        Polarization::Longitudinal => Some(setup.c0 * k.length()),
+        Polarization::Transverse => None,
+    };
+    Ok(fit_rate(&pts, omega))
+}
+
+/// Dynamic coefficient for one direction and polarisation: shear waves lose kinetic energy
+/// at `2 a_T k^2 / rho`, acoustic waves lose wave energy at `a_L k^2 / rho` (`rho = 1`).
+pub fn dynamic_coefficient<D: Dim>(
+    setup: &DynamicSetup,
+    m: [i32; 3],
+    pol: Polarization,
+) -> SphResult<Decay> {
+    let (k, _) = wave::<D>(m, pol);
+    let k2 = k.length_squared();
+    let factor = match pol {
+        Polarization::Transverse => 2.0,
+        Polarization::Longitudinal => 1.0,
+    };
+    let nominal = match pol {
+        Polarization::Transverse => setup.wave.mu,
+        Polarization::Longitudinal => Dissipation {
+            model: setup.wave.model,
+            mu: setup.wave.mu,
+        }
+        .longitudinal(),
+    };
+    let t_end = setup.decay_times / (factor * nominal * k2);
+    let rate = decay_rate::<D>(setup, m, pol, setup.wave.mu, t_end)?;
+    let background = decay_rate::<D>(setup, m, pol, 0.0, t_end)?;
+    Ok(Decay {
+        rate,
+        background,
+        coefficient: -(rate - background) / (factor * k2),
+    })
+}
+
+/// Direction-averaged dynamic `(a_L, a_T)` (Pa s).
+pub fn dynamic_coefficients<D: Dim>(setup: &DynamicSetup) -> SphResult<(f64, f64)> {
+    let mut out = (0.0, 0.0);
+    for (m, w) in directions::<D>() {
+        out.0 += w * dynamic_coefficient::<D>(setup, m, Polarization::Longitudinal)?.coefficient;
+        out.1 += w * dynamic_coefficient::<D>(setup, m, Polarization::Transverse)?.coefficient;
+    }
+    Ok(out)
+}
+
+/// The kernel support used by the setup, for reports (m).
+pub fn support_radius(setup: &WaveSetup) -> f64 {
+    SmoothingKernel::new(setup.kernel, setup.h_over_dx / setup.n as f64).radius()
+}

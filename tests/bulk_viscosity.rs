@@ -1,0 +1,130 @@
+//! The paper's central claim (II.42): the MCG term carries a bulk viscosity
+//! `kappa = mu (1 + 2/n)`, i.e. `kappa/mu = 2` in 2D and `5/3` in 3D; Morris carries
+//! `kappa/mu = 2/n - 1` (0 and -1/3); the general form `lambda/mu + 2/n`. Measured at coarse
+//! resolution by both methods of `ecsph::validation::bulk_viscosity`, averaged over the wave
+//! directions that cancel the lattice anisotropy.
+//!
+//! Tolerances: 3% for MCG and 0.05 absolute for Morris (the targets of the validation plan).
+//! The remaining error is the resolution error of the wave (about -0.05 (k h)^2 relative)
+//! plus the lattice anisotropy of higher degree; measured: -0.7% (2D static), -1.1% (3D
+//! static), -0.2% (2D dynamic), -0.6% (3D dynamic).
+
+use ecsph::prelude::*;
+use ecsph::validation::bulk_viscosity::*;
+
+const MU: f64 = 2e-3;
+
+fn setup(n: usize, h_over_dx: f64, model: DissipationModel) -> WaveSetup {
+    WaveSetup {
+        n,
+        h_over_dx,
+        kernel: KernelKind::WendlandC2,
+        model,
+        mu: MU,
+    }
+}
+
+fn check(measured: f64, expected: f64, what: &str) {
+    let ok = if expected.abs() > 0.5 {
+        (measured / expected - 1.0).abs() < 0.03
+    } else {
+        (measured - expected).abs() < 0.05
+    };
+    eprintln!("{what}: kappa/mu = {measured:.4} (theory {expected:.4})");
+    assert!(ok, "{what}: kappa/mu = {measured:.4}, theory {expected:.4}");
+}
+
+#[test]
+fn static_2d_every_model() {
+    for model in [
+        DissipationModel::MonaghanClearyGingold,
+        DissipationModel::Morris,
+        DissipationModel::Newtonian { lambda: -MU },
+        DissipationModel::Newtonian { lambda: 0.0 },
+        DissipationModel::Newtonian { lambda: MU },
+        DissipationModel::Newtonian { lambda: 2.0 * MU },
+    ] {
+        let (al, at) = static_coefficients::<D2>(&setup(30, 1.5, model));
+        check(
+            kappa_over_mu::<D2>(al, at),
+            expected_kappa_over_mu::<D2>(model, MU),
+            &format!("static 2D {model:?}"),
+        );
+    }
+}
+
+#[test]
+fn static_3d_mcg_and_morris() {
+    for model in [
+        DissipationModel::MonaghanClearyGingold,
+        DissipationModel::Morris,
+    ] {
+        let (al, at) = static_coefficients::<D3>(&setup(32, 1.5, model));
+        check(
+            kappa_over_mu::<D3>(al, at),
+            expected_kappa_over_mu::<D3>(model, MU),
+            &format!("static 3D {model:?}"),
+        );
+    }
+}
+
+/// Along a lattice axis alone the MCG value is far off (DESIGN §4: +25% in 2D at h/dx = 1.5):
+/// the anisotropy is real, and the direction average above is what removes it.
+#[test]
+fn single_direction_shows_the_lattice_anisotropy() {
+    let s = setup(30, 1.5, DissipationModel::MonaghanClearyGingold);
+    let al = static_coefficient::<D2>(&s, [1, 0, 0], Polarization::Longitudinal);
+    let at = static_coefficient::<D2>(&s, [1, 0, 0], Polarization::Transverse);
+    let along_x = kappa_over_mu::<D2>(al, at);
+    let al = static_coefficient::<D2>(&s, [1, 1, 0], Polarization::Longitudinal);
+    let at = static_coefficient::<D2>(&s, [1, 1, 0], Polarization::Transverse);
+    let diagonal = kappa_over_mu::<D2>(al, at);
+    eprintln!("MCG 2D h/dx 1.5: kappa/mu {along_x:.3} along x, {diagonal:.3} along the diagonal");
+    assert!(along_x > 2.3 && diagonal < 1.7, "{along_x} {diagonal}");
+}
+
+#[test]
+fn dynamic_2d_mcg_and_morris() {
+    for model in [
+        DissipationModel::MonaghanClearyGingold,
+        DissipationModel::Morris,
+    ] {
+        let d = DynamicSetup {
+            wave: setup(30, 1.5, model),
+            c0: 5.0,
+            amplitude: 5e-3,
+            decay_times: 0.3,
+        };
+        let (al, at) = dynamic_coefficients::<D2>(&d).unwrap();
+        check(
+            kappa_over_mu::<D2>(al, at),
+            expected_kappa_over_mu::<D2>(model, MU),
+            &format!("dynamic 2D {model:?}"),
+        );
+    }
+}
+
+#[test]
+fn dynamic_3d_mcg_and_morris() {
+    let d = DynamicSetup {
+        wave: setup(24, 1.3, DissipationModel::MonaghanClearyGingold),
+        c0: 2.0,
+        amplitude: 2e-3,
+        decay_times: 0.3,
+    };
+    let (al, at) = dynamic_coefficients::<D3>(&d).unwrap();
+    check(kappa_over_mu::<D3>(al, at), 5.0 / 3.0, "dynamic 3D MCG");
+    // Morris's discrete operator is isotropic (a_L = a_T on any lattice), so one direction
+    // measures it.
+    let d = DynamicSetup {
+        wave: setup(24, 1.3, DissipationModel::Morris),
+        ..d
+    };
+    let l = dynamic_coefficient::<D3>(&d, [1, 0, 0], Polarization::Longitudinal).unwrap();
+    let t = dynamic_coefficient::<D3>(&d, [1, 0, 0], Polarization::Transverse).unwrap();
+    check(
+        kappa_over_mu::<D3>(l.coefficient, t.coefficient),
+        -1.0 / 3.0,
+        "dynamic 3D Morris",
+    );
+}
