@@ -46,6 +46,8 @@ pub enum SphSystems {
     Entropy,
     /// Closing half kick (skipped before the first force evaluation).
     Kick,
+    /// Opt-in particle shifting (skipped before the first force evaluation).
+    Shifting,
     /// Next time step and the non-finite check.
     Timestep,
     /// Whole-system diagnostics.
@@ -56,7 +58,7 @@ pub enum SphSystems {
 
 impl SphSystems {
     /// Every set, in order.
-    pub const ALL: [SphSystems; 12] = [
+    pub const ALL: [SphSystems; 13] = [
         SphSystems::Drift,
         SphSystems::Neighbours,
         SphSystems::Density,
@@ -66,6 +68,7 @@ impl SphSystems {
         SphSystems::BodyForces,
         SphSystems::Entropy,
         SphSystems::Kick,
+        SphSystems::Shifting,
         SphSystems::Timestep,
         SphSystems::Diagnostics,
         SphSystems::Output,
@@ -92,9 +95,16 @@ pub struct SimulationBuilder<D: Dim> {
     time_stepping: TimeStepping,
     name: String,
     output: Option<OutputConfig>,
+    shifting: Option<systems::shifting::ParticleShifting>,
 }
 
 impl<D: Dim> SimulationBuilder<D> {
+    /// Opt-in particle shifting (see [`systems::shifting`]); breaks exact conservation.
+    pub fn particle_shifting(mut self, shifting: systems::shifting::ParticleShifting) -> Self {
+        self.shifting = Some(shifting);
+        self
+    }
+
     /// Parquet output (see [`crate::output`]); the directory is prepared by `build`.
     pub fn output(mut self, config: OutputConfig) -> Self {
         self.output = Some(config);
@@ -242,6 +252,11 @@ impl<D: Dim> SimulationBuilder<D> {
             "kick-drift-kick, dissipation at the predicted end-of-step velocity",
         );
         m.set("density", "summation (II.13)");
+        m.set(
+            "shifting",
+            self.shifting
+                .map_or("none".to_string(), |s| format!("{s:?}")),
+        );
         let t = &self.time_stepping;
         m.set(
             "time_stepping",
@@ -306,7 +321,9 @@ impl<D: Dim> SimulationBuilder<D> {
         for set in SphSystems::ALL {
             schedule.configure_sets(set.run_if(healthy));
         }
-        schedule.configure_sets((SphSystems::Drift, SphSystems::Kick).run_if(clock_ready));
+        schedule.configure_sets(
+            (SphSystems::Drift, SphSystems::Kick, SphSystems::Shifting).run_if(clock_ready),
+        );
 
         use systems::*;
         schedule.add_systems((
@@ -341,6 +358,10 @@ impl<D: Dim> SimulationBuilder<D> {
         if let Some(f) = self.body_force {
             world.insert_resource(BodyForce::<D>(f));
             schedule.add_systems(body_force::body_force::<D>.in_set(SphSystems::BodyForces));
+        }
+        if let Some(s) = self.shifting {
+            world.insert_resource(s);
+            schedule.add_systems(shifting::shift_particles::<D>.in_set(SphSystems::Shifting));
         }
         if let Some(config) = self.output {
             world.insert_resource(ParquetOutput::open(config)?);
@@ -385,6 +406,7 @@ impl<D: Dim> Simulation<D> {
             time_stepping: TimeStepping::default(),
             name: "scene".into(),
             output: None,
+            shifting: None,
         }
     }
 

@@ -12,6 +12,7 @@
 //! | `BodyForces` | [`body_force::body_force`] | `m_i f_i` of II.19 |
 //! | `Entropy` | [`entropy::entropy_rate`] | II.12 |
 //! | `Kick` | [`integrate::kick`] | closing half kick |
+//! | `Shifting` | [`shifting::shift_particles`] (opt-in) | particle shifting |
 //! | `Timestep` | [`timestep::time_step`] | CFL, viscous and force limits |
 //! | `Diagnostics` | [`diagnostics::diagnostics`] | II.7, A.7, momenta |
 //! | `Output` | [`output::write_output`] | Parquet tables |
@@ -26,6 +27,7 @@ pub mod integrate;
 pub mod neighbours;
 pub mod output;
 pub mod pressure;
+pub mod shifting;
 pub mod timestep;
 
 /// Writes `value` at slot `dense` of `out` (resized to `n`) for every item: how a pair system

@@ -1,0 +1,326 @@
+//! The bulk viscosity each dissipation model carries, measured two ways (paper II.39-II.42,
+//! III.55; method in `ecsph::validation::bulk_viscosity`).
+//!
+//! ```text
+//! cargo run --release --example bulk_viscosity            # full table, ~3 min on 2 cores
+//! cargo run --release --example bulk_viscosity -- --quick # reference resolution only
+//! ```
+//! Writes `out/bulk_viscosity/points.parquet` (every measurement) and
+//! `out/bulk_viscosity/kappa_vs_h.png` (static kappa/mu of MCG against h/dx, along a lattice
+//! axis and direction-averaged, with the theory), and ends with one `RESULT` line per
+//! measurement.
+
+use arrow_array::{ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
+use clap::Parser;
+use ecsph::dim::Dim;
+use ecsph::prelude::*;
+use ecsph::validation::bulk_viscosity::*;
+use std::sync::Arc;
+
+#[derive(Parser, Debug)]
+struct Args {
+    /// Only the reference resolution (no convergence sweep).
+    #[arg(long)]
+    quick: bool,
+    /// Output directory.
+    #[arg(long, default_value = "out/bulk_viscosity")]
+    out: std::path::PathBuf,
+}
+
+const MU: f64 = 2e-3;
+
+#[derive(Clone, Debug)]
+struct Point {
+    dim: usize,
+    model: DissipationModel,
+    method: &'static str,
+    direction: &'static str,
+    n: usize,
+    h_over_dx: f64,
+    kappa_over_mu: f64,
+    expected: f64,
+}
+
+fn model_fields(model: DissipationModel) -> (String, String) {
+    match model {
+        DissipationModel::Newtonian { lambda } => (
+            "newtonian".into(),
+            format!(" lambda_over_mu={}", lambda / MU),
+        ),
+        m => (m.name().into(), String::new()),
+    }
+}
+
+fn models() -> Vec<DissipationModel> {
+    vec![
+        DissipationModel::MonaghanClearyGingold,
+        DissipationModel::Morris,
+        DissipationModel::Newtonian { lambda: -MU },
+        DissipationModel::Newtonian { lambda: 0.0 },
+        DissipationModel::Newtonian { lambda: MU },
+        DissipationModel::Newtonian { lambda: 2.0 * MU },
+    ]
+}
+
+fn static_point<D: Dim>(model: DissipationModel, n: usize, h_over_dx: f64, along_x: bool) -> Point {
+    let s = WaveSetup {
+        n,
+        h_over_dx,
+        kernel: KernelKind::WendlandC2,
+        model,
+        mu: MU,
+    };
+    let (al, at) = if along_x {
+        (
+            static_coefficient::<D>(&s, [1, 0, 0], Polarization::Longitudinal),
+            static_coefficient::<D>(&s, [1, 0, 0], Polarization::Transverse),
+        )
+    } else {
+        static_coefficients::<D>(&s)
+    };
+    Point {
+        dim: D::N,
+        model,
+        method: "static",
+        direction: if along_x { "x" } else { "averaged" },
+        n,
+        h_over_dx,
+        kappa_over_mu: kappa_over_mu::<D>(al, at),
+        expected: expected_kappa_over_mu::<D>(model, MU),
+    }
+}
+
+fn dynamic_point<D: Dim>(
+    model: DissipationModel,
+    n: usize,
+    h_over_dx: f64,
+    c0: f64,
+) -> SphResult<Point> {
+    let d = DynamicSetup {
+        wave: WaveSetup {
+            n,
+            h_over_dx,
+            kernel: KernelKind::WendlandC2,
+            model,
+            mu: MU,
+        },
+        c0,
+        amplitude: 1e-3 * c0,
+        decay_times: 0.3,
+    };
+    let (al, at) = dynamic_coefficients::<D>(&d)?;
+    Ok(Point {
+        dim: D::N,
+        model,
+        method: "dynamic",
+        direction: "averaged",
+        n,
+        h_over_dx,
+        kappa_over_mu: kappa_over_mu::<D>(al, at),
+        expected: expected_kappa_over_mu::<D>(model, MU),
+    })
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args = Args::parse();
+    std::fs::create_dir_all(&args.out)?;
+    let mut points = Vec::new();
+    let print = |p: &Point| {
+        println!(
+            "{}D {:<28} {:<8} {:<9} n={:<3} h/dx={:<4} kappa/mu = {:>8.4}   theory {:>7.4}   error {:+.4}",
+            p.dim,
+            format!("{:?}", p.model),
+            p.method,
+            p.direction,
+            p.n,
+            p.h_over_dx,
+            p.kappa_over_mu,
+            p.expected,
+            p.kappa_over_mu - p.expected
+        )
+    };
+    // Every model at the reference resolution, both methods.
+    for model in models() {
+        for p in [
+            static_point::<D2>(model, 40, 1.5, false),
+            static_point::<D3>(model, 32, 1.5, false),
+        ] {
+            print(&p);
+            points.push(p);
+        }
+        let p = dynamic_point::<D2>(model, 30, 1.5, 5.0)?;
+        print(&p);
+        points.push(p);
+    }
+    for model in [
+        DissipationModel::MonaghanClearyGingold,
+        DissipationModel::Morris,
+    ] {
+        let p = dynamic_point::<D3>(model, 24, 1.3, 2.0)?;
+        print(&p);
+        points.push(p);
+    }
+    // Convergence of the static MCG value in resolution and h/dx, along x and averaged.
+    if !args.quick {
+        for h in [1.3, 1.5, 2.0, 3.0] {
+            for n in [20, 40, 80] {
+                for along_x in [true, false] {
+                    let p =
+                        static_point::<D2>(DissipationModel::MonaghanClearyGingold, n, h, along_x);
+                    print(&p);
+                    points.push(p);
+                }
+            }
+            for n in [16, 24, 32] {
+                for along_x in [true, false] {
+                    let p =
+                        static_point::<D3>(DissipationModel::MonaghanClearyGingold, n, h, along_x);
+                    print(&p);
+                    points.push(p);
+                }
+            }
+        }
+        for n in [20, 40] {
+            let p = dynamic_point::<D2>(DissipationModel::MonaghanClearyGingold, n, 1.5, 5.0)?;
+            print(&p);
+            points.push(p);
+        }
+    }
+    write_points(&args.out.join("points.parquet"), &points)?;
+    plot(&args.out.join("kappa_vs_h.png"), &points)?;
+    println!(
+        "# wrote {}/points.parquet and kappa_vs_h.png",
+        args.out.display()
+    );
+    for p in &points {
+        let (model, lambda) = model_fields(p.model);
+        println!(
+            "RESULT case=bulk_viscosity dim={} model={model}{lambda} method={} direction={} n={} h_over_dx={} kappa_over_mu={:.4} expected={:.4}",
+            p.dim, p.method, p.direction, p.n, p.h_over_dx, p.kappa_over_mu, p.expected
+        );
+    }
+    Ok(())
+}
+
+fn write_points(
+    path: &std::path::Path,
+    points: &[Point],
+) -> Result<(), Box<dyn std::error::Error>> {
+    let col_f = |f: &dyn Fn(&Point) -> f64| -> ArrayRef {
+        Arc::new(points.iter().map(f).collect::<Float64Array>())
+    };
+    let col_s = |f: &dyn Fn(&Point) -> String| -> ArrayRef {
+        Arc::new(points.iter().map(|p| Some(f(p))).collect::<StringArray>())
+    };
+    let batch = RecordBatch::try_from_iter(vec![
+        (
+            "dim",
+            Arc::new(points.iter().map(|p| p.dim as u64).collect::<UInt64Array>()) as ArrayRef,
+        ),
+        ("model", col_s(&|p| model_fields(p.model).0)),
+        (
+            "lambda_over_mu",
+            col_f(&|p| {
+                Dissipation {
+                    model: p.model,
+                    mu: MU,
+                }
+                .lambda()
+                    / MU
+            }),
+        ),
+        ("method", col_s(&|p| p.method.to_string())),
+        ("direction", col_s(&|p| p.direction.to_string())),
+        (
+            "n",
+            Arc::new(points.iter().map(|p| p.n as u64).collect::<UInt64Array>()) as ArrayRef,
+        ),
+        ("h_over_dx", col_f(&|p| p.h_over_dx)),
+        ("kappa_over_mu", col_f(&|p| p.kappa_over_mu)),
+        ("expected", col_f(&|p| p.expected)),
+    ])?;
+    let file = std::fs::File::create(path)?;
+    ecsph::output::encode(file, &batch, Default::default(), path)?;
+    Ok(())
+}
+
+fn plot(path: &std::path::Path, points: &[Point]) -> Result<(), Box<dyn std::error::Error>> {
+    use plotters::prelude::*;
+    plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular())
+        .map_err(|_| "font")?;
+    let root = BitMapBackend::new(path, (900, 600)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            "MCG bulk viscosity on a lattice (static, Wendland C2)",
+            ("sans-serif", 22),
+        )
+        .margin(16)
+        .x_label_area_size(48)
+        .y_label_area_size(64)
+        .build_cartesian_2d(1.2..3.1, 1.2..3.0)?;
+    chart
+        .configure_mesh()
+        .x_desc("h / dx")
+        .y_desc("kappa / mu")
+        .label_style(("sans-serif", 16))
+        .draw()?;
+    for (dim, theory, color) in [(2usize, 2.0, BLUE), (3, 5.0 / 3.0, RED)] {
+        chart
+            .draw_series(LineSeries::new(
+                vec![(1.2, theory), (3.1, theory)],
+                color.stroke_width(1),
+            ))?
+            .label(format!("{dim}D theory {theory:.3}"))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+        let finest = points
+            .iter()
+            .filter(|p| {
+                p.dim == dim
+                    && p.method == "static"
+                    && matches!(p.model, DissipationModel::MonaghanClearyGingold)
+            })
+            .map(|p| p.n)
+            .max()
+            .unwrap_or(0);
+        for (dir, filled) in [("x", false), ("averaged", true)] {
+            let mut series: Vec<(f64, f64)> = points
+                .iter()
+                .filter(|p| {
+                    p.dim == dim
+                        && p.method == "static"
+                        && p.direction == dir
+                        && p.n == finest
+                        && matches!(p.model, DissipationModel::MonaghanClearyGingold)
+                })
+                .map(|p| (p.h_over_dx, p.kappa_over_mu))
+                .collect();
+            series.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let style = if filled {
+                color.filled()
+            } else {
+                color.stroke_width(2)
+            };
+            chart
+                .draw_series(series.iter().map(|&p| Circle::new(p, 5, style)))?
+                .label(format!(
+                    "{dim}D n={finest}, {}",
+                    if filled {
+                        "direction-averaged"
+                    } else {
+                        "along x"
+                    }
+                ))
+                .legend(move |(x, y)| Circle::new((x + 10, y), 5, style));
+            chart.draw_series(LineSeries::new(series, color.mix(0.5)))?;
+        }
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 15))
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
