@@ -16,7 +16,8 @@
 use clap::Parser;
 use ecsph::output::table_files;
 use ecsph::prelude::*;
-use ecsph::testing::lattice;
+use ecsph::systems::shifting::ParticleShifting;
+use ecsph::validation::taylor_green::{TaylorGreen, log_slope};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::f64::consts::PI;
 use std::time::Instant;
@@ -48,6 +49,9 @@ struct Args {
     /// Background pressure p_b (Pa).
     #[arg(long, default_value_t = 0.0)]
     background_pressure: f64,
+    /// Particle shifting coefficient A (D = A h |u|max dt); 0 turns shifting off.
+    #[arg(long, default_value_t = 0.0)]
+    shifting: f64,
     /// Number of rows of the printed table.
     #[arg(long, default_value_t = 10)]
     rows: usize,
@@ -61,11 +65,6 @@ struct Args {
     /// replaces its own output, and says so).
     #[arg(long)]
     keep: bool,
-}
-
-fn exact_velocity(r: DVec2, decay: f64) -> DVec2 {
-    let (x, y) = (2.0 * PI * r.x, 2.0 * PI * r.y);
-    DVec2::new(-x.cos() * y.sin(), x.sin() * y.cos()) * decay
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -85,13 +84,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if args.nx < 4 || !(args.t_end > 0.0) || !(args.re > 0.0) {
         return Err("need --nx >= 4, --t-end > 0 and --re > 0".into());
     }
-    let (rho0, u0) = (1.0, 1.0);
-    let mu = rho0 * u0 / args.re;
-    let b = -8.0 * PI * PI / args.re;
-    let dx = 1.0 / args.nx as f64;
-    let eos = WeaklyCompressible::linear(rho0, args.c0)
-        .with_background_pressure(args.background_pressure);
-
+    let scene = TaylorGreen {
+        nx: args.nx,
+        re: args.re,
+        c0: args.c0,
+        h_over_dx: args.h_over_dx,
+        kernel,
+        model,
+        background_pressure: args.background_pressure,
+        shifting: (args.shifting > 0.0).then(|| ParticleShifting {
+            coefficient: args.shifting,
+            ..Default::default()
+        }),
+    };
+    let b = scene.decay_rate();
     let replacing = !table_files(&args.out, "particles")?.is_empty()
         || !table_files(&args.out, "diagnostics")?.is_empty();
     let policy = if args.keep {
@@ -105,28 +111,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             args.out.display()
         );
     }
-    let mut sim = Simulation::<D2>::builder()
-        .name("taylor_green")
-        .output(
-            OutputConfig::new(&args.out)
-                .every_time(args.t_end / args.rows as f64)
-                .on_existing(policy),
-        )
-        .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
-        .kernel(kernel, args.h_over_dx * dx)
-        .eos(eos)
-        .dissipation(model, mu)
-        .build()?;
-    let points = lattice::<D2>([args.nx, args.nx, 1], dx);
-    sim.spawn_fluid(&points, dx, |r| exact_velocity(r, 1.0));
-    sim.calibrate_masses(rho0)?;
-    // m_i = rho(p_exact(r_i)) V_i: summation density then returns the exact pressure field.
-    let world = sim.world_mut();
-    for (r, mut m) in world.query::<(&Position<D2>, &mut Mass)>().iter_mut(world) {
-        let p = -0.25 * u0 * u0 * ((4.0 * PI * r.0.x).cos() + (4.0 * PI * r.0.y).cos());
-        m.0 *= 1.0 + p / (rho0 * args.c0 * args.c0);
-    }
-    sim.initialize()?;
+    let output = OutputConfig::new(&args.out)
+        .every_time(args.t_end / args.rows as f64)
+        .on_existing(policy);
+    let mut sim = scene.build(Some(output))?;
     let n = sim.particle_count();
     let k0 = sim.diagnostics().kinetic;
 
@@ -178,28 +166,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let files = sim.finish()?;
     let steps = sim.clock().step;
 
-    // L1 = mean | |u_i| - |u_exact(r_i, t)| | / mean |u_exact|.
-    let decay = (b * sim.clock().time).exp();
-    let world = sim.world_mut();
-    let (mut num, mut den) = (0.0, 0.0);
-    for (r, u) in world.query::<(&Position<D2>, &Velocity<D2>)>().iter(world) {
-        let ue = exact_velocity(r.0, decay).length();
-        num += (u.0.length() - ue).abs();
-        den += ue;
-    }
-    let l1 = num / den;
-    // Least-squares slope of log max|u| against t.
-    let m = times.len() as f64;
-    let (tm, lm) = (
-        times.iter().sum::<f64>() / m,
-        log_umax.iter().sum::<f64>() / m,
+    let l1 = scene.l1_error(&mut sim);
+    let slope = log_slope(
+        &times
+            .iter()
+            .zip(&log_umax)
+            .map(|(t, l)| (*t, l.exp()))
+            .collect::<Vec<_>>(),
     );
-    let slope = times
-        .iter()
-        .zip(&log_umax)
-        .map(|(t, l)| (t - tm) * (l - lm))
-        .sum::<f64>()
-        / times.iter().map(|t| (t - tm) * (t - tm)).sum::<f64>();
     let rate = (n as f64 * steps as f64) / wall;
     let png = args.out.join("kinetic_energy.png");
     plot(&png, &chart, b, args.t_end, args.nx)?;

@@ -298,25 +298,9 @@ impl<D: Dim> SimulationBuilder<D> {
             ambiguity_detection: LogLevel::Error,
             ..Default::default()
         });
-        {
-            use SphSystems::*;
-            schedule.configure_sets(
-                (
-                    Drift,
-                    Neighbours,
-                    Density,
-                    Eos,
-                    Pressure,
-                    Dissipation,
-                    BodyForces,
-                    Entropy,
-                    Kick,
-                    Timestep,
-                    Diagnostics,
-                    Output,
-                )
-                    .chain(),
-            );
+        // The algorithm's order, from the one list of sets.
+        for pair in SphSystems::ALL.windows(2) {
+            schedule.configure_sets(pair[0].before(pair[1]));
         }
         for set in SphSystems::ALL {
             schedule.configure_sets(set.run_if(healthy));

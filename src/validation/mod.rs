@@ -2,3 +2,4 @@
 //! and their coarse tests.
 
 pub mod bulk_viscosity;
+pub mod taylor_green;

@@ -1,0 +1,130 @@
+//! The 2D Taylor-Green vortex in the periodic unit box (DESIGN §5).
+//!
+//! `u = -U e^{bt} cos(2 pi x) sin(2 pi y)`, `v = U e^{bt} sin(2 pi x) cos(2 pi y)`,
+//! `p = -(U^2 e^{2bt} / 4)(cos 4 pi x + cos 4 pi y)`, `b = -8 pi^2 / Re`, with `U = 1 m/s`,
+//! `rho0 = 1 kg/m^2`, `L = 1 m`. The start is weakly-compressible-consistent: masses are set
+//! so that summation density reproduces the exact pressure through the EOS.
+
+use crate::components::{Mass, Position, Velocity};
+use crate::dim::D2;
+use crate::eos::WeaklyCompressible;
+use crate::error::SphResult;
+use crate::kernel::KernelKind;
+use crate::output::OutputConfig;
+use crate::resources::{DissipationModel, Domain};
+use crate::schedule::Simulation;
+use crate::systems::shifting::ParticleShifting;
+use crate::testing::lattice;
+use glam::DVec2;
+use std::f64::consts::PI;
+
+/// A Taylor-Green scene.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TaylorGreen {
+    /// Particles per side.
+    pub nx: usize,
+    /// Reynolds number `U L / nu`.
+    pub re: f64,
+    /// Sound speed (m/s).
+    pub c0: f64,
+    /// `h / dx`.
+    pub h_over_dx: f64,
+    /// Kernel.
+    pub kernel: KernelKind,
+    /// Dissipation model.
+    pub model: DissipationModel,
+    /// Background pressure (Pa).
+    pub background_pressure: f64,
+    /// Particle shifting, if any.
+    pub shifting: Option<ParticleShifting>,
+}
+
+impl Default for TaylorGreen {
+    fn default() -> Self {
+        Self {
+            nx: 50,
+            re: 100.0,
+            c0: 10.0,
+            h_over_dx: 2.0,
+            kernel: KernelKind::WendlandC2,
+            model: DissipationModel::MonaghanClearyGingold,
+            background_pressure: 0.0,
+            shifting: None,
+        }
+    }
+}
+
+impl TaylorGreen {
+    /// `b = -8 pi^2 / Re` (1/s): velocities decay as `e^{bt}`, kinetic energy as `e^{2bt}`.
+    pub fn decay_rate(&self) -> f64 {
+        -8.0 * PI * PI / self.re
+    }
+
+    /// The exact velocity at `r` and time `t` (m/s).
+    pub fn velocity(&self, r: DVec2, t: f64) -> DVec2 {
+        let (x, y) = (2.0 * PI * r.x, 2.0 * PI * r.y);
+        DVec2::new(-x.cos() * y.sin(), x.sin() * y.cos()) * (self.decay_rate() * t).exp()
+    }
+
+    /// The exact pressure at `r`, `t = 0` (Pa).
+    pub fn pressure(&self, r: DVec2) -> f64 {
+        -0.25 * ((4.0 * PI * r.x).cos() + (4.0 * PI * r.y).cos())
+    }
+
+    /// Builds the scene, optionally with Parquet output.
+    pub fn build(&self, output: Option<OutputConfig>) -> SphResult<Simulation<D2>> {
+        let dx = 1.0 / self.nx as f64;
+        let mut b = Simulation::<D2>::builder()
+            .name("taylor_green")
+            .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
+            .kernel(self.kernel, self.h_over_dx * dx)
+            .eos(
+                WeaklyCompressible::linear(1.0, self.c0)
+                    .with_background_pressure(self.background_pressure),
+            )
+            .dissipation(self.model, 1.0 / self.re);
+        if let Some(s) = self.shifting {
+            b = b.particle_shifting(s);
+        }
+        if let Some(o) = output {
+            b = b.output(o);
+        }
+        let mut sim = b.build()?;
+        sim.spawn_fluid(&lattice::<D2>([self.nx, self.nx, 1], dx), dx, |r| {
+            self.velocity(r, 0.0)
+        });
+        sim.calibrate_masses(1.0)?;
+        let c2 = self.c0 * self.c0;
+        let world = sim.world_mut();
+        for (r, mut m) in world.query::<(&Position<D2>, &mut Mass)>().iter_mut(world) {
+            m.0 *= 1.0 + self.pressure(r.0) / c2;
+        }
+        sim.initialize()?;
+        Ok(sim)
+    }
+
+    /// `L1 = mean | |u_i| - |u_exact(r_i, t)| | / mean |u_exact|` at the simulation's time.
+    pub fn l1_error(&self, sim: &mut Simulation<D2>) -> f64 {
+        let t = sim.clock().time;
+        let world = sim.world_mut();
+        let (mut num, mut den) = (0.0, 0.0);
+        for (r, u) in world.query::<(&Position<D2>, &Velocity<D2>)>().iter(world) {
+            let ue = self.velocity(r.0, t).length();
+            num += (u.0.length() - ue).abs();
+            den += ue;
+        }
+        num / den
+    }
+}
+
+/// Least-squares slope of `ln y` against `t` over the samples (1/s).
+pub fn log_slope(samples: &[(f64, f64)]) -> f64 {
+    let n = samples.len() as f64;
+    let tm = samples.iter().map(|s| s.0).sum::<f64>() / n;
+    let lm = samples.iter().map(|s| s.1.ln()).sum::<f64>() / n;
+    samples
+        .iter()
+        .map(|s| (s.0 - tm) * (s.1.ln() - lm))
+        .sum::<f64>()
+        / samples.iter().map(|s| (s.0 - tm).powi(2)).sum::<f64>()
+}
