@@ -39,6 +39,8 @@ struct Point {
     h_over_dx: f64,
     kappa_over_mu: f64,
     expected: f64,
+    /// Measured transverse coefficient over mu: the effective shear viscosity.
+    mu_eff_over_mu: f64,
 }
 
 fn model_fields(model: DissipationModel) -> (String, String) {
@@ -87,6 +89,7 @@ fn static_point<D: Dim>(model: DissipationModel, n: usize, h_over_dx: f64, along
         h_over_dx,
         kappa_over_mu: kappa_over_mu::<D>(al, at),
         expected: expected_kappa_over_mu::<D>(model, MU),
+        mu_eff_over_mu: at / MU,
     }
 }
 
@@ -118,6 +121,7 @@ fn dynamic_point<D: Dim>(
         h_over_dx,
         kappa_over_mu: kappa_over_mu::<D>(al, at),
         expected: expected_kappa_over_mu::<D>(model, MU),
+        mu_eff_over_mu: at / MU,
     })
 }
 
@@ -127,7 +131,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut points = Vec::new();
     let print = |p: &Point| {
         println!(
-            "{}D {:<28} {:<8} {:<9} n={:<3} h/dx={:<4} kappa/mu = {:>8.4}   theory {:>7.4}   error {:+.4}",
+            "{}D {:<28} {:<8} {:<9} n={:<3} h/dx={:<4} kappa/mu = {:>8.4}   theory {:>7.4}   error {:+.4}   mu_eff/mu {:.4}",
             p.dim,
             format!("{:?}", p.model),
             p.method,
@@ -136,7 +140,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             p.h_over_dx,
             p.kappa_over_mu,
             p.expected,
-            p.kappa_over_mu - p.expected
+            p.kappa_over_mu - p.expected,
+            p.mu_eff_over_mu
         )
     };
     // Every model at the reference resolution, both methods.
@@ -195,8 +200,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for p in &points {
         let (model, lambda) = model_fields(p.model);
         println!(
-            "RESULT case=bulk_viscosity dim={} model={model}{lambda} method={} direction={} n={} h_over_dx={} kappa_over_mu={:.4} expected={:.4}",
-            p.dim, p.method, p.direction, p.n, p.h_over_dx, p.kappa_over_mu, p.expected
+            "RESULT case=bulk_viscosity dim={} model={model}{lambda} method={} direction={} n={} h_over_dx={} kappa_over_mu={:.4} expected={:.4} mu_eff_over_mu={:.4}",
+            p.dim,
+            p.method,
+            p.direction,
+            p.n,
+            p.h_over_dx,
+            p.kappa_over_mu,
+            p.expected,
+            p.mu_eff_over_mu
         );
     }
     Ok(())
@@ -238,6 +250,7 @@ fn write_points(
         ("h_over_dx", col_f(&|p| p.h_over_dx)),
         ("kappa_over_mu", col_f(&|p| p.kappa_over_mu)),
         ("expected", col_f(&|p| p.expected)),
+        ("mu_eff_over_mu", col_f(&|p| p.mu_eff_over_mu)),
     ])?;
     let file = std::fs::File::create(path)?;
     ecsph::output::encode(file, &batch, Default::default(), path)?;

@@ -69,6 +69,24 @@ pub enum SphError {
         /// The system set that found it.
         stage: &'static str,
     },
+    /// Two particles occupy the same position: the direction of their pair force is
+    /// undefined.
+    #[error(
+        "step {step}, t = {time:.6e} s: particles {a} and {b} are both at {position:?}; \
+         remove one or perturb them"
+    )]
+    CoincidentParticles {
+        /// Step.
+        step: u64,
+        /// Simulated time (s).
+        time: f64,
+        /// One particle id.
+        a: u64,
+        /// The other.
+        b: u64,
+        /// Their position (m).
+        position: Vec<f64>,
+    },
     /// The kernel support does not fit the periodic box.
     #[error(
         "the kernel support radius {radius} m exceeds half the periodic box length {length} m \

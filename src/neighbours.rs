@@ -34,7 +34,10 @@ pub struct NeighbourList<D: Dim> {
     pub radius: f64,
     /// The domain, for minimum-image separations.
     pub domain: Domain<D>,
-    blocks: Vec<(Vec<u32>, Vec<u32>)>,
+    /// A pair of distinct particles at the same position (dense indices), if the last build
+    /// found one: their pair direction `e_ij` is undefined.
+    pub coincident: Option<(usize, usize)>,
+    blocks: Vec<(Vec<u32>, Vec<u32>, Option<(u32, u32)>)>,
     cell_of: Vec<u32>,
     cell_start: Vec<u32>,
     order: Vec<u32>,
@@ -50,6 +53,7 @@ impl<D: Dim> Default for NeighbourList<D> {
             neighbours: Vec::new(),
             radius: 0.0,
             domain: Domain::unbounded(),
+            coincident: None,
             blocks: Vec::new(),
             cell_of: Vec::new(),
             cell_start: Vec::new(),
@@ -268,9 +272,10 @@ impl<D: Dim> NeighbourList<D> {
         self.blocks
             .par_iter_mut()
             .enumerate()
-            .for_each(|(b, (counts, list))| {
+            .for_each(|(b, (counts, list, same))| {
                 counts.clear();
                 list.clear();
+                *same = None;
                 let mut stencil = Vec::with_capacity(27);
                 let mut last_cell = u32::MAX;
                 for i in b * BLOCK..((b + 1) * BLOCK).min(n) {
@@ -285,13 +290,17 @@ impl<D: Dim> NeighbourList<D> {
                     for &cell in &stencil {
                         let (s, e) = (cell_start[cell as usize], cell_start[cell as usize + 1]);
                         for j in s..e {
-                            if j as usize != i
-                                && domain
-                                    .separation(pi, positions[j as usize])
-                                    .length_squared()
-                                    < r2
-                            {
+                            if j as usize == i {
+                                continue;
+                            }
+                            let d2 = domain
+                                .separation(pi, positions[j as usize])
+                                .length_squared();
+                            if d2 < r2 {
                                 list.push(j);
+                                if d2 == 0.0 && same.is_none() {
+                                    *same = Some((i as u32, j));
+                                }
                             }
                         }
                     }
@@ -303,7 +312,11 @@ impl<D: Dim> NeighbourList<D> {
         self.offsets.push(0);
         self.neighbours.clear();
         let mut acc = 0u32;
-        for (counts, list) in &self.blocks[..nblocks] {
+        self.coincident = self.blocks[..nblocks]
+            .iter()
+            .find_map(|b| b.2)
+            .map(|(i, j)| (i as usize, j as usize));
+        for (counts, list, _) in &self.blocks[..nblocks] {
             for &c in counts {
                 acc += c;
                 self.offsets.push(acc);

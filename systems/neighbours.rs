@@ -59,6 +59,15 @@ pub fn find_neighbours<D: Dim>(
         ids.push(id.0);
     }
     list.rebuild(points, ids, &domain, kernel.radius());
+    if let Some((a, b)) = list.coincident {
+        status.fail(SphError::CoincidentParticles {
+            step: clock.step,
+            time: clock.time,
+            a: list.ids[a],
+            b: list.ids[b],
+            position: (0..D::N).map(|k| list.positions[a].get(k)).collect(),
+        });
+    }
     for ((_, _, mut dense), &d) in particles.iter_mut().zip(&list.dense) {
         dense.0 = d;
     }
@@ -101,6 +110,26 @@ mod tests {
         // ~ pi (1.3 * 2)^2 = 21 neighbours on average at h/dx = 1.3.
         let mean = list.pair_count() as f64 / list.len() as f64;
         assert!((18.0..24.0).contains(&mean), "mean neighbour count {mean}");
+    }
+
+    #[test]
+    fn coincident_particles_are_reported() {
+        let mut world = LatticeWorld::<D2>::new([4, 4], 0.1, 1.3).build();
+        let ids: Vec<(Entity, u64)> = world
+            .query::<(Entity, &ParticleId)>()
+            .iter(&world)
+            .map(|(e, id)| (e, id.0))
+            .collect();
+        let p = *world.get::<Position<D2>>(ids[5].0).unwrap();
+        *world.get_mut::<Position<D2>>(ids[9].0).unwrap() = p;
+        world.run_system_once(find_neighbours::<D2>).unwrap();
+        let err = world.resource::<RunStatus>().error.clone().unwrap();
+        let SphError::CoincidentParticles { a, b, .. } = err else {
+            panic!("{err}")
+        };
+        let mut pair = [a, b];
+        pair.sort();
+        assert_eq!(pair, [ids[5].1.min(ids[9].1), ids[5].1.max(ids[9].1)]);
     }
 
     #[test]

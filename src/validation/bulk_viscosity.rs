@@ -83,8 +83,8 @@ pub struct WaveSetup {
 /// Unit wave vector and polarisation for direction `m` (`L = 1`): `(k, e)`.
 fn wave<D: Dim>(m: [i32; 3], pol: Polarization) -> (D::Vector, D::Vector) {
     let mut k = D::Vector::ZERO;
-    for i in 0..D::N {
-        k.set(i, 2.0 * PI * m[i] as f64);
+    for (i, &mi) in m.iter().enumerate().take(D::N) {
+        k.set(i, 2.0 * PI * mi as f64);
     }
     let khat = k / k.length();
     let e = match pol {
@@ -205,12 +205,14 @@ fn solve(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Vec<f64> {
             .expect("rows");
         a.swap(c, p);
         b.swap(c, p);
-        for r in c + 1..n {
-            let f = a[r][c] / a[c][c];
-            for k in c..n {
-                a[r][k] -= f * a[c][k];
+        let (top, rest) = a.split_at_mut(c + 1);
+        let pivot = &top[c];
+        for (offset, row) in rest.iter_mut().enumerate() {
+            let f = row[c] / pivot[c];
+            for (x, p) in row[c..].iter_mut().zip(&pivot[c..]) {
+                *x -= f * p;
             }
-            b[r] -= f * b[c];
+            b[c + 1 + offset] -= f * b[c];
         }
     }
     let mut x = vec![0.0; n];
