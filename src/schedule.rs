@@ -79,6 +79,30 @@ fn clock_ready(clock: Res<Clock>) -> bool {
     clock.ready
 }
 
+thread_local! {
+    /// Errors bevy reported for systems of a schedule run on this thread (a missing resource,
+    /// a panic in a user system): collected here so that `step` returns them as
+    /// [`SphError::System`] instead of aborting the program. The step schedule's executor is
+    /// single-threaded, so its systems report on the thread that runs it.
+    static SYSTEM_ERRORS: std::cell::RefCell<Vec<String>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+fn record_system_error(error: bevy_ecs::error::BevyError, ctx: bevy_ecs::error::ErrorContext) {
+    let message = format!("{} `{}`: {}", ctx.kind(), ctx.name(), error);
+    SYSTEM_ERRORS.with(|e| e.borrow_mut().push(message));
+}
+
+fn take_system_errors() -> Option<String> {
+    SYSTEM_ERRORS.with(|e| {
+        let mut e = e.borrow_mut();
+        if e.is_empty() {
+            None
+        } else {
+            Some(std::mem::take(&mut *e).join("; "))
+        }
+    })
+}
+
 /// Builds a [`Simulation`]: the scene's physics, and only the systems it asks for.
 ///
 /// Without [`dissipation`](Self::dissipation) the scene is inviscid (no dissipation system);
@@ -276,6 +300,7 @@ impl<D: Dim> SimulationBuilder<D> {
     pub fn build(self) -> SphResult<Simulation<D>> {
         self.validate()?;
         let mut world = World::new();
+        world.insert_resource(bevy_ecs::error::FallbackErrorHandler(record_system_error));
         world.insert_resource(self.metadata());
         let mut columns = ParticleColumns::default();
         register_particle_columns::<D>(&mut columns);
@@ -488,6 +513,9 @@ impl<D: Dim> Simulation<D> {
     }
 
     fn take_error(&mut self) -> SphResult<()> {
+        if let Some(message) = take_system_errors() {
+            return Err(SphError::System(message));
+        }
         match self.world.resource_mut::<RunStatus>().error.take() {
             Some(e) => Err(e),
             None => Ok(()),

@@ -262,3 +262,40 @@ fn bad_scenes_are_typed_errors() {
     );
     assert!(err.to_string().contains("particle 1"), "{err}");
 }
+
+#[derive(Resource)]
+struct NotInserted(f64);
+
+fn needs_a_resource(r: Res<NotInserted>, mut q: Query<&mut Force<D2>>) {
+    for mut f in &mut q {
+        f.0.x += r.0;
+    }
+}
+
+fn panics(_q: Query<&Position<D2>>) {
+    panic!("user system failed");
+}
+
+/// A user system whose resource is missing, or that panics, is a typed error naming the
+/// system, not an abort.
+#[test]
+fn system_failures_are_errors_not_aborts() {
+    let mut sim = periodic_box(8, 1.3, None, 0.0, None, liquid(), TimeStepping::default());
+    sim.add_systems(SphSystems::BodyForces, needs_a_resource);
+    let err = sim.step().unwrap_err();
+    let SphError::System(msg) = &err else {
+        panic!("{err}")
+    };
+    assert!(
+        msg.contains("needs_a_resource") && msg.contains("NotInserted"),
+        "{msg}"
+    );
+
+    let mut sim = periodic_box(8, 1.3, None, 0.0, None, liquid(), TimeStepping::default());
+    sim.add_systems(SphSystems::Output, panics);
+    let err = sim.step().unwrap_err();
+    assert!(
+        err.to_string().contains("panics") && err.to_string().contains("panicked"),
+        "{err}"
+    );
+}
