@@ -53,7 +53,7 @@ pub enum SphError {
     /// A state quantity became NaN or infinite.
     #[error(
         "step {step}, t = {time:.6e} s: non-finite `{quantity}` for particle {id} at \
-         {position:?} (found by {stage})"
+         {position:?} (found by {stage}); likely cause: {cause}"
     )]
     NonFinite {
         /// Step.
@@ -68,6 +68,32 @@ pub enum SphError {
         quantity: &'static str,
         /// The system set that found it.
         stage: &'static str,
+        /// The most likely cause, from the step's own stability limits.
+        cause: String,
+    },
+    /// A run left its stability envelope ([`StabilityChecks`](crate::resources::StabilityChecks)).
+    #[error(
+        "step {step}, t = {time:.6e} s: {quantity} = {value:.6e} {where_} is outside its allowed \
+         range (found by {stage}); likely cause: {cause}",
+        where_ = location(*.id, .position)
+    )]
+    Unstable {
+        /// Step.
+        step: u64,
+        /// Simulated time (s).
+        time: f64,
+        /// The system set that found it.
+        stage: &'static str,
+        /// Particle id (`None` for a whole-system quantity).
+        id: Option<u64>,
+        /// Its position (m), empty for a whole-system quantity.
+        position: Vec<f64>,
+        /// Which quantity.
+        quantity: &'static str,
+        /// Its value.
+        value: f64,
+        /// The most likely cause.
+        cause: String,
     },
     /// Two particles occupy the same position: the direction of their pair force is
     /// undefined.
@@ -159,6 +185,13 @@ impl SphError {
             path: path.display().to_string(),
             message: e.to_string(),
         }
+    }
+}
+
+fn location(id: Option<u64>, position: &[f64]) -> String {
+    match id {
+        Some(id) => format!("for particle {id} at {position:?}"),
+        None => "for the whole system".into(),
     }
 }
 

@@ -144,6 +144,8 @@ pub struct Clock {
     pub limit: DtLimit,
     /// Whether forces have been evaluated once, so that the integrator may kick.
     pub ready: bool,
+    /// The first step's `dt` (s), the reference of the `dt` floor.
+    pub first_dt: f64,
 }
 
 /// Which constraint set the time step.
@@ -346,6 +348,35 @@ pub struct Diagnostics {
 /// Every step's [`Diagnostics`], in order.
 #[derive(Resource, Clone, Debug, Default)]
 pub struct DiagnosticsLog(pub Vec<Diagnostics>);
+
+/// The stability envelope a run is checked against each step, at the cost of a few
+/// comparisons per particle in the time-step pass (see BENCHMARKS.md).
+#[derive(Resource, Copy, Clone, Debug, PartialEq)]
+pub struct StabilityChecks {
+    /// Allowed range of `rho / rho0`; a weakly-compressible run outside it has left the
+    /// regime of its equation of state.
+    pub density_band: (f64, f64),
+    /// Smallest allowed `dt` as a fraction of the first step's.
+    pub dt_floor: f64,
+    /// Largest allowed rise of the total energy, as a fraction of the initial kinetic energy
+    /// (`None`: not checked). Only meaningful for isolated scenes with viscous heating; the
+    /// builder turns it off for shifted scenes.
+    pub energy_rise: Option<f64>,
+    /// Check that every particle's state is finite after every set, naming the first set
+    /// that broke it (costs a pass over the particles per set).
+    pub debug_invariants: bool,
+}
+
+impl Default for StabilityChecks {
+    fn default() -> Self {
+        Self {
+            density_band: (0.5, 2.0),
+            dt_floor: 1e-4,
+            energy_rise: Some(0.05),
+            debug_invariants: false,
+        }
+    }
+}
 
 /// The first error a system hit this step; later sets are skipped once it is set.
 #[derive(Resource, Clone, Debug, Default)]

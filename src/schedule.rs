@@ -56,7 +56,84 @@ pub enum SphSystems {
     Output,
 }
 
+/// The debug invariant checks ([`StabilityChecks::debug_invariants`]), one after each set.
+#[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct SphChecks;
+
+/// A system that fails the run if any fluid particle's state is non-finite after `set`.
+fn invariant_check<D: Dim>(
+    set: SphSystems,
+) -> impl FnMut(
+    Res<Clock>,
+    ResMut<RunStatus>,
+    Query<
+        (
+            &ParticleId,
+            &Position<D>,
+            &Velocity<D>,
+            &Force<D>,
+            &Density,
+            &Pressure,
+            &Entropy,
+        ),
+        With<Fluid>,
+    >,
+) {
+    let stage = set.name();
+    move |clock, mut status, particles| {
+        if status.error.is_some() {
+            return;
+        }
+        for (id, r, u, f, rho, p, s) in &particles {
+            let quantity = if !r.0.is_finite() {
+                "position"
+            } else if !u.0.is_finite() {
+                "velocity"
+            } else if !f.0.is_finite() {
+                "force"
+            } else if !rho.0.is_finite() {
+                "density"
+            } else if !p.0.is_finite() {
+                "pressure"
+            } else if !s.0.is_finite() {
+                "entropy"
+            } else {
+                continue;
+            };
+            status.fail(SphError::NonFinite {
+                step: clock.step,
+                time: clock.time,
+                id: id.0,
+                position: (0..D::N).map(|k| r.0.get(k)).collect(),
+                quantity,
+                stage,
+                cause: format!("the {quantity} was finite before the {stage} set and is not after it: a system of that set produced it"),
+            });
+            return;
+        }
+    }
+}
+
 impl SphSystems {
+    /// The set's name, for messages.
+    pub fn name(self) -> &'static str {
+        match self {
+            SphSystems::Drift => "Drift",
+            SphSystems::Neighbours => "Neighbours",
+            SphSystems::Density => "Density",
+            SphSystems::Eos => "Eos",
+            SphSystems::Pressure => "Pressure",
+            SphSystems::Dissipation => "Dissipation",
+            SphSystems::BodyForces => "BodyForces",
+            SphSystems::Entropy => "Entropy",
+            SphSystems::Kick => "Kick",
+            SphSystems::Shifting => "Shifting",
+            SphSystems::Timestep => "Timestep",
+            SphSystems::Diagnostics => "Diagnostics",
+            SphSystems::Output => "Output",
+        }
+    }
+
     /// Every set, in order.
     pub const ALL: [SphSystems; 13] = [
         SphSystems::Drift,
@@ -120,9 +197,16 @@ pub struct SimulationBuilder<D: Dim> {
     name: String,
     output: Option<OutputConfig>,
     shifting: Option<systems::shifting::ParticleShifting>,
+    checks: StabilityChecks,
 }
 
 impl<D: Dim> SimulationBuilder<D> {
+    /// The stability envelope checked during the run (default: [`StabilityChecks::default`]).
+    pub fn stability(mut self, checks: StabilityChecks) -> Self {
+        self.checks = checks;
+        self
+    }
+
     /// Opt-in particle shifting (see [`systems::shifting`]); breaks exact conservation.
     pub fn particle_shifting(mut self, shifting: systems::shifting::ParticleShifting) -> Self {
         self.shifting = Some(shifting);
@@ -313,6 +397,7 @@ impl<D: Dim> SimulationBuilder<D> {
         world.insert_resource(RunStatus::default());
         world.insert_resource(NeighbourList::<D>::default());
         world.insert_resource(systems::eos::EosSummary::default());
+        world.insert_resource(systems::timestep::StepReport::default());
         world.insert_resource(Diagnostics::default());
         world.insert_resource(DiagnosticsLog::default());
 
@@ -368,6 +453,21 @@ impl<D: Dim> SimulationBuilder<D> {
             world.insert_resource(BodyForce::<D>(f));
             schedule.add_systems(body_force::body_force::<D>.in_set(SphSystems::BodyForces));
         }
+        let mut checks = self.checks;
+        if self.shifting.is_some() {
+            // Shifting is not conservative: total energy is no invariant there.
+            checks.energy_rise = None;
+        }
+        world.insert_resource(checks);
+        if checks.debug_invariants {
+            for (k, &set) in SphSystems::ALL.iter().enumerate() {
+                let check = invariant_check::<D>(set).after(set).in_set(SphChecks);
+                match SphSystems::ALL.get(k + 1) {
+                    Some(&next) => schedule.add_systems(check.before(next)),
+                    None => schedule.add_systems(check),
+                };
+            }
+        }
         if let Some(s) = self.shifting {
             world.insert_resource(s);
             schedule.add_systems(shifting::shift_particles::<D>.in_set(SphSystems::Shifting));
@@ -416,6 +516,7 @@ impl<D: Dim> Simulation<D> {
             name: "scene".into(),
             output: None,
             shifting: None,
+            checks: StabilityChecks::default(),
         }
     }
 
@@ -581,7 +682,23 @@ impl<D: Dim> Simulation<D> {
             }
         }
         self.schedule.run(&mut self.world);
-        self.take_error()
+        let result = self.take_error();
+        if let Err(e) = &result {
+            self.record_failure(e);
+        }
+        result
+    }
+
+    /// After a failed step: writes the diagnostics so far and the failing state (under
+    /// `failure/`) when the run has output. Best effort: the step's own error is what the
+    /// caller gets.
+    fn record_failure(&mut self, error: &SphError) {
+        let Some(mut out) = self.world.remove_resource::<ParquetOutput>() else {
+            return;
+        };
+        let _ = out.flush_diagnostics::<D>(&mut self.world);
+        let _ = out.write_failure::<D>(&mut self.world, error);
+        self.world.insert_resource(out);
     }
 
     /// Ends the run's output explicitly: writes a final snapshot (unless one was just

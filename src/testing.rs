@@ -141,6 +141,7 @@ pub fn insert_default_resources<D: Dim>(
     world.insert_resource(NeighbourList::<D>::default());
     world.insert_resource(Eos::new(WeaklyCompressible::linear(1000.0, 10.0)));
     world.insert_resource(crate::systems::eos::EosSummary::default());
+    world.insert_resource(crate::systems::timestep::StepReport::default());
     world.insert_resource(TimeStepping::default());
     world.insert_resource(Diagnostics::default());
     world.insert_resource(DiagnosticsLog::default());

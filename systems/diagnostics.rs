@@ -5,15 +5,46 @@
 use crate::components::{Density, Entropy, Fluid, Mass, Position, Velocity, ViscousHeating};
 use crate::dim::{Dim, Vector};
 use crate::eos::Eos;
-use crate::resources::{BodyForce, Clock, Diagnostics, DiagnosticsLog};
+use crate::error::SphError;
+use crate::resources::{
+    BodyForce, Clock, Diagnostics, DiagnosticsLog, RunStatus, StabilityChecks, TimeStepping,
+};
+use crate::systems::timestep::StepReport;
 use bevy_ecs::prelude::*;
 use glam::DVec3;
 
+/// Neumaier's compensated sum.
+#[derive(Copy, Clone, Debug, Default)]
+struct Neumaier {
+    sum: f64,
+    compensation: f64,
+}
+
+impl Neumaier {
+    fn add(&mut self, x: f64) {
+        let t = self.sum + x;
+        self.compensation += if self.sum.abs() >= x.abs() {
+            (self.sum - t) + x
+        } else {
+            (x - t) + self.sum
+        };
+        self.sum = t;
+    }
+    fn value(&self) -> f64 {
+        self.sum + self.compensation
+    }
+}
+
 /// Computes [`Diagnostics`] and appends them to the [`DiagnosticsLog`].
+#[allow(clippy::too_many_arguments)]
 pub fn diagnostics<D: Dim>(
     clock: Res<Clock>,
     eos: Res<Eos>,
     body: Option<Res<BodyForce<D>>>,
+    checks: Option<Res<StabilityChecks>>,
+    report: Option<Res<StepReport>>,
+    stepping: Option<Res<TimeStepping>>,
+    mut status: ResMut<RunStatus>,
     mut diag: ResMut<Diagnostics>,
     mut log: ResMut<DiagnosticsLog>,
     particles: Query<
@@ -39,13 +70,19 @@ pub fn diagnostics<D: Dim>(
         ..Default::default()
     };
     let mut u2_max = 0.0f64;
+    // The internal energy includes a large constant (c_v T0 per kilogram of a liquid) next to
+    // changes of the order of the kinetic energy: compensated sums keep the total meaningful.
+    let (mut internal, mut potential, mut magnitude) =
+        (Neumaier::default(), Neumaier::default(), 0.0);
     for (m, r, u, rho, s, heat) in &particles {
         let (m, r, u) = (m.0, r.0, u.0);
         let u2 = u.length_squared();
         d.kinetic += 0.5 * m * u2;
-        d.internal += m * eos.energy(rho.0, s.0);
+        let e = m * eos.energy(rho.0, s.0);
+        internal.add(e);
+        magnitude += e.abs();
         if let Some(g) = g {
-            d.potential -= m * g.dot(r);
+            potential.add(-m * g.dot(r));
         }
         d.momentum += u.to_3d() * m;
         d.angular_momentum += r.cross3(u) * m;
@@ -56,11 +93,42 @@ pub fn diagnostics<D: Dim>(
         d.particles += 1;
     }
     d.max_speed = u2_max.sqrt();
-    d.total = d.kinetic + d.internal + d.potential;
+    d.internal = internal.value();
+    d.potential = potential.value();
+    let mut total = internal;
+    total.add(d.kinetic);
+    total.add(d.potential);
+    d.total = total.value();
     if d.particles == 0 {
         d.min_density = 0.0;
         d.max_density = 0.0;
         d.angular_momentum = DVec3::ZERO;
+    }
+    // An isolated scene's total energy may fall (dissipation without heating) but never
+    // rise beyond the integration error.
+    if let (Some(tol), Some(first)) = (checks.and_then(|c| c.energy_rise), log.0.first())
+        && first.kinetic > 0.0
+        // Beyond the tolerance and the rounding of the energy terms themselves.
+        && d.total - first.total > tol * first.kinetic + 8.0 * f64::EPSILON * magnitude
+    {
+        status.fail(SphError::Unstable {
+            step: d.step,
+            time: d.time,
+            stage: "Diagnostics",
+            id: None,
+            position: Vec::new(),
+            quantity: "total energy rise / initial kinetic energy",
+            value: (d.total - first.total) / first.kinetic,
+            cause: match (report, stepping) {
+                (Some(r), Some(s)) => r.violated(&s),
+                _ => None,
+            }
+            .unwrap_or_else(|| {
+                "energy is created within the step's limits: a force that does work outside the potential \
+                 (a user system), or a model outside its assumptions"
+                    .into()
+            }),
+        });
     }
     log.0.push(d.clone());
     *diag = d;

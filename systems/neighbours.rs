@@ -51,6 +51,7 @@ pub fn find_neighbours<D: Dim>(
                     position,
                     quantity: "position",
                     stage: "Neighbours",
+                    cause: "the position was already non-finite before the neighbour search (an earlier step or the initial state)".into(),
                 }
             });
             return;

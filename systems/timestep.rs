@@ -5,16 +5,17 @@
 //! shear viscosity alone would under-estimate the limit by a factor 3 for MCG.
 //! Also the run's check for non-finite velocities and forces.
 
-use crate::components::{Density, Fluid, Force, Mass, ParticleId, Position, Velocity};
+use crate::components::{Density, Fluid, Force, Mass, ParticleId, Position, Pressure, Velocity};
 use crate::dim::{Dim, Vector};
+use crate::eos::Eos;
 use crate::error::SphError;
 use crate::kernel::SmoothingKernel;
-use crate::resources::{Clock, Dissipation, DtLimit, RunStatus, TimeStepping};
+use crate::resources::{Clock, Dissipation, DtLimit, RunStatus, StabilityChecks, TimeStepping};
 use crate::systems::eos::EosSummary;
 use bevy_ecs::prelude::*;
 
-/// The candidate steps (s) and the chosen one.
-#[derive(Copy, Clone, Debug, PartialEq)]
+/// The candidate steps (s).
+#[derive(Copy, Clone, Debug, Default, PartialEq)]
 pub struct StepLimits {
     /// Acoustic limit.
     pub acoustic: f64,
@@ -44,15 +45,75 @@ impl StepLimits {
     }
 }
 
-/// Computes the next `dt` into the [`Clock`] and marks it ready; reports non-finite state.
+/// What the last time-step pass found: the step just taken and the limits the new state
+/// implies; the diagnostics use it to explain an energy rise.
+#[derive(Resource, Copy, Clone, Debug, Default, PartialEq)]
+pub struct StepReport {
+    /// The step just taken (s).
+    pub dt_used: f64,
+    /// The limits of the state after it.
+    pub limits: StepLimits,
+}
+
+impl StepReport {
+    /// The limit the step just taken violated, if any (see [`likely_cause`]).
+    pub fn violated(&self, stepping: &TimeStepping) -> Option<String> {
+        let acoustic = self.dt_used / (self.limits.acoustic / stepping.cfl);
+        let viscous = self.dt_used / (self.limits.viscous / stepping.viscous);
+        if acoustic > 1.0 {
+            Some(format!(
+                "dt was {acoustic:.2}x the acoustic CFL limit h/(c+|u|)"
+            ))
+        } else if viscous > 1.0 {
+            Some(format!(
+                "viscous limit exceeded: dt was {viscous:.2}x rho h^2 / (2 mu + lambda)"
+            ))
+        } else {
+            None
+        }
+    }
+}
+
+/// The most likely cause of a blow-up, from the step just taken (`dt_used`, s) and the limits
+/// the state now implies.
+/// The step is compared with the stability limits themselves (factor 1), not with the safety
+/// factors.
+pub fn likely_cause(
+    dt_used: f64,
+    limits: &StepLimits,
+    stepping: &TimeStepping,
+    rho_ratio: f64,
+    pressure: f64,
+) -> String {
+    if let Some(limit) = (StepReport {
+        dt_used,
+        limits: *limits,
+    })
+    .violated(stepping)
+    {
+        limit
+    } else if pressure < 0.0 && rho_ratio < 1.0 {
+        "tensile instability: negative pressure where the density fell below rho0 (free surface or expansion)".into()
+    } else if rho_ratio > 1.0 {
+        "strong compression: particles are being pushed together faster than the pressure resolves (raise c0 or lower dt)".into()
+    } else {
+        "not one of the step's limits: check h/dx, the initial state and the model".into()
+    }
+}
+
+/// Computes the next `dt` into the [`Clock`] and marks it ready; reports non-finite state,
+/// densities outside the band and a `dt` below the floor ([`StabilityChecks`]).
 #[allow(clippy::too_many_arguments)]
 pub fn time_step<D: Dim>(
     mut clock: ResMut<Clock>,
     stepping: Res<TimeStepping>,
     kernel: Res<SmoothingKernel>,
-    eos: Res<EosSummary>,
+    eos_summary: Res<EosSummary>,
+    eos: Res<Eos>,
+    checks: Option<Res<StabilityChecks>>,
     dissipation: Option<Res<Dissipation>>,
     mut status: ResMut<RunStatus>,
+    mut report: ResMut<StepReport>,
     particles: Query<
         (
             &ParticleId,
@@ -61,39 +122,46 @@ pub fn time_step<D: Dim>(
             &Force<D>,
             &Mass,
             &Density,
+            &Pressure,
         ),
         With<Fluid>,
     >,
 ) {
+    let band = checks
+        .as_ref()
+        .map_or((0.0, f64::INFINITY), |c| c.density_band);
+    let rho0 = eos.reference_density();
     let (mut u2_max, mut a2_max, mut rho_min) = (0.0f64, 0.0f64, f64::INFINITY);
-    for (id, r, u, f, m, rho) in &particles {
+    // The first offending particle: (id, position, quantity, value, rho/rho0, p).
+    let mut bad: Option<(u64, D::Vector, &'static str, f64, f64, f64)> = None;
+    for (id, r, u, f, m, rho, p) in &particles {
         let (u2, a2) = (u.0.length_squared(), (f.0 / m.0).length_squared());
-        if !(u2.is_finite() && a2.is_finite() && rho.0.is_finite()) {
+        let ratio = rho.0 / rho0;
+        if bad.is_none() {
             let quantity = if !u2.is_finite() {
-                "velocity"
+                Some(("velocity", u2.sqrt()))
             } else if !a2.is_finite() {
-                "force"
+                Some(("force", a2.sqrt()))
+            } else if !ratio.is_finite() || ratio < band.0 || ratio > band.1 {
+                Some(("rho/rho0", ratio))
             } else {
-                "density"
+                None
             };
-            status.fail(SphError::NonFinite {
-                step: clock.step,
-                time: clock.time,
-                id: id.0,
-                position: (0..D::N).map(|k| r.0.get(k)).collect(),
-                quantity,
-                stage: "Timestep",
-            });
-            return;
+            if let Some((q, v)) = quantity {
+                bad = Some((id.0, r.0, q, v, ratio, p.0));
+                continue;
+            }
         }
-        u2_max = u2_max.max(u2);
-        a2_max = a2_max.max(a2);
-        rho_min = rho_min.min(rho.0);
+        if u2.is_finite() && a2.is_finite() {
+            u2_max = u2_max.max(u2);
+            a2_max = a2_max.max(a2);
+            rho_min = rho_min.min(rho.0);
+        }
     }
     let h = kernel.h;
     let mu_l = dissipation.map_or(0.0, |d| d.longitudinal().max(d.mu));
     let limits = StepLimits {
-        acoustic: stepping.cfl * h / (eos.max_sound_speed + u2_max.sqrt()),
+        acoustic: stepping.cfl * h / (eos_summary.max_sound_speed + u2_max.sqrt()),
         viscous: if mu_l > 0.0 {
             stepping.viscous * rho_min * h * h / mu_l
         } else {
@@ -105,7 +173,70 @@ pub fn time_step<D: Dim>(
             f64::INFINITY
         },
     };
+    *report = StepReport {
+        dt_used: clock.dt,
+        limits,
+    };
+    if let Some((id, r, quantity, value, ratio, p)) = bad {
+        let position = (0..D::N).map(|k| r.get(k)).collect();
+        let cause = if clock.ready {
+            likely_cause(clock.dt, &limits, &stepping, ratio, p)
+        } else {
+            "the initial state already violates it: check the masses (rho0 dx^n, or \
+             Simulation::calibrate_masses), the spacing and h/dx"
+                .into()
+        };
+        let (step, time) = (clock.step, clock.time);
+        status.fail(if value.is_finite() {
+            SphError::Unstable {
+                step,
+                time,
+                stage: "Timestep",
+                id: Some(id),
+                position,
+                quantity,
+                value,
+                cause,
+            }
+        } else {
+            SphError::NonFinite {
+                step,
+                time,
+                id,
+                position,
+                quantity,
+                stage: "Timestep",
+                cause,
+            }
+        });
+        return;
+    }
     let (dt, limit) = limits.choose(&stepping);
+    if clock.first_dt == 0.0 {
+        clock.first_dt = dt;
+    }
+    if let Some(c) = checks
+        && stepping.fixed.is_none()
+        && dt < c.dt_floor * clock.first_dt
+    {
+        status.fail(SphError::Unstable {
+            step: clock.step,
+            time: clock.time,
+            stage: "Timestep",
+            id: None,
+            position: Vec::new(),
+            quantity: "dt",
+            value: dt,
+            cause: format!(
+                "the {} limit collapsed to {:.3e} of the first step's dt (|a|max = {:.3e} m/s^2, |u|max = {:.3e} m/s)",
+                limit.name(),
+                dt / clock.first_dt,
+                a2_max.sqrt(),
+                u2_max.sqrt()
+            ),
+        });
+        return;
+    }
     clock.dt = dt;
     clock.limit = limit;
     clock.ready = true;

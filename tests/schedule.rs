@@ -234,11 +234,16 @@ fn bad_scenes_are_typed_errors() {
             ..
         }
     ));
-    // A particle leaving a bounded box stops the run with the step and the particle named.
+    // A particle leaving a bounded box stops the run with the step and the particle named
+    // (two lone particles: their density is far below rho0, so the band is opened).
     let mut sim = Simulation::<D2>::builder()
         .domain(Domain::bounded(DVec2::ZERO, DVec2::ONE))
         .kernel(KernelKind::WendlandC2, 0.05)
         .eos(liquid())
+        .stability(StabilityChecks {
+            density_band: (0.0, f64::INFINITY),
+            ..Default::default()
+        })
         .build()
         .unwrap();
     sim.spawn(FluidParticle::new(

@@ -374,6 +374,38 @@ impl ParquetOutput {
 
     /// Writes a particle snapshot of `world` now, stamped with its [`Clock`].
     pub fn write_snapshot<D: Dim>(&mut self, world: &mut World) -> SphResult<PathBuf> {
+        let written = self.write_state::<D>(world, "particles", None)?;
+        let (step, time) = {
+            let c = world.resource::<Clock>();
+            (c.step, c.time)
+        };
+        self.last_snapshot = Some(step);
+        if let Every::Time(dt) = self.config.every {
+            while self.next_time <= time + 1e-9 * dt {
+                self.next_time += dt;
+            }
+        }
+        Ok(written)
+    }
+
+    /// Writes the state a run failed in to `failure/step-<step>.r<rank>.parquet` (outside the
+    /// `particles/` dataset), with the error message under `ecsph.error`.
+    pub fn write_failure<D: Dim>(
+        &mut self,
+        world: &mut World,
+        error: &SphError,
+    ) -> SphResult<PathBuf> {
+        let dir = self.config.dir.join("failure");
+        fs::create_dir_all(&dir).map_err(|e| SphError::io("creating directory", &dir, e))?;
+        self.write_state::<D>(world, "failure", Some(error.to_string()))
+    }
+
+    fn write_state<D: Dim>(
+        &mut self,
+        world: &mut World,
+        table: &str,
+        error: Option<String>,
+    ) -> SphResult<PathBuf> {
         let Clock {
             step,
             time,
@@ -404,30 +436,24 @@ impl ParquetOutput {
             RecordBatch::try_new(Arc::new(Schema::new(fields)), all)
         };
         world.resource_mut::<NeighbourList<D>>().ids = ids;
-        let path = self.config.dir.join("particles");
+        let path = self.config.dir.join(table);
         let batch = batch.map_err(|e| SphError::parquet(&path, e))?;
         let metadata = world
             .get_resource::<RunMetadata>()
             .cloned()
             .unwrap_or_default();
-        let props = self.props_with(
-            &metadata,
-            &[
-                ("step", step.to_string()),
-                ("time", format!("{time:e}")),
-                ("dt_next", format!("{dt_next:e}")),
-                ("dt_limit", limit.name().to_string()),
-            ],
-        );
-        let name = format!("step-{step:012}.r{:04}.parquet", self.config.rank);
-        let written = self.commit("particles", &name, &batch, props)?;
-        self.last_snapshot = Some(step);
-        if let Every::Time(dt) = self.config.every {
-            while self.next_time <= time + 1e-9 * dt {
-                self.next_time += dt;
-            }
+        let mut extra = vec![
+            ("step", step.to_string()),
+            ("time", format!("{time:e}")),
+            ("dt_next", format!("{dt_next:e}")),
+            ("dt_limit", limit.name().to_string()),
+        ];
+        if let Some(e) = error {
+            extra.push(("error", e));
         }
-        Ok(written)
+        let props = self.props_with(&metadata, &extra);
+        let name = format!("step-{step:012}.r{:04}.parquet", self.config.rank);
+        self.commit(table, &name, &batch, props)
     }
 
     /// Writes the diagnostics rows logged since the last flush, if any.

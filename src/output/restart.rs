@@ -261,6 +261,9 @@ impl Snapshot {
             dt,
             limit,
             ready: true,
+            // The original run's first step is not stored; the restored step is the
+            // reference of the dt floor from here on.
+            first_dt: dt,
         };
         Ok(())
     }
