@@ -40,6 +40,8 @@ struct Series {
     key: String,
     t: Vec<f64>,
     l: Vec<f64>,
+    /// Largest rise of the total energy over the initial kinetic energy (0 when it only falls).
+    rise: f64,
 }
 
 fn models(mu: f64) -> Vec<(DissipationModel, String, String)> {
@@ -71,11 +73,17 @@ fn run<D: Dim>(
     mu: f64,
     t_end: f64,
     axis: glam::DVec3,
-) -> SphResult<(Vec<f64>, Vec<f64>)> {
+) -> SphResult<(Vec<f64>, Vec<f64>, f64)> {
     let mut sim = Simulation::<D>::builder()
         .kernel(KernelKind::WendlandC2, 1.5 * dx)
         .eos(WeaklyCompressible::linear(1.0, 10.0))
         .dissipation(model, mu)
+        // The energy check would stop lambda > mu, whose III.55 dissipation is not positive
+        // definite: here its energy change is reported instead.
+        .stability(StabilityChecks {
+            energy_rise: None,
+            ..Default::default()
+        })
         .build()?;
     sim.spawn_fluid(&points, dx, |_| D::Vector::ZERO);
     sim.calibrate_masses(1.0)?;
@@ -94,14 +102,17 @@ fn run<D: Dim>(
     }
     sim.initialize()?;
     let l0 = sim.diagnostics().angular_momentum;
+    let (e0, k0) = (sim.diagnostics().total, sim.diagnostics().kinetic);
+    let mut rise: f64 = 0.0;
     let (mut t, mut l) = (vec![0.0], vec![1.0]);
     for s in 1..=50 {
         sim.run_until(t_end * s as f64 / 50.0)?;
         let d = sim.diagnostics();
         t.push(d.time);
         l.push(d.angular_momentum.dot(l0) / l0.length_squared());
+        rise = rise.max((d.total - e0) / k0);
     }
-    Ok((t, l))
+    Ok((t, l, rise))
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -134,15 +145,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         args.t_end
     );
     for (model, name, key) in models(mu) {
-        let (t, l) = run::<D2>(disc.clone(), args.dx, model, mu, args.t_end, DVec3::Z)?;
+        let (t, l, rise) = run::<D2>(disc.clone(), args.dx, model, mu, args.t_end, DVec3::Z)?;
         all.push(Series {
             dim: 2,
             model: name.clone(),
             key: key.clone(),
             t,
             l,
+            rise,
         });
-        let (t, l) = run::<D3>(
+        let (t, l, rise) = run::<D3>(
             ball.clone(),
             dx3,
             model,
@@ -156,14 +168,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             key,
             t,
             l,
+            rise,
         });
     }
     for s in &all {
         println!(
-            "{}D {:<22} L(t_end)/L(0) - 1 = {:+.3e}",
+            "{}D {:<22} L(t_end)/L(0) - 1 = {:+.3e}; max total-energy rise / E_k(0) = {:.3e}",
             s.dim,
             s.model,
-            s.l.last().unwrap() - 1.0
+            s.l.last().unwrap() - 1.0,
+            s.rise
         );
     }
     write(&args.out.join("history.parquet"), &all)?;
@@ -175,8 +189,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for s in &all {
         let drift = s.l.iter().map(|x| (x - 1.0).abs()).fold(0.0, f64::max);
         println!(
-            "RESULT case=angular_momentum dim={} model={} t_end={} max_rel_drift={drift:.3e}",
-            s.dim, s.key, args.t_end
+            "RESULT case=angular_momentum dim={} model={} t_end={} max_rel_drift={drift:.3e} energy_rise={:.3e}",
+            s.dim, s.key, args.t_end, s.rise
         );
     }
     Ok(())

@@ -1,0 +1,346 @@
+//! Where each method fails: a map of stable / unstable / inaccurate runs.
+//!
+//! ```text
+//! cargo run --release --example stability_map
+//! ```
+//! Sweeps the time step as a multiple of the acoustic limit (`cfl` = dt / (h/(c0+U)), the
+//! limit itself being 1), h/dx, the Reynolds number and the dissipation model (MCG, Morris,
+//! none) on the Taylor-Green vortex (periodic) and on a free rotating disc (free surface,
+//! summation density), plus the cubic spline against Wendland C2 at large h/dx. Each run is
+//! classified from what the run itself reports: `unstable` with the detected cause when it
+//! stops with an error, `inaccurate` when it finishes with an error metric above a
+//! threshold, `stable` otherwise. Writes `out/stability_map/runs.parquet` and
+//! `out/stability_map/stability_map.png`.
+
+use arrow_array::{ArrayRef, Float64Array, RecordBatch, StringArray};
+use clap::Parser;
+use ecsph::prelude::*;
+use ecsph::testing::hex_lattice;
+use ecsph::validation::taylor_green::TaylorGreen;
+use std::sync::Arc;
+
+#[derive(Parser, Debug)]
+struct Args {
+    /// Output directory.
+    #[arg(long, default_value = "out/stability_map")]
+    out: std::path::PathBuf,
+}
+
+#[derive(Clone, Debug)]
+struct Run {
+    scene: &'static str,
+    model: &'static str,
+    kernel: KernelKind,
+    cfl: f64,
+    h_over_dx: f64,
+    re: f64,
+    status: &'static str,
+    cause: String,
+    error: f64,
+}
+
+fn model_of(name: &str) -> Option<DissipationModel> {
+    match name {
+        "mcg" => Some(DissipationModel::MonaghanClearyGingold),
+        "morris" => Some(DissipationModel::Morris),
+        _ => None,
+    }
+}
+
+/// A short cause code from the error the run stopped with.
+fn cause_code(e: &SphError) -> String {
+    let msg = e.to_string();
+    let code = if msg.contains("acoustic CFL") {
+        "acoustic_cfl"
+    } else if msg.contains("viscous limit") {
+        "viscous_limit"
+    } else if msg.contains("tensile") {
+        "tensile_instability"
+    } else if msg.contains("compression") {
+        "compression"
+    } else if msg.contains("limit collapsed") {
+        "dt_collapse"
+    } else if msg.contains("energy") {
+        "energy_created"
+    } else if matches!(e, SphError::OutsideDomain { .. }) {
+        "left_domain"
+    } else {
+        "other"
+    };
+    code.to_string()
+}
+
+const T_END: f64 = 0.3;
+
+fn taylor_green(model: &'static str, kernel: KernelKind, cfl: f64, h_over_dx: f64, re: f64) -> Run {
+    let nx = 24;
+    let scene = TaylorGreen {
+        nx,
+        re,
+        h_over_dx,
+        kernel,
+        model: model_of(model).unwrap_or_default(),
+        ..Default::default()
+    };
+    let limit = h_over_dx / nx as f64 / (scene.c0 + 1.0);
+    let result = (|| -> SphResult<f64> {
+        let dx = 1.0 / nx as f64;
+        let mut b = Simulation::<D2>::builder()
+            .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
+            .kernel(kernel, h_over_dx * dx)
+            .eos(WeaklyCompressible::linear(1.0, scene.c0))
+            .time_stepping(TimeStepping {
+                fixed: Some(cfl * limit),
+                ..Default::default()
+            });
+        if let Some(m) = model_of(model) {
+            b = b.dissipation(m, 1.0 / re);
+        }
+        let mut sim = b.build()?;
+        sim.spawn_fluid(&ecsph::testing::lattice::<D2>([nx, nx, 1], dx), dx, |r| {
+            scene.velocity(r, 0.0)
+        });
+        sim.calibrate_masses(1.0)?;
+        sim.run_steps((T_END / (cfl * limit)).ceil() as u64)?;
+        // Inviscid runs are compared with the viscous exact solution at the same Re.
+        Ok(scene.l1_error(&mut sim))
+    })();
+    classify(
+        "taylor_green",
+        model,
+        kernel,
+        cfl,
+        h_over_dx,
+        re,
+        result,
+        0.2,
+    )
+}
+
+fn disc(model: &'static str, cfl: f64, h_over_dx: f64) -> Run {
+    let dx = 0.04;
+    let (c0, re) = (10.0, 100.0);
+    let limit = h_over_dx * dx / (c0 + 0.5);
+    let result = (|| -> SphResult<f64> {
+        let mut b = Simulation::<D2>::builder()
+            .kernel(KernelKind::WendlandC2, h_over_dx * dx)
+            .eos(WeaklyCompressible::linear(1.0, c0))
+            .time_stepping(TimeStepping {
+                fixed: Some(cfl * limit),
+                ..Default::default()
+            });
+        if let Some(m) = model_of(model) {
+            b = b.dissipation(m, 0.5 / re);
+        }
+        let mut sim = b.build()?;
+        let pts: Vec<DVec2> = hex_lattice(30, 34, dx)
+            .into_iter()
+            .map(|p| p - DVec2::new(0.6, 0.5))
+            .filter(|p| p.length() < 0.5)
+            .collect();
+        sim.spawn_fluid(&pts, dx, |r| DVec2::new(-r.y, r.x));
+        sim.calibrate_masses(1.0)?;
+        sim.initialize()?;
+        let (k0, l0) = (
+            sim.diagnostics().kinetic,
+            sim.diagnostics().angular_momentum.z,
+        );
+        sim.run_steps((T_END / (cfl * limit)).ceil() as u64)?;
+        let d = sim.diagnostics();
+        // Rigid rotation: kinetic energy and angular momentum should both stay.
+        Ok((d.kinetic / k0 - 1.0)
+            .abs()
+            .max((d.angular_momentum.z / l0 - 1.0).abs()))
+    })();
+    // Rigid rotation does not deform the fluid: in the continuum neither E_k nor L changes,
+    // so a 1% change in 0.3 s is the method's error, not physics.
+    classify(
+        "rotating_disc",
+        model,
+        KernelKind::WendlandC2,
+        cfl,
+        h_over_dx,
+        re,
+        result,
+        0.01,
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+fn classify(
+    scene: &'static str,
+    model: &'static str,
+    kernel: KernelKind,
+    cfl: f64,
+    h_over_dx: f64,
+    re: f64,
+    result: SphResult<f64>,
+    threshold: f64,
+) -> Run {
+    let (status, cause, error) = match result {
+        Ok(e) if e.is_finite() && e <= threshold => ("stable", "none".to_string(), e),
+        Ok(e) => ("inaccurate", "none".to_string(), e),
+        Err(e) => ("unstable", cause_code(&e), f64::NAN),
+    };
+    Run {
+        scene,
+        model,
+        kernel,
+        cfl,
+        h_over_dx,
+        re,
+        status,
+        cause,
+        error,
+    }
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args = Args::parse();
+    std::fs::create_dir_all(&args.out)?;
+    let cfls = [0.25, 0.5, 1.0, 1.5, 2.0, 4.0];
+    let mut runs = Vec::new();
+    for model in ["mcg", "morris", "none"] {
+        for h in [1.3, 2.0] {
+            for re in [100.0, 1000.0] {
+                for &cfl in &cfls {
+                    runs.push(taylor_green(model, KernelKind::WendlandC2, cfl, h, re));
+                }
+            }
+            for &cfl in &cfls {
+                runs.push(disc(model, cfl, h));
+            }
+        }
+    }
+    for kernel in [KernelKind::WendlandC2, KernelKind::CubicSpline] {
+        for h in [2.5, 3.0] {
+            runs.push(taylor_green("mcg", kernel, 0.25, h, 100.0));
+        }
+    }
+    for r in &runs {
+        println!(
+            "{:<14} {:<7} {:<14} cfl={:<5} h/dx={:<4} Re={:<6} {:<11} cause={:<20} error={:.3e}",
+            r.scene,
+            r.model,
+            r.kernel.name(),
+            r.cfl,
+            r.h_over_dx,
+            r.re,
+            r.status,
+            r.cause,
+            r.error
+        );
+    }
+    write(&args.out.join("runs.parquet"), &runs)?;
+    plot(&args.out.join("stability_map.png"), &runs)?;
+    println!(
+        "# wrote {}/runs.parquet and stability_map.png",
+        args.out.display()
+    );
+    for r in &runs {
+        println!(
+            "RESULT case=stability scene={} model={} kernel={} cfl={} h_over_dx={} re={} status={} cause={} error={:.3e}",
+            r.scene,
+            r.model,
+            r.kernel.name(),
+            r.cfl,
+            r.h_over_dx,
+            r.re,
+            r.status,
+            r.cause,
+            r.error
+        );
+    }
+    Ok(())
+}
+
+fn write(path: &std::path::Path, runs: &[Run]) -> Result<(), Box<dyn std::error::Error>> {
+    let s = |f: &dyn Fn(&Run) -> String| -> ArrayRef {
+        Arc::new(runs.iter().map(|r| Some(f(r))).collect::<StringArray>())
+    };
+    let n = |f: &dyn Fn(&Run) -> f64| -> ArrayRef {
+        Arc::new(runs.iter().map(f).collect::<Float64Array>())
+    };
+    let batch = RecordBatch::try_from_iter(vec![
+        ("scene", s(&|r| r.scene.into())),
+        ("model", s(&|r| r.model.into())),
+        ("kernel", s(&|r| r.kernel.name().into())),
+        ("cfl", n(&|r| r.cfl)),
+        ("h_over_dx", n(&|r| r.h_over_dx)),
+        ("re", n(&|r| r.re)),
+        ("status", s(&|r| r.status.into())),
+        ("cause", s(&|r| r.cause.clone())),
+        ("error", n(&|r| r.error)),
+    ])?;
+    ecsph::output::encode(
+        std::fs::File::create(path)?,
+        &batch,
+        Default::default(),
+        path,
+    )?;
+    Ok(())
+}
+
+fn plot(path: &std::path::Path, runs: &[Run]) -> Result<(), Box<dyn std::error::Error>> {
+    use plotters::prelude::*;
+    plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular())
+        .map_err(|_| "font")?;
+    let mut rows: Vec<String> = Vec::new();
+    let row_of = |r: &Run| {
+        format!(
+            "{} {} {} h/dx {} Re {}",
+            r.scene,
+            r.model,
+            r.kernel.name(),
+            r.h_over_dx,
+            r.re
+        )
+    };
+    for r in runs {
+        let key = row_of(r);
+        if !rows.contains(&key) {
+            rows.push(key);
+        }
+    }
+    let root = BitMapBackend::new(path, (1100, 60 + 26 * rows.len() as u32)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let labels = rows.clone();
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            "Stability map (green stable, orange inaccurate, red unstable)",
+            ("sans-serif", 20),
+        )
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(420)
+        .build_cartesian_2d(
+            (0.2f64..9.0).log_scale(),
+            -0.5f64..(rows.len() as f64 - 0.5),
+        )?;
+    chart
+        .configure_mesh()
+        .x_desc("dt / (h / (c0 + U))")
+        .x_labels(12)
+        .y_labels(rows.len())
+        .y_label_formatter(&|y| labels.get(y.round() as usize).cloned().unwrap_or_default())
+        .label_style(("sans-serif", 13))
+        .draw()?;
+    for r in runs {
+        let y = rows.iter().position(|k| *k == row_of(r)).unwrap() as f64;
+        let color = match r.status {
+            "stable" => GREEN,
+            "inaccurate" => RGBColor(255, 150, 0),
+            _ => RED,
+        };
+        chart.draw_series(std::iter::once(Circle::new((r.cfl, y), 8, color.filled())))?;
+        if r.status == "unstable" {
+            chart.draw_series(std::iter::once(Text::new(
+                r.cause.clone(),
+                (r.cfl * 1.12, y + 0.3),
+                ("sans-serif", 11),
+            )))?;
+        }
+    }
+    root.present()?;
+    Ok(())
+}
