@@ -52,6 +52,9 @@ struct Args {
     /// Particle shifting coefficient A (D = A h |u|max dt); 0 turns shifting off.
     #[arg(long, default_value_t = 0.0)]
     shifting: f64,
+    /// Check every particle after every set (StabilityChecks::debug_invariants).
+    #[arg(long)]
+    debug_invariants: bool,
     /// Number of rows of the printed table.
     #[arg(long, default_value_t = 10)]
     rows: usize,
@@ -92,6 +95,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         kernel,
         model,
         background_pressure: args.background_pressure,
+        checks: StabilityChecks {
+            debug_invariants: args.debug_invariants,
+            ..Default::default()
+        },
         shifting: (args.shifting > 0.0).then(|| ParticleShifting {
             coefficient: args.shifting,
             ..Default::default()

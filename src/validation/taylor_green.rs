@@ -11,7 +11,7 @@ use crate::eos::WeaklyCompressible;
 use crate::error::SphResult;
 use crate::kernel::KernelKind;
 use crate::output::OutputConfig;
-use crate::resources::{DissipationModel, Domain};
+use crate::resources::{DissipationModel, Domain, StabilityChecks};
 use crate::schedule::Simulation;
 use crate::systems::shifting::ParticleShifting;
 use crate::testing::lattice;
@@ -37,6 +37,8 @@ pub struct TaylorGreen {
     pub background_pressure: f64,
     /// Particle shifting, if any.
     pub shifting: Option<ParticleShifting>,
+    /// Stability checks.
+    pub checks: StabilityChecks,
 }
 
 impl Default for TaylorGreen {
@@ -50,6 +52,7 @@ impl Default for TaylorGreen {
             model: DissipationModel::MonaghanClearyGingold,
             background_pressure: 0.0,
             shifting: None,
+            checks: StabilityChecks::default(),
         }
     }
 }
@@ -82,7 +85,8 @@ impl TaylorGreen {
                 WeaklyCompressible::linear(1.0, self.c0)
                     .with_background_pressure(self.background_pressure),
             )
-            .dissipation(self.model, 1.0 / self.re);
+            .dissipation(self.model, 1.0 / self.re)
+            .stability(self.checks);
         if let Some(s) = self.shifting {
             b = b.particle_shifting(s);
         }
