@@ -17,9 +17,11 @@ fn temp_dir(name: &str) -> PathBuf {
     d
 }
 
-fn scene(dir: Option<&Path>, every: u64) -> Simulation<D2> {
-    let n = 16;
-    let dx = 1.0 / n as f64;
+const N: usize = 16;
+
+/// The scene's physics without particles: what a restart loads into.
+fn empty_scene(dir: Option<&Path>, every: u64) -> Simulation<D2> {
+    let dx = 1.0 / N as f64;
     let mut b = Simulation::<D2>::builder()
         .name("parquet_test")
         .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
@@ -30,7 +32,12 @@ fn scene(dir: Option<&Path>, every: u64) -> Simulation<D2> {
     if let Some(dir) = dir {
         b = b.output(OutputConfig::new(dir).every_steps(every));
     }
-    let mut sim = b.build().unwrap();
+    b.build().unwrap()
+}
+
+fn scene(dir: Option<&Path>, every: u64) -> Simulation<D2> {
+    let (n, dx) = (N, 1.0 / N as f64);
+    let mut sim = empty_scene(dir, every);
     let mut pts = ecsph::testing::lattice::<D2>([n, n, 1], dx);
     ecsph::testing::perturb(&mut pts, 0.1 * dx, 4);
     sim.spawn_fluid(&pts, dx, |_| DVec2::ZERO);
@@ -142,14 +149,7 @@ fn restart_continues_bit_for_bit() {
 
     let mut resumed = scene(None, 10);
     // A fresh simulation with the same parameters but no particles.
-    let mut fresh = Simulation::<D2>::builder()
-        .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
-        .kernel(KernelKind::WendlandC2, 1.3 / 16.0)
-        .eos(WeaklyCompressible::linear(1.0, 10.0))
-        .dissipation(DissipationModel::MonaghanClearyGingold, 1e-2)
-        .entropy(EntropyForm::PairwiseSplit)
-        .build()
-        .unwrap();
+    let mut fresh = empty_scene(None, 10);
     fresh
         .restart_from(dir.join("particles/step-000000000010.r0000.parquet"))
         .unwrap();
@@ -272,14 +272,7 @@ fn killed_run_leaves_only_complete_files() {
         }
     }
     // The last complete snapshot restarts.
-    let mut fresh = Simulation::<D2>::builder()
-        .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
-        .kernel(KernelKind::WendlandC2, 1.3 / 16.0)
-        .eos(WeaklyCompressible::linear(1.0, 10.0))
-        .dissipation(DissipationModel::MonaghanClearyGingold, 1e-2)
-        .entropy(EntropyForm::PairwiseSplit)
-        .build()
-        .unwrap();
+    let mut fresh = empty_scene(None, 10);
     fresh.restart_from(files.last().unwrap()).unwrap();
     fresh.run_steps(3).unwrap();
     eprintln!(

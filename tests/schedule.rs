@@ -197,6 +197,56 @@ fn bad_scenes_are_typed_errors() {
             .unwrap_err(),
         SphError::SupportTooLarge { axis: 0, .. }
     ));
+    // Non-positive sound speed or density, a non-positive fixed step, a NaN position.
+    assert!(matches!(
+        base()
+            .eos(WeaklyCompressible::linear(1.0, 0.0))
+            .build()
+            .unwrap_err(),
+        SphError::InvalidParameter {
+            name: "eos reference sound speed",
+            ..
+        }
+    ));
+    assert!(matches!(
+        base()
+            .eos(WeaklyCompressible::linear(-1.0, 10.0))
+            .build()
+            .unwrap_err(),
+        SphError::InvalidParameter {
+            name: "eos reference density",
+            ..
+        }
+    ));
+    assert!(matches!(
+        base()
+            .time_stepping(TimeStepping {
+                fixed: Some(0.0),
+                ..Default::default()
+            })
+            .build()
+            .unwrap_err(),
+        SphError::InvalidParameter {
+            name: "time_stepping.fixed",
+            ..
+        }
+    ));
+    let mut sim = base().build().unwrap();
+    sim.spawn(FluidParticle::new(
+        4,
+        DVec2::new(f64::NAN, 0.5),
+        DVec2::ZERO,
+        1.0,
+        0.0,
+    ));
+    assert!(matches!(
+        sim.initialize().unwrap_err(),
+        SphError::InvalidParticle {
+            id: 4,
+            quantity: "position",
+            ..
+        }
+    ));
     // A particle with zero mass; a NaN velocity.
     let mut sim = base().build().unwrap();
     sim.spawn(FluidParticle::new(
