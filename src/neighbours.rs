@@ -147,35 +147,50 @@ impl Grid {
         self.count[0] * self.count[1] * self.count[2]
     }
 
-    /// The distinct cells around `c`, in a fixed order, into `out`.
-    fn stencil(&self, c: [usize; 3], n: usize, out: &mut Vec<u32>) {
+    /// Whether every periodic axis has at least 3 cells: then the 3^n stencil cells are
+    /// distinct and each carries the one periodic shift that turns its particles into the
+    /// minimum images of the centre cell's neighbours.
+    fn shifts_exact(&self, n: usize) -> bool {
+        (0..n).all(|k| !self.periodic[k] || self.count[k] >= 3)
+    }
+
+    /// The distinct cells around `c`, in a fixed order, each with the shift (m) to add to
+    /// its particles' positions (zero unless the cell lies across a periodic face).
+    fn stencil(&self, c: [usize; 3], n: usize, lengths: [f64; 3], out: &mut Vec<(u32, [f64; 3])>) {
         out.clear();
-        let range = |k: usize| -> Vec<usize> {
-            if k >= n {
-                return vec![0];
-            }
+        // Per axis up to three (index, shift) entries.
+        let mut axes = [[(0usize, 0.0f64); 3]; 3];
+        let mut len = [1usize; 3];
+        for k in 0..n {
             let m = self.count[k] as isize;
-            let mut v = Vec::with_capacity(3);
+            let mut used = 0;
             for d in -1isize..=1 {
                 let x = c[k] as isize + d;
-                let x = if self.periodic[k] {
-                    x.rem_euclid(m)
+                let entry = if self.periodic[k] {
+                    let shift = if x < 0 {
+                        -lengths[k]
+                    } else if x >= m {
+                        lengths[k]
+                    } else {
+                        0.0
+                    };
+                    (x.rem_euclid(m) as usize, shift)
                 } else if x < 0 || x >= m {
                     continue;
                 } else {
-                    x
+                    (x as usize, 0.0)
                 };
-                if !v.contains(&(x as usize)) {
-                    v.push(x as usize);
+                if !axes[k][..used].iter().any(|e| e.0 == entry.0) {
+                    axes[k][used] = entry;
+                    used += 1;
                 }
             }
-            v
-        };
-        let (r0, r1, r2) = (range(0), range(1), range(2));
-        for &z in &r2 {
-            for &y in &r1 {
-                for &x in &r0 {
-                    out.push(self.linear([x, y, z]) as u32);
+            len[k] = used;
+        }
+        for &(z, sz) in &axes[2][..len[2]] {
+            for &(y, sy) in &axes[1][..len[1]] {
+                for &(x, sx) in &axes[0][..len[0]] {
+                    out.push((self.linear([x, y, z]) as u32, [sx, sy, sz]));
                 }
             }
         }
@@ -269,6 +284,14 @@ impl<D: Dim> NeighbourList<D> {
         self.blocks.resize_with(nblocks, Default::default);
         let r2 = radius * radius;
         let (positions, cell_start, domain) = (&self.positions, &self.cell_start, &self.domain);
+        let exact = grid.shifts_exact(D::N);
+        let lengths = [0, 1, 2].map(|k| {
+            if k < D::N && domain.is_periodic(k) {
+                domain.length(k)
+            } else {
+                0.0
+            }
+        });
         self.blocks
             .par_iter_mut()
             .enumerate()
@@ -283,19 +306,27 @@ impl<D: Dim> NeighbourList<D> {
                     let c = grid.coords(pi, D::N);
                     let lc = grid.linear(c) as u32;
                     if lc != last_cell {
-                        grid.stencil(c, D::N, &mut stencil);
+                        grid.stencil(c, D::N, lengths, &mut stencil);
                         last_cell = lc;
                     }
                     let before = list.len();
-                    for &cell in &stencil {
+                    for &(cell, shift) in &stencil {
                         let (s, e) = (cell_start[cell as usize], cell_start[cell as usize + 1]);
+                        let shift = D::Vector::from_slice(&shift[..D::N]);
                         for j in s..e {
                             if j as usize == i {
                                 continue;
                             }
-                            let d2 = domain
-                                .separation(pi, positions[j as usize])
-                                .length_squared();
+                            // With distinct stencil cells the shift gives the minimum image
+                            // directly; otherwise (a periodic axis with < 3 cells) fall back
+                            // to the per-pair minimum image.
+                            let d2 = if exact {
+                                (pi - (positions[j as usize] + shift)).length_squared()
+                            } else {
+                                domain
+                                    .separation(pi, positions[j as usize])
+                                    .length_squared()
+                            };
                             if d2 < r2 {
                                 list.push(j);
                                 if d2 == 0.0 && same.is_none() {

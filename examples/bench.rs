@@ -1,0 +1,146 @@
+//! Speed of the full model: particle-steps/s, pair interactions/s, each system's share of a
+//! step, peak memory per particle, 1 against 2 threads.
+//!
+//! ```text
+//! cargo run --release --example bench                 # 2D N = 1e4, 1e5; 3D 32^3
+//! cargo run --release --example bench -- --large      # adds 2D 1e6, 3D 64^3
+//! ```
+//! Scene: periodic box, Wendland C2, h/dx = 1.3 (2D, ~20 neighbours) or 1.2 (3D), linear
+//! EOS, MCG, pairwise-split entropy heating, diagnostics; random velocities of 0.1 c0 on a
+//! perturbed lattice. The per-system shares come from running each system of the step alone
+//! on the same World (`run_system_once`), so they add up to about the step.
+
+use bevy_ecs::prelude::*;
+use bevy_ecs::system::RunSystemOnce;
+use clap::Parser;
+use ecsph::dim::Dim;
+use ecsph::prelude::*;
+use ecsph::testing::{SplitMix64, lattice, perturb};
+use std::time::Instant;
+
+#[derive(Parser, Debug)]
+struct Args {
+    /// Also the large sizes (2D 1e6, 3D 64^3).
+    #[arg(long)]
+    large: bool,
+    /// Steps per measurement.
+    #[arg(long, default_value_t = 20)]
+    steps: u64,
+}
+
+fn scene<D: Dim>(n: usize, h_over_dx: f64) -> SphResult<Simulation<D>> {
+    let dx = 1.0 / n as f64;
+    let mut sim = Simulation::<D>::builder()
+        .domain(Domain::periodic(D::Vector::ZERO, D::Vector::splat(1.0)))
+        .kernel(KernelKind::WendlandC2, h_over_dx * dx)
+        .eos(WeaklyCompressible::linear(1.0, 10.0))
+        .dissipation(DissipationModel::MonaghanClearyGingold, 1e-3)
+        .entropy(EntropyForm::PairwiseSplit)
+        .build()?;
+    let mut pts = lattice::<D>([n; 3], dx);
+    perturb(&mut pts, 0.05 * dx, 1);
+    let mut rng = SplitMix64::new(2);
+    let vel: Vec<D::Vector> = pts.iter().map(|_| rng.vector::<D::Vector>()).collect();
+    sim.spawn_fluid(&pts, dx, |_| D::Vector::ZERO);
+    let world = sim.world_mut();
+    for (mut u, v) in world.query::<&mut Velocity<D>>().iter_mut(world).zip(vel) {
+        u.0 = v;
+    }
+    sim.initialize()?;
+    Ok(sim)
+}
+
+/// Peak resident memory of the process (bytes), from /proc.
+fn peak_rss() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    line.split_whitespace()
+        .nth(1)?
+        .parse::<u64>()
+        .ok()
+        .map(|kb| kb * 1024)
+}
+
+fn time_system<M>(world: &mut World, system: impl IntoSystem<(), (), M> + Copy, reps: u32) -> f64 {
+    let start = Instant::now();
+    for _ in 0..reps {
+        world.run_system_once(system).expect("system runs");
+    }
+    start.elapsed().as_secs_f64() / reps as f64
+}
+
+fn measure<D: Dim>(n: usize, h_over_dx: f64, steps: u64, threads: usize) -> SphResult<()> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("pool");
+    pool.install(|| {
+        let rss_before = peak_rss().unwrap_or(0);
+        let mut sim = scene::<D>(n, h_over_dx)?;
+        let count = sim.particle_count();
+        let pairs = sim.world().resource::<NeighbourList<D>>().pair_count();
+        let rss = peak_rss().unwrap_or(0).saturating_sub(rss_before);
+        let start = Instant::now();
+        sim.run_steps(steps)?;
+        let per_step = start.elapsed().as_secs_f64() / steps as f64;
+        let rate = count as f64 / per_step;
+        // Each system alone on the same World.
+        let world = sim.world_mut();
+        let reps = 5;
+        let parts = [
+            ("kick_drift", time_system(world, kick_drift::<D>, reps)),
+            ("neighbours", time_system(world, find_neighbours::<D>, reps)),
+            ("density", time_system(world, summation_density::<D>, reps)),
+            ("eos", time_system(world, equation_of_state, reps)),
+            ("pressure", time_system(world, pressure_force::<D>, reps)),
+            ("dissipation", time_system(world, mcg_dissipation::<D>, reps)),
+            ("entropy", time_system(world, entropy_rate::<D>, reps)),
+            ("kick", time_system(world, kick::<D>, reps)),
+            ("timestep", time_system(world, time_step::<D>, reps)),
+            ("diagnostics", time_system(world, diagnostics::<D>, reps)),
+        ];
+        let total: f64 = parts.iter().map(|p| p.1).sum();
+        let shares: Vec<String> = parts.iter().map(|(name, t)| format!("{name}={:.1}%", 100.0 * t / total)).collect();
+        println!(
+            "{} N={count:>8} threads={threads} neighbours={:.1}: {:.3e} particle-steps/s, {:.3e} pairs/s, {:.0} B/particle; {}",
+            D::NAME,
+            pairs as f64 / count as f64,
+            rate,
+            pairs as f64 / per_step,
+            rss as f64 / count as f64,
+            shares.join(" ")
+        );
+        println!(
+            "RESULT case=bench dim={} n={count} threads={threads} neighbours={:.1} particle_steps_per_s={rate:.3e} pairs_per_s={:.3e} bytes_per_particle={:.0} {}",
+            D::N,
+            pairs as f64 / count as f64,
+            pairs as f64 / per_step,
+            rss as f64 / count as f64,
+            parts.iter().map(|(name, t)| format!("share_{name}={:.3}", t / total)).collect::<Vec<_>>().join(" ")
+        );
+        Ok(())
+    })
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args = Args::parse();
+    let mut sizes2 = vec![100, 316];
+    let mut sizes3 = vec![32];
+    if args.large {
+        sizes2.push(1000);
+        sizes3.push(64);
+    }
+    // Largest first: the peak-RSS reading only grows, so each size is measured before a
+    // smaller one could hide it... and the figures are per size increments.
+    for &n in &sizes2 {
+        for threads in [1, 2] {
+            measure::<D2>(n, 1.3, args.steps, threads)?;
+        }
+    }
+    for &n in &sizes3 {
+        for threads in [1, 2] {
+            measure::<D3>(n, 1.2, args.steps.min(10), threads)?;
+        }
+    }
+    Ok(())
+}
