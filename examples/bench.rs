@@ -26,6 +26,10 @@ struct Args {
     /// Steps per measurement.
     #[arg(long, default_value_t = 20)]
     steps: u64,
+    /// Run one configuration `DIM,N,THREADS` in this process (the driver starts one process
+    /// per configuration so that each peak-memory reading is its own).
+    #[arg(long)]
+    one: Option<String>,
 }
 
 fn scene<D: Dim>(n: usize, h_over_dx: f64) -> SphResult<Simulation<D>> {
@@ -75,14 +79,16 @@ fn measure<D: Dim>(n: usize, h_over_dx: f64, steps: u64, threads: usize) -> SphR
         .build()
         .expect("pool");
     pool.install(|| {
+        // The process holds nothing else: its peak is this scene's (less the binary's own).
         let rss_before = peak_rss().unwrap_or(0);
         let mut sim = scene::<D>(n, h_over_dx)?;
         let count = sim.particle_count();
         let pairs = sim.world().resource::<NeighbourList<D>>().pair_count();
-        let rss = peak_rss().unwrap_or(0).saturating_sub(rss_before);
         let start = Instant::now();
         sim.run_steps(steps)?;
         let per_step = start.elapsed().as_secs_f64() / steps as f64;
+        // Peak over set-up and stepping (set-up's temporaries included).
+        let rss = peak_rss().unwrap_or(0).saturating_sub(rss_before);
         let rate = count as f64 / per_step;
         // Each system alone on the same World.
         let world = sim.world_mut();
@@ -124,22 +130,28 @@ fn measure<D: Dim>(n: usize, h_over_dx: f64, steps: u64, threads: usize) -> SphR
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args = Args::parse();
-    let mut sizes2 = vec![100, 316];
-    let mut sizes3 = vec![32];
+    if let Some(one) = &args.one {
+        let v: Vec<usize> = one.split(',').map(|x| x.parse()).collect::<Result<_, _>>()?;
+        let [dim, n, threads] = v[..] else { return Err("--one DIM,N,THREADS".into()) };
+        return Ok(if dim == 2 {
+            measure::<D2>(n, 1.3, args.steps, threads)?
+        } else {
+            measure::<D3>(n, 1.2, args.steps.min(10), threads)?
+        });
+    }
+    let mut configs = vec![(2, 100), (2, 316), (3, 32)];
     if args.large {
-        sizes2.push(1000);
-        sizes3.push(64);
+        configs.extend([(2, 1000), (3, 64)]);
     }
-    // Largest first: the peak-RSS reading only grows, so each size is measured before a
-    // smaller one could hide it... and the figures are per size increments.
-    for &n in &sizes2 {
+    let exe = std::env::current_exe()?;
+    for (dim, n) in configs {
         for threads in [1, 2] {
-            measure::<D2>(n, 1.3, args.steps, threads)?;
-        }
-    }
-    for &n in &sizes3 {
-        for threads in [1, 2] {
-            measure::<D3>(n, 1.2, args.steps.min(10), threads)?;
+            let status = std::process::Command::new(&exe)
+                .args(["--one", &format!("{dim},{n},{threads}"), "--steps", &args.steps.to_string()])
+                .status()?;
+            if !status.success() {
+                return Err(format!("configuration {dim}D n={n} threads={threads} failed").into());
+            }
         }
     }
     Ok(())

@@ -2,7 +2,7 @@
 //! III.55; method in `ecsph::validation::bulk_viscosity`).
 //!
 //! ```text
-//! cargo run --release --example bulk_viscosity            # full table, ~3 min on 2 cores
+//! cargo run --release --example bulk_viscosity            # full table, ~8 min on 2 cores
 //! cargo run --release --example bulk_viscosity -- --quick # reference resolution only
 //! ```
 //! Writes `out/bulk_viscosity/points.parquet` (every measurement) and
@@ -157,10 +157,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         print(&p);
         points.push(p);
     }
-    for model in [
-        DissipationModel::MonaghanClearyGingold,
-        DissipationModel::Morris,
-    ] {
+    // 3D dynamic: ~50 s a model; the general form only in the full run.
+    let models_3d = if args.quick { models()[..2].to_vec() } else { models() };
+    for model in models_3d {
         let p = dynamic_point::<D3>(model, 24, 1.3, 2.0)?;
         print(&p);
         points.push(p);
