@@ -131,8 +131,13 @@ fn measure<D: Dim>(n: usize, h_over_dx: f64, steps: u64, threads: usize) -> SphR
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args = Args::parse();
     if let Some(one) = &args.one {
-        let v: Vec<usize> = one.split(',').map(|x| x.parse()).collect::<Result<_, _>>()?;
-        let [dim, n, threads] = v[..] else { return Err("--one DIM,N,THREADS".into()) };
+        let v: Vec<usize> = one
+            .split(',')
+            .map(|x| x.parse())
+            .collect::<Result<_, _>>()?;
+        let [dim, n, threads] = v[..] else {
+            return Err("--one DIM,N,THREADS".into());
+        };
         return Ok(if dim == 2 {
             measure::<D2>(n, 1.3, args.steps, threads)?
         } else {
@@ -147,7 +152,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for (dim, n) in configs {
         for threads in [1, 2] {
             let status = std::process::Command::new(&exe)
-                .args(["--one", &format!("{dim},{n},{threads}"), "--steps", &args.steps.to_string()])
+                .args([
+                    "--one",
+                    &format!("{dim},{n},{threads}"),
+                    "--steps",
+                    &args.steps.to_string(),
+                ])
                 .status()?;
             if !status.success() {
                 return Err(format!("configuration {dim}D n={n} threads={threads} failed").into());

@@ -158,7 +158,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         points.push(p);
     }
     // 3D dynamic: ~50 s a model; the general form only in the full run.
-    let models_3d = if args.quick { models()[..2].to_vec() } else { models() };
+    let models_3d = if args.quick {
+        models()[..2].to_vec()
+    } else {
+        models()
+    };
     for model in models_3d {
         let p = dynamic_point::<D3>(model, 24, 1.3, 2.0)?;
         print(&p);

@@ -47,72 +47,9 @@ pub fn read_snapshot_from<R: parquet::file::reader::ChunkReader + 'static>(
     let batches: Vec<RecordBatch> = reader
         .collect::<Result<_, _>>()
         .map_err(|e| SphError::parquet(path, e))?;
-    let batch = arrow_select_concat(&schema, &batches).map_err(|e| SphError::parquet(path, e))?;
+    let batch = arrow_select::concat::concat_batches(&schema, &batches)
+        .map_err(|e| SphError::parquet(path, e))?;
     Ok(Snapshot { batch, metadata })
-}
-
-fn arrow_select_concat(
-    schema: &arrow_schema::SchemaRef,
-    batches: &[RecordBatch],
-) -> Result<RecordBatch, arrow_schema::ArrowError> {
-    if batches.len() == 1 {
-        return Ok(batches[0].clone());
-    }
-    // Few batches per snapshot: rebuild the columns by hand rather than pull in arrow-select.
-    let mut columns = Vec::new();
-    for (k, field) in schema.fields().iter().enumerate() {
-        let arrays: Vec<&dyn Array> = batches.iter().map(|b| b.column(k).as_ref()).collect();
-        columns.push(concat_column(field.data_type(), &arrays)?);
-    }
-    RecordBatch::try_new(schema.clone(), columns)
-}
-
-fn concat_column(
-    dt: &arrow_schema::DataType,
-    arrays: &[&dyn Array],
-) -> Result<arrow_array::ArrayRef, arrow_schema::ArrowError> {
-    use arrow_array::StringArray;
-    use std::sync::Arc;
-    Ok(match dt {
-        arrow_schema::DataType::Float64 => Arc::new(
-            arrays
-                .iter()
-                .flat_map(|a| {
-                    a.as_any()
-                        .downcast_ref::<Float64Array>()
-                        .expect("type")
-                        .iter()
-                })
-                .collect::<Float64Array>(),
-        ),
-        arrow_schema::DataType::UInt64 => Arc::new(
-            arrays
-                .iter()
-                .flat_map(|a| {
-                    a.as_any()
-                        .downcast_ref::<UInt64Array>()
-                        .expect("type")
-                        .iter()
-                })
-                .collect::<UInt64Array>(),
-        ),
-        arrow_schema::DataType::Utf8 => Arc::new(
-            arrays
-                .iter()
-                .flat_map(|a| {
-                    a.as_any()
-                        .downcast_ref::<StringArray>()
-                        .expect("type")
-                        .iter()
-                })
-                .collect::<StringArray>(),
-        ),
-        other => {
-            return Err(arrow_schema::ArrowError::NotYetImplemented(format!(
-                "concatenating {other}"
-            )));
-        }
-    })
 }
 
 /// Reads a snapshot file.
@@ -122,50 +59,34 @@ pub fn read_snapshot(path: &Path) -> SphResult<Snapshot> {
 }
 
 impl Snapshot {
-    fn f64_column(&self, name: &str, path: &Path) -> SphResult<&Float64Array> {
+    /// Column `name` as array type `A`, complete (no missing values).
+    fn column<A: Array + 'static>(&self, name: &str, path: &Path) -> SphResult<&A> {
+        let restart = |reason: String| SphError::Restart {
+            path: path.display().to_string(),
+            reason,
+        };
         let col = self
             .batch
             .column_by_name(name)
-            .ok_or_else(|| SphError::Restart {
-                path: path.display().to_string(),
-                reason: format!("column `{name}` is missing"),
-            })?;
-        let arr = col
-            .as_any()
-            .downcast_ref::<Float64Array>()
-            .ok_or_else(|| SphError::Restart {
-                path: path.display().to_string(),
-                reason: format!(
-                    "column `{name}` has type {}, expected Float64",
-                    col.data_type()
-                ),
-            })?;
+            .ok_or_else(|| restart(format!("column `{name}` is missing")))?;
+        let arr = col.as_any().downcast_ref::<A>().ok_or_else(|| {
+            restart(format!(
+                "column `{name}` has type {}, expected {}",
+                col.data_type(),
+                std::any::type_name::<A>()
+            ))
+        })?;
         if arr.null_count() > 0 {
-            return Err(SphError::Restart {
-                path: path.display().to_string(),
-                reason: format!("column `{name}` has {} missing values", arr.null_count()),
-            });
+            return Err(restart(format!(
+                "column `{name}` has {} missing values",
+                arr.null_count()
+            )));
         }
         Ok(arr)
     }
 
-    fn u64_column(&self, name: &str, path: &Path) -> SphResult<&UInt64Array> {
-        let col = self
-            .batch
-            .column_by_name(name)
-            .ok_or_else(|| SphError::Restart {
-                path: path.display().to_string(),
-                reason: format!("column `{name}` is missing"),
-            })?;
-        col.as_any()
-            .downcast_ref::<UInt64Array>()
-            .ok_or_else(|| SphError::Restart {
-                path: path.display().to_string(),
-                reason: format!(
-                    "column `{name}` has type {}, expected UInt64",
-                    col.data_type()
-                ),
-            })
+    fn f64_column(&self, name: &str, path: &Path) -> SphResult<&Float64Array> {
+        self.column::<Float64Array>(name, path)
     }
 
     fn meta_f64(&self, key: &str, path: &Path) -> SphResult<f64> {
@@ -224,7 +145,7 @@ impl Snapshot {
             self.f64_column("s", path)?,
             self.f64_column("ds_dt", path)?,
         );
-        let ids = self.u64_column("id", path)?;
+        let ids = self.column::<UInt64Array>("id", path)?;
         let step = self.meta_f64("step", path)? as u64;
         let time = self.meta_f64("time", path)?;
         let dt = self.meta_f64("dt_next", path)?;
