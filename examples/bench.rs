@@ -138,11 +138,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let [dim, n, threads] = v[..] else {
             return Err("--one DIM,N,THREADS".into());
         };
-        return Ok(if dim == 2 {
-            measure::<D2>(n, 1.3, args.steps, threads)?
+        if dim == 2 {
+            measure::<D2>(n, 1.3, args.steps, threads)?;
         } else {
-            measure::<D3>(n, 1.2, args.steps.min(10), threads)?
-        });
+            measure::<D3>(n, 1.2, args.steps.min(10), threads)?;
+        }
+        return Ok(());
     }
     let mut configs = vec![(2, 100), (2, 316), (3, 32)];
     if args.large {
