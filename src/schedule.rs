@@ -480,6 +480,7 @@ impl<D: Dim> SimulationBuilder<D> {
             world,
             schedule,
             name: self.name,
+            last_good: LastGood::default(),
             _d: PhantomData,
         })
     }
@@ -490,7 +491,66 @@ pub struct Simulation<D: Dim> {
     world: World,
     schedule: Schedule,
     name: String,
+    last_good: LastGood<D>,
     _d: PhantomData<D>,
+}
+
+/// The integrator state at the start of the current step (kept only for runs with output),
+/// so that a failed step can still leave its last good state on disk.
+struct LastGood<D: Dim> {
+    clock: Option<Clock>,
+    state: Vec<(D::Vector, D::Vector, f64, D::Vector, f64)>,
+}
+
+impl<D: Dim> Default for LastGood<D> {
+    fn default() -> Self {
+        Self {
+            clock: None,
+            state: Vec::new(),
+        }
+    }
+}
+
+impl<D: Dim> LastGood<D> {
+    fn capture(&mut self, world: &mut World) {
+        self.clock = Some(world.resource::<Clock>().clone());
+        self.state.clear();
+        let mut q = world.query_filtered::<(
+            &Position<D>,
+            &Velocity<D>,
+            &Entropy,
+            &Force<D>,
+            &EntropyRate,
+        ), With<Fluid>>();
+        self.state.extend(
+            q.iter(world)
+                .map(|(r, u, s, f, sdot)| (r.0, u.0, s.0, f.0, sdot.0)),
+        );
+    }
+
+    /// Puts the captured state back; false if there is none or the particles changed.
+    fn restore(&mut self, world: &mut World) -> bool {
+        let Some(clock) = self.clock.take() else {
+            return false;
+        };
+        let mut q = world.query_filtered::<(
+            &mut Position<D>,
+            &mut Velocity<D>,
+            &mut Entropy,
+            &mut Force<D>,
+            &mut EntropyRate,
+        ), With<Fluid>>();
+        if q.iter(world).count() != self.state.len() {
+            return false;
+        }
+        for ((mut r, mut u, mut s, mut f, mut sdot), &(r0, u0, s0, f0, sdot0)) in
+            q.iter_mut(world).zip(&self.state)
+        {
+            (r.0, u.0, s.0, f.0, sdot.0) = (r0, u0, s0, f0, sdot0);
+        }
+        *world.resource_mut::<Clock>() = clock;
+        true
+    }
 }
 
 impl<D: Dim> std::fmt::Debug for Simulation<D> {
@@ -681,6 +741,10 @@ impl<D: Dim> Simulation<D> {
                 clock.dt = left;
             }
         }
+        let keep = self.world.contains_resource::<ParquetOutput>();
+        if keep {
+            self.last_good.capture(&mut self.world);
+        }
         self.schedule.run(&mut self.world);
         let result = self.take_error();
         if let Err(e) = &result {
@@ -689,15 +753,30 @@ impl<D: Dim> Simulation<D> {
         result
     }
 
-    /// After a failed step: writes the diagnostics so far and the failing state (under
-    /// `failure/`) when the run has output. Best effort: the step's own error is what the
-    /// caller gets.
+    /// After a failed step of a run with output: flushes the diagnostics, writes the failing
+    /// state under `failure/`, then puts the state of the start of the step (the last good
+    /// one) back into the World and writes it as a regular, restartable snapshot in
+    /// `particles/` (unless that step's snapshot exists). Best effort: the step's own error
+    /// is what the caller gets; the World is left holding the last good state.
     fn record_failure(&mut self, error: &SphError) {
         let Some(mut out) = self.world.remove_resource::<ParquetOutput>() else {
             return;
         };
         let _ = out.flush_diagnostics::<D>(&mut self.world);
         let _ = out.write_failure::<D>(&mut self.world, error);
+        if self.last_good.restore(&mut self.world) {
+            let refreshed = self
+                .run_once(systems::neighbours::find_neighbours::<D>)
+                .is_ok()
+                && self
+                    .run_once(systems::density::summation_density::<D>)
+                    .is_ok()
+                && self.run_once(systems::eos::equation_of_state).is_ok();
+            let step = self.world.resource::<Clock>().step;
+            if refreshed && out.last_snapshot() != Some(step) {
+                let _ = out.write_snapshot::<D>(&mut self.world);
+            }
+        }
         self.world.insert_resource(out);
     }
 

@@ -72,6 +72,29 @@ fn a_step_beyond_the_cfl_limit_is_caught_with_its_cause() {
     assert_eq!(failed.len(), 1);
     let snap = read_snapshot(&failed[0]).unwrap();
     assert_eq!(snap.metadata.get("error"), Some(&msg));
+    // The last good state (the start of the failing step) is a regular snapshot, and the run
+    // restarts from it.
+    let (SphError::Unstable { step, .. } | SphError::NonFinite { step, .. }) = err else {
+        unreachable!()
+    };
+    let last = table_files(&dir, "particles").unwrap().pop().unwrap();
+    let good = read_snapshot(&last).unwrap();
+    assert_eq!(
+        good.metadata["step"],
+        (step - 1).to_string(),
+        "{}",
+        last.display()
+    );
+    assert_eq!(sim.clock().step, step - 1);
+    let mut empty = Simulation::<D2>::builder()
+        .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
+        .kernel(KernelKind::WendlandC2, 1.5 / 20.0)
+        .eos(WeaklyCompressible::linear(1.0, 10.0))
+        .dissipation(DissipationModel::MonaghanClearyGingold, 1e-2)
+        .build()
+        .unwrap();
+    empty.restart_from(&last).unwrap();
+    empty.run_steps(5).unwrap();
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
