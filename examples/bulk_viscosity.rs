@@ -54,14 +54,7 @@ fn model_fields(model: DissipationModel) -> (String, String) {
 }
 
 fn models() -> Vec<DissipationModel> {
-    vec![
-        DissipationModel::MonaghanClearyGingold,
-        DissipationModel::Morris,
-        DissipationModel::Newtonian { lambda: -MU },
-        DissipationModel::Newtonian { lambda: 0.0 },
-        DissipationModel::Newtonian { lambda: MU },
-        DissipationModel::Newtonian { lambda: 2.0 * MU },
-    ]
+    paper_models(MU).to_vec()
 }
 
 fn static_point<D: Dim>(model: DissipationModel, n: usize, h_over_dx: f64, along_x: bool) -> Point {

@@ -40,6 +40,7 @@ pub struct NeighbourList<D: Dim> {
     blocks: Vec<(Vec<u32>, Vec<u32>, Option<(u32, u32)>)>,
     cell_of: Vec<u32>,
     cell_start: Vec<u32>,
+    fill: Vec<u32>,
     order: Vec<u32>,
 }
 
@@ -57,6 +58,7 @@ impl<D: Dim> Default for NeighbourList<D> {
             blocks: Vec::new(),
             cell_of: Vec::new(),
             cell_start: Vec::new(),
+            fill: Vec::new(),
             order: Vec::new(),
         }
     }
@@ -219,6 +221,23 @@ impl<D: Dim> NeighbourList<D> {
         &self.neighbours[self.offsets[i] as usize..self.offsets[i + 1] as usize]
     }
 
+    /// `out[i] = f(i)` for every particle `i` in cell order, in parallel; the one shape of
+    /// every pair loop. Each value depends on `i` alone, so the result is the same for any
+    /// number of threads; `out`'s allocation is reused.
+    #[inline]
+    pub fn par_compute<T: Send + Copy + Default>(
+        &self,
+        out: &mut Vec<T>,
+        f: impl Fn(usize) -> T + Sync,
+    ) {
+        out.clear();
+        out.resize(self.len(), T::default());
+        out.par_iter_mut()
+            .enumerate()
+            .with_min_len(256)
+            .for_each(|(i, o)| *o = f(i));
+    }
+
     /// Minimum-image separation `r_i - r_j` of dense indices `i`, `j` (m).
     #[inline(always)]
     pub fn separation(&self, i: usize, j: usize) -> D::Vector {
@@ -253,13 +272,12 @@ impl<D: Dim> NeighbourList<D> {
         // which the particles happen to be stored, e.g. after a restart.
         self.order.clear();
         self.order.resize(n, 0);
-        {
-            let mut fill = self.cell_start.clone();
-            for k in 0..n {
-                let c = self.cell_of[k] as usize;
-                self.order[fill[c] as usize] = k as u32;
-                fill[c] += 1;
-            }
+        self.fill.clear();
+        self.fill.extend_from_slice(&self.cell_start);
+        for k in 0..n {
+            let c = self.cell_of[k] as usize;
+            self.order[self.fill[c] as usize] = k as u32;
+            self.fill[c] += 1;
         }
         for c in 0..grid.total() {
             let (s, e) = (self.cell_start[c] as usize, self.cell_start[c + 1] as usize);

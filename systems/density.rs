@@ -7,23 +7,17 @@ use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
 use crate::with_kernel;
 use bevy_ecs::prelude::*;
-use rayon::prelude::*;
 
 /// `sum_j W_ij` over the neighbour list, the self term `W(0)` included (m^-n).
 pub fn kernel_sums<D: Dim, K: Kernel>(list: &NeighbourList<D>, h: f64, out: &mut Vec<f64>) {
     let kern = KernelEval::<D, K>::new(h);
-    out.clear();
-    out.resize(list.len(), 0.0);
-    out.par_iter_mut()
-        .enumerate()
-        .with_min_len(256)
-        .for_each(|(i, s)| {
-            let mut sum = kern.w0();
-            for &j in list.of(i) {
-                sum += kern.w(list.separation(i, j as usize).length());
-            }
-            *s = sum;
-        });
+    list.par_compute(out, |i| {
+        let mut sum = kern.w0();
+        for &j in list.of(i) {
+            sum += kern.w(list.separation(i, j as usize).length());
+        }
+        sum
+    });
 }
 
 /// II.13 and II.16: writes [`Volume`] and [`Density`] of every fluid particle.

@@ -10,7 +10,6 @@ use crate::neighbours::NeighbourList;
 use crate::systems::gather;
 use crate::with_kernel;
 use bevy_ecs::prelude::*;
-use rayon::prelude::*;
 
 /// Scratch of the pressure system.
 #[derive(Default)]
@@ -27,21 +26,16 @@ pub fn pressure_sums<D: Dim, K: Kernel>(
     out: &mut Vec<D::Vector>,
 ) {
     let kern = KernelEval::<D, K>::new(h);
-    out.clear();
-    out.resize(list.len(), D::Vector::ZERO);
-    out.par_iter_mut()
-        .enumerate()
-        .with_min_len(256)
-        .for_each(|(i, f)| {
-            let mut acc = D::Vector::ZERO;
-            let pi = pv2[i];
-            for &j in list.of(i) {
-                let j = j as usize;
-                let rij = list.separation(i, j);
-                acc += rij * ((pv2[j] + pi) * kern.f(rij.length()));
-            }
-            *f = acc;
-        });
+    list.par_compute(out, |i| {
+        let mut acc = D::Vector::ZERO;
+        let pi = pv2[i];
+        for &j in list.of(i) {
+            let j = j as usize;
+            let rij = list.separation(i, j);
+            acc += rij * ((pv2[j] + pi) * kern.f(rij.length()));
+        }
+        acc
+    });
 }
 
 /// II.19: sets [`Force`] to the pressure force.

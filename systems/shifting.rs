@@ -19,7 +19,6 @@ use crate::resources::{Clock, Domain};
 use crate::systems::gather;
 use crate::with_kernel;
 use bevy_ecs::prelude::*;
-use rayon::prelude::*;
 
 /// Shifting parameters.
 #[derive(Resource, Copy, Clone, Debug, PartialEq)]
@@ -58,24 +57,19 @@ pub fn shift_sums<D: Dim, K: Kernel>(
     out: &mut Vec<D::Vector>,
 ) {
     let kern = KernelEval::<D, K>::new(h);
-    out.clear();
-    out.resize(list.len(), D::Vector::ZERO);
-    out.par_iter_mut()
-        .enumerate()
-        .with_min_len(256)
-        .for_each(|(i, o)| {
-            let w_ref = kern.w(vol[i].powf(1.0 / D::N as f64));
-            let mut acc = D::Vector::ZERO;
-            for &j in list.of(i) {
-                let j = j as usize;
-                let rij = list.separation(i, j);
-                let r = rij.length();
-                let ratio = kern.w(r) / w_ref;
-                let r2 = ratio * ratio;
-                acc += rij * ((1.0 + tensile * r2 * r2) * kern.f(r) * vol[j]);
-            }
-            *o = acc;
-        });
+    list.par_compute(out, |i| {
+        let w_ref = kern.w(vol[i].powf(1.0 / D::N as f64));
+        let mut acc = D::Vector::ZERO;
+        for &j in list.of(i) {
+            let j = j as usize;
+            let rij = list.separation(i, j);
+            let r = rij.length();
+            let ratio = kern.w(r) / w_ref;
+            let r2 = ratio * ratio;
+            acc += rij * ((1.0 + tensile * r2 * r2) * kern.f(r) * vol[j]);
+        }
+        acc
+    });
 }
 
 /// Shifts the fluid particles (after the closing kick of the step).

@@ -36,14 +36,7 @@ fn check(measured: f64, expected: f64, what: &str) {
 
 #[test]
 fn static_2d_every_model() {
-    for model in [
-        DissipationModel::MonaghanClearyGingold,
-        DissipationModel::Morris,
-        DissipationModel::Newtonian { lambda: -MU },
-        DissipationModel::Newtonian { lambda: 0.0 },
-        DissipationModel::Newtonian { lambda: MU },
-        DissipationModel::Newtonian { lambda: 2.0 * MU },
-    ] {
+    for model in paper_models(MU) {
         let (al, at) = static_coefficients::<D2>(&setup(30, 1.5, model));
         check(
             kappa_over_mu::<D2>(al, at),

@@ -60,6 +60,19 @@ pub fn kappa_over_mu<D: Dim>(a_l: f64, a_t: f64) -> f64 {
     a_l / a_t - 2.0 * (1.0 - 1.0 / D::N as f64)
 }
 
+/// The models the paper compares: MCG (II.43), Morris (II.46) and the general form (III.55)
+/// with `lambda` = -mu, 0, mu, 2 mu.
+pub fn paper_models(mu: f64) -> [DissipationModel; 6] {
+    [
+        DissipationModel::MonaghanClearyGingold,
+        DissipationModel::Morris,
+        DissipationModel::Newtonian { lambda: -mu },
+        DissipationModel::Newtonian { lambda: 0.0 },
+        DissipationModel::Newtonian { lambda: mu },
+        DissipationModel::Newtonian { lambda: 2.0 * mu },
+    ]
+}
+
 /// The theoretical `kappa / mu` of a model: `lambda / mu + 2 / n`.
 pub fn expected_kappa_over_mu<D: Dim>(model: DissipationModel, mu: f64) -> f64 {
     Dissipation { model, mu }.bulk::<D>() / mu

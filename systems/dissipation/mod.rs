@@ -20,7 +20,6 @@ use crate::neighbours::NeighbourList;
 use crate::systems::gather;
 use crate::with_kernel;
 use bevy_ecs::prelude::*;
-use rayon::prelude::*;
 
 /// A dissipative pair force: given `u_ij` (m/s), `r_ij` (m), `r_ij^2` and `F(r_ij) V_i V_j`
 /// (m^(n-2)), returns `Q_ij / (F V_i V_j)`, the force on `i` from `j` per unit of that factor.
@@ -45,27 +44,22 @@ pub fn dissipation_sums<D: Dim, K: Kernel, M: PairDissipation>(
     out: &mut Vec<(D::Vector, f64)>,
 ) {
     let kern = KernelEval::<D, K>::new(h);
-    out.clear();
-    out.resize(list.len(), (D::Vector::ZERO, 0.0));
-    out.par_iter_mut()
-        .enumerate()
-        .with_min_len(256)
-        .for_each(|(i, o)| {
-            let (ui, vi) = vel[i];
-            let mut q = D::Vector::ZERO;
-            let mut heat = 0.0;
-            for &j in list.of(i) {
-                let j = j as usize;
-                let (uj, vj) = vel[j];
-                let rij = list.separation(i, j);
-                let r2 = rij.length_squared();
-                let uij = ui - uj;
-                let qij = model.pair(uij, rij, r2) * (kern.f(r2.sqrt()) * vj);
-                q += qij;
-                heat -= uij.dot(qij);
-            }
-            *o = (q * vi, 0.5 * heat * vi);
-        });
+    list.par_compute(out, |i| {
+        let (ui, vi) = vel[i];
+        let mut q = D::Vector::ZERO;
+        let mut heat = 0.0;
+        for &j in list.of(i) {
+            let j = j as usize;
+            let (uj, vj) = vel[j];
+            let rij = list.separation(i, j);
+            let r2 = rij.length_squared();
+            let uij = ui - uj;
+            let qij = model.pair(uij, rij, r2) * (kern.f(r2.sqrt()) * vj);
+            q += qij;
+            heat -= uij.dot(qij);
+        }
+        (q * vi, 0.5 * heat * vi)
+    });
 }
 
 /// Shared body of the dissipation systems: gather `u, V`, sum the pairs, scatter.
