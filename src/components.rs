@@ -82,6 +82,18 @@ pub struct HalfStep<D: Dim> {
     pub entropy: f64,
 }
 
+/// Marker of a wall particle: fixed or moving with a prescribed [`Velocity`], never pushed by
+/// the fluid. Its [`Pressure`] and [`WallSlipVelocity`] are extrapolated from the fluid each
+/// step (see `systems::walls`), so that the fluid near a wall sees a complete kernel support.
+#[derive(Component, Copy, Clone, Debug, Default, PartialEq, Eq)]
+pub struct Wall;
+
+/// The velocity a wall particle shows the fluid's dissipation term (m/s): for no-slip
+/// `2 u_w - u~_w`, the prescribed wall velocity mirrored about the fluid's smoothed velocity
+/// `u~_w` (Adami, Hu & Adams 2012, eq. 23).
+#[derive(Component, Copy, Clone, Debug, Default, PartialEq)]
+pub struct WallSlipVelocity<D: Dim>(pub D::Vector);
+
 /// Everything a fluid particle needs, with derived quantities zeroed until the first
 /// evaluation.
 #[derive(Bundle, Clone, Debug)]
@@ -145,6 +157,51 @@ impl<D: Dim> FluidParticle<D> {
     }
 }
 
+/// Everything a wall particle needs: the same kinematic and thermodynamic components as a
+/// fluid particle where the fluid's pair sums read them, and no integrator state.
+#[derive(Bundle, Clone, Debug)]
+pub struct WallParticle<D: Dim> {
+    /// Stable id (shared id space with the fluid).
+    pub id: ParticleId,
+    /// Wall marker.
+    pub wall: Wall,
+    /// `r` (m).
+    pub position: Position<D>,
+    /// Prescribed wall velocity (m/s); the wall moves with it.
+    pub velocity: Velocity<D>,
+    /// `m` (kg), `rho0 V`: for output and mass-weighted analysis only.
+    pub mass: Mass,
+    /// `V` (m^n): the wall lattice's cell volume, constant.
+    pub volume: Volume,
+    /// `rho0` (kg/m^n), for output.
+    pub density: Density,
+    /// Extrapolated pressure (Pa).
+    pub pressure: Pressure,
+    /// Velocity shown to the dissipation term (m/s).
+    pub slip: WallSlipVelocity<D>,
+    /// Slot in the cell-ordered arrays.
+    pub dense: DenseIndex,
+}
+
+impl<D: Dim> WallParticle<D> {
+    /// A wall particle with id `id` at `position` (m) moving with `velocity` (m/s), of volume
+    /// `volume` (m^n, the wall lattice's `dx^n`) and reference density `rho0` (kg/m^n).
+    pub fn new(id: u64, position: D::Vector, velocity: D::Vector, volume: f64, rho0: f64) -> Self {
+        Self {
+            id: ParticleId(id),
+            wall: Wall,
+            position: Position(position),
+            velocity: Velocity(velocity),
+            mass: Mass(rho0 * volume),
+            volume: Volume(volume),
+            density: Density(rho0),
+            pressure: Pressure(0.0),
+            slip: WallSlipVelocity(velocity),
+            dense: DenseIndex(0),
+        }
+    }
+}
+
 /// Registers the columns of the components above in the particle table, with the names
 /// common SPH readers use (`x, y, z, vx, vy, vz, m, rho`): the module that owns the data
 /// declares how it is exported.
@@ -176,5 +233,5 @@ pub fn register_particle_columns<D: Dim>(cols: &mut crate::output::ParticleColum
         cols.add_f64::<Force<D>>(*name, "N", move |c| c.0.get(k));
     }
     cols.add_f64::<EntropyRate>("ds_dt", "J/(kg K s)", |c| c.0);
-    cols.add_str::<Fluid>("kind", |_| "fluid");
+    cols.add_kind();
 }

@@ -8,6 +8,7 @@ pub mod kernel;
 pub mod neighbours;
 pub mod output;
 pub mod resources;
+pub mod scene;
 pub mod schedule;
 pub mod testing;
 pub mod validation;

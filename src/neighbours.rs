@@ -26,6 +26,11 @@ pub struct NeighbourList<D: Dim> {
     pub ids: Vec<u64>,
     /// `dense[k]`: the dense (cell-order) index of the `k`-th particle in query order.
     pub dense: Vec<u32>,
+    /// `wall[d]`: whether the particle at dense index `d` is a wall particle (empty when the
+    /// scene has none).
+    pub wall: Vec<bool>,
+    /// Number of wall particles in the list.
+    pub walls: usize,
     /// CSR offsets: the neighbours of `i` are `neighbours[offsets[i]..offsets[i+1]]`.
     pub offsets: Vec<u32>,
     /// Neighbour dense indices.
@@ -50,6 +55,8 @@ impl<D: Dim> Default for NeighbourList<D> {
             positions: Vec::new(),
             ids: Vec::new(),
             dense: Vec::new(),
+            wall: Vec::new(),
+            walls: 0,
             offsets: vec![0],
             neighbours: Vec::new(),
             radius: 0.0,
@@ -244,10 +251,33 @@ impl<D: Dim> NeighbourList<D> {
         self.domain.separation(self.positions[i], self.positions[j])
     }
 
+    /// Whether the particle at dense index `i` is a wall particle.
+    #[inline(always)]
+    pub fn is_wall(&self, i: usize) -> bool {
+        self.walls > 0 && self.wall[i]
+    }
+
     /// Rebuilds the list for `points` (in query order), `ids` alongside, support radius `R`.
     /// Reuses its allocations.
     pub fn rebuild(&mut self, points: &[D::Vector], ids: &[u64], domain: &Domain<D>, radius: f64) {
+        self.rebuild_with_walls(points, ids, &[], domain, radius);
+    }
+
+    /// [`rebuild`](Self::rebuild) for a scene with walls: `wall[k]` flags the `k`-th point
+    /// (empty: none is a wall).
+    pub fn rebuild_with_walls(
+        &mut self,
+        points: &[D::Vector],
+        ids: &[u64],
+        wall: &[bool],
+        domain: &Domain<D>,
+        radius: f64,
+    ) {
         let n = points.len();
+        assert!(
+            wall.is_empty() || wall.len() == n,
+            "one wall flag per point"
+        );
         self.radius = radius;
         self.domain = domain.clone();
         let grid = Grid::new::<D>(points, domain, radius);
@@ -294,6 +324,12 @@ impl<D: Dim> NeighbourList<D> {
         self.ids.extend(self.order.iter().map(|&k| ids[k as usize]));
         for (d, &k) in self.order.iter().enumerate() {
             self.dense[k as usize] = d as u32;
+        }
+        self.wall.clear();
+        self.walls = wall.iter().filter(|&&w| w).count();
+        if self.walls > 0 {
+            self.wall
+                .extend(self.order.iter().map(|&k| wall[k as usize]));
         }
 
         // Neighbours per block of dense indices, in parallel; blocks are fixed-size so the

@@ -398,3 +398,66 @@ impl RunStatus {
 pub fn healthy(status: Res<RunStatus>) -> bool {
     status.error.is_none()
 }
+
+/// How wall particles act on the fluid's dissipation term.
+#[derive(Copy, Clone, Debug, Default, PartialEq, Eq)]
+pub enum WallSlip {
+    /// No-slip: the wall shows the fluid the mirrored velocity `2 u_w - u~_w` (Adami, Hu &
+    /// Adams 2012), so the fluid's velocity goes to `u_w` at the wall surface.
+    #[default]
+    NoSlip,
+    /// Free-slip: walls take no part in the dissipation term (no shear stress at the wall);
+    /// pressure still keeps the fluid out.
+    FreeSlip,
+}
+
+impl WallSlip {
+    /// Name, for metadata.
+    pub fn name(self) -> &'static str {
+        match self {
+            WallSlip::NoSlip => "no-slip",
+            WallSlip::FreeSlip => "free-slip",
+        }
+    }
+}
+
+/// The wall treatment of a scene with [`Wall`](crate::components::Wall) particles: the
+/// generalised wall boundary condition of Adami, Hu & Adams (2012), see `systems::walls`.
+#[derive(Resource, Copy, Clone, Debug, Default, PartialEq)]
+pub struct WallBoundary {
+    /// Velocity condition for the dissipation term.
+    pub slip: WallSlip,
+}
+
+/// How the density (and so the volume `V = m / rho`) of a fluid particle is obtained.
+#[derive(Resource, Copy, Clone, Debug, Default, PartialEq)]
+pub enum DensityForm {
+    /// Summation (II.13, II.16), the paper's form: `rho_i = m_i sum_j W_ij`. Exact energy
+    /// budget; at a free surface the missing neighbours lower `rho` (the kernel's truncated
+    /// support), so a free surface feels a spurious tension.
+    #[default]
+    Summation,
+    /// The continuity equation in the volume form consistent with II.19,
+    /// `drho_i/dt = -m_i sum_j F(r_ij) u_ij . r_ij` (the time derivative of II.13), plus the
+    /// density diffusion of Molteni & Colagrossi (2009),
+    /// `2 delta h c0 sum_j (rho_j - rho_i) F(r_ij) V_j` (kg/(m^n s)), which damps the
+    /// acoustic noise the continuity form lets grow. A free surface keeps `rho = rho0`.
+    /// `delta = 0` gives the bare continuity equation, whose energy budget closes like the
+    /// summation's up to the time-integration error.
+    Continuity {
+        /// Diffusion coefficient `delta` (dimensionless; 0.1 is usual).
+        delta: f64,
+    },
+}
+
+impl DensityForm {
+    /// Name, for metadata.
+    pub fn name(&self) -> String {
+        match self {
+            DensityForm::Summation => "summation (II.13)".into(),
+            DensityForm::Continuity { delta } => {
+                format!("continuity (time derivative of II.13), delta-SPH diffusion delta={delta}")
+            }
+        }
+    }
+}

@@ -36,6 +36,8 @@ pub enum SphSystems {
     Density,
     /// Pressure and temperature from the equation of state (II.3, II.4).
     Eos,
+    /// Wall pressure and no-slip velocity extrapolated from the fluid (scenes with walls).
+    Walls,
     /// Pressure force (II.19); opens the force accumulator.
     Pressure,
     /// Dissipative force (II.43 / II.46 / III.55).
@@ -122,6 +124,7 @@ impl SphSystems {
             SphSystems::Neighbours => "Neighbours",
             SphSystems::Density => "Density",
             SphSystems::Eos => "Eos",
+            SphSystems::Walls => "Walls",
             SphSystems::Pressure => "Pressure",
             SphSystems::Dissipation => "Dissipation",
             SphSystems::BodyForces => "BodyForces",
@@ -135,11 +138,12 @@ impl SphSystems {
     }
 
     /// Every set, in order.
-    pub const ALL: [SphSystems; 13] = [
+    pub const ALL: [SphSystems; 14] = [
         SphSystems::Drift,
         SphSystems::Neighbours,
         SphSystems::Density,
         SphSystems::Eos,
+        SphSystems::Walls,
         SphSystems::Pressure,
         SphSystems::Dissipation,
         SphSystems::BodyForces,
@@ -198,9 +202,25 @@ pub struct SimulationBuilder<D: Dim> {
     output: Option<OutputConfig>,
     shifting: Option<systems::shifting::ParticleShifting>,
     checks: StabilityChecks,
+    walls: Option<WallBoundary>,
+    density: DensityForm,
 }
 
 impl<D: Dim> SimulationBuilder<D> {
+    /// Solid walls: the scene's [`WallParticle`](crate::components::WallParticle)s act on
+    /// the fluid through the wall condition of Adami, Hu & Adams (2012) (see
+    /// [`systems::walls`]). Required when the scene has wall particles.
+    pub fn walls(mut self, boundary: WallBoundary) -> Self {
+        self.walls = Some(boundary);
+        self
+    }
+
+    /// How density is obtained (default: summation, II.13); see [`DensityForm`].
+    pub fn density(mut self, form: DensityForm) -> Self {
+        self.density = form;
+        self
+    }
+
     /// The stability envelope checked during the run (default: [`StabilityChecks::default`]).
     pub fn stability(mut self, checks: StabilityChecks) -> Self {
         self.checks = checks;
@@ -309,6 +329,22 @@ impl<D: Dim> SimulationBuilder<D> {
                 });
             }
         }
+        if let DensityForm::Continuity { delta } = self.density {
+            if !(delta.is_finite() && delta >= 0.0) {
+                return Err(SphError::InvalidParameter {
+                    name: "density.delta",
+                    value: delta,
+                    reason: "must be finite and >= 0",
+                });
+            }
+            if self.shifting.is_some() {
+                return Err(SphError::InvalidParameter {
+                    name: "density",
+                    value: f64::NAN,
+                    reason: "the continuity form integrates the density along the particles' motion; particle shifting moves them outside it (use one or the other)",
+                });
+            }
+        }
         if let Some(f) = self.body_force
             && !f.is_finite()
         {
@@ -359,7 +395,8 @@ impl<D: Dim> SimulationBuilder<D> {
             "integrator",
             "kick-drift-kick, dissipation at the predicted end-of-step velocity",
         );
-        m.set("density", "summation (II.13)");
+        m.set("density", self.density.name());
+        m.set("walls", self.walls.map_or("none", |w| w.slip.name()));
         m.set(
             "shifting",
             self.shifting
@@ -423,13 +460,37 @@ impl<D: Dim> SimulationBuilder<D> {
         schedule.add_systems((
             integrate::kick_drift::<D>.in_set(SphSystems::Drift),
             neighbours::find_neighbours::<D>.in_set(SphSystems::Neighbours),
-            density::summation_density::<D>.in_set(SphSystems::Density),
             eos::equation_of_state.in_set(SphSystems::Eos),
             pressure::pressure_force::<D>.in_set(SphSystems::Pressure),
             integrate::kick::<D>.in_set(SphSystems::Kick),
             timestep::time_step::<D>.in_set(SphSystems::Timestep),
             diagnostics::diagnostics::<D>.in_set(SphSystems::Diagnostics),
         ));
+        world.insert_resource(self.density);
+        match self.density {
+            DensityForm::Summation => {
+                schedule.add_systems(density::summation_density::<D>.in_set(SphSystems::Density));
+            }
+            DensityForm::Continuity { .. } => {
+                use density::molteni_colagrossi2009 as mc;
+                schedule.add_systems((
+                    mc::continuity_predict::<D>
+                        .after(integrate::kick_drift::<D>)
+                        .in_set(SphSystems::Drift),
+                    mc::continuity_density::<D>.in_set(SphSystems::Density),
+                ));
+            }
+        }
+        if let Some(w) = self.walls {
+            use walls::adami2012;
+            world.insert_resource(w);
+            schedule.add_systems((
+                adami2012::move_walls::<D>
+                    .after(integrate::kick_drift::<D>)
+                    .in_set(SphSystems::Drift),
+                adami2012::extrapolate_walls::<D>.in_set(SphSystems::Walls),
+            ));
+        }
         if let Some(d) = self.dissipation {
             world.insert_resource(d);
             let system = match d.model {
@@ -454,8 +515,9 @@ impl<D: Dim> SimulationBuilder<D> {
             schedule.add_systems(body_force::body_force::<D>.in_set(SphSystems::BodyForces));
         }
         let mut checks = self.checks;
-        if self.shifting.is_some() {
-            // Shifting is not conservative: total energy is no invariant there.
+        if self.shifting.is_some() || self.walls.is_some() {
+            // Shifting is not conservative, and walls do work on the fluid (a moving wall,
+            // the extrapolated wall pressure): total energy is no invariant there.
             checks.energy_rise = None;
         }
         world.insert_resource(checks);
@@ -499,7 +561,8 @@ pub struct Simulation<D: Dim> {
 /// so that a failed step can still leave its last good state on disk.
 struct LastGood<D: Dim> {
     clock: Option<Clock>,
-    state: Vec<(D::Vector, D::Vector, f64, D::Vector, f64)>,
+    state: Vec<(D::Vector, D::Vector, f64, D::Vector, f64, f64)>,
+    walls: Vec<D::Vector>,
 }
 
 impl<D: Dim> Default for LastGood<D> {
@@ -507,6 +570,7 @@ impl<D: Dim> Default for LastGood<D> {
         Self {
             clock: None,
             state: Vec::new(),
+            walls: Vec::new(),
         }
     }
 }
@@ -521,11 +585,15 @@ impl<D: Dim> LastGood<D> {
             &Entropy,
             &Force<D>,
             &EntropyRate,
+            &Density,
         ), With<Fluid>>();
         self.state.extend(
             q.iter(world)
-                .map(|(r, u, s, f, sdot)| (r.0, u.0, s.0, f.0, sdot.0)),
+                .map(|(r, u, s, f, sdot, rho)| (r.0, u.0, s.0, f.0, sdot.0, rho.0)),
         );
+        self.walls.clear();
+        let mut w = world.query_filtered::<&Position<D>, (With<Wall>, Without<Fluid>)>();
+        self.walls.extend(w.iter(world).map(|r| r.0));
     }
 
     /// Puts the captured state back; false if there is none or the particles changed.
@@ -539,14 +607,19 @@ impl<D: Dim> LastGood<D> {
             &mut Entropy,
             &mut Force<D>,
             &mut EntropyRate,
+            &mut Density,
         ), With<Fluid>>();
-        if q.iter(world).count() != self.state.len() {
+        let mut w = world.query_filtered::<&mut Position<D>, (With<Wall>, Without<Fluid>)>();
+        if q.iter(world).count() != self.state.len() || w.iter(world).count() != self.walls.len() {
             return false;
         }
-        for ((mut r, mut u, mut s, mut f, mut sdot), &(r0, u0, s0, f0, sdot0)) in
+        for ((mut r, mut u, mut s, mut f, mut sdot, mut rho), &(r0, u0, s0, f0, sdot0, rho0)) in
             q.iter_mut(world).zip(&self.state)
         {
-            (r.0, u.0, s.0, f.0, sdot.0) = (r0, u0, s0, f0, sdot0);
+            (r.0, u.0, s.0, f.0, sdot.0, rho.0) = (r0, u0, s0, f0, sdot0, rho0);
+        }
+        for (mut r, &r0) in w.iter_mut(world).zip(&self.walls) {
+            r.0 = r0;
         }
         *world.resource_mut::<Clock>() = clock;
         true
@@ -577,6 +650,8 @@ impl<D: Dim> Simulation<D> {
             output: None,
             shifting: None,
             checks: StabilityChecks::default(),
+            walls: None,
+            density: DensityForm::Summation,
         }
     }
 
@@ -622,7 +697,7 @@ impl<D: Dim> Simulation<D> {
     }
 
     /// Spawns fluid particles at `positions` (m) with velocities `velocity(r)` (m/s), ids
-    /// counting on from the fluid particles already present, mass `rho0 dx^n` (kg, `rho0` the
+    /// counting on from the particles already present, mass `rho0 dx^n` (kg, `rho0` the
     /// EOS reference density) and entropy 0 (the reference entropy of
     /// [`WeaklyCompressible`](crate::eos::WeaklyCompressible) by default; set [`Entropy`]
     /// afterwards for another thermal state).
@@ -632,11 +707,7 @@ impl<D: Dim> Simulation<D> {
         dx: f64,
         velocity: impl Fn(D::Vector) -> D::Vector,
     ) {
-        let first = self
-            .world
-            .query_filtered::<(), With<Fluid>>()
-            .iter(&self.world)
-            .count() as u64;
+        let first = self.next_id();
         let rho0 = self.world.resource::<Eos>().reference_density();
         let mass = rho0 * pow_n::<D>(dx);
         self.world
@@ -646,6 +717,36 @@ impl<D: Dim> Simulation<D> {
             .iter()
             .enumerate()
             .map(|(k, &r)| FluidParticle::new(first + k as u64, r, velocity(r), mass, 0.0))
+            .collect();
+        self.world.spawn_batch(batch);
+    }
+
+    /// The next free particle id: one past the largest id of any particle (fluid or wall).
+    fn next_id(&mut self) -> u64 {
+        self.world
+            .query::<&ParticleId>()
+            .iter(&self.world)
+            .map(|id| id.0 + 1)
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// Spawns wall particles at `positions` (m) moving with `velocity(r)` (m/s), each of
+    /// volume `dx^n` (the lattice cell of spacing `dx`, m), ids counting on from the
+    /// particles already present. The scene needs [`SimulationBuilder::walls`].
+    pub fn spawn_walls(
+        &mut self,
+        positions: &[D::Vector],
+        dx: f64,
+        velocity: impl Fn(D::Vector) -> D::Vector,
+    ) {
+        let first = self.next_id();
+        let rho0 = self.world.resource::<Eos>().reference_density();
+        let volume = pow_n::<D>(dx);
+        let batch: Vec<WallParticle<D>> = positions
+            .iter()
+            .enumerate()
+            .map(|(k, &r)| WallParticle::new(first + k as u64, r, velocity(r), volume, rho0))
             .collect();
         self.world.spawn_batch(batch);
     }
@@ -706,10 +807,32 @@ impl<D: Dim> Simulation<D> {
             }
         }
         if n == 0 {
-            Err(SphError::EmptyScene)
-        } else {
-            Ok(())
+            return Err(SphError::EmptyScene);
         }
+        let with_walls = self.world.contains_resource::<WallBoundary>();
+        for (id, r, u, v, fluid) in self
+            .world
+            .query_filtered::<(&ParticleId, &Position<D>, &Velocity<D>, &Volume, Has<Fluid>), With<Wall>>()
+            .iter(&self.world)
+        {
+            let bad = |quantity, value: f64, reason| SphError::InvalidParticle { id: id.0, quantity, value, reason };
+            if !with_walls {
+                return Err(bad("wall", f64::NAN, "the scene has wall particles but no wall treatment (SimulationBuilder::walls)"));
+            }
+            if fluid {
+                return Err(bad("wall", f64::NAN, "a particle cannot be both Fluid and Wall"));
+            }
+            if !r.0.is_finite() {
+                return Err(bad("position", f64::NAN, "must be finite"));
+            }
+            if !u.0.is_finite() {
+                return Err(bad("velocity", f64::NAN, "must be finite"));
+            }
+            if !(v.0.is_finite() && v.0 > 0.0) {
+                return Err(bad("volume", v.0, "a wall particle's volume must be finite and positive"));
+            }
+        }
+        Ok(())
     }
 
     /// Builds the schedule (reporting ambiguities), checks the particles and evaluates the
@@ -765,12 +888,27 @@ impl<D: Dim> Simulation<D> {
         let _ = out.flush_diagnostics::<D>(&mut self.world);
         let _ = out.write_failure::<D>(&mut self.world, error);
         if self.last_good.restore(&mut self.world) {
+            // The continuity form's density is state (restored above); summation's is not.
+            let summation = !matches!(
+                self.world.get_resource::<DensityForm>(),
+                Some(DensityForm::Continuity { .. })
+            );
+            if !summation {
+                for (m, rho, mut v) in self
+                    .world
+                    .query_filtered::<(&Mass, &Density, &mut Volume), With<Fluid>>()
+                    .iter_mut(&mut self.world)
+                {
+                    v.0 = m.0 / rho.0;
+                }
+            }
             let refreshed = self
                 .run_once(systems::neighbours::find_neighbours::<D>)
                 .is_ok()
-                && self
-                    .run_once(systems::density::summation_density::<D>)
-                    .is_ok()
+                && (!summation
+                    || self
+                        .run_once(systems::density::summation_density::<D>)
+                        .is_ok())
                 && self.run_once(systems::eos::equation_of_state).is_ok();
             let step = self.world.resource::<Clock>().step;
             if refreshed && out.last_snapshot() != Some(step) {

@@ -7,6 +7,7 @@
 //! | `Neighbours` | [`neighbours::find_neighbours`] | cell list, CSR pairs |
 //! | `Density` | [`density::summation_density`] | II.13, II.16 |
 //! | `Eos` | [`eos::equation_of_state`] | II.3, II.4 |
+//! | `Walls` | [`walls::adami2012::extrapolate_walls`] (scenes with walls) | Adami et al. 2012 |
 //! | `Pressure` | [`pressure::pressure_force`] | II.19 |
 //! | `Dissipation` | [`dissipation`] | II.43, II.46, III.55 |
 //! | `BodyForces` | [`body_force::body_force`] | `m_i f_i` of II.19 |
@@ -29,6 +30,7 @@ pub mod output;
 pub mod pressure;
 pub mod shifting;
 pub mod timestep;
+pub mod walls;
 
 /// Writes `value` at slot `dense` of `out` (resized to `n`) for every item: how a pair system
 /// gathers a component into the cell-ordered arrays of this step's

@@ -1,7 +1,7 @@
 //! Neighbour search: rebuilds the cell-ordered [`NeighbourList`] and each particle's
 //! [`DenseIndex`] every step.
 
-use crate::components::{DenseIndex, Fluid, ParticleId, Position};
+use crate::components::{DenseIndex, Fluid, ParticleId, Position, Wall};
 use crate::dim::{Dim, Vector};
 use crate::error::SphError;
 use crate::kernel::SmoothingKernel;
@@ -14,24 +14,29 @@ use bevy_ecs::prelude::*;
 pub struct NeighbourScratch<D: Dim> {
     points: Vec<D::Vector>,
     ids: Vec<u64>,
+    wall: Vec<bool>,
 }
 
-/// Bins the fluid particles, sorts them by cell and lists the pairs within the kernel
-/// support `R = support * h`. Fails (through [`RunStatus`]) on a non-finite position or a
-/// particle outside a bounded domain.
+/// Bins the fluid and wall particles, sorts them by cell and lists the pairs within the
+/// kernel support `R = support * h`. Fails (through [`RunStatus`]) on a non-finite position or
+/// a particle outside a bounded domain.
 pub fn find_neighbours<D: Dim>(
     mut list: ResMut<NeighbourList<D>>,
     kernel: Res<SmoothingKernel>,
     domain: Res<Domain<D>>,
     clock: Res<Clock>,
     mut status: ResMut<RunStatus>,
-    mut particles: Query<(&Position<D>, &ParticleId, &mut DenseIndex), With<Fluid>>,
+    mut particles: Query<
+        (&Position<D>, &ParticleId, &mut DenseIndex, Has<Wall>),
+        Or<(With<Fluid>, With<Wall>)>,
+    >,
     mut scratch: Local<NeighbourScratch<D>>,
 ) {
-    let NeighbourScratch { points, ids } = &mut *scratch;
+    let NeighbourScratch { points, ids, wall } = &mut *scratch;
     points.clear();
     ids.clear();
-    for (r, id, _) in &particles {
+    wall.clear();
+    for (r, id, _, is_wall) in &particles {
         if !r.0.is_finite() || !domain.contains(r.0) {
             let position: Vec<f64> = (0..D::N).map(|k| r.0.get(k)).collect();
             status.fail(if r.0.is_finite() {
@@ -58,8 +63,12 @@ pub fn find_neighbours<D: Dim>(
         }
         points.push(r.0);
         ids.push(id.0);
+        wall.push(is_wall);
     }
-    list.rebuild(points, ids, &domain, kernel.radius());
+    if !wall.iter().any(|&w| w) {
+        wall.clear();
+    }
+    list.rebuild_with_walls(points, ids, wall, &domain, kernel.radius());
     if let Some((a, b)) = list.coincident {
         status.fail(SphError::CoincidentParticles {
             step: clock.step,
@@ -69,7 +78,7 @@ pub fn find_neighbours<D: Dim>(
             position: (0..D::N).map(|k| list.positions[a].get(k)).collect(),
         });
     }
-    for ((_, _, mut dense), &d) in particles.iter_mut().zip(&list.dense) {
+    for ((_, _, mut dense, _), &d) in particles.iter_mut().zip(&list.dense) {
         dense.0 = d;
     }
 }

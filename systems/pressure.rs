@@ -3,7 +3,7 @@
 //!
 //! It opens the force accumulator: it *assigns* [`Force`]; the later force sets add to it.
 
-use crate::components::{DenseIndex, Fluid, Force, Pressure, Volume};
+use crate::components::{DenseIndex, Fluid, Force, Pressure, Volume, Wall};
 use crate::dim::{Dim, Vector};
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
@@ -38,18 +38,23 @@ pub fn pressure_sums<D: Dim, K: Kernel>(
     });
 }
 
-/// II.19: sets [`Force`] to the pressure force.
+/// II.19: sets [`Force`] to the pressure force. Wall particles enter with their
+/// extrapolated pressure and constant volume.
 pub fn pressure_force<D: Dim>(
     list: Res<NeighbourList<D>>,
     kernel: Res<SmoothingKernel>,
     mut particles: Query<(&DenseIndex, &Pressure, &Volume, &mut Force<D>), With<Fluid>>,
+    walls: Query<(&DenseIndex, &Pressure, &Volume), (With<Wall>, Without<Fluid>)>,
     mut scratch: Local<PressureScratch<D>>,
 ) {
     let PressureScratch { pv2, force } = &mut *scratch;
     gather(
         pv2,
         list.len(),
-        particles.iter().map(|(d, p, v, _)| (d.0, p.0 * v.0 * v.0)),
+        particles
+            .iter()
+            .map(|(d, p, v, _)| (d.0, p.0 * v.0 * v.0))
+            .chain(walls.iter().map(|(d, p, v)| (d.0, p.0 * v.0 * v.0))),
     );
     with_kernel!(kernel.kind, K => pressure_sums::<D, K>(&list, kernel.h, pv2, force));
     for (d, _, _, mut f) in &mut particles {

@@ -11,7 +11,7 @@
 //! particle positions: it breaks the exact momentum and energy conservation of the model,
 //! which is why it is opt-in.
 
-use crate::components::{DenseIndex, Fluid, Position, Velocity, Volume};
+use crate::components::{DenseIndex, Fluid, Position, Velocity, Volume, Wall};
 use crate::dim::{Dim, Vector};
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
@@ -80,13 +80,18 @@ pub fn shift_particles<D: Dim>(
     clock: Res<Clock>,
     domain: Res<Domain<D>>,
     mut particles: Query<(&DenseIndex, &Volume, &Velocity<D>, &mut Position<D>), With<Fluid>>,
+    walls: Query<(&DenseIndex, &Volume), (With<Wall>, Without<Fluid>)>,
     mut scratch: Local<ShiftScratch<D>>,
 ) {
     let ShiftScratch { vol, delta } = &mut *scratch;
+    // Walls count in the particle concentration, so the fluid is not drawn into them.
     gather(
         vol,
         list.len(),
-        particles.iter().map(|(d, v, ..)| (d.0, v.0)),
+        particles
+            .iter()
+            .map(|(d, v, ..)| (d.0, v.0))
+            .chain(walls.iter().map(|(d, v)| (d.0, v.0))),
     );
     let u_max = particles
         .iter()

@@ -142,6 +142,37 @@ impl ParticleColumns {
         )
     }
 
+    /// The `kind` column: `fluid` or `wall`.
+    pub fn add_kind(&mut self) -> &mut Self {
+        self.add(
+            "kind",
+            DataType::Utf8,
+            "",
+            Box::new(|world, ids| {
+                let mut out: Vec<Option<&'static str>> = vec![None; ids.len()];
+                let mut q = world.query::<(
+                    &DenseIndex,
+                    &ParticleId,
+                    Has<crate::components::Fluid>,
+                    Has<crate::components::Wall>,
+                )>();
+                for (d, id, fluid, wall) in q.iter(world) {
+                    let row = d.0 as usize;
+                    if ids.get(row) == Some(&id.0) {
+                        out[row] = if fluid {
+                            Some("fluid")
+                        } else if wall {
+                            Some("wall")
+                        } else {
+                            None
+                        };
+                    }
+                }
+                Arc::new(out.into_iter().collect::<StringArray>())
+            }),
+        )
+    }
+
     /// The registered column names, in table order.
     pub fn names(&self) -> Vec<&str> {
         self.columns.iter().map(|c| c.name.as_str()).collect()

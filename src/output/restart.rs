@@ -1,11 +1,11 @@
 //! Reading snapshots back: restart a run from a `particles/` file.
 
 use super::META_PREFIX;
-use crate::components::{EntropyRate, Fluid, FluidParticle, Force};
+use crate::components::{Density, EntropyRate, Fluid, FluidParticle, Force, Wall, WallParticle};
 use crate::dim::{Dim, Vector};
 use crate::error::{SphError, SphResult};
 use crate::resources::{Clock, DtLimit};
-use arrow_array::{Array, Float64Array, RecordBatch, UInt64Array};
+use arrow_array::{Array, Float64Array, RecordBatch, StringArray, UInt64Array};
 use bevy_ecs::prelude::*;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use std::collections::HashMap;
@@ -61,6 +61,17 @@ pub fn read_snapshot(path: &Path) -> SphResult<Snapshot> {
 impl Snapshot {
     /// Column `name` as array type `A`, complete (no missing values).
     fn column<A: Array + 'static>(&self, name: &str, path: &Path) -> SphResult<&A> {
+        self.column_except::<A>(name, path, &[])
+    }
+
+    /// Column `name` as array type `A`, missing values allowed only in rows `optional[row]`
+    /// (wall rows, for the columns of fluid-only components).
+    fn column_except<A: Array + 'static>(
+        &self,
+        name: &str,
+        path: &Path,
+        optional: &[bool],
+    ) -> SphResult<&A> {
         let restart = |reason: String| SphError::Restart {
             path: path.display().to_string(),
             reason,
@@ -76,10 +87,12 @@ impl Snapshot {
                 std::any::type_name::<A>()
             ))
         })?;
-        if arr.null_count() > 0 {
+        let missing = (0..arr.len())
+            .filter(|&row| arr.is_null(row) && !optional.get(row).copied().unwrap_or(false))
+            .count();
+        if missing > 0 {
             return Err(restart(format!(
-                "column `{name}` has {} missing values",
-                arr.null_count()
+                "column `{name}` has {missing} missing values"
             )));
         }
         Ok(arr)
@@ -137,13 +150,19 @@ impl Snapshot {
         let u: Vec<&Float64Array> = (0..D::N)
             .map(|k| self.f64_column(vel[k], path))
             .collect::<SphResult<_>>()?;
+        // Tables written before walls existed have no wall rows; a missing kind means fluid.
+        let kind = self.column::<StringArray>("kind", path).ok();
+        let wall: Vec<bool> = (0..self.batch.num_rows())
+            .map(|row| kind.is_some_and(|k| k.is_valid(row) && k.value(row) == "wall"))
+            .collect();
+        let fluid_only = |name: &str| self.column_except::<Float64Array>(name, path, &wall);
         let f: Vec<&Float64Array> = (0..D::N)
-            .map(|k| self.f64_column(force[k], path))
+            .map(|k| fluid_only(force[k]))
             .collect::<SphResult<_>>()?;
         let (m, s, sdot) = (
             self.f64_column("m", path)?,
-            self.f64_column("s", path)?,
-            self.f64_column("ds_dt", path)?,
+            fluid_only("s")?,
+            fluid_only("ds_dt")?,
         );
         let ids = self.column::<UInt64Array>("id", path)?;
         let step = self.meta_f64("step", path)? as u64;
@@ -161,21 +180,48 @@ impl Snapshot {
             }
             v
         };
-        let particles: Vec<(FluidParticle<D>,)> = (0..self.batch.num_rows())
-            .map(|row| {
-                let mut p = FluidParticle::<D>::new(
+        let (volume, rho) = (self.f64_column("V", path)?, self.f64_column("rho", path)?);
+        let mut fluid = Vec::with_capacity(self.batch.num_rows());
+        let mut walls = Vec::new();
+        for row in 0..self.batch.num_rows() {
+            if wall[row] {
+                let mut w = WallParticle::<D>::new(
                     ids.value(row),
                     vec(&pos, row),
                     vec(&u, row),
-                    m.value(row),
-                    s.value(row),
+                    volume.value(row),
+                    rho.value(row),
                 );
-                p.force = Force(vec(&f, row));
-                p.entropy_rate = EntropyRate(sdot.value(row));
-                (p,)
-            })
-            .collect();
-        world.spawn_batch(particles);
+                w.mass = crate::components::Mass(m.value(row));
+                walls.push(w);
+                continue;
+            }
+            let mut p = FluidParticle::<D>::new(
+                ids.value(row),
+                vec(&pos, row),
+                vec(&u, row),
+                m.value(row),
+                s.value(row),
+            );
+            p.force = Force(vec(&f, row));
+            p.entropy_rate = EntropyRate(sdot.value(row));
+            // State for the continuity form of density; summation recomputes it.
+            p.density = Density(rho.value(row));
+            fluid.push(p);
+        }
+        if !walls.is_empty()
+            && world
+                .query_filtered::<(), With<Wall>>()
+                .iter(world)
+                .next()
+                .is_some()
+        {
+            return Err(restart(
+                "the simulation already holds wall particles".into(),
+            ));
+        }
+        world.spawn_batch(fluid);
+        world.spawn_batch(walls);
         *world.resource_mut::<Clock>() = Clock {
             time,
             step,

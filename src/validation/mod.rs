@@ -2,4 +2,6 @@
 //! and their coarse tests.
 
 pub mod bulk_viscosity;
+pub mod channel;
+pub mod elliptical_drop;
 pub mod taylor_green;

@@ -7,11 +7,12 @@
 //! second term breaks angular-momentum conservation; for `lambda > mu` a pair's dissipation
 //! `-u_ij . Q_ij` can be negative.
 
-use super::{DissipationQuery, DissipationScratch, PairDissipation, apply_dissipation};
+use super::{DissipationQuery, DissipationScratch, PairDissipation, WallQuery, apply_dissipation};
 use crate::dim::{Dim, Vector};
 use crate::kernel::SmoothingKernel;
 use crate::neighbours::NeighbourList;
 use crate::resources::Dissipation;
+use crate::resources::WallBoundary;
 use bevy_ecs::prelude::*;
 
 /// The III.55 pair force.
@@ -47,8 +48,18 @@ pub fn newtonian_dissipation<D: Dim>(
     kernel: Res<SmoothingKernel>,
     viscosity: Res<Dissipation>,
     mut particles: DissipationQuery<D>,
+    walls: WallQuery<D>,
+    boundary: Option<Res<WallBoundary>>,
     mut scratch: Local<DissipationScratch<D>>,
 ) {
     let model = Newtonian::new::<D>(viscosity.mu, viscosity.lambda());
-    apply_dissipation(model, &list, &kernel, &mut particles, &mut scratch);
+    apply_dissipation(
+        model,
+        &list,
+        &kernel,
+        &mut particles,
+        &walls,
+        boundary.as_deref(),
+        &mut scratch,
+    );
 }

@@ -6,11 +6,12 @@
 //! conserved to round-off. Its continuum limit (II.39-II.42) is the Navier-Stokes viscous
 //! term with `lambda = mu`, i.e. bulk viscosity `kappa = mu (1 + 2/n)`.
 
-use super::{DissipationQuery, DissipationScratch, PairDissipation, apply_dissipation};
+use super::{DissipationQuery, DissipationScratch, PairDissipation, WallQuery, apply_dissipation};
 use crate::dim::{Dim, Vector};
 use crate::kernel::SmoothingKernel;
 use crate::neighbours::NeighbourList;
 use crate::resources::Dissipation;
+use crate::resources::WallBoundary;
 use bevy_ecs::prelude::*;
 
 /// The MCG pair force, `Q_ij / (F V_i V_j) = -2 (n+2) mu (u_ij . r_ij) r_ij / r_ij^2`.
@@ -42,8 +43,18 @@ pub fn mcg_dissipation<D: Dim>(
     kernel: Res<SmoothingKernel>,
     viscosity: Res<Dissipation>,
     mut particles: DissipationQuery<D>,
+    walls: WallQuery<D>,
+    boundary: Option<Res<WallBoundary>>,
     mut scratch: Local<DissipationScratch<D>>,
 ) {
     let model = MonaghanClearyGingold::new::<D>(viscosity.mu);
-    apply_dissipation(model, &list, &kernel, &mut particles, &mut scratch);
+    apply_dissipation(
+        model,
+        &list,
+        &kernel,
+        &mut particles,
+        &walls,
+        boundary.as_deref(),
+        &mut scratch,
+    );
 }

@@ -5,11 +5,12 @@
 //! not. Its continuum limit is `mu lap(u)` (II.50), i.e. `lambda = -mu`: bulk viscosity
 //! `kappa = 0` in 2D and `-mu/3` in 3D.
 
-use super::{DissipationQuery, DissipationScratch, PairDissipation, apply_dissipation};
+use super::{DissipationQuery, DissipationScratch, PairDissipation, WallQuery, apply_dissipation};
 use crate::dim::{Dim, Vector};
 use crate::kernel::SmoothingKernel;
 use crate::neighbours::NeighbourList;
 use crate::resources::Dissipation;
+use crate::resources::WallBoundary;
 use bevy_ecs::prelude::*;
 
 /// The Morris pair force, `Q_ij / (F V_i V_j) = -2 mu u_ij`.
@@ -41,6 +42,8 @@ pub fn morris_dissipation<D: Dim>(
     kernel: Res<SmoothingKernel>,
     viscosity: Res<Dissipation>,
     mut particles: DissipationQuery<D>,
+    walls: WallQuery<D>,
+    boundary: Option<Res<WallBoundary>>,
     mut scratch: Local<DissipationScratch<D>>,
 ) {
     apply_dissipation(
@@ -48,6 +51,8 @@ pub fn morris_dissipation<D: Dim>(
         &list,
         &kernel,
         &mut particles,
+        &walls,
+        boundary.as_deref(),
         &mut scratch,
     );
 }

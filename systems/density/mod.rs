@@ -1,5 +1,11 @@
 //! Density and volume by summation, the self term included:
-//! `V_i = 1 / sum_j W_ij` (II.16, m^n) and `rho_i = m_i sum_j W_ij = m_i / V_i` (II.13, kg/m^n).
+//! `V_i = 1 / sum_j W_ij` (II.16, m^n) and `rho_i = m_i sum_j W_ij = m_i / V_i` (II.13, kg/m^n);
+//! wall particles count in the sum like fluid particles.
+//!
+//! [`molteni_colagrossi2009`]: the continuity equation with density diffusion, for
+//! free-surface scenes (opt-in, [`DensityForm::Continuity`](crate::resources::DensityForm)).
+
+pub mod molteni_colagrossi2009;
 
 use crate::components::{DenseIndex, Density, Fluid, Mass, Volume};
 use crate::dim::{Dim, Vector};

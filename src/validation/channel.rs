@@ -1,0 +1,270 @@
+//! Plane Poiseuille and Couette flow between no-slip walls (DESIGN §5), with the parameters
+//! of Morris, Fox & Zhu, J. Comput. Phys. 136 (1997) 214: `L = 1e-3 m`, `nu = 1e-6 m^2/s`,
+//! `rho0 = 1e3 kg/m^3`, body force `F = 2e-4 m/s^2` (Poiseuille) or top wall speed
+//! `v0 = 2.5e-5 m/s` (Couette), both from rest. Periodic along x, walls below `y = 0` and
+//! above `y = L`.
+//!
+//! Series solutions (start from rest):
+//! - Poiseuille: `u = F y (L - y) / (2 nu) - sum_{n>=0} 4 F L^2 / (nu pi^3 (2n+1)^3)
+//!   sin((2n+1) pi y / L) exp(-(2n+1)^2 pi^2 nu t / L^2)`;
+//! - Couette: `u = v0 y / L + sum_{n>=1} 2 v0 / (n pi) (-1)^n sin(n pi y / L)
+//!   exp(-nu n^2 pi^2 t / L^2)`.
+
+use crate::components::{Fluid, Position, Velocity};
+use crate::dim::D2;
+use crate::eos::WeaklyCompressible;
+use crate::error::SphResult;
+use crate::kernel::KernelKind;
+use crate::output::OutputConfig;
+use crate::resources::{DissipationModel, Domain, WallBoundary};
+use crate::scene::{fluid_block, wall_layers, wall_layers_for};
+use crate::schedule::Simulation;
+use bevy_ecs::prelude::With;
+use glam::DVec2;
+use std::f64::consts::PI;
+
+/// Which channel flow.
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+pub enum ChannelFlow {
+    /// Driven by a body force along x between fixed walls.
+    Poiseuille,
+    /// Driven by the top wall moving along x.
+    Couette,
+}
+
+impl ChannelFlow {
+    /// Name, for output.
+    pub fn name(self) -> &'static str {
+        match self {
+            ChannelFlow::Poiseuille => "poiseuille",
+            ChannelFlow::Couette => "couette",
+        }
+    }
+}
+
+/// The particle arrangement of a channel scene.
+#[derive(Copy, Clone, Debug, PartialEq, Eq, Default)]
+pub enum Lattice {
+    /// Square lattice, rows `dx = L / ny` apart.
+    #[default]
+    Square,
+    /// Hexagonal lattice: rows `dy = L / ny` apart, `2 dy / sqrt 3` apart within a row, every
+    /// other row shifted by half; isotropic in the fourth moments that MCG's shear term
+    /// samples, unlike the square lattice.
+    Hexagonal,
+}
+
+/// A channel scene.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Channel {
+    /// Which flow.
+    pub flow: ChannelFlow,
+    /// Particles across the channel.
+    pub ny: usize,
+    /// Particle columns along the periodic x axis (at least enough for 3 cells).
+    pub nx: usize,
+    /// `h / dx`.
+    pub h_over_dx: f64,
+    /// Kernel.
+    pub kernel: KernelKind,
+    /// Dissipation model.
+    pub model: DissipationModel,
+    /// Sound speed (m/s); far above the flow speed (Mach ~ 1e-3 by default).
+    pub c0: f64,
+    /// Channel width `L` (m).
+    pub width: f64,
+    /// Kinematic viscosity (m^2/s).
+    pub nu: f64,
+    /// Density (kg/m^3).
+    pub rho0: f64,
+    /// Poiseuille body force (m/s^2).
+    pub force: f64,
+    /// Couette top-wall speed (m/s).
+    pub wall_speed: f64,
+    /// Particle arrangement.
+    pub lattice: Lattice,
+}
+
+impl Channel {
+    /// Morris et al. (1997)'s parameters at `ny` particles across, on a hexagonal lattice at
+    /// `h/dx = 2` (the arrangement where the viscous operators' lattice error is below 1%;
+    /// see VALIDATION.md).
+    pub fn morris1997(flow: ChannelFlow, ny: usize) -> Self {
+        Self {
+            flow,
+            ny,
+            nx: 12,
+            h_over_dx: 2.0,
+            kernel: KernelKind::WendlandC2,
+            model: DissipationModel::MonaghanClearyGingold,
+            c0: 0.02,
+            width: 1e-3,
+            nu: 1e-6,
+            rho0: 1e3,
+            force: 2e-4,
+            wall_speed: 2.5e-5,
+            lattice: Lattice::Hexagonal,
+        }
+    }
+
+    /// Particle spacing (m).
+    pub fn dx(&self) -> f64 {
+        self.width / self.ny as f64
+    }
+
+    /// The peak velocity of the steady state (m/s): `F L^2 / (8 nu)` or `v0`.
+    pub fn peak(&self) -> f64 {
+        match self.flow {
+            ChannelFlow::Poiseuille => self.force * self.width * self.width / (8.0 * self.nu),
+            ChannelFlow::Couette => self.wall_speed,
+        }
+    }
+
+    /// The series solution `u(y, t)` (m/s), `0 <= y <= L`, `t > 0`.
+    pub fn exact(&self, y: f64, t: f64) -> f64 {
+        let (l, nu) = (self.width, self.nu);
+        let decay = |k: f64| (-k * k * PI * PI * nu * t / (l * l)).exp();
+        match self.flow {
+            ChannelFlow::Poiseuille => {
+                let f = self.force;
+                let mut u = f * y * (l - y) / (2.0 * nu);
+                for n in 0..10_000 {
+                    let k = (2 * n + 1) as f64;
+                    let term = 4.0 * f * l * l / (nu * PI.powi(3) * k.powi(3))
+                        * (k * PI * y / l).sin()
+                        * decay(k);
+                    u -= term;
+                    if decay(k) < 1e-18 {
+                        break;
+                    }
+                }
+                u
+            }
+            ChannelFlow::Couette => {
+                let v0 = self.wall_speed;
+                let mut u = v0 * y / l;
+                for n in 1..100_000 {
+                    let k = n as f64;
+                    let sign = if n % 2 == 0 { 1.0 } else { -1.0 };
+                    u += 2.0 * v0 / (k * PI) * sign * (k * PI * y / l).sin() * decay(k);
+                    if decay(k) < 1e-18 {
+                        break;
+                    }
+                }
+                u
+            }
+        }
+    }
+
+    /// Fluid and wall positions (m) and the particle volume (m^2) for `layers` wall rows.
+    fn particles(&self, layers: usize) -> (Vec<DVec2>, Vec<DVec2>, f64, f64) {
+        let dy = self.dx();
+        match self.lattice {
+            Lattice::Square => {
+                let (lo, hi) = (DVec2::ZERO, DVec2::new(self.nx as f64 * dy, self.width));
+                let walls =
+                    wall_layers::<D2>(lo, hi, dy, layers, [[false; 2], [true, true], [false; 2]]);
+                (fluid_block::<D2>(lo, hi, dy), walls, dy * dy, hi.x)
+            }
+            Lattice::Hexagonal => {
+                let dx = 2.0 * dy / 3f64.sqrt();
+                let (mut fluid, mut walls) = (Vec::new(), Vec::new());
+                let rows = self.ny as isize;
+                for j in -(layers as isize)..rows + layers as isize {
+                    let shift = if j.rem_euclid(2) == 1 { 0.5 } else { 0.0 };
+                    for i in 0..self.nx {
+                        let r = DVec2::new((i as f64 + 0.25 + shift) * dx, (j as f64 + 0.5) * dy);
+                        if (0..rows).contains(&j) {
+                            fluid.push(r);
+                        } else {
+                            walls.push(r);
+                        }
+                    }
+                }
+                (fluid, walls, dx * dy, self.nx as f64 * dx)
+            }
+        }
+    }
+
+    /// The scene's physics without particles (what a restart loads into).
+    pub fn empty(&self, output: Option<OutputConfig>) -> SphResult<Simulation<D2>> {
+        let dx = self.dx();
+        let h = self.h_over_dx * dx;
+        let layers = self.layers();
+        let (_, _, _, length) = self.particles(layers);
+        let pad = (layers as f64 + 1.0) * dx;
+        let mut domain =
+            Domain::<D2>::bounded(DVec2::new(0.0, -pad), DVec2::new(length, self.width + pad));
+        domain.periodic = [true, false, false];
+        let mut b = Simulation::<D2>::builder()
+            .name(self.flow.name())
+            .domain(domain)
+            .kernel(self.kernel, h)
+            .eos(WeaklyCompressible::linear(self.rho0, self.c0))
+            .dissipation(self.model, self.rho0 * self.nu)
+            .walls(WallBoundary::default());
+        if self.flow == ChannelFlow::Poiseuille {
+            b = b.body_force(DVec2::new(self.force, 0.0));
+        }
+        if let Some(o) = output {
+            b = b.output(o);
+        }
+        b.build()
+    }
+
+    fn layers(&self) -> usize {
+        let kernel = crate::kernel::SmoothingKernel::new(self.kernel, self.h_over_dx * self.dx());
+        wall_layers_for(&kernel, self.dx())
+    }
+
+    /// Builds the scene, optionally with Parquet output.
+    pub fn build(&self, output: Option<OutputConfig>) -> SphResult<Simulation<D2>> {
+        let (fluid, walls, volume, _) = self.particles(self.layers());
+        let mut sim = self.empty(output)?;
+        sim.spawn_fluid(&fluid, volume.sqrt(), |_| DVec2::ZERO);
+        let (top, speed) = (self.width, self.wall_speed);
+        let couette = self.flow == ChannelFlow::Couette;
+        sim.spawn_walls(&walls, volume.sqrt(), |r| {
+            if couette && r.y > top {
+                DVec2::new(speed, 0.0)
+            } else {
+                DVec2::ZERO
+            }
+        });
+        // The lattice's own summation density is rho0 up to its quadrature error: start at
+        // rest density exactly.
+        sim.calibrate_masses(self.rho0)?;
+        sim.initialize()?;
+        Ok(sim)
+    }
+
+    /// `max_i |u_x,i - u(y_i, t)| / peak` over the fluid at the simulation's time.
+    pub fn linf_rel(&self, sim: &mut Simulation<D2>) -> f64 {
+        let t = sim.clock().time;
+        let world = sim.world_mut();
+        world
+            .query_filtered::<(&Position<D2>, &Velocity<D2>), With<Fluid>>()
+            .iter(world)
+            .map(|(r, u)| (u.0.x - self.exact(r.0.y, t)).abs())
+            .fold(0.0, f64::max)
+            / self.peak()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn series_solutions_meet_their_limits() {
+        let p = Channel::morris1997(ChannelFlow::Poiseuille, 40);
+        assert!((p.exact(5e-4, 1e3) - p.peak()).abs() < 1e-12 * p.peak());
+        assert!(p.exact(5e-4, 1e-6).abs() < 1e-3 * p.peak());
+        // Early on the profile is flat in the middle: u = F t.
+        assert!((p.exact(5e-4, 1e-3) - 2e-4 * 1e-3).abs() < 1e-6 * p.peak());
+        let c = Channel::morris1997(ChannelFlow::Couette, 40);
+        assert!((c.exact(2.5e-4, 1e3) - 0.25 * c.peak()).abs() < 1e-12);
+        assert!(c.exact(5e-4, 1e-5).abs() < 1e-3 * c.peak());
+        assert!((c.exact(1e-3 - 1e-9, 0.01) - c.peak()).abs() < 1e-3 * c.peak());
+    }
+}

@@ -1,0 +1,202 @@
+//! The generalised wall boundary condition of Adami, Hu & Adams, J. Comput. Phys. 231
+//! (2012) 7057, for wall particles.
+//!
+//! For each wall particle `w`, with sums over its fluid neighbours `f` only:
+//! - pressure (eq. 27): `p_w = [sum_f p_f W_wf + (g - a_w) . sum_f rho_f r_wf W_wf] / sum_f W_wf`
+//!   (Pa), `r_wf = r_w - r_f`, `g` the body force per unit mass (m/s^2), `a_w = 0` (walls
+//!   move with constant prescribed velocity);
+//! - no-slip velocity (eq. 22-23): `u~_w = sum_f u_f W_wf / sum_f W_wf` and the velocity the
+//!   wall shows the dissipation term `2 u_w - u~_w` (m/s), so that the interpolated velocity at
+//!   the wall surface is the wall's own.
+//!
+//! A wall particle with no fluid neighbour keeps `p_w = 0` and shows its own velocity.
+
+use crate::components::{
+    DenseIndex, Density, Fluid, Position, Pressure, Velocity, Wall, WallSlipVelocity,
+};
+use crate::dim::{Dim, Vector};
+use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
+use crate::neighbours::NeighbourList;
+use crate::resources::{BodyForce, Clock, Domain};
+use crate::systems::gather;
+use crate::with_kernel;
+use bevy_ecs::prelude::*;
+
+/// Scratch of the wall system.
+#[derive(Default)]
+pub struct WallScratch<D: Dim> {
+    fluid: Vec<(f64, f64, D::Vector)>,
+    out: Vec<(f64, D::Vector)>,
+}
+
+/// Extrapolated `(p_w, u~_w)` at every wall particle of `list` (fluid slots: zero);
+/// `fluid[j] = (p_j, rho_j, u_j)` in cell order.
+pub fn wall_sums<D: Dim, K: Kernel>(
+    list: &NeighbourList<D>,
+    h: f64,
+    g: D::Vector,
+    fluid: &[(f64, f64, D::Vector)],
+    out: &mut Vec<(f64, D::Vector)>,
+) {
+    let kern = KernelEval::<D, K>::new(h);
+    list.par_compute(out, |w| {
+        if !list.is_wall(w) {
+            return (0.0, D::Vector::ZERO);
+        }
+        let (mut sw, mut sp, mut sr, mut su) = (0.0, 0.0, D::Vector::ZERO, D::Vector::ZERO);
+        for &f in list.of(w) {
+            let f = f as usize;
+            if list.is_wall(f) {
+                continue;
+            }
+            let rwf = list.separation(w, f);
+            let wk = kern.w(rwf.length());
+            let (p, rho, u) = fluid[f];
+            sw += wk;
+            sp += p * wk;
+            sr += rwf * (rho * wk);
+            su += u * wk;
+        }
+        if sw > 0.0 {
+            ((sp + g.dot(sr)) / sw, su / sw)
+        } else {
+            (0.0, D::Vector::ZERO)
+        }
+    });
+}
+
+/// Writes every wall particle's [`Pressure`] and [`WallSlipVelocity`] from the fluid around
+/// it (eq. 22, 23, 27 of Adami et al. 2012).
+pub fn extrapolate_walls<D: Dim>(
+    list: Res<NeighbourList<D>>,
+    kernel: Res<SmoothingKernel>,
+    body_force: Option<Res<BodyForce<D>>>,
+    fluid: Query<(&DenseIndex, &Pressure, &Density, &Velocity<D>), (With<Fluid>, Without<Wall>)>,
+    mut walls: Query<
+        (
+            &DenseIndex,
+            &Velocity<D>,
+            &mut Pressure,
+            &mut WallSlipVelocity<D>,
+        ),
+        (With<Wall>, Without<Fluid>),
+    >,
+    mut scratch: Local<WallScratch<D>>,
+) {
+    if list.walls == 0 {
+        return;
+    }
+    let WallScratch {
+        fluid: gathered,
+        out,
+    } = &mut *scratch;
+    gather(
+        gathered,
+        list.len(),
+        fluid.iter().map(|(d, p, rho, u)| (d.0, (p.0, rho.0, u.0))),
+    );
+    let g = body_force.map_or(D::Vector::ZERO, |f| f.0);
+    with_kernel!(kernel.kind, K => wall_sums::<D, K>(&list, kernel.h, g, gathered, out));
+    for (d, u, mut p, mut slip) in &mut walls {
+        let (pw, smoothed) = out[d.0 as usize];
+        p.0 = pw;
+        // No fluid around: show the wall's own velocity.
+        slip.0 = if pw == 0.0 && smoothed == D::Vector::ZERO {
+            u.0
+        } else {
+            u.0 * 2.0 - smoothed
+        };
+    }
+}
+
+/// Moves the wall particles with their prescribed [`Velocity`] over the step (in the Drift
+/// set, alongside the fluid's drift).
+pub fn move_walls<D: Dim>(
+    clock: Res<Clock>,
+    domain: Res<Domain<D>>,
+    mut walls: Query<(&mut Position<D>, &Velocity<D>), (With<Wall>, Without<Fluid>)>,
+) {
+    let dt = clock.dt;
+    for (mut r, u) in &mut walls {
+        if u.0 != D::Vector::ZERO {
+            r.0 = domain.wrap(r.0 + u.0 * dt);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::components::{FluidParticle, WallParticle};
+    use crate::dim::D2;
+    use crate::kernel::KernelKind;
+    use crate::systems::neighbours::find_neighbours;
+    use crate::testing::insert_default_resources;
+    use bevy_ecs::system::RunSystemOnce;
+    use glam::DVec2;
+
+    /// Fluid above y = 0 in hydrostatic balance `p = rho0 g (H - y)`, walls below: the
+    /// extrapolated wall pressure continues the hydrostatic profile into the wall,
+    /// `p_w = rho0 g (H - y_w)`, exactly for a linear profile up to the kernel's lattice
+    /// quadrature (the kernel sums of the fluid are symmetric along x); a shear flow
+    /// `u = (S y, 0)` over a fixed wall shows the mirrored velocity `2 u_w - u~_w = -u~_w`.
+    #[test]
+    fn hydrostatic_pressure_and_no_slip_mirror() {
+        let dx = 0.1;
+        let (h, rho0, g, height) = (1.3 * dx, 1000.0, 9.81, 2.0);
+        let mut world = World::new();
+        insert_default_resources::<D2>(
+            &mut world,
+            SmoothingKernel::new(KernelKind::WendlandC2, h),
+            Domain::unbounded(),
+        );
+        world.insert_resource(BodyForce::<D2>(DVec2::new(0.0, -g)));
+        let shear = 3.0;
+        let mut id = 0;
+        for i in 0..40 {
+            for j in 0..20 {
+                let r = DVec2::new((i as f64 + 0.5) * dx, (j as f64 + 0.5) * dx);
+                let mut p = FluidParticle::<D2>::new(
+                    id,
+                    r,
+                    DVec2::new(shear * r.y, 0.0),
+                    rho0 * dx * dx,
+                    0.0,
+                );
+                p.density = Density(rho0);
+                p.pressure = Pressure(rho0 * g * (height - r.y));
+                world.spawn(p);
+                id += 1;
+            }
+            for j in 0..3 {
+                let r = DVec2::new((i as f64 + 0.5) * dx, -(j as f64 + 0.5) * dx);
+                world.spawn(WallParticle::<D2>::new(id, r, DVec2::ZERO, dx * dx, rho0));
+                id += 1;
+            }
+        }
+        world.run_system_once(find_neighbours::<D2>).unwrap();
+        world.run_system_once(extrapolate_walls::<D2>).unwrap();
+        let mut checked = 0;
+        for (r, p, slip) in world
+            .query_filtered::<(&Position<D2>, &Pressure, &WallSlipVelocity<D2>), With<Wall>>()
+            .iter(&world)
+        {
+            // Away from the open ends of the strip, and within reach of the fluid.
+            if r.0.x < 0.6 || r.0.x > 3.4 || r.0.y < 0.5 * dx - 2.0 * h {
+                continue;
+            }
+            let expect = rho0 * g * (height - r.0.y);
+            assert!(
+                (p.0 - expect).abs() < 1e-3 * expect,
+                "p_w {} vs {expect} at {}",
+                p.0,
+                r.0
+            );
+            // u~_w is the fluid's velocity averaged over the kernel: positive; the mirror is
+            // its negative, and vanishes nowhere (the wall is not the fluid).
+            assert!(slip.0.x < 0.0 && slip.0.y.abs() < 1e-12, "{}", slip.0);
+            checked += 1;
+        }
+        assert!(checked > 20);
+    }
+}

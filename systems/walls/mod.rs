@@ -1,0 +1,19 @@
+//! Solid walls: fixed layers of [`Wall`](crate::components::Wall) particles that complete
+//! the kernel support of the fluid near a boundary.
+//!
+//! - [`adami2012`]: the generalised wall boundary condition of Adami, Hu & Adams (2012):
+//!   wall pressure extrapolated from the fluid with the body force, wall velocity mirrored
+//!   for no-slip; [`adami2012::move_walls`] moves walls with their prescribed velocity.
+//!
+//! How walls enter the other systems (each only when the scene has walls):
+//! - neighbours: walls are in the list, flagged by `NeighbourList::wall`;
+//! - summation density (II.13): walls count in `sum_j W_ij` like fluid particles, which is
+//!   why a wall needs as many layers as the kernel support is wide;
+//! - pressure (II.19): `(p_w V_w^2 + p_i V_i^2) F(r_iw) r_iw`, with the wall's constant
+//!   volume `V_w` and extrapolated `p_w`; the wall itself is not pushed;
+//! - dissipation: the pair force with the wall's [`WallSlipVelocity`](crate::components::WallSlipVelocity)
+//!   (no-slip), or no wall pairs at all (free-slip). The fluid particle gets the whole pair's
+//!   heating measured in the wall's frame, `-(u_i - u_w) . Q_iw`, so a fixed wall's friction
+//!   turns kinetic energy into heat without loss.
+
+pub mod adami2012;
