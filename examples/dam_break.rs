@@ -70,9 +70,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             scene.dx(),
             scene.c0()
         );
-        println!("{:>8} {:>10} {:>10} {:>8}", "T", "front/a", "p/(rho g a)", "steps");
-        let progress = ProgressBar::new(rows as u64)
-            .with_style(ProgressStyle::with_template("{bar:40} T = {msg} [{elapsed}]")?);
+        println!(
+            "{:>8} {:>10} {:>10} {:>8}",
+            "T", "front/a", "p/(rho g a)", "steps"
+        );
+        let progress = ProgressBar::new(rows as u64).with_style(ProgressStyle::with_template(
+            "{bar:40} T = {msg} [{elapsed}]",
+        )?);
         let started = Instant::now();
         let mut front = vec![];
         for row in 0..=rows {
@@ -133,7 +137,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "front / a",
         &series,
     )?;
-    println!("# wrote {} and probes.parquet under {}", png.display(), args.out.display());
+    println!(
+        "# wrote {} and probes.parquet under {}",
+        png.display(),
+        args.out.display()
+    );
     for l in lines {
         println!("{l}");
     }

@@ -130,7 +130,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             fit.last().map_or(f64::NAN, |p| p.1),
             (-0.5 * scene.energy_decay() * fit.last().map_or(0.0, |p| p.0)).exp(),
             sim.clock().step,
-            stopped.as_ref().map_or(String::new(), |e| format!(", stopped: {e}"))
+            stopped
+                .as_ref()
+                .map_or(String::new(), |e| format!(", stopped: {e}"))
         );
         series.push(Series {
             label: label.clone(),
@@ -144,7 +146,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             style: Style::Points,
             color: k + 1,
         });
-        results.push((model_name.clone(), density.name(), ratio, wall, stopped.is_some()));
+        results.push((
+            model_name.clone(),
+            density.name(),
+            ratio,
+            wall,
+            stopped.is_some(),
+        ));
     }
     let theory: Vec<(f64, f64)> = (0..=100)
         .map(|i| {
@@ -177,7 +185,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "|mode amplitude|",
         &series,
     )?;
-    println!("# wrote {} and energy.parquet under {}", png.display(), args.out.display());
+    println!(
+        "# wrote {} and energy.parquet under {}",
+        png.display(),
+        args.out.display()
+    );
     for (model, density, ratio, wall, stopped) in results {
         println!(
             "RESULT case=standing_wave model={model} density={density} n_wavelength={} h_over_dx={} nu={} periods={} nu_eff_over_nu={ratio:.4} stopped={stopped} wall_s={wall:.2}",

@@ -36,7 +36,6 @@ impl Neumaier {
 }
 
 /// Computes [`Diagnostics`] and appends them to the [`DiagnosticsLog`].
-#[allow(clippy::too_many_arguments)]
 pub fn diagnostics<D: Dim>(
     clock: Res<Clock>,
     eos: Res<Eos>,

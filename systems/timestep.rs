@@ -103,7 +103,6 @@ pub fn likely_cause(
 
 /// Computes the next `dt` into the [`Clock`] and marks it ready; reports non-finite state,
 /// densities outside the band and a `dt` below the floor ([`StabilityChecks`]).
-#[allow(clippy::too_many_arguments)]
 pub fn time_step<D: Dim>(
     mut clock: ResMut<Clock>,
     stepping: Res<TimeStepping>,

@@ -1,5 +1,6 @@
 //! Free surfaces: Monaghan's elliptical drop with each density treatment.
 
+use ecsph::prelude::DissipationModel;
 use ecsph::validation::elliptical_drop::{DropDensity, EllipticalDrop, exact_axes};
 
 /// `(worst semi-major-axis error, |E - E0| / E_k0)` over the run to `t_end`.
@@ -42,5 +43,90 @@ fn elliptical_drop_follows_the_analytic_axes_with_the_continuity_form() {
     assert!(energy > 1e-5 && energy < 1e-2, "{energy}");
     let (err, _) = drop_errors(DropDensity::Summation, 20, 0.0076);
     eprintln!("plain summation: semi-axis {err:.3e}");
-    assert!(err > 0.05, "plain summation is expected to fail at a free surface: {err}");
+    assert!(
+        err > 0.05,
+        "plain summation is expected to fail at a free surface: {err}"
+    );
+}
+
+/// The viscous standing wave's amplitude decays at `2 nu_eff k^2`; linear theory gives
+/// `nu_eff = nu`. With the continuity form at 20 particles per wavelength (h/dx = 2): MCG
+/// measured 1.13, Morris 0.77; at 40: MCG 0.94, Morris 0.51 (VALIDATION.md). MCG converges
+/// on nu while Morris's free-surface error grows: the bound for MCG is its n = 20
+/// discretisation error (20%), and Morris must fall clearly below both it and 1.
+#[test]
+fn standing_wave_decay_mcg_is_right_at_a_free_surface_morris_is_not() {
+    use ecsph::validation::standing_wave::{StandingWave, fit_rate};
+    let ratio = |model| {
+        let scene = StandingWave {
+            n_wavelength: 20,
+            model,
+            density: DropDensity::Continuity(0.1),
+            ..Default::default()
+        };
+        let mut sim = scene.build(None).unwrap();
+        let period = 2.0 * std::f64::consts::PI / scene.omega();
+        // Maxima of |amplitude| about every half period, refined on 32 samples per period.
+        let mut samples = vec![(0.0, 1.0)];
+        for s in 1..=96 {
+            let t = period * s as f64 / 32.0;
+            sim.run_until(t).unwrap();
+            samples.push((t, scene.mode_amplitude(&mut sim).abs()));
+        }
+        let peaks: Vec<(f64, f64)> = std::iter::once(samples[0])
+            .chain(
+                samples
+                    .windows(3)
+                    .filter(|w| w[1].1 > w[0].1 && w[1].1 >= w[2].1)
+                    .map(|w| w[1]),
+            )
+            .collect();
+        assert!(peaks.len() >= 5, "{peaks:?}");
+        -2.0 * fit_rate(&peaks) / scene.energy_decay()
+    };
+    let mcg = ratio(DissipationModel::MonaghanClearyGingold);
+    let morris = ratio(DissipationModel::Morris);
+    eprintln!("nu_eff / nu at 20 per wavelength: MCG {mcg:.3}, Morris {morris:.3}");
+    assert!((mcg - 1.0).abs() < 0.2, "MCG {mcg}");
+    assert!(
+        morris < 0.85 && morris < mcg - 0.2,
+        "Morris {morris} vs MCG {mcg}"
+    );
+}
+
+/// The dam break has no physical length scale (artificial viscosity `alpha h c0`): in
+/// `T = t sqrt(2 g / a)` the surge front is the same for every column size, to round-off.
+/// The front lies between Martin & Moyce's experiment (slowed by friction and the gate) and
+/// Ritter's inviscid shallow-water front `1 + 2T`, an upper bound for a dry bed.
+#[test]
+fn dam_break_is_self_similar_and_between_experiment_and_ritter() {
+    use ecsph::validation::dam_break::{DamBreak, MARTIN_MOYCE_1952};
+    let fronts = |a: f64| {
+        let scene = DamBreak {
+            a,
+            n: 12,
+            ..Default::default()
+        };
+        let mut sim = scene.build(None).unwrap();
+        let n0 = sim.particle_count();
+        let out: Vec<f64> = [0.832, 1.219, 1.997, 2.547]
+            .iter()
+            .map(|&big_t| {
+                sim.run_until(scene.time_of(big_t)).unwrap();
+                scene.front(&mut sim)
+            })
+            .collect();
+        assert_eq!(sim.particle_count(), n0);
+        out
+    };
+    let (large, small) = (fronts(1.0), fronts(0.05715));
+    eprintln!("front/a at Martin & Moyce's times: a = 1 {large:?}, a = 0.05715 {small:?}");
+    for ((l, s), (big_t, z)) in large.iter().zip(&small).zip(MARTIN_MOYCE_1952) {
+        assert!((l - s).abs() < 1e-6, "not self-similar: {l} vs {s}");
+        assert!(
+            *l > z && *l < 1.0 + 2.0 * big_t,
+            "T = {big_t}: {l} outside ({z}, {})",
+            1.0 + 2.0 * big_t
+        );
+    }
 }

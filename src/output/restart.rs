@@ -183,8 +183,8 @@ impl Snapshot {
         let (volume, rho) = (self.f64_column("V", path)?, self.f64_column("rho", path)?);
         let mut fluid = Vec::with_capacity(self.batch.num_rows());
         let mut walls = Vec::new();
-        for row in 0..self.batch.num_rows() {
-            if wall[row] {
+        for (row, &is_wall) in wall.iter().enumerate() {
+            if is_wall {
                 let mut w = WallParticle::<D>::new(
                     ids.value(row),
                     vec(&pos, row),

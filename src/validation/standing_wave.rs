@@ -9,7 +9,6 @@
 //! The measured rate gives an effective viscosity `nu_eff`; `nu_eff / nu = 1` is exact.
 
 use crate::components::{Density, Fluid, Mass, Position};
-use bevy_ecs::prelude::With;
 use crate::dim::D2;
 use crate::eos::WeaklyCompressible;
 use crate::error::SphResult;
@@ -19,6 +18,7 @@ use crate::resources::{DensityForm, DissipationModel, Domain, WallBoundary, Wall
 use crate::scene::{fluid_block, wall_layers, wall_layers_for};
 use crate::schedule::Simulation;
 use crate::validation::elliptical_drop::DropDensity;
+use bevy_ecs::prelude::With;
 use glam::DVec2;
 use std::f64::consts::PI;
 

@@ -95,7 +95,6 @@ fn gather_state<D: Dim>(
 
 /// Drift set, after the drift: `rho += dt/2 drhodt(r_n, u_(n+1/2)) + dt D(r_n)` with the
 /// neighbour list of `r_n` (still the previous step's).
-#[allow(clippy::too_many_arguments)]
 pub fn continuity_predict<D: Dim>(
     form: Res<DensityForm>,
     list: Res<NeighbourList<D>>,
@@ -124,7 +123,6 @@ pub fn continuity_predict<D: Dim>(
 /// Density set: `rho += dt/2 drhodt(r_(n+1), u_(n+1/2))`, then `V = m / rho`. At the first
 /// evaluation it only sets `V`, from the spawned density (`rho <= 0`, the spawn default,
 /// means the EOS reference density).
-#[allow(clippy::too_many_arguments)]
 pub fn continuity_density<D: Dim>(
     list: Res<NeighbourList<D>>,
     kernel: Res<SmoothingKernel>,
