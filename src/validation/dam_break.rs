@@ -1,5 +1,5 @@
 //! The 2D dam break: a water column `a` wide and `2a` high at rest against the left wall of
-//! a tank `4a` long (open top, walls `4a` high, above the run-up on the far wall),
+//! a tank `4a` long (open top, walls `8a` high, above the inviscid run-up on the far wall),
 //! collapsing under gravity `g`.
 //!
 //! Free surface by the continuity form of density with delta-SPH diffusion; walls by the
@@ -96,14 +96,14 @@ impl DamBreak {
         let h = self.h_over_dx * dx;
         let layers = wall_layers_for(&SmoothingKernel::new(KernelKind::WendlandC2, h), dx);
         let pad = (layers as f64 + 1.0) * dx;
-        let tank = DVec2::new(4.0 * a, 4.0 * a);
+        let tank = DVec2::new(4.0 * a, 8.0 * a);
         let nu = self.alpha * h * self.c0() / 8.0;
         let mut b = Simulation::<D2>::builder()
             .name("dam_break")
             // Room for splashes that leave the tank over its walls.
             .domain(Domain::bounded(
                 DVec2::new(-pad - 2.0 * a, -pad),
-                DVec2::new(tank.x + pad + 2.0 * a, 12.0 * a),
+                DVec2::new(tank.x + pad + 2.0 * a, 20.0 * a),
             ))
             .kernel(KernelKind::WendlandC2, h)
             .eos(WeaklyCompressible::linear(self.rho0, self.c0()))
