@@ -3,8 +3,11 @@
 //!
 //! ```text
 //! cargo run --release --example bench                 # 2D N = 1e4, 1e5; 3D 32^3
-//! cargo run --release --example bench -- --large      # adds 2D 1e6, 3D 64^3
+//! cargo run --release --example bench -- --large      # adds 2D 1e6, 3D 64^3, 100^3
 //! ```
+//! Each configuration also runs the same step over plain arrays (`ecsph::plain`, no ECS,
+//! same pair loops, bit-identical results) on the same particles: `ecs_over_plain` is the
+//! ratio of the time per step.
 //! Scene: periodic box, Wendland C2, h/dx = 1.3 (2D, ~20 neighbours) or 1.2 (3D), linear
 //! EOS, MCG, pairwise-split entropy heating, diagnostics; random velocities of 0.1 c0 on a
 //! perturbed lattice. The per-system shares come from running each system of the step alone
@@ -32,26 +35,60 @@ struct Args {
     one: Option<String>,
 }
 
+/// The particles of the scene: positions and velocities.
+fn particles<D: Dim>(n: usize) -> (Vec<D::Vector>, Vec<D::Vector>) {
+    let dx = 1.0 / n as f64;
+    let mut pts = lattice::<D>([n; 3], dx);
+    perturb(&mut pts, 0.05 * dx, 1);
+    let mut rng = SplitMix64::new(2);
+    let vel: Vec<D::Vector> = pts.iter().map(|_| rng.vector::<D::Vector>()).collect();
+    (pts, vel)
+}
+
+const MU: f64 = 1e-3;
+
 fn scene<D: Dim>(n: usize, h_over_dx: f64) -> SphResult<Simulation<D>> {
     let dx = 1.0 / n as f64;
     let mut sim = Simulation::<D>::builder()
         .domain(Domain::periodic(D::Vector::ZERO, D::Vector::splat(1.0)))
         .kernel(KernelKind::WendlandC2, h_over_dx * dx)
         .eos(WeaklyCompressible::linear(1.0, 10.0))
-        .dissipation(DissipationModel::MonaghanClearyGingold, 1e-3)
+        .dissipation(DissipationModel::MonaghanClearyGingold, MU)
         .entropy(EntropyForm::PairwiseSplit)
         .build()?;
-    let mut pts = lattice::<D>([n; 3], dx);
-    perturb(&mut pts, 0.05 * dx, 1);
-    let mut rng = SplitMix64::new(2);
-    let vel: Vec<D::Vector> = pts.iter().map(|_| rng.vector::<D::Vector>()).collect();
+    let (pts, vel) = particles::<D>(n);
     sim.spawn_fluid(&pts, dx, |_| D::Vector::ZERO);
     let world = sim.world_mut();
-    for (mut u, v) in world.query::<&mut Velocity<D>>().iter_mut(world).zip(vel) {
-        u.0 = v;
+    for (id, mut u) in world
+        .query::<(&ParticleId, &mut Velocity<D>)>()
+        .iter_mut(world)
+    {
+        u.0 = vel[id.0 as usize];
     }
     sim.initialize()?;
     Ok(sim)
+}
+
+/// Seconds per step of the plain-array version of the same scene, at the ECS run's dt.
+fn plain_per_step<D: Dim>(n: usize, h_over_dx: f64, steps: u64, dt: f64) -> f64 {
+    let dx = 1.0 / n as f64;
+    let (pts, vel) = particles::<D>(n);
+    let mass = vec![ecsph::dim::pow_n::<D>(dx); pts.len()];
+    let mut plain = ecsph::plain::PlainStep::<D>::new(
+        pts,
+        vel,
+        mass,
+        Domain::periodic(D::Vector::ZERO, D::Vector::splat(1.0)),
+        SmoothingKernel::new(KernelKind::WendlandC2, h_over_dx * dx),
+        Eos::new(WeaklyCompressible::linear(1.0, 10.0)),
+        MU,
+    );
+    plain.step(dt); // the first evaluation, as the ECS scene's initialize
+    let start = Instant::now();
+    for _ in 0..steps {
+        plain.step(dt);
+    }
+    start.elapsed().as_secs_f64() / steps as f64
 }
 
 /// Peak resident memory of the process (bytes), from /proc.
@@ -90,6 +127,7 @@ fn measure<D: Dim>(n: usize, h_over_dx: f64, steps: u64, threads: usize) -> SphR
         // Peak over set-up and stepping (set-up's temporaries included).
         let rss = peak_rss().unwrap_or(0).saturating_sub(rss_before);
         let rate = count as f64 / per_step;
+        let dt = sim.clock().dt;
         // Each system alone on the same World.
         let world = sim.world_mut();
         let reps = 5;
@@ -106,22 +144,27 @@ fn measure<D: Dim>(n: usize, h_over_dx: f64, steps: u64, threads: usize) -> SphR
             ("diagnostics", time_system(world, diagnostics::<D>, reps)),
         ];
         let total: f64 = parts.iter().map(|p| p.1).sum();
+        drop(sim);
+        let plain = plain_per_step::<D>(n, h_over_dx, steps, dt);
+        let ratio = per_step / plain;
         let shares: Vec<String> = parts.iter().map(|(name, t)| format!("{name}={:.1}%", 100.0 * t / total)).collect();
         println!(
-            "{} N={count:>8} threads={threads} neighbours={:.1}: {:.3e} particle-steps/s, {:.3e} pairs/s, {:.0} B/particle; {}",
+            "{} N={count:>8} threads={threads} neighbours={:.1}: {:.3e} particle-steps/s, {:.3e} pairs/s, {:.0} B/particle, ECS/plain {ratio:.3} (plain {:.3e} particle-steps/s); {}",
             D::NAME,
             pairs as f64 / count as f64,
             rate,
             pairs as f64 / per_step,
             rss as f64 / count as f64,
+            count as f64 / plain,
             shares.join(" ")
         );
         println!(
-            "RESULT case=bench dim={} n={count} threads={threads} neighbours={:.1} particle_steps_per_s={rate:.3e} pairs_per_s={:.3e} bytes_per_particle={:.0} {}",
+            "RESULT case=bench dim={} n={count} threads={threads} neighbours={:.1} particle_steps_per_s={rate:.3e} pairs_per_s={:.3e} bytes_per_particle={:.0} ecs_over_plain={ratio:.3} plain_particle_steps_per_s={:.3e} {}",
             D::N,
             pairs as f64 / count as f64,
             pairs as f64 / per_step,
             rss as f64 / count as f64,
+            count as f64 / plain,
             parts.iter().map(|(name, t)| format!("share_{name}={:.3}", t / total)).collect::<Vec<_>>().join(" ")
         );
         Ok(())
@@ -147,7 +190,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let mut configs = vec![(2, 100), (2, 316), (3, 32)];
     if args.large {
-        configs.extend([(2, 1000), (3, 64)]);
+        configs.extend([(2, 1000), (3, 64), (3, 100)]);
     }
     let exe = std::env::current_exe()?;
     for (dim, n) in configs {

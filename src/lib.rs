@@ -7,6 +7,7 @@ pub mod error;
 pub mod kernel;
 pub mod neighbours;
 pub mod output;
+pub mod plain;
 pub mod resources;
 pub mod scene;
 pub mod schedule;

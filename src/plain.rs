@@ -1,0 +1,325 @@
+//! The step of the full model written over plain arrays, without the ECS: the speed limit
+//! the ECS step is measured against (`examples/bench.rs`, `ecs_over_plain`).
+//!
+//! Same algorithm and the same pair loops as the systems (neighbour list, summation density,
+//! EOS, pressure II.19, MCG II.43 with pairwise-split heating II.12, kick-drift-kick with the
+//! predicted velocity, energy and momentum sums), with the state kept as structure-of-arrays
+//! permuted into the neighbour list's cell order after each rebuild, so the pair loops read
+//! it directly and nothing is gathered or scattered. With a fixed `dt` it reproduces the
+//! ECS [`Simulation`](crate::schedule::Simulation) of the same scene bit for bit (tested),
+//! which makes the timing comparison one of overhead alone.
+
+use crate::dim::{Dim, Vector};
+use crate::eos::Eos;
+use crate::kernel::SmoothingKernel;
+use crate::neighbours::NeighbourList;
+use crate::resources::Domain;
+use crate::systems::density::kernel_sums;
+use crate::systems::dissipation::monaghan_cleary_gingold::MonaghanClearyGingold;
+use crate::systems::dissipation::{WallPairs, dissipation_sums};
+use crate::systems::pressure::pressure_sums;
+use crate::with_kernel;
+
+/// A periodic or open fluid scene as plain arrays.
+pub struct PlainStep<D: Dim> {
+    /// Positions (m), in the storage order (the cell order of the last rebuild).
+    pub position: Vec<D::Vector>,
+    /// Velocities (m/s).
+    pub velocity: Vec<D::Vector>,
+    /// Specific entropies (J/(kg K)).
+    pub entropy: Vec<f64>,
+    /// Masses (kg).
+    pub mass: Vec<f64>,
+    /// Ids.
+    pub id: Vec<u64>,
+    /// Total forces (N).
+    pub force: Vec<D::Vector>,
+    /// Entropy rates (J/(kg K s)).
+    pub entropy_rate: Vec<f64>,
+    /// Densities (kg/m^n).
+    pub density: Vec<f64>,
+    /// Volumes (m^n).
+    pub volume: Vec<f64>,
+    /// Pressures (Pa).
+    pub pressure: Vec<f64>,
+    /// Kinetic energy after the last step (J).
+    pub kinetic: f64,
+    /// Internal energy after the last step (J).
+    pub internal: f64,
+    /// Linear momentum after the last step (kg m/s).
+    pub momentum: D::Vector,
+    /// Largest speed after the last step (m/s).
+    pub max_speed: f64,
+    /// Time (s).
+    pub time: f64,
+    list: NeighbourList<D>,
+    domain: Domain<D>,
+    kernel: SmoothingKernel,
+    eos: Eos,
+    model: MonaghanClearyGingold,
+    half_velocity: Vec<D::Vector>,
+    half_entropy: Vec<f64>,
+    temperature: Vec<f64>,
+    // Scratch, reused every step.
+    sums: Vec<f64>,
+    pv2: Vec<f64>,
+    pforce: Vec<D::Vector>,
+    vel: Vec<(D::Vector, f64)>,
+    visc: Vec<(D::Vector, f64)>,
+    perm_v: Vec<D::Vector>,
+    perm_f: Vec<f64>,
+    perm_u: Vec<u64>,
+    ready: bool,
+}
+
+impl<D: Dim> PlainStep<D> {
+    /// A scene of particles at `position` (m) with velocities (m/s), masses (kg) and zero
+    /// entropy; MCG with shear viscosity `mu` (Pa s).
+    pub fn new(
+        position: Vec<D::Vector>,
+        velocity: Vec<D::Vector>,
+        mass: Vec<f64>,
+        domain: Domain<D>,
+        kernel: SmoothingKernel,
+        eos: Eos,
+        mu: f64,
+    ) -> Self {
+        let n = position.len();
+        Self {
+            id: (0..n as u64).collect(),
+            half_velocity: velocity.clone(),
+            position,
+            velocity,
+            entropy: vec![0.0; n],
+            half_entropy: vec![0.0; n],
+            mass,
+            force: vec![D::Vector::ZERO; n],
+            entropy_rate: vec![0.0; n],
+            density: vec![0.0; n],
+            volume: vec![0.0; n],
+            pressure: vec![0.0; n],
+            temperature: vec![0.0; n],
+            kinetic: 0.0,
+            internal: 0.0,
+            momentum: D::Vector::ZERO,
+            max_speed: 0.0,
+            time: 0.0,
+            list: NeighbourList::default(),
+            domain,
+            kernel,
+            eos,
+            model: MonaghanClearyGingold::new::<D>(mu),
+            sums: Vec::new(),
+            pv2: Vec::new(),
+            pforce: Vec::new(),
+            vel: Vec::new(),
+            visc: Vec::new(),
+            perm_v: Vec::new(),
+            perm_f: Vec::new(),
+            perm_u: Vec::new(),
+            ready: false,
+        }
+    }
+
+    /// Number of particles.
+    pub fn len(&self) -> usize {
+        self.position.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.position.is_empty()
+    }
+
+    /// Stored neighbour pairs of the last rebuild.
+    pub fn pair_count(&self) -> usize {
+        self.list.pair_count()
+    }
+
+    /// One step of `dt` (s); the first call evaluates the initial forces first.
+    pub fn step(&mut self, dt: f64) {
+        if !self.ready {
+            self.evaluate();
+            self.ready = true;
+        }
+        let half = 0.5 * dt;
+        for i in 0..self.len() {
+            let du = self.force[i] * (half / self.mass[i]);
+            let ds = half * self.entropy_rate[i];
+            self.half_velocity[i] = self.velocity[i] + du;
+            self.half_entropy[i] = self.entropy[i] + ds;
+            self.position[i] = self
+                .domain
+                .wrap(self.position[i] + self.half_velocity[i] * dt);
+            self.velocity[i] = self.half_velocity[i] + du;
+            self.entropy[i] = self.half_entropy[i] + ds;
+        }
+        self.evaluate();
+        for i in 0..self.len() {
+            self.velocity[i] = self.half_velocity[i] + self.force[i] * (half / self.mass[i]);
+            self.entropy[i] = self.half_entropy[i] + half * self.entropy_rate[i];
+        }
+        self.time += dt;
+        self.sums_of_state();
+    }
+
+    /// Neighbours, density, EOS, forces and entropy rates at the current state.
+    fn evaluate(&mut self) {
+        self.list
+            .rebuild(&self.position, &self.id, &self.domain, self.kernel.radius());
+        self.permute();
+        let (list, h) = (&self.list, self.kernel.h);
+        with_kernel!(self.kernel.kind, K => kernel_sums::<D, K>(list, h, &mut self.sums));
+        for i in 0..self.len() {
+            let s = self.sums[i];
+            self.volume[i] = 1.0 / s;
+            self.density[i] = self.mass[i] * s;
+            let st = self.eos.state(self.density[i], self.entropy[i]);
+            self.pressure[i] = st.pressure;
+            self.temperature[i] = st.temperature;
+        }
+        self.pv2.clear();
+        self.pv2.extend(
+            self.pressure
+                .iter()
+                .zip(&self.volume)
+                .map(|(p, v)| p * v * v),
+        );
+        with_kernel!(self.kernel.kind, K => pressure_sums::<D, K>(list, h, &self.pv2, &mut self.pforce));
+        self.vel.clear();
+        self.vel.extend(
+            self.velocity
+                .iter()
+                .zip(&self.volume)
+                .map(|(u, v)| (*u, *v)),
+        );
+        let model = self.model;
+        with_kernel!(self.kernel.kind, K => dissipation_sums::<D, K, MonaghanClearyGingold>(
+            list, h, model, &self.vel, WallPairs::None, &[], &mut self.visc));
+        for i in 0..self.len() {
+            let (q, heat) = self.visc[i];
+            self.force[i] = self.pforce[i] + q;
+            self.entropy_rate[i] = heat / (self.mass[i] * self.temperature[i]);
+        }
+    }
+
+    /// Puts every state array into the new cell order (slot `dense[k]` gets element `k`).
+    fn permute(&mut self) {
+        let dense = &self.list.dense;
+        fn apply<T: Copy + Default>(v: &mut Vec<T>, dense: &[u32], tmp: &mut Vec<T>) {
+            tmp.clear();
+            tmp.resize(v.len(), T::default());
+            for (k, &d) in dense.iter().enumerate() {
+                tmp[d as usize] = v[k];
+            }
+            std::mem::swap(v, tmp);
+        }
+        for v in [
+            &mut self.position,
+            &mut self.velocity,
+            &mut self.half_velocity,
+            &mut self.force,
+        ] {
+            apply(v, dense, &mut self.perm_v);
+        }
+        for v in [
+            &mut self.entropy,
+            &mut self.half_entropy,
+            &mut self.mass,
+            &mut self.entropy_rate,
+        ] {
+            apply(v, dense, &mut self.perm_f);
+        }
+        apply(&mut self.id, dense, &mut self.perm_u);
+    }
+
+    fn sums_of_state(&mut self) {
+        let (mut k, mut e, mut p, mut umax) = (0.0, 0.0, D::Vector::ZERO, 0.0f64);
+        for i in 0..self.len() {
+            let (m, u) = (self.mass[i], self.velocity[i]);
+            let u2 = u.length_squared();
+            k += 0.5 * m * u2;
+            e += m * self.eos.energy(self.density[i], self.entropy[i]);
+            p += u * m;
+            umax = umax.max(u2);
+        }
+        self.kinetic = k;
+        self.internal = e;
+        self.momentum = p;
+        self.max_speed = umax.sqrt();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::components::{ParticleId, Position, Velocity};
+    use crate::dim::D2;
+    use crate::eos::WeaklyCompressible;
+    use crate::kernel::KernelKind;
+    use crate::resources::{DissipationModel, EntropyForm, TimeStepping};
+    use crate::schedule::Simulation;
+    use crate::testing::{SplitMix64, lattice, perturb};
+    use glam::DVec2;
+
+    /// With a fixed dt, the plain step and the ECS simulation of the same scene agree bit for
+    /// bit: same pair loops, same order, so the benchmark's ratio measures overhead only.
+    #[test]
+    fn plain_step_reproduces_the_ecs_step_bit_for_bit() {
+        let (n, dx, dt) = (20, 0.05, 1e-3);
+        let kernel = SmoothingKernel::new(KernelKind::WendlandC2, 1.3 * dx);
+        let domain = Domain::<D2>::periodic(DVec2::ZERO, DVec2::ONE);
+        let eos = WeaklyCompressible::linear(1.0, 10.0);
+        let mut pts = lattice::<D2>([n, n, 1], dx);
+        perturb(&mut pts, 0.1 * dx, 3);
+        let mut rng = SplitMix64::new(4);
+        let vel: Vec<DVec2> = pts.iter().map(|_| rng.vector::<DVec2>() * 0.5).collect();
+        let mu = 1e-2;
+        let mut sim = Simulation::<D2>::builder()
+            .domain(domain.clone())
+            .kernel(kernel.kind, kernel.h)
+            .eos(eos)
+            .dissipation(DissipationModel::MonaghanClearyGingold, mu)
+            .entropy(EntropyForm::PairwiseSplit)
+            .time_stepping(TimeStepping {
+                fixed: Some(dt),
+                ..Default::default()
+            })
+            .build()
+            .unwrap();
+        let v2 = vel.clone();
+        sim.spawn_fluid(&pts, dx, |_| DVec2::ZERO);
+        let world = sim.world_mut();
+        for (id, mut u) in world
+            .query::<(&ParticleId, &mut Velocity<D2>)>()
+            .iter_mut(world)
+        {
+            u.0 = v2[id.0 as usize];
+        }
+        let mass = vec![dx * dx; pts.len()];
+        let mut plain = PlainStep::<D2>::new(pts, vel, mass, domain, kernel, Eos::new(eos), mu);
+        for _ in 0..10 {
+            sim.step().unwrap();
+            plain.step(dt);
+        }
+        let world = sim.world_mut();
+        let mut ecs: Vec<(u64, DVec2, DVec2)> = world
+            .query::<(&ParticleId, &Position<D2>, &Velocity<D2>)>()
+            .iter(world)
+            .map(|(id, r, u)| (id.0, r.0, u.0))
+            .collect();
+        ecs.sort_by_key(|p| p.0);
+        let mut lean: Vec<(u64, DVec2, DVec2)> = (0..plain.len())
+            .map(|i| (plain.id[i], plain.position[i], plain.velocity[i]))
+            .collect();
+        lean.sort_by_key(|p| p.0);
+        assert_eq!(ecs, lean);
+        // The diagnostics use compensated sums in another order: equal to round-off.
+        let k = sim.diagnostics().kinetic;
+        assert!(
+            (k - plain.kinetic).abs() < 1e-14 * k,
+            "{k} vs {}",
+            plain.kinetic
+        );
+    }
+}
