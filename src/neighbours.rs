@@ -31,10 +31,12 @@ pub struct NeighbourList<D: Dim> {
     pub wall: Vec<bool>,
     /// Number of wall particles in the list.
     pub walls: usize,
-    /// CSR offsets: the neighbours of `i` are `neighbours[offsets[i]..offsets[i+1]]`.
+    /// `interior[d]`: whether the particle at dense index `d` is at least `R` from every
+    /// periodic face, so that its separations need no minimum image.
+    pub interior: Vec<bool>,
+    /// CSR offsets over the whole list: particle `i` has `offsets[i+1] - offsets[i]`
+    /// neighbours, stored in the block of `i` ([`of`](Self::of) reads them).
     pub offsets: Vec<u32>,
-    /// Neighbour dense indices.
-    pub neighbours: Vec<u32>,
     /// Support radius the list was built for (m).
     pub radius: f64,
     /// The domain, for minimum-image separations.
@@ -42,6 +44,9 @@ pub struct NeighbourList<D: Dim> {
     /// A pair of distinct particles at the same position (dense indices), if the last build
     /// found one: their pair direction `e_ij` is undefined.
     pub coincident: Option<(usize, usize)>,
+    /// Per block of [`BLOCK`] particles: counts, the neighbour dense indices (the CSR
+    /// storage, kept per block so the parallel build needs no concatenating copy), the
+    /// first coincident pair found.
     blocks: Vec<(Vec<u32>, Vec<u32>, Option<(u32, u32)>)>,
     cell_of: Vec<u32>,
     cell_start: Vec<u32>,
@@ -57,8 +62,8 @@ impl<D: Dim> Default for NeighbourList<D> {
             dense: Vec::new(),
             wall: Vec::new(),
             walls: 0,
+            interior: Vec::new(),
             offsets: vec![0],
-            neighbours: Vec::new(),
             radius: 0.0,
             domain: Domain::unbounded(),
             coincident: None,
@@ -141,8 +146,10 @@ impl Grid {
     fn coords<V: Vector>(&self, p: V, n: usize) -> [usize; 3] {
         let mut c = [0usize; 3];
         for (k, ck) in c.iter_mut().enumerate().take(n) {
-            let x = ((p.get(k) - self.origin[k]) * self.inv_size[k]).floor();
-            *ck = (x.max(0.0) as usize).min(self.count[k] - 1);
+            // `as usize` truncates (and saturates below 0): floor for the non-negative values
+            // that matter, without a libm call on baseline x86-64.
+            let x = (p.get(k) - self.origin[k]) * self.inv_size[k];
+            *ck = (x as usize).min(self.count[k] - 1);
         }
         c
     }
@@ -219,13 +226,15 @@ impl<D: Dim> NeighbourList<D> {
 
     /// Number of stored pairs (each unordered pair counted twice).
     pub fn pair_count(&self) -> usize {
-        self.neighbours.len()
+        *self.offsets.last().unwrap_or(&0) as usize
     }
 
     /// The neighbours of dense index `i`.
     #[inline(always)]
     pub fn of(&self, i: usize) -> &[u32] {
-        &self.neighbours[self.offsets[i] as usize..self.offsets[i + 1] as usize]
+        let b = i / BLOCK;
+        let base = self.offsets[b * BLOCK];
+        &self.blocks[b].1[(self.offsets[i] - base) as usize..(self.offsets[i + 1] - base) as usize]
     }
 
     /// `out[i] = f(i)` for every particle `i` in cell order, in parallel; the one shape of
@@ -249,6 +258,26 @@ impl<D: Dim> NeighbourList<D> {
     #[inline(always)]
     pub fn separation(&self, i: usize, j: usize) -> D::Vector {
         self.domain.separation(self.positions[i], self.positions[j])
+    }
+
+    /// Calls `f(j, r_ij)` for every neighbour `j` of `i` in list order, with the
+    /// minimum-image separation `r_ij = r_i - r_j` (m): the loop of every pair system. A
+    /// particle away from the periodic faces skips the minimum-image test (same values).
+    #[inline(always)]
+    pub fn for_each_neighbour(&self, i: usize, mut f: impl FnMut(usize, D::Vector)) {
+        let pi = self.positions[i];
+        let neighbours = self.of(i);
+        if self.interior[i] {
+            for &j in neighbours {
+                let j = j as usize;
+                f(j, pi - self.positions[j]);
+            }
+        } else {
+            for &j in neighbours {
+                let j = j as usize;
+                f(j, self.domain.separation(pi, self.positions[j]));
+            }
+        }
     }
 
     /// Whether the particle at dense index `i` is a wall particle.
@@ -325,6 +354,15 @@ impl<D: Dim> NeighbourList<D> {
         for (d, &k) in self.order.iter().enumerate() {
             self.dense[k as usize] = d as u32;
         }
+        self.interior.clear();
+        self.interior.extend(self.positions.iter().map(|p| {
+            (0..D::N).all(|k| {
+                !domain.is_periodic(k) || {
+                    let (lo, hi) = (domain.lower.get(k), domain.upper.get(k));
+                    p.get(k) >= lo + radius && p.get(k) < hi - radius
+                }
+            })
+        }));
         self.wall.clear();
         self.walls = wall.iter().filter(|&&w| w).count();
         if self.walls > 0 {
@@ -354,6 +392,7 @@ impl<D: Dim> NeighbourList<D> {
                 list.clear();
                 *same = None;
                 let mut stencil = Vec::with_capacity(27);
+                let mut cand: Vec<u32> = Vec::new();
                 let mut last_cell = u32::MAX;
                 for i in b * BLOCK..((b + 1) * BLOCK).min(n) {
                     let pi = positions[i];
@@ -364,27 +403,61 @@ impl<D: Dim> NeighbourList<D> {
                         last_cell = lc;
                     }
                     let before = list.len();
-                    for &(cell, shift) in &stencil {
-                        let (s, e) = (cell_start[cell as usize], cell_start[cell as usize + 1]);
+                    // Runs of stencil cells adjacent in cell order with the same shift are one
+                    // contiguous range of candidates (a row of three cells in the interior).
+                    let mut k = 0;
+                    while k < stencil.len() {
+                        let (first, shift) = stencil[k];
+                        let mut last = first;
+                        while k + 1 < stencil.len()
+                            && stencil[k + 1].0 == last + 1
+                            && stencil[k + 1].1 == shift
+                        {
+                            k += 1;
+                            last += 1;
+                        }
+                        k += 1;
+                        let (s, e) = (cell_start[first as usize], cell_start[last as usize + 1]);
                         let shift = D::Vector::from_slice(&shift[..D::N]);
-                        for j in s..e {
-                            if j as usize == i {
-                                continue;
+                        if exact {
+                            // Branch-free: every candidate is written, the count advances only
+                            // for those inside the support (about a third: a branch on it
+                            // would be mispredicted often).
+                            let qi = pi - shift;
+                            let len = (e - s) as usize;
+                            if cand.len() < len {
+                                cand.resize(len, 0);
                             }
-                            // With distinct stencil cells the shift gives the minimum image
-                            // directly; otherwise (a periodic axis with < 3 cells) fall back
-                            // to the per-pair minimum image.
-                            let d2 = if exact {
-                                (pi - (positions[j as usize] + shift)).length_squared()
-                            } else {
-                                domain
+                            let mut cnt = 0;
+                            let mut zero = false;
+                            for j in s..e {
+                                let d2 = (qi - positions[j as usize]).length_squared();
+                                cand[cnt] = j;
+                                let inside = (d2 < r2) & (j as usize != i);
+                                zero |= inside & (d2 == 0.0);
+                                cnt += inside as usize;
+                            }
+                            list.extend_from_slice(&cand[..cnt]);
+                            if zero && same.is_none() {
+                                let at = list.len() - cnt;
+                                let j = list[at..]
+                                    .iter()
+                                    .copied()
+                                    .find(|&j| (qi - positions[j as usize]).length_squared() == 0.0);
+                                *same = j.map(|j| (i as u32, j));
+                            }
+                        } else {
+                            // A periodic axis with < 3 cells: stencil cells repeat, so the
+                            // shift is not unique; take the per-pair minimum image.
+                            for j in s..e {
+                                let d2 = domain
                                     .separation(pi, positions[j as usize])
-                                    .length_squared()
-                            };
-                            if d2 < r2 {
-                                list.push(j);
-                                if d2 == 0.0 && same.is_none() {
-                                    *same = Some((i as u32, j));
+                                    .length_squared();
+                                if d2 < r2 && j as usize != i {
+                                    list.push(j);
+                                    if d2 == 0.0 && same.is_none() {
+                                        *same = Some((i as u32, j));
+                                    }
                                 }
                             }
                         }
@@ -395,7 +468,6 @@ impl<D: Dim> NeighbourList<D> {
         self.offsets.clear();
         self.offsets.reserve(n + 1);
         self.offsets.push(0);
-        self.neighbours.clear();
         let mut acc = 0u32;
         self.coincident = self.blocks[..nblocks]
             .iter()
@@ -406,7 +478,7 @@ impl<D: Dim> NeighbourList<D> {
                 acc += c;
                 self.offsets.push(acc);
             }
-            self.neighbours.extend_from_slice(list);
+            debug_assert_eq!(list.len(), counts.iter().map(|&c| c as usize).sum::<usize>());
         }
     }
 }
@@ -507,7 +579,10 @@ mod tests {
             .unwrap();
         let mut b = NeighbourList::<D2>::default();
         single.install(|| b.rebuild(&pts, &ids, &domain, 0.05));
-        assert_eq!(a.neighbours, b.neighbours);
+        let all = |l: &NeighbourList<D2>| -> Vec<u32> {
+            (0..l.len()).flat_map(|i| l.of(i).to_vec()).collect()
+        };
+        assert_eq!(all(&a), all(&b));
         assert_eq!(a.offsets, b.offsets);
         assert_eq!(a.dense, b.dense);
         // The same particles stored in another order give the same cell-ordered arrays.
@@ -517,6 +592,6 @@ mod tests {
         c.rebuild(&rev_pts, &rev_ids, &domain, 0.05);
         assert_eq!(a.ids, c.ids);
         assert_eq!(a.positions, c.positions);
-        assert_eq!(a.neighbours, c.neighbours);
+        assert_eq!(all(&a), all(&c));
     }
 }

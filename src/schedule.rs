@@ -548,6 +548,9 @@ impl<D: Dim> SimulationBuilder<D> {
     }
 }
 
+/// Particles per spawn batch (see [`Simulation::spawn_fluid`]).
+const SPAWN_CHUNK: usize = 1 << 15;
+
 /// A scene: the [`World`] of particles and resources plus the [`SphStep`] schedule.
 pub struct Simulation<D: Dim> {
     world: World,
@@ -713,12 +716,16 @@ impl<D: Dim> Simulation<D> {
         self.world
             .resource_mut::<RunMetadata>()
             .set("particle_spacing", dx);
-        let batch: Vec<FluidParticle<D>> = positions
-            .iter()
-            .enumerate()
-            .map(|(k, &r)| FluidParticle::new(first + k as u64, r, velocity(r), mass, 0.0))
-            .collect();
-        self.world.spawn_batch(batch);
+        // In chunks: a whole-scene batch of bundles would double the peak memory of set-up.
+        for (c, chunk) in positions.chunks(SPAWN_CHUNK).enumerate() {
+            let base = first + (c * SPAWN_CHUNK) as u64;
+            let batch: Vec<FluidParticle<D>> = chunk
+                .iter()
+                .enumerate()
+                .map(|(k, &r)| FluidParticle::new(base + k as u64, r, velocity(r), mass, 0.0))
+                .collect();
+            self.world.spawn_batch(batch);
+        }
     }
 
     /// The next free particle id: one past the largest id of any particle (fluid or wall).
@@ -743,12 +750,15 @@ impl<D: Dim> Simulation<D> {
         let first = self.next_id();
         let rho0 = self.world.resource::<Eos>().reference_density();
         let volume = pow_n::<D>(dx);
-        let batch: Vec<WallParticle<D>> = positions
-            .iter()
-            .enumerate()
-            .map(|(k, &r)| WallParticle::new(first + k as u64, r, velocity(r), volume, rho0))
-            .collect();
-        self.world.spawn_batch(batch);
+        for (c, chunk) in positions.chunks(SPAWN_CHUNK).enumerate() {
+            let base = first + (c * SPAWN_CHUNK) as u64;
+            let batch: Vec<WallParticle<D>> = chunk
+                .iter()
+                .enumerate()
+                .map(|(k, &r)| WallParticle::new(base + k as u64, r, velocity(r), volume, rho0))
+                .collect();
+            self.world.spawn_batch(batch);
+        }
     }
 
     /// Sets every mass to `rho0 V_i` with `V_i` from the current positions (II.16), so that

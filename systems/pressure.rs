@@ -29,11 +29,9 @@ pub fn pressure_sums<D: Dim, K: Kernel>(
     list.par_compute(out, |i| {
         let mut acc = D::Vector::ZERO;
         let pi = pv2[i];
-        for &j in list.of(i) {
-            let j = j as usize;
-            let rij = list.separation(i, j);
+        list.for_each_neighbour(i, |j, rij| {
             acc += rij * ((pv2[j] + pi) * kern.f(rij.length()));
-        }
+        });
         acc
     });
 }

@@ -60,14 +60,12 @@ pub fn shift_sums<D: Dim, K: Kernel>(
     list.par_compute(out, |i| {
         let w_ref = kern.w(vol[i].powf(1.0 / D::N as f64));
         let mut acc = D::Vector::ZERO;
-        for &j in list.of(i) {
-            let j = j as usize;
-            let rij = list.separation(i, j);
+        list.for_each_neighbour(i, |j, rij| {
             let r = rij.length();
             let ratio = kern.w(r) / w_ref;
             let r2 = ratio * ratio;
             acc += rij * ((1.0 + tensile * r2 * r2) * kern.f(r) * vol[j]);
-        }
+        });
         acc
     });
 }

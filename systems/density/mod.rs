@@ -19,9 +19,7 @@ pub fn kernel_sums<D: Dim, K: Kernel>(list: &NeighbourList<D>, h: f64, out: &mut
     let kern = KernelEval::<D, K>::new(h);
     list.par_compute(out, |i| {
         let mut sum = kern.w0();
-        for &j in list.of(i) {
-            sum += kern.w(list.separation(i, j as usize).length());
-        }
+        list.for_each_neighbour(i, |_, rij| sum += kern.w(rij.length()));
         sum
     });
 }

@@ -55,16 +55,14 @@ pub fn continuity_sums<D: Dim, K: Kernel>(
         }
         let (ui, rhoi, _) = state[i];
         let (mut div, mut diff) = (0.0, 0.0);
-        for &j in list.of(i) {
-            let j = j as usize;
+        list.for_each_neighbour(i, |j, rij| {
             let (uj, rhoj, vj) = state[j];
-            let rij = list.separation(i, j);
             let f = kern.f(rij.length());
             div += f * (ui - uj).dot(rij);
             if diffusion && !list.is_wall(j) {
                 diff += (rhoj - rhoi) * f * vj;
             }
-        }
+        });
         (div, diff)
     });
 }

@@ -87,14 +87,12 @@ fn sums<D: Dim, K: Kernel, M: PairDissipation, const WALLS: u8>(
         let mut q = D::Vector::ZERO;
         let mut heat = 0.0;
         let mut wall_heat = 0.0;
-        for &j in list.of(i) {
-            let j = j as usize;
+        list.for_each_neighbour(i, |j, rij| {
             let wall = WALLS != 0 && list.wall[j];
             if WALLS == 2 && wall {
-                continue;
+                return;
             }
             let (uj, vj) = vel[j];
-            let rij = list.separation(i, j);
             let r2 = rij.length_squared();
             let uij = ui - uj;
             let qij = model.pair(uij, rij, r2) * (kern.f(r2.sqrt()) * vj);
@@ -105,7 +103,7 @@ fn sums<D: Dim, K: Kernel, M: PairDissipation, const WALLS: u8>(
             } else {
                 heat -= uij.dot(qij);
             }
-        }
+        });
         (q * vi, (0.5 * heat + wall_heat) * vi)
     });
 }

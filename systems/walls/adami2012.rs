@@ -44,19 +44,17 @@ pub fn wall_sums<D: Dim, K: Kernel>(
             return (0.0, D::Vector::ZERO);
         }
         let (mut sw, mut sp, mut sr, mut su) = (0.0, 0.0, D::Vector::ZERO, D::Vector::ZERO);
-        for &f in list.of(w) {
-            let f = f as usize;
+        list.for_each_neighbour(w, |f, rwf| {
             if list.is_wall(f) {
-                continue;
+                return;
             }
-            let rwf = list.separation(w, f);
             let wk = kern.w(rwf.length());
             let (p, rho, u) = fluid[f];
             sw += wk;
             sp += p * wk;
             sr += rwf * (rho * wk);
             su += u * wk;
-        }
+        });
         if sw > 0.0 {
             ((sp + g.dot(sr)) / sw, su / sw)
         } else {

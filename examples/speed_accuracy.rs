@@ -1,0 +1,238 @@
+//! Speed against accuracy on the 2D Taylor-Green vortex (Re = 100, t = 0.5): a sweep over
+//! resolution, kernel, h/dx and particle shifting, each run's L1 velocity error against its
+//! wall time, with the Pareto front marked and PySPH's measured points (1.0b2, 1 thread, same
+//! machine type; DESIGN §4) as labelled markers.
+//!
+//! Writes `points.parquet` and `pareto.png` into `--out` (default `out/speed_accuracy`).
+//!
+//! ```text
+//! cargo run --release --example speed_accuracy -- --threads 1
+//! cargo run --release --example speed_accuracy -- --threads 1 --quick
+//! ```
+
+mod common;
+
+use clap::Parser;
+use common::{Column, write_table};
+use ecsph::prelude::*;
+use ecsph::systems::shifting::ParticleShifting;
+use ecsph::validation::taylor_green::TaylorGreen;
+use std::time::Instant;
+
+#[derive(Parser, Debug)]
+struct Args {
+    /// Rayon threads (the PySPH points are 1 thread).
+    #[arg(long, default_value_t = 1)]
+    threads: usize,
+    /// A smaller sweep (nx 25, 50; fewer kernels).
+    #[arg(long)]
+    quick: bool,
+    /// End time (s).
+    #[arg(long, default_value_t = 0.5)]
+    t_end: f64,
+    /// Output directory.
+    #[arg(long, default_value = "out/speed_accuracy")]
+    out: std::path::PathBuf,
+}
+
+struct Point {
+    label: String,
+    nx: usize,
+    kernel: String,
+    h_over_dx: f64,
+    shifting: f64,
+    l1: f64,
+    wall: f64,
+    particle_steps: f64,
+}
+
+/// PySPH 1.0b2 on this machine type, 1 thread, t = 0.5 (DESIGN §4).
+const PYSPH: [(&str, f64, f64); 4] = [
+    ("PySPH edac nx=25", 0.022, 6.6),
+    ("PySPH edac nx=50", 0.061, 29.8),
+    ("PySPH edac nx=100", 0.0173, 163.6),
+    ("PySPH tvf nx=50", 0.43, 24.3),
+];
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args = Args::parse();
+    if args.threads > 0 {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(args.threads)
+            .build_global()?;
+    }
+    let resolutions: &[usize] = if args.quick { &[25, 50] } else { &[25, 50, 100, 200] };
+    let kernels: &[(KernelKind, f64)] = if args.quick {
+        &[(KernelKind::WendlandC2, 2.0), (KernelKind::WendlandC2, 1.5)]
+    } else {
+        &[
+            (KernelKind::WendlandC2, 1.3),
+            (KernelKind::WendlandC2, 1.5),
+            (KernelKind::WendlandC2, 2.0),
+            (KernelKind::QuinticSpline, 1.0),
+            (KernelKind::CubicSpline, 1.3),
+        ]
+    };
+    let mut points = Vec::new();
+    println!(
+        "# Taylor-Green Re = 100, t = {}, {} thread(s)",
+        args.t_end,
+        rayon::current_num_threads()
+    );
+    println!(
+        "{:>5} {:>16} {:>6} {:>6} {:>9} {:>9} {:>12}",
+        "nx", "kernel", "h/dx", "A", "L1", "wall_s", "psteps/s"
+    );
+    for &nx in resolutions {
+        for &(kernel, h_over_dx) in kernels {
+            for shifting in [0.0, 12.0] {
+                let scene = TaylorGreen {
+                    nx,
+                    h_over_dx,
+                    kernel,
+                    shifting: (shifting > 0.0).then(|| ParticleShifting {
+                        coefficient: shifting,
+                        ..Default::default()
+                    }),
+                    ..Default::default()
+                };
+                let started = Instant::now();
+                let mut sim = scene.build(None)?;
+                let run = sim.run_until(args.t_end);
+                let wall = started.elapsed().as_secs_f64();
+                let l1 = match run {
+                    Ok(()) => scene.l1_error(&mut sim),
+                    Err(e) => {
+                        println!("{nx:>5} {kernel:>16} {h_over_dx:>6} {shifting:>6} stopped: {e}");
+                        continue;
+                    }
+                };
+                let particle_steps = (sim.particle_count() as u64 * sim.clock().step) as f64;
+                println!(
+                    "{nx:>5} {kernel:>16} {h_over_dx:>6} {shifting:>6} {l1:>9.4} {wall:>9.2} {:>12.3e}",
+                    particle_steps / wall
+                );
+                points.push(Point {
+                    label: format!("nx={nx} {kernel} h/dx={h_over_dx} A={shifting}"),
+                    nx,
+                    kernel: kernel.to_string(),
+                    h_over_dx,
+                    shifting,
+                    l1,
+                    wall,
+                    particle_steps,
+                });
+            }
+        }
+    }
+    // Pareto front: no other point is both faster and more accurate.
+    let front: Vec<bool> = points
+        .iter()
+        .map(|p| {
+            !points
+                .iter()
+                .any(|q| q.wall <= p.wall && q.l1 <= p.l1 && (q.wall < p.wall || q.l1 < p.l1))
+        })
+        .collect();
+    write_table(
+        &args.out.join("points.parquet"),
+        vec![
+            Column::F64("nx", points.iter().map(|p| p.nx as f64).collect()),
+            Column::Str("kernel", points.iter().map(|p| p.kernel.clone()).collect()),
+            Column::F64("h_over_dx", points.iter().map(|p| p.h_over_dx).collect()),
+            Column::F64("shifting", points.iter().map(|p| p.shifting).collect()),
+            Column::F64("l1", points.iter().map(|p| p.l1).collect()),
+            Column::F64("wall_s", points.iter().map(|p| p.wall).collect()),
+            Column::F64("particle_steps", points.iter().map(|p| p.particle_steps).collect()),
+            Column::Str(
+                "pareto",
+                front.iter().map(|&f| if f { "front" } else { "" }.to_string()).collect(),
+            ),
+        ],
+    )?;
+    let png = args.out.join("pareto.png");
+    plot(&png, &points, &front)?;
+    println!("# wrote {} and points.parquet under {}", png.display(), args.out.display());
+    // The fastest run that reaches PySPH edac's nx = 50 accuracy.
+    let best = points
+        .iter()
+        .filter(|p| p.l1 <= 0.061)
+        .min_by(|a, b| a.wall.total_cmp(&b.wall));
+    if let Some(b) = best {
+        println!(
+            "# fastest run with L1 <= 0.061: {} in {:.2} s ({:.1}x faster than PySPH edac's 29.8 s)",
+            b.label,
+            b.wall,
+            29.8 / b.wall
+        );
+    }
+    for (p, f) in points.iter().zip(&front) {
+        println!(
+            "RESULT case=speed_accuracy nx={} kernel={} h_over_dx={} shifting={} threads={} l1={:.4} wall_s={:.3} pareto={f}",
+            p.nx,
+            p.kernel,
+            p.h_over_dx,
+            p.shifting,
+            rayon::current_num_threads(),
+            p.l1,
+            p.wall
+        );
+    }
+    Ok(())
+}
+
+fn plot(path: &std::path::Path, points: &[Point], front: &[bool]) -> Result<(), Box<dyn std::error::Error>> {
+    use plotters::prelude::*;
+    let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular());
+    let all_t = points.iter().map(|p| p.wall).chain(PYSPH.iter().map(|p| p.2));
+    let all_e = points.iter().map(|p| p.l1).chain(PYSPH.iter().map(|p| p.1));
+    let (t0, t1) = all_t.fold((f64::INFINITY, 0.0f64), |(a, b), t| (a.min(t), b.max(t)));
+    let (e0, e1) = all_e.fold((f64::INFINITY, 0.0f64), |(a, b), e| (a.min(e), b.max(e)));
+    let root = BitMapBackend::new(path, (1000, 700)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut c = ChartBuilder::on(&root)
+        .caption("Taylor-Green Re = 100, t = 0.5: L1 error against wall time", ("sans-serif", 22))
+        .margin(16)
+        .x_label_area_size(48)
+        .y_label_area_size(80)
+        .build_cartesian_2d((t0 * 0.7..t1 * 1.5).log_scale(), (e0 * 0.7..e1 * 1.5).log_scale())?;
+    c.configure_mesh()
+        .x_desc("wall time (s)")
+        .y_desc("L1 velocity error")
+        .label_style(("sans-serif", 15))
+        .draw()?;
+    let shifted = RGBColor(200, 40, 40);
+    let plain = RGBColor(60, 90, 200);
+    c.draw_series(points.iter().map(|p| {
+        let color = if p.shifting > 0.0 { shifted } else { plain };
+        Circle::new((p.wall, p.l1), 4, color.filled())
+    }))?
+    .label("ecsph (red: with shifting A = 12, blue: without)")
+    .legend(move |(x, y)| Circle::new((x + 10, y), 4, shifted.filled()));
+    let mut pf: Vec<(f64, f64)> = points
+        .iter()
+        .zip(front)
+        .filter(|(_, f)| **f)
+        .map(|(p, _)| (p.wall, p.l1))
+        .collect();
+    pf.sort_by(|a, b| a.0.total_cmp(&b.0));
+    c.draw_series(LineSeries::new(pf, BLACK.stroke_width(2)))?
+        .label("ecsph Pareto front")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+    let green = RGBColor(20, 140, 40);
+    for (name, e, t) in PYSPH {
+        c.draw_series(std::iter::once(TriangleMarker::new((t, e), 7, green.filled())))?;
+        c.draw_series(std::iter::once(Text::new(
+            name.to_string(),
+            (t * 1.05, e * 1.05),
+            ("sans-serif", 14).into_font().color(&green),
+        )))?;
+    }
+    c.configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
