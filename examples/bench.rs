@@ -93,8 +93,17 @@ fn plain_per_step<D: Dim>(n: usize, h_over_dx: f64, steps: u64, dt: f64) -> f64 
 
 /// Peak resident memory of the process (bytes), from /proc.
 fn peak_rss() -> Option<u64> {
+    rss_field("VmHWM:")
+}
+
+/// Current resident memory of the process (bytes).
+fn current_rss() -> Option<u64> {
+    rss_field("VmRSS:")
+}
+
+fn rss_field(field: &str) -> Option<u64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let line = status.lines().find(|l| l.starts_with(field))?;
     line.split_whitespace()
         .nth(1)?
         .parse::<u64>()
@@ -118,6 +127,7 @@ fn measure<D: Dim>(n: usize, h_over_dx: f64, steps: u64, threads: usize) -> SphR
     pool.install(|| {
         // The process holds nothing else: its peak is this scene's (less the binary's own).
         let rss_before = peak_rss().unwrap_or(0);
+        let now_before = current_rss().unwrap_or(0);
         let mut sim = scene::<D>(n, h_over_dx)?;
         let count = sim.particle_count();
         let pairs = sim.world().resource::<NeighbourList<D>>().pair_count();
@@ -126,6 +136,8 @@ fn measure<D: Dim>(n: usize, h_over_dx: f64, steps: u64, threads: usize) -> SphR
         let per_step = start.elapsed().as_secs_f64() / steps as f64;
         // Peak over set-up and stepping (set-up's temporaries included).
         let rss = peak_rss().unwrap_or(0).saturating_sub(rss_before);
+        // What the running scene holds, set-up temporaries gone.
+        let steady = current_rss().unwrap_or(0).saturating_sub(now_before);
         let rate = count as f64 / per_step;
         let dt = sim.clock().dt;
         // Each system alone on the same World.
@@ -149,21 +161,23 @@ fn measure<D: Dim>(n: usize, h_over_dx: f64, steps: u64, threads: usize) -> SphR
         let ratio = per_step / plain;
         let shares: Vec<String> = parts.iter().map(|(name, t)| format!("{name}={:.1}%", 100.0 * t / total)).collect();
         println!(
-            "{} N={count:>8} threads={threads} neighbours={:.1}: {:.3e} particle-steps/s, {:.3e} pairs/s, {:.0} B/particle, ECS/plain {ratio:.3} (plain {:.3e} particle-steps/s); {}",
+            "{} N={count:>8} threads={threads} neighbours={:.1}: {:.3e} particle-steps/s, {:.3e} pairs/s, {:.0} B/particle peak ({:.0} steady), ECS/plain {ratio:.3} (plain {:.3e} particle-steps/s); {}",
             D::NAME,
             pairs as f64 / count as f64,
             rate,
             pairs as f64 / per_step,
             rss as f64 / count as f64,
+            steady as f64 / count as f64,
             count as f64 / plain,
             shares.join(" ")
         );
         println!(
-            "RESULT case=bench dim={} n={count} threads={threads} neighbours={:.1} particle_steps_per_s={rate:.3e} pairs_per_s={:.3e} bytes_per_particle={:.0} ecs_over_plain={ratio:.3} plain_particle_steps_per_s={:.3e} {}",
+            "RESULT case=bench dim={} n={count} threads={threads} neighbours={:.1} particle_steps_per_s={rate:.3e} pairs_per_s={:.3e} bytes_per_particle={:.0} steady_bytes_per_particle={:.0} ecs_over_plain={ratio:.3} plain_particle_steps_per_s={:.3e} {}",
             D::N,
             pairs as f64 / count as f64,
             pairs as f64 / per_step,
             rss as f64 / count as f64,
+            steady as f64 / count as f64,
             count as f64 / plain,
             parts.iter().map(|(name, t)| format!("share_{name}={:.3}", t / total)).collect::<Vec<_>>().join(" ")
         );
