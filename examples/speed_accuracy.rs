@@ -7,7 +7,7 @@
 //!
 //! ```text
 //! cargo run --release --example speed_accuracy -- --threads 1
-//! cargo run --release --example speed_accuracy -- --threads 1 --quick
+//! cargo run --release --example speed_accuracy -- --nx 200 --kernels wendland_c2:2
 //! ```
 
 mod common;
@@ -24,9 +24,16 @@ struct Args {
     /// Rayon threads (the PySPH points are 1 thread).
     #[arg(long, default_value_t = 1)]
     threads: usize,
-    /// A smaller sweep (nx 25, 50; fewer kernels).
-    #[arg(long)]
-    quick: bool,
+    /// Resolutions (particles per side).
+    #[arg(long, value_delimiter = ',', default_value = "25,50,100")]
+    nx: Vec<usize>,
+    /// Kernels with their h/dx, `kernel:h_over_dx`.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "wendland_c2:1.3,wendland_c2:1.5,wendland_c2:2,quintic_spline:1,cubic_spline:1.3"
+    )]
+    kernels: Vec<String>,
     /// End time (s).
     #[arg(long, default_value_t = 0.5)]
     t_end: f64,
@@ -61,18 +68,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .num_threads(args.threads)
             .build_global()?;
     }
-    let resolutions: &[usize] = if args.quick { &[25, 50] } else { &[25, 50, 100, 200] };
-    let kernels: &[(KernelKind, f64)] = if args.quick {
-        &[(KernelKind::WendlandC2, 2.0), (KernelKind::WendlandC2, 1.5)]
-    } else {
-        &[
-            (KernelKind::WendlandC2, 1.3),
-            (KernelKind::WendlandC2, 1.5),
-            (KernelKind::WendlandC2, 2.0),
-            (KernelKind::QuinticSpline, 1.0),
-            (KernelKind::CubicSpline, 1.3),
-        ]
-    };
+    let resolutions = &args.nx;
+    let kernels: Vec<(KernelKind, f64)> = args
+        .kernels
+        .iter()
+        .map(|k| {
+            let (name, h) = k
+                .split_once(':')
+                .ok_or(format!("`{k}`: expected kernel:h_over_dx"))?;
+            let kind = KernelKind::from_name(name).ok_or(format!("unknown kernel `{name}`"))?;
+            let h: f64 = h.parse().map_err(|_| format!("`{k}`: bad h/dx"))?;
+            Ok((kind, h))
+        })
+        .collect::<Result<_, String>>()?;
+    if resolutions.iter().any(|&n| n < 4) || kernels.is_empty() {
+        return Err("need --nx values >= 4 and at least one kernel".into());
+    }
     let mut points = Vec::new();
     println!(
         "# Taylor-Green Re = 100, t = {}, {} thread(s)",
@@ -84,7 +95,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "nx", "kernel", "h/dx", "A", "L1", "wall_s", "psteps/s"
     );
     for &nx in resolutions {
-        for &(kernel, h_over_dx) in kernels {
+        for &(kernel, h_over_dx) in &kernels {
             for shifting in [0.0, 12.0] {
                 let scene = TaylorGreen {
                     nx,
@@ -143,16 +154,26 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             Column::F64("shifting", points.iter().map(|p| p.shifting).collect()),
             Column::F64("l1", points.iter().map(|p| p.l1).collect()),
             Column::F64("wall_s", points.iter().map(|p| p.wall).collect()),
-            Column::F64("particle_steps", points.iter().map(|p| p.particle_steps).collect()),
+            Column::F64(
+                "particle_steps",
+                points.iter().map(|p| p.particle_steps).collect(),
+            ),
             Column::Str(
                 "pareto",
-                front.iter().map(|&f| if f { "front" } else { "" }.to_string()).collect(),
+                front
+                    .iter()
+                    .map(|&f| if f { "front" } else { "" }.to_string())
+                    .collect(),
             ),
         ],
     )?;
     let png = args.out.join("pareto.png");
     plot(&png, &points, &front)?;
-    println!("# wrote {} and points.parquet under {}", png.display(), args.out.display());
+    println!(
+        "# wrote {} and points.parquet under {}",
+        png.display(),
+        args.out.display()
+    );
     // The fastest run that reaches PySPH edac's nx = 50 accuracy.
     let best = points
         .iter()
@@ -160,7 +181,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .min_by(|a, b| a.wall.total_cmp(&b.wall));
     if let Some(b) = best {
         println!(
-            "# fastest run with L1 <= 0.061: {} in {:.2} s ({:.1}x faster than PySPH edac's 29.8 s)",
+            "# fastest run with L1 <= 0.061: {} in {:.2} s (speed-up over PySPH edac's 29.8 s: {:.1}x)",
             b.label,
             b.wall,
             29.8 / b.wall
@@ -181,21 +202,35 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
-fn plot(path: &std::path::Path, points: &[Point], front: &[bool]) -> Result<(), Box<dyn std::error::Error>> {
+fn plot(
+    path: &std::path::Path,
+    points: &[Point],
+    front: &[bool],
+) -> Result<(), Box<dyn std::error::Error>> {
     use plotters::prelude::*;
-    let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular());
-    let all_t = points.iter().map(|p| p.wall).chain(PYSPH.iter().map(|p| p.2));
+    let _ =
+        plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular());
+    let all_t = points
+        .iter()
+        .map(|p| p.wall)
+        .chain(PYSPH.iter().map(|p| p.2));
     let all_e = points.iter().map(|p| p.l1).chain(PYSPH.iter().map(|p| p.1));
     let (t0, t1) = all_t.fold((f64::INFINITY, 0.0f64), |(a, b), t| (a.min(t), b.max(t)));
     let (e0, e1) = all_e.fold((f64::INFINITY, 0.0f64), |(a, b), e| (a.min(e), b.max(e)));
     let root = BitMapBackend::new(path, (1000, 700)).into_drawing_area();
     root.fill(&WHITE)?;
     let mut c = ChartBuilder::on(&root)
-        .caption("Taylor-Green Re = 100, t = 0.5: L1 error against wall time", ("sans-serif", 22))
+        .caption(
+            "Taylor-Green Re = 100, t = 0.5: L1 error against wall time",
+            ("sans-serif", 22),
+        )
         .margin(16)
         .x_label_area_size(48)
         .y_label_area_size(80)
-        .build_cartesian_2d((t0 * 0.7..t1 * 1.5).log_scale(), (e0 * 0.7..e1 * 1.5).log_scale())?;
+        .build_cartesian_2d(
+            (t0 * 0.7..t1 * 1.5).log_scale(),
+            (e0 * 0.7..e1 * 1.5).log_scale(),
+        )?;
     c.configure_mesh()
         .x_desc("wall time (s)")
         .y_desc("L1 velocity error")
@@ -221,7 +256,11 @@ fn plot(path: &std::path::Path, points: &[Point], front: &[bool]) -> Result<(), 
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
     let green = RGBColor(20, 140, 40);
     for (name, e, t) in PYSPH {
-        c.draw_series(std::iter::once(TriangleMarker::new((t, e), 7, green.filled())))?;
+        c.draw_series(std::iter::once(TriangleMarker::new(
+            (t, e),
+            7,
+            green.filled(),
+        )))?;
         c.draw_series(std::iter::once(Text::new(
             name.to_string(),
             (t * 1.05, e * 1.05),

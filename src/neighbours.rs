@@ -440,10 +440,9 @@ impl<D: Dim> NeighbourList<D> {
                             list.extend_from_slice(&cand[..cnt]);
                             if zero && same.is_none() {
                                 let at = list.len() - cnt;
-                                let j = list[at..]
-                                    .iter()
-                                    .copied()
-                                    .find(|&j| (qi - positions[j as usize]).length_squared() == 0.0);
+                                let j = list[at..].iter().copied().find(|&j| {
+                                    (qi - positions[j as usize]).length_squared() == 0.0
+                                });
                                 *same = j.map(|j| (i as u32, j));
                             }
                         } else {
@@ -464,6 +463,11 @@ impl<D: Dim> NeighbourList<D> {
                     }
                     counts.push((list.len() - before) as u32);
                 }
+                // Growth by doubling can leave up to half of the block unused, for good:
+                // trim it to 10% above this step's need (counts change little per step).
+                if list.capacity() > list.len() + list.len() / 4 {
+                    list.shrink_to(list.len() + list.len() / 10);
+                }
             });
         self.offsets.clear();
         self.offsets.reserve(n + 1);
@@ -478,7 +482,10 @@ impl<D: Dim> NeighbourList<D> {
                 acc += c;
                 self.offsets.push(acc);
             }
-            debug_assert_eq!(list.len(), counts.iter().map(|&c| c as usize).sum::<usize>());
+            debug_assert_eq!(
+                list.len(),
+                counts.iter().map(|&c| c as usize).sum::<usize>()
+            );
         }
     }
 }
