@@ -10,12 +10,14 @@
 //! Writes `out/angular_momentum/history.parquet` (L(t)/L(0) per model) and
 //! `out/angular_momentum/angular_momentum.png`.
 
-use arrow_array::{ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
+mod common;
+
+use common::{Column, write_table};
+
 use clap::Parser;
 use ecsph::dim::Dim;
 use ecsph::prelude::*;
 use ecsph::testing::{SplitMix64, hex_lattice, lattice};
-use std::sync::Arc;
 
 #[derive(Parser, Debug)]
 struct Args {
@@ -197,43 +199,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 }
 
 fn write(path: &std::path::Path, all: &[Series]) -> Result<(), Box<dyn std::error::Error>> {
-    let rows: Vec<(u64, String, f64, f64)> = all
-        .iter()
-        .flat_map(|s| {
-            s.t.iter()
-                .zip(&s.l)
-                .map(|(t, l)| (s.dim as u64, s.model.clone(), *t, *l))
-        })
-        .collect();
-    let batch = RecordBatch::try_from_iter(vec![
-        (
-            "dim",
-            Arc::new(rows.iter().map(|r| r.0).collect::<UInt64Array>()) as ArrayRef,
-        ),
-        (
-            "model",
-            Arc::new(
-                rows.iter()
-                    .map(|r| Some(r.1.clone()))
-                    .collect::<StringArray>(),
-            ) as ArrayRef,
-        ),
-        (
-            "time",
-            Arc::new(rows.iter().map(|r| r.2).collect::<Float64Array>()) as ArrayRef,
-        ),
-        (
-            "l_over_l0",
-            Arc::new(rows.iter().map(|r| r.3).collect::<Float64Array>()) as ArrayRef,
-        ),
-    ])?;
-    ecsph::output::encode(
-        std::fs::File::create(path)?,
-        &batch,
-        Default::default(),
+    let rows = || {
+        all.iter()
+            .flat_map(|s| s.t.iter().zip(&s.l).map(move |(t, l)| (s, *t, *l)))
+    };
+    write_table(
         path,
-    )?;
-    Ok(())
+        vec![
+            Column::U64("dim", rows().map(|r| r.0.dim as u64).collect()),
+            Column::Str("model", rows().map(|r| r.0.model.clone()).collect()),
+            Column::F64("time", rows().map(|r| r.1).collect()),
+            Column::F64("l_over_l0", rows().map(|r| r.2).collect()),
+        ],
+    )
 }
 
 fn plot(
@@ -242,8 +220,7 @@ fn plot(
     t_end: f64,
 ) -> Result<(), Box<dyn std::error::Error>> {
     use plotters::prelude::*;
-    plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular())
-        .map_err(|_| "font")?;
+    common::register_font()?;
     let root = BitMapBackend::new(path, (1200, 500)).into_drawing_area();
     root.fill(&WHITE)?;
     let panels = root.split_evenly((1, 2));

@@ -10,12 +10,14 @@
 //! axis and direction-averaged, with the theory), and ends with one `RESULT` line per
 //! measurement.
 
-use arrow_array::{ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
+mod common;
+
+use common::{Column, write_table};
+
 use clap::Parser;
 use ecsph::dim::Dim;
 use ecsph::prelude::*;
 use ecsph::validation::bulk_viscosity::*;
-use std::sync::Arc;
 
 #[derive(Parser, Debug)]
 struct Args {
@@ -214,49 +216,47 @@ fn write_points(
     path: &std::path::Path,
     points: &[Point],
 ) -> Result<(), Box<dyn std::error::Error>> {
-    let col_f = |f: &dyn Fn(&Point) -> f64| -> ArrayRef {
-        Arc::new(points.iter().map(f).collect::<Float64Array>())
+    let f = |f: &dyn Fn(&Point) -> f64| points.iter().map(f).collect::<Vec<_>>();
+    let lambda = |p: &Point| {
+        Dissipation {
+            model: p.model,
+            mu: MU,
+        }
+        .lambda()
+            / MU
     };
-    let col_s = |f: &dyn Fn(&Point) -> String| -> ArrayRef {
-        Arc::new(points.iter().map(|p| Some(f(p))).collect::<StringArray>())
-    };
-    let batch = RecordBatch::try_from_iter(vec![
-        (
-            "dim",
-            Arc::new(points.iter().map(|p| p.dim as u64).collect::<UInt64Array>()) as ArrayRef,
-        ),
-        ("model", col_s(&|p| model_fields(p.model).0)),
-        (
-            "lambda_over_mu",
-            col_f(&|p| {
-                Dissipation {
-                    model: p.model,
-                    mu: MU,
-                }
-                .lambda()
-                    / MU
-            }),
-        ),
-        ("method", col_s(&|p| p.method.to_string())),
-        ("direction", col_s(&|p| p.direction.to_string())),
-        (
-            "n",
-            Arc::new(points.iter().map(|p| p.n as u64).collect::<UInt64Array>()) as ArrayRef,
-        ),
-        ("h_over_dx", col_f(&|p| p.h_over_dx)),
-        ("kappa_over_mu", col_f(&|p| p.kappa_over_mu)),
-        ("expected", col_f(&|p| p.expected)),
-        ("mu_eff_over_mu", col_f(&|p| p.mu_eff_over_mu)),
-    ])?;
-    let file = std::fs::File::create(path)?;
-    ecsph::output::encode(file, &batch, Default::default(), path)?;
-    Ok(())
+    write_table(
+        path,
+        vec![
+            Column::U64("dim", points.iter().map(|p| p.dim as u64).collect()),
+            Column::Str(
+                "model",
+                points
+                    .iter()
+                    .map(|p| model_fields(p.model).0.to_string())
+                    .collect(),
+            ),
+            Column::F64("lambda_over_mu", f(&lambda)),
+            Column::Str(
+                "method",
+                points.iter().map(|p| p.method.to_string()).collect(),
+            ),
+            Column::Str(
+                "direction",
+                points.iter().map(|p| p.direction.to_string()).collect(),
+            ),
+            Column::U64("n", points.iter().map(|p| p.n as u64).collect()),
+            Column::F64("h_over_dx", f(&|p| p.h_over_dx)),
+            Column::F64("kappa_over_mu", f(&|p| p.kappa_over_mu)),
+            Column::F64("expected", f(&|p| p.expected)),
+            Column::F64("mu_eff_over_mu", f(&|p| p.mu_eff_over_mu)),
+        ],
+    )
 }
 
 fn plot(path: &std::path::Path, points: &[Point]) -> Result<(), Box<dyn std::error::Error>> {
     use plotters::prelude::*;
-    plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular())
-        .map_err(|_| "font")?;
+    common::register_font()?;
     let root = BitMapBackend::new(path, (900, 600)).into_drawing_area();
     root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(&root)

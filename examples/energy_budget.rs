@@ -11,12 +11,14 @@
 //! `out/energy_budget/budget.parquet` and `out/energy_budget/energy_budget.png` (the budget
 //! over time, and the energy error against dt).
 
-use arrow_array::{ArrayRef, Float64Array, RecordBatch};
+mod common;
+
+use common::{Column, write_table};
+
 use clap::Parser;
 use ecsph::prelude::*;
 use ecsph::testing::lattice;
 use std::f64::consts::PI;
-use std::sync::Arc;
 
 #[derive(Parser, Debug)]
 struct Args {
@@ -107,24 +109,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let order = (sweep[0].1 / sweep[3].1).ln() / (sweep[0].0 / sweep[3].0).ln();
     println!("# observed order {order:.2}");
 
-    let col = |v: Vec<f64>| -> ArrayRef { Arc::new(Float64Array::from(v)) };
-    let batch = RecordBatch::try_from_iter(vec![
-        ("time", col(log.iter().map(|d| d.time).collect())),
-        ("kinetic", col(log.iter().map(|d| d.kinetic).collect())),
-        ("internal", col(log.iter().map(|d| d.internal).collect())),
-        ("total", col(log.iter().map(|d| d.total).collect())),
-        (
-            "dissipation",
-            col(log.iter().map(|d| d.dissipation).collect()),
-        ),
-        ("dissipated", col(dissipated.clone())),
-    ])?;
     let path = args.out.join("budget.parquet");
-    ecsph::output::encode(
-        std::fs::File::create(&path)?,
-        &batch,
-        Default::default(),
+    write_table(
         &path,
+        vec![
+            Column::F64("time", log.iter().map(|d| d.time).collect()),
+            Column::F64("kinetic", log.iter().map(|d| d.kinetic).collect()),
+            Column::F64("internal", log.iter().map(|d| d.internal).collect()),
+            Column::F64("total", log.iter().map(|d| d.total).collect()),
+            Column::F64("dissipation", log.iter().map(|d| d.dissipation).collect()),
+            Column::F64("dissipated", dissipated.clone()),
+        ],
     )?;
     plot(
         &args.out.join("energy_budget.png"),
@@ -153,8 +148,7 @@ fn plot(
     sweep: &[(f64, f64)],
 ) -> Result<(), Box<dyn std::error::Error>> {
     use plotters::prelude::*;
-    plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular())
-        .map_err(|_| "font")?;
+    common::register_font()?;
     let root = BitMapBackend::new(path, (1200, 500)).into_drawing_area();
     root.fill(&WHITE)?;
     let (left, right) = root.split_horizontally(600);

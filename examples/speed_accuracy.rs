@@ -208,8 +208,7 @@ fn plot(
     front: &[bool],
 ) -> Result<(), Box<dyn std::error::Error>> {
     use plotters::prelude::*;
-    let _ =
-        plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular());
+    common::register_font()?;
     let all_t = points
         .iter()
         .map(|p| p.wall)

@@ -12,12 +12,14 @@
 //! threshold, `stable` otherwise. Writes `out/stability_map/runs.parquet` and
 //! `out/stability_map/stability_map.png`.
 
-use arrow_array::{ArrayRef, Float64Array, RecordBatch, StringArray};
+mod common;
+
+use common::{Column, write_table};
+
 use clap::Parser;
 use ecsph::prelude::*;
 use ecsph::testing::hex_lattice;
 use ecsph::validation::taylor_green::TaylorGreen;
-use std::sync::Arc;
 
 #[derive(Parser, Debug)]
 struct Args {
@@ -255,36 +257,27 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 }
 
 fn write(path: &std::path::Path, runs: &[Run]) -> Result<(), Box<dyn std::error::Error>> {
-    let s = |f: &dyn Fn(&Run) -> String| -> ArrayRef {
-        Arc::new(runs.iter().map(|r| Some(f(r))).collect::<StringArray>())
-    };
-    let n = |f: &dyn Fn(&Run) -> f64| -> ArrayRef {
-        Arc::new(runs.iter().map(f).collect::<Float64Array>())
-    };
-    let batch = RecordBatch::try_from_iter(vec![
-        ("scene", s(&|r| r.scene.into())),
-        ("model", s(&|r| r.model.into())),
-        ("kernel", s(&|r| r.kernel.name().into())),
-        ("cfl", n(&|r| r.cfl)),
-        ("h_over_dx", n(&|r| r.h_over_dx)),
-        ("re", n(&|r| r.re)),
-        ("status", s(&|r| r.status.into())),
-        ("cause", s(&|r| r.cause.clone())),
-        ("error", n(&|r| r.error)),
-    ])?;
-    ecsph::output::encode(
-        std::fs::File::create(path)?,
-        &batch,
-        Default::default(),
+    let s = |f: &dyn Fn(&Run) -> String| runs.iter().map(f).collect::<Vec<_>>();
+    let n = |f: &dyn Fn(&Run) -> f64| runs.iter().map(f).collect::<Vec<_>>();
+    write_table(
         path,
-    )?;
-    Ok(())
+        vec![
+            Column::Str("scene", s(&|r| r.scene.into())),
+            Column::Str("model", s(&|r| r.model.into())),
+            Column::Str("kernel", s(&|r| r.kernel.name().into())),
+            Column::F64("cfl", n(&|r| r.cfl)),
+            Column::F64("h_over_dx", n(&|r| r.h_over_dx)),
+            Column::F64("re", n(&|r| r.re)),
+            Column::Str("status", s(&|r| r.status.into())),
+            Column::Str("cause", s(&|r| r.cause.clone())),
+            Column::F64("error", n(&|r| r.error)),
+        ],
+    )
 }
 
 fn plot(path: &std::path::Path, runs: &[Run]) -> Result<(), Box<dyn std::error::Error>> {
     use plotters::prelude::*;
-    plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular())
-        .map_err(|_| "font")?;
+    common::register_font()?;
     let mut rows: Vec<String> = Vec::new();
     let row_of = |r: &Run| {
         format!(

@@ -13,6 +13,8 @@
 //! cargo run --release --example taylor_green -- --nx 50 --t-end 0.5
 //! ```
 
+mod common;
+
 use clap::Parser;
 use ecsph::output::table_files;
 use ecsph::prelude::*;
@@ -210,8 +212,7 @@ fn plot(
     nx: usize,
 ) -> Result<(), Box<dyn std::error::Error>> {
     use plotters::prelude::*;
-    plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular())
-        .map_err(|_| "cannot load the embedded font")?;
+    common::register_font()?;
     let root = BitMapBackend::new(path, (800, 560)).into_drawing_area();
     root.fill(&WHITE)?;
     let y_min = points

@@ -5,7 +5,7 @@
 
 pub mod channel;
 
-use arrow_array::{ArrayRef, Float64Array, RecordBatch, StringArray};
+use arrow_array::{ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
 use std::path::Path;
 use std::sync::Arc;
 
@@ -13,6 +13,8 @@ use std::sync::Arc;
 pub enum Column {
     /// Numbers.
     F64(&'static str, Vec<f64>),
+    /// Counts and ids.
+    U64(&'static str, Vec<u64>),
     /// Labels.
     Str(&'static str, Vec<String>),
 }
@@ -23,6 +25,7 @@ pub fn write_table(path: &Path, columns: Vec<Column>) -> Result<(), Box<dyn std:
         .into_iter()
         .map(|c| match c {
             Column::F64(n, v) => (n, Arc::new(Float64Array::from(v)) as ArrayRef),
+            Column::U64(n, v) => (n, Arc::new(UInt64Array::from(v)) as ArrayRef),
             Column::Str(n, v) => (n, Arc::new(StringArray::from(v)) as ArrayRef),
         })
         .collect();
@@ -37,6 +40,23 @@ pub fn write_table(path: &Path, columns: Vec<Column>) -> Result<(), Box<dyn std:
         path,
     )?;
     Ok(())
+}
+
+/// Registers the embedded DejaVu Sans as plotters' "sans-serif" (no system font needed).
+pub fn register_font() -> Result<(), Box<dyn std::error::Error>> {
+    use plotters::style::FontStyle;
+    // A second registration (several charts in one run) is refused harmlessly: ignore it
+    // once the font is known to work.
+    static DONE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    let ok = *DONE.get_or_init(|| {
+        plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular())
+            .is_ok()
+    });
+    if ok {
+        Ok(())
+    } else {
+        Err("cannot load the embedded font".into())
+    }
 }
 
 /// How a series is drawn.
