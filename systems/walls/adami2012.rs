@@ -26,22 +26,22 @@ use bevy_ecs::prelude::*;
 #[derive(Default)]
 pub struct WallScratch<D: Dim> {
     fluid: Vec<(f64, f64, D::Vector)>,
-    out: Vec<(f64, D::Vector)>,
+    out: Vec<Option<(f64, D::Vector)>>,
 }
 
-/// Extrapolated `(p_w, u~_w)` at every wall particle of `list` (fluid slots: zero);
-/// `fluid[j] = (p_j, rho_j, u_j)` in cell order.
+/// Extrapolated `(p_w, u~_w)` at every wall particle of `list` that has fluid neighbours
+/// (`None` otherwise, and at fluid slots); `fluid[j] = (p_j, rho_j, u_j)` in cell order.
 pub fn wall_sums<D: Dim, K: Kernel>(
     list: &NeighbourList<D>,
     h: f64,
     g: D::Vector,
     fluid: &[(f64, f64, D::Vector)],
-    out: &mut Vec<(f64, D::Vector)>,
+    out: &mut Vec<Option<(f64, D::Vector)>>,
 ) {
     let kern = KernelEval::<D, K>::new(h);
     list.par_compute(out, |w| {
         if !list.is_wall(w) {
-            return (0.0, D::Vector::ZERO);
+            return None;
         }
         let (mut sw, mut sp, mut sr, mut su) = (0.0, 0.0, D::Vector::ZERO, D::Vector::ZERO);
         list.for_each_neighbour(w, |f, rwf| {
@@ -55,11 +55,7 @@ pub fn wall_sums<D: Dim, K: Kernel>(
             sr += rwf * (rho * wk);
             su += u * wk;
         });
-        if sw > 0.0 {
-            ((sp + g.dot(sr)) / sw, su / sw)
-        } else {
-            (0.0, D::Vector::ZERO)
-        }
+        (sw > 0.0).then(|| ((sp + g.dot(sr)) / sw, su / sw))
     });
 }
 
@@ -96,13 +92,10 @@ pub fn extrapolate_walls<D: Dim>(
     let g = body_force.map_or(D::Vector::ZERO, |f| f.0);
     with_kernel!(kernel.kind, K => wall_sums::<D, K>(&list, kernel.h, g, gathered, out));
     for (d, u, mut p, mut slip) in &mut walls {
-        let (pw, smoothed) = out[d.0 as usize];
-        p.0 = pw;
-        // No fluid around: show the wall's own velocity.
-        slip.0 = if pw == 0.0 && smoothed == D::Vector::ZERO {
-            u.0
-        } else {
-            u.0 * 2.0 - smoothed
+        (p.0, slip.0) = match out[d.0 as usize] {
+            Some((pw, smoothed)) => (pw, u.0 * 2.0 - smoothed),
+            // No fluid around: no pressure, and the wall's own velocity.
+            None => (0.0, u.0),
         };
     }
 }
