@@ -207,7 +207,7 @@ pub struct SimulationBuilder<D: Dim> {
 }
 
 impl<D: Dim> SimulationBuilder<D> {
-    /// Solid walls: the scene's [`WallParticle`](crate::components::WallParticle)s act on
+    /// Solid walls: the scene's [`WallParticle`]s act on
     /// the fluid through the wall condition of Adami, Hu & Adams (2012) (see
     /// [`systems::walls`]). Required when the scene has wall particles.
     pub fn walls(mut self, boundary: WallBoundary) -> Self {

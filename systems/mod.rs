@@ -3,9 +3,9 @@
 //!
 //! | set ([`SphSystems`](crate::schedule::SphSystems)) | system | paper |
 //! |---|---|---|
-//! | `Drift` | [`integrate::kick_drift`] | first half kick, drift, velocity/entropy prediction |
+//! | `Drift` | [`integrate::kick_drift`], [`walls::adami2012::move_walls`] | first half kick, drift, velocity/entropy prediction |
 //! | `Neighbours` | [`neighbours::find_neighbours`] | cell list, CSR pairs |
-//! | `Density` | [`density::summation_density`] | II.13, II.16 |
+//! | `Density` | [`density::summation_density`], or [`density::molteni_colagrossi2009`] (opt-in, with its predictor in `Drift`) | II.13, II.16; d/dt of II.13 |
 //! | `Eos` | [`eos::equation_of_state`] | II.3, II.4 |
 //! | `Walls` | [`walls::adami2012::extrapolate_walls`] (scenes with walls) | Adami et al. 2012 |
 //! | `Pressure` | [`pressure::pressure_force`] | II.19 |
