@@ -557,6 +557,36 @@ mod tests {
         check(&pts, &Domain::<D3>::unbounded(), 0.2);
     }
 
+    /// The pair loops' separations: the interior fast path (no minimum image) gives exactly
+    /// the minimum-image separation, for particles near the periodic faces and away from them.
+    #[test]
+    fn for_each_neighbour_gives_minimum_image_separations() {
+        let mut rng = SplitMix64::new(5);
+        let pts: Vec<DVec2> = (0..800)
+            .map(|_| DVec2::new(rng.uniform(), rng.uniform()))
+            .collect();
+        let ids: Vec<u64> = (0..800).collect();
+        let domain = Domain::<D2>::periodic(DVec2::ZERO, DVec2::ONE);
+        let mut list = NeighbourList::<D2>::default();
+        list.rebuild(&pts, &ids, &domain, 0.08);
+        let (mut interior, mut pairs) = (0, 0);
+        for i in 0..list.len() {
+            interior += list.interior[i] as usize;
+            let mut seen = Vec::new();
+            list.for_each_neighbour(i, |j, rij| {
+                assert_eq!(rij, domain.separation(list.positions[i], list.positions[j]));
+                seen.push(j as u32);
+                pairs += 1;
+            });
+            assert_eq!(seen, list.of(i));
+        }
+        assert!(
+            interior > 400 && interior < 800,
+            "{interior} interior particles"
+        );
+        assert_eq!(pairs, list.pair_count());
+    }
+
     #[test]
     fn sparse_cloud_gets_a_bounded_grid() {
         // Two clusters far apart: the cell count must not explode.
