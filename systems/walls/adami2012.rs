@@ -190,4 +190,70 @@ mod tests {
         }
         assert!(checked > 20);
     }
+
+    /// The same in 3D, with the scene helpers: a fluid slab over a floor of three layers,
+    /// periodic along x and z; the floor's pressure continues the hydrostatic profile.
+    #[test]
+    fn hydrostatic_wall_pressure_in_3d() {
+        use crate::dim::D3;
+        use crate::scene::{fluid_block, wall_layers};
+        use glam::DVec3;
+        let dx = 0.1;
+        let (h, rho0, g, height) = (1.3 * dx, 1000.0, 9.81, 0.8);
+        let mut world = World::new();
+        let mut domain =
+            Domain::<D3>::bounded(DVec3::new(0.0, -0.5, 0.0), DVec3::new(1.0, 1.0, 1.0));
+        domain.periodic = [true, false, true];
+        insert_default_resources::<D3>(
+            &mut world,
+            SmoothingKernel::new(KernelKind::WendlandC2, h),
+            domain,
+        );
+        world.insert_resource(BodyForce::<D3>(DVec3::new(0.0, -g, 0.0)));
+        let (lo, hi) = (DVec3::ZERO, DVec3::new(1.0, height, 1.0));
+        let mut id = 0;
+        for r in fluid_block::<D3>(lo, hi, dx) {
+            let mut p = FluidParticle::<D3>::new(id, r, DVec3::ZERO, rho0 * dx.powi(3), 0.0);
+            p.density = Density(rho0);
+            p.pressure = Pressure(rho0 * g * (height - r.y));
+            world.spawn(p);
+            id += 1;
+        }
+        let floor = wall_layers::<D3>(lo, hi, dx, 3, [[false; 2], [true, false], [false; 2]]);
+        assert_eq!(floor.len(), 3 * 10 * 10);
+        for r in floor {
+            world.spawn(crate::components::WallParticle::<D3>::new(
+                id,
+                r,
+                DVec3::ZERO,
+                dx.powi(3),
+                rho0,
+            ));
+            id += 1;
+        }
+        world.run_system_once(find_neighbours::<D3>).unwrap();
+        world.run_system_once(extrapolate_walls::<D3>).unwrap();
+        let mut checked = 0;
+        for (r, p) in world
+            .query_filtered::<(&Position<D3>, &Pressure), With<Wall>>()
+            .iter(&world)
+        {
+            if r.0.y < 0.5 * dx - 2.0 * h {
+                continue;
+            }
+            let expect = rho0 * g * (height - r.0.y);
+            assert!(
+                (p.0 - expect).abs() < 1e-3 * expect,
+                "p_w {} vs {expect} at {}",
+                p.0,
+                r.0
+            );
+            checked += 1;
+        }
+        assert_eq!(
+            checked,
+            2 * 10 * 10,
+            "the two layers within reach of the fluid"
+        );
+    }
 }
