@@ -44,10 +44,8 @@ pub struct NeighbourList<D: Dim> {
     /// A pair of distinct particles at the same position (dense indices), if the last build
     /// found one: their pair direction `e_ij` is undefined.
     pub coincident: Option<(usize, usize)>,
-    /// Per block of [`BLOCK`] particles: counts, the neighbour dense indices (the CSR
-    /// storage, kept per block so the parallel build needs no concatenating copy), the
-    /// first coincident pair found.
-    blocks: Vec<(Vec<u32>, Vec<u32>, Option<(u32, u32)>)>,
+    /// Per block of [`BLOCK`] particles: the CSR storage and the build's scratch.
+    blocks: Vec<Block>,
     cell_of: Vec<u32>,
     cell_start: Vec<u32>,
     fill: Vec<u32>,
@@ -74,6 +72,22 @@ impl<D: Dim> Default for NeighbourList<D> {
             order: Vec::new(),
         }
     }
+}
+
+/// One block of the parallel neighbour build, kept between steps so no step allocates.
+#[derive(Debug, Clone, Default)]
+struct Block {
+    /// Neighbours per particle of the block.
+    counts: Vec<u32>,
+    /// The neighbour dense indices (kept per block: the parallel build needs no
+    /// concatenating copy).
+    list: Vec<u32>,
+    /// The first coincident pair found.
+    same: Option<(u32, u32)>,
+    /// Stencil of the current cell.
+    stencil: Vec<(u32, [f64; 3])>,
+    /// Candidates of one range.
+    cand: Vec<u32>,
 }
 
 /// Cell grid geometry.
@@ -234,7 +248,8 @@ impl<D: Dim> NeighbourList<D> {
     pub fn of(&self, i: usize) -> &[u32] {
         let b = i / BLOCK;
         let base = self.offsets[b * BLOCK];
-        &self.blocks[b].1[(self.offsets[i] - base) as usize..(self.offsets[i + 1] - base) as usize]
+        &self.blocks[b].list
+            [(self.offsets[i] - base) as usize..(self.offsets[i + 1] - base) as usize]
     }
 
     /// `out[i] = f(i)` for every particle `i` in cell order, in parallel; the one shape of
@@ -387,19 +402,24 @@ impl<D: Dim> NeighbourList<D> {
         self.blocks
             .par_iter_mut()
             .enumerate()
-            .for_each(|(b, (counts, list, same))| {
+            .for_each(|(b, block)| {
+                let Block {
+                    counts,
+                    list,
+                    same,
+                    stencil,
+                    cand,
+                } = block;
                 counts.clear();
                 list.clear();
                 *same = None;
-                let mut stencil = Vec::with_capacity(27);
-                let mut cand: Vec<u32> = Vec::new();
                 let mut last_cell = u32::MAX;
                 for i in b * BLOCK..((b + 1) * BLOCK).min(n) {
                     let pi = positions[i];
                     let c = grid.coords(pi, D::N);
                     let lc = grid.linear(c) as u32;
                     if lc != last_cell {
-                        grid.stencil(c, D::N, lengths, &mut stencil);
+                        grid.stencil(c, D::N, lengths, stencil);
                         last_cell = lc;
                     }
                     let before = list.len();
@@ -475,9 +495,9 @@ impl<D: Dim> NeighbourList<D> {
         let mut acc = 0u32;
         self.coincident = self.blocks[..nblocks]
             .iter()
-            .find_map(|b| b.2)
+            .find_map(|b| b.same)
             .map(|(i, j)| (i as usize, j as usize));
-        for (counts, list, _) in &self.blocks[..nblocks] {
+        for Block { counts, list, .. } in &self.blocks[..nblocks] {
             for &c in counts {
                 acc += c;
                 self.offsets.push(acc);
