@@ -63,11 +63,7 @@ const PYSPH: [(&str, f64, f64); 4] = [
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args = Args::parse();
-    if args.threads > 0 {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(args.threads)
-            .build_global()?;
-    }
+    common::set_threads(args.threads)?;
     let resolutions = &args.nx;
     let kernels: Vec<(KernelKind, f64)> = args
         .kernels

@@ -59,6 +59,16 @@ pub fn register_font() -> Result<(), Box<dyn std::error::Error>> {
     }
 }
 
+/// Sets rayon's global pool to `threads` threads (0: rayon's default).
+pub fn set_threads(threads: usize) -> Result<(), Box<dyn std::error::Error>> {
+    if threads > 0 {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build_global()?;
+    }
+    Ok(())
+}
+
 /// How a series is drawn.
 #[derive(Clone, Copy, PartialEq, Eq)]
 pub enum Style {
