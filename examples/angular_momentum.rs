@@ -46,21 +46,21 @@ struct Series {
     rise: f64,
 }
 
-fn models(mu: f64) -> Vec<(DissipationModel, String, String)> {
+fn models(mu: f64) -> Vec<(PaperDissipation, String, String)> {
     vec![
         (
-            DissipationModel::MonaghanClearyGingold,
+            PaperDissipation::MonaghanClearyGingold,
             "mcg".into(),
             "mcg".into(),
         ),
-        (DissipationModel::Morris, "morris".into(), "morris".into()),
+        (PaperDissipation::Morris, "morris".into(), "morris".into()),
         (
-            DissipationModel::Newtonian { lambda: 0.0 },
+            PaperDissipation::Newtonian { lambda: 0.0 },
             "newtonian lambda=0".into(),
             "newtonian lambda_over_mu=0".into(),
         ),
         (
-            DissipationModel::Newtonian { lambda: 2.0 * mu },
+            PaperDissipation::Newtonian { lambda: 2.0 * mu },
             "newtonian lambda=2mu".into(),
             "newtonian lambda_over_mu=2".into(),
         ),
@@ -71,7 +71,7 @@ fn models(mu: f64) -> Vec<(DissipationModel, String, String)> {
 fn run<D: Dim>(
     points: Vec<D::Vector>,
     dx: f64,
-    model: DissipationModel,
+    model: PaperDissipation,
     mu: f64,
     t_end: f64,
     axis: glam::DVec3,
@@ -79,7 +79,7 @@ fn run<D: Dim>(
     let mut sim = Simulation::<D>::builder()
         .kernel(KernelKind::WendlandC2, 1.5 * dx)
         .eos(WeaklyCompressible::linear(1.0, 10.0))
-        .dissipation(model, mu)
+        .paper_dissipation(model, mu)
         // The energy check would stop lambda > mu, whose III.55 dissipation is not positive
         // definite: here its energy change is reported instead.
         .stability(StabilityChecks {

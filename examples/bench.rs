@@ -53,7 +53,7 @@ fn scene<D: Dim>(n: usize, h_over_dx: f64) -> SphResult<Simulation<D>> {
         .domain(Domain::periodic(D::Vector::ZERO, D::Vector::splat(1.0)))
         .kernel(KernelKind::WendlandC2, h_over_dx * dx)
         .eos(WeaklyCompressible::linear(1.0, 10.0))
-        .dissipation(DissipationModel::MonaghanClearyGingold, MU)
+        .dissipation(MonaghanClearyGingold::new(MU))
         .entropy(EntropyForm::PairwiseSplit)
         .build()?;
     let (pts, vel) = particles::<D>(n);
@@ -147,9 +147,9 @@ fn measure<D: Dim>(n: usize, h_over_dx: f64, steps: u64, threads: usize) -> SphR
             ("kick_drift", time_system(world, kick_drift::<D>, reps)),
             ("neighbours", time_system(world, find_neighbours::<D>, reps)),
             ("density", time_system(world, summation_density::<D>, reps)),
-            ("eos", time_system(world, equation_of_state, reps)),
+            ("eos", time_system(world, equation_of_state::<Eos>, reps)),
             ("pressure", time_system(world, pressure_force::<D>, reps)),
-            ("dissipation", time_system(world, mcg_dissipation::<D>, reps)),
+            ("dissipation", time_system(world, dissipation::<D, MonaghanClearyGingold>, reps)),
             ("entropy", time_system(world, entropy_rate::<D>, reps)),
             ("kick", time_system(world, kick::<D>, reps)),
             ("timestep", time_system(world, time_step::<D>, reps)),

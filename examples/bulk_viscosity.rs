@@ -34,7 +34,7 @@ const MU: f64 = 2e-3;
 #[derive(Clone, Debug)]
 struct Point {
     dim: usize,
-    model: DissipationModel,
+    model: PaperDissipation,
     method: &'static str,
     direction: &'static str,
     n: usize,
@@ -45,9 +45,9 @@ struct Point {
     mu_eff_over_mu: f64,
 }
 
-fn model_fields(model: DissipationModel) -> (String, String) {
+fn model_fields(model: PaperDissipation) -> (String, String) {
     match model {
-        DissipationModel::Newtonian { lambda } => (
+        PaperDissipation::Newtonian { lambda } => (
             "newtonian".into(),
             format!(" lambda_over_mu={}", lambda / MU),
         ),
@@ -55,11 +55,11 @@ fn model_fields(model: DissipationModel) -> (String, String) {
     }
 }
 
-fn models() -> Vec<DissipationModel> {
+fn models() -> Vec<PaperDissipation> {
     paper_models(MU).to_vec()
 }
 
-fn static_point<D: Dim>(model: DissipationModel, n: usize, h_over_dx: f64, along_x: bool) -> Point {
+fn static_point<D: Dim>(model: PaperDissipation, n: usize, h_over_dx: f64, along_x: bool) -> Point {
     let s = WaveSetup {
         n,
         h_over_dx,
@@ -89,7 +89,7 @@ fn static_point<D: Dim>(model: DissipationModel, n: usize, h_over_dx: f64, along
 }
 
 fn dynamic_point<D: Dim>(
-    model: DissipationModel,
+    model: PaperDissipation,
     n: usize,
     h_over_dx: f64,
     c0: f64,
@@ -169,7 +169,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             for n in [20, 40, 80] {
                 for along_x in [true, false] {
                     let p =
-                        static_point::<D2>(DissipationModel::MonaghanClearyGingold, n, h, along_x);
+                        static_point::<D2>(PaperDissipation::MonaghanClearyGingold, n, h, along_x);
                     print(&p);
                     points.push(p);
                 }
@@ -177,14 +177,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             for n in [16, 24, 32] {
                 for along_x in [true, false] {
                     let p =
-                        static_point::<D3>(DissipationModel::MonaghanClearyGingold, n, h, along_x);
+                        static_point::<D3>(PaperDissipation::MonaghanClearyGingold, n, h, along_x);
                     print(&p);
                     points.push(p);
                 }
             }
         }
         for n in [20, 40] {
-            let p = dynamic_point::<D2>(DissipationModel::MonaghanClearyGingold, n, 1.5, 5.0)?;
+            let p = dynamic_point::<D2>(PaperDissipation::MonaghanClearyGingold, n, 1.5, 5.0)?;
             print(&p);
             points.push(p);
         }
@@ -217,14 +217,7 @@ fn write_points(
     points: &[Point],
 ) -> Result<(), Box<dyn std::error::Error>> {
     let f = |f: &dyn Fn(&Point) -> f64| points.iter().map(f).collect::<Vec<_>>();
-    let lambda = |p: &Point| {
-        Dissipation {
-            model: p.model,
-            mu: MU,
-        }
-        .lambda()
-            / MU
-    };
+    let lambda = |p: &Point| p.model.viscosity(MU).lambda / MU;
     write_table(
         path,
         vec![
@@ -287,7 +280,7 @@ fn plot(path: &std::path::Path, points: &[Point]) -> Result<(), Box<dyn std::err
             .filter(|p| {
                 p.dim == dim
                     && p.method == "static"
-                    && matches!(p.model, DissipationModel::MonaghanClearyGingold)
+                    && matches!(p.model, PaperDissipation::MonaghanClearyGingold)
             })
             .map(|p| p.n)
             .max()
@@ -300,7 +293,7 @@ fn plot(path: &std::path::Path, points: &[Point]) -> Result<(), Box<dyn std::err
                         && p.method == "static"
                         && p.direction == dir
                         && p.n == finest
-                        && matches!(p.model, DissipationModel::MonaghanClearyGingold)
+                        && matches!(p.model, PaperDissipation::MonaghanClearyGingold)
                 })
                 .map(|p| (p.h_over_dx, p.kappa_over_mu))
                 .collect();

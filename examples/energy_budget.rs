@@ -40,7 +40,7 @@ fn scene(nx: usize, fixed_dt: Option<f64>) -> SphResult<Simulation<D2>> {
         .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
         .kernel(KernelKind::WendlandC2, 1.5 * dx)
         .eos(WeaklyCompressible::linear(1.0, 10.0).with_thermal(1.0, 1.0, 0.0))
-        .dissipation(DissipationModel::MonaghanClearyGingold, 0.02)
+        .dissipation(MonaghanClearyGingold::new(0.02))
         .entropy(EntropyForm::PairwiseSplit)
         .time_stepping(TimeStepping {
             fixed: fixed_dt,

@@ -41,10 +41,10 @@ struct Run {
     error: f64,
 }
 
-fn model_of(name: &str) -> Option<DissipationModel> {
+fn model_of(name: &str) -> Option<PaperDissipation> {
     match name {
-        "mcg" => Some(DissipationModel::MonaghanClearyGingold),
-        "morris" => Some(DissipationModel::Morris),
+        "mcg" => Some(PaperDissipation::MonaghanClearyGingold),
+        "morris" => Some(PaperDissipation::Morris),
         _ => None,
     }
 }
@@ -96,7 +96,7 @@ fn taylor_green(model: &'static str, kernel: KernelKind, cfl: f64, h_over_dx: f6
                 ..Default::default()
             });
         if let Some(m) = model_of(model) {
-            b = b.dissipation(m, 1.0 / re);
+            b = b.paper_dissipation(m, 1.0 / re);
         }
         let mut sim = b.build()?;
         sim.spawn_fluid(&ecsph::testing::lattice::<D2>([nx, nx, 1], dx), dx, |r| {
@@ -132,7 +132,7 @@ fn disc(model: &'static str, cfl: f64, h_over_dx: f64) -> Run {
                 ..Default::default()
             });
         if let Some(m) = model_of(model) {
-            b = b.dissipation(m, 0.5 / re);
+            b = b.paper_dissipation(m, 0.5 / re);
         }
         let mut sim = b.build()?;
         let pts: Vec<DVec2> = hex_lattice(30, 34, dx)

@@ -78,8 +78,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let kernel =
         KernelKind::from_name(&args.kernel).ok_or(format!("unknown kernel `{}`", args.kernel))?;
     let model = match args.model.as_str() {
-        "mcg" => DissipationModel::MonaghanClearyGingold,
-        "morris" => DissipationModel::Morris,
+        "mcg" => PaperDissipation::MonaghanClearyGingold,
+        "morris" => PaperDissipation::Morris,
         other => return Err(format!("unknown model `{other}` (mcg, morris)").into()),
     };
     if args.nx < 4 || !(args.t_end > 0.0) || !(args.re > 0.0) {

@@ -1,5 +1,6 @@
 #![doc = include_str!("../README.md")]
 
+pub mod builder;
 pub mod components;
 pub mod dim;
 pub mod eos;
@@ -8,17 +9,21 @@ pub mod kernel;
 pub mod neighbours;
 pub mod output;
 pub mod plain;
+pub mod plugin;
 pub mod resources;
 pub mod scene;
 pub mod schedule;
+pub mod schemes;
+pub mod simulation;
 pub mod testing;
 pub mod validation;
 
 #[path = "../systems/mod.rs"]
 pub mod systems;
 
-/// Everything a scene or a user system usually needs.
+/// Everything a scene, a user system or a user plugin usually needs.
 pub mod prelude {
+    pub use crate::builder::SimulationBuilder;
     pub use crate::components::*;
     pub use crate::dim::{D2, D3, Dim, Vector};
     pub use crate::eos::{
@@ -28,20 +33,32 @@ pub mod prelude {
     pub use crate::kernel::{Kernel, KernelEval, KernelKind, SmoothingKernel};
     pub use crate::neighbours::NeighbourList;
     pub use crate::output::{Codec, Every, OnExisting, OutputConfig, ParticleColumns, RunMetadata};
+    pub use crate::plugin::{Scene, SphPlugin, SphScheme};
     pub use crate::resources::*;
-    pub use crate::schedule::{Simulation, SimulationBuilder, SphStep, SphSystems};
+    pub use crate::schedule::{SphStep, SphSystems};
+    pub use crate::schemes::Colagrossi2017;
+    pub use crate::simulation::Simulation;
     pub use crate::systems::body_force::body_force;
+    pub use crate::systems::checks::StabilityChecks;
     pub use crate::systems::density::summation_density;
     pub use crate::systems::diagnostics::diagnostics;
-    pub use crate::systems::dissipation::espanol_revenga2003::newtonian_dissipation;
-    pub use crate::systems::dissipation::monaghan_cleary_gingold::mcg_dissipation;
-    pub use crate::systems::dissipation::morris1997::morris_dissipation;
+    pub use crate::systems::dissipation::{
+        DissipationModel, DissipationPlugin, EspanolRevenga2003, MonaghanClearyGingold, Morris1997,
+        PaperDissipation, dissipation,
+    };
     pub use crate::systems::entropy::entropy_rate;
-    pub use crate::systems::eos::{EosSummary, equation_of_state};
+    pub use crate::systems::eos::{EosPlugin, EosSummary, equation_of_state};
     pub use crate::systems::integrate::{kick, kick_drift};
     pub use crate::systems::neighbours::find_neighbours;
     pub use crate::systems::output::write_output;
-    pub use crate::systems::pressure::pressure_force;
+    pub use crate::systems::pressure::{PressureForce, clear_forces, pressure_force};
     pub use crate::systems::timestep::time_step;
+    pub use bevy_ecs::prelude::*;
     pub use glam::{DVec2, DVec3};
 }
+
+/// The ECS this crate is built on, re-exported so that one dependency is enough (systems,
+/// queries and resources of a user's own crate use it as `ecsph::bevy_ecs`).
+pub use bevy_ecs;
+/// The vector types of positions and velocities.
+pub use glam;

@@ -6,7 +6,7 @@
 //! predicted velocity, energy and momentum sums), with the state kept as structure-of-arrays
 //! permuted into the neighbour list's cell order after each rebuild, so the pair loops read
 //! it directly and nothing is gathered or scattered. With a fixed `dt` it reproduces the
-//! ECS [`Simulation`](crate::schedule::Simulation) of the same scene bit for bit (tested),
+//! ECS [`Simulation`](crate::simulation::Simulation) of the same scene bit for bit (tested),
 //! which makes the timing comparison one of overhead alone.
 
 use crate::dim::{Dim, Vector};
@@ -15,7 +15,7 @@ use crate::kernel::SmoothingKernel;
 use crate::neighbours::NeighbourList;
 use crate::resources::Domain;
 use crate::systems::density::kernel_sums;
-use crate::systems::dissipation::monaghan_cleary_gingold::MonaghanClearyGingold;
+use crate::systems::dissipation::MonaghanClearyGingold;
 use crate::systems::dissipation::{WallPairs, dissipation_sums};
 use crate::systems::pressure::pressure_sums;
 use crate::with_kernel;
@@ -108,7 +108,7 @@ impl<D: Dim> PlainStep<D> {
             domain,
             kernel,
             eos,
-            model: MonaghanClearyGingold::new::<D>(mu),
+            model: MonaghanClearyGingold::new(mu),
             sums: Vec::new(),
             pv2: Vec::new(),
             pforce: Vec::new(),
@@ -257,8 +257,8 @@ mod tests {
     use crate::dim::D2;
     use crate::eos::WeaklyCompressible;
     use crate::kernel::KernelKind;
-    use crate::resources::{DissipationModel, EntropyForm, TimeStepping};
-    use crate::schedule::Simulation;
+    use crate::resources::{EntropyForm, TimeStepping};
+    use crate::simulation::Simulation;
     use crate::testing::{SplitMix64, lattice, perturb};
     use glam::DVec2;
 
@@ -279,7 +279,7 @@ mod tests {
             .domain(domain.clone())
             .kernel(kernel.kind, kernel.h)
             .eos(eos)
-            .dissipation(DissipationModel::MonaghanClearyGingold, mu)
+            .dissipation(MonaghanClearyGingold::new(mu))
             .entropy(EntropyForm::PairwiseSplit)
             .time_stepping(TimeStepping {
                 fixed: Some(dt),

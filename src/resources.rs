@@ -194,7 +194,8 @@ impl DtLimit {
     }
 }
 
-/// Time-step control (DESIGN §2):
+/// Time-step control (the explicit limits of weakly-compressible SPH, Monaghan 1992 and
+/// Morris et al. 1997, with the viscous limit on the longitudinal viscosity):
 /// `dt = min(C_cfl h / (c0 + |u|max), C_nu rho_min h^2 / mu_L, C_f sqrt(h / |a|max), dt_max)`.
 #[derive(Resource, Copy, Clone, Debug, PartialEq)]
 pub struct TimeStepping {
@@ -210,6 +211,37 @@ pub struct TimeStepping {
     pub fixed: Option<f64>,
 }
 
+impl TimeStepping {
+    /// Checks the factors (finite, positive) and `dt_max` (positive).
+    pub fn validate(&self) -> Result<(), SphError> {
+        let positive = |name: &'static str, value: f64| {
+            if value.is_finite() && value > 0.0 {
+                Ok(())
+            } else {
+                Err(SphError::InvalidParameter {
+                    name,
+                    value,
+                    reason: "must be finite and positive",
+                })
+            }
+        };
+        positive("time_stepping.cfl", self.cfl)?;
+        positive("time_stepping.viscous", self.viscous)?;
+        positive("time_stepping.force", self.force)?;
+        if !(self.dt_max > 0.0) {
+            return Err(SphError::InvalidParameter {
+                name: "time_stepping.dt_max",
+                value: self.dt_max,
+                reason: "must be positive",
+            });
+        }
+        if let Some(dt) = self.fixed {
+            positive("time_stepping.fixed", dt)?;
+        }
+        Ok(())
+    }
+}
+
 impl Default for TimeStepping {
     fn default() -> Self {
         Self {
@@ -222,61 +254,40 @@ impl Default for TimeStepping {
     }
 }
 
-/// Dissipation models.
-#[derive(Copy, Clone, Debug, Default, PartialEq)]
-pub enum DissipationModel {
-    /// Monaghan-Cleary-Gingold (II.43): central pair forces, `lambda = mu`, bulk viscosity
-    /// `kappa = mu (1 + 2/n)`. The default.
-    #[default]
-    MonaghanClearyGingold,
-    /// Morris, Fox & Zhu 1997 (II.46, `C = 2 mu`): forces along `u_ij`, `lambda = -mu`.
-    Morris,
-    /// The general Newtonian form (III.55) with a free second viscosity `lambda` (Pa s).
-    Newtonian {
-        /// Second (Lamé) viscosity `lambda` (Pa s).
-        lambda: f64,
-    },
-}
-
-impl DissipationModel {
-    /// Lower-case name for metadata.
-    pub fn name(self) -> &'static str {
-        match self {
-            DissipationModel::MonaghanClearyGingold => "mcg",
-            DissipationModel::Morris => "morris",
-            DissipationModel::Newtonian { .. } => "newtonian",
-        }
-    }
-}
-
-/// The viscosity of the scene: model and dynamic viscosity `mu` (Pa s).
+/// The continuum viscosities of a scene's dissipation model (Pa s): shear `mu` and second
+/// (Lamé) `lambda`. Inserted by the dissipation plugin from
+/// [`PaperDissipation::viscosity`](crate::systems::dissipation::DissipationModel::viscosity).
 #[derive(Resource, Copy, Clone, Debug, PartialEq)]
-pub struct Dissipation {
-    /// The pair-force model.
-    pub model: DissipationModel,
+pub struct Viscosity {
     /// Dynamic (shear) viscosity `mu` (Pa s).
     pub mu: f64,
+    /// Second viscosity `lambda` (Pa s): `mu` for MCG, `-mu` for Morris.
+    pub lambda: f64,
 }
 
-impl Dissipation {
-    /// The second viscosity the model implies (Pa s): `mu` for MCG, `-mu` for Morris.
-    pub fn lambda(&self) -> f64 {
-        match self.model {
-            DissipationModel::MonaghanClearyGingold => self.mu,
-            DissipationModel::Morris => -self.mu,
-            DissipationModel::Newtonian { lambda } => lambda,
-        }
-    }
-
+impl Viscosity {
     /// Longitudinal viscosity `mu_L = 2 mu + lambda` (Pa s): the rate at which a compression
     /// wave diffuses, and so what the viscous time-step limit must use (`3 mu` for MCG).
     pub fn longitudinal(&self) -> f64 {
-        2.0 * self.mu + self.lambda()
+        2.0 * self.mu + self.lambda
     }
 
     /// Bulk viscosity `kappa = lambda + 2 mu / n` (II.41) (Pa s).
     pub fn bulk<D: Dim>(&self) -> f64 {
-        self.lambda() + 2.0 * self.mu / D::N as f64
+        self.lambda + 2.0 * self.mu / D::N as f64
+    }
+}
+
+/// Whether the scene's total energy is an invariant: false when a plugin does work on the
+/// fluid from outside (walls, shifting; see
+/// [`SphPlugin::conserves_energy`](crate::plugin::SphPlugin::conserves_energy)), and the energy
+/// check of [`StabilityChecks`] is then not applied.
+#[derive(Resource, Copy, Clone, Debug, PartialEq, Eq)]
+pub struct EnergyInvariant(pub bool);
+
+impl Default for EnergyInvariant {
+    fn default() -> Self {
+        Self(true)
     }
 }
 
@@ -343,38 +354,83 @@ pub struct Diagnostics {
     pub max_density: f64,
     /// Number of fluid particles.
     pub particles: u64,
+    /// `sum_i |m_i e_i|` (J): the scale of the internal energy's round-off, against which
+    /// the energy check judges a change of the total.
+    pub energy_magnitude: f64,
 }
 
-/// Every step's [`Diagnostics`], in order.
-#[derive(Resource, Clone, Debug, Default)]
-pub struct DiagnosticsLog(pub Vec<Diagnostics>);
-
-/// The stability envelope a run is checked against each step, at the cost of a few
-/// comparisons per particle in the time-step pass (see BENCHMARKS.md).
-#[derive(Resource, Copy, Clone, Debug, PartialEq)]
-pub struct StabilityChecks {
-    /// Allowed range of `rho / rho0`; a weakly-compressible run outside it has left the
-    /// regime of its equation of state.
-    pub density_band: (f64, f64),
-    /// Smallest allowed `dt` as a fraction of the first step's.
-    pub dt_floor: f64,
-    /// Largest allowed rise of the total energy, as a fraction of the initial kinetic energy
-    /// (`None`: not checked). Only meaningful for isolated scenes with viscous heating; the
-    /// builder turns it off for shifted scenes.
-    pub energy_rise: Option<f64>,
-    /// Check that every particle's state is finite after every set, naming the first set
-    /// that broke it (costs a pass over the particles per set).
-    pub debug_invariants: bool,
+/// The recent steps' [`Diagnostics`], in order, bounded: it keeps the first row (the
+/// reference of the energy check) and at least the last [`capacity`](Self::capacity) rows,
+/// at most twice that, so that its memory stays flat over a run of any length. A run with
+/// output writes every row to the `diagnostics/` table before it is dropped.
+#[derive(Resource, Clone, Debug)]
+pub struct DiagnosticsLog {
+    first: Option<Diagnostics>,
+    rows: Vec<Diagnostics>,
+    capacity: usize,
+    dropped: u64,
 }
 
-impl Default for StabilityChecks {
+impl Default for DiagnosticsLog {
     fn default() -> Self {
+        Self::with_capacity(Self::DEFAULT_CAPACITY)
+    }
+}
+
+impl DiagnosticsLog {
+    /// Rows kept by default: 65 536 (about 13 MB).
+    pub const DEFAULT_CAPACITY: usize = 1 << 16;
+
+    /// A log that keeps at least the last `capacity` rows (at least 1).
+    pub fn with_capacity(capacity: usize) -> Self {
         Self {
-            density_band: (0.5, 2.0),
-            dt_floor: 1e-4,
-            energy_rise: Some(0.05),
-            debug_invariants: false,
+            first: None,
+            rows: Vec::new(),
+            capacity: capacity.max(1),
+            dropped: 0,
         }
+    }
+
+    /// Appends a row, dropping the oldest `capacity` rows when `2 capacity` are held.
+    pub fn push(&mut self, d: Diagnostics) {
+        if self.first.is_none() {
+            self.first = Some(d.clone());
+        }
+        if self.rows.len() >= 2 * self.capacity {
+            self.rows.drain(..self.capacity);
+            self.dropped += self.capacity as u64;
+        }
+        self.rows.push(d);
+    }
+
+    /// The rows held, oldest first.
+    pub fn rows(&self) -> &[Diagnostics] {
+        &self.rows
+    }
+
+    /// The run's first row (kept even after it is dropped from [`rows`](Self::rows)).
+    pub fn first(&self) -> Option<&Diagnostics> {
+        self.first.as_ref()
+    }
+
+    /// The latest row.
+    pub fn last(&self) -> Option<&Diagnostics> {
+        self.rows.last()
+    }
+
+    /// How many rows have been dropped so far.
+    pub fn dropped(&self) -> u64 {
+        self.dropped
+    }
+
+    /// The number of rows kept at least.
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    /// Whether the next [`push`](Self::push) drops rows: a writer flushes before it.
+    pub fn full(&self) -> bool {
+        self.rows.len() >= 2 * self.capacity
     }
 }
 

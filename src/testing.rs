@@ -55,39 +55,7 @@ impl SplitMix64 {
     }
 }
 
-/// Cell-centred points of a regular lattice: `counts[k]` points along axis `k`, spacing `dx`
-/// (m), starting at `dx/2` (so the lattice tiles the periodic box `[0, counts * dx)`).
-pub fn lattice<D: Dim>(counts: [usize; 3], dx: f64) -> Vec<D::Vector> {
-    let nz = if D::N == 3 { counts[2] } else { 1 };
-    let mut out = Vec::with_capacity(counts[0] * counts[1] * nz);
-    for k in 0..nz {
-        for j in 0..counts[1] {
-            for i in 0..counts[0] {
-                let c = [
-                    (i as f64 + 0.5) * dx,
-                    (j as f64 + 0.5) * dx,
-                    (k as f64 + 0.5) * dx,
-                ];
-                out.push(D::Vector::from_slice(&c[..D::N]));
-            }
-        }
-    }
-    out
-}
-
-/// A 2D hexagonal lattice of spacing `dx` (m) with `nx` points per row and `ny` rows (even
-/// for periodicity), rows `dx sqrt(3)/2` apart, odd rows shifted by `dx/2`.
-pub fn hex_lattice(nx: usize, ny: usize, dx: f64) -> Vec<glam::DVec2> {
-    let dy = dx * 3f64.sqrt() / 2.0;
-    (0..ny)
-        .flat_map(|j| {
-            (0..nx).map(move |i| {
-                let shift = if j % 2 == 1 { 0.5 } else { 0.0 };
-                glam::DVec2::new((i as f64 + 0.25 + shift) * dx, (j as f64 + 0.5) * dy)
-            })
-        })
-        .collect()
-}
+pub use crate::scene::{hex_lattice, lattice};
 
 /// Moves every point by a uniform random offset of at most `amplitude` (m) per axis.
 pub fn perturb<V: Vector>(points: &mut [V], amplitude: f64, seed: u64) {

@@ -5,11 +5,7 @@
 use crate::components::{Density, Entropy, Fluid, Mass, Position, Velocity, ViscousHeating};
 use crate::dim::{Dim, Vector};
 use crate::eos::Eos;
-use crate::error::SphError;
-use crate::resources::{
-    BodyForce, Clock, Diagnostics, DiagnosticsLog, RunStatus, StabilityChecks, TimeStepping,
-};
-use crate::systems::timestep::StepReport;
+use crate::resources::{BodyForce, Clock, Diagnostics, DiagnosticsLog};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
 
@@ -40,10 +36,6 @@ pub fn diagnostics<D: Dim>(
     clock: Res<Clock>,
     eos: Res<Eos>,
     body: Option<Res<BodyForce<D>>>,
-    checks: Option<Res<StabilityChecks>>,
-    report: Option<Res<StepReport>>,
-    stepping: Option<Res<TimeStepping>>,
-    mut status: ResMut<RunStatus>,
     mut diag: ResMut<Diagnostics>,
     mut log: ResMut<DiagnosticsLog>,
     particles: Query<
@@ -103,33 +95,8 @@ pub fn diagnostics<D: Dim>(
         d.max_density = 0.0;
         d.angular_momentum = DVec3::ZERO;
     }
-    // An isolated scene's total energy may fall (dissipation without heating) but never
-    // rise beyond the integration error.
-    if let (Some(tol), Some(first)) = (checks.and_then(|c| c.energy_rise), log.0.first())
-        && first.kinetic > 0.0
-        // Beyond the tolerance and the rounding of the energy terms themselves.
-        && d.total - first.total > tol * first.kinetic + 8.0 * f64::EPSILON * magnitude
-    {
-        status.fail(SphError::Unstable {
-            step: d.step,
-            time: d.time,
-            stage: "Diagnostics",
-            id: None,
-            position: Vec::new(),
-            quantity: "total energy rise / initial kinetic energy",
-            value: (d.total - first.total) / first.kinetic,
-            cause: match (report, stepping) {
-                (Some(r), Some(s)) => r.violated(&s),
-                _ => None,
-            }
-            .unwrap_or_else(|| {
-                "energy is created within the step's limits: a force that does work outside the potential \
-                 (a user system), or a model outside its assumptions"
-                    .into()
-            }),
-        });
-    }
-    log.0.push(d.clone());
+    d.energy_magnitude = magnitude;
+    log.push(d.clone());
     *diag = d;
 }
 
@@ -163,6 +130,6 @@ mod tests {
         // Linear liquid at rho0 = 1000, s = 0: e = c_v T0.
         assert!((d.internal - 4.0 * 4182.0 * 293.15).abs() < 1e-6);
         assert_eq!(d.total, d.kinetic + d.internal + d.potential);
-        assert_eq!(world.resource::<DiagnosticsLog>().0.len(), 1);
+        assert_eq!(world.resource::<DiagnosticsLog>().rows().len(), 1);
     }
 }

@@ -1,24 +1,27 @@
-//! The systems: one file per equation of the model, each a plain bevy system whose
-//! parameters declare exactly the data it reads and writes.
+//! The systems: one folder per model family, one file per method, each system a plain bevy
+//! system whose parameters declare exactly the data it reads and writes. Each family also
+//! holds its plugin ([`crate::plugin::SphPlugin`]), which adds its systems to their sets.
 //!
-//! | set ([`SphSystems`](crate::schedule::SphSystems)) | system | paper |
-//! |---|---|---|
-//! | `Drift` | [`integrate::kick_drift`], [`walls::adami2012::move_walls`] | first half kick, drift, velocity/entropy prediction |
-//! | `Neighbours` | [`neighbours::find_neighbours`] | cell list, CSR pairs |
-//! | `Density` | [`density::summation_density`], or [`density::molteni_colagrossi2009`] (opt-in, with its predictor in `Drift`) | II.13, II.16; d/dt of II.13 |
-//! | `Eos` | [`eos::equation_of_state`] | II.3, II.4 |
-//! | `Walls` | [`walls::adami2012::extrapolate_walls`] (scenes with walls) | Adami et al. 2012 |
-//! | `Pressure` | [`pressure::pressure_force`] | II.19 |
-//! | `Dissipation` | [`dissipation`] | II.43, II.46, III.55 |
-//! | `BodyForces` | [`body_force::body_force`] | `m_i f_i` of II.19 |
-//! | `Entropy` | [`entropy::entropy_rate`] | II.12 |
-//! | `Kick` | [`integrate::kick`] | closing half kick |
-//! | `Shifting` | [`shifting::shift_particles`] (opt-in) | particle shifting |
-//! | `Timestep` | [`timestep::time_step`] | CFL, viscous and force limits |
-//! | `Diagnostics` | [`diagnostics::diagnostics`] | II.7, A.7, momenta |
-//! | `Output` | [`output::write_output`] | Parquet tables |
+//! | set ([`SphSystems`](crate::schedule::SphSystems)) | system | plugin | paper |
+//! |---|---|---|---|
+//! | `Drift` | [`integrate::kick_drift`]; [`walls::adami2012::move_walls`], [`density::molteni_colagrossi2009::continuity_predict`] | [`core::Core`]; walls, continuity | first half kick, drift, velocity/entropy prediction |
+//! | `Neighbours` | [`neighbours::find_neighbours`] | [`core::Core`] | cell list, CSR pairs |
+//! | `Density` | [`density::summation_density`] or [`density::molteni_colagrossi2009::continuity_density`] | [`density::SummationDensity`] (default), [`density::molteni_colagrossi2009::ContinuityDensity`] | II.13, II.16; d/dt of II.13 |
+//! | `Eos` | [`eos::equation_of_state`] | [`eos::EosPlugin`] | II.3, II.4 |
+//! | `Walls` | [`walls::adami2012::extrapolate_walls`] | [`WallBoundary`](crate::resources::WallBoundary) | Adami et al. 2012 |
+//! | `Pressure` | [`pressure::clear_forces`], [`pressure::pressure_force`] | [`core::Core`], [`pressure::PressureForce`] | II.19 |
+//! | `Dissipation` | [`dissipation::dissipation`] | [`dissipation::DissipationPlugin`] | II.43, II.46, III.55 |
+//! | `BodyForces` | [`body_force::body_force`] and user forces | [`BodyForce`](crate::resources::BodyForce) | `m_i f_i` of II.19 |
+//! | `Entropy` | [`entropy::entropy_rate`] | [`EntropyForm`](crate::resources::EntropyForm) | II.12 |
+//! | `Kick` | [`integrate::kick`] | [`core::Core`] | closing half kick |
+//! | `Shifting` | [`shifting::shift_particles`] | [`shifting::ParticleShifting`] | Lind et al. 2012 |
+//! | `Timestep` | [`timestep::time_step`] | [`core::Core`] | CFL, viscous and force limits |
+//! | `Diagnostics` | [`diagnostics::diagnostics`], [`checks::energy_check`] | [`core::Core`], [`checks::StabilityChecks`] | II.7, A.7, momenta |
+//! | `Output` | [`output::write_output`] | [`OutputConfig`](crate::output::OutputConfig) | Parquet tables |
 
 pub mod body_force;
+pub mod checks;
+pub mod core;
 pub mod density;
 pub mod diagnostics;
 pub mod dissipation;

@@ -1,4 +1,5 @@
-//! Time-step control (DESIGN §2):
+//! Time-step control (the explicit limits of weakly-compressible SPH; the viscous one on the
+//! longitudinal viscosity):
 //! `dt = min(C_cfl h / (c_max + |u|max), C_nu rho_min h^2 / mu_L, C_f sqrt(h / |a|max), dt_max)`
 //! with `mu_L = max(2 mu + lambda, mu)` (Pa s): a compression wave diffuses with the
 //! longitudinal viscosity `2 mu + lambda` (`3 mu` for MCG), faster than a shear wave, so the
@@ -10,7 +11,8 @@ use crate::dim::{Dim, Vector};
 use crate::eos::Eos;
 use crate::error::SphError;
 use crate::kernel::SmoothingKernel;
-use crate::resources::{Clock, Dissipation, DtLimit, RunStatus, StabilityChecks, TimeStepping};
+use crate::resources::{Clock, DtLimit, RunStatus, TimeStepping, Viscosity};
+use crate::systems::checks::StabilityChecks;
 use crate::systems::eos::EosSummary;
 use bevy_ecs::prelude::*;
 
@@ -110,7 +112,7 @@ pub fn time_step<D: Dim>(
     eos_summary: Res<EosSummary>,
     eos: Res<Eos>,
     checks: Option<Res<StabilityChecks>>,
-    dissipation: Option<Res<Dissipation>>,
+    dissipation: Option<Res<Viscosity>>,
     mut status: ResMut<RunStatus>,
     mut report: ResMut<StepReport>,
     particles: Query<
@@ -245,7 +247,7 @@ pub fn time_step<D: Dim>(
 mod tests {
     use super::*;
     use crate::dim::D2;
-    use crate::resources::DissipationModel;
+    use crate::systems::dissipation::PaperDissipation;
     use crate::testing::LatticeWorld;
     use bevy_ecs::system::RunSystemOnce;
 
@@ -255,12 +257,12 @@ mod tests {
         (c.dt, c.limit)
     }
 
-    fn scene(mu: f64, model: DissipationModel) -> World {
+    fn scene(mu: f64, model: PaperDissipation) -> World {
         let mut world = LatticeWorld::<D2>::new([4, 4], 0.1, 2.0).build();
         world.insert_resource(EosSummary {
             max_sound_speed: 10.0,
         });
-        world.insert_resource(Dissipation { model, mu });
+        world.insert_resource(model.viscosity(mu));
         for mut rho in world.query::<&mut Density>().iter_mut(&mut world) {
             rho.0 = 1000.0;
         }
@@ -269,7 +271,7 @@ mod tests {
 
     #[test]
     fn acoustic_limit_at_rest() {
-        let mut world = scene(1e-3, DissipationModel::MonaghanClearyGingold);
+        let mut world = scene(1e-3, PaperDissipation::MonaghanClearyGingold);
         let (dt, limit) = run(&mut world);
         assert_eq!(limit, DtLimit::Acoustic);
         assert!((dt - 0.25 * 0.2 / 10.0).abs() < 1e-15);
@@ -280,21 +282,21 @@ mod tests {
     fn viscous_limit_uses_longitudinal_viscosity() {
         let mu = 2000.0;
         let h2 = 0.2 * 0.2;
-        let (dt, limit) = run(&mut scene(mu, DissipationModel::MonaghanClearyGingold));
+        let (dt, limit) = run(&mut scene(mu, PaperDissipation::MonaghanClearyGingold));
         assert_eq!(limit, DtLimit::Viscous);
         assert!((dt - 0.125 * 1000.0 * h2 / (3.0 * mu)).abs() < 1e-15);
-        let (dt, _) = run(&mut scene(mu, DissipationModel::Morris));
+        let (dt, _) = run(&mut scene(mu, PaperDissipation::Morris));
         assert!((dt - 0.125 * 1000.0 * h2 / mu).abs() < 1e-15);
         let (dt, _) = run(&mut scene(
             mu,
-            DissipationModel::Newtonian { lambda: 2.0 * mu },
+            PaperDissipation::Newtonian { lambda: 2.0 * mu },
         ));
         assert!((dt - 0.125 * 1000.0 * h2 / (4.0 * mu)).abs() < 1e-15);
     }
 
     #[test]
     fn force_limit_and_non_finite_force() {
-        let mut world = scene(0.0, DissipationModel::MonaghanClearyGingold);
+        let mut world = scene(0.0, PaperDissipation::MonaghanClearyGingold);
         for (m, mut f) in world
             .query::<(&Mass, &mut Force<D2>)>()
             .iter_mut(&mut world)

@@ -14,7 +14,7 @@ use ecsph::validation::bulk_viscosity::*;
 
 const MU: f64 = 2e-3;
 
-fn setup(n: usize, h_over_dx: f64, model: DissipationModel) -> WaveSetup {
+fn setup(n: usize, h_over_dx: f64, model: PaperDissipation) -> WaveSetup {
     WaveSetup {
         n,
         h_over_dx,
@@ -49,8 +49,8 @@ fn static_2d_every_model() {
 #[test]
 fn static_3d_mcg_and_morris() {
     for model in [
-        DissipationModel::MonaghanClearyGingold,
-        DissipationModel::Morris,
+        PaperDissipation::MonaghanClearyGingold,
+        PaperDissipation::Morris,
     ] {
         let (al, at) = static_coefficients::<D3>(&setup(32, 1.5, model));
         check(
@@ -65,7 +65,7 @@ fn static_3d_mcg_and_morris() {
 /// the anisotropy is real, and the direction average above is what removes it.
 #[test]
 fn single_direction_shows_the_lattice_anisotropy() {
-    let s = setup(30, 1.5, DissipationModel::MonaghanClearyGingold);
+    let s = setup(30, 1.5, PaperDissipation::MonaghanClearyGingold);
     let al = static_coefficient::<D2>(&s, [1, 0, 0], Polarization::Longitudinal);
     let at = static_coefficient::<D2>(&s, [1, 0, 0], Polarization::Transverse);
     let along_x = kappa_over_mu::<D2>(al, at);
@@ -79,8 +79,8 @@ fn single_direction_shows_the_lattice_anisotropy() {
 #[test]
 fn dynamic_2d_mcg_and_morris() {
     for model in [
-        DissipationModel::MonaghanClearyGingold,
-        DissipationModel::Morris,
+        PaperDissipation::MonaghanClearyGingold,
+        PaperDissipation::Morris,
     ] {
         let d = DynamicSetup {
             wave: setup(30, 1.5, model),
@@ -100,7 +100,7 @@ fn dynamic_2d_mcg_and_morris() {
 #[test]
 fn dynamic_3d_mcg_and_morris() {
     let d = DynamicSetup {
-        wave: setup(24, 1.3, DissipationModel::MonaghanClearyGingold),
+        wave: setup(24, 1.3, PaperDissipation::MonaghanClearyGingold),
         c0: 2.0,
         amplitude: 2e-3,
         decay_times: 0.3,
@@ -110,7 +110,7 @@ fn dynamic_3d_mcg_and_morris() {
     // Morris's discrete operator is isotropic (a_L = a_T on any lattice), so one direction
     // measures it.
     let d = DynamicSetup {
-        wave: setup(24, 1.3, DissipationModel::Morris),
+        wave: setup(24, 1.3, PaperDissipation::Morris),
         ..d
     };
     let l = dynamic_coefficient::<D3>(&d, [1, 0, 0], Polarization::Longitudinal).unwrap();

@@ -42,13 +42,13 @@ fn linear_momentum_is_conserved_by_every_model() {
 
 /// A free blob (unbounded domain, no walls) of radius 0.5 m on a hexagonal lattice, in
 /// rigid rotation `omega = 1 rad/s` plus 5% noise.
-fn rotating_blob(model: DissipationModel, mu: f64) -> Simulation<D2> {
+fn rotating_blob(model: PaperDissipation, mu: f64) -> Simulation<D2> {
     let dx = 0.04;
     let mut sim = Simulation::<D2>::builder()
         .domain(Domain::unbounded())
         .kernel(KernelKind::WendlandC2, 1.5 * dx)
         .eos(WeaklyCompressible::linear(1.0, 10.0))
-        .dissipation(model, mu)
+        .paper_dissipation(model, mu)
         .build()
         .unwrap();
     let pts: Vec<DVec2> = hex_lattice(30, 34, dx)
@@ -70,7 +70,7 @@ fn rotating_blob(model: DissipationModel, mu: f64) -> Simulation<D2> {
 }
 
 /// Relative change of `L_z` over the run, against `sum m |r| |u|`.
-fn angular_drift(model: DissipationModel, mu: f64, steps: u64) -> f64 {
+fn angular_drift(model: PaperDissipation, mu: f64, steps: u64) -> f64 {
     let mut sim = rotating_blob(model, mu);
     sim.run_steps(steps).unwrap();
     let log = sim.diagnostics_log();
@@ -87,11 +87,11 @@ fn angular_drift(model: DissipationModel, mu: f64, steps: u64) -> f64 {
 fn angular_momentum_conserved_by_mcg_only() {
     let mu = 1e-2;
     let steps = 60;
-    let mcg = angular_drift(DissipationModel::MonaghanClearyGingold, mu, steps);
+    let mcg = angular_drift(PaperDissipation::MonaghanClearyGingold, mu, steps);
     assert!(mcg < 1e-12, "MCG: |dL/L| = {mcg:.3e}");
-    let morris = angular_drift(DissipationModel::Morris, mu, steps);
-    let lambda0 = angular_drift(DissipationModel::Newtonian { lambda: 0.0 }, mu, steps);
-    let lambda_mu = angular_drift(DissipationModel::Newtonian { lambda: mu }, mu, steps);
+    let morris = angular_drift(PaperDissipation::Morris, mu, steps);
+    let lambda0 = angular_drift(PaperDissipation::Newtonian { lambda: 0.0 }, mu, steps);
+    let lambda_mu = angular_drift(PaperDissipation::Newtonian { lambda: mu }, mu, steps);
     eprintln!(
         "|dL/L|: mcg {mcg:.3e}, morris {morris:.3e}, lambda=0 {lambda0:.3e}, lambda=mu {lambda_mu:.3e}"
     );
@@ -115,7 +115,7 @@ fn angular_momentum_conserved_by_mcg_in_3d() {
         let mut sim = Simulation::<D3>::builder()
             .kernel(KernelKind::WendlandC2, 1.3 * dx)
             .eos(WeaklyCompressible::linear(1.0, 10.0))
-            .dissipation(model, 2e-2)
+            .paper_dissipation(model, 2e-2)
             .build()
             .unwrap();
         let pts: Vec<DVec3> = ecsph::testing::lattice::<D3>([10, 10, 10], dx)
@@ -134,8 +134,8 @@ fn angular_momentum_conserved_by_mcg_in_3d() {
             .map(|d| (d.angular_momentum - l0).length() / l0.length())
             .fold(0.0, f64::max)
     };
-    let mcg = run(DissipationModel::MonaghanClearyGingold);
-    let morris = run(DissipationModel::Morris);
+    let mcg = run(PaperDissipation::MonaghanClearyGingold);
+    let morris = run(PaperDissipation::Morris);
     eprintln!("3D |dL|/|L|: mcg {mcg:.3e}, morris {morris:.3e}");
     assert!(mcg < 1e-12, "MCG 3D: {mcg:.3e}");
     assert!(morris > 1e-5, "Morris 3D: {morris:.3e}");
@@ -154,7 +154,7 @@ fn energy_error(dt: f64, t_end: f64) -> (f64, f64) {
     let mut sim = periodic_box(
         20,
         1.5,
-        Some(DissipationModel::MonaghanClearyGingold),
+        Some(PaperDissipation::MonaghanClearyGingold),
         2e-2,
         Some(EntropyForm::PairwiseSplit),
         eos,

@@ -1,6 +1,6 @@
 //! Free surfaces: Monaghan's elliptical drop with each density treatment.
 
-use ecsph::prelude::DissipationModel;
+use ecsph::prelude::PaperDissipation;
 use ecsph::validation::elliptical_drop::{DropDensity, EllipticalDrop, exact_axes};
 
 /// `(worst semi-major-axis error, |E - E0| / E_k0)` over the run to `t_end`.
@@ -84,8 +84,8 @@ fn standing_wave_decay_mcg_is_right_at_a_free_surface_morris_is_not() {
         assert!(peaks.len() >= 5, "{peaks:?}");
         -2.0 * fit_rate(&peaks) / scene.energy_decay()
     };
-    let mcg = ratio(DissipationModel::MonaghanClearyGingold);
-    let morris = ratio(DissipationModel::Morris);
+    let mcg = ratio(PaperDissipation::MonaghanClearyGingold);
+    let morris = ratio(PaperDissipation::Morris);
     eprintln!("nu_eff / nu at 20 per wavelength: MCG {mcg:.3}, Morris {morris:.3}");
     assert!((mcg - 1.0).abs() < 0.2, "MCG {mcg}");
     assert!(

@@ -27,7 +27,7 @@ fn empty_scene(dir: Option<&Path>, every: u64) -> Simulation<D2> {
         .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
         .kernel(KernelKind::WendlandC2, 1.3 * dx)
         .eos(WeaklyCompressible::linear(1.0, 10.0))
-        .dissipation(DissipationModel::MonaghanClearyGingold, 1e-2)
+        .dissipation(MonaghanClearyGingold::new(1e-2))
         .entropy(EntropyForm::PairwiseSplit);
     if let Some(dir) = dir {
         b = b.output(OutputConfig::new(dir).every_steps(every));

@@ -34,7 +34,7 @@ fn cloud() -> impl Strategy<Value = Cloud> {
         })
 }
 
-fn world(c: &Cloud, model: DissipationModel) -> World {
+fn world(c: &Cloud) -> World {
     let mut w = World::new();
     let domain = if c.periodic {
         Domain::<D2>::periodic(DVec2::ZERO, DVec2::ONE)
@@ -42,7 +42,6 @@ fn world(c: &Cloud, model: DissipationModel) -> World {
         Domain::<D2>::unbounded()
     };
     insert_default_resources::<D2>(&mut w, SmoothingKernel::new(c.kernel, c.h), domain);
-    w.insert_resource(Dissipation { model, mu: 0.1 });
     for (k, &(x, y, u, v)) in c.points.iter().enumerate() {
         w.spawn(FluidParticle::<D2>::new(
             k as u64,
@@ -55,24 +54,19 @@ fn world(c: &Cloud, model: DissipationModel) -> World {
     w
 }
 
-fn forces(w: &mut World, model: DissipationModel) {
+fn forces(w: &mut World, model: PaperDissipation) {
     w.run_system_once(find_neighbours::<D2>).unwrap();
     w.run_system_once(summation_density::<D2>).unwrap();
-    w.run_system_once(equation_of_state).unwrap();
+    w.run_system_once(equation_of_state::<Eos>).unwrap();
     w.run_system_once(pressure_force::<D2>).unwrap();
-    match model {
-        DissipationModel::MonaghanClearyGingold => w.run_system_once(mcg_dissipation::<D2>),
-        DissipationModel::Morris => w.run_system_once(morris_dissipation::<D2>),
-        DissipationModel::Newtonian { .. } => w.run_system_once(newtonian_dissipation::<D2>),
-    }
-    .unwrap();
+    model.run_once::<D2>(w, 0.1).unwrap();
 }
 
-fn models() -> impl Strategy<Value = DissipationModel> {
+fn models() -> impl Strategy<Value = PaperDissipation> {
     prop_oneof![
-        Just(DissipationModel::MonaghanClearyGingold),
-        Just(DissipationModel::Morris),
-        (-0.1..0.1f64).prop_map(|lambda| DissipationModel::Newtonian { lambda }),
+        Just(PaperDissipation::MonaghanClearyGingold),
+        Just(PaperDissipation::Morris),
+        (-0.1..0.1f64).prop_map(|lambda| PaperDissipation::Newtonian { lambda }),
     ]
 }
 
@@ -81,7 +75,7 @@ proptest! {
 
     #[test]
     fn neighbour_list_equals_brute_force(c in cloud()) {
-        let mut w = world(&c, DissipationModel::MonaghanClearyGingold);
+        let mut w = world(&c);
         w.run_system_once(find_neighbours::<D2>).unwrap();
         let list = w.resource::<NeighbourList<D2>>();
         let domain = w.resource::<Domain<D2>>().clone();
@@ -101,7 +95,7 @@ proptest! {
 
     #[test]
     fn pair_forces_sum_to_zero_density_positive_dissipation_non_negative(c in cloud(), model in models()) {
-        let mut w = world(&c, model);
+        let mut w = world(&c);
         forces(&mut w, model);
         let (mut sum, mut scale, mut heat) = (DVec2::ZERO, 0.0, 0.0);
         for (f, rho, h) in w.query::<(&Force<D2>, &Density, &ViscousHeating)>().iter(&w) {
@@ -109,7 +103,7 @@ proptest! {
             sum += f.0;
             scale += f.0.length();
             heat += h.0;
-            if !matches!(model, DissipationModel::Newtonian { .. }) {
+            if !matches!(model, PaperDissipation::Newtonian { .. }) {
                 prop_assert!(h.0 >= 0.0, "{:?} heating {}", model, h.0);
             }
         }
@@ -121,8 +115,8 @@ proptest! {
     #[test]
     fn mcg_exerts_no_torque(c in cloud()) {
         let c = Cloud { periodic: false, ..c };
-        let model = DissipationModel::MonaghanClearyGingold;
-        let mut w = world(&c, model);
+        let model = PaperDissipation::MonaghanClearyGingold;
+        let mut w = world(&c);
         forces(&mut w, model);
         let (mut torque, mut scale) = (0.0, 0.0);
         for (r, f) in w.query::<(&Position<D2>, &Force<D2>)>().iter(&w) {

@@ -25,10 +25,12 @@ fn a_minimal_scene_schedules_only_what_it_needs() {
         "find_neighbours",
         "summation_density",
         "equation_of_state",
+        "clear_forces",
         "pressure_force",
         "kick",
         "time_step",
         "diagnostics",
+        "energy_check",
     ] {
         assert!(has(&names, needed), "{needed} missing from {names:?}");
     }
@@ -38,13 +40,13 @@ fn a_minimal_scene_schedules_only_what_it_needs() {
             "{absent} scheduled in an inviscid isentropic scene: {names:?}"
         );
     }
-    assert_eq!(names.len(), 8, "{names:?}");
+    assert_eq!(names.len(), 10, "{names:?}");
 
     let mut full = Simulation::<D2>::builder()
         .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
         .kernel(KernelKind::WendlandC2, 0.05)
         .eos(liquid())
-        .dissipation(DissipationModel::Morris, 1e-3)
+        .dissipation(Morris1997::new(1e-3))
         .entropy(EntropyForm::Paper)
         .body_force(DVec2::new(0.0, -9.81))
         .build()
@@ -56,14 +58,14 @@ fn a_minimal_scene_schedules_only_what_it_needs() {
     );
     full.initialize().unwrap();
     let names = full.system_names();
-    for needed in ["morris_dissipation", "entropy_rate", "body_force"] {
+    for needed in ["Morris1997", "entropy_rate", "body_force"] {
         assert!(has(&names, needed), "{needed} missing from {names:?}");
     }
     // Systems run in the algorithm's order.
     let pos = |s: &str| names.iter().position(|n| n.contains(s)).unwrap();
     assert!(pos("kick_drift") < pos("find_neighbours"));
-    assert!(pos("pressure_force") < pos("morris_dissipation"));
-    assert!(pos("morris_dissipation") < pos("body_force"));
+    assert!(pos("pressure_force") < pos("Morris1997"));
+    assert!(pos("Morris1997") < pos("body_force"));
     assert!(pos("entropy_rate") < pos("integrate::kick<"));
 }
 
@@ -103,7 +105,7 @@ fn user_force_equals_builtin_body_force() {
             .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
             .kernel(KernelKind::WendlandC2, 1.3 * dx)
             .eos(liquid())
-            .dissipation(DissipationModel::MonaghanClearyGingold, 1e-3);
+            .dissipation(MonaghanClearyGingold::new(1e-3));
         if builtin {
             b = b.body_force(DVec2::new(2.0, 0.0));
         }
@@ -140,7 +142,7 @@ fn results_do_not_depend_on_the_thread_count() {
             let mut sim = periodic_box(
                 40,
                 1.3,
-                Some(DissipationModel::MonaghanClearyGingold),
+                Some(PaperDissipation::MonaghanClearyGingold),
                 1e-2,
                 Some(EntropyForm::PairwiseSplit),
                 liquid(),
@@ -178,7 +180,7 @@ fn bad_scenes_are_typed_errors() {
     ));
     assert!(matches!(
         base()
-            .dissipation(DissipationModel::MonaghanClearyGingold, -1.0)
+            .dissipation(MonaghanClearyGingold::new(-1.0))
             .build()
             .unwrap_err(),
         SphError::InvalidParameter { name: "mu", .. }

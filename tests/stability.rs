@@ -20,7 +20,7 @@ fn tg(
         .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
         .kernel(KernelKind::WendlandC2, 1.5 * dx)
         .eos(WeaklyCompressible::linear(1.0, 10.0))
-        .dissipation(DissipationModel::MonaghanClearyGingold, 1e-2)
+        .dissipation(MonaghanClearyGingold::new(1e-2))
         .time_stepping(stepping)
         .stability(checks);
     if let Some(dir) = output {
@@ -90,7 +90,7 @@ fn a_step_beyond_the_cfl_limit_is_caught_with_its_cause() {
         .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
         .kernel(KernelKind::WendlandC2, 1.5 / 20.0)
         .eos(WeaklyCompressible::linear(1.0, 10.0))
-        .dissipation(DissipationModel::MonaghanClearyGingold, 1e-2)
+        .dissipation(MonaghanClearyGingold::new(1e-2))
         .build()
         .unwrap();
     empty.restart_from(&last).unwrap();

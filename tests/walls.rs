@@ -51,7 +51,7 @@ fn couette_within_one_percent_and_converging() {
     }
     let worst = |ny| {
         let s = Channel {
-            model: DissipationModel::Morris,
+            model: PaperDissipation::Morris,
             ..Channel::morris1997(ChannelFlow::Couette, ny)
         };
         linf_at(&s, &[0.0225, 0.045, 0.1125])

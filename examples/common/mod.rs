@@ -156,12 +156,12 @@ pub fn chart(
 }
 
 /// `mcg`, `morris` or `lambda0` (the general form with `lambda = 0`).
-pub fn parse_model(name: &str) -> Result<ecsph::prelude::DissipationModel, String> {
-    use ecsph::prelude::DissipationModel;
+pub fn parse_model(name: &str) -> Result<ecsph::prelude::PaperDissipation, String> {
+    use ecsph::prelude::PaperDissipation;
     match name {
-        "mcg" => Ok(DissipationModel::MonaghanClearyGingold),
-        "morris" => Ok(DissipationModel::Morris),
-        "lambda0" => Ok(DissipationModel::Newtonian { lambda: 0.0 }),
+        "mcg" => Ok(PaperDissipation::MonaghanClearyGingold),
+        "morris" => Ok(PaperDissipation::Morris),
+        "lambda0" => Ok(PaperDissipation::Newtonian { lambda: 0.0 }),
         other => Err(format!("unknown model `{other}` (mcg, morris, lambda0)")),
     }
 }

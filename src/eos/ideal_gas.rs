@@ -2,7 +2,7 @@ use super::{EquationOfState, ThermoState};
 
 /// Ideal gas: `e(rho, s) = e_ref (rho / rho_ref)^(gamma - 1) exp((s - s_ref) / c_v)`,
 /// `p = (gamma - 1) rho e`, `T = e / c_v`, `c^2 = gamma p / rho`.
-#[derive(Copy, Clone, Debug, PartialEq)]
+#[derive(bevy_ecs::prelude::Resource, Copy, Clone, Debug, PartialEq)]
 pub struct IdealGas {
     /// Ratio of specific heats `gamma`.
     pub gamma: f64,

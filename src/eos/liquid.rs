@@ -18,7 +18,7 @@ pub enum Mechanical {
 /// where `e_mech = int_rho0^rho p(rho') / rho'^2 drho'` exactly, so `p = rho^2 de/drho` is the
 /// mechanical pressure, independent of `s`, and `T = T0 exp((s - s0) / c_v)` depends on `s`
 /// only. Viscous heating therefore raises `T` without feeding back into the flow.
-#[derive(Copy, Clone, Debug, PartialEq)]
+#[derive(bevy_ecs::prelude::Resource, Copy, Clone, Debug, PartialEq)]
 pub struct WeaklyCompressible {
     /// Rest density `rho0` (kg/m^n).
     pub rho0: f64,

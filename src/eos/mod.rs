@@ -57,6 +57,32 @@ impl Eos {
     }
 }
 
+/// The boxed form is an equation of state itself (each call forwards dynamically), so
+/// [`equation_of_state::<Eos>`](crate::systems::eos::equation_of_state) serves a World built by
+/// hand with only an [`Eos`] in it.
+impl EquationOfState for Eos {
+    #[inline]
+    fn energy(&self, rho: f64, s: f64) -> f64 {
+        self.0.energy(rho, s)
+    }
+    #[inline]
+    fn state(&self, rho: f64, s: f64) -> ThermoState {
+        self.0.state(rho, s)
+    }
+    fn reference_density(&self) -> f64 {
+        self.0.reference_density()
+    }
+    fn reference_sound_speed(&self) -> f64 {
+        self.0.reference_sound_speed()
+    }
+    fn entropy_for_temperature(&self, rho: f64, t: f64) -> f64 {
+        self.0.entropy_for_temperature(rho, t)
+    }
+    fn describe(&self) -> String {
+        self.0.describe()
+    }
+}
+
 impl std::ops::Deref for Eos {
     type Target = dyn EquationOfState;
     fn deref(&self) -> &Self::Target {

@@ -213,7 +213,8 @@ pub struct ParquetOutput {
     props: WriterProperties,
     next_time: f64,
     last_snapshot: Option<u64>,
-    diagnostics_flushed: usize,
+    /// The last step whose diagnostics row has been written.
+    diagnostics_flushed: Option<u64>,
     /// Files written so far, in order.
     pub files: Vec<PathBuf>,
 }
@@ -286,7 +287,7 @@ impl ParquetOutput {
             props,
             next_time: 0.0,
             last_snapshot: None,
-            diagnostics_flushed: 0,
+            diagnostics_flushed: None,
             files: Vec::new(),
         })
     }
@@ -459,15 +460,22 @@ impl ParquetOutput {
     /// Writes the diagnostics rows logged since the last flush, if any.
     pub fn flush_diagnostics<D: Dim>(&mut self, world: &mut World) -> SphResult<Option<PathBuf>> {
         let every = self.config.diagnostics_every;
-        let rows: Vec<Diagnostics> = {
+        let flushed = self.diagnostics_flushed;
+        let (rows, logged): (Vec<Diagnostics>, Option<u64>) = {
             let log = world.resource::<DiagnosticsLog>();
-            log.0[self.diagnostics_flushed.min(log.0.len())..]
+            let fresh = log
+                .rows()
                 .iter()
-                .filter(|d| d.step.is_multiple_of(every))
-                .cloned()
-                .collect()
+                .filter(|d| flushed.is_none_or(|s| d.step > s));
+            (
+                fresh
+                    .clone()
+                    .filter(|d| d.step.is_multiple_of(every))
+                    .cloned()
+                    .collect(),
+                log.last().map(|d| d.step).or(flushed),
+            )
         };
-        let logged = world.resource::<DiagnosticsLog>().0.len();
         if rows.is_empty() {
             self.diagnostics_flushed = logged;
             return Ok(None);

@@ -23,11 +23,9 @@ use crate::dim::{Dim, Vector};
 use crate::eos::{EquationOfState, WeaklyCompressible};
 use crate::error::SphResult;
 use crate::kernel::{KernelKind, SmoothingKernel};
-use crate::resources::{Dissipation, DissipationModel, Domain, TimeStepping};
-use crate::schedule::Simulation;
-use crate::systems::dissipation::espanol_revenga2003::newtonian_dissipation;
-use crate::systems::dissipation::monaghan_cleary_gingold::mcg_dissipation;
-use crate::systems::dissipation::morris1997::morris_dissipation;
+use crate::resources::{Domain, TimeStepping};
+use crate::simulation::Simulation;
+use crate::systems::dissipation::PaperDissipation;
 use crate::testing::{LatticeWorld, lattice};
 use bevy_ecs::prelude::*;
 use bevy_ecs::system::RunSystemOnce;
@@ -62,20 +60,20 @@ pub fn kappa_over_mu<D: Dim>(a_l: f64, a_t: f64) -> f64 {
 
 /// The models the paper compares: MCG (II.43), Morris (II.46) and the general form (III.55)
 /// with `lambda` = -mu, 0, mu, 2 mu.
-pub fn paper_models(mu: f64) -> [DissipationModel; 6] {
+pub fn paper_models(mu: f64) -> [PaperDissipation; 6] {
     [
-        DissipationModel::MonaghanClearyGingold,
-        DissipationModel::Morris,
-        DissipationModel::Newtonian { lambda: -mu },
-        DissipationModel::Newtonian { lambda: 0.0 },
-        DissipationModel::Newtonian { lambda: mu },
-        DissipationModel::Newtonian { lambda: 2.0 * mu },
+        PaperDissipation::MonaghanClearyGingold,
+        PaperDissipation::Morris,
+        PaperDissipation::Newtonian { lambda: -mu },
+        PaperDissipation::Newtonian { lambda: 0.0 },
+        PaperDissipation::Newtonian { lambda: mu },
+        PaperDissipation::Newtonian { lambda: 2.0 * mu },
     ]
 }
 
 /// The theoretical `kappa / mu` of a model: `lambda / mu + 2 / n`.
-pub fn expected_kappa_over_mu<D: Dim>(model: DissipationModel, mu: f64) -> f64 {
-    Dissipation { model, mu }.bulk::<D>() / mu
+pub fn expected_kappa_over_mu<D: Dim>(model: PaperDissipation, mu: f64) -> f64 {
+    model.viscosity(mu).bulk::<D>() / mu
 }
 
 /// A wave measurement: the periodic unit box with `n` particles per side.
@@ -88,7 +86,7 @@ pub struct WaveSetup {
     /// Kernel.
     pub kernel: KernelKind,
     /// Dissipation model.
-    pub model: DissipationModel,
+    pub model: PaperDissipation,
     /// Shear viscosity (Pa s); density is 1 kg/m^n.
     pub mu: f64,
 }
@@ -132,22 +130,16 @@ pub fn static_coefficient<D: Dim>(setup: &WaveSetup, m: [i32; 3], pol: Polarizat
     {
         u.0 = e * k.dot(r.0).sin();
     }
-    world.insert_resource(Dissipation {
-        model: setup.model,
-        mu: setup.mu,
-    });
     world
         .run_system_once(crate::systems::neighbours::find_neighbours::<D>)
         .expect("neighbours");
     world
         .run_system_once(crate::systems::density::summation_density::<D>)
         .expect("density");
-    match setup.model {
-        DissipationModel::MonaghanClearyGingold => world.run_system_once(mcg_dissipation::<D>),
-        DissipationModel::Morris => world.run_system_once(morris_dissipation::<D>),
-        DissipationModel::Newtonian { .. } => world.run_system_once(newtonian_dissipation::<D>),
-    }
-    .expect("dissipation");
+    setup
+        .model
+        .run_once::<D>(&mut world, setup.mu)
+        .expect("dissipation");
     let (mut fu, mut uu) = (0.0, 0.0);
     for (u, q, v) in world
         .query::<(&Velocity<D>, &ViscousForce<D>, &Volume)>()
@@ -278,7 +270,7 @@ fn decay_rate<D: Dim>(
         .eos(eos)
         .time_stepping(TimeStepping::default());
     if mu > 0.0 {
-        b = b.dissipation(w.model, mu);
+        b = b.paper_dissipation(w.model, mu);
     }
     let mut sim = b.build()?;
     let (k, e) = wave::<D>(m, pol);
@@ -317,11 +309,7 @@ pub fn dynamic_coefficient<D: Dim>(
     };
     let nominal = match pol {
         Polarization::Transverse => setup.wave.mu,
-        Polarization::Longitudinal => Dissipation {
-            model: setup.wave.model,
-            mu: setup.wave.mu,
-        }
-        .longitudinal(),
+        Polarization::Longitudinal => setup.wave.model.viscosity(setup.wave.mu).longitudinal(),
     };
     let t_end = setup.decay_times / (factor * nominal * k2);
     let rate = decay_rate::<D>(setup, m, pol, setup.wave.mu, t_end)?;

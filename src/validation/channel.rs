@@ -16,9 +16,10 @@ use crate::eos::WeaklyCompressible;
 use crate::error::SphResult;
 use crate::kernel::KernelKind;
 use crate::output::OutputConfig;
-use crate::resources::{DissipationModel, Domain, WallBoundary};
+use crate::resources::{Domain, WallBoundary};
 use crate::scene::{fluid_block, wall_layers, wall_layers_for};
-use crate::schedule::Simulation;
+use crate::simulation::Simulation;
+use crate::systems::dissipation::PaperDissipation;
 use bevy_ecs::prelude::With;
 use glam::DVec2;
 use std::f64::consts::PI;
@@ -68,7 +69,7 @@ pub struct Channel {
     /// Kernel.
     pub kernel: KernelKind,
     /// Dissipation model.
-    pub model: DissipationModel,
+    pub model: PaperDissipation,
     /// Sound speed (m/s); far above the flow speed (Mach ~ 1e-3 by default).
     pub c0: f64,
     /// Channel width `L` (m).
@@ -96,7 +97,7 @@ impl Channel {
             nx: 12,
             h_over_dx: 2.0,
             kernel: KernelKind::WendlandC2,
-            model: DissipationModel::MonaghanClearyGingold,
+            model: PaperDissipation::MonaghanClearyGingold,
             c0: 0.02,
             width: 1e-3,
             nu: 1e-6,
@@ -201,7 +202,7 @@ impl Channel {
             .domain(domain)
             .kernel(self.kernel, h)
             .eos(WeaklyCompressible::linear(self.rho0, self.c0))
-            .dissipation(self.model, self.rho0 * self.nu)
+            .paper_dissipation(self.model, self.rho0 * self.nu)
             .walls(WallBoundary::default());
         if self.flow == ChannelFlow::Poiseuille {
             b = b.body_force(DVec2::new(self.force, 0.0));

@@ -20,9 +20,10 @@ use crate::eos::WeaklyCompressible;
 use crate::error::SphResult;
 use crate::kernel::{KernelEval, KernelKind, SmoothingKernel, WendlandC2};
 use crate::output::OutputConfig;
-use crate::resources::{DensityForm, DissipationModel, Domain, WallBoundary, WallSlip};
+use crate::resources::{DensityForm, Domain, WallBoundary, WallSlip};
 use crate::scene::{fluid_block, wall_layers, wall_layers_for};
-use crate::schedule::Simulation;
+use crate::simulation::Simulation;
+use crate::systems::dissipation::MonaghanClearyGingold;
 use bevy_ecs::prelude::With;
 use glam::DVec2;
 
@@ -107,7 +108,7 @@ impl DamBreak {
             ))
             .kernel(KernelKind::WendlandC2, h)
             .eos(WeaklyCompressible::linear(self.rho0, self.c0()))
-            .dissipation(DissipationModel::MonaghanClearyGingold, self.rho0 * nu)
+            .dissipation(MonaghanClearyGingold::new(self.rho0 * nu))
             .body_force(DVec2::new(0.0, -self.g))
             .density(DensityForm::Continuity { delta: self.delta })
             .walls(WallBoundary {

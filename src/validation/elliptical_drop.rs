@@ -17,7 +17,7 @@ use crate::error::SphResult;
 use crate::kernel::KernelKind;
 use crate::output::OutputConfig;
 use crate::resources::DensityForm;
-use crate::schedule::Simulation;
+use crate::simulation::Simulation;
 use bevy_ecs::prelude::With;
 use glam::DVec2;
 

@@ -14,9 +14,10 @@ use crate::eos::WeaklyCompressible;
 use crate::error::SphResult;
 use crate::kernel::KernelKind;
 use crate::output::OutputConfig;
-use crate::resources::{DensityForm, DissipationModel, Domain, WallBoundary, WallSlip};
+use crate::resources::{DensityForm, Domain, WallBoundary, WallSlip};
 use crate::scene::{fluid_block, wall_layers, wall_layers_for};
-use crate::schedule::Simulation;
+use crate::simulation::Simulation;
+use crate::systems::dissipation::PaperDissipation;
 use crate::validation::elliptical_drop::DropDensity;
 use bevy_ecs::prelude::With;
 use glam::DVec2;
@@ -32,7 +33,7 @@ pub struct StandingWave {
     /// Kernel.
     pub kernel: KernelKind,
     /// Dissipation model.
-    pub model: DissipationModel,
+    pub model: PaperDissipation,
     /// Density treatment at the free surface.
     pub density: DropDensity,
     /// Wavelength (m).
@@ -57,7 +58,7 @@ impl Default for StandingWave {
             n_wavelength: 40,
             h_over_dx: 2.0,
             kernel: KernelKind::WendlandC2,
-            model: DissipationModel::MonaghanClearyGingold,
+            model: PaperDissipation::MonaghanClearyGingold,
             density: DropDensity::CalibratedSummation,
             wavelength: 1.0,
             depth: 1.0,
@@ -118,7 +119,7 @@ impl StandingWave {
             .domain(domain)
             .kernel(self.kernel, h)
             .eos(WeaklyCompressible::linear(self.rho0, self.c0()))
-            .dissipation(self.model, self.rho0 * self.nu)
+            .paper_dissipation(self.model, self.rho0 * self.nu)
             .body_force(DVec2::new(0.0, -self.g))
             .walls(WallBoundary {
                 slip: WallSlip::FreeSlip,

@@ -11,8 +11,10 @@ use crate::eos::WeaklyCompressible;
 use crate::error::SphResult;
 use crate::kernel::KernelKind;
 use crate::output::OutputConfig;
-use crate::resources::{DissipationModel, Domain, StabilityChecks};
-use crate::schedule::Simulation;
+use crate::resources::Domain;
+use crate::simulation::Simulation;
+use crate::systems::checks::StabilityChecks;
+use crate::systems::dissipation::PaperDissipation;
 use crate::systems::shifting::ParticleShifting;
 use crate::testing::lattice;
 use glam::DVec2;
@@ -32,7 +34,7 @@ pub struct TaylorGreen {
     /// Kernel.
     pub kernel: KernelKind,
     /// Dissipation model.
-    pub model: DissipationModel,
+    pub model: PaperDissipation,
     /// Background pressure (Pa).
     pub background_pressure: f64,
     /// Particle shifting, if any.
@@ -49,7 +51,7 @@ impl Default for TaylorGreen {
             c0: 10.0,
             h_over_dx: 2.0,
             kernel: KernelKind::WendlandC2,
-            model: DissipationModel::MonaghanClearyGingold,
+            model: PaperDissipation::MonaghanClearyGingold,
             background_pressure: 0.0,
             shifting: None,
             checks: StabilityChecks::default(),
@@ -85,7 +87,7 @@ impl TaylorGreen {
                 WeaklyCompressible::linear(1.0, self.c0)
                     .with_background_pressure(self.background_pressure),
             )
-            .dissipation(self.model, 1.0 / self.re)
+            .paper_dissipation(self.model, 1.0 / self.re)
             .stability(self.checks);
         if let Some(s) = self.shifting {
             b = b.particle_shifting(s);

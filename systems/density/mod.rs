@@ -9,10 +9,38 @@ pub mod molteni_colagrossi2009;
 
 use crate::components::{DenseIndex, Density, Fluid, Mass, Volume};
 use crate::dim::{Dim, Vector};
+use crate::error::SphResult;
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
+use crate::output::RunMetadata;
+use crate::plugin::SphPlugin;
+use crate::resources::DensityForm;
+use crate::schedule::SphSystems;
+use crate::simulation::Simulation;
 use crate::with_kernel;
 use bevy_ecs::prelude::*;
+
+/// Summation density (II.13, II.16), the paper's form and the default:
+/// [`summation_density`] in the Density set.
+#[derive(Copy, Clone, Debug, Default)]
+pub struct SummationDensity;
+
+impl<D: Dim> SphPlugin<D> for SummationDensity {
+    fn name(&self) -> &'static str {
+        "summation_density"
+    }
+    fn family(&self) -> Option<&'static str> {
+        Some("density")
+    }
+    fn describe(&self, m: &mut RunMetadata) {
+        m.set("density", DensityForm::Summation.name());
+    }
+    fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
+        sim.world_mut().insert_resource(DensityForm::Summation);
+        sim.add_system(SphSystems::Density, summation_density::<D>);
+        Ok(())
+    }
+}
 
 /// `sum_j W_ij` over the neighbour list, the self term `W(0)` included (m^-n).
 pub fn kernel_sums<D: Dim, K: Kernel>(list: &NeighbourList<D>, h: f64, out: &mut Vec<f64>) {

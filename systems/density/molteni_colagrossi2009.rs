@@ -25,12 +25,65 @@
 use crate::components::{DenseIndex, Density, Fluid, HalfStep, Mass, Velocity, Volume, Wall};
 use crate::dim::{Dim, Vector};
 use crate::eos::Eos;
+use crate::error::{SphError, SphResult};
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
+use crate::output::RunMetadata;
+use crate::plugin::{Scene, SphPlugin};
 use crate::resources::{Clock, DensityForm};
+use crate::schedule::SphSystems;
+use crate::simulation::Simulation;
 use crate::systems::gather;
+use crate::systems::shifting::ParticleShifting;
 use crate::with_kernel;
 use bevy_ecs::prelude::*;
+
+/// The continuity form with Molteni-Colagrossi diffusion: [`continuity_predict`] in the Drift
+/// set (after the drift) and [`continuity_density`] in the Density set.
+#[derive(Copy, Clone, Debug, PartialEq)]
+pub struct ContinuityDensity {
+    /// Diffusion coefficient `delta` (dimensionless; 0.1 is usual, 0 the bare equation).
+    pub delta: f64,
+}
+
+impl<D: Dim> SphPlugin<D> for ContinuityDensity {
+    fn name(&self) -> &'static str {
+        "continuity_density"
+    }
+    fn family(&self) -> Option<&'static str> {
+        Some("density")
+    }
+    fn validate(&self, scene: &Scene<'_, D>) -> SphResult<()> {
+        if !(self.delta.is_finite() && self.delta >= 0.0) {
+            return Err(SphError::InvalidParameter {
+                name: "density.delta",
+                value: self.delta,
+                reason: "must be finite and >= 0",
+            });
+        }
+        if scene.plugin::<ParticleShifting>().is_some() {
+            return Err(SphError::InvalidParameter {
+                name: "density",
+                value: f64::NAN,
+                reason: "the continuity form integrates the density along the particles' motion; particle shifting moves them outside it (use one or the other)",
+            });
+        }
+        Ok(())
+    }
+    fn describe(&self, m: &mut RunMetadata) {
+        m.set(
+            "density",
+            DensityForm::Continuity { delta: self.delta }.name(),
+        );
+    }
+    fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
+        sim.world_mut()
+            .insert_resource(DensityForm::Continuity { delta: self.delta });
+        sim.add_system(SphSystems::Drift, continuity_predict::<D>)
+            .add_system(SphSystems::Density, continuity_density::<D>);
+        Ok(())
+    }
+}
 
 /// Scratch of the continuity systems.
 #[derive(Default)]

@@ -7,59 +7,41 @@
 //! second term breaks angular-momentum conservation; for `lambda > mu` a pair's dissipation
 //! `-u_ij . Q_ij` can be negative.
 
-use super::{DissipationQuery, DissipationScratch, PairDissipation, WallQuery, apply_dissipation};
-use crate::dim::{Dim, Vector};
-use crate::kernel::SmoothingKernel;
-use crate::neighbours::NeighbourList;
-use crate::resources::Dissipation;
-use crate::resources::WallBoundary;
+use super::DissipationModel;
+use crate::dim::Vector;
+use crate::resources::Viscosity;
 use bevy_ecs::prelude::*;
 
-/// The III.55 pair force.
-#[derive(Copy, Clone, Debug)]
-pub struct Newtonian {
-    /// `(mu + lambda)(n + 2)` (Pa s).
-    pub central: f64,
-    /// `lambda - mu` (Pa s).
-    pub along_u: f64,
+/// The III.55 model with shear viscosity `mu` and second viscosity `lambda` (Pa s).
+#[derive(Resource, Copy, Clone, Debug, PartialEq)]
+pub struct EspanolRevenga2003 {
+    /// Shear viscosity `mu` (Pa s).
+    pub mu: f64,
+    /// Second (Lamé) viscosity `lambda` (Pa s).
+    pub lambda: f64,
 }
 
-impl Newtonian {
-    /// For dimension `D`, shear viscosity `mu` and second viscosity `lambda` (Pa s).
-    pub fn new<D: Dim>(mu: f64, lambda: f64) -> Self {
-        Self {
-            central: (mu + lambda) * (D::N as f64 + 2.0),
-            along_u: lambda - mu,
+impl EspanolRevenga2003 {
+    /// With shear viscosity `mu` and second viscosity `lambda` (Pa s).
+    pub fn new(mu: f64, lambda: f64) -> Self {
+        Self { mu, lambda }
+    }
+}
+
+impl DissipationModel for EspanolRevenga2003 {
+    fn name(&self) -> &'static str {
+        "newtonian"
+    }
+    fn viscosity(&self) -> Viscosity {
+        Viscosity {
+            mu: self.mu,
+            lambda: self.lambda,
         }
     }
-}
-
-impl PairDissipation for Newtonian {
     #[inline(always)]
     fn pair<V: Vector>(&self, uij: V, rij: V, r2: f64) -> V {
-        rij * (-self.central * uij.dot(rij) / r2) + uij * self.along_u
+        let central = (self.mu + self.lambda) * (V::DIM as f64 + 2.0);
+        let along_u = self.lambda - self.mu;
+        rij * (-central * uij.dot(rij) / r2) + uij * along_u
     }
-}
-
-/// III.55: adds `Q_i^V` to the force; writes `ViscousForce` and `ViscousHeating`. Uses
-/// [`Dissipation::lambda`].
-pub fn newtonian_dissipation<D: Dim>(
-    list: Res<NeighbourList<D>>,
-    kernel: Res<SmoothingKernel>,
-    viscosity: Res<Dissipation>,
-    mut particles: DissipationQuery<D>,
-    walls: WallQuery<D>,
-    boundary: Option<Res<WallBoundary>>,
-    mut scratch: Local<DissipationScratch<D>>,
-) {
-    let model = Newtonian::new::<D>(viscosity.mu, viscosity.lambda());
-    apply_dissipation(
-        model,
-        &list,
-        &kernel,
-        &mut particles,
-        &walls,
-        boundary.as_deref(),
-        &mut scratch,
-    );
 }

@@ -1,16 +1,23 @@
-//! Dissipative forces `Q_i^V` and their heating, one file per model:
+//! Dissipative forces `Q_i^V` and their heating: one generic pair system,
+//! [`dissipation::<D, M>`](dissipation), over a [`DissipationModel`], and one file per model:
 //!
-//! - [`monaghan_cleary_gingold`]: II.43, the default (central forces, `kappa = mu (1 + 2/n)`);
+//! - [`monaghan2005`]: the Monaghan-Cleary-Gingold form, II.43, the default (central forces,
+//!   `kappa = mu (1 + 2/n)`);
 //! - [`morris1997`]: II.46 with `C = 2 mu` (forces along `u_ij`; `lambda = -mu`);
 //! - [`espanol_revenga2003`]: III.55, the general Newtonian form with a free `lambda`.
 //!
-//! Every model is a pair force `Q_ij = -Q_ji` (N). Each system writes the total
+//! Every model is a pair force `Q_ij = -Q_ji` (N). The system writes the total
 //! [`ViscousForce`] `Q_i^V = sum_j Q_ij`, adds it to [`Force`], and writes the particle's
 //! [`ViscousHeating`], half of `-u_ij . Q_ij` summed over its pairs (W), so that
 //! `sum_i ViscousHeating_i = -sum_i u_i . Q_i^V = Phi_D` (A.7) exactly.
+//!
+//! A new model, in any crate, is a type implementing [`DissipationModel`] (its pair force and
+//! the continuum viscosities it stands for), added with
+//! [`SimulationBuilder::dissipation`](crate::builder::SimulationBuilder::dissipation): the pair
+//! loop is monomorphised for it, so it runs at the built-in models' speed.
 
 pub mod espanol_revenga2003;
-pub mod monaghan_cleary_gingold;
+pub mod monaghan2005;
 pub mod morris1997;
 
 use crate::components::{
@@ -18,18 +25,161 @@ use crate::components::{
     WallSlipVelocity,
 };
 use crate::dim::{Dim, Vector};
+use crate::error::{SphError, SphResult};
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
-use crate::resources::{WallBoundary, WallSlip};
+use crate::output::{ParticleColumns, RunMetadata};
+use crate::plugin::{Scene, SphPlugin};
+use crate::resources::{Viscosity, WallBoundary, WallSlip};
+use crate::schedule::SphSystems;
+use crate::simulation::Simulation;
 use crate::systems::gather;
 use crate::with_kernel;
 use bevy_ecs::prelude::*;
 
-/// A dissipative pair force: given `u_ij` (m/s), `r_ij` (m), `r_ij^2` and `F(r_ij) V_i V_j`
-/// (m^(n-2)), returns `Q_ij / (F V_i V_j)`, the force on `i` from `j` per unit of that factor.
-pub trait PairDissipation: Copy + Send + Sync {
-    /// `Q_ij / (F(r_ij) V_i V_j)` (N m^(2-n)).
+pub use espanol_revenga2003::EspanolRevenga2003;
+pub use monaghan2005::MonaghanClearyGingold;
+pub use morris1997::Morris1997;
+
+/// A dissipation model: a pair force `Q_ij` (N) and the continuum viscosities it
+/// discretises. The model is a resource (its parameters), read by [`dissipation::<D, Self>`](dissipation).
+pub trait DissipationModel: Resource + Copy + std::fmt::Debug {
+    /// Short name, for metadata (`"mcg"`, `"morris"`, ...).
+    fn name(&self) -> &'static str;
+
+    /// The shear and second viscosity `(mu, lambda)` (Pa s) of the model's continuum limit:
+    /// the time-step control uses `mu_L = 2 mu + lambda`, the metadata records them.
+    fn viscosity(&self) -> Viscosity;
+
+    /// `Q_ij / (F(r_ij) V_i V_j)` (N m^(2-n)), the force on `i` from `j` per unit of that factor,
+    /// given `u_ij` (m/s), `r_ij` (m) and `r_ij^2` (m^2). `V::DIM` is the dimension `n`.
     fn pair<V: Vector>(&self, uij: V, rij: V, r2: f64) -> V;
+
+    /// Checks the parameters for dimension `n` (default: `mu >= 0` and `lambda` finite).
+    fn validate(&self, _n: usize) -> SphResult<()> {
+        let v = self.viscosity();
+        if !(v.mu.is_finite() && v.mu >= 0.0) {
+            return Err(SphError::InvalidParameter {
+                name: "mu",
+                value: v.mu,
+                reason: "must be finite and >= 0",
+            });
+        }
+        if !v.lambda.is_finite() {
+            return Err(SphError::InvalidParameter {
+                name: "lambda",
+                value: v.lambda,
+                reason: "must be finite",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// The dissipation plugin of model `M`: `M` and its [`Viscosity`] as resources,
+/// [`dissipation::<D, M>`](dissipation) in the Dissipation set, the heating column.
+#[derive(Copy, Clone, Debug)]
+pub struct DissipationPlugin<M>(pub M);
+
+impl<D: Dim, M: DissipationModel> SphPlugin<D> for DissipationPlugin<M> {
+    fn name(&self) -> &'static str {
+        self.0.name()
+    }
+    fn family(&self) -> Option<&'static str> {
+        Some("dissipation")
+    }
+    fn validate(&self, _scene: &Scene<'_, D>) -> SphResult<()> {
+        self.0.validate(D::N)
+    }
+    fn describe(&self, m: &mut RunMetadata) {
+        let v = self.0.viscosity();
+        m.set("dissipation", self.0.name());
+        m.set("mu", v.mu);
+        m.set("lambda", v.lambda);
+        m.set("kappa", v.bulk::<D>());
+    }
+    fn columns(&self, columns: &mut ParticleColumns) {
+        columns.add_f64::<ViscousHeating>("heating", "W", |c| c.0);
+    }
+    fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
+        sim.world_mut().insert_resource(self.0);
+        sim.world_mut().insert_resource(self.0.viscosity());
+        sim.add_system(SphSystems::Dissipation, dissipation::<D, M>);
+        Ok(())
+    }
+}
+
+/// The dissipation models the paper compares (II.43, II.46, III.55), for scenes and studies
+/// that choose one at run time. Adding a model to ecsph does not need this list: it is the
+/// paper's, not the registry.
+#[derive(Copy, Clone, Debug, Default, PartialEq)]
+pub enum PaperDissipation {
+    /// Monaghan-Cleary-Gingold (II.43), `lambda = mu`. The default.
+    #[default]
+    MonaghanClearyGingold,
+    /// Morris, Fox & Zhu 1997 (II.46, `C = 2 mu`), `lambda = -mu`.
+    Morris,
+    /// The general Newtonian form (III.55) with a free second viscosity `lambda` (Pa s).
+    Newtonian {
+        /// Second (Lamé) viscosity `lambda` (Pa s).
+        lambda: f64,
+    },
+}
+
+impl PaperDissipation {
+    /// Lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            PaperDissipation::MonaghanClearyGingold => "mcg",
+            PaperDissipation::Morris => "morris",
+            PaperDissipation::Newtonian { .. } => "newtonian",
+        }
+    }
+
+    /// The continuum viscosities of the model with shear viscosity `mu` (Pa s).
+    pub fn viscosity(self, mu: f64) -> Viscosity {
+        match self {
+            PaperDissipation::MonaghanClearyGingold => MonaghanClearyGingold { mu }.viscosity(),
+            PaperDissipation::Morris => Morris1997 { mu }.viscosity(),
+            PaperDissipation::Newtonian { lambda } => EspanolRevenga2003 { mu, lambda }.viscosity(),
+        }
+    }
+
+    /// The model with shear viscosity `mu` (Pa s) as a plugin.
+    pub fn plugin<D: Dim>(self, mu: f64) -> Box<dyn SphPlugin<D>> {
+        match self {
+            PaperDissipation::MonaghanClearyGingold => {
+                Box::new(DissipationPlugin(MonaghanClearyGingold { mu }))
+            }
+            PaperDissipation::Morris => Box::new(DissipationPlugin(Morris1997 { mu })),
+            PaperDissipation::Newtonian { lambda } => {
+                Box::new(DissipationPlugin(EspanolRevenga2003 { mu, lambda }))
+            }
+        }
+    }
+
+    /// Runs the model's [`dissipation`] system once on `world` (which must hold the
+    /// neighbour list and the particles), with shear viscosity `mu`: for system-level tests
+    /// and operator studies.
+    pub fn run_once<D: Dim>(self, world: &mut World, mu: f64) -> SphResult<()> {
+        use bevy_ecs::system::RunSystemOnce;
+        fn run<D: Dim, M: DissipationModel>(world: &mut World, m: M) -> SphResult<()> {
+            world.insert_resource(m);
+            world.insert_resource(m.viscosity());
+            world
+                .run_system_once(dissipation::<D, M>)
+                .map_err(|e| SphError::System(e.to_string()))
+        }
+        match self {
+            PaperDissipation::MonaghanClearyGingold => {
+                run::<D, _>(world, MonaghanClearyGingold { mu })
+            }
+            PaperDissipation::Morris => run::<D, _>(world, Morris1997 { mu }),
+            PaperDissipation::Newtonian { lambda } => {
+                run::<D, _>(world, EspanolRevenga2003 { mu, lambda })
+            }
+        }
+    }
 }
 
 /// Scratch of the dissipation systems.
@@ -53,7 +203,7 @@ pub enum WallPairs {
 
 /// `Q_i^V` (N) and the heating share (W) of every particle in cell order. `vel[j] = (u_j,
 /// V_j)`; with walls, `vel` holds a wall's no-slip velocity and `wall_u` its own velocity.
-pub fn dissipation_sums<D: Dim, K: Kernel, M: PairDissipation>(
+pub fn dissipation_sums<D: Dim, K: Kernel, M: DissipationModel>(
     list: &NeighbourList<D>,
     h: f64,
     model: M,
@@ -70,7 +220,7 @@ pub fn dissipation_sums<D: Dim, K: Kernel, M: PairDissipation>(
     }
 }
 
-fn sums<D: Dim, K: Kernel, M: PairDissipation, const WALLS: u8>(
+fn sums<D: Dim, K: Kernel, M: DissipationModel, const WALLS: u8>(
     list: &NeighbourList<D>,
     h: f64,
     model: M,
@@ -108,19 +258,20 @@ fn sums<D: Dim, K: Kernel, M: PairDissipation, const WALLS: u8>(
     });
 }
 
-/// Shared body of the dissipation systems: gather `u, V` (and the walls'), sum the pairs,
-/// scatter.
-pub fn apply_dissipation<D: Dim, M: PairDissipation>(
-    model: M,
-    list: &NeighbourList<D>,
-    kernel: &SmoothingKernel,
-    particles: &mut DissipationQuery<D>,
-    walls: &WallQuery<D>,
-    boundary: Option<&WallBoundary>,
-    scratch: &mut DissipationScratch<D>,
+/// The dissipation of model `M` (II.43 for MCG): gathers `u, V` (and the walls'), sums the
+/// pairs, adds `Q_i^V` to [`Force`] and writes [`ViscousForce`] and [`ViscousHeating`].
+pub fn dissipation<D: Dim, M: DissipationModel>(
+    list: Res<NeighbourList<D>>,
+    kernel: Res<SmoothingKernel>,
+    model: Res<M>,
+    mut particles: DissipationQuery<D>,
+    walls: WallQuery<D>,
+    boundary: Option<Res<WallBoundary>>,
+    mut scratch: Local<DissipationScratch<D>>,
 ) {
-    let DissipationScratch { vel, wall_u, out } = scratch;
-    let pairs = match (list.walls, boundary.map(|b| b.slip)) {
+    let model = *model;
+    let DissipationScratch { vel, wall_u, out } = &mut *scratch;
+    let pairs = match (list.walls, boundary.as_deref().map(|b| b.slip)) {
         (0, _) => WallPairs::None,
         (_, Some(WallSlip::FreeSlip)) => WallPairs::FreeSlip,
         _ => WallPairs::NoSlip,
@@ -140,7 +291,7 @@ pub fn apply_dissipation<D: Dim, M: PairDissipation>(
             walls.iter().map(|(d, u, ..)| (d.0, u.0)),
         );
     }
-    with_kernel!(kernel.kind, K => dissipation_sums::<D, K, M>(list, kernel.h, model, vel, pairs, wall_u, out));
+    with_kernel!(kernel.kind, K => dissipation_sums::<D, K, M>(&list, kernel.h, model, vel, pairs, wall_u, out));
     for (d, _, _, mut f, mut q, mut heat) in particles.iter_mut() {
         let (qi, hi) = out[d.0 as usize];
         f.0 += qi;

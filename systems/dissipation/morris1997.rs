@@ -5,54 +5,38 @@
 //! not. Its continuum limit is `mu lap(u)` (II.50), i.e. `lambda = -mu`: bulk viscosity
 //! `kappa = 0` in 2D and `-mu/3` in 3D.
 
-use super::{DissipationQuery, DissipationScratch, PairDissipation, WallQuery, apply_dissipation};
-use crate::dim::{Dim, Vector};
-use crate::kernel::SmoothingKernel;
-use crate::neighbours::NeighbourList;
-use crate::resources::Dissipation;
-use crate::resources::WallBoundary;
+use super::DissipationModel;
+use crate::dim::Vector;
+use crate::resources::Viscosity;
 use bevy_ecs::prelude::*;
 
-/// The Morris pair force, `Q_ij / (F V_i V_j) = -2 mu u_ij`.
-#[derive(Copy, Clone, Debug)]
-pub struct Morris {
-    /// `2 mu` (Pa s).
-    pub coefficient: f64,
+/// The Morris model with shear viscosity `mu` (Pa s): `Q_ij / (F V_i V_j) = -2 mu u_ij`.
+#[derive(Resource, Copy, Clone, Debug, PartialEq)]
+pub struct Morris1997 {
+    /// Shear viscosity `mu` (Pa s).
+    pub mu: f64,
 }
 
-impl Morris {
-    /// For shear viscosity `mu` (Pa s).
+impl Morris1997 {
+    /// With shear viscosity `mu` (Pa s).
     pub fn new(mu: f64) -> Self {
-        Self {
-            coefficient: 2.0 * mu,
+        Self { mu }
+    }
+}
+
+impl DissipationModel for Morris1997 {
+    fn name(&self) -> &'static str {
+        "morris"
+    }
+    fn viscosity(&self) -> Viscosity {
+        Viscosity {
+            mu: self.mu,
+            lambda: -self.mu,
         }
     }
-}
-
-impl PairDissipation for Morris {
     #[inline(always)]
     fn pair<V: Vector>(&self, uij: V, _rij: V, _r2: f64) -> V {
-        uij * (-self.coefficient)
+        let coefficient = 2.0 * self.mu;
+        uij * (-coefficient)
     }
-}
-
-/// II.46: adds `Q_i^V` to the force; writes `ViscousForce` and `ViscousHeating`.
-pub fn morris_dissipation<D: Dim>(
-    list: Res<NeighbourList<D>>,
-    kernel: Res<SmoothingKernel>,
-    viscosity: Res<Dissipation>,
-    mut particles: DissipationQuery<D>,
-    walls: WallQuery<D>,
-    boundary: Option<Res<WallBoundary>>,
-    mut scratch: Local<DissipationScratch<D>>,
-) {
-    apply_dissipation(
-        Morris::new(viscosity.mu),
-        &list,
-        &kernel,
-        &mut particles,
-        &walls,
-        boundary.as_deref(),
-        &mut scratch,
-    );
 }

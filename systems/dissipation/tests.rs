@@ -1,9 +1,7 @@
-use super::espanol_revenga2003::newtonian_dissipation;
-use super::monaghan_cleary_gingold::mcg_dissipation;
-use super::morris1997::morris_dissipation;
 use crate::components::*;
 use crate::dim::{D2, D3, Dim, Vector};
-use crate::resources::{Dissipation, DissipationModel};
+
+use crate::systems::dissipation::PaperDissipation;
 use crate::systems::{density::summation_density, neighbours::find_neighbours};
 use crate::testing::{LatticeWorld, SplitMix64};
 use bevy_ecs::prelude::*;
@@ -12,30 +10,24 @@ use glam::{DVec2, DVec3};
 
 const MU: f64 = 1e-2;
 
-fn models() -> [DissipationModel; 5] {
+fn models() -> [PaperDissipation; 5] {
     [
-        DissipationModel::MonaghanClearyGingold,
-        DissipationModel::Morris,
-        DissipationModel::Newtonian { lambda: 0.0 },
-        DissipationModel::Newtonian { lambda: MU },
-        DissipationModel::Newtonian { lambda: 2.0 * MU },
+        PaperDissipation::MonaghanClearyGingold,
+        PaperDissipation::Morris,
+        PaperDissipation::Newtonian { lambda: 0.0 },
+        PaperDissipation::Newtonian { lambda: MU },
+        PaperDissipation::Newtonian { lambda: 2.0 * MU },
     ]
 }
 
 /// Runs neighbours, density and one dissipation model on `world`, forces zeroed first.
-fn dissipate<D: Dim>(world: &mut World, model: DissipationModel) {
-    world.insert_resource(Dissipation { model, mu: MU });
+fn dissipate<D: Dim>(world: &mut World, model: PaperDissipation) {
     world.run_system_once(find_neighbours::<D>).unwrap();
     world.run_system_once(summation_density::<D>).unwrap();
     for mut f in world.query::<&mut Force<D>>().iter_mut(world) {
         f.0 = D::Vector::ZERO;
     }
-    match model {
-        DissipationModel::MonaghanClearyGingold => world.run_system_once(mcg_dissipation::<D>),
-        DissipationModel::Morris => world.run_system_once(morris_dissipation::<D>),
-        DissipationModel::Newtonian { .. } => world.run_system_once(newtonian_dissipation::<D>),
-    }
-    .unwrap();
+    model.run_once::<D>(world, MU).unwrap();
 }
 
 /// `(sum Q, sum r x Q, sum |Q|, sum heating, -sum u.Q)`.
@@ -105,8 +97,8 @@ fn forces_sum_to_zero_and_heating_equals_dissipation_for_every_model() {
 #[test]
 fn dissipation_is_non_negative_per_particle_for_mcg_and_morris() {
     for model in [
-        DissipationModel::MonaghanClearyGingold,
-        DissipationModel::Morris,
+        PaperDissipation::MonaghanClearyGingold,
+        PaperDissipation::Morris,
     ] {
         let mut world = LatticeWorld::<D2>::new([12, 12], 0.1, 1.5)
             .perturbed(0.3, 8)
@@ -138,7 +130,7 @@ fn mcg_gives_no_force_for_rigid_translation_and_rotation() {
                 DVec3::new(1.0, -2.0, 0.5)
             };
         }
-        dissipate::<D3>(&mut world, DissipationModel::MonaghanClearyGingold);
+        dissipate::<D3>(&mut world, PaperDissipation::MonaghanClearyGingold);
         for (q, h) in world
             .query::<(&ViscousForce<D3>, &ViscousHeating)>()
             .iter(&world)
@@ -159,7 +151,7 @@ fn mcg_gives_no_force_for_rigid_translation_and_rotation() {
     {
         u.0 = DVec2::new(-r.0.y, r.0.x) * omega;
     }
-    dissipate::<D2>(&mut world, DissipationModel::Morris);
+    dissipate::<D2>(&mut world, PaperDissipation::Morris);
     let (_, torque, ..) = totals::<D2>(&mut world);
     assert!(
         torque.z < -1e-6,
@@ -177,8 +169,8 @@ fn shear_wave_force_matches_mu_laplacian() {
     let dx = 1.0 / n as f64;
     let k = 2.0 * std::f64::consts::PI;
     for model in [
-        DissipationModel::MonaghanClearyGingold,
-        DissipationModel::Morris,
+        PaperDissipation::MonaghanClearyGingold,
+        PaperDissipation::Morris,
     ] {
         let mut world = LatticeWorld::<D2>::new([n, n], dx, 2.0)
             .velocity(|r| DVec2::new(0.0, (2.0 * std::f64::consts::PI * r.x).sin()))

@@ -17,3 +17,36 @@
 //!   turns kinetic energy into heat without loss.
 
 pub mod adami2012;
+
+use crate::dim::Dim;
+use crate::error::SphResult;
+use crate::output::RunMetadata;
+use crate::plugin::SphPlugin;
+use crate::resources::WallBoundary;
+use crate::schedule::SphSystems;
+use crate::simulation::Simulation;
+
+/// The wall treatment of Adami, Hu & Adams (2012): the boundary as a resource,
+/// [`adami2012::move_walls`] in the Drift set (after the fluid's drift) and
+/// [`adami2012::extrapolate_walls`] in the Walls set.
+impl<D: Dim> SphPlugin<D> for WallBoundary {
+    fn name(&self) -> &'static str {
+        "walls_adami2012"
+    }
+    fn family(&self) -> Option<&'static str> {
+        Some("walls")
+    }
+    /// Walls do work on the fluid (a moving wall; the extrapolated wall pressure).
+    fn conserves_energy(&self) -> bool {
+        false
+    }
+    fn describe(&self, m: &mut RunMetadata) {
+        m.set("walls", self.slip.name());
+    }
+    fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
+        sim.world_mut().insert_resource(*self);
+        sim.add_system(SphSystems::Drift, adami2012::move_walls::<D>)
+            .add_system(SphSystems::Walls, adami2012::extrapolate_walls::<D>);
+        Ok(())
+    }
+}

@@ -9,7 +9,7 @@ use ecsph::testing::{SplitMix64, lattice, perturb};
 pub fn periodic_box(
     n: usize,
     h_over_dx: f64,
-    model: Option<DissipationModel>,
+    model: Option<PaperDissipation>,
     mu: f64,
     entropy: Option<EntropyForm>,
     eos: WeaklyCompressible,
@@ -22,7 +22,7 @@ pub fn periodic_box(
         .eos(eos)
         .time_stepping(stepping);
     if let Some(m) = model {
-        b = b.dissipation(m, mu);
+        b = b.paper_dissipation(m, mu);
     }
     if let Some(f) = entropy {
         b = b.entropy(f);
@@ -64,11 +64,11 @@ pub fn state<D: Dim>(sim: &mut Simulation<D>) -> Vec<(u64, D::Vector, D::Vector,
 }
 
 /// The dissipation models the conservation tests sweep.
-pub fn all_models(mu: f64) -> Vec<DissipationModel> {
+pub fn all_models(mu: f64) -> Vec<PaperDissipation> {
     vec![
-        DissipationModel::MonaghanClearyGingold,
-        DissipationModel::Morris,
-        DissipationModel::Newtonian { lambda: 0.0 },
-        DissipationModel::Newtonian { lambda: 2.0 * mu },
+        PaperDissipation::MonaghanClearyGingold,
+        PaperDissipation::Morris,
+        PaperDissipation::Newtonian { lambda: 0.0 },
+        PaperDissipation::Newtonian { lambda: 2.0 * mu },
     ]
 }

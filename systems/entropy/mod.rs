@@ -12,8 +12,32 @@ use crate::components::{
     EntropyRate, Fluid, Mass, Temperature, Velocity, ViscousForce, ViscousHeating,
 };
 use crate::dim::{Dim, Vector};
+use crate::error::SphResult;
+use crate::output::RunMetadata;
+use crate::plugin::SphPlugin;
 use crate::resources::EntropyForm;
+use crate::schedule::SphSystems;
+use crate::simulation::Simulation;
 use bevy_ecs::prelude::*;
+
+/// The entropy equation in the given form: the form as a resource and [`entropy_rate`] in
+/// the Entropy set.
+impl<D: Dim> SphPlugin<D> for EntropyForm {
+    fn name(&self) -> &'static str {
+        "entropy_rate"
+    }
+    fn family(&self) -> Option<&'static str> {
+        Some("entropy")
+    }
+    fn describe(&self, m: &mut RunMetadata) {
+        m.set("entropy", EntropyForm::name(*self));
+    }
+    fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
+        sim.world_mut().insert_resource(*self);
+        sim.add_system(SphSystems::Entropy, entropy_rate::<D>);
+        Ok(())
+    }
+}
 
 /// II.12: writes [`EntropyRate`] `ds/dt = h_i / (m_i T_i)` (J/(kg K s)).
 pub fn entropy_rate<D: Dim>(
@@ -44,9 +68,9 @@ pub fn entropy_rate<D: Dim>(
 mod tests {
     use super::*;
     use crate::dim::D2;
-    use crate::resources::{Dissipation, DissipationModel};
+    use crate::eos::Eos;
     use crate::systems::density::summation_density;
-    use crate::systems::dissipation::monaghan_cleary_gingold::mcg_dissipation;
+    use crate::systems::dissipation::PaperDissipation;
     use crate::systems::eos::equation_of_state;
     use crate::systems::neighbours::find_neighbours;
     use crate::testing::{LatticeWorld, SplitMix64};
@@ -63,15 +87,13 @@ mod tests {
         for mut u in world.query::<&mut Velocity<D2>>().iter_mut(&mut world) {
             u.0 = rng.vector::<DVec2>() + boost;
         }
-        world.insert_resource(Dissipation {
-            model: DissipationModel::MonaghanClearyGingold,
-            mu,
-        });
         world.insert_resource(form);
         world.run_system_once(find_neighbours::<D2>).unwrap();
         world.run_system_once(summation_density::<D2>).unwrap();
-        world.run_system_once(equation_of_state).unwrap();
-        world.run_system_once(mcg_dissipation::<D2>).unwrap();
+        world.run_system_once(equation_of_state::<Eos>).unwrap();
+        PaperDissipation::MonaghanClearyGingold
+            .run_once::<D2>(&mut world, mu)
+            .unwrap();
         world.run_system_once(entropy_rate::<D2>).unwrap();
         world
             .query::<(&Mass, &Temperature, &EntropyRate)>()

@@ -1,15 +1,45 @@
 //! Pressure force (II.19): `m_i du_i/dt = sum_j (p_j V_j^2 + p_i V_i^2) F(r_ij) r_ij` (N),
 //! using `grad_i W_ij = -r_ij F(r_ij)` (II.14).
 //!
-//! It opens the force accumulator: it *assigns* [`Force`]; the later force sets add to it.
+//! Like every force system it adds to [`Force`], which [`clear_forces`] (of the core, first in
+//! the Pressure set) zeroes each step: a scene may replace or drop the pressure force and
+//! the accumulator still starts from zero.
 
 use crate::components::{DenseIndex, Fluid, Force, Pressure, Volume, Wall};
 use crate::dim::{Dim, Vector};
+use crate::error::SphResult;
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
+use crate::plugin::SphPlugin;
+use crate::schedule::SphSystems;
+use crate::simulation::Simulation;
 use crate::systems::gather;
 use crate::with_kernel;
 use bevy_ecs::prelude::*;
+
+/// The pressure force of II.19: [`pressure_force`] in the Pressure set.
+#[derive(Copy, Clone, Debug, Default)]
+pub struct PressureForce;
+
+impl<D: Dim> SphPlugin<D> for PressureForce {
+    fn name(&self) -> &'static str {
+        "pressure_force"
+    }
+    fn family(&self) -> Option<&'static str> {
+        Some("pressure")
+    }
+    fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
+        sim.add_system(SphSystems::Pressure, pressure_force::<D>);
+        Ok(())
+    }
+}
+
+/// Opens the force accumulator of the step: sets every fluid particle's [`Force`] to zero.
+pub fn clear_forces<D: Dim>(mut particles: Query<&mut Force<D>, With<Fluid>>) {
+    for mut f in &mut particles {
+        f.0 = D::Vector::ZERO;
+    }
+}
 
 /// Scratch of the pressure system.
 #[derive(Default)]
@@ -36,7 +66,7 @@ pub fn pressure_sums<D: Dim, K: Kernel>(
     });
 }
 
-/// II.19: sets [`Force`] to the pressure force. Wall particles enter with their
+/// II.19: adds the pressure force to [`Force`]. Wall particles enter with their
 /// extrapolated pressure and constant volume.
 pub fn pressure_force<D: Dim>(
     list: Res<NeighbourList<D>>,
@@ -56,7 +86,7 @@ pub fn pressure_force<D: Dim>(
     );
     with_kernel!(kernel.kind, K => pressure_sums::<D, K>(&list, kernel.h, pv2, force));
     for (d, _, _, mut f) in &mut particles {
-        f.0 = force[d.0 as usize];
+        f.0 += force[d.0 as usize];
     }
 }
 
@@ -65,6 +95,7 @@ mod tests {
     use super::*;
     use crate::components::Position;
     use crate::dim::D2;
+    use crate::eos::Eos;
     use crate::systems::{
         density::summation_density, eos::equation_of_state, neighbours::find_neighbours,
     };
@@ -75,7 +106,7 @@ mod tests {
     fn evaluate(world: &mut World) {
         world.run_system_once(find_neighbours::<D2>).unwrap();
         world.run_system_once(summation_density::<D2>).unwrap();
-        world.run_system_once(equation_of_state).unwrap();
+        world.run_system_once(equation_of_state::<Eos>).unwrap();
         world.run_system_once(pressure_force::<D2>).unwrap();
     }
 

@@ -1,0 +1,527 @@
+//! The [`Simulation`]: a scene's World and its step schedule, and the run API (spawn, step,
+//! finish, restart). Systems enter it through plugins ([`crate::plugin`]) or
+//! [`Simulation::add_systems`], and a built-in system can be replaced or removed
+//! ([`Simulation::replace_system`], [`Simulation::remove_system`]).
+
+use crate::builder::SimulationBuilder;
+use crate::components::*;
+use crate::dim::{Dim, pow_n};
+use crate::eos::Eos;
+use crate::error::{SphError, SphResult};
+use crate::output::{ParquetOutput, RunMetadata};
+use crate::resources::*;
+use crate::schedule::{Slot, SphSystems, take_system_errors};
+use crate::systems;
+use bevy_ecs::intern::Interned;
+use bevy_ecs::prelude::*;
+use bevy_ecs::schedule::{InternedScheduleLabel, ScheduleCleanupPolicy, ScheduleConfigs};
+use bevy_ecs::system::{RunSystemOnce, ScheduleSystem};
+use std::collections::HashMap;
+use std::marker::PhantomData;
+
+/// Particles per spawn batch (see [`Simulation::spawn_fluid`]).
+const SPAWN_CHUNK: usize = 1 << 15;
+
+/// A scene: the [`World`] of particles and resources plus the [`SphStep`] schedule.
+pub struct Simulation<D: Dim> {
+    world: World,
+    schedule: Schedule,
+    name: String,
+    last_good: LastGood<D>,
+    /// Slots used so far per set.
+    slots: HashMap<SphSystems, u32>,
+    /// Which slot each system added by function was placed in (for `replace_system`).
+    placed: Vec<(Interned<dyn SystemSet>, Slot)>,
+    _d: PhantomData<D>,
+}
+
+/// The integrator state at the start of the current step (kept only for runs with output),
+/// so that a failed step can still leave its last good state on disk.
+struct LastGood<D: Dim> {
+    clock: Option<Clock>,
+    state: Vec<(D::Vector, D::Vector, f64, D::Vector, f64, f64)>,
+    walls: Vec<D::Vector>,
+}
+
+impl<D: Dim> Default for LastGood<D> {
+    fn default() -> Self {
+        Self {
+            clock: None,
+            state: Vec::new(),
+            walls: Vec::new(),
+        }
+    }
+}
+
+impl<D: Dim> LastGood<D> {
+    fn capture(&mut self, world: &mut World) {
+        self.clock = Some(world.resource::<Clock>().clone());
+        self.state.clear();
+        let mut q = world.query_filtered::<(
+            &Position<D>,
+            &Velocity<D>,
+            &Entropy,
+            &Force<D>,
+            &EntropyRate,
+            &Density,
+        ), With<Fluid>>();
+        self.state.extend(
+            q.iter(world)
+                .map(|(r, u, s, f, sdot, rho)| (r.0, u.0, s.0, f.0, sdot.0, rho.0)),
+        );
+        self.walls.clear();
+        let mut w = world.query_filtered::<&Position<D>, (With<Wall>, Without<Fluid>)>();
+        self.walls.extend(w.iter(world).map(|r| r.0));
+    }
+
+    /// Puts the captured state back; false if there is none or the particles changed.
+    fn restore(&mut self, world: &mut World) -> bool {
+        let Some(clock) = self.clock.take() else {
+            return false;
+        };
+        let mut q = world.query_filtered::<(
+            &mut Position<D>,
+            &mut Velocity<D>,
+            &mut Entropy,
+            &mut Force<D>,
+            &mut EntropyRate,
+            &mut Density,
+        ), With<Fluid>>();
+        let mut w = world.query_filtered::<&mut Position<D>, (With<Wall>, Without<Fluid>)>();
+        if q.iter(world).count() != self.state.len() || w.iter(world).count() != self.walls.len() {
+            return false;
+        }
+        for ((mut r, mut u, mut s, mut f, mut sdot, mut rho), &(r0, u0, s0, f0, sdot0, rho0)) in
+            q.iter_mut(world).zip(&self.state)
+        {
+            (r.0, u.0, s.0, f.0, sdot.0, rho.0) = (r0, u0, s0, f0, sdot0, rho0);
+        }
+        for (mut r, &r0) in w.iter_mut(world).zip(&self.walls) {
+            r.0 = r0;
+        }
+        *world.resource_mut::<Clock>() = clock;
+        true
+    }
+}
+
+impl<D: Dim> std::fmt::Debug for Simulation<D> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Simulation")
+            .field("name", &self.name)
+            .field("dim", &D::NAME)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<D: Dim> Simulation<D> {
+    /// Starts a builder.
+    pub fn builder() -> SimulationBuilder<D> {
+        SimulationBuilder::new()
+    }
+
+    /// An empty simulation: a World with the error handler installed and an empty step
+    /// schedule. [`SimulationBuilder::build`] starts from it and builds the plugins into it.
+    pub(crate) fn empty(name: String, metadata: RunMetadata) -> Self {
+        let mut world = World::new();
+        world.insert_resource(bevy_ecs::error::FallbackErrorHandler(
+            crate::schedule::record_system_error,
+        ));
+        world.insert_resource(metadata);
+        Simulation {
+            world,
+            schedule: crate::schedule::step_schedule(),
+            name,
+            last_good: LastGood::default(),
+            slots: HashMap::new(),
+            placed: Vec::new(),
+            _d: PhantomData,
+        }
+    }
+
+    /// The scene's name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The World.
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// The World, mutably (spawn particles, insert resources).
+    pub fn world_mut(&mut self) -> &mut World {
+        &mut self.world
+    }
+
+    /// The step schedule, for ordering a user system finely or inspecting the systems.
+    pub fn schedule_mut(&mut self) -> &mut Schedule {
+        &mut self.schedule
+    }
+
+    /// The schedule's label.
+    pub fn label(&self) -> InternedScheduleLabel {
+        self.schedule.label()
+    }
+
+    /// Adds systems into `set`; they run at that point of every step (and in the first force
+    /// evaluation, for the force sets), after every system added to `set` before them, and in
+    /// the order given when several are passed as a tuple. This is how a plugin adds its
+    /// systems, so a user system sits beside a built-in one exactly as another built-in would:
+    /// a user force added to [`SphSystems::BodyForces`] runs after gravity and accumulates into
+    /// [`Force`] without an ambiguity.
+    pub fn add_systems<M>(
+        &mut self,
+        set: SphSystems,
+        systems: impl IntoScheduleConfigs<ScheduleSystem, M>,
+    ) -> &mut Self {
+        let slot = self.next_slot(set);
+        self.schedule.add_systems(systems.chain().in_set(slot));
+        self
+    }
+
+    /// Adds one system into `set` as [`add_systems`](Self::add_systems) does, and remembers its
+    /// place so that [`replace_system`](Self::replace_system) can put another one there.
+    pub fn add_system<M, N, S>(&mut self, set: SphSystems, system: S) -> &mut Self
+    where
+        S: IntoScheduleConfigs<ScheduleSystem, M> + IntoSystemSet<N> + Copy,
+    {
+        let key = system.into_system_set().intern();
+        let slot = self.next_slot(set);
+        self.placed.push((key, slot));
+        self.schedule.add_systems(system.in_set(slot));
+        self
+    }
+
+    fn next_slot(&mut self, set: SphSystems) -> Slot {
+        let k = self.slots.entry(set).or_insert(0);
+        let slot = Slot(set, *k);
+        *k += 1;
+        self.schedule.configure_sets(slot.in_set(set));
+        if slot.1 > 0 {
+            self.schedule
+                .configure_sets(slot.after(Slot(set, slot.1 - 1)));
+        }
+        slot
+    }
+
+    /// Replaces the system `old` (a system function, e.g.
+    /// `ecsph::systems::pressure::pressure_force::<D2>`) by `new`, at the same place of the step:
+    /// same set, same position among the set's systems. Typed error if `old` is not in the
+    /// schedule.
+    pub fn replace_system<M, N, S>(
+        &mut self,
+        old: impl IntoSystemSet<N>,
+        new: S,
+    ) -> SphResult<&mut Self>
+    where
+        S: IntoScheduleConfigs<ScheduleSystem, M>,
+    {
+        let key = old.into_system_set().intern();
+        let Some(&(_, slot)) = self.placed.iter().find(|(k, _)| *k == key) else {
+            return Err(SphError::Schedule(format!(
+                "replace_system: {key:?} was not added with add_system (or was removed)"
+            )));
+        };
+        self.remove_system(key)?;
+        let configs: ScheduleConfigs<ScheduleSystem> = new.chain().in_set(slot);
+        self.schedule.add_systems(configs);
+        Ok(self)
+    }
+
+    /// Removes the system `old` (a system function, or any system set) from the step; the
+    /// order of the others is kept. Returns how many systems were removed; typed error if none.
+    pub fn remove_system<N>(&mut self, old: impl IntoSystemSet<N>) -> SphResult<usize> {
+        let key = old.into_system_set().intern();
+        let n = self
+            .schedule
+            .remove_systems_in_set(
+                key,
+                &mut self.world,
+                ScheduleCleanupPolicy::RemoveSystemsOnly,
+            )
+            .map_err(|e| SphError::Schedule(format!("remove_system {key:?}: {e}")))?;
+        if n == 0 {
+            return Err(SphError::Schedule(format!(
+                "remove_system: {key:?} is not in the schedule"
+            )));
+        }
+        self.placed.retain(|(k, _)| *k != key);
+        Ok(n)
+    }
+
+    /// Spawns one fluid particle.
+    pub fn spawn(&mut self, particle: FluidParticle<D>) -> Entity {
+        self.world.spawn(particle).id()
+    }
+
+    /// Spawns fluid particles at `positions` (m) with velocities `velocity(r)` (m/s), ids
+    /// counting on from the particles already present, mass `rho0 dx^n` (kg, `rho0` the
+    /// EOS reference density) and entropy 0 (the reference entropy of
+    /// [`WeaklyCompressible`](crate::eos::WeaklyCompressible) by default; set [`Entropy`]
+    /// afterwards for another thermal state).
+    pub fn spawn_fluid(
+        &mut self,
+        positions: &[D::Vector],
+        dx: f64,
+        velocity: impl Fn(D::Vector) -> D::Vector,
+    ) {
+        let first = self.next_id();
+        let rho0 = self.world.resource::<Eos>().reference_density();
+        let mass = rho0 * pow_n::<D>(dx);
+        self.world
+            .resource_mut::<RunMetadata>()
+            .set("particle_spacing", dx);
+        // In chunks: a whole-scene batch of bundles would double the peak memory of set-up.
+        for (c, chunk) in positions.chunks(SPAWN_CHUNK).enumerate() {
+            let base = first + (c * SPAWN_CHUNK) as u64;
+            let batch: Vec<FluidParticle<D>> = chunk
+                .iter()
+                .enumerate()
+                .map(|(k, &r)| FluidParticle::new(base + k as u64, r, velocity(r), mass, 0.0))
+                .collect();
+            self.world.spawn_batch(batch);
+        }
+    }
+
+    /// The next free particle id: one past the largest id of any particle (fluid or wall).
+    fn next_id(&mut self) -> u64 {
+        self.world
+            .query::<&ParticleId>()
+            .iter(&self.world)
+            .map(|id| id.0 + 1)
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// Spawns wall particles at `positions` (m) moving with `velocity(r)` (m/s), each of
+    /// volume `dx^n` (the lattice cell of spacing `dx`, m), ids counting on from the
+    /// particles already present. The scene needs [`SimulationBuilder::walls`].
+    pub fn spawn_walls(
+        &mut self,
+        positions: &[D::Vector],
+        dx: f64,
+        velocity: impl Fn(D::Vector) -> D::Vector,
+    ) {
+        let first = self.next_id();
+        let rho0 = self.world.resource::<Eos>().reference_density();
+        let volume = pow_n::<D>(dx);
+        for (c, chunk) in positions.chunks(SPAWN_CHUNK).enumerate() {
+            let base = first + (c * SPAWN_CHUNK) as u64;
+            let batch: Vec<WallParticle<D>> = chunk
+                .iter()
+                .enumerate()
+                .map(|(k, &r)| WallParticle::new(base + k as u64, r, velocity(r), volume, rho0))
+                .collect();
+            self.world.spawn_batch(batch);
+        }
+    }
+
+    /// Sets every mass to `rho0 V_i` with `V_i` from the current positions (II.16), so that
+    /// summation density starts at `rho0` exactly; removes the lattice offset of
+    /// summation density at small `h/dx`.
+    pub fn calibrate_masses(&mut self, rho0: f64) -> SphResult<()> {
+        self.run_once(systems::neighbours::find_neighbours::<D>)?;
+        self.run_once(systems::density::summation_density::<D>)?;
+        for (mut m, v) in self
+            .world
+            .query::<(&mut Mass, &Volume)>()
+            .iter_mut(&mut self.world)
+        {
+            m.0 = rho0 * v.0;
+        }
+        Ok(())
+    }
+
+    fn run_once<M>(&mut self, system: impl IntoSystem<(), (), M>) -> SphResult<()> {
+        self.world
+            .run_system_once(system)
+            .map_err(|e| SphError::System(e.to_string()))?;
+        self.take_error()
+    }
+
+    fn take_error(&mut self) -> SphResult<()> {
+        if let Some(message) = take_system_errors() {
+            return Err(SphError::System(message));
+        }
+        match self.world.resource_mut::<RunStatus>().error.take() {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    }
+
+    fn validate_particles(&mut self) -> SphResult<()> {
+        systems::checks::validate_particles::<D>(&mut self.world)
+    }
+
+    /// Builds the schedule (reporting ambiguities), checks the particles and evaluates the
+    /// forces of the initial state. Called by the first [`step`](Self::step) if needed.
+    pub fn initialize(&mut self) -> SphResult<()> {
+        if self.world.resource::<Clock>().ready {
+            return Ok(());
+        }
+        self.schedule
+            .initialize(&mut self.world)
+            .map_err(|e| SphError::Schedule(e.to_string(self.schedule.graph(), &self.world)))?;
+        self.validate_particles()?;
+        self.schedule.run(&mut self.world);
+        self.take_error()
+    }
+
+    /// Advances one step. With output every `dt` of simulated time, the step is shortened
+    /// to land on the next output time.
+    pub fn step(&mut self) -> SphResult<()> {
+        self.initialize()?;
+        let next = self
+            .world
+            .get_resource::<ParquetOutput>()
+            .and_then(|o| o.next_time());
+        if let Some(t_out) = next {
+            let mut clock = self.world.resource_mut::<Clock>();
+            let left = t_out - clock.time;
+            if left > 0.0 && clock.dt > left {
+                clock.dt = left;
+            }
+        }
+        let keep = self.world.contains_resource::<ParquetOutput>();
+        if keep {
+            self.last_good.capture(&mut self.world);
+        }
+        self.schedule.run(&mut self.world);
+        let result = self.take_error();
+        if let Err(e) = &result {
+            self.record_failure(e);
+        }
+        result
+    }
+
+    /// After a failed step of a run with output: flushes the diagnostics, writes the failing
+    /// state under `failure/`, then puts the state of the start of the step (the last good
+    /// one) back into the World and writes it as a regular, restartable snapshot in
+    /// `particles/` (unless that step's snapshot exists). Best effort: the step's own error
+    /// is what the caller gets; the World is left holding the last good state.
+    fn record_failure(&mut self, error: &SphError) {
+        let Some(mut out) = self.world.remove_resource::<ParquetOutput>() else {
+            return;
+        };
+        let _ = out.flush_diagnostics::<D>(&mut self.world);
+        let _ = out.write_failure::<D>(&mut self.world, error);
+        if self.last_good.restore(&mut self.world) {
+            // The continuity form's density is state (restored above); summation's is not.
+            let summation = !matches!(
+                self.world.get_resource::<DensityForm>(),
+                Some(DensityForm::Continuity { .. })
+            );
+            if !summation {
+                for (m, rho, mut v) in self
+                    .world
+                    .query_filtered::<(&Mass, &Density, &mut Volume), With<Fluid>>()
+                    .iter_mut(&mut self.world)
+                {
+                    v.0 = m.0 / rho.0;
+                }
+            }
+            let refreshed = self
+                .run_once(systems::neighbours::find_neighbours::<D>)
+                .is_ok()
+                && (!summation
+                    || self
+                        .run_once(systems::density::summation_density::<D>)
+                        .is_ok())
+                && self
+                    .run_once(systems::eos::equation_of_state::<Eos>)
+                    .is_ok();
+            let step = self.world.resource::<Clock>().step;
+            if refreshed && out.last_snapshot() != Some(step) {
+                let _ = out.write_snapshot::<D>(&mut self.world);
+            }
+        }
+        self.world.insert_resource(out);
+    }
+
+    /// Ends the run's output explicitly: writes a final snapshot (unless one was just
+    /// written at this step) and the remaining diagnostics rows. Returns every file written.
+    pub fn finish(&mut self) -> SphResult<Vec<std::path::PathBuf>> {
+        let Some(mut out) = self.world.remove_resource::<ParquetOutput>() else {
+            return Ok(Vec::new());
+        };
+        let step = self.world.resource::<Clock>().step;
+        let mut result = Ok(());
+        if out.last_snapshot() != Some(step) && self.world.resource::<Clock>().ready {
+            result = out.write_snapshot::<D>(&mut self.world).map(|_| ());
+        }
+        let result = result.and_then(|_| out.flush_diagnostics::<D>(&mut self.world).map(|_| ()));
+        let files = out.files.clone();
+        self.world.insert_resource(out);
+        result.map(|_| files)
+    }
+
+    /// Loads a `particles/` snapshot (written by a run of the same dimension) into this
+    /// simulation, which must hold no particles yet, and continues from it: stepping on
+    /// reproduces the original run bit for bit.
+    pub fn restart_from(&mut self, path: impl AsRef<std::path::Path>) -> SphResult<()> {
+        let path = path.as_ref();
+        let snapshot = crate::output::restart::read_snapshot(path)?;
+        snapshot.restore::<D>(&mut self.world, path)?;
+        self.schedule
+            .initialize(&mut self.world)
+            .map_err(|e| SphError::Schedule(e.to_string(self.schedule.graph(), &self.world)))?;
+        self.validate_particles()
+    }
+
+    /// Advances `n` steps.
+    pub fn run_steps(&mut self, n: u64) -> SphResult<()> {
+        for _ in 0..n {
+            self.step()?;
+        }
+        Ok(())
+    }
+
+    /// Advances until `t_end` (s), shortening the last step to land on it.
+    pub fn run_until(&mut self, t_end: f64) -> SphResult<()> {
+        self.initialize()?;
+        loop {
+            let clock = self.world.resource::<Clock>();
+            let left = t_end - clock.time;
+            if left <= 1e-12 * t_end.abs().max(clock.dt) {
+                return Ok(());
+            }
+            if clock.dt > left {
+                self.world.resource_mut::<Clock>().dt = left;
+            }
+            self.step()?;
+        }
+    }
+
+    /// The clock.
+    pub fn clock(&self) -> &Clock {
+        self.world.resource::<Clock>()
+    }
+
+    /// The latest diagnostics.
+    pub fn diagnostics(&self) -> &Diagnostics {
+        self.world.resource::<Diagnostics>()
+    }
+
+    /// The diagnostics of the recent steps (all of them up to
+    /// [`DiagnosticsLog::DEFAULT_CAPACITY`]; see [`DiagnosticsLog`]).
+    pub fn diagnostics_log(&self) -> &[Diagnostics] {
+        self.world.resource::<DiagnosticsLog>().rows()
+    }
+
+    /// The names of the systems in the step schedule, in execution order (after
+    /// [`initialize`](Self::initialize)).
+    pub fn system_names(&self) -> Vec<String> {
+        self.schedule
+            .systems()
+            .map(|it| it.map(|(_, s)| s.name().to_string()).collect())
+            .unwrap_or_default()
+    }
+
+    /// Number of fluid particles.
+    pub fn particle_count(&mut self) -> usize {
+        self.world
+            .query_filtered::<(), With<Fluid>>()
+            .iter(&self.world)
+            .count()
+    }
+}

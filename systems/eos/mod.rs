@@ -1,0 +1,116 @@
+//! Equation of state: `p_i = rho_i^2 de/drho |_s` (II.3) and `T_i = de/ds |_rho` (II.4) from
+//! the scene's equation of state ([`crate::eos`]).
+//!
+//! [`EosPlugin`] puts the equation of state `E` into the World twice: as itself, read by
+//! [`equation_of_state::<E>`](equation_of_state), whose per-particle call is static (inlined),
+//! and boxed as [`Eos`], for the per-step uses that need no speed (reference density, sound
+//! speed, the energy diagnostics). A new equation of state is a type implementing
+//! [`EquationOfState`] and `Resource`, in any crate.
+
+use crate::components::{Density, Entropy, Fluid, Pressure, Temperature};
+use crate::dim::Dim;
+use crate::eos::{Eos, EquationOfState};
+use crate::error::{SphError, SphResult};
+use crate::output::RunMetadata;
+use crate::plugin::{Scene, SphPlugin};
+use crate::schedule::SphSystems;
+use crate::simulation::Simulation;
+use bevy_ecs::prelude::*;
+
+/// The equation-of-state plugin: `E` (as itself and as [`Eos`]) and
+/// [`equation_of_state::<E>`](equation_of_state) in the Eos set.
+#[derive(Copy, Clone, Debug)]
+pub struct EosPlugin<E>(pub E);
+
+impl<D: Dim, E: EquationOfState + Resource + Clone> SphPlugin<D> for EosPlugin<E> {
+    fn name(&self) -> &'static str {
+        "eos"
+    }
+    fn family(&self) -> Option<&'static str> {
+        Some("eos")
+    }
+    fn validate(&self, _scene: &Scene<'_, D>) -> SphResult<()> {
+        for (name, value) in [
+            ("eos reference density", self.0.reference_density()),
+            ("eos reference sound speed", self.0.reference_sound_speed()),
+        ] {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(SphError::InvalidParameter {
+                    name,
+                    value,
+                    reason: "must be finite and positive",
+                });
+            }
+        }
+        Ok(())
+    }
+    fn describe(&self, m: &mut RunMetadata) {
+        m.set("eos", self.0.describe());
+    }
+    fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
+        sim.world_mut().insert_resource(Eos::new(self.0.clone()));
+        sim.world_mut().insert_resource(self.0.clone());
+        sim.add_system(SphSystems::Eos, equation_of_state::<E>);
+        Ok(())
+    }
+}
+
+/// What the EOS pass found that the time-step control needs.
+#[derive(Resource, Copy, Clone, Debug, Default, PartialEq)]
+pub struct EosSummary {
+    /// Largest isentropic sound speed over the particles (m/s).
+    pub max_sound_speed: f64,
+}
+
+/// Writes [`Pressure`] and [`Temperature`] from [`Density`] and [`Entropy`] with the
+/// equation of state `E` (static dispatch; `E = Eos` for the boxed one).
+pub fn equation_of_state<E: EquationOfState + Resource>(
+    eos: Res<E>,
+    mut summary: ResMut<EosSummary>,
+    mut particles: Query<(&Density, &Entropy, &mut Pressure, &mut Temperature), With<Fluid>>,
+) {
+    let mut c_max = 0.0f64;
+    for (rho, s, mut p, mut t) in &mut particles {
+        let st = eos.state(rho.0, s.0);
+        p.0 = st.pressure;
+        t.0 = st.temperature;
+        c_max = c_max.max(st.sound_speed);
+    }
+    summary.max_sound_speed = c_max;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dim::D2;
+    use crate::eos::{EquationOfState, IdealGas};
+    use crate::testing::LatticeWorld;
+    use bevy_ecs::system::RunSystemOnce;
+
+    #[test]
+    fn writes_the_eos_state_per_particle() {
+        let mut world = LatticeWorld::<D2>::new([3, 3], 0.1, 1.3).build();
+        let gas = IdealGas::new(1.4, 717.5, 1.2, 2.15e5, 0.0);
+        world.insert_resource(Eos::new(gas));
+        let mut k = 0.0;
+        for (mut rho, mut s) in world
+            .query::<(&mut Density, &mut Entropy)>()
+            .iter_mut(&mut world)
+        {
+            rho.0 = 1.2 * (1.0 + 0.01 * k);
+            s.0 = 3.0 * k;
+            k += 1.0;
+        }
+        world.run_system_once(equation_of_state::<Eos>).unwrap();
+        let mut c_max = 0.0f64;
+        for (rho, s, p, t) in world
+            .query::<(&Density, &Entropy, &Pressure, &Temperature)>()
+            .iter(&world)
+        {
+            let st = gas.state(rho.0, s.0);
+            assert_eq!((p.0, t.0), (st.pressure, st.temperature));
+            c_max = c_max.max(st.sound_speed);
+        }
+        assert_eq!(world.resource::<EosSummary>().max_sound_speed, c_max);
+    }
+}

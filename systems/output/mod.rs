@@ -1,0 +1,57 @@
+//! Output: writes a particle snapshot and the pending diagnostics rows to Parquet when the
+//! [`ParquetOutput`] cadence says so (see [`crate::output`]).
+
+use crate::dim::Dim;
+use crate::error::SphResult;
+use crate::output::{OutputConfig, ParquetOutput, RunMetadata};
+use crate::plugin::SphPlugin;
+use crate::resources::{Clock, DiagnosticsLog, RunStatus};
+use crate::schedule::SphSystems;
+use crate::simulation::Simulation;
+use bevy_ecs::prelude::*;
+
+/// Parquet output: opens the run directory (per its [`OnExisting`](crate::output::OnExisting)
+/// policy) and adds [`write_output`] to the Output set.
+impl<D: Dim> SphPlugin<D> for OutputConfig {
+    fn name(&self) -> &'static str {
+        "parquet_output"
+    }
+    fn family(&self) -> Option<&'static str> {
+        Some("output")
+    }
+    fn describe(&self, m: &mut RunMetadata) {
+        m.set("codec", self.codec.name());
+    }
+    fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
+        let out = ParquetOutput::open(self.clone())?;
+        sim.world_mut().insert_resource(out);
+        sim.add_system(SphSystems::Output, write_output::<D>);
+        Ok(())
+    }
+}
+
+/// Writes what is due (and the diagnostics rows before the bounded log would drop them).
+/// Exclusive: the column registry reads arbitrary components.
+pub fn write_output<D: Dim>(world: &mut World) {
+    let (step, time) = {
+        let c = world.resource::<Clock>();
+        (c.step, c.time)
+    };
+    let Some(mut out) = world.remove_resource::<ParquetOutput>() else {
+        return;
+    };
+    if out.due(step, time) {
+        let result = out
+            .write_snapshot::<D>(world)
+            .and_then(|_| out.flush_diagnostics::<D>(world));
+        if let Err(e) = result {
+            world.resource_mut::<RunStatus>().fail(e);
+        }
+    } else if world.resource::<DiagnosticsLog>().full() {
+        // The log drops its oldest rows at the next push: write them first.
+        if let Err(e) = out.flush_diagnostics::<D>(world) {
+            world.resource_mut::<RunStatus>().fail(e);
+        }
+    }
+    world.insert_resource(out);
+}

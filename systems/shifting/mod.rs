@@ -1,0 +1,38 @@
+//! Particle shifting (opt-in), one file per method:
+//!
+//! - [`lind2012`]: Fickian shifting (Lind et al. 2012) with the diffusion coefficient of
+//!   Skillen et al. (2013) and the anti-clumping term of Sun et al. (2017).
+
+pub mod lind2012;
+
+pub use lind2012::{ParticleShifting, shift_particles};
+
+use crate::dim::Dim;
+use crate::error::SphResult;
+use crate::output::RunMetadata;
+use crate::plugin::SphPlugin;
+use crate::schedule::SphSystems;
+use crate::simulation::Simulation;
+
+/// Shifting as a plugin: the parameters as a resource and [`shift_particles`] in the
+/// Shifting set.
+impl<D: Dim> SphPlugin<D> for ParticleShifting {
+    fn name(&self) -> &'static str {
+        "shifting_lind2012"
+    }
+    fn family(&self) -> Option<&'static str> {
+        Some("shifting")
+    }
+    /// The shift moves particles without a force: not conservative.
+    fn conserves_energy(&self) -> bool {
+        false
+    }
+    fn describe(&self, m: &mut RunMetadata) {
+        m.set("shifting", format!("{self:?}"));
+    }
+    fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
+        sim.world_mut().insert_resource(*self);
+        sim.add_system(SphSystems::Shifting, shift_particles::<D>);
+        Ok(())
+    }
+}
