@@ -89,8 +89,11 @@ impl<D: Dim> SimulationBuilder<D> {
     /// [`add_plugin`](Self::add_plugin) for a plugin chosen at run time.
     pub fn add_boxed_plugin(mut self, plugin: Box<dyn SphPlugin<D>>) -> Self {
         let family = plugin.family();
-        let same = |p: &Box<dyn SphPlugin<D>>| family.is_some() && p.family() == family;
-        match self.plugins.iter().position(same) {
+        match self
+            .plugins
+            .iter()
+            .position(|p| family.is_some() && p.family() == family)
+        {
             Some(k) => self.plugins[k] = plugin,
             None => self.plugins.push(plugin),
         }

@@ -1,0 +1,345 @@
+//! Composition: a user system beside a built-in one that writes the same component, a
+//! built-in system replaced or removed, a user plugin, family replacement in the builder, the
+//! paper's scheme.
+
+mod common;
+
+use common::*;
+use ecsph::prelude::*;
+use ecsph::systems::pressure::pressure_sums;
+use ecsph::systems::{body_force::body_force, checks::energy_check};
+
+fn liquid() -> WeaklyCompressible {
+    WeaklyCompressible::linear(1.0, 10.0)
+}
+
+/// A viscous periodic box of 12 x 12 perturbed particles with random velocities; `extra`
+/// edits the builder.
+fn scene(extra: impl FnOnce(SimulationBuilder<D2>) -> SimulationBuilder<D2>) -> Simulation<D2> {
+    let dx = 1.0 / 12.0;
+    let b = Simulation::<D2>::builder()
+        .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
+        .kernel(KernelKind::WendlandC2, 1.5 * dx)
+        .eos(liquid())
+        .dissipation(MonaghanClearyGingold::new(1e-2))
+        .entropy(EntropyForm::PairwiseSplit);
+    let mut sim = extra(b).build().unwrap();
+    let mut pts = ecsph::scene::lattice::<D2>([12, 12, 1], dx);
+    ecsph::testing::perturb(&mut pts, 0.1 * dx, 3);
+    sim.spawn_fluid(&pts, dx, |_| DVec2::ZERO);
+    set_velocities(&mut sim, 0.3, 5, |_| DVec2::ZERO);
+    sim
+}
+
+/// User forces here do work outside any potential, which the energy check would (rightly)
+/// report: these scenes turn it off.
+fn unchecked(b: SimulationBuilder<D2>) -> SimulationBuilder<D2> {
+    b.stability(StabilityChecks {
+        energy_rise: None,
+        ..Default::default()
+    })
+}
+
+fn run(mut sim: Simulation<D2>, steps: u64) -> Vec<(u64, DVec2, DVec2, f64)> {
+    sim.run_steps(steps).unwrap();
+    state(&mut sim)
+}
+
+/// A user force: 2 m/s^2 along x.
+fn push_right(mut particles: Query<(&Mass, &mut Force<D2>), With<Fluid>>) {
+    for (m, mut f) in &mut particles {
+        f.0.x += 2.0 * m.0;
+    }
+}
+
+/// A user force beside gravity in the same set: both write `Force`, they run in the order
+/// added (no ambiguity error), and the trajectory is that of the combined body force bit for
+/// bit (`(p + g m) + a m` and `p + (a + g) m` agree exactly here: `g` has no x and `a` no y
+/// component).
+#[test]
+fn a_user_force_accumulates_beside_gravity() {
+    let g = DVec2::new(0.0, -9.81);
+    let mut with_user = scene(|b| unchecked(b).body_force(g));
+    with_user.add_systems(SphSystems::BodyForces, push_right);
+    with_user.initialize().unwrap();
+    let names = with_user.system_names();
+    let pos = |s: &str| names.iter().position(|n| n.contains(s)).unwrap();
+    assert!(pos("body_force") < pos("push_right"), "{names:?}");
+    let combined = scene(|b| unchecked(b).body_force(g + DVec2::new(2.0, 0.0)));
+    assert_eq!(run(with_user, 10), run(combined, 10));
+}
+
+/// Largest difference of positions and velocities between two runs of the same particles.
+fn max_deviation(a: &[(u64, DVec2, DVec2, f64)], b: &[(u64, DVec2, DVec2, f64)]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| {
+            assert_eq!(x.0, y.0);
+            (x.1 - y.1).length().max((x.2 - y.2).length())
+        })
+        .fold(0.0, f64::max)
+}
+
+/// Two user forces in one set, added in two calls, also accumulate without an ambiguity:
+/// the trajectory is the one of their sum up to the rounding of `(f + a m) + a m` against
+/// `f + 2 a m` (a few ulps per step, grown over 5 steps).
+#[test]
+fn two_user_forces_in_one_set_are_ordered() {
+    let mut sim = scene(unchecked);
+    sim.add_systems(SphSystems::BodyForces, push_right);
+    sim.add_systems(SphSystems::BodyForces, push_right);
+    sim.initialize().unwrap();
+    let twice = run(sim, 5);
+    let gravity = run(scene(|b| unchecked(b).body_force(DVec2::new(4.0, 0.0))), 5);
+    let dev = max_deviation(&twice, &gravity);
+    assert!(dev < 1e-13, "{dev:e}");
+}
+
+/// II.19 written as a user system, with the crate's public pair sum.
+fn user_pressure(
+    list: Res<NeighbourList<D2>>,
+    kernel: Res<SmoothingKernel>,
+    mut particles: Query<(&DenseIndex, &Pressure, &Volume, &mut Force<D2>), With<Fluid>>,
+    mut pv2: Local<Vec<f64>>,
+    mut out: Local<Vec<DVec2>>,
+) {
+    ecsph::systems::gather(
+        &mut pv2,
+        list.len(),
+        particles.iter().map(|(d, p, v, _)| (d.0, p.0 * v.0 * v.0)),
+    );
+    assert_eq!(kernel.kind, KernelKind::WendlandC2);
+    pressure_sums::<D2, ecsph::kernel::WendlandC2>(&list, kernel.h, &pv2, &mut out);
+    for (d, _, _, mut f) in &mut particles {
+        f.0 += out[d.0 as usize];
+    }
+}
+
+/// A system that adds nothing.
+fn no_pressure() {}
+
+#[test]
+fn a_builtin_system_is_replaced_at_its_place() {
+    let reference = run(scene(|b| b), 10);
+
+    // The same equation as a user system: the same trajectory, bit for bit.
+    let mut sim = scene(|b| b);
+    sim.replace_system(pressure_force::<D2>, user_pressure)
+        .unwrap();
+    sim.initialize().unwrap();
+    let names = sim.system_names();
+    assert!(
+        !names.iter().any(|n| n.contains("pressure_force")),
+        "{names:?}"
+    );
+    let pos = |s: &str| names.iter().position(|n| n.contains(s)).unwrap();
+    assert!(pos("clear_forces") < pos("user_pressure"), "{names:?}");
+    assert!(
+        pos("user_pressure") < pos("MonaghanClearyGingold"),
+        "{names:?}"
+    );
+    assert_eq!(run(sim, 10), reference);
+
+    // A different system changes the result: the replacement took effect (and, without the
+    // pressure, the energy is no longer conserved, so the check is off).
+    let mut sim = scene(unchecked);
+    sim.replace_system(pressure_force::<D2>, no_pressure)
+        .unwrap();
+    assert_ne!(run(sim, 10), reference);
+}
+
+#[test]
+fn a_builtin_system_is_removed() {
+    // Gravity's system removed: the state follows the scene without gravity.
+    let mut sim = scene(|b| b.body_force(DVec2::new(0.0, -9.81)));
+    assert_eq!(sim.remove_system(body_force::<D2>).unwrap(), 1);
+    assert_eq!(run(sim, 8), run(scene(|b| b), 8));
+
+    // The energy check removed: its system is gone, the rest of the step stays in order.
+    let mut sim = scene(|b| b);
+    sim.remove_system(energy_check).unwrap();
+    sim.initialize().unwrap();
+    assert!(
+        !sim.system_names()
+            .iter()
+            .any(|n| n.contains("energy_check"))
+    );
+
+    // Removing or replacing what is not there is a typed error, not a panic.
+    let mut sim = scene(|b| b);
+    assert!(matches!(
+        sim.remove_system(body_force::<D2>),
+        Err(SphError::Schedule(_))
+    ));
+    assert!(matches!(
+        sim.replace_system(body_force::<D2>, no_pressure),
+        Err(SphError::Schedule(_))
+    ));
+}
+
+/// The pressure force is a default plugin: a scene can drop it, and the force accumulator
+/// still starts from zero each step (the core's `clear_forces`), so a force-free lattice stays
+/// at rest.
+#[test]
+fn the_default_pressure_plugin_can_be_dropped() {
+    let dx = 1.0 / 10.0;
+    let mut sim = Simulation::<D2>::builder()
+        .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
+        .kernel(KernelKind::WendlandC2, 1.3 * dx)
+        .eos(liquid())
+        .without::<PressureForce>()
+        .build()
+        .unwrap();
+    let mut pts = ecsph::scene::lattice::<D2>([10, 10, 1], dx);
+    ecsph::testing::perturb(&mut pts, 0.2 * dx, 1);
+    sim.spawn_fluid(&pts, dx, |_| DVec2::new(0.5, 0.0));
+    sim.run_steps(5).unwrap();
+    assert!(
+        !sim.system_names()
+            .iter()
+            .any(|n| n.contains("pressure_force"))
+    );
+    for (_, _, u, _) in state(&mut sim) {
+        assert_eq!(u, DVec2::new(0.5, 0.0));
+    }
+}
+
+/// A user plugin: parameters as a resource, a system in a set, a metadata key, a column.
+#[derive(Component, Default)]
+struct Tracer(f64);
+
+#[derive(Resource)]
+struct TracerRate(f64);
+
+fn grow_tracer(rate: Res<TracerRate>, clock: Res<Clock>, mut q: Query<&mut Tracer>) {
+    for mut t in &mut q {
+        t.0 += rate.0 * clock.dt;
+    }
+}
+
+struct TracerPlugin(f64);
+
+impl SphPlugin<D2> for TracerPlugin {
+    fn name(&self) -> &'static str {
+        "tracer"
+    }
+    fn validate(&self, _scene: &Scene<'_, D2>) -> SphResult<()> {
+        if self.0 >= 0.0 {
+            Ok(())
+        } else {
+            Err(SphError::InvalidParameter {
+                name: "tracer rate",
+                value: self.0,
+                reason: "must be >= 0",
+            })
+        }
+    }
+    fn describe(&self, m: &mut RunMetadata) {
+        m.set("tracer_rate", self.0);
+    }
+    fn columns(&self, c: &mut ParticleColumns) {
+        c.add_f64::<Tracer>("tracer", "1", |t| t.0);
+    }
+    fn build(&self, sim: &mut Simulation<D2>) -> SphResult<()> {
+        sim.world_mut().insert_resource(TracerRate(self.0));
+        sim.add_systems(SphSystems::Output, grow_tracer);
+        Ok(())
+    }
+}
+
+#[test]
+fn a_user_plugin_is_built_like_a_builtin_one() {
+    let err = scene(|b| b.add_plugin(TracerPlugin(1.0)))
+        .world()
+        .resource::<RunMetadata>()
+        .get("tracer_rate")
+        .map(str::to_string);
+    assert_eq!(err.as_deref(), Some("1"));
+    let bad = Simulation::<D2>::builder()
+        .kernel(KernelKind::WendlandC2, 0.1)
+        .eos(liquid())
+        .add_plugin(TracerPlugin(-1.0))
+        .build()
+        .unwrap_err();
+    assert!(matches!(
+        bad,
+        SphError::InvalidParameter {
+            name: "tracer rate",
+            ..
+        }
+    ));
+
+    let mut sim = scene(|b| b.add_plugin(TracerPlugin(3.0)));
+    let entities: Vec<Entity> = sim
+        .world_mut()
+        .query_filtered::<Entity, With<Fluid>>()
+        .iter(sim.world())
+        .collect();
+    for e in entities {
+        sim.world_mut().entity_mut(e).insert(Tracer::default());
+    }
+    sim.run_steps(4).unwrap();
+    let t = sim.clock().time;
+    // The first evaluation (dt of the first step) and four steps.
+    for tr in sim.world_mut().query::<&Tracer>().iter(sim.world()) {
+        assert!(
+            tr.0 > 3.0 * t && tr.0 < 3.0 * t * 1.5,
+            "{} vs {}",
+            tr.0,
+            3.0 * t
+        );
+    }
+    assert!(sim.world().resource::<ParticleColumns>().contains("tracer"));
+}
+
+/// Calling a family's method twice keeps one plugin of the family, the last one, in the
+/// place of the first.
+#[test]
+fn a_family_holds_one_plugin() {
+    let b = Simulation::<D2>::builder()
+        .kernel(KernelKind::WendlandC2, 0.1)
+        .eos(liquid())
+        .dissipation(Morris1997::new(1e-3))
+        .dissipation(MonaghanClearyGingold::new(2e-3));
+    let names = b.plugin_names();
+    assert_eq!(
+        names.iter().filter(|n| **n == "mcg").count(),
+        1,
+        "{names:?}"
+    );
+    assert!(!names.contains(&"morris"), "{names:?}");
+    let sim = b.build().unwrap();
+    let m = sim.world().resource::<RunMetadata>();
+    assert_eq!(m.get("dissipation"), Some("mcg"));
+    assert_eq!(m.get("mu"), Some("0.002"));
+    assert_eq!(sim.world().resource::<Viscosity>().lambda, 2e-3);
+}
+
+/// The paper's scheme is the same scene as the plugins named one by one, bit for bit.
+#[test]
+fn the_colagrossi2017_scheme_is_its_plugins() {
+    let by_scheme = run(scene(|b| b.scheme(Colagrossi2017::new(liquid(), 1e-2))), 10);
+    assert_eq!(by_scheme, run(scene(|b| b), 10));
+}
+
+/// Scenes that do work on the fluid say so in the metadata, and the energy check is off for
+/// them; an isolated scene keeps it.
+#[test]
+fn the_energy_invariant_is_stated() {
+    let sim = scene(|b| b);
+    assert_eq!(
+        sim.world()
+            .resource::<RunMetadata>()
+            .get("energy_invariant"),
+        Some("yes")
+    );
+    let shifted = scene(|b| b.particle_shifting(Default::default()));
+    let m = shifted.world().resource::<RunMetadata>();
+    assert!(
+        m.get("energy_invariant").unwrap().contains("shifting"),
+        "{:?}",
+        m.get("energy_invariant")
+    );
+    assert!(!shifted.world().resource::<EnergyInvariant>().0);
+}
