@@ -1,7 +1,7 @@
 //! Speed against accuracy on the 2D Taylor-Green vortex (Re = 100, t = 0.5): a sweep over
 //! resolution, kernel, h/dx and particle shifting, each run's L1 velocity error against its
 //! wall time, with the Pareto front marked and PySPH's measured points (1.0b2, 1 thread, same
-//! machine type; DESIGN §4) as labelled markers.
+//! machine type) as labelled markers.
 //!
 //! Writes `points.parquet` and `pareto.png` into `--out` (default `out/speed_accuracy`).
 //!
@@ -53,7 +53,7 @@ struct Point {
     particle_steps: f64,
 }
 
-/// PySPH 1.0b2 on this machine type, 1 thread, t = 0.5 (DESIGN §4).
+/// PySPH 1.0b2 on this machine type, 1 thread, t = 0.5, measured on this machine type.
 const PYSPH: [(&str, f64, f64); 4] = [
     ("PySPH edac nx=25", 0.022, 6.6),
     ("PySPH edac nx=50", 0.061, 29.8),

@@ -8,6 +8,7 @@ pub mod error;
 pub mod kernel;
 pub mod neighbours;
 pub mod output;
+#[cfg(feature = "validation")]
 pub mod plain;
 pub mod plugin;
 pub mod resources;
@@ -16,6 +17,7 @@ pub mod schedule;
 pub mod schemes;
 pub mod simulation;
 pub mod testing;
+#[cfg(feature = "validation")]
 pub mod validation;
 
 #[path = "../systems/mod.rs"]

@@ -61,7 +61,7 @@ fn static_3d_mcg_and_morris() {
     }
 }
 
-/// Along a lattice axis alone the MCG value is far off (DESIGN §4: +25% in 2D at h/dx = 1.5):
+/// Along a lattice axis alone the MCG value is far off (+25% in 2D at h/dx = 1.5: the lattice quadrature of the operator):
 /// the anisotropy is real, and the direction average above is what removes it.
 #[test]
 fn single_direction_shows_the_lattice_anisotropy() {

@@ -1,4 +1,4 @@
-//! Taylor-Green vortex, Re = 100, t = 0.5 (DESIGN §4-5): the plain model is inaccurate
+//! Taylor-Green vortex, Re = 100, t = 0.5: the plain model is inaccurate
 //! (particle disorder without background pressure), particle shifting fixes it.
 
 use ecsph::systems::shifting::ParticleShifting;
@@ -34,7 +34,7 @@ fn shifting_reaches_the_accuracy_target_where_the_plain_model_fails() {
     eprintln!(
         "nx = 50: L1 plain {l1_plain:.4}, shifted {l1:.4}; decay fit {decay:.4} (exact {b:.4})"
     );
-    // DESIGN §4: the plain model's L1 is 0.34 here.
+    // The plain model's L1 is 0.34 here (VALIDATION.md).
     assert!(l1_plain > 0.2, "plain L1 {l1_plain}");
     // The validation target (PySPH's best scheme on this machine: 0.061).
     assert!(l1 <= 0.03, "shifted L1 {l1}");

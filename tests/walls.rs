@@ -27,7 +27,7 @@ fn linf_at(scene: &Channel, times: &[f64]) -> Vec<f64> {
 /// h/dx = 2, MCG): the target is an L_inf error under 1% of the peak velocity at
 /// every comparison time. Measured: 0.45% (VALIDATION.md). On a square lattice the same
 /// scene has a 3.7% floor that refinement at fixed h/dx does not remove (the lattice
-/// anisotropy of MCG's shear term, DESIGN §4); that is a documented result, not tested here.
+/// anisotropy of MCG's shear term, VALIDATION.md); that is a documented result, not tested here.
 #[test]
 fn poiseuille_within_one_percent_at_40_across() {
     let scene = Channel::morris1997(ChannelFlow::Poiseuille, 40);

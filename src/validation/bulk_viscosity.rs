@@ -1,4 +1,4 @@
-//! Measuring the viscosities a dissipation model carries (DESIGN §2, paper II.39-II.42).
+//! Measuring the viscosities a dissipation model carries (paper II.39-II.42).
 //!
 //! A sinusoidal velocity `u = U e sin(k . r)` in a periodic box feels the viscous force
 //! density `-(2 mu + lambda) k^2 u` when `e` is along `k` (longitudinal) and `-mu k^2 u` when
@@ -12,7 +12,7 @@
 //!   a standing acoustic wave (wave energy `~ exp(-a_L k^2 t / rho)`) in a simulation, with
 //!   the inviscid run's rate subtracted.
 //!
-//! On a lattice the discrete operators are anisotropic (DESIGN §4: +8% along x, -8% along the
+//! On a lattice the discrete operators are anisotropic (measured on a lattice: +8% along x, -8% along the
 //! diagonal for Wendland C2 at h/dx = 2). The anisotropy of a square lattice varies as
 //! `cos 4 theta`, so the mean of the axis and the diagonal cancels it; on a cubic lattice the
 //! weights 2/5 (axis) and 3/5 (body diagonal) cancel the cubic harmonic of degree 4. Both are

@@ -1,4 +1,4 @@
-//! Plane Poiseuille and Couette flow between no-slip walls (DESIGN §5), with the parameters
+//! Plane Poiseuille and Couette flow between no-slip walls (series solutions from rest), with the parameters
 //! of Morris, Fox & Zhu, J. Comput. Phys. 136 (1997) 214: `L = 1e-3 m`, `nu = 1e-6 m^2/s`,
 //! `rho0 = 1e3 kg/m^3`, body force `F = 2e-4 m/s^2` (Poiseuille) or top wall speed
 //! `v0 = 2.5e-5 m/s` (Couette), both from rest. Periodic along x, walls below `y = 0` and

@@ -1,6 +1,6 @@
 //! The elliptical drop of Monaghan (J. Comput. Phys. 110, 1994, 399): an inviscid disc of
 //! radius `R` with free surface, started with `u = -A0 x`, `v = A0 y`, stretches into an
-//! ellipse whose semi-axes follow (DESIGN §5)
+//! ellipse whose semi-axes follow (Monaghan 1994)
 //!
 //! `dA/dt = A^2 (a^4 - 1) / (a^4 + 1)`, `da/dt = -a A`, `a(0) = 1`, `A(0) = A0`,
 //!

@@ -5,7 +5,7 @@
 //! Linear theory: `omega^2 = g k tanh(k H)`, `k = 2 pi / lambda`; started with a flat surface
 //! and the potential-flow velocity `phi = (a0 omega / k) cosh(k (y + H)) / sinh(k H) cos(k x)`,
 //! the wave's energy (kinetic plus potential above the rest state) decays as
-//! `exp(-4 nu k^2 t)` for weak viscosity, the amplitude as `exp(-2 nu k^2 t)` (DESIGN §5).
+//! `exp(-4 nu k^2 t)` for weak viscosity, the amplitude as `exp(-2 nu k^2 t)` (Lamb 1932, §348).
 //! The measured rate gives an effective viscosity `nu_eff`; `nu_eff / nu = 1` is exact.
 
 use crate::components::{Density, Fluid, Mass, Position};

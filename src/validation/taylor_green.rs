@@ -1,4 +1,4 @@
-//! The 2D Taylor-Green vortex in the periodic unit box (DESIGN §5).
+//! The 2D Taylor-Green vortex in the periodic unit box (Taylor & Green 1937; the weakly-compressible set-up of SPHERIC test 22).
 //!
 //! `u = -U e^{bt} cos(2 pi x) sin(2 pi y)`, `v = U e^{bt} sin(2 pi x) cos(2 pi y)`,
 //! `p = -(U^2 e^{2bt} / 4)(cos 4 pi x + cos 4 pi y)`, `b = -8 pi^2 / Re`, with `U = 1 m/s`,
