@@ -147,7 +147,8 @@ fn measure<D: Dim>(n: usize, h_over_dx: f64, steps: u64, threads: usize) -> SphR
             ("kick_drift", time_system(world, kick_drift::<D>, reps)),
             ("neighbours", time_system(world, find_neighbours::<D>, reps)),
             ("density", time_system(world, summation_density::<D>, reps)),
-            ("eos", time_system(world, equation_of_state::<Eos>, reps)),
+            // The scene's own, statically dispatched EOS system.
+            ("eos", time_system(world, equation_of_state::<WeaklyCompressible>, reps)),
             ("pressure", time_system(world, pressure_force::<D>, reps)),
             ("dissipation", time_system(world, dissipation::<D, MonaghanClearyGingold>, reps)),
             ("entropy", time_system(world, entropy_rate::<D>, reps)),
@@ -156,6 +157,9 @@ fn measure<D: Dim>(n: usize, h_over_dx: f64, steps: u64, threads: usize) -> SphR
             ("diagnostics", time_system(world, diagnostics::<D>, reps)),
         ];
         let total: f64 = parts.iter().map(|p| p.1).sum();
+        // The same EOS pass through the boxed, dynamically dispatched equation of state.
+        let eos_dyn_over_static =
+            time_system(world, equation_of_state::<Eos>, reps) / parts[3].1;
         drop(sim);
         let plain = plain_per_step::<D>(n, h_over_dx, steps, dt);
         let ratio = per_step / plain;
@@ -172,7 +176,7 @@ fn measure<D: Dim>(n: usize, h_over_dx: f64, steps: u64, threads: usize) -> SphR
             shares.join(" ")
         );
         println!(
-            "RESULT case=bench dim={} n={count} threads={threads} neighbours={:.1} particle_steps_per_s={rate:.3e} pairs_per_s={:.3e} bytes_per_particle={:.0} steady_bytes_per_particle={:.0} ecs_over_plain={ratio:.3} plain_particle_steps_per_s={:.3e} {}",
+            "RESULT case=bench dim={} n={count} threads={threads} neighbours={:.1} particle_steps_per_s={rate:.3e} pairs_per_s={:.3e} bytes_per_particle={:.0} steady_bytes_per_particle={:.0} ecs_over_plain={ratio:.3} plain_particle_steps_per_s={:.3e} eos_dyn_over_static={eos_dyn_over_static:.3} {}",
             D::N,
             pairs as f64 / count as f64,
             pairs as f64 / per_step,

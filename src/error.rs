@@ -71,7 +71,7 @@ pub enum SphError {
         /// The most likely cause, from the step's own stability limits.
         cause: String,
     },
-    /// A run left its stability envelope ([`StabilityChecks`](crate::resources::StabilityChecks)).
+    /// A run left its stability envelope ([`StabilityChecks`](crate::systems::checks::StabilityChecks)).
     #[error(
         "step {step}, t = {time:.6e} s: {quantity} = {value:.6e} {where_} is outside its allowed \
          range (found by {stage}); likely cause: {cause}",

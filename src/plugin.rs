@@ -80,7 +80,7 @@ pub trait SphPlugin<D: Dim>: Any + Send + Sync {
 
     /// Whether the plugin keeps the total energy of an isolated scene an invariant (II.7-II.11).
     /// A plugin that does work on the fluid from outside (moving walls, particle shifting)
-    /// says `false`, and the energy check of [`StabilityChecks`](crate::resources::StabilityChecks)
+    /// says `false`, and the energy check of [`StabilityChecks`](crate::systems::checks::StabilityChecks)
     /// is then off for the scene, which the run metadata states.
     fn conserves_energy(&self) -> bool {
         true

@@ -281,7 +281,7 @@ impl Viscosity {
 /// Whether the scene's total energy is an invariant: false when a plugin does work on the
 /// fluid from outside (walls, shifting; see
 /// [`SphPlugin::conserves_energy`](crate::plugin::SphPlugin::conserves_energy)), and the energy
-/// check of [`StabilityChecks`] is then not applied.
+/// check of [`StabilityChecks`](crate::systems::checks::StabilityChecks) is then not applied.
 #[derive(Resource, Copy, Clone, Debug, PartialEq, Eq)]
 pub struct EnergyInvariant(pub bool);
 
@@ -378,8 +378,8 @@ impl Default for DiagnosticsLog {
 }
 
 impl DiagnosticsLog {
-    /// Rows kept by default: 65 536 (about 13 MB).
-    pub const DEFAULT_CAPACITY: usize = 1 << 16;
+    /// Rows kept by default: 16 384 (at most twice that are held, about 5.5 MB).
+    pub const DEFAULT_CAPACITY: usize = 1 << 14;
 
     /// A log that keeps at least the last `capacity` rows (at least 1).
     pub fn with_capacity(capacity: usize) -> Self {

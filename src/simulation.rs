@@ -22,7 +22,7 @@ use std::marker::PhantomData;
 /// Particles per spawn batch (see [`Simulation::spawn_fluid`]).
 const SPAWN_CHUNK: usize = 1 << 15;
 
-/// A scene: the [`World`] of particles and resources plus the [`SphStep`] schedule.
+/// A scene: the [`World`] of particles and resources plus the [`SphStep`](crate::schedule::SphStep) schedule.
 pub struct Simulation<D: Dim> {
     world: World,
     schedule: Schedule,
