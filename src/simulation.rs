@@ -41,7 +41,23 @@ struct LastGood<D: Dim> {
     clock: Option<Clock>,
     state: Vec<(D::Vector, D::Vector, f64, D::Vector, f64, f64)>,
     walls: Vec<D::Vector>,
+    /// The queries, made once: a `World::query` per step costs an allocation each time and
+    /// grows the World's bookkeeping (resident memory rose by ~16 bytes per step).
+    queries: Option<(FluidStateQuery<D>, WallPositionQuery<D>)>,
 }
+
+type FluidStateQuery<D> = QueryState<
+    (
+        &'static mut Position<D>,
+        &'static mut Velocity<D>,
+        &'static mut Entropy,
+        &'static mut Force<D>,
+        &'static mut EntropyRate,
+        &'static mut Density,
+    ),
+    With<Fluid>,
+>;
+type WallPositionQuery<D> = QueryState<&'static mut Position<D>, (With<Wall>, Without<Fluid>)>;
 
 impl<D: Dim> Default for LastGood<D> {
     fn default() -> Self {
@@ -49,29 +65,29 @@ impl<D: Dim> Default for LastGood<D> {
             clock: None,
             state: Vec::new(),
             walls: Vec::new(),
+            queries: None,
         }
     }
 }
 
 impl<D: Dim> LastGood<D> {
+    fn queries(&mut self, world: &mut World) -> (FluidStateQuery<D>, WallPositionQuery<D>) {
+        self.queries
+            .take()
+            .unwrap_or_else(|| (world.query_filtered(), world.query_filtered()))
+    }
+
     fn capture(&mut self, world: &mut World) {
         self.clock = Some(world.resource::<Clock>().clone());
+        let (mut q, mut w) = self.queries(world);
         self.state.clear();
-        let mut q = world.query_filtered::<(
-            &Position<D>,
-            &Velocity<D>,
-            &Entropy,
-            &Force<D>,
-            &EntropyRate,
-            &Density,
-        ), With<Fluid>>();
         self.state.extend(
             q.iter(world)
                 .map(|(r, u, s, f, sdot, rho)| (r.0, u.0, s.0, f.0, sdot.0, rho.0)),
         );
         self.walls.clear();
-        let mut w = world.query_filtered::<&Position<D>, (With<Wall>, Without<Fluid>)>();
         self.walls.extend(w.iter(world).map(|r| r.0));
+        self.queries = Some((q, w));
     }
 
     /// Puts the captured state back; false if there is none or the particles changed.
@@ -79,28 +95,22 @@ impl<D: Dim> LastGood<D> {
         let Some(clock) = self.clock.take() else {
             return false;
         };
-        let mut q = world.query_filtered::<(
-            &mut Position<D>,
-            &mut Velocity<D>,
-            &mut Entropy,
-            &mut Force<D>,
-            &mut EntropyRate,
-            &mut Density,
-        ), With<Fluid>>();
-        let mut w = world.query_filtered::<&mut Position<D>, (With<Wall>, Without<Fluid>)>();
-        if q.iter(world).count() != self.state.len() || w.iter(world).count() != self.walls.len() {
-            return false;
+        let (mut q, mut w) = self.queries(world);
+        let same =
+            q.iter(world).count() == self.state.len() && w.iter(world).count() == self.walls.len();
+        if same {
+            for ((mut r, mut u, mut s, mut f, mut sdot, mut rho), &(r0, u0, s0, f0, sdot0, rho0)) in
+                q.iter_mut(world).zip(&self.state)
+            {
+                (r.0, u.0, s.0, f.0, sdot.0, rho.0) = (r0, u0, s0, f0, sdot0, rho0);
+            }
+            for (mut r, &r0) in w.iter_mut(world).zip(&self.walls) {
+                r.0 = r0;
+            }
+            *world.resource_mut::<Clock>() = clock;
         }
-        for ((mut r, mut u, mut s, mut f, mut sdot, mut rho), &(r0, u0, s0, f0, sdot0, rho0)) in
-            q.iter_mut(world).zip(&self.state)
-        {
-            (r.0, u.0, s.0, f.0, sdot.0, rho.0) = (r0, u0, s0, f0, sdot0, rho0);
-        }
-        for (mut r, &r0) in w.iter_mut(world).zip(&self.walls) {
-            r.0 = r0;
-        }
-        *world.resource_mut::<Clock>() = clock;
-        true
+        self.queries = Some((q, w));
+        same
     }
 }
 

@@ -282,3 +282,39 @@ fn killed_run_leaves_only_complete_files() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The diagnostics log keeps a bounded window; a run with output writes every row before the
+/// window drops it: with a window of 4 rows, 60 steps and a snapshot every 25 steps, the
+/// diagnostics table holds each of the 61 steps exactly once, and the log never holds more
+/// than 8 rows.
+#[test]
+fn a_bounded_diagnostics_log_loses_no_row() {
+    let dir = temp_dir("bounded_log");
+    let mut sim = scene(Some(&dir), 25);
+    sim.world_mut()
+        .insert_resource(DiagnosticsLog::with_capacity(4));
+    for _ in 0..60 {
+        sim.step().unwrap();
+        assert!(sim.diagnostics_log().len() <= 8);
+    }
+    sim.finish().unwrap();
+    let mut steps: Vec<u64> = Vec::new();
+    for f in table_files(&dir, "diagnostics").unwrap() {
+        let snap = read_snapshot(&f).unwrap();
+        let col = snap
+            .batch
+            .column_by_name("step")
+            .unwrap()
+            .as_any()
+            .downcast_ref::<UInt64Array>()
+            .unwrap()
+            .clone();
+        steps.extend(col.values().iter().copied());
+    }
+    steps.sort_unstable();
+    assert_eq!(steps, (0..=60).collect::<Vec<u64>>());
+    let log = sim.world().resource::<DiagnosticsLog>();
+    assert_eq!(log.first().unwrap().step, 0);
+    assert!(log.dropped() >= 52, "{}", log.dropped());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
