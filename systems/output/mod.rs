@@ -37,17 +37,29 @@ pub fn write_output<D: Dim>(world: &mut World) {
         let c = world.resource::<Clock>();
         (c.step, c.time)
     };
-    let Some(mut out) = world.remove_resource::<ParquetOutput>() else {
+    let Some(due) = world
+        .get_resource::<ParquetOutput>()
+        .map(|o| o.due(step, time))
+    else {
         return;
     };
-    if out.due(step, time) {
+    let full = world.resource::<DiagnosticsLog>().full();
+    if !(due || full) {
+        // Taking the resource out and back each step would cost the World's bookkeeping
+        // every step (resident memory grew by ~16 B/step): only when there is work.
+        return;
+    }
+    let mut out = world
+        .remove_resource::<ParquetOutput>()
+        .expect("checked above");
+    if due {
         let result = out
             .write_snapshot::<D>(world)
             .and_then(|_| out.flush_diagnostics::<D>(world));
         if let Err(e) = result {
             world.resource_mut::<RunStatus>().fail(e);
         }
-    } else if world.resource::<DiagnosticsLog>().full() {
+    } else {
         // The log drops its oldest rows at the next push: write them first.
         if let Err(e) = out.flush_diagnostics::<D>(world) {
             world.resource_mut::<RunStatus>().fail(e);
