@@ -209,17 +209,7 @@ impl<D: Dim> SimulationBuilder<D> {
     }
 
     fn validate(&self) -> SphResult<()> {
-        let positive = |name: &'static str, value: f64| {
-            if value.is_finite() && value > 0.0 {
-                Ok(())
-            } else {
-                Err(SphError::InvalidParameter {
-                    name,
-                    value,
-                    reason: "must be finite and positive",
-                })
-            }
-        };
+        let positive = crate::error::require_positive;
         positive("h", self.kernel.h)?;
         self.time_stepping.validate()?;
         self.domain.validate(self.kernel.radius())?;

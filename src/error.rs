@@ -197,3 +197,16 @@ fn location(id: Option<u64>, position: &[f64]) -> String {
 
 /// `Result` with [`SphError`].
 pub type SphResult<T> = Result<T, SphError>;
+
+/// `Ok` if `value` is finite and positive, else [`SphError::InvalidParameter`] naming it.
+pub(crate) fn require_positive(name: &'static str, value: f64) -> SphResult<()> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(SphError::InvalidParameter {
+            name,
+            value,
+            reason: "must be finite and positive",
+        })
+    }
+}

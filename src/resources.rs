@@ -214,17 +214,7 @@ pub struct TimeStepping {
 impl TimeStepping {
     /// Checks the factors (finite, positive) and `dt_max` (positive).
     pub fn validate(&self) -> Result<(), SphError> {
-        let positive = |name: &'static str, value: f64| {
-            if value.is_finite() && value > 0.0 {
-                Ok(())
-            } else {
-                Err(SphError::InvalidParameter {
-                    name,
-                    value,
-                    reason: "must be finite and positive",
-                })
-            }
-        };
+        let positive = crate::error::require_positive;
         positive("time_stepping.cfl", self.cfl)?;
         positive("time_stepping.viscous", self.viscous)?;
         positive("time_stepping.force", self.force)?;
