@@ -206,32 +206,13 @@ impl<D: Dim> WallParticle<D> {
 /// common SPH readers use (`x, y, z, vx, vy, vz, m, rho`): the module that owns the data
 /// declares how it is exported.
 pub fn register_particle_columns<D: Dim>(cols: &mut crate::output::ParticleColumns) {
-    const POS: [&str; 3] = ["x", "y", "z"];
-    const VEL: [&str; 3] = ["vx", "vy", "vz"];
-    const FORCE: [&str; 3] = ["fx", "fy", "fz"];
-    let (vol, dens) = if D::N == 2 {
-        ("m^2", "kg/m^2")
-    } else {
-        ("m^3", "kg/m^3")
-    };
+    let vol = if D::N == 2 { "m^2" } else { "m^3" };
     let pressure = if D::N == 2 { "N/m" } else { "Pa" };
-    for (k, name) in POS.iter().enumerate().take(D::N) {
-        cols.add_f64::<Position<D>>(*name, "m", move |c| c.0.get(k));
-    }
-    for (k, name) in VEL.iter().enumerate().take(D::N) {
-        cols.add_f64::<Velocity<D>>(*name, "m/s", move |c| c.0.get(k));
-    }
+    // The integrator state first: with it a restart continues bit for bit.
+    crate::state::register_state_columns::<D>(cols);
     cols.add_f64::<Mass>("m", "kg", |c| c.0);
     cols.add_f64::<Volume>("V", vol, |c| c.0);
-    cols.add_f64::<Density>("rho", dens, |c| c.0);
     cols.add_f64::<Pressure>("p", pressure, |c| c.0);
-    cols.add_f64::<Entropy>("s", "J/(kg K)", |c| c.0);
     cols.add_f64::<Temperature>("T", "K", |c| c.0);
-    // Force and entropy rate complete the integrator state at a step boundary: with them a
-    // restart continues bit for bit.
-    for (k, name) in FORCE.iter().enumerate().take(D::N) {
-        cols.add_f64::<Force<D>>(*name, "N", move |c| c.0.get(k));
-    }
-    cols.add_f64::<EntropyRate>("ds_dt", "J/(kg K s)", |c| c.0);
     cols.add_kind();
 }

@@ -16,6 +16,7 @@ pub mod scene;
 pub mod schedule;
 pub mod schemes;
 pub mod simulation;
+pub mod state;
 pub mod testing;
 #[cfg(feature = "validation")]
 pub mod validation;

@@ -14,6 +14,7 @@ use crate::eos::Eos;
 use crate::kernel::SmoothingKernel;
 use crate::neighbours::NeighbourList;
 use crate::resources::Domain;
+use crate::state::StateArrays;
 use crate::systems::density::kernel_sums;
 use crate::systems::dissipation::MonaghanClearyGingold;
 use crate::systems::dissipation::{WallPairs, dissipation_sums};
@@ -22,22 +23,13 @@ use crate::with_kernel;
 
 /// A periodic or open fluid scene as plain arrays.
 pub struct PlainStep<D: Dim> {
-    /// Positions (m), in the storage order (the cell order of the last rebuild).
-    pub position: Vec<D::Vector>,
-    /// Velocities (m/s).
-    pub velocity: Vec<D::Vector>,
-    /// Specific entropies (J/(kg K)).
-    pub entropy: Vec<f64>,
+    /// The integrator state (positions, velocities, entropies, forces, entropy rates,
+    /// densities), in the storage order (the cell order of the last rebuild).
+    pub state: StateArrays<D>,
     /// Masses (kg).
     pub mass: Vec<f64>,
     /// Ids.
     pub id: Vec<u64>,
-    /// Total forces (N).
-    pub force: Vec<D::Vector>,
-    /// Entropy rates (J/(kg K s)).
-    pub entropy_rate: Vec<f64>,
-    /// Densities (kg/m^n).
-    pub density: Vec<f64>,
     /// Volumes (m^n).
     pub volume: Vec<f64>,
     /// Pressures (Pa).
@@ -66,6 +58,7 @@ pub struct PlainStep<D: Dim> {
     pforce: Vec<D::Vector>,
     vel: Vec<(D::Vector, f64)>,
     visc: Vec<(D::Vector, f64)>,
+    spare: StateArrays<D>,
     perm_v: Vec<D::Vector>,
     perm_f: Vec<f64>,
     perm_u: Vec<u64>,
@@ -88,14 +81,16 @@ impl<D: Dim> PlainStep<D> {
         Self {
             id: (0..n as u64).collect(),
             half_velocity: velocity.clone(),
-            position,
-            velocity,
-            entropy: vec![0.0; n],
+            state: StateArrays {
+                position,
+                velocity,
+                entropy: vec![0.0; n],
+                force: vec![D::Vector::ZERO; n],
+                entropy_rate: vec![0.0; n],
+                density: vec![0.0; n],
+            },
             half_entropy: vec![0.0; n],
             mass,
-            force: vec![D::Vector::ZERO; n],
-            entropy_rate: vec![0.0; n],
-            density: vec![0.0; n],
             volume: vec![0.0; n],
             pressure: vec![0.0; n],
             temperature: vec![0.0; n],
@@ -114,6 +109,7 @@ impl<D: Dim> PlainStep<D> {
             pforce: Vec::new(),
             vel: Vec::new(),
             visc: Vec::new(),
+            spare: StateArrays::default(),
             perm_v: Vec::new(),
             perm_f: Vec::new(),
             perm_u: Vec::new(),
@@ -123,12 +119,12 @@ impl<D: Dim> PlainStep<D> {
 
     /// Number of particles.
     pub fn len(&self) -> usize {
-        self.position.len()
+        self.state.position.len()
     }
 
     /// Whether there are none.
     pub fn is_empty(&self) -> bool {
-        self.position.is_empty()
+        self.state.position.is_empty()
     }
 
     /// Stored neighbour pairs of the last rebuild.
@@ -144,20 +140,21 @@ impl<D: Dim> PlainStep<D> {
         }
         let half = 0.5 * dt;
         for i in 0..self.len() {
-            let du = self.force[i] * (half / self.mass[i]);
-            let ds = half * self.entropy_rate[i];
-            self.half_velocity[i] = self.velocity[i] + du;
-            self.half_entropy[i] = self.entropy[i] + ds;
-            self.position[i] = self
+            let du = self.state.force[i] * (half / self.mass[i]);
+            let ds = half * self.state.entropy_rate[i];
+            self.half_velocity[i] = self.state.velocity[i] + du;
+            self.half_entropy[i] = self.state.entropy[i] + ds;
+            self.state.position[i] = self
                 .domain
-                .wrap(self.position[i] + self.half_velocity[i] * dt);
-            self.velocity[i] = self.half_velocity[i] + du;
-            self.entropy[i] = self.half_entropy[i] + ds;
+                .wrap(self.state.position[i] + self.half_velocity[i] * dt);
+            self.state.velocity[i] = self.half_velocity[i] + du;
+            self.state.entropy[i] = self.half_entropy[i] + ds;
         }
         self.evaluate();
         for i in 0..self.len() {
-            self.velocity[i] = self.half_velocity[i] + self.force[i] * (half / self.mass[i]);
-            self.entropy[i] = self.half_entropy[i] + half * self.entropy_rate[i];
+            self.state.velocity[i] =
+                self.half_velocity[i] + self.state.force[i] * (half / self.mass[i]);
+            self.state.entropy[i] = self.half_entropy[i] + half * self.state.entropy_rate[i];
         }
         self.time += dt;
         self.sums_of_state();
@@ -165,16 +162,20 @@ impl<D: Dim> PlainStep<D> {
 
     /// Neighbours, density, EOS, forces and entropy rates at the current state.
     fn evaluate(&mut self) {
-        self.list
-            .rebuild(&self.position, &self.id, &self.domain, self.kernel.radius());
+        self.list.rebuild(
+            &self.state.position,
+            &self.id,
+            &self.domain,
+            self.kernel.radius(),
+        );
         self.permute();
         let (list, h) = (&self.list, self.kernel.h);
         with_kernel!(self.kernel.kind, K => kernel_sums::<D, K>(list, h, &mut self.sums));
         for i in 0..self.len() {
             let s = self.sums[i];
             self.volume[i] = 1.0 / s;
-            self.density[i] = self.mass[i] * s;
-            let st = self.eos.state(self.density[i], self.entropy[i]);
+            self.state.density[i] = self.mass[i] * s;
+            let st = self.eos.state(self.state.density[i], self.state.entropy[i]);
             self.pressure[i] = st.pressure;
             self.temperature[i] = st.temperature;
         }
@@ -188,7 +189,8 @@ impl<D: Dim> PlainStep<D> {
         with_kernel!(self.kernel.kind, K => pressure_sums::<D, K>(list, h, &self.pv2, &mut self.pforce));
         self.vel.clear();
         self.vel.extend(
-            self.velocity
+            self.state
+                .velocity
                 .iter()
                 .zip(&self.volume)
                 .map(|(u, v)| (*u, *v)),
@@ -198,8 +200,8 @@ impl<D: Dim> PlainStep<D> {
             list, h, model, &self.vel, WallPairs::None, &[], &mut self.visc));
         for i in 0..self.len() {
             let (q, heat) = self.visc[i];
-            self.force[i] = self.pforce[i] + q;
-            self.entropy_rate[i] = heat / (self.mass[i] * self.temperature[i]);
+            self.state.force[i] = self.pforce[i] + q;
+            self.state.entropy_rate[i] = heat / (self.mass[i] * self.temperature[i]);
         }
     }
 
@@ -214,20 +216,9 @@ impl<D: Dim> PlainStep<D> {
             }
             std::mem::swap(v, tmp);
         }
-        for v in [
-            &mut self.position,
-            &mut self.velocity,
-            &mut self.half_velocity,
-            &mut self.force,
-        ] {
-            apply(v, dense, &mut self.perm_v);
-        }
-        for v in [
-            &mut self.entropy,
-            &mut self.half_entropy,
-            &mut self.mass,
-            &mut self.entropy_rate,
-        ] {
+        self.state.scatter(dense, &mut self.spare);
+        apply(&mut self.half_velocity, dense, &mut self.perm_v);
+        for v in [&mut self.half_entropy, &mut self.mass] {
             apply(v, dense, &mut self.perm_f);
         }
         apply(&mut self.id, dense, &mut self.perm_u);
@@ -236,10 +227,12 @@ impl<D: Dim> PlainStep<D> {
     fn sums_of_state(&mut self) {
         let (mut k, mut e, mut p, mut umax) = (0.0, 0.0, D::Vector::ZERO, 0.0f64);
         for i in 0..self.len() {
-            let (m, u) = (self.mass[i], self.velocity[i]);
+            let (m, u) = (self.mass[i], self.state.velocity[i]);
             let u2 = u.length_squared();
             k += 0.5 * m * u2;
-            e += m * self.eos.energy(self.density[i], self.entropy[i]);
+            e += m * self
+                .eos
+                .energy(self.state.density[i], self.state.entropy[i]);
             p += u * m;
             umax = umax.max(u2);
         }
@@ -310,7 +303,13 @@ mod tests {
             .collect();
         ecs.sort_by_key(|p| p.0);
         let mut lean: Vec<(u64, DVec2, DVec2)> = (0..plain.len())
-            .map(|i| (plain.id[i], plain.position[i], plain.velocity[i]))
+            .map(|i| {
+                (
+                    plain.id[i],
+                    plain.state.position[i],
+                    plain.state.velocity[i],
+                )
+            })
             .collect();
         lean.sort_by_key(|p| p.0);
         assert_eq!(ecs, lean);

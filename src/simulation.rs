@@ -11,6 +11,7 @@ use crate::error::{SphError, SphResult};
 use crate::output::{ParquetOutput, RunMetadata};
 use crate::resources::*;
 use crate::schedule::{Slot, SphSystems, take_system_errors};
+use crate::state::{ParticleState, StateQuery};
 use crate::systems;
 use bevy_ecs::intern::Interned;
 use bevy_ecs::prelude::*;
@@ -39,24 +40,14 @@ pub struct Simulation<D: Dim> {
 /// so that a failed step can still leave its last good state on disk.
 struct LastGood<D: Dim> {
     clock: Option<Clock>,
-    state: Vec<(D::Vector, D::Vector, f64, D::Vector, f64, f64)>,
+    state: Vec<ParticleState<D>>,
     walls: Vec<D::Vector>,
     /// The queries, made once: a `World::query` per step costs an allocation each time and
     /// grows the World's bookkeeping (resident memory rose by ~16 bytes per step).
     queries: Option<(FluidStateQuery<D>, WallPositionQuery<D>)>,
 }
 
-type FluidStateQuery<D> = QueryState<
-    (
-        &'static mut Position<D>,
-        &'static mut Velocity<D>,
-        &'static mut Entropy,
-        &'static mut Force<D>,
-        &'static mut EntropyRate,
-        &'static mut Density,
-    ),
-    With<Fluid>,
->;
+type FluidStateQuery<D> = QueryState<StateQuery<D>, With<Fluid>>;
 type WallPositionQuery<D> = QueryState<&'static mut Position<D>, (With<Wall>, Without<Fluid>)>;
 
 impl<D: Dim> Default for LastGood<D> {
@@ -81,10 +72,8 @@ impl<D: Dim> LastGood<D> {
         self.clock = Some(world.resource::<Clock>().clone());
         let (mut q, mut w) = self.queries(world);
         self.state.clear();
-        self.state.extend(
-            q.iter(world)
-                .map(|(r, u, s, f, sdot, rho)| (r.0, u.0, s.0, f.0, sdot.0, rho.0)),
-        );
+        self.state
+            .extend(q.iter(world).map(|item| ParticleState::read(&item)));
         self.walls.clear();
         self.walls.extend(w.iter(world).map(|r| r.0));
         self.queries = Some((q, w));
@@ -99,10 +88,8 @@ impl<D: Dim> LastGood<D> {
         let same =
             q.iter(world).count() == self.state.len() && w.iter(world).count() == self.walls.len();
         if same {
-            for ((mut r, mut u, mut s, mut f, mut sdot, mut rho), &(r0, u0, s0, f0, sdot0, rho0)) in
-                q.iter_mut(world).zip(&self.state)
-            {
-                (r.0, u.0, s.0, f.0, sdot.0, rho.0) = (r0, u0, s0, f0, sdot0, rho0);
+            for (mut item, s) in q.iter_mut(world).zip(&self.state) {
+                s.write(&mut item);
             }
             for (mut r, &r0) in w.iter_mut(world).zip(&self.walls) {
                 r.0 = r0;

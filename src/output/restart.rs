@@ -1,10 +1,11 @@
 //! Reading snapshots back: restart a run from a `particles/` file.
 
 use super::META_PREFIX;
-use crate::components::{Density, EntropyRate, Fluid, FluidParticle, Force, Wall, WallParticle};
+use crate::components::{Fluid, FluidParticle, Wall, WallParticle};
 use crate::dim::{Dim, Vector};
 use crate::error::{SphError, SphResult};
 use crate::resources::{Clock, DtLimit};
+use crate::state::ParticleState;
 use arrow_array::{Array, Float64Array, RecordBatch, StringArray, UInt64Array};
 use bevy_ecs::prelude::*;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
@@ -143,7 +144,6 @@ impl Snapshot {
         }
         let axes = ["x", "y", "z"];
         let vel = ["vx", "vy", "vz"];
-        let force = ["fx", "fy", "fz"];
         let pos: Vec<&Float64Array> = (0..D::N)
             .map(|k| self.f64_column(axes[k], path))
             .collect::<SphResult<_>>()?;
@@ -156,14 +156,12 @@ impl Snapshot {
             .map(|row| kind.is_some_and(|k| k.is_valid(row) && k.value(row) == "wall"))
             .collect();
         let fluid_only = |name: &str| self.column_except::<Float64Array>(name, path, &wall);
-        let f: Vec<&Float64Array> = (0..D::N)
-            .map(|k| fluid_only(force[k]))
+        // The fluid's integrator state, by the names the state itself declares.
+        let state_columns: Vec<(&'static str, &Float64Array)> = ParticleState::<D>::columns()
+            .into_iter()
+            .map(|name| Ok((name, fluid_only(name)?)))
             .collect::<SphResult<_>>()?;
-        let (m, s, sdot) = (
-            self.f64_column("m", path)?,
-            fluid_only("s")?,
-            fluid_only("ds_dt")?,
-        );
+        let m = self.f64_column("m", path)?;
         let ids = self.column::<UInt64Array>("id", path)?;
         let step = self.meta_f64("step", path)? as u64;
         let time = self.meta_f64("time", path)?;
@@ -196,17 +194,20 @@ impl Snapshot {
                 walls.push(w);
                 continue;
             }
+            let state = ParticleState::<D>::from_columns(|name| {
+                state_columns
+                    .iter()
+                    .find(|(n, _)| *n == name)
+                    .map_or(f64::NAN, |(_, c)| c.value(row))
+            });
             let mut p = FluidParticle::<D>::new(
                 ids.value(row),
-                vec(&pos, row),
-                vec(&u, row),
+                state.position,
+                state.velocity,
                 m.value(row),
-                s.value(row),
+                state.entropy,
             );
-            p.force = Force(vec(&f, row));
-            p.entropy_rate = EntropyRate(sdot.value(row));
-            // State for the continuity form of density; summation recomputes it.
-            p.density = Density(rho.value(row));
+            state.write_bundle(&mut p);
             fluid.push(p);
         }
         if !walls.is_empty()

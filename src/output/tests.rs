@@ -120,7 +120,7 @@ fn columns_follow_the_dimension() {
     assert_eq!(
         c2.names(),
         [
-            "x", "y", "vx", "vy", "m", "V", "rho", "p", "s", "T", "fx", "fy", "ds_dt", "kind"
+            "x", "y", "vx", "vy", "s", "fx", "fy", "ds_dt", "rho", "m", "V", "p", "T", "kind"
         ]
     );
     assert!(c3.contains("z") && c3.contains("vz") && c3.contains("fz"));
