@@ -350,8 +350,8 @@ impl<D: Dim> Simulation<D> {
         systems::checks::validate_particles::<D>(&mut self.world)
     }
 
-    /// Builds the schedule (reporting ambiguities), checks the particles and evaluates the
-    /// forces of the initial state. Called by the first [`step`](Self::step) if needed.
+    /// Builds the schedule (reporting ambiguities), checks the particles, wraps those placed
+    /// outside a periodic box into it, and evaluates the forces of the initial state. Called by the first [`step`](Self::step) if needed.
     pub fn initialize(&mut self) -> SphResult<()> {
         if self.world.resource::<Clock>().ready {
             return Ok(());
@@ -360,8 +360,29 @@ impl<D: Dim> Simulation<D> {
             .initialize(&mut self.world)
             .map_err(|e| SphError::Schedule(e.to_string(self.schedule.graph(), &self.world)))?;
         self.validate_particles()?;
+        self.wrap_into_periodic_box();
         self.schedule.run(&mut self.world);
         self.take_error()
+    }
+
+    /// Puts every particle placed outside a periodic box back into it (its periodic image),
+    /// as the drift does with every particle that crosses a face: the cell grid and the
+    /// minimum-image separations assume positions inside the box.
+    fn wrap_into_periodic_box(&mut self) {
+        let domain = self.world.resource::<Domain<D>>().clone();
+        if !domain.periodic[..D::N].iter().any(|&p| p) {
+            return;
+        }
+        for mut r in self
+            .world
+            .query::<&mut Position<D>>()
+            .iter_mut(&mut self.world)
+        {
+            let wrapped = domain.wrap(r.0);
+            if wrapped != r.0 {
+                r.0 = wrapped;
+            }
+        }
     }
 
     /// Advances one step. With output every `dt` of simulated time, the step is shortened

@@ -233,3 +233,44 @@ fn a_particle_outside_a_bounded_box_at_start_is_rejected() {
         "{err}"
     );
 }
+
+/// Particles placed outside a periodic box are wrapped into it before the first force
+/// evaluation: a lattice shifted by a whole box length (+1 m in x, -2 m in y) is the same scene
+/// as the unshifted one, so its density starts at the unshifted value (not 0.62 rho0, as
+/// when the far images were clamped into the last cell) and the runs agree to the rounding
+/// of the shifted coordinates.
+#[test]
+fn particles_outside_a_periodic_box_are_wrapped_at_the_start() {
+    let run = |shift: DVec2| {
+        let n = 16;
+        let dx = 1.0 / n as f64;
+        let mut sim = Simulation::<D2>::builder()
+            .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
+            .kernel(KernelKind::WendlandC2, 1.5 * dx)
+            .scheme(Colagrossi2017::new(
+                WeaklyCompressible::linear(1.0, 10.0),
+                1e-2,
+            ))
+            .build()
+            .unwrap();
+        let pts: Vec<DVec2> = ecsph::scene::lattice::<D2>([n, n, 1], dx)
+            .into_iter()
+            .map(|r| r + shift)
+            .collect();
+        sim.spawn_fluid(&pts, dx, |r| {
+            DVec2::new((2.0 * std::f64::consts::PI * r.y).sin(), 0.0) * 0.1
+        });
+        sim.initialize().unwrap();
+        let rho_min = sim.diagnostics().min_density;
+        sim.run_steps(5).unwrap();
+        (rho_min, state(&mut sim), sim.diagnostics().kinetic)
+    };
+    let (rho0, a, k0) = run(DVec2::ZERO);
+    let (rho1, b, k1) = run(DVec2::new(1.0, -2.0));
+    assert!((rho1 - rho0).abs() < 1e-12 * rho0, "{rho1} vs {rho0}");
+    assert!((k1 - k0).abs() < 1e-9 * k0, "{k1} vs {k0}");
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(x.0, y.0);
+        assert!((x.1 - y.1).length() < 1e-12, "{} vs {}", x.1, y.1);
+    }
+}
