@@ -141,6 +141,16 @@ pub enum SphError {
         /// The directory.
         path: String,
     },
+    /// A file the run is about to write already exists: appending never overwrites.
+    #[error(
+        "{path} already exists: OnExisting::Append adds to a run's tables (continuing it after \
+         Simulation::restart_from one of its snapshots) and never overwrites a file; a run that \
+         starts again from this step needs another directory or OnExisting::Overwrite"
+    )]
+    OutputFileExists {
+        /// The file.
+        path: String,
+    },
     /// A file-system operation failed (unwritable path, disk full, ...).
     #[error("{operation} {path}: {message}")]
     Io {

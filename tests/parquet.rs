@@ -318,3 +318,44 @@ fn a_bounded_diagnostics_log_loses_no_row() {
     assert!(log.dropped() >= 52, "{}", log.dropped());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `OnExisting::Append` never overwrites: a fresh run (from step 0) appended into a directory
+/// that holds a run from step 0 fails at its first snapshot with an error that names the
+/// file and says what Append is for, and the old file is untouched.
+#[test]
+fn appending_a_fresh_run_names_the_existing_file() {
+    let dir = temp_dir("append_fresh");
+    let mut first = scene(Some(&dir), 5);
+    first.run_steps(5).unwrap();
+    first.finish().unwrap();
+    let step0 = dir.join("particles/step-000000000000.r0000.parquet");
+    let before = std::fs::read(&step0).unwrap();
+    let (n, dx) = (N, 1.0 / N as f64);
+    let mut b = Simulation::<D2>::builder()
+        .name("parquet_test")
+        .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
+        .kernel(KernelKind::WendlandC2, 1.3 * dx)
+        .eos(WeaklyCompressible::linear(1.0, 10.0));
+    b = b.output(
+        OutputConfig::new(&dir)
+            .every_steps(5)
+            .on_existing(OnExisting::Append),
+    );
+    let mut again = b.build().unwrap();
+    again.spawn_fluid(&ecsph::scene::lattice::<D2>([n, n, 1], dx), dx, |_| {
+        DVec2::ZERO
+    });
+    let err = again.initialize().unwrap_err();
+    let SphError::OutputFileExists { path } = &err else {
+        panic!("expected OutputFileExists, got {err}")
+    };
+    assert!(path.ends_with("step-000000000000.r0000.parquet"), "{path}");
+    let msg = err.to_string();
+    assert!(
+        msg.contains("never overwrites") && msg.contains("restart_from"),
+        "{msg}"
+    );
+    assert!(!msg.contains("already holds"), "{msg}");
+    assert_eq!(std::fs::read(&step0).unwrap(), before);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -349,7 +349,7 @@ impl ParquetOutput {
     ) -> SphResult<PathBuf> {
         let target = self.config.dir.join(table).join(name);
         if target.exists() {
-            return Err(SphError::OutputExists {
+            return Err(SphError::OutputFileExists {
                 path: target.display().to_string(),
             });
         }
