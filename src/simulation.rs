@@ -268,13 +268,25 @@ impl<D: Dim> Simulation<D> {
         self.world
             .resource_mut::<RunMetadata>()
             .set("particle_spacing", dx);
-        // In chunks: a whole-scene batch of bundles would double the peak memory of set-up.
+        self.spawn_chunked(positions, first, |id, r| {
+            FluidParticle::<D>::new(id, r, velocity(r), mass, 0.0)
+        });
+    }
+
+    /// Spawns `make(id, r)` for every position, ids counting from `first`, in chunks: a
+    /// whole-scene batch of bundles would double the peak memory of set-up.
+    fn spawn_chunked<B: Bundle<Effect: bevy_ecs::bundle::NoBundleEffect>>(
+        &mut self,
+        positions: &[D::Vector],
+        first: u64,
+        make: impl Fn(u64, D::Vector) -> B,
+    ) {
         for (c, chunk) in positions.chunks(SPAWN_CHUNK).enumerate() {
             let base = first + (c * SPAWN_CHUNK) as u64;
-            let batch: Vec<FluidParticle<D>> = chunk
+            let batch: Vec<B> = chunk
                 .iter()
                 .enumerate()
-                .map(|(k, &r)| FluidParticle::new(base + k as u64, r, velocity(r), mass, 0.0))
+                .map(|(k, &r)| make(base + k as u64, r))
                 .collect();
             self.world.spawn_batch(batch);
         }
@@ -302,15 +314,9 @@ impl<D: Dim> Simulation<D> {
         let first = self.next_id();
         let rho0 = self.world.resource::<Eos>().reference_density();
         let volume = pow_n::<D>(dx);
-        for (c, chunk) in positions.chunks(SPAWN_CHUNK).enumerate() {
-            let base = first + (c * SPAWN_CHUNK) as u64;
-            let batch: Vec<WallParticle<D>> = chunk
-                .iter()
-                .enumerate()
-                .map(|(k, &r)| WallParticle::new(base + k as u64, r, velocity(r), volume, rho0))
-                .collect();
-            self.world.spawn_batch(batch);
-        }
+        self.spawn_chunked(positions, first, |id, r| {
+            WallParticle::<D>::new(id, r, velocity(r), volume, rho0)
+        });
     }
 
     /// Sets every mass to `rho0 V_i` with `V_i` from the current positions (II.16), so that

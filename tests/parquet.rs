@@ -21,6 +21,11 @@ const N: usize = 16;
 
 /// The scene's physics without particles: what a restart loads into.
 fn empty_scene(dir: Option<&Path>, every: u64) -> Simulation<D2> {
+    empty_scene_with(dir.map(|d| OutputConfig::new(d).every_steps(every)))
+}
+
+/// [`empty_scene`] with any output configuration.
+fn empty_scene_with(output: Option<OutputConfig>) -> Simulation<D2> {
     let dx = 1.0 / N as f64;
     let mut b = Simulation::<D2>::builder()
         .name("parquet_test")
@@ -29,8 +34,8 @@ fn empty_scene(dir: Option<&Path>, every: u64) -> Simulation<D2> {
         .eos(WeaklyCompressible::linear(1.0, 10.0))
         .dissipation(MonaghanClearyGingold::new(1e-2))
         .entropy(EntropyForm::PairwiseSplit);
-    if let Some(dir) = dir {
-        b = b.output(OutputConfig::new(dir).every_steps(every));
+    if let Some(o) = output {
+        b = b.output(o);
     }
     b.build().unwrap()
 }
@@ -331,17 +336,11 @@ fn appending_a_fresh_run_names_the_existing_file() {
     let step0 = dir.join("particles/step-000000000000.r0000.parquet");
     let before = std::fs::read(&step0).unwrap();
     let (n, dx) = (N, 1.0 / N as f64);
-    let mut b = Simulation::<D2>::builder()
-        .name("parquet_test")
-        .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
-        .kernel(KernelKind::WendlandC2, 1.3 * dx)
-        .eos(WeaklyCompressible::linear(1.0, 10.0));
-    b = b.output(
+    let mut again = empty_scene_with(Some(
         OutputConfig::new(&dir)
             .every_steps(5)
             .on_existing(OnExisting::Append),
-    );
-    let mut again = b.build().unwrap();
+    ));
     again.spawn_fluid(&ecsph::scene::lattice::<D2>([n, n, 1], dx), dx, |_| {
         DVec2::ZERO
     });
