@@ -6,11 +6,18 @@
 //! exact pressure `p = -(U^2/4)(cos 4 pi x + cos 4 pi y)` through the EOS, which avoids the
 //! acoustic transient of a start at uniform density.
 //!
-//! Writes `particles/` and `diagnostics/` Parquet tables and `kinetic_energy.png` (kinetic
-//! energy against the analytic decay) into `--out` (default `out/taylor_green`).
+//! By default the most accurate configuration measured: the paper's model (summation density,
+//! linear EOS, MCG, the entropy equation II.12 with pairwise-split heating) plus particle
+//! shifting (A = 12) with the velocity carried to the shifted position. `--plain` runs the
+//! paper's model as it stands (no shifting).
+//!
+//! Writes `particles/` and `diagnostics/` Parquet tables and `energy.png` (kinetic energy
+//! against the analytic decay, the internal energy gained, the total) into `--out` (default
+//! `out/taylor_green`).
 //!
 //! ```text
-//! cargo run --release --example taylor_green -- --nx 50 --t-end 0.5
+//! cargo run --release --example taylor_green
+//! cargo run --release --example taylor_green -- --plain
 //! ```
 
 mod common;
@@ -18,7 +25,7 @@ mod common;
 use clap::Parser;
 use ecsph::output::table_files;
 use ecsph::prelude::*;
-use ecsph::systems::shifting::ParticleShifting;
+use ecsph::systems::shifting::{ParticleShifting, ShiftingWork};
 use ecsph::validation::taylor_green::{TaylorGreen, log_slope};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::f64::consts::PI;
@@ -52,8 +59,20 @@ struct Args {
     #[arg(long, default_value_t = 0.0)]
     background_pressure: f64,
     /// Particle shifting coefficient A (D = A h |u|max dt); 0 turns shifting off.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 12.0)]
     shifting: f64,
+    /// The paper's model as it stands: no particle shifting (same as `--shifting 0`).
+    #[arg(long)]
+    plain: bool,
+    /// Shift positions only, without carrying the velocity along (Taylor correction off).
+    #[arg(long)]
+    no_velocity_correction: bool,
+    /// Entropy equation (II.12): pairwise_split, paper, none.
+    #[arg(long, default_value = "pairwise_split")]
+    entropy: String,
+    /// Random displacement of the starting lattice (fraction of dx).
+    #[arg(long, default_value_t = 0.0)]
+    perturb: f64,
     /// Check every particle after every set (StabilityChecks::debug_invariants).
     #[arg(long)]
     debug_invariants: bool,
@@ -82,8 +101,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "morris" => PaperDissipation::Morris,
         other => return Err(format!("unknown model `{other}` (mcg, morris)").into()),
     };
-    if args.nx < 4 || !(args.t_end > 0.0) || !(args.re > 0.0) {
-        return Err("need --nx >= 4, --t-end > 0 and --re > 0".into());
+    let entropy = match args.entropy.as_str() {
+        "pairwise_split" => Some(EntropyForm::PairwiseSplit),
+        "paper" => Some(EntropyForm::Paper),
+        "none" => None,
+        other => {
+            return Err(
+                format!("unknown entropy form `{other}` (pairwise_split, paper, none)").into(),
+            );
+        }
+    };
+    if args.nx < 4 || !(args.t_end > 0.0) || !(args.re > 0.0) || !(args.shifting >= 0.0) {
+        return Err("need --nx >= 4, --t-end > 0, --re > 0 and --shifting >= 0".into());
     }
     let scene = TaylorGreen {
         nx: args.nx,
@@ -93,14 +122,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         kernel,
         model,
         background_pressure: args.background_pressure,
+        perturbation: args.perturb,
         checks: StabilityChecks {
             debug_invariants: args.debug_invariants,
             ..Default::default()
         },
-        shifting: (args.shifting > 0.0).then(|| ParticleShifting {
+        shifting: (args.shifting > 0.0 && !args.plain).then(|| ParticleShifting {
             coefficient: args.shifting,
+            correct_velocity: !args.no_velocity_correction,
             ..Default::default()
         }),
+        entropy,
+        ..Default::default()
     };
     let b = scene.decay_rate();
     let replacing = !table_files(&args.out, "particles")?.is_empty()
@@ -121,23 +154,41 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .on_existing(policy);
     let mut sim = scene.build(Some(output))?;
     let n = sim.particle_count();
-    let k0 = sim.diagnostics().kinetic;
-
+    let d0 = sim.diagnostics().clone();
+    let k0 = d0.kinetic;
+    let configuration = match (scene.shifting, scene.entropy) {
+        (Some(s), _) => format!(
+            "paper's model + shifting A = {}{}",
+            s.coefficient,
+            if s.correct_velocity {
+                " with velocity correction"
+            } else {
+                ""
+            }
+        ),
+        (None, _) => "paper's model (no shifting)".to_string(),
+    };
     println!(
-        "# Taylor-Green 2D: nx = {}, N = {n}, Re = {}, c0 = {}, h/dx = {}, kernel = {kernel}, model = {}",
+        "# Taylor-Green 2D: nx = {}, N = {n}, Re = {}, c0 = {}, h/dx = {}, kernel = {kernel}, model = {}, entropy = {}",
         args.nx,
         args.re,
         args.c0,
         args.h_over_dx,
-        model.name()
+        model.name(),
+        scene.entropy.map_or("none (isentropic)", |e| e.name())
     );
+    println!("# {configuration}");
     println!(
-        "{:>10} {:>8} {:>14} {:>14} {:>10} {:>12}",
-        "t", "steps", "E_k/E_k0", "exp(2bt)", "rel_err", "max|u|"
+        "{:>8} {:>7} {:>11} {:>11} {:>9} {:>10} {:>7} {:>11} {:>10}",
+        "t", "steps", "E_k/E_k0", "exp(2bt)", "rel_err", "max|u|", "L1", "dE_int/E_k0", "dE/E_k0"
     );
-    let mut times = Vec::new();
-    let mut log_umax = Vec::new();
-    let mut chart = vec![(0.0, 1.0)];
+    let mut samples = Vec::new();
+    let mut chart = vec![Sample {
+        t: 0.0,
+        kinetic: 1.0,
+        internal: 0.0,
+        total: 1.0,
+    }];
     // A progress bar on stderr; indicatif hides it when stderr is not a terminal.
     let progress = ProgressBar::new(1000).with_style(ProgressStyle::with_template(
         "{bar:40} t = {msg} [{elapsed} / ~{duration}]",
@@ -151,37 +202,59 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             progress.set_position((1000.0 * now / args.t_end) as u64);
             progress.set_message(format!("{now:.4}"));
         }
+        let l1_now = scene.l1_error(&mut sim);
         let d = sim.diagnostics();
         let exact = (2.0 * b * d.time).exp();
+        let sample = Sample {
+            t: d.time,
+            kinetic: d.kinetic / k0,
+            internal: (d.internal - d0.internal) / k0,
+            total: (d.total - d0.total) / k0 + 1.0,
+        };
         println!(
-            "{:>10.4} {:>8} {:>14.6e} {:>14.6e} {:>10.2e} {:>12.6e}",
+            "{:>8.4} {:>7} {:>11.5e} {:>11.5e} {:>9.2e} {:>10.4e} {:>7.4} {:>11.4e} {:>10.2e}",
             d.time,
             d.step,
-            d.kinetic / k0,
+            sample.kinetic,
             exact,
-            d.kinetic / k0 / exact - 1.0,
-            d.max_speed
+            sample.kinetic / exact - 1.0,
+            d.max_speed,
+            l1_now,
+            sample.internal,
+            sample.total - 1.0
         );
-        times.push(d.time);
-        log_umax.push(d.max_speed.ln());
-        chart.push((d.time, d.kinetic / k0));
+        samples.push((d.time, d.max_speed, d.kinetic));
+        chart.push(sample);
     }
     progress.finish_and_clear();
     let wall = started.elapsed().as_secs_f64();
     let files = sim.finish()?;
     let steps = sim.clock().step;
+    // The total energy over every step, not only the printed rows.
+    let drift = sim
+        .diagnostics_log()
+        .iter()
+        .map(|d| (d.total - d0.total).abs())
+        .fold(0.0, f64::max)
+        / k0;
 
+    let shift_work = sim
+        .world()
+        .get_resource::<ShiftingWork>()
+        .map_or(0.0, |w| w.total());
+    let last_total = sim.diagnostics().total - d0.total;
     let l1 = scene.l1_error(&mut sim);
-    let slope = log_slope(
-        &times
+    // PySPH's decay measure: the slope of ln max|u|; and the kinetic energy's, sqrt(E_k) ~ e^{bt}.
+    let slope = log_slope(&samples.iter().map(|s| (s.0, s.1)).collect::<Vec<_>>());
+    let slope_ek = log_slope(
+        &samples
             .iter()
-            .zip(&log_umax)
-            .map(|(t, l)| (*t, l.exp()))
+            .map(|s| (s.0, s.2.sqrt()))
             .collect::<Vec<_>>(),
     );
     let rate = (n as f64 * steps as f64) / wall;
-    let png = args.out.join("kinetic_energy.png");
-    plot(&png, &chart, b, args.t_end, args.nx)?;
+    let png = args.out.join("energy.png");
+    plot(&png, &chart, b, args.t_end, args.nx, &configuration)?;
     println!(
         "# wrote {} Parquet files and {} under {}",
         files.len(),
@@ -192,30 +265,53 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "# wall {wall:.2} s, {steps} steps, {rate:.3e} particle-steps/s, {} threads",
         rayon::current_num_threads()
     );
+    let last = chart.last().expect("at least one row");
     println!(
-        "RESULT case=taylor_green nx={} t_end={} l1={l1:.4} decay_fit={slope:.4} decay_exact={b:.4} particle_steps_per_s={rate:.3e}",
-        args.nx, args.t_end
+        "# energy at t = {:.3}: kinetic {:.4} E_k0 ({:.1}% dissipated), internal +{:.4} E_k0, total {:+.2e} E_k0 (max |E - E0| over the run {drift:.2e} E_k0)",
+        last.t,
+        last.kinetic,
+        100.0 * (1.0 - last.kinetic),
+        last.internal,
+        last.total - 1.0
+    );
+    if scene.shifting.is_some() {
+        println!(
+            "# shifting is not conservative: it put {:+.4} E_k0 into the fluid; E - E0 - W_shift = {:+.2e} E_k0",
+            shift_work / k0,
+            (last_total - shift_work) / k0
+        );
+    }
+    println!(
+        "RESULT case=taylor_green nx={} t_end={} shifting={} l1={l1:.4} decay_fit={slope:.4} decay_ek={slope_ek:.4} decay_exact={b:.4} energy_drift={drift:.3e} wall_s={wall:.2} particle_steps_per_s={rate:.3e}",
+        args.nx,
+        args.t_end,
+        scene.shifting.map_or(0.0, |s| s.coefficient)
     );
     Ok(())
 }
 
-/// Kinetic energy against the analytic decay, as a PNG (pure-Rust rendering, embedded font).
+/// One printed row, energies over `E_k(0)`.
+struct Sample {
+    t: f64,
+    kinetic: f64,
+    internal: f64,
+    total: f64,
+}
+
+/// Kinetic energy against the analytic decay, the internal energy gained and the total, as a
+/// PNG (pure-Rust rendering, embedded font).
 fn plot(
     path: &std::path::Path,
-    points: &[(f64, f64)],
+    points: &[Sample],
     b: f64,
     t_end: f64,
     nx: usize,
+    configuration: &str,
 ) -> Result<(), Box<dyn std::error::Error>> {
     use plotters::prelude::*;
     common::register_font()?;
     let root = BitMapBackend::new(path, (800, 560)).into_drawing_area();
     root.fill(&WHITE)?;
-    let y_min = points
-        .iter()
-        .map(|p| p.1)
-        .fold((2.0 * b * t_end).exp(), f64::min)
-        * 0.95;
     let mut chart = ChartBuilder::on(&root)
         .caption(
             format!(
@@ -227,11 +323,11 @@ fn plot(
         .margin(16)
         .x_label_area_size(48)
         .y_label_area_size(64)
-        .build_cartesian_2d(0.0..t_end, y_min..1.02)?;
+        .build_cartesian_2d(0.0..t_end, 0.0..1.1)?;
     chart
         .configure_mesh()
         .x_desc("t (s)")
-        .y_desc("E_k / E_k(0)")
+        .y_desc("energy / E_k(0)")
         .label_style(("sans-serif", 16))
         .draw()?;
     let exact: Vec<(f64, f64)> = (0..=200)
@@ -242,14 +338,33 @@ fn plot(
         .collect();
     chart
         .draw_series(LineSeries::new(exact, BLACK.stroke_width(2)))?
-        .label("exact exp(2bt)")
+        .label("exact kinetic exp(2bt)")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
     chart
-        .draw_series(points.iter().map(|&p| Circle::new(p, 5, RED.filled())))?
-        .label("ecsph (MCG)")
+        .draw_series(
+            points
+                .iter()
+                .map(|p| Circle::new((p.t, p.kinetic), 5, RED.filled())),
+        )?
+        .label(format!("kinetic ({configuration})"))
         .legend(|(x, y)| Circle::new((x + 10, y), 5, RED.filled()));
     chart
+        .draw_series(LineSeries::new(
+            points.iter().map(|p| (p.t, p.internal)),
+            BLUE.stroke_width(2),
+        ))?
+        .label("internal energy gained (II.12)")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE));
+    chart
+        .draw_series(LineSeries::new(
+            points.iter().map(|p| (p.t, p.total)),
+            GREEN.stroke_width(2),
+        ))?
+        .label("total")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], GREEN));
+    chart
         .configure_series_labels()
+        .position(SeriesLabelPosition::MiddleRight)
         .background_style(WHITE.mix(0.8))
         .border_style(BLACK)
         .label_font(("sans-serif", 16))

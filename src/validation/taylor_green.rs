@@ -4,6 +4,10 @@
 //! `p = -(U^2 e^{2bt} / 4)(cos 4 pi x + cos 4 pi y)`, `b = -8 pi^2 / Re`, with `U = 1 m/s`,
 //! `rho0 = 1 kg/m^2`, `L = 1 m`. The start is weakly-compressible-consistent: masses are set
 //! so that summation density reproduces the exact pressure through the EOS.
+//!
+//! [`TaylorGreen::default`] is the most accurate configuration measured (the paper's model
+//! with the entropy equation, plus particle shifting with the velocity carried along);
+//! [`TaylorGreen::plain`] is the paper's model as it stands, without shifting.
 
 use crate::components::{Mass, Position, Velocity};
 use crate::dim::D2;
@@ -11,7 +15,7 @@ use crate::eos::WeaklyCompressible;
 use crate::error::SphResult;
 use crate::kernel::KernelKind;
 use crate::output::OutputConfig;
-use crate::resources::Domain;
+use crate::resources::{Domain, EntropyForm};
 use crate::simulation::Simulation;
 use crate::systems::checks::StabilityChecks;
 use crate::systems::dissipation::PaperDissipation;
@@ -39,8 +43,16 @@ pub struct TaylorGreen {
     pub background_pressure: f64,
     /// Particle shifting, if any.
     pub shifting: Option<ParticleShifting>,
+    /// The entropy equation (II.12), if any: with it the kinetic energy the dissipation
+    /// removes reappears as internal energy.
+    pub entropy: Option<EntropyForm>,
+    /// Specific heat `c_v` (J/(kg K)); the temperature at the start is 1 K, so the internal
+    /// energy's change is of the order of the kinetic energy.
+    pub cv: f64,
     /// Stability checks.
     pub checks: StabilityChecks,
+    /// Random displacement of the starting lattice, as a fraction of `dx`.
+    pub perturbation: f64,
 }
 
 impl Default for TaylorGreen {
@@ -53,13 +65,28 @@ impl Default for TaylorGreen {
             kernel: KernelKind::WendlandC2,
             model: PaperDissipation::MonaghanClearyGingold,
             background_pressure: 0.0,
-            shifting: None,
+            shifting: Some(ParticleShifting {
+                coefficient: 12.0,
+                ..Default::default()
+            }),
+            entropy: Some(EntropyForm::PairwiseSplit),
+            cv: 1.0,
             checks: StabilityChecks::default(),
+            perturbation: 0.0,
         }
     }
 }
 
 impl TaylorGreen {
+    /// The paper's model as it stands (Colagrossi et al. 2017: summation density, linear EOS,
+    /// MCG, the entropy equation), without particle shifting.
+    pub fn plain() -> Self {
+        Self {
+            shifting: None,
+            ..Self::default()
+        }
+    }
+
     /// `b = -8 pi^2 / Re` (1/s): velocities decay as `e^{bt}`, kinetic energy as `e^{2bt}`.
     pub fn decay_rate(&self) -> f64 {
         -8.0 * PI * PI / self.re
@@ -85,20 +112,24 @@ impl TaylorGreen {
             .kernel(self.kernel, self.h_over_dx * dx)
             .eos(
                 WeaklyCompressible::linear(1.0, self.c0)
-                    .with_background_pressure(self.background_pressure),
+                    .with_background_pressure(self.background_pressure)
+                    .with_thermal(self.cv, 1.0, 0.0),
             )
             .paper_dissipation(self.model, 1.0 / self.re)
             .stability(self.checks);
         if let Some(s) = self.shifting {
             b = b.particle_shifting(s);
         }
+        if let Some(e) = self.entropy {
+            b = b.entropy(e);
+        }
         if let Some(o) = output {
             b = b.output(o);
         }
         let mut sim = b.build()?;
-        sim.spawn_fluid(&lattice::<D2>([self.nx, self.nx, 1], dx), dx, |r| {
-            self.velocity(r, 0.0)
-        });
+        let mut points = lattice::<D2>([self.nx, self.nx, 1], dx);
+        crate::testing::perturb(&mut points, self.perturbation * dx, 12345);
+        sim.spawn_fluid(&points, dx, |r| self.velocity(r, 0.0));
         sim.calibrate_masses(1.0)?;
         let c2 = self.c0 * self.c0;
         let world = sim.world_mut();

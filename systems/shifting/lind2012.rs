@@ -11,10 +11,11 @@
 //! particle positions: it breaks the exact momentum and energy conservation of the model,
 //! which is why it is opt-in.
 
-use crate::components::{DenseIndex, Fluid, Position, Velocity, Volume, Wall};
+use crate::components::{DenseIndex, Fluid, Mass, Position, Pressure, Velocity, Volume, Wall};
 use crate::dim::{Dim, Vector};
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
+use crate::resources::DensityForm;
 use crate::resources::{Clock, Domain};
 use crate::systems::gather;
 use crate::with_kernel;
@@ -29,6 +30,9 @@ pub struct ParticleShifting {
     pub tensile: f64,
     /// Cap on `|delta r|` as a fraction of `h`.
     pub max_fraction: f64,
+    /// Carry the velocity to the shifted position with its first-order Taylor expansion,
+    /// `u_i += (delta r_i . grad) u_i` (Xu, Stansby & Laurence 2009; Lind et al. 2012, eq. 9).
+    pub correct_velocity: bool,
 }
 
 impl Default for ParticleShifting {
@@ -37,7 +41,32 @@ impl Default for ParticleShifting {
             coefficient: 2.0,
             tensile: 0.2,
             max_fraction: 0.05,
+            correct_velocity: true,
         }
+    }
+}
+
+/// The energy the shift has put into the fluid since the start (J): shifting moves particles
+/// without a force, so the model's energy balance (II.7-II.12) is
+/// `E(t) - E(0) = kinetic + mechanical` of this resource, not zero.
+///
+/// - `kinetic`: `sum_i m_i (u_i . du_i + |du_i|^2 / 2)` of the velocity correction, exact;
+/// - `mechanical`: with summation density (II.13), the change of the compression energy,
+///   `sum_i m_i (p_i / rho_i^2) d rho_i` with `d rho_i = m_i sum_j grad_i W_ij . (dr_i - dr_j)`,
+///   to first order in the shift; with the continuity form the shift leaves `rho_i` and so the
+///   compression energy unchanged.
+#[derive(Resource, Copy, Clone, Debug, Default, PartialEq)]
+pub struct ShiftingWork {
+    /// Kinetic energy added by the velocity correction (J).
+    pub kinetic: f64,
+    /// Compression energy added by moving the particles (J).
+    pub mechanical: f64,
+}
+
+impl ShiftingWork {
+    /// Both parts (J).
+    pub fn total(&self) -> f64 {
+        self.kinetic + self.mechanical
     }
 }
 
@@ -46,6 +75,9 @@ impl Default for ParticleShifting {
 pub struct ShiftScratch<D: Dim> {
     vol: Vec<f64>,
     delta: Vec<D::Vector>,
+    vel: Vec<D::Vector>,
+    du: Vec<D::Vector>,
+    work: Vec<f64>,
 }
 
 /// `sum_j [1 + R (W_ij / W(dx_i))^4] F_ij r_ij V_j` per particle (m^-1... times D gives m).
@@ -70,18 +102,85 @@ pub fn shift_sums<D: Dim, K: Kernel>(
     });
 }
 
-/// Shifts the fluid particles (after the closing kick of the step).
+/// `(delta r_i . grad) u_i = sum_j V_j (delta r_i . grad_i W_ij)(u_j - u_i)
+/// = sum_j V_j F_ij (delta r_i . r_ij)(u_i - u_j)` (m/s): the first-order change of the velocity
+/// field over the shift.
+pub fn velocity_corrections<D: Dim, K: Kernel>(
+    list: &NeighbourList<D>,
+    h: f64,
+    vol: &[f64],
+    vel: &[D::Vector],
+    delta: &[D::Vector],
+    out: &mut Vec<D::Vector>,
+) {
+    let kern = KernelEval::<D, K>::new(h);
+    list.par_compute(out, |i| {
+        let (di, ui) = (delta[i], vel[i]);
+        let mut acc = D::Vector::ZERO;
+        if di == D::Vector::ZERO {
+            return acc;
+        }
+        list.for_each_neighbour(i, |j, rij| {
+            acc += (ui - vel[j]) * (kern.f(rij.length()) * vol[j] * di.dot(rij));
+        });
+        acc
+    });
+}
+
+/// Per particle `p_i V_i^2 sum_j grad_i W_ij . (dr_i - dr_j)` (J), with
+/// `grad_i W_ij = -F_ij r_ij`: the first-order change of its compression energy when every
+/// particle moves by `dr` (summation density).
+pub fn compression_work<D: Dim, K: Kernel>(
+    list: &NeighbourList<D>,
+    h: f64,
+    pv2: &[f64],
+    delta: &[D::Vector],
+    out: &mut Vec<f64>,
+) {
+    let kern = KernelEval::<D, K>::new(h);
+    list.par_compute(out, |i| {
+        if pv2[i] == 0.0 {
+            return 0.0;
+        }
+        let mut acc = 0.0;
+        list.for_each_neighbour(i, |j, rij| {
+            acc -= kern.f(rij.length()) * rij.dot(delta[i] - delta[j]);
+        });
+        pv2[i] * acc
+    });
+}
+
+/// Shifts the fluid particles (after the closing kick of the step) and, with
+/// [`ParticleShifting::correct_velocity`], carries their velocity along.
 pub fn shift_particles<D: Dim>(
     shifting: Res<ParticleShifting>,
     list: Res<NeighbourList<D>>,
     kernel: Res<SmoothingKernel>,
     clock: Res<Clock>,
     domain: Res<Domain<D>>,
-    mut particles: Query<(&DenseIndex, &Volume, &Velocity<D>, &mut Position<D>), With<Fluid>>,
-    walls: Query<(&DenseIndex, &Volume), (With<Wall>, Without<Fluid>)>,
+    density_form: Option<Res<DensityForm>>,
+    mut work_done: ResMut<ShiftingWork>,
+    mut particles: Query<
+        (
+            &DenseIndex,
+            &Volume,
+            &Mass,
+            &Pressure,
+            &mut Velocity<D>,
+            &mut Position<D>,
+        ),
+        With<Fluid>,
+    >,
+    walls: Query<(&DenseIndex, &Volume, &Velocity<D>), (With<Wall>, Without<Fluid>)>,
     mut scratch: Local<ShiftScratch<D>>,
 ) {
-    let ShiftScratch { vol, delta } = &mut *scratch;
+    let ShiftScratch {
+        vol,
+        delta,
+        vel,
+        du,
+        work,
+    } = &mut *scratch;
     // Walls count in the particle concentration, so the fluid is not drawn into them.
     gather(
         vol,
@@ -89,11 +188,11 @@ pub fn shift_particles<D: Dim>(
         particles
             .iter()
             .map(|(d, v, ..)| (d.0, v.0))
-            .chain(walls.iter().map(|(d, v)| (d.0, v.0))),
+            .chain(walls.iter().map(|(d, v, _)| (d.0, v.0))),
     );
     let u_max = particles
         .iter()
-        .map(|(_, _, u, _)| u.0.length_squared())
+        .map(|(_, _, _, _, u, _)| u.0.length_squared())
         .fold(0.0, f64::max)
         .sqrt();
     let diffusion = shifting.coefficient * kernel.h * u_max * clock.dt;
@@ -102,14 +201,63 @@ pub fn shift_particles<D: Dim>(
     }
     with_kernel!(kernel.kind, K => shift_sums::<D, K>(&list, kernel.h, shifting.tensile, vol, delta));
     let cap = shifting.max_fraction * kernel.h;
-    for (d, _, _, mut r) in &mut particles {
-        let mut dr = delta[d.0 as usize] * diffusion;
+    let mut is_fluid = vec![false; list.len()];
+    for (d, ..) in &particles {
+        is_fluid[d.0 as usize] = true;
+    }
+    for (i, dr) in delta.iter_mut().enumerate() {
+        if !is_fluid[i] {
+            *dr = D::Vector::ZERO;
+            continue;
+        }
+        *dr *= diffusion;
         let len = dr.length();
         if len > cap {
-            dr *= cap / len;
+            *dr *= cap / len;
         }
-        r.0 = domain.wrap(r.0 + dr);
     }
+    if shifting.correct_velocity {
+        gather(
+            vel,
+            list.len(),
+            particles
+                .iter()
+                .map(|(d, _, _, _, u, _)| (d.0, u.0))
+                .chain(walls.iter().map(|(d, _, u)| (d.0, u.0))),
+        );
+        with_kernel!(kernel.kind, K => velocity_corrections::<D, K>(&list, kernel.h, vol, vel, delta, du));
+    }
+    if matches!(density_form.as_deref(), None | Some(DensityForm::Summation)) {
+        // p_i V_i^2 in `vel`'s place would alias; a scalar scratch of its own.
+        let mut pv2 = std::mem::take(work);
+        gather(
+            &mut pv2,
+            list.len(),
+            particles
+                .iter()
+                .map(|(d, v, _, p, ..)| (d.0, p.0 * v.0 * v.0)),
+        );
+        with_kernel!(kernel.kind, K => compression_work::<D, K>(&list, kernel.h, &pv2, delta, work));
+        // Summed in index order: independent of the thread count.
+        work_done.mechanical += work.iter().sum::<f64>();
+    }
+    let mut kinetic = vec![
+        0.0;
+        if shifting.correct_velocity {
+            list.len()
+        } else {
+            0
+        }
+    ];
+    for (d, _, m, _, mut u, mut r) in &mut particles {
+        let i = d.0 as usize;
+        r.0 = domain.wrap(r.0 + delta[i]);
+        if shifting.correct_velocity {
+            kinetic[i] = m.0 * (u.0.dot(du[i]) + 0.5 * du[i].length_squared());
+            u.0 += du[i];
+        }
+    }
+    work_done.kinetic += kinetic.iter().sum::<f64>();
 }
 
 #[cfg(test)]
@@ -135,6 +283,7 @@ mod tests {
             max_fraction: 0.2,
             ..Default::default()
         });
+        world.init_resource::<ShiftingWork>();
         world.resource_mut::<Clock>().dt = 0.05;
         for _ in 0..steps {
             density_spread(world);
@@ -174,5 +323,97 @@ mod tests {
             after < 0.5 * before,
             "density spread {before:.3e} -> {after:.3e}"
         );
+    }
+
+    /// `sum_i m_i (|u_i|^2 / 2 + e(rho_i))` after summation density (J).
+    fn energy(world: &mut World) -> f64 {
+        use crate::components::{Density, Entropy, Mass};
+        use crate::eos::Eos;
+        world.run_system_once(find_neighbours::<D2>).unwrap();
+        world.run_system_once(summation_density::<D2>).unwrap();
+        world
+            .run_system_once(crate::systems::eos::equation_of_state::<Eos>)
+            .unwrap();
+        let rows: Vec<(f64, f64, f64, f64)> = world
+            .query::<(&Mass, &Density, &Entropy, &Velocity<D2>)>()
+            .iter(world)
+            .map(|(m, rho, s, u)| (m.0, rho.0, s.0, u.0.length_squared()))
+            .collect();
+        let eos = world.resource::<Eos>();
+        rows.iter()
+            .map(|&(m, rho, s, u2)| m * (0.5 * u2 + eos.energy(rho, s)))
+            .sum()
+    }
+
+    /// [`ShiftingWork`] is the energy the shift adds: the kinetic part exactly, the
+    /// compression part to first order, so the residual of one shift falls 4x when the shift
+    /// is halved (second order in `dr`) while the energy change itself halves.
+    #[test]
+    fn recorded_work_is_the_energy_change() {
+        let residual = |dt: f64| {
+            let mut world = LatticeWorld::<D2>::new([12, 12], 0.1, 1.5)
+                .perturbed(0.2, 3)
+                .velocity(|r| DVec2::new((6.0 * r.y).sin(), (5.0 * r.x).cos()))
+                .build();
+            world.insert_resource(ParticleShifting {
+                max_fraction: 1.0,
+                ..Default::default()
+            });
+            world.init_resource::<ShiftingWork>();
+            world.resource_mut::<Clock>().dt = dt;
+            let before = energy(&mut world);
+            world.run_system_once(shift_particles::<D2>).unwrap();
+            let work = *world.resource::<ShiftingWork>();
+            let after = energy(&mut world);
+            assert!(work.kinetic != 0.0 && work.mechanical != 0.0, "{work:?}");
+            (
+                ((after - before) - work.total()).abs(),
+                (after - before).abs(),
+            )
+        };
+        let ((coarse, de_coarse), (fine, de_fine)) = (residual(4e-3), residual(2e-3));
+        eprintln!(
+            "energy change {de_coarse:.3e} -> {de_fine:.3e}, residual {coarse:.3e} -> {fine:.3e}"
+        );
+        assert!(coarse < 0.15 * de_coarse, "{coarse} of {de_coarse}");
+        let order = (coarse / fine).log2();
+        assert!((order - 2.0).abs() < 0.25, "residual order {order}");
+    }
+
+    /// The velocity correction carries a linear field along: after the shift each interior
+    /// particle's velocity is the field at its new position, to the consistency of
+    /// `sum_j V_j F_ij r_ij (x) r_ij = I` (II.49), where the uncorrected shift leaves an error
+    /// `|A dr|`.
+    #[test]
+    fn velocity_follows_a_linear_field() {
+        let field = |r: DVec2| DVec2::new(0.5 * r.y + 0.2 * r.x, 0.3 * r.x);
+        let error = |correct: bool| {
+            let mut world = LatticeWorld::<D2>::new([16, 16], 0.1, 2.0)
+                .perturbed(0.2, 5)
+                .open()
+                .velocity(|r| DVec2::new(0.5 * r.y + 0.2 * r.x, 0.3 * r.x))
+                .build();
+            world.insert_resource(ParticleShifting {
+                max_fraction: 1.0,
+                correct_velocity: correct,
+                ..Default::default()
+            });
+            world.init_resource::<ShiftingWork>();
+            world.resource_mut::<Clock>().dt = 0.02;
+            world.run_system_once(find_neighbours::<D2>).unwrap();
+            world.run_system_once(summation_density::<D2>).unwrap();
+            world.run_system_once(shift_particles::<D2>).unwrap();
+            // Interior: a full kernel support (2h = 0.4 m) inside the block.
+            world
+                .query::<(&Position<D2>, &Velocity<D2>)>()
+                .iter(&world)
+                .filter(|(r, _)| r.0.min_element() > 0.45 && r.0.max_element() < 1.1)
+                .map(|(r, u)| (u.0 - field(r.0)).length())
+                .fold(0.0, f64::max)
+        };
+        let (plain, corrected) = (error(false), error(true));
+        eprintln!("max velocity error after the shift: {plain:.3e} -> {corrected:.3e}");
+        assert!(plain > 0.0);
+        assert!(corrected < 0.05 * plain, "{plain} -> {corrected}");
     }
 }

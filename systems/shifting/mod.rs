@@ -5,7 +5,7 @@
 
 pub mod lind2012;
 
-pub use lind2012::{ParticleShifting, shift_particles};
+pub use lind2012::{ParticleShifting, ShiftingWork, shift_particles};
 
 use crate::dim::Dim;
 use crate::error::SphResult;
@@ -32,6 +32,7 @@ impl<D: Dim> SphPlugin<D> for ParticleShifting {
     }
     fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
         sim.world_mut().insert_resource(*self);
+        sim.world_mut().init_resource::<ShiftingWork>();
         sim.add_system(SphSystems::Shifting, shift_particles::<D>);
         Ok(())
     }
