@@ -43,6 +43,8 @@ pub mod prelude {
     pub use crate::simulation::Simulation;
     pub use crate::systems::body_force::body_force;
     pub use crate::systems::checks::StabilityChecks;
+    pub use crate::systems::density::antuono2010::Antuono2010;
+    pub use crate::systems::density::molteni_colagrossi2009::ContinuityDensity;
     pub use crate::systems::density::summation_density;
     pub use crate::systems::diagnostics::diagnostics;
     pub use crate::systems::dissipation::{
@@ -55,6 +57,7 @@ pub mod prelude {
     pub use crate::systems::neighbours::find_neighbours;
     pub use crate::systems::output::write_output;
     pub use crate::systems::pressure::{PressureForce, clear_forces, pressure_force};
+    pub use crate::systems::shifting::{ParticleShifting, ShiftingWork};
     pub use crate::systems::timestep::time_step;
     pub use bevy_ecs::prelude::*;
     pub use glam::{DVec2, DVec3};

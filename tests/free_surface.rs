@@ -130,3 +130,43 @@ fn dam_break_is_self_similar_and_between_experiment_and_ritter() {
         );
     }
 }
+
+/// A hydrostatic tank stays at rest with Antuono et al.'s (2010) renormalised diffusion: the
+/// pressure next to the bottom within `g H / c0^2` (1%, the size of the first compressibility
+/// correction; measured 0.58% at 10 particles over the depth, 0.22% at 20), no particle in a
+/// wall. Molteni & Colagrossi's (2009) term drives the same tank away from equilibrium (the
+/// bottom pressure falls by 12% in 3 s; VALIDATION.md).
+#[test]
+fn hydrostatic_tank_stays_at_rest_with_the_renormalised_diffusion() {
+    use ecsph::validation::hydrostatic::{Diffusion, HydrostaticTank};
+    let run = |diffusion| {
+        let scene = HydrostaticTank {
+            n: 10,
+            diffusion,
+            ..Default::default()
+        };
+        let mut sim = scene.build(None).unwrap();
+        let mut late_speed: f64 = 0.0;
+        let mut in_walls = 0;
+        for k in 1..=6 {
+            sim.run_until(0.5 * k as f64).unwrap();
+            let s = scene.state(&mut sim);
+            if s.time > 1.0 {
+                late_speed = late_speed.max(s.max_speed);
+            }
+            in_walls = in_walls.max(s.in_walls);
+        }
+        let s = scene.state(&mut sim);
+        let mach2 = scene.g * scene.depth / (scene.c0() * scene.c0());
+        (s.bottom_pressure_bias, late_speed, in_walls, mach2)
+    };
+    let (bias, speed, in_walls, mach2) = run(Diffusion::Antuono2010);
+    let (mc_bias, ..) = run(Diffusion::MolteniColagrossi2009);
+    eprintln!(
+        "bottom pressure bias: Antuono {bias:.3e}, Molteni-Colagrossi {mc_bias:.3e}; max speed after 1 s {speed:.3e} sqrt(gH); {in_walls} in walls"
+    );
+    assert!(bias.abs() < mach2, "bias {bias} vs g H / c0^2 = {mach2}");
+    assert!(speed < 5e-3, "spurious speed {speed} sqrt(gH)");
+    assert_eq!(in_walls, 0);
+    assert!(mc_bias < -5.0 * mach2, "Molteni-Colagrossi bias {mc_bias}");
+}

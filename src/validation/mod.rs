@@ -5,5 +5,6 @@ pub mod bulk_viscosity;
 pub mod channel;
 pub mod dam_break;
 pub mod elliptical_drop;
+pub mod hydrostatic;
 pub mod standing_wave;
 pub mod taylor_green;

@@ -4,7 +4,10 @@
 //!
 //! [`molteni_colagrossi2009`]: the continuity equation with density diffusion, for
 //! free-surface scenes (opt-in, [`DensityForm::Continuity`](crate::resources::DensityForm)).
+//! [`antuono2010`]: the same with the renormalised density gradient in the diffusion, which
+//! keeps the hydrostatic state (delta-SPH).
 
+pub mod antuono2010;
 pub mod molteni_colagrossi2009;
 
 use crate::components::{DenseIndex, Density, Fluid, Mass, Volume};

@@ -22,6 +22,7 @@
 //! and at its end (new list, [`continuity_density`] in the Density set) and the two are
 //! averaged (trapezoidal rule, second order); the diffusion is taken at the start, explicitly.
 
+use super::antuono2010::{RenormalisedDiffusion, renormalised_gradients};
 use crate::components::{DenseIndex, Density, Fluid, HalfStep, Mass, Velocity, Volume, Wall};
 use crate::dim::{Dim, Vector};
 use crate::eos::Eos;
@@ -90,15 +91,19 @@ impl<D: Dim> SphPlugin<D> for ContinuityDensity {
 pub struct ContinuityScratch<D: Dim> {
     state: Vec<(D::Vector, f64, f64)>,
     out: Vec<(f64, f64)>,
+    grads: Vec<D::Vector>,
 }
 
-/// `(sum_j F u_ij . r_ij, sum_j (rho_j - rho_i) F V_j)` of every particle in cell order, with
-/// `state[j] = (u_j, rho_j, V_j)`; the second sum (fluid pairs only) only if `diffusion`.
+/// `(sum_j F u_ij . r_ij, sum_j (rho_j - rho_i + (g_i + g_j) . r_ij / 2) F V_j)` of every
+/// particle in cell order, with `state[j] = (u_j, rho_j, V_j)`; the second sum (fluid pairs
+/// only) only if `diffusion`, with the renormalised gradients `g` of
+/// [`antuono2010`](super::antuono2010) if given (Molteni & Colagrossi's term if empty).
 pub fn continuity_sums<D: Dim, K: Kernel>(
     list: &NeighbourList<D>,
     h: f64,
     state: &[(D::Vector, f64, f64)],
     diffusion: bool,
+    grads: &[D::Vector],
     out: &mut Vec<(f64, f64)>,
 ) {
     let kern = KernelEval::<D, K>::new(h);
@@ -113,7 +118,11 @@ pub fn continuity_sums<D: Dim, K: Kernel>(
             let f = kern.f(rij.length());
             div += f * (ui - uj).dot(rij);
             if diffusion && !list.is_wall(j) {
-                diff += (rhoj - rhoi) * f * vj;
+                let jump = match grads {
+                    [] => rhoj - rhoi,
+                    g => rhoj - rhoi + 0.5 * (g[i] + g[j]).dot(rij),
+                };
+                diff += jump * f * vj;
             }
         });
         (div, diff)
@@ -152,6 +161,7 @@ pub fn continuity_predict<D: Dim>(
     kernel: Res<SmoothingKernel>,
     eos: Res<Eos>,
     clock: Res<Clock>,
+    renormalised: Option<Res<RenormalisedDiffusion>>,
     mut fluid: Query<FluidState<D>, (With<Fluid>, Without<Wall>)>,
     walls: Query<(&DenseIndex, &Velocity<D>), (With<Wall>, Without<Fluid>)>,
     mut scratch: Local<ContinuityScratch<D>>,
@@ -159,10 +169,14 @@ pub fn continuity_predict<D: Dim>(
     let DensityForm::Continuity { delta } = *form else {
         return;
     };
-    let ContinuityScratch { state, out } = &mut *scratch;
+    let ContinuityScratch { state, out, grads } = &mut *scratch;
     gather_state(state, list.len(), &fluid, &walls);
     let diffusion = delta != 0.0;
-    with_kernel!(kernel.kind, K => continuity_sums::<D, K>(&list, kernel.h, state, diffusion, out));
+    grads.clear();
+    if diffusion && renormalised.is_some() {
+        with_kernel!(kernel.kind, K => renormalised_gradients::<D, K>(&list, kernel.h, state, grads));
+    }
+    with_kernel!(kernel.kind, K => continuity_sums::<D, K>(&list, kernel.h, state, diffusion, grads, out));
     let half = 0.5 * clock.dt;
     let diff = 2.0 * delta * kernel.h * eos.reference_sound_speed() * clock.dt;
     for (d, _, m, mut rho, _) in &mut fluid {
@@ -193,9 +207,9 @@ pub fn continuity_density<D: Dim>(
         }
         return;
     }
-    let ContinuityScratch { state, out } = &mut *scratch;
+    let ContinuityScratch { state, out, .. } = &mut *scratch;
     gather_state(state, list.len(), &fluid, &walls);
-    with_kernel!(kernel.kind, K => continuity_sums::<D, K>(&list, kernel.h, state, false, out));
+    with_kernel!(kernel.kind, K => continuity_sums::<D, K>(&list, kernel.h, state, false, &[], out));
     let half = 0.5 * clock.dt;
     for (d, _, m, mut rho, mut v) in &mut fluid {
         rho.0 -= half * m.0 * out[d.0 as usize].0;
