@@ -188,6 +188,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         kinetic: 1.0,
         internal: 0.0,
         total: 1.0,
+        accounted: 1.0,
     }];
     // A progress bar on stderr; indicatif hides it when stderr is not a terminal.
     let progress = ProgressBar::new(1000).with_style(ProgressStyle::with_template(
@@ -205,11 +206,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let l1_now = scene.l1_error(&mut sim);
         let d = sim.diagnostics();
         let exact = (2.0 * b * d.time).exp();
+        let shifted_in = sim
+            .world()
+            .get_resource::<ShiftingWork>()
+            .map_or(0.0, |w| w.total());
         let sample = Sample {
             t: d.time,
             kinetic: d.kinetic / k0,
             internal: (d.internal - d0.internal) / k0,
             total: (d.total - d0.total) / k0 + 1.0,
+            accounted: (d.total - d0.total - shifted_in) / k0 + 1.0,
         };
         println!(
             "{:>8.4} {:>7} {:>11.5e} {:>11.5e} {:>9.2e} {:>10.4e} {:>7.4} {:>11.4e} {:>10.2e}",
@@ -296,6 +302,8 @@ struct Sample {
     kinetic: f64,
     internal: f64,
     total: f64,
+    /// Total less the energy the shift put in ([`ShiftingWork`]).
+    accounted: f64,
 }
 
 /// Kinetic energy against the analytic decay, the internal energy gained and the total, as a
@@ -323,7 +331,7 @@ fn plot(
         .margin(16)
         .x_label_area_size(48)
         .y_label_area_size(64)
-        .build_cartesian_2d(0.0..t_end, 0.0..1.1)?;
+        .build_cartesian_2d(0.0..t_end, 0.0..1.6)?;
     chart
         .configure_mesh()
         .x_desc("t (s)")
@@ -362,9 +370,19 @@ fn plot(
         ))?
         .label("total")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], GREEN));
+    if points.iter().any(|p| p.accounted != p.total) {
+        let olive = RGBColor(128, 128, 0);
+        chart
+            .draw_series(LineSeries::new(
+                points.iter().map(|p| (p.t, p.accounted)),
+                olive.stroke_width(2),
+            ))?
+            .label("total less the shift's work (ShiftingWork)")
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], olive));
+    }
     chart
         .configure_series_labels()
-        .position(SeriesLabelPosition::MiddleRight)
+        .position(SeriesLabelPosition::UpperRight)
         .background_style(WHITE.mix(0.8))
         .border_style(BLACK)
         .label_font(("sans-serif", 16))
