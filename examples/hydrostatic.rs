@@ -82,8 +82,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let started = Instant::now();
         let mut points = Vec::new();
         let (mut worst_speed, mut worst_p, mut worst_in): (f64, f64, usize) = (0.0, 0.0, 0);
+        let mut stopped = None;
         for s in 1..=args.samples {
-            sim.run_until(args.t_end * s as f64 / args.samples as f64)?;
+            // A run that fails (a particle through a wall, out of the domain) is a result:
+            // reported, and the other diffusions still run.
+            if let Err(e) = sim.run_until(args.t_end * s as f64 / args.samples as f64) {
+                println!("# stopped at t = {:.3} s: {e}", sim.clock().time);
+                stopped = Some(sim.clock().time);
+                break;
+            }
             let st = scene.state(&mut sim);
             println!(
                 "{:>8.3} {:>9} {:>14.4e} {:>14.4e} {:>14.4e} {:>9}",
@@ -104,12 +111,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             points.push((st.time, st.max_speed));
             rows.push((name.clone(), st));
         }
-        let last = rows.last().expect("one sample").1;
+        let last = scene.state(&mut sim);
         let wall = started.elapsed().as_secs_f64();
         results.push(format!(
-            "RESULT case=hydrostatic diffusion={name} n={} t_end={} max_speed_late={worst_speed:.3e} final_speed={:.3e} bottom_p_err_late={worst_p:.3e} final_bottom_p_bias={:.3e} max_in_walls={worst_in} steps={} wall_s={wall:.1}",
+            "RESULT case=hydrostatic diffusion={name} n={} t_end={} stopped_at={} max_speed_late={worst_speed:.3e} final_speed={:.3e} bottom_p_err_late={worst_p:.3e} final_bottom_p_bias={:.3e} max_in_walls={worst_in} steps={} wall_s={wall:.1}",
             args.n,
             args.t_end,
+            stopped.map_or("none".to_string(), |t| format!("{t:.3}")),
             last.max_speed,
             last.bottom_pressure_bias,
             sim.clock().step

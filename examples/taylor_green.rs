@@ -8,8 +8,7 @@
 //!
 //! By default the most accurate configuration measured: the paper's model (summation density,
 //! linear EOS, MCG, the entropy equation II.12 with pairwise-split heating) plus particle
-//! shifting (A = 12) with the velocity carried to the shifted position. `--plain` runs the
-//! paper's model as it stands (no shifting).
+//! shifting (A = 12). `--plain` runs the paper's model as it stands (no shifting).
 //!
 //! Writes `particles/` and `diagnostics/` Parquet tables and `energy.png` (kinetic energy
 //! against the analytic decay, the internal energy gained, the total) into `--out` (default
@@ -64,9 +63,10 @@ struct Args {
     /// The paper's model as it stands: no particle shifting (same as `--shifting 0`).
     #[arg(long)]
     plain: bool,
-    /// Shift positions only, without carrying the velocity along (Taylor correction off).
+    /// Carry the velocity to the shifted position (first-order Taylor correction); measured
+    /// mixed: better at nx 50 / t 0.5, worse at nx 25 and at t 2 (VALIDATION.md).
     #[arg(long)]
-    no_velocity_correction: bool,
+    velocity_correction: bool,
     /// Entropy equation (II.12): pairwise_split, paper, none.
     #[arg(long, default_value = "pairwise_split")]
     entropy: String,
@@ -129,7 +129,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         },
         shifting: (args.shifting > 0.0 && !args.plain).then(|| ParticleShifting {
             coefficient: args.shifting,
-            correct_velocity: !args.no_velocity_correction,
+            correct_velocity: args.velocity_correction,
             ..Default::default()
         }),
         entropy,

@@ -6,7 +6,7 @@
 //! so that summation density reproduces the exact pressure through the EOS.
 //!
 //! [`TaylorGreen::default`] is the most accurate configuration measured (the paper's model
-//! with the entropy equation, plus particle shifting with the velocity carried along);
+//! with the entropy equation, plus particle shifting);
 //! [`TaylorGreen::plain`] is the paper's model as it stands, without shifting.
 
 use crate::components::{Mass, Position, Velocity};

@@ -31,7 +31,9 @@ pub struct ParticleShifting {
     /// Cap on `|delta r|` as a fraction of `h`.
     pub max_fraction: f64,
     /// Carry the velocity to the shifted position with its first-order Taylor expansion,
-    /// `u_i += (delta r_i . grad) u_i` (Xu, Stansby & Laurence 2009; Lind et al. 2012, eq. 9).
+    /// `u_i += (delta r_i . grad) u_i` (Xu, Stansby & Laurence 2009; Lind et al. 2012). Off
+    /// by default: on Taylor-Green it lowers the error at nx 50, t 0.5 (L1 0.028 -> 0.022) but
+    /// raises it at nx 25 and at t 2 (VALIDATION.md).
     pub correct_velocity: bool,
 }
 
@@ -41,7 +43,7 @@ impl Default for ParticleShifting {
             coefficient: 2.0,
             tensile: 0.2,
             max_fraction: 0.05,
-            correct_velocity: true,
+            correct_velocity: false,
         }
     }
 }
@@ -357,6 +359,7 @@ mod tests {
                 .build();
             world.insert_resource(ParticleShifting {
                 max_fraction: 1.0,
+                correct_velocity: true,
                 ..Default::default()
             });
             world.init_resource::<ShiftingWork>();
