@@ -79,6 +79,7 @@ pub struct ShiftScratch<D: Dim> {
     delta: Vec<D::Vector>,
     vel: Vec<D::Vector>,
     du: Vec<D::Vector>,
+    pv2: Vec<f64>,
     work: Vec<f64>,
 }
 
@@ -181,6 +182,7 @@ pub fn shift_particles<D: Dim>(
         delta,
         vel,
         du,
+        pv2,
         work,
     } = &mut *scratch;
     // Walls count in the particle concentration, so the fluid is not drawn into them.
@@ -203,12 +205,8 @@ pub fn shift_particles<D: Dim>(
     }
     with_kernel!(kernel.kind, K => shift_sums::<D, K>(&list, kernel.h, shifting.tensile, vol, delta));
     let cap = shifting.max_fraction * kernel.h;
-    let mut is_fluid = vec![false; list.len()];
-    for (d, ..) in &particles {
-        is_fluid[d.0 as usize] = true;
-    }
     for (i, dr) in delta.iter_mut().enumerate() {
-        if !is_fluid[i] {
+        if list.is_wall(i) {
             *dr = D::Vector::ZERO;
             continue;
         }
@@ -230,36 +228,29 @@ pub fn shift_particles<D: Dim>(
         with_kernel!(kernel.kind, K => velocity_corrections::<D, K>(&list, kernel.h, vol, vel, delta, du));
     }
     if matches!(density_form.as_deref(), None | Some(DensityForm::Summation)) {
-        // p_i V_i^2 in `vel`'s place would alias; a scalar scratch of its own.
-        let mut pv2 = std::mem::take(work);
         gather(
-            &mut pv2,
+            pv2,
             list.len(),
             particles
                 .iter()
                 .map(|(d, v, _, p, ..)| (d.0, p.0 * v.0 * v.0)),
         );
-        with_kernel!(kernel.kind, K => compression_work::<D, K>(&list, kernel.h, &pv2, delta, work));
+        with_kernel!(kernel.kind, K => compression_work::<D, K>(&list, kernel.h, pv2, delta, work));
         // Summed in index order: independent of the thread count.
         work_done.mechanical += work.iter().sum::<f64>();
     }
-    let mut kinetic = vec![
-        0.0;
-        if shifting.correct_velocity {
-            list.len()
-        } else {
-            0
-        }
-    ];
+    // The kinetic energy of the correction per particle, in `work`'s slots.
+    work.clear();
+    work.resize(list.len(), 0.0);
     for (d, _, m, _, mut u, mut r) in &mut particles {
         let i = d.0 as usize;
         r.0 = domain.wrap(r.0 + delta[i]);
         if shifting.correct_velocity {
-            kinetic[i] = m.0 * (u.0.dot(du[i]) + 0.5 * du[i].length_squared());
+            work[i] = m.0 * (u.0.dot(du[i]) + 0.5 * du[i].length_squared());
             u.0 += du[i];
         }
     }
-    work_done.kinetic += kinetic.iter().sum::<f64>();
+    work_done.kinetic += work.iter().sum::<f64>();
 }
 
 #[cfg(test)]
