@@ -7,8 +7,11 @@
 //! acoustic transient of a start at uniform density.
 //!
 //! By default the most accurate configuration measured: the paper's model (summation density,
-//! linear EOS, MCG, the entropy equation II.12 with pairwise-split heating) plus particle
-//! shifting (A = 12). `--plain` runs the paper's model as it stands (no shifting).
+//! linear EOS, MCG, the entropy equation II.12 with pairwise-split heating), no particle
+//! shifting, started from a packed particle arrangement (`ecsph::scene::relax` of a lattice
+//! perturbed by half a spacing, 1000 iterations). `--lattice` starts it on the regular
+//! lattice instead, where the stretched lattice breaks up at t ~ 0.15 s; `--shifting 12`
+//! adds particle shifting (Lind et al. 2012).
 //!
 //! Writes `particles/` and `diagnostics/` Parquet tables and `energy.png` (kinetic energy
 //! against the analytic decay, the internal energy gained, the total) into `--out` (default
@@ -16,7 +19,8 @@
 //!
 //! ```text
 //! cargo run --release --example taylor_green
-//! cargo run --release --example taylor_green -- --plain
+//! cargo run --release --example taylor_green -- --lattice
+//! cargo run --release --example taylor_green -- --lattice --shifting 12
 //! ```
 
 mod common;
@@ -57,12 +61,12 @@ struct Args {
     /// Background pressure p_b (Pa).
     #[arg(long, default_value_t = 0.0)]
     background_pressure: f64,
-    /// Particle shifting coefficient A (D = A h |u|max dt); 0 turns shifting off.
-    #[arg(long, default_value_t = 12.0)]
+    /// Particle shifting coefficient A (D = A h |u|max dt); 0 (the default) turns shifting off.
+    #[arg(long, default_value_t = 0.0)]
     shifting: f64,
-    /// The paper's model as it stands: no particle shifting (same as `--shifting 0`).
+    /// Start on the regular lattice (no perturbation, no packing).
     #[arg(long)]
-    plain: bool,
+    lattice: bool,
     /// Carry the velocity to the shifted position (first-order Taylor correction); measured
     /// mixed: better at nx 50 / t 0.5, worse at nx 25 and at t 2 (VALIDATION.md).
     #[arg(long)]
@@ -70,9 +74,12 @@ struct Args {
     /// Entropy equation (II.12): pairwise_split, paper, none.
     #[arg(long, default_value = "pairwise_split")]
     entropy: String,
-    /// Random displacement of the starting lattice (fraction of dx).
-    #[arg(long, default_value_t = 0.0)]
+    /// Random displacement of the starting lattice before packing (fraction of dx).
+    #[arg(long, default_value_t = 0.5)]
     perturb: f64,
+    /// Packing iterations on the perturbed starting lattice.
+    #[arg(long, default_value_t = 1000)]
+    relax: usize,
     /// Check every particle after every set (StabilityChecks::debug_invariants).
     #[arg(long)]
     debug_invariants: bool,
@@ -122,12 +129,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         kernel,
         model,
         background_pressure: args.background_pressure,
-        perturbation: args.perturb,
+        perturbation: if args.lattice { 0.0 } else { args.perturb },
+        relax_iterations: if args.lattice { 0 } else { args.relax },
         checks: StabilityChecks {
             debug_invariants: args.debug_invariants,
             ..Default::default()
         },
-        shifting: (args.shifting > 0.0 && !args.plain).then(|| ParticleShifting {
+        shifting: (args.shifting > 0.0).then(|| ParticleShifting {
             coefficient: args.shifting,
             correct_velocity: args.velocity_correction,
             ..Default::default()
@@ -152,13 +160,23 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let output = OutputConfig::new(&args.out)
         .every_time(args.t_end / args.rows as f64)
         .on_existing(policy);
+    let setup_started = Instant::now();
     let mut sim = scene.build(Some(output))?;
+    let setup = setup_started.elapsed().as_secs_f64();
     let n = sim.particle_count();
     let d0 = sim.diagnostics().clone();
     let k0 = d0.kinetic;
-    let configuration = match (scene.shifting, scene.entropy) {
-        (Some(s), _) => format!(
-            "paper's model + shifting A = {}{}",
+    let start = if scene.relax_iterations > 0 {
+        format!(
+            "packed start ({} iterations from a lattice perturbed by {} dx)",
+            scene.relax_iterations, scene.perturbation
+        )
+    } else {
+        "regular-lattice start".to_string()
+    };
+    let configuration = match scene.shifting {
+        Some(s) => format!(
+            "paper's model + shifting A = {}{}, {start}",
             s.coefficient,
             if s.correct_velocity {
                 " with velocity correction"
@@ -166,7 +184,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 ""
             }
         ),
-        (None, _) => "paper's model (no shifting)".to_string(),
+        None => format!("paper's model, {start}"),
     };
     println!(
         "# Taylor-Green 2D: nx = {}, N = {n}, Re = {}, c0 = {}, h/dx = {}, kernel = {kernel}, model = {}, entropy = {}",
@@ -268,7 +286,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         args.out.display()
     );
     println!(
-        "# wall {wall:.2} s, {steps} steps, {rate:.3e} particle-steps/s, {} threads",
+        "# wall {wall:.2} s, {steps} steps, {rate:.3e} particle-steps/s, {} threads; set-up (packing included) {setup:.2} s",
         rayon::current_num_threads()
     );
     let last = chart.last().expect("at least one row");
@@ -288,7 +306,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         );
     }
     println!(
-        "RESULT case=taylor_green nx={} t_end={} shifting={} l1={l1:.4} decay_fit={slope:.4} decay_ek={slope_ek:.4} decay_exact={b:.4} energy_drift={drift:.3e} wall_s={wall:.2} particle_steps_per_s={rate:.3e}",
+        "RESULT case=taylor_green nx={} t_end={} shifting={} l1={l1:.4} decay_fit={slope:.4} decay_ek={slope_ek:.4} decay_exact={b:.4} energy_drift={drift:.3e} wall_s={wall:.2} setup_s={setup:.2} particle_steps_per_s={rate:.3e}",
         args.nx,
         args.t_end,
         scene.shifting.map_or(0.0, |s| s.coefficient)

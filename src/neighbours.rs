@@ -301,6 +301,12 @@ impl<D: Dim> NeighbourList<D> {
         self.walls > 0 && self.wall[i]
     }
 
+    /// The dense (cell-order) index of the `k`-th point given to the last
+    /// [`rebuild`](Self::rebuild).
+    pub fn dense_of(&self, k: usize) -> usize {
+        self.dense[k] as usize
+    }
+
     /// Rebuilds the list for `points` (in query order), `ids` alongside, support radius `R`.
     /// Reuses its allocations.
     pub fn rebuild(&mut self, points: &[D::Vector], ids: &[u64], domain: &Domain<D>, radius: f64) {

@@ -8,6 +8,11 @@
 
 use crate::dim::{Dim, Vector};
 use crate::kernel::SmoothingKernel;
+use crate::neighbours::NeighbourList;
+use crate::resources::Domain;
+use crate::systems::density::kernel_sums;
+use crate::systems::shifting::lind2012::shift_sums;
+use crate::with_kernel;
 
 /// The cell centres of the box `[lower, upper]` (m) on a lattice of spacing `dx`, in x-fastest
 /// order. Each extent is rounded to a whole number of cells.
@@ -126,12 +131,99 @@ pub fn hex_lattice(nx: usize, ny: usize, dx: f64) -> Vec<glam::DVec2> {
         .collect()
 }
 
+/// Relaxes `points` towards a uniform, isotropic arrangement (particle packing in the spirit
+/// of Colagrossi et al. 2012, Comput. Phys. Commun. 183): `iterations` steps of
+/// `r_i += D sum_j [1 + R (W_ij / W(dx))^4] F_ij r_ij V_j` (the Fickian shift of Lind et al.
+/// 2012 with Sun et al.'s 2017 anti-clumping term, `R = 0.2`), `D = 0.05 h^2`, each move capped
+/// at `0.1 dx`, `V_j = 1 / sum_k W_jk`. A regular lattice is a fixed point; start from a
+/// perturbed one. Periodic faces of `domain` wrap; the points must lie inside it. Returns the
+/// relative spread (standard deviation over mean) of `sum_j W_ij` after the last step.
+pub fn relax<D: Dim>(
+    points: &mut [D::Vector],
+    domain: &Domain<D>,
+    kernel: &SmoothingKernel,
+    dx: f64,
+    iterations: usize,
+) -> f64 {
+    let ids: Vec<u64> = (0..points.len() as u64).collect();
+    let mut list = NeighbourList::<D>::default();
+    let (mut sums, mut vol, mut delta) = (Vec::new(), Vec::new(), Vec::new());
+    let h = kernel.h;
+    let diffusion = 0.05 * h * h;
+    let cap = 0.1 * dx;
+    let mut spread = 0.0;
+    for it in 0..=iterations {
+        list.rebuild(points, &ids, domain, kernel.radius());
+        with_kernel!(kernel.kind, K => kernel_sums::<D, K>(&list, h, &mut sums));
+        let n = sums.len() as f64;
+        let mean = sums.iter().sum::<f64>() / n;
+        spread = (sums.iter().map(|s| (s - mean).powi(2)).sum::<f64>() / n).sqrt() / mean;
+        if it == iterations {
+            break;
+        }
+        vol.clear();
+        vol.extend(sums.iter().map(|s| 1.0 / s));
+        with_kernel!(kernel.kind, K => shift_sums::<D, K>(&list, h, 0.2, &vol, &mut delta));
+        for (k, p) in points.iter_mut().enumerate() {
+            let mut dr = delta[list.dense_of(k)] * diffusion;
+            let len = dr.length();
+            if len > cap {
+                dr *= cap / len;
+            }
+            *p = domain.wrap(*p + dr);
+        }
+    }
+    spread
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::dim::{D2, D3};
     use crate::kernel::KernelKind;
     use glam::{DVec2, DVec3};
+
+    /// Packing: a regular lattice is a fixed point, and a lattice perturbed by half a spacing
+    /// relaxes to a spread of `sum_j W_ij` an order of magnitude below its start, the same
+    /// for any thread count.
+    #[test]
+    fn relax_makes_a_perturbed_lattice_uniform_and_keeps_a_lattice() {
+        let dx = 1.0 / 24.0;
+        let domain = Domain::<D2>::periodic(DVec2::ZERO, DVec2::ONE);
+        let kernel = SmoothingKernel::new(KernelKind::WendlandC2, 2.0 * dx);
+        let mut regular = lattice::<D2>([24, 24, 1], dx);
+        let before = regular.clone();
+        let spread = relax::<D2>(&mut regular, &domain, &kernel, dx, 20);
+        let moved = regular
+            .iter()
+            .zip(&before)
+            .map(|(a, b)| (*a - *b).length())
+            .fold(0.0, f64::max);
+        assert!(moved < 1e-12 * dx && spread < 1e-12, "{moved} {spread}");
+
+        let mut points = before.clone();
+        crate::testing::perturb(&mut points, 0.5 * dx, 3);
+        for p in &mut points {
+            *p = domain.wrap(*p);
+        }
+        let start = relax::<D2>(&mut points.clone(), &domain, &kernel, dx, 0);
+        let end = relax::<D2>(&mut points, &domain, &kernel, dx, 500);
+        eprintln!("spread of sum W: {start:.3e} -> {end:.3e}");
+        // Measured 6.5e-2 -> 5.2e-3: an order of magnitude.
+        assert!(end < 0.1 * start, "{start} -> {end}");
+        // Thread-count independence of the packing itself.
+        let mut again = before.clone();
+        crate::testing::perturb(&mut again, 0.5 * dx, 3);
+        for p in &mut again {
+            *p = domain.wrap(*p);
+        }
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        pool.install(|| relax::<D2>(&mut again, &domain, &kernel, dx, 500));
+        assert_eq!(again, points);
+    }
 
     #[test]
     fn tank_walls_surround_the_fluid_and_leave_the_top_open() {

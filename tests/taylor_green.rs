@@ -1,6 +1,8 @@
-//! Taylor-Green vortex, Re = 100, t = 0.5: the plain model is inaccurate
-//! (particle disorder without background pressure), particle shifting fixes it; with the
-//! entropy equation the energy budget closes in both, once the shift's own work is counted.
+//! Taylor-Green vortex, Re = 100, t = 0.5: the paper's model started on a regular lattice is
+//! inaccurate (the stretched lattice breaks up at t ~ 0.15 s), particle shifting repairs part
+//! of it at the price of energy conservation, and the same model started from a packed
+//! arrangement is the most accurate and conserves energy. With the entropy equation the
+//! energy budget closes in every case, once the shift's own work is counted.
 
 use ecsph::systems::shifting::ShiftingWork;
 use ecsph::validation::taylor_green::{TaylorGreen, log_slope};
@@ -8,7 +10,7 @@ use ecsph::validation::taylor_green::{TaylorGreen, log_slope};
 struct Run {
     l1: f64,
     decay: f64,
-    /// `max |E(t) - E(0) - W_shift(t)| / E_k(0)` over the printed times.
+    /// `max |E(t) - E(0) - W_shift(t)| / E_k(0)` over the sampled times.
     budget: f64,
     /// `W_shift(t_end) / E_k(0)`.
     shift_work: f64,
@@ -39,28 +41,47 @@ fn run(scene: &TaylorGreen) -> Run {
 }
 
 #[test]
-fn shifting_reaches_the_accuracy_target_where_the_plain_model_fails() {
-    let plain = run(&TaylorGreen::plain());
-    let scene = TaylorGreen::default();
-    let shifted = run(&scene);
-    let b = scene.decay_rate();
+fn packed_start_reaches_the_accuracy_target_where_the_lattice_start_fails() {
+    let packed_scene = TaylorGreen::default();
+    let packed = run(&packed_scene);
+    let lattice = run(&TaylorGreen::lattice());
+    let shifted = run(&TaylorGreen::shifting());
+    let b = packed_scene.decay_rate();
     eprintln!(
-        "nx = 50: L1 plain {:.4}, shifted {:.4}; decay fit {:.4} (exact {b:.4}); energy budget plain {:.2e}, shifted {:.2e} (shift work {:.4} E_k0)",
-        plain.l1, shifted.l1, shifted.decay, plain.budget, shifted.budget, shifted.shift_work
+        "nx = 50: L1 lattice {:.4}, shifted {:.4}, packed {:.4}; decay fit packed {:.4} (exact {b:.4}); energy budget lattice {:.2e}, shifted {:.2e} (shift work {:.4} E_k0), packed {:.2e}",
+        lattice.l1,
+        shifted.l1,
+        packed.l1,
+        packed.decay,
+        lattice.budget,
+        shifted.budget,
+        shifted.shift_work,
+        packed.budget
     );
-    // The plain model's L1 is 0.34 here (VALIDATION.md).
-    assert!(plain.l1 > 0.2, "plain L1 {}", plain.l1);
-    // Measured 0.0283 (VALIDATION.md); PySPH's best scheme on this machine gets 0.061.
+    // Lattice start: L1 0.34 (VALIDATION.md); shifted 0.0283; packed 0.0139.
+    assert!(lattice.l1 > 0.2, "lattice L1 {}", lattice.l1);
     assert!(shifted.l1 <= 0.03, "shifted L1 {}", shifted.l1);
+    // The accuracy target at nx 50 (PySPH's best scheme on this machine gets 0.061).
+    assert!(packed.l1 <= 0.02, "packed L1 {}", packed.l1);
     assert!(
-        (shifted.decay / b - 1.0).abs() < 0.1,
+        (packed.decay / b - 1.0).abs() < 0.1,
         "decay fit {} vs {b}",
-        shifted.decay
+        packed.decay
     );
     // Energy (II.7-II.12): the model conserves it to the second-order time-integration
-    // error (1.2e-4 of E_k0 at this dt, VALIDATION.md); shifting is not conservative, and
-    // what it adds is `ShiftingWork`, to first order in the shift per step (1.3e-3 left).
-    assert!(plain.budget < 1e-3, "plain energy budget {}", plain.budget);
+    // error (1.2e-4 of E_k0 on the lattice start, 8e-6 on the packed one, VALIDATION.md);
+    // shifting is not conservative, and what it adds is `ShiftingWork`, to first order in the
+    // shift per step (1.3e-3 left).
+    assert!(
+        lattice.budget < 1e-3,
+        "lattice energy budget {}",
+        lattice.budget
+    );
+    assert!(
+        packed.budget < 1e-4,
+        "packed energy budget {}",
+        packed.budget
+    );
     assert!(
         shifted.shift_work > 0.05,
         "shift work {}",
@@ -72,11 +93,14 @@ fn shifting_reaches_the_accuracy_target_where_the_plain_model_fails() {
         shifted.budget
     );
     // And it converges: coarser is worse.
-    let coarse = run(&TaylorGreen { nx: 25, ..scene });
+    let coarse = run(&TaylorGreen {
+        nx: 25,
+        ..packed_scene
+    });
     assert!(
-        coarse.l1 > shifted.l1,
+        coarse.l1 > packed.l1,
         "nx 25: {}, nx 50: {}",
         coarse.l1,
-        shifted.l1
+        packed.l1
     );
 }

@@ -53,6 +53,9 @@ pub struct TaylorGreen {
     pub checks: StabilityChecks,
     /// Random displacement of the starting lattice, as a fraction of `dx`.
     pub perturbation: f64,
+    /// Packing iterations ([`crate::scene::relax`]) applied to the (perturbed) lattice before
+    /// the start; 0 keeps it as it is.
+    pub relax_iterations: usize,
 }
 
 impl Default for TaylorGreen {
@@ -65,25 +68,35 @@ impl Default for TaylorGreen {
             kernel: KernelKind::WendlandC2,
             model: PaperDissipation::MonaghanClearyGingold,
             background_pressure: 0.0,
-            shifting: Some(ParticleShifting {
-                coefficient: 12.0,
-                ..Default::default()
-            }),
+            shifting: None,
             entropy: Some(EntropyForm::PairwiseSplit),
             cv: 1.0,
             checks: StabilityChecks::default(),
-            perturbation: 0.0,
+            perturbation: 0.5,
+            relax_iterations: 1000,
         }
     }
 }
 
 impl TaylorGreen {
-    /// The paper's model as it stands (Colagrossi et al. 2017: summation density, linear EOS,
-    /// MCG, the entropy equation), without particle shifting.
-    pub fn plain() -> Self {
+    /// The same model started on the regular lattice (no perturbation, no packing).
+    pub fn lattice() -> Self {
         Self {
-            shifting: None,
+            perturbation: 0.0,
+            relax_iterations: 0,
             ..Self::default()
+        }
+    }
+
+    /// The regular-lattice start with particle shifting (A = 12), the best configuration
+    /// measured before the packed start.
+    pub fn shifting() -> Self {
+        Self {
+            shifting: Some(ParticleShifting {
+                coefficient: 12.0,
+                ..Default::default()
+            }),
+            ..Self::lattice()
         }
     }
 
@@ -129,6 +142,14 @@ impl TaylorGreen {
         let mut sim = b.build()?;
         let mut points = lattice::<D2>([self.nx, self.nx, 1], dx);
         crate::testing::perturb(&mut points, self.perturbation * dx, 12345);
+        if self.relax_iterations > 0 {
+            let domain = Domain::<D2>::periodic(DVec2::ZERO, DVec2::ONE);
+            for p in &mut points {
+                *p = domain.wrap(*p);
+            }
+            let kernel = crate::kernel::SmoothingKernel::new(self.kernel, self.h_over_dx * dx);
+            crate::scene::relax::<D2>(&mut points, &domain, &kernel, dx, self.relax_iterations);
+        }
         sim.spawn_fluid(&points, dx, |r| self.velocity(r, 0.0));
         sim.calibrate_masses(1.0)?;
         let c2 = self.c0 * self.c0;
