@@ -1,5 +1,6 @@
 //! Speed against accuracy on the 2D Taylor-Green vortex (Re = 100, t = 0.5): a sweep over
-//! resolution, kernel, h/dx and particle shifting, each run's L1 velocity error against its
+//! resolution, kernel, h/dx and the start (regular lattice, lattice with particle shifting
+//! A = 12, packed arrangement: `start` column), each run's L1 velocity error against its
 //! wall time, with the Pareto front marked and PySPH's measured points (1.0b2, 1 thread, same
 //! machine type) as labelled markers.
 //!
@@ -48,6 +49,7 @@ struct Point {
     kernel: String,
     h_over_dx: f64,
     shifting: f64,
+    start: &'static str,
     l1: f64,
     wall: f64,
     particle_steps: f64,
@@ -87,12 +89,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         rayon::current_num_threads()
     );
     println!(
-        "{:>5} {:>16} {:>6} {:>6} {:>9} {:>9} {:>12}",
-        "nx", "kernel", "h/dx", "A", "L1", "wall_s", "psteps/s"
+        "{:>5} {:>16} {:>6} {:>6} {:>8} {:>9} {:>9} {:>12}",
+        "nx", "kernel", "h/dx", "A", "start", "L1", "wall_s", "psteps/s"
     );
     for &nx in resolutions {
         for &(kernel, h_over_dx) in &kernels {
-            for shifting in [0.0, 12.0] {
+            for (start, shifting) in [("lattice", 0.0), ("lattice", 12.0), ("packed", 0.0)] {
+                let base = if start == "packed" {
+                    TaylorGreen::default()
+                } else {
+                    TaylorGreen::lattice()
+                };
                 let scene = TaylorGreen {
                     nx,
                     h_over_dx,
@@ -101,7 +108,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         coefficient: shifting,
                         ..Default::default()
                     }),
-                    ..Default::default()
+                    ..base
                 };
                 let started = Instant::now();
                 let mut sim = scene.build(None)?;
@@ -110,21 +117,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let l1 = match run {
                     Ok(()) => scene.l1_error(&mut sim),
                     Err(e) => {
-                        println!("{nx:>5} {kernel:>16} {h_over_dx:>6} {shifting:>6} stopped: {e}");
+                        println!("{nx:>5} {kernel:>16} {h_over_dx:>6} {shifting:>6} {start:>8} stopped: {e}");
                         continue;
                     }
                 };
                 let particle_steps = (sim.particle_count() as u64 * sim.clock().step) as f64;
                 println!(
-                    "{nx:>5} {kernel:>16} {h_over_dx:>6} {shifting:>6} {l1:>9.4} {wall:>9.2} {:>12.3e}",
+                    "{nx:>5} {kernel:>16} {h_over_dx:>6} {shifting:>6} {start:>8} {l1:>9.4} {wall:>9.2} {:>12.3e}",
                     particle_steps / wall
                 );
                 points.push(Point {
-                    label: format!("nx={nx} {kernel} h/dx={h_over_dx} A={shifting}"),
+                    label: format!("nx={nx} {kernel} h/dx={h_over_dx} A={shifting} {start}"),
                     nx,
                     kernel: kernel.to_string(),
                     h_over_dx,
                     shifting,
+                    start,
                     l1,
                     wall,
                     particle_steps,
@@ -148,6 +156,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             Column::Str("kernel", points.iter().map(|p| p.kernel.clone()).collect()),
             Column::F64("h_over_dx", points.iter().map(|p| p.h_over_dx).collect()),
             Column::F64("shifting", points.iter().map(|p| p.shifting).collect()),
+            Column::Str("start", points.iter().map(|p| p.start.to_string()).collect()),
             Column::F64("l1", points.iter().map(|p| p.l1).collect()),
             Column::F64("wall_s", points.iter().map(|p| p.wall).collect()),
             Column::F64(
@@ -185,11 +194,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     for (p, f) in points.iter().zip(&front) {
         println!(
-            "RESULT case=speed_accuracy nx={} kernel={} h_over_dx={} shifting={} threads={} l1={:.4} wall_s={:.3} pareto={f}",
+            "RESULT case=speed_accuracy nx={} kernel={} h_over_dx={} shifting={} start={} threads={} l1={:.4} wall_s={:.3} pareto={f}",
             p.nx,
             p.kernel,
             p.h_over_dx,
             p.shifting,
+            p.start,
             rayon::current_num_threads(),
             p.l1,
             p.wall
@@ -233,12 +243,17 @@ fn plot(
         .draw()?;
     let shifted = RGBColor(200, 40, 40);
     let plain = RGBColor(60, 90, 200);
+    let packed = RGBColor(230, 150, 0);
     c.draw_series(points.iter().map(|p| {
-        let color = if p.shifting > 0.0 { shifted } else { plain };
+        let color = match (p.start, p.shifting > 0.0) {
+            ("packed", _) => packed,
+            (_, true) => shifted,
+            _ => plain,
+        };
         Circle::new((p.wall, p.l1), 4, color.filled())
     }))?
-    .label("ecsph (red: with shifting A = 12, blue: without)")
-    .legend(move |(x, y)| Circle::new((x + 10, y), 4, shifted.filled()));
+    .label("ecsph (orange: packed start; red: lattice + shifting A = 12; blue: lattice)")
+    .legend(move |(x, y)| Circle::new((x + 10, y), 4, packed.filled()));
     let mut pf: Vec<(f64, f64)> = points
         .iter()
         .zip(front)
