@@ -117,7 +117,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let l1 = match run {
                     Ok(()) => scene.l1_error(&mut sim),
                     Err(e) => {
-                        println!("{nx:>5} {kernel:>16} {h_over_dx:>6} {shifting:>6} {start:>8} stopped: {e}");
+                        println!(
+                            "{nx:>5} {kernel:>16} {h_over_dx:>6} {shifting:>6} {start:>8} stopped: {e}"
+                        );
                         continue;
                     }
                 };
@@ -156,7 +158,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             Column::Str("kernel", points.iter().map(|p| p.kernel.clone()).collect()),
             Column::F64("h_over_dx", points.iter().map(|p| p.h_over_dx).collect()),
             Column::F64("shifting", points.iter().map(|p| p.shifting).collect()),
-            Column::Str("start", points.iter().map(|p| p.start.to_string()).collect()),
+            Column::Str(
+                "start",
+                points.iter().map(|p| p.start.to_string()).collect(),
+            ),
             Column::F64("l1", points.iter().map(|p| p.l1).collect()),
             Column::F64("wall_s", points.iter().map(|p| p.wall).collect()),
             Column::F64(

@@ -7,11 +7,11 @@
 //! acoustic transient of a start at uniform density.
 //!
 //! By default the most accurate configuration measured: the paper's model (summation density,
-//! linear EOS, MCG, the entropy equation II.12 with pairwise-split heating), no particle
-//! shifting, started from a packed particle arrangement (`ecsph::scene::relax` of a lattice
-//! perturbed by half a spacing, 1000 iterations). `--lattice` starts it on the regular
-//! lattice instead, where the stretched lattice breaks up at t ~ 0.15 s; `--shifting 12`
-//! adds particle shifting (Lind et al. 2012).
+//! linear EOS, MCG, the entropy equation II.12 with pairwise-split heating) started from a
+//! packed particle arrangement (`ecsph::scene::relax` of a lattice perturbed by half a
+//! spacing, 1000 iterations), with weak particle shifting (Lind et al. 2012, A = 0.25).
+//! `--shifting 0` is the paper's model alone; `--lattice` starts on the regular lattice,
+//! where the stretched lattice breaks up at t ~ 0.15 s.
 //!
 //! Writes `particles/` and `diagnostics/` Parquet tables and `energy.png` (kinetic energy
 //! against the analytic decay, the internal energy gained, the total) into `--out` (default
@@ -19,8 +19,8 @@
 //!
 //! ```text
 //! cargo run --release --example taylor_green
-//! cargo run --release --example taylor_green -- --lattice
-//! cargo run --release --example taylor_green -- --lattice --shifting 12
+//! cargo run --release --example taylor_green -- --shifting 0
+//! cargo run --release --example taylor_green -- --lattice --shifting 0
 //! ```
 
 mod common;
@@ -61,8 +61,8 @@ struct Args {
     /// Background pressure p_b (Pa).
     #[arg(long, default_value_t = 0.0)]
     background_pressure: f64,
-    /// Particle shifting coefficient A (D = A h |u|max dt); 0 (the default) turns shifting off.
-    #[arg(long, default_value_t = 0.0)]
+    /// Particle shifting coefficient A (D = A h |u|max dt); 0 turns shifting off.
+    #[arg(long, default_value_t = 0.25)]
     shifting: f64,
     /// Start on the regular lattice (no perturbation, no packing).
     #[arg(long)]

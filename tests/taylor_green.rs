@@ -42,16 +42,20 @@ fn run(scene: &TaylorGreen) -> Run {
 
 #[test]
 fn packed_start_reaches_the_accuracy_target_where_the_lattice_start_fails() {
-    let packed_scene = TaylorGreen::default();
+    let packed_scene = TaylorGreen::packed();
     let packed = run(&packed_scene);
+    let default_scene = TaylorGreen::default();
+    let best = run(&default_scene);
     let lattice = run(&TaylorGreen::lattice());
     let shifted = run(&TaylorGreen::shifting());
     let b = packed_scene.decay_rate();
     eprintln!(
-        "nx = 50: L1 lattice {:.4}, shifted {:.4}, packed {:.4}; decay fit packed {:.4} (exact {b:.4}); energy budget lattice {:.2e}, shifted {:.2e} (shift work {:.4} E_k0), packed {:.2e}",
+        "nx = 50: L1 lattice {:.4}, shifted {:.4}, packed {:.4}, default {:.4} (budget {:.2e}); decay fit packed {:.4} (exact {b:.4}); energy budget lattice {:.2e}, shifted {:.2e} (shift work {:.4} E_k0), packed {:.2e}",
         lattice.l1,
         shifted.l1,
         packed.l1,
+        best.l1,
+        best.budget,
         packed.decay,
         lattice.budget,
         shifted.budget,
@@ -61,8 +65,11 @@ fn packed_start_reaches_the_accuracy_target_where_the_lattice_start_fails() {
     // Lattice start: L1 0.34 (VALIDATION.md); shifted 0.0283; packed 0.0139.
     assert!(lattice.l1 > 0.2, "lattice L1 {}", lattice.l1);
     assert!(shifted.l1 <= 0.03, "shifted L1 {}", shifted.l1);
-    // The accuracy target at nx 50 (PySPH's best scheme on this machine gets 0.061).
+    // The accuracy target at nx 50 (PySPH's best scheme on this machine gets 0.061), met by
+    // the packed start (0.0139) and by the default, packed + weak shifting (0.0090).
     assert!(packed.l1 <= 0.02, "packed L1 {}", packed.l1);
+    assert!(best.l1 <= 0.012, "default L1 {}", best.l1);
+    assert!(best.budget < 1e-4, "default energy budget {}", best.budget);
     assert!(
         (packed.decay / b - 1.0).abs() < 0.1,
         "decay fit {} vs {b}",

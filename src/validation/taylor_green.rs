@@ -68,7 +68,10 @@ impl Default for TaylorGreen {
             kernel: KernelKind::WendlandC2,
             model: PaperDissipation::MonaghanClearyGingold,
             background_pressure: 0.0,
-            shifting: None,
+            shifting: Some(ParticleShifting {
+                coefficient: 0.25,
+                ..Default::default()
+            }),
             entropy: Some(EntropyForm::PairwiseSplit),
             cv: 1.0,
             checks: StabilityChecks::default(),
@@ -79,12 +82,20 @@ impl Default for TaylorGreen {
 }
 
 impl TaylorGreen {
-    /// The same model started on the regular lattice (no perturbation, no packing).
+    /// The paper's model alone (no shifting) on the packed start.
+    pub fn packed() -> Self {
+        Self {
+            shifting: None,
+            ..Self::default()
+        }
+    }
+
+    /// The paper's model alone started on the regular lattice (no perturbation, no packing).
     pub fn lattice() -> Self {
         Self {
             perturbation: 0.0,
             relax_iterations: 0,
-            ..Self::default()
+            ..Self::packed()
         }
     }
 
