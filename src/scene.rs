@@ -136,8 +136,10 @@ pub fn hex_lattice(nx: usize, ny: usize, dx: f64) -> Vec<glam::DVec2> {
 /// `r_i += D sum_j [1 + R (W_ij / W(dx))^4] F_ij r_ij V_j` (the Fickian shift of Lind et al.
 /// 2012 with Sun et al.'s 2017 anti-clumping term, `R = 0.2`), `D = 0.05 h^2`, each move capped
 /// at `0.1 dx`, `V_j = 1 / sum_k W_jk`. A regular lattice is a fixed point; start from a
-/// perturbed one. Periodic faces of `domain` wrap; the points must lie inside it. Returns the
-/// relative spread (standard deviation over mean) of `sum_j W_ij` after the last step.
+/// perturbed one. Meant for periodic boxes, whose faces wrap: the points must lie inside
+/// `domain`, and a free surface is not treated (its points drift outwards, down the
+/// concentration gradient). Returns the relative spread (standard deviation over mean) of
+/// `sum_j W_ij` after the last step (0 for no points).
 pub fn relax<D: Dim>(
     points: &mut [D::Vector],
     domain: &Domain<D>,
@@ -145,6 +147,9 @@ pub fn relax<D: Dim>(
     dx: f64,
     iterations: usize,
 ) -> f64 {
+    if points.is_empty() {
+        return 0.0;
+    }
     let ids: Vec<u64> = (0..points.len() as u64).collect();
     let mut list = NeighbourList::<D>::default();
     let (mut sums, mut vol, mut delta) = (Vec::new(), Vec::new(), Vec::new());
