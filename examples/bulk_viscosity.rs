@@ -24,6 +24,11 @@ struct Args {
     /// Only the reference resolution (no convergence sweep).
     #[arg(long)]
     quick: bool,
+    /// Only the 3D static MCG convergence study (direction-averaged), at these lattice sizes
+    /// (e.g. `16,24,32,48,64`), with the Richardson extrapolation in n (error ~ n^-2) of the
+    /// last two per h/dx; writes `static_3d.parquet`.
+    #[arg(long, value_delimiter = ',')]
+    static_3d: Option<Vec<usize>>,
     /// Output directory.
     #[arg(long, default_value = "out/bulk_viscosity")]
     out: std::path::PathBuf,
@@ -120,9 +125,55 @@ fn dynamic_point<D: Dim>(
     })
 }
 
+/// The 3D static MCG kappa/mu, direction-averaged, over `ns` per h/dx, extrapolated in n.
+fn static_3d(ns: &[usize], out: &std::path::Path) -> Result<(), Box<dyn std::error::Error>> {
+    if ns.len() < 2 || ns.iter().any(|&n| n < 8) || ns.windows(2).any(|w| w[1] <= w[0]) {
+        return Err("--static-3d needs at least two increasing sizes >= 8".into());
+    }
+    let mcg = PaperDissipation::MonaghanClearyGingold;
+    let mut points = Vec::new();
+    let mut results = Vec::new();
+    for h in [1.3, 1.5, 2.0, 3.0] {
+        let mut row = Vec::new();
+        for &n in ns {
+            let started = std::time::Instant::now();
+            let p = static_point::<D3>(mcg, n, h, false);
+            println!(
+                "3D static MCG h/dx={h:<4} n={n:<3} kappa/mu = {:.4} (theory {:.4}, error {:+.2}%), mu_eff/mu {:.4}, {:.1} s",
+                p.kappa_over_mu,
+                p.expected,
+                100.0 * (p.kappa_over_mu / p.expected - 1.0),
+                p.mu_eff_over_mu,
+                started.elapsed().as_secs_f64()
+            );
+            row.push((n, p.kappa_over_mu));
+            points.push(p);
+        }
+        let ((n1, k1), (n2, k2)) = (row[row.len() - 2], row[row.len() - 1]);
+        let r = (n2 as f64 / n1 as f64).powi(2);
+        let extrapolated = k2 + (k2 - k1) / (r - 1.0);
+        let expected = expected_kappa_over_mu::<D3>(mcg, MU);
+        println!(
+            "3D static MCG h/dx={h:<4} extrapolated from n = {n1}, {n2}: kappa/mu = {extrapolated:.4} (error {:+.2}%)",
+            100.0 * (extrapolated / expected - 1.0)
+        );
+        results.push(format!(
+            "RESULT case=kappa_static_3d h_over_dx={h} n={n2} kappa_over_mu={k2:.4} extrapolated={extrapolated:.4} theory={expected:.4}"
+        ));
+    }
+    write_points(&out.join("static_3d.parquet"), &points)?;
+    for r in results {
+        println!("{r}");
+    }
+    Ok(())
+}
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args = Args::parse();
     std::fs::create_dir_all(&args.out)?;
+    if let Some(ns) = &args.static_3d {
+        return static_3d(ns, &args.out);
+    }
     let mut points = Vec::new();
     let print = |p: &Point| {
         println!(
