@@ -1,6 +1,7 @@
 //! Speed against accuracy on the 2D Taylor-Green vortex (Re = 100, t = 0.5): a sweep over
 //! resolution, kernel, h/dx and the start (regular lattice, lattice with particle shifting
-//! A = 12, packed arrangement: `start` column), each run's L1 velocity error against its
+//! A = 12, packed arrangement, packed with A = 0.25: `start` and `shifting` columns), each
+//! run's L1 velocity error against its
 //! wall time, with the Pareto front marked and PySPH's measured points (1.0b2, 1 thread, same
 //! machine type) as labelled markers.
 //!
@@ -94,7 +95,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     for &nx in resolutions {
         for &(kernel, h_over_dx) in &kernels {
-            for (start, shifting) in [("lattice", 0.0), ("lattice", 12.0), ("packed", 0.0)] {
+            for (start, shifting) in [
+                ("lattice", 0.0),
+                ("lattice", 12.0),
+                ("packed", 0.0),
+                ("packed", 0.25),
+            ] {
                 let base = if start == "packed" {
                     TaylorGreen::default()
                 } else {
@@ -249,15 +255,19 @@ fn plot(
     let shifted = RGBColor(200, 40, 40);
     let plain = RGBColor(60, 90, 200);
     let packed = RGBColor(230, 150, 0);
+    let packed_shifted = RGBColor(150, 40, 160);
     c.draw_series(points.iter().map(|p| {
         let color = match (p.start, p.shifting > 0.0) {
-            ("packed", _) => packed,
+            ("packed", true) => packed_shifted,
+            ("packed", false) => packed,
             (_, true) => shifted,
             _ => plain,
         };
         Circle::new((p.wall, p.l1), 4, color.filled())
     }))?
-    .label("ecsph (orange: packed start; red: lattice + shifting A = 12; blue: lattice)")
+    .label(
+        "ecsph (purple: packed + A = 0.25; orange: packed; red: lattice + A = 12; blue: lattice)",
+    )
     .legend(move |(x, y)| Circle::new((x + 10, y), 4, packed.filled()));
     let mut pf: Vec<(f64, f64)> = points
         .iter()
@@ -283,6 +293,7 @@ fn plot(
         )))?;
     }
     c.configure_series_labels()
+        .position(SeriesLabelPosition::LowerLeft)
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
         .label_font(("sans-serif", 14))
