@@ -8,6 +8,7 @@ disagrees with another or with the physics the run must show.
 """
 
 import math
+import re
 import sys
 from pathlib import Path
 
@@ -77,10 +78,28 @@ def main(run: Path) -> None:
     lm = sum(p[1] for p in pts) / len(pts)
     slope = sum((p[0] - tm) * (p[1] - lm) for p in pts) / sum((p[0] - tm) ** 2 for p in pts)
     print(f"kinetic energy: {k[0]:.6e} -> {k[-1]:.6e} J/m over t = {t[-1]:.4f} s; fitted d ln E_k / dt = {slope:.4f} 1/s")
-    if meta.get("ecsph.scene") == "taylor_green" and "ecsph.mu" in meta:
-        nu = float(meta["ecsph.mu"])  # rho0 = 1 in the example
-        print(f"analytic Taylor-Green rate -16 pi^2 nu = {-16 * math.pi ** 2 * nu:.4f} 1/s")
     assert k[-1] < k[0], "kinetic energy must decay in a viscous run"
+
+    # Units travel with the fields.
+    units = {f.name: (f.metadata or {}).get(b"unit", b"").decode() for f in pq.read_schema(sorted(diagnostics.glob("*.parquet"))[0])}
+    assert units["kinetic"] == "J" and units["time"] == "s", units
+
+    # The physics the main scene must show, checked against its own metadata.
+    if meta.get("ecsph.scene") == "taylor_green":
+        rho0 = float(re.search(r"rho0=([0-9.eE+-]+)", meta["ecsph.eos"]).group(1))
+        nu = float(meta["ecsph.mu"]) / rho0
+        analytic = -16 * math.pi ** 2 * nu
+        error = slope / analytic - 1
+        print(f"analytic Taylor-Green rate -16 pi^2 nu = {analytic:.4f} 1/s; fitted rate off by {100 * error:+.2f}%")
+        # The packed start at nx 24 decays within ~2% of the analytic rate (VALIDATION.md);
+        # a broken lattice or a wrong viscosity is off by tens of percent.
+        assert abs(error) < 0.05, f"fitted decay rate {slope:.4f} is {100 * error:+.1f}% off the analytic {analytic:.4f}"
+        # Heat returned: internal energy is relative to the reference state, so the total is
+        # readable at the kinetic energy's scale.
+        drift = max(abs(e - diag["total"][0]) for e in diag["total"].to_list()) / k[0]
+        print(f"total energy constant to {drift:.2e} E_k(0) (internal energy gained {(diag['internal'][-1] - diag['internal'][0]) / k[0]:+.4f} E_k(0))")
+        limit = 1e-4 if meta.get("ecsph.energy_invariant", "").startswith("yes") else 1e-2
+        assert drift < limit, f"total energy drifted by {drift:.2e} E_k(0) (limit {limit})"
     print(f"OK: {snaps.height} snapshots x {snaps['particles'][0]} particles, {diag.height} diagnostics rows")
 
 

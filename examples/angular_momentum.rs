@@ -118,6 +118,7 @@ fn run<D: Dim>(
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    common::init_logging();
     let args = Args::parse();
     std::fs::create_dir_all(&args.out)?;
     let mu = args.nu;

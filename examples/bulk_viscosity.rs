@@ -169,6 +169,7 @@ fn static_3d(ns: &[usize], out: &std::path::Path) -> Result<(), Box<dyn std::err
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    common::init_logging();
     let args = Args::parse();
     std::fs::create_dir_all(&args.out)?;
     if let Some(ns) = &args.static_3d {

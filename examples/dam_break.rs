@@ -38,9 +38,13 @@ struct Args {
     /// Output directory.
     #[arg(long, default_value = "out/dam_break")]
     out: std::path::PathBuf,
+    /// Each snapshot also as VTK for ParaView (`vtk/*.vtu`, opened through `particles.pvd`).
+    #[arg(long)]
+    vtk: bool,
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    common::init_logging();
     let args = Args::parse();
     if args.a.is_empty() || args.a.iter().any(|a| !(*a > 0.0)) || args.n < 4 {
         return Err("need positive --a values and --n >= 4".into());
@@ -59,9 +63,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             ..Default::default()
         };
         let output = (k == 0).then(|| {
-            OutputConfig::new(&args.out)
+            let o = OutputConfig::new(&args.out)
                 .every_time(scene.time_of(args.every))
-                .on_existing(OnExisting::Overwrite)
+                .on_existing(OnExisting::Overwrite);
+            if args.vtk { o.vtk(VtkFormat::Zlib) } else { o }
         });
         let mut sim = scene.build(output)?;
         println!(

@@ -41,6 +41,7 @@ struct Args {
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    common::init_logging();
     let args = Args::parse();
     if args.n_radius < 4 || !(args.t_end > 0.0) || args.rows == 0 {
         return Err("need --n-radius >= 4, --t-end > 0, --rows >= 1".into());

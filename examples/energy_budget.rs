@@ -56,6 +56,7 @@ fn scene(nx: usize, fixed_dt: Option<f64>) -> SphResult<Simulation<D2>> {
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    common::init_logging();
     let args = Args::parse();
     std::fs::create_dir_all(&args.out)?;
     // The budget at the adaptive step.

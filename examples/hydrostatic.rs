@@ -45,6 +45,7 @@ struct Args {
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    common::init_logging();
     let args = Args::parse();
     common::set_threads(args.threads)?;
     if args.n < 4 || !(args.t_end > 0.0) || args.samples == 0 {

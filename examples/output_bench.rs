@@ -1,10 +1,11 @@
-//! Parquet write throughput of one particle snapshot, per codec.
+//! Write throughput of one particle snapshot, per Parquet codec, and with the VTK copy.
 //!
 //! ```text
 //! cargo run --release --example output_bench -- --n 1000
 //! ```
 //! Writes an `n x n` 2D snapshot (all registered columns) with zstd-1, snappy and no
-//! compression, `--repeat` times each, and reports rows/s and bytes/row of the best run.
+//! compression, then zstd-1 Parquet plus the VTK file (zlib and raw), `--repeat` times each,
+//! and reports rows/s and bytes/row (of the VTK file, for the VTK cases) of the best run.
 
 use bevy_ecs::system::RunSystemOnce;
 use clap::Parser;
@@ -55,7 +56,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         3 + world.resource::<ParticleColumns>().names().len()
     );
     println!(
-        "{:>10} {:>12} {:>12} {:>12}",
+        "{:>16} {:>12} {:>12} {:>12}",
         "codec", "seconds", "rows/s", "bytes/row"
     );
     // The share of gathering the columns from the ECS (before any encoding).
@@ -76,28 +77,33 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         arrays.len()
     );
     let mut results = Vec::new();
-    for (name, codec) in [
-        ("zstd1", Codec::Zstd(1)),
-        ("snappy", Codec::Snappy),
-        ("none", Codec::None),
+    for (name, codec, vtk) in [
+        ("zstd1", Codec::Zstd(1), None),
+        ("snappy", Codec::Snappy, None),
+        ("none", Codec::None, None),
+        ("zstd1+vtk_zlib", Codec::Zstd(1), Some(VtkFormat::Zlib)),
+        ("zstd1+vtk_raw", Codec::Zstd(1), Some(VtkFormat::Raw)),
     ] {
         let dir = args.out.join(name);
         let mut best = f64::INFINITY;
         let mut bytes = 0;
         for rep in 0..args.repeat {
-            let mut out = ParquetOutput::open(
-                OutputConfig::new(&dir)
-                    .codec(codec)
-                    .on_existing(OnExisting::Overwrite),
-            )?;
+            let mut config = OutputConfig::new(&dir)
+                .codec(codec)
+                .on_existing(OnExisting::Overwrite);
+            config.vtk = vtk;
+            let mut out = ParquetOutput::open(config)?;
             world.resource_mut::<Clock>().step = rep as u64;
             let start = Instant::now();
             let path = out.write_snapshot::<D2>(&mut world)?;
             best = best.min(start.elapsed().as_secs_f64());
-            bytes = std::fs::metadata(&path)?.len();
+            bytes = match vtk {
+                Some(_) => std::fs::metadata(out.files.last().expect("written"))?.len(),
+                None => std::fs::metadata(&path)?.len(),
+            };
         }
         let (rate, per_row) = (rows as f64 / best, bytes as f64 / rows as f64);
-        println!("{name:>10} {best:>12.3} {rate:>12.3e} {per_row:>12.1}");
+        println!("{name:>16} {best:>12.3} {rate:>12.3e} {per_row:>12.1}");
         results.push((name, rate, per_row));
     }
     for (name, rate, per_row) in results {

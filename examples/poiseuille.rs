@@ -13,5 +13,6 @@
 mod common;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    common::init_logging();
     common::channel::run(ecsph::validation::channel::ChannelFlow::Poiseuille)
 }

@@ -65,6 +65,7 @@ const PYSPH: [(&str, f64, f64); 4] = [
 ];
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    common::init_logging();
     let args = Args::parse();
     common::set_threads(args.threads)?;
     let resolutions = &args.nx;

@@ -198,6 +198,7 @@ fn classify(
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    common::init_logging();
     let args = Args::parse();
     std::fs::create_dir_all(&args.out)?;
     let cfls = [0.25, 0.5, 1.0, 1.5, 2.0, 4.0];

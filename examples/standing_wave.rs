@@ -48,6 +48,7 @@ struct Args {
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    common::init_logging();
     let args = Args::parse();
     if args.n_wavelength < 8 || !(args.periods > 0.0) || !(args.nu > 0.0) {
         return Err("need --n-wavelength >= 8, --periods > 0, --nu > 0".into());

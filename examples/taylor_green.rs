@@ -96,9 +96,13 @@ struct Args {
     /// replaces its own output, and says so).
     #[arg(long)]
     keep: bool,
+    /// Each snapshot also as VTK for ParaView (`vtk/*.vtu`, opened through `particles.pvd`).
+    #[arg(long)]
+    vtk: bool,
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    common::init_logging();
     let args = Args::parse();
     common::set_threads(args.threads)?;
     let kernel =
@@ -157,9 +161,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             args.out.display()
         );
     }
-    let output = OutputConfig::new(&args.out)
+    let mut output = OutputConfig::new(&args.out)
         .every_time(args.t_end / args.rows as f64)
         .on_existing(policy);
+    if args.vtk {
+        output = output.vtk(VtkFormat::Zlib);
+    }
     let setup_started = Instant::now();
     let mut sim = scene.build(Some(output))?;
     let setup = setup_started.elapsed().as_secs_f64();

@@ -137,6 +137,9 @@ struct Args {
     /// Output directory.
     #[arg(long, default_value = "out/user_models")]
     out: std::path::PathBuf,
+    /// Each snapshot also as VTK for ParaView (`vtk/*.vtu`, opened through `particles.pvd`).
+    #[arg(long)]
+    vtk: bool,
 }
 
 const RHO0: f64 = 1000.0;
@@ -229,9 +232,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         approaching_only: false,
     };
     let nu = av.viscosity().mu / RHO0;
-    let output = OutputConfig::new(&args.out)
+    let mut output = OutputConfig::new(&args.out)
         .every_time(args.t_end / 4.0)
         .on_existing(OnExisting::Overwrite);
+    if args.vtk {
+        output = output.vtk(VtkFormat::Zlib);
+    }
     let rate_av = decay_rate(&args, av, Some(output))?;
     let rate_mcg = decay_rate(&args, MonaghanClearyGingold::new(av.viscosity().mu), None)?;
     let rate_switch = decay_rate(

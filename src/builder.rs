@@ -233,6 +233,7 @@ impl<D: Dim> SimulationBuilder<D> {
         let mut m = RunMetadata::default();
         let vec = |v: D::Vector| format!("{:?}", (0..D::N).map(|k| v.get(k)).collect::<Vec<_>>());
         m.set("version", env!("CARGO_PKG_VERSION"));
+        m.set("schema_version", crate::output::SCHEMA_VERSION);
         m.set("scene", &self.name);
         if let Some(s) = self.scheme {
             m.set("scheme", s);
@@ -272,6 +273,10 @@ impl<D: Dim> SimulationBuilder<D> {
             .map(|p| p.name())
             .collect();
         if !not_conserving.is_empty() {
+            tracing::info!(
+                plugins = %not_conserving.join(", "),
+                "energy check off: these plugins do work on the fluid"
+            );
             m.set(
                 "energy_invariant",
                 format!(

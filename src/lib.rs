@@ -35,7 +35,9 @@ pub mod prelude {
     pub use crate::error::{SphError, SphResult};
     pub use crate::kernel::{Kernel, KernelEval, KernelKind, SmoothingKernel};
     pub use crate::neighbours::NeighbourList;
-    pub use crate::output::{Codec, Every, OnExisting, OutputConfig, ParticleColumns, RunMetadata};
+    pub use crate::output::{
+        Codec, Every, OnExisting, OutputConfig, ParticleColumns, RunMetadata, VtkFormat,
+    };
     pub use crate::plugin::{Scene, SphPlugin, SphScheme};
     pub use crate::resources::*;
     pub use crate::schedule::{SphStep, SphSystems};
@@ -68,3 +70,8 @@ pub mod prelude {
 pub use bevy_ecs;
 /// The vector types of positions and velocities.
 pub use glam;
+/// Arrow's arrays and schema, for reading snapshots back in Rust
+/// ([`output::restart::read_snapshot`]) without a dependency of one's own.
+pub use arrow_array;
+/// Arrow's schema types (fields, data types, field metadata).
+pub use arrow_schema;

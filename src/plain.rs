@@ -226,13 +226,16 @@ impl<D: Dim> PlainStep<D> {
 
     fn sums_of_state(&mut self) {
         let (mut k, mut e, mut p, mut umax) = (0.0, 0.0, D::Vector::ZERO, 0.0f64);
+        let e_ref = self.eos.reference_energy();
         for i in 0..self.len() {
             let (m, u) = (self.mass[i], self.state.velocity[i]);
             let u2 = u.length_squared();
             k += 0.5 * m * u2;
-            e += m * self
-                .eos
-                .energy(self.state.density[i], self.state.entropy[i]);
+            e += m
+                * (self
+                    .eos
+                    .energy(self.state.density[i], self.state.entropy[i])
+                    - e_ref);
             p += u * m;
             umax = umax.max(u2);
         }

@@ -324,11 +324,14 @@ pub struct Diagnostics {
     pub dt_limit: DtLimit,
     /// Kinetic energy `sum m u^2 / 2` (J).
     pub kinetic: f64,
-    /// Internal energy `sum m e(rho, s)` (J).
+    /// Internal energy relative to the equation of state's reference state,
+    /// `sum m (e(rho, s) - e_ref)` (J), `e_ref` =
+    /// [`reference_energy`](crate::eos::EquationOfState::reference_energy) (`c_v T0` for a
+    /// liquid; recorded in the run metadata as `internal_energy_reference`, J/kg).
     pub internal: f64,
     /// Potential energy `sum m U(r)` (J).
     pub potential: f64,
-    /// `kinetic + internal + potential` (J).
+    /// `kinetic + internal + potential` (J), relative to the same reference.
     pub total: f64,
     /// Linear momentum `sum m u` (kg m/s).
     pub momentum: DVec3,

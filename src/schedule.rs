@@ -98,6 +98,39 @@ impl SphSystems {
 #[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct Slot(pub SphSystems, pub u32);
 
+thread_local! {
+    /// The span of the set being run. The executor is single-threaded, so the span entered
+    /// before a set's first system is the one current while its systems run.
+    static SET_SPAN: std::cell::RefCell<Option<tracing::span::EnteredSpan>> =
+        const { std::cell::RefCell::new(None) };
+}
+
+/// Where a set's tracing span is entered and left: around the set, outside it.
+#[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
+enum SetSpan {
+    Enter(SphSystems),
+    Exit(SphSystems),
+}
+
+fn enter_set_span(set: SphSystems) -> impl FnMut() {
+    move || {
+        SET_SPAN.with(|s| {
+            let mut s = s.borrow_mut();
+            s.take();
+            *s = Some(tracing::debug_span!("set", set = set.name()).entered());
+        })
+    }
+}
+
+fn exit_set_span() {
+    SET_SPAN.with(|s| drop(s.borrow_mut().take()));
+}
+
+/// Whether a system name is one of the span markers above (not a step of the algorithm).
+pub(crate) fn is_span_marker(name: &str) -> bool {
+    name.starts_with("ecsph::schedule::enter_set_span") || name == "ecsph::schedule::exit_set_span"
+}
+
 /// Run condition: forces have been evaluated once, so the integrator may kick.
 fn clock_ready(clock: Res<Clock>) -> bool {
     clock.ready
@@ -116,6 +149,14 @@ pub fn step_schedule() -> Schedule {
     });
     for pair in SphSystems::ALL.windows(2) {
         schedule.configure_sets(pair[0].before(pair[1]));
+        schedule.configure_sets(SetSpan::Exit(pair[0]).before(SetSpan::Enter(pair[1])));
+    }
+    // A `set` span around each set (`RUST_LOG=ecsph=debug`); free when nobody listens.
+    for set in SphSystems::ALL {
+        schedule.configure_sets(SetSpan::Enter(set).before(set));
+        schedule.configure_sets(SetSpan::Exit(set).after(set));
+        schedule.add_systems(enter_set_span(set).in_set(SetSpan::Enter(set)));
+        schedule.add_systems(exit_set_span.in_set(SetSpan::Exit(set)));
     }
     for set in SphSystems::ALL {
         schedule.configure_sets(set.run_if(healthy));

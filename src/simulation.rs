@@ -255,13 +255,36 @@ impl<D: Dim> Simulation<D> {
     /// counting on from the particles already present, mass `rho0 dx^n` (kg, `rho0` the
     /// EOS reference density) and entropy 0 (the reference entropy of
     /// [`WeaklyCompressible`](crate::eos::WeaklyCompressible) by default; set [`Entropy`]
-    /// afterwards for another thermal state).
+    /// afterwards for another thermal state). Returns the spawned entities in the order of
+    /// `positions`, so that a scene can attach its own components to them.
+    ///
+    /// ```
+    /// use ecsph::bevy_ecs; // for the derive
+    /// use ecsph::prelude::*;
+    ///
+    /// /// A marker a scene puts on some of its particles (dye, a probe's sample).
+    /// #[derive(Component)]
+    /// struct Dyed;
+    ///
+    /// let mut sim = Simulation::<D2>::builder()
+    ///     .kernel(KernelKind::WendlandC2, 0.1)
+    ///     .eos(WeaklyCompressible::linear(1.0, 10.0))
+    ///     .build()?;
+    /// let dx = 0.05;
+    /// let left = sim.spawn_fluid(&ecsph::scene::lattice::<D2>([4, 8, 1], dx), dx, |_| DVec2::ZERO);
+    /// for e in left {
+    ///     sim.world_mut().entity_mut(e).insert(Dyed);
+    /// }
+    /// let world = sim.world_mut();
+    /// assert_eq!(world.query_filtered::<(), With<Dyed>>().iter(world).count(), 32);
+    /// # Ok::<(), SphError>(())
+    /// ```
     pub fn spawn_fluid(
         &mut self,
         positions: &[D::Vector],
         dx: f64,
         velocity: impl Fn(D::Vector) -> D::Vector,
-    ) {
+    ) -> Vec<Entity> {
         let first = self.next_id();
         let rho0 = self.world.resource::<Eos>().reference_density();
         let mass = rho0 * pow_n::<D>(dx);
@@ -270,7 +293,7 @@ impl<D: Dim> Simulation<D> {
             .set("particle_spacing", dx);
         self.spawn_chunked(positions, first, |id, r| {
             FluidParticle::<D>::new(id, r, velocity(r), mass, 0.0)
-        });
+        })
     }
 
     /// Spawns `make(id, r)` for every position, ids counting from `first`, in chunks: a
@@ -280,7 +303,8 @@ impl<D: Dim> Simulation<D> {
         positions: &[D::Vector],
         first: u64,
         make: impl Fn(u64, D::Vector) -> B,
-    ) {
+    ) -> Vec<Entity> {
+        let mut entities = Vec::with_capacity(positions.len());
         for (c, chunk) in positions.chunks(SPAWN_CHUNK).enumerate() {
             let base = first + (c * SPAWN_CHUNK) as u64;
             let batch: Vec<B> = chunk
@@ -288,8 +312,9 @@ impl<D: Dim> Simulation<D> {
                 .enumerate()
                 .map(|(k, &r)| make(base + k as u64, r))
                 .collect();
-            self.world.spawn_batch(batch);
+            entities.extend(self.world.spawn_batch(batch));
         }
+        entities
     }
 
     /// The next free particle id: one past the largest id of any particle (fluid or wall).
@@ -304,19 +329,20 @@ impl<D: Dim> Simulation<D> {
 
     /// Spawns wall particles at `positions` (m) moving with `velocity(r)` (m/s), each of
     /// volume `dx^n` (the lattice cell of spacing `dx`, m), ids counting on from the
-    /// particles already present. The scene needs [`SimulationBuilder::walls`].
+    /// particles already present. The scene needs [`SimulationBuilder::walls`]. Returns the
+    /// spawned entities in the order of `positions`.
     pub fn spawn_walls(
         &mut self,
         positions: &[D::Vector],
         dx: f64,
         velocity: impl Fn(D::Vector) -> D::Vector,
-    ) {
+    ) -> Vec<Entity> {
         let first = self.next_id();
         let rho0 = self.world.resource::<Eos>().reference_density();
         let volume = pow_n::<D>(dx);
         self.spawn_chunked(positions, first, |id, r| {
             WallParticle::<D>::new(id, r, velocity(r), volume, rho0)
-        });
+        })
     }
 
     /// Sets every mass to `rho0 V_i` with `V_i` from the current positions (II.16), so that
@@ -379,6 +405,7 @@ impl<D: Dim> Simulation<D> {
         if !domain.periodic[..D::N].iter().any(|&p| p) {
             return;
         }
+        let mut wrapped_count = 0usize;
         for mut r in self
             .world
             .query::<&mut Position<D>>()
@@ -387,7 +414,14 @@ impl<D: Dim> Simulation<D> {
             let wrapped = domain.wrap(r.0);
             if wrapped != r.0 {
                 r.0 = wrapped;
+                wrapped_count += 1;
             }
+        }
+        if wrapped_count > 0 {
+            tracing::warn!(
+                particles = wrapped_count,
+                "particles placed outside the periodic box were wrapped into it"
+            );
         }
     }
 
@@ -410,10 +444,33 @@ impl<D: Dim> Simulation<D> {
         if keep {
             self.last_good.capture(&mut self.world);
         }
+        let (step, time, limit_before) = {
+            let c = self.world.resource::<Clock>();
+            (c.step, c.time, c.limit)
+        };
+        let span = tracing::debug_span!("step", step, time).entered();
         self.schedule.run(&mut self.world);
         let result = self.take_error();
-        if let Err(e) = &result {
-            self.record_failure(e);
+        match &result {
+            Ok(()) => {
+                let c = self.world.resource::<Clock>();
+                tracing::debug!(dt = c.dt, limit = c.limit.name(), "step done");
+                if c.limit != limit_before {
+                    tracing::info!(
+                        step = c.step,
+                        time = c.time,
+                        dt = c.dt,
+                        "time step now limited by the {} limit (was {})",
+                        c.limit.name(),
+                        limit_before.name()
+                    );
+                }
+            }
+            Err(e) => {
+                tracing::error!(error = %e, "step failed");
+                drop(span);
+                self.record_failure(e);
+            }
         }
         result
     }
@@ -486,6 +543,8 @@ impl<D: Dim> Simulation<D> {
         let path = path.as_ref();
         let snapshot = crate::output::restart::read_snapshot(path)?;
         snapshot.restore::<D>(&mut self.world, path)?;
+        let c = self.world.resource::<Clock>();
+        tracing::info!(path = %path.display(), step = c.step, time = c.time, "restarted from a snapshot");
         self.schedule
             .initialize(&mut self.world)
             .map_err(|e| SphError::Schedule(e.to_string(self.schedule.graph(), &self.world)))?;
@@ -533,11 +592,16 @@ impl<D: Dim> Simulation<D> {
     }
 
     /// The names of the systems in the step schedule, in execution order (after
-    /// [`initialize`](Self::initialize)).
+    /// [`initialize`](Self::initialize)); the schedule's own tracing-span markers around each
+    /// set are left out.
     pub fn system_names(&self) -> Vec<String> {
         self.schedule
             .systems()
-            .map(|it| it.map(|(_, s)| s.name().to_string()).collect())
+            .map(|it| {
+                it.map(|(_, s)| s.name().to_string())
+                    .filter(|n| !crate::schedule::is_span_marker(n))
+                    .collect()
+            })
             .unwrap_or_default()
     }
 

@@ -62,16 +62,18 @@ pub fn diagnostics<D: Dim>(
     };
     let mut u2_max = 0.0f64;
     // The internal energy includes a large constant (c_v T0 per kilogram of a liquid) next to
-    // changes of the order of the kinetic energy: compensated sums keep the total meaningful.
+    // changes of the order of the kinetic energy: the reported value is relative to the EOS's
+    // reference state, and compensated sums keep the total meaningful.
+    let e_ref = eos.reference_energy();
     let (mut internal, mut potential, mut magnitude) =
         (Neumaier::default(), Neumaier::default(), 0.0);
     for (m, r, u, rho, s, heat) in &particles {
         let (m, r, u) = (m.0, r.0, u.0);
         let u2 = u.length_squared();
         d.kinetic += 0.5 * m * u2;
-        let e = m * eos.energy(rho.0, s.0);
-        internal.add(e);
-        magnitude += e.abs();
+        let e = eos.energy(rho.0, s.0);
+        internal.add(m * (e - e_ref));
+        magnitude += (m * e).abs();
         if let Some(g) = g {
             potential.add(-m * g.dot(r));
         }
@@ -127,8 +129,10 @@ mod tests {
         assert_eq!(d.potential, 2.0 * 2.0 * 10.0 * 0.5);
         assert_eq!(d.momentum, DVec3::new(0.0, 4.0, 0.0));
         assert_eq!(d.angular_momentum, DVec3::new(0.0, 0.0, 2.0 * (0.5 + 1.5)));
-        // Linear liquid at rho0 = 1000, s = 0: e = c_v T0.
-        assert!((d.internal - 4.0 * 4182.0 * 293.15).abs() < 1e-6);
+        // Linear liquid at rho0 = 1000, s = 0: e = c_v T0, the reference state, so the
+        // reported internal energy is 0; its scale is 4 kg x c_v T0.
+        assert_eq!(d.internal, 0.0);
+        assert!((d.energy_magnitude - 4.0 * 4182.0 * 293.15).abs() < 1e-6);
         assert_eq!(d.total, d.kinetic + d.internal + d.potential);
         assert_eq!(world.resource::<DiagnosticsLog>().rows().len(), 1);
     }

@@ -358,3 +358,258 @@ fn appending_a_fresh_run_names_the_existing_file() {
     assert_eq!(std::fs::read(&step0).unwrap(), before);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The `timestep` attributes and files of a run's `particles.pvd`.
+fn pvd_entries(dir: &Path) -> Vec<(f64, String)> {
+    let text = std::fs::read_to_string(dir.join("particles.pvd")).unwrap();
+    let attr = |l: &str, k: &str| {
+        l.split(&format!("{k}=\""))
+            .nth(1)
+            .unwrap()
+            .split('"')
+            .next()
+            .unwrap()
+            .to_string()
+    };
+    text.lines()
+        .filter(|l| l.contains("<DataSet"))
+        .map(|l| (attr(l, "timestep").parse().unwrap(), attr(l, "file")))
+        .collect()
+}
+
+#[test]
+fn vtk_series_follows_the_snapshots_across_a_restart() {
+    let dir = temp_dir("vtk");
+    let config = |policy| {
+        OutputConfig::new(&dir)
+            .every_steps(5)
+            .on_existing(policy)
+            .vtk(VtkFormat::Zlib)
+    };
+    let (n, dx) = (N, 1.0 / N as f64);
+    let mut first = empty_scene_with(Some(config(OnExisting::Error)));
+    first.spawn_fluid(&ecsph::scene::lattice::<D2>([n, n, 1], dx), dx, |r| {
+        DVec2::new((2.0 * std::f64::consts::PI * r.y).sin(), 0.0)
+    });
+    first.run_steps(10).unwrap();
+    first.finish().unwrap();
+    let mut resumed = empty_scene_with(Some(config(OnExisting::Append)));
+    resumed
+        .restart_from(dir.join("particles/step-000000000010.r0000.parquet"))
+        .unwrap();
+    resumed.run_steps(10).unwrap();
+    resumed.finish().unwrap();
+
+    // One VTK file per Parquet snapshot, indexed with the snapshot's exact time.
+    let parquet = table_files(&dir, "particles").unwrap();
+    let entries = pvd_entries(&dir);
+    assert_eq!(entries.len(), 5, "{entries:?}");
+    assert_eq!(entries.len(), parquet.len());
+    for ((t, file), p) in entries.iter().zip(&parquet) {
+        let stem = p
+            .file_name()
+            .unwrap()
+            .to_str()
+            .unwrap()
+            .replace(".parquet", ".vtu");
+        assert_eq!(file, &format!("vtk/{stem}"));
+        assert!(dir.join(file).is_file());
+        let meta = read_snapshot(p).unwrap().metadata;
+        let time: f64 = meta["time"].parse().unwrap();
+        assert_eq!(*t, time, "{file}");
+    }
+    assert!(
+        std::fs::read_dir(dir.join(".staging"))
+            .unwrap()
+            .next()
+            .is_none()
+    );
+
+    // Overwriting the run removes its VTK files with its tables.
+    let mut again = empty_scene_with(Some(config(OnExisting::Overwrite)));
+    again.spawn_fluid(&ecsph::scene::lattice::<D2>([n, n, 1], dx), dx, |_| {
+        DVec2::ZERO
+    });
+    again.run_steps(1).unwrap();
+    again.finish().unwrap();
+    let vtu = std::fs::read_dir(dir.join("vtk")).unwrap().count();
+    assert_eq!((vtu, pvd_entries(&dir).len()), (2, 2));
+    // A directory holding only another run's VTK files is refused like one with tables.
+    for f in table_files(&dir, "particles")
+        .unwrap()
+        .into_iter()
+        .chain(table_files(&dir, "diagnostics").unwrap())
+    {
+        std::fs::remove_file(f).unwrap();
+    }
+    let err = Simulation::<D2>::builder()
+        .kernel(KernelKind::WendlandC2, 1.3 * dx)
+        .eos(WeaklyCompressible::linear(1.0, 10.0))
+        .output(config(OnExisting::Error))
+        .build()
+        .unwrap_err();
+    assert!(matches!(err, SphError::OutputExists { .. }), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Rewrites the snapshot `from` to `to` with `ecsph.schema_version` set to `version`.
+fn with_schema_version(from: &Path, to: &Path, version: &str) {
+    use parquet::arrow::ArrowWriter;
+    use parquet::file::metadata::KeyValue;
+    use parquet::file::properties::WriterProperties;
+    let snap = read_snapshot(from).unwrap();
+    let mut kv: Vec<KeyValue> = snap
+        .metadata
+        .iter()
+        .filter(|(k, _)| *k != "schema_version")
+        .map(|(k, v)| KeyValue::new(format!("ecsph.{k}"), v.clone()))
+        .collect();
+    kv.push(KeyValue::new(
+        "ecsph.schema_version".into(),
+        version.to_string(),
+    ));
+    let props = WriterProperties::builder()
+        .set_key_value_metadata(Some(kv))
+        .build();
+    let mut w = ArrowWriter::try_new(
+        std::fs::File::create(to).unwrap(),
+        snap.batch.schema(),
+        Some(props),
+    )
+    .unwrap();
+    w.write(&snap.batch).unwrap();
+    w.close().unwrap();
+}
+
+/// The Taylor-Green scene the schema-0 fixture was written by (nx 12), without particles.
+fn fixture_scene() -> Simulation<D2> {
+    let dx = 1.0 / 12.0;
+    Simulation::<D2>::builder()
+        .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
+        .kernel(KernelKind::WendlandC2, 2.0 * dx)
+        .eos(WeaklyCompressible::linear(1.0, 10.0).with_thermal(1.0, 1.0, 0.0))
+        .dissipation(MonaghanClearyGingold::new(0.01))
+        .entropy(EntropyForm::PairwiseSplit)
+        .build()
+        .unwrap()
+}
+
+#[test]
+fn older_schema_versions_are_read_and_newer_ones_refused() {
+    // Written by ecsph 0.1.0 before `ecsph.schema_version` existed (version 0).
+    let v0 =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/schema0_taylor_green_nx12.parquet");
+    let old = read_snapshot(&v0).unwrap();
+    assert!(!old.metadata.contains_key("schema_version"));
+    let mut sim = fixture_scene();
+    sim.restart_from(&v0).unwrap();
+    assert_eq!((sim.clock().step, sim.particle_count()), (6, 144));
+    sim.run_steps(3).unwrap();
+    assert!(sim.diagnostics().kinetic > 0.1);
+
+    // What this build writes carries the current version.
+    let dir = temp_dir("schema");
+    let mut run = scene(Some(&dir), 5);
+    run.run_steps(1).unwrap();
+    run.finish().unwrap();
+    let file = dir.join("particles/step-000000000000.r0000.parquet");
+    let current = ecsph::output::SCHEMA_VERSION.to_string();
+    assert_eq!(
+        read_snapshot(&file).unwrap().metadata["schema_version"],
+        current
+    );
+    for f in table_files(&dir, "diagnostics").unwrap() {
+        assert_eq!(
+            read_snapshot(&f).unwrap().metadata["schema_version"],
+            current
+        );
+    }
+
+    // A newer version, or a version that is not a number, is refused with the reason.
+    let newer = dir.join("newer.parquet");
+    with_schema_version(&file, &newer, "99");
+    let err = empty_scene(None, 5).restart_from(&newer).unwrap_err();
+    assert!(matches!(err, SphError::Restart { .. }), "{err}");
+    let msg = err.to_string();
+    assert!(
+        msg.contains("schema version 99") && msg.contains(&format!("0 to {current}")),
+        "{msg}"
+    );
+    let garbled = dir.join("garbled.parquet");
+    with_schema_version(&file, &garbled, "one");
+    let err = empty_scene(None, 5).restart_from(&garbled).unwrap_err();
+    assert!(err.to_string().contains("not a version number"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn diagnostics_fields_carry_units_and_internal_energy_is_relative() {
+    let dir = temp_dir("units");
+    let mut run = scene(Some(&dir), 5);
+    run.run_steps(5).unwrap();
+    run.finish().unwrap();
+    let diag = read_snapshot(&table_files(&dir, "diagnostics").unwrap()[0]).unwrap();
+    let schema = diag.batch.schema();
+    let unit = |name: &str| {
+        schema
+            .field_with_name(name)
+            .unwrap()
+            .metadata()
+            .get("unit")
+            .cloned()
+    };
+    for (name, want) in [
+        ("time", "s"),
+        ("dt", "s"),
+        ("kinetic", "J"),
+        ("internal", "J"),
+        ("total", "J"),
+        ("px", "kg m/s"),
+        ("lz", "kg m^2/s"),
+        ("dissipation", "W"),
+        ("max_speed", "m/s"),
+        ("rho_min", "kg/m^2"),
+    ] {
+        assert_eq!(unit(name).as_deref(), Some(want), "{name}");
+    }
+    let particles = read_snapshot(&table_files(&dir, "particles").unwrap()[0]).unwrap();
+    let t = particles
+        .batch
+        .schema()
+        .field_with_name("time")
+        .unwrap()
+        .metadata()
+        .get("unit")
+        .cloned();
+    assert_eq!(t.as_deref(), Some("s"));
+    // The reference state's energy is in the metadata, not in the column: the column holds
+    // the compression energy and the heat MCG returns, of the order of the kinetic energy,
+    // where the absolute internal energy is M c_v T0 = 1.2e6 J (unit mass).
+    let e_ref = 4182.0 * 293.15;
+    assert_eq!(
+        diag.metadata["internal_energy_reference"],
+        format!("{e_ref:e}")
+    );
+    let col = |name: &str| {
+        diag.batch
+            .column_by_name(name)
+            .unwrap()
+            .as_any()
+            .downcast_ref::<Float64Array>()
+            .unwrap()
+            .clone()
+    };
+    let (k, e, total) = (col("kinetic"), col("internal"), col("total"));
+    assert!(
+        e.value(0).abs() < 10.0 * k.value(0),
+        "internal {} beside kinetic {}",
+        e.value(0),
+        k.value(0)
+    );
+    for row in 0..k.len() {
+        assert_eq!(total.value(row), k.value(row) + e.value(row));
+        // Conserved to the time integration's error, now visible at the kinetic scale.
+        assert!((total.value(row) - total.value(0)).abs() < 1e-3 * k.value(0));
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

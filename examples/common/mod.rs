@@ -9,6 +9,18 @@ use arrow_array::{ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array}
 use std::path::Path;
 use std::sync::Arc;
 
+/// Installs the examples' log subscriber: ecsph's `tracing` events on stderr, filtered by
+/// `RUST_LOG` (default `warn`; `RUST_LOG=ecsph=info` shows snapshots and time-step limits,
+/// `RUST_LOG=ecsph=debug` every step and system set).
+pub fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
+}
+
 /// One named column of a points table.
 pub enum Column {
     /// Numbers.

@@ -97,6 +97,10 @@ impl EquationOfState for WeaklyCompressible {
     fn energy(&self, rho: f64, s: f64) -> f64 {
         self.mechanical(rho).0 + self.cv * self.t0 * ((s - self.s0) / self.cv).exp()
     }
+    /// `e(rho0, s0) = c_v T0` (the mechanical part vanishes at `rho0`).
+    fn reference_energy(&self) -> f64 {
+        self.energy(self.rho0, self.s0)
+    }
 
     #[inline]
     fn state(&self, rho: f64, s: f64) -> ThermoState {

@@ -44,6 +44,15 @@ pub trait EquationOfState: Send + Sync + std::fmt::Debug + 'static {
     fn entropy_for_temperature(&self, rho: f64, t: f64) -> f64;
     /// Name and parameters, for run metadata.
     fn describe(&self) -> String;
+    /// The specific internal energy of the reference state `e_ref` (J/kg) that the
+    /// diagnostics subtract (`internal = sum m (e - e_ref)`), so that the reported internal
+    /// energy is the change a run makes rather than a large constant beside it (for a liquid,
+    /// `c_v T0` is ~1.2e6 J/kg against kinetic energies of order 1 J/kg). The run metadata
+    /// records it as `ecsph.internal_energy_reference`. Default 0 (an ideal gas's `e = c_v T`
+    /// is already meaningful).
+    fn reference_energy(&self) -> f64 {
+        0.0
+    }
 }
 
 /// The scene's equation of state, as a resource.
@@ -80,6 +89,9 @@ impl EquationOfState for Eos {
     }
     fn describe(&self) -> String {
         self.0.describe()
+    }
+    fn reference_energy(&self) -> f64 {
+        self.0.reference_energy()
     }
 }
 

@@ -17,11 +17,53 @@
 //! Crash safety: a file is encoded under `.staging/` and renamed into its table only once its
 //! footer is written, so a reader never sees a partial file, even after `SIGKILL`.
 //! File names carry the rank, so runs split over processes write one dataset.
+//!
+//! Each field carries its SI unit in its Arrow metadata (`unit`), and every file the table
+//! schema version ([`SCHEMA_VERSION`]) as `ecsph.schema_version`. With
+//! [`OutputConfig::vtk`], each snapshot also goes out as VTK for ParaView ([`vtk`]).
+//!
+//! Reading a run back, in Rust (Python readers need nothing but the directory):
+//!
+//! ```
+//! use ecsph::output::{restart::read_snapshot, table_files};
+//! use ecsph::prelude::*;
+//! use ecsph::arrow_array::Float64Array; // re-exported: no arrow dependency of your own
+//!
+//! let dir = std::env::temp_dir().join(format!("ecsph-doc-read-{}", std::process::id()));
+//! let dx = 1.0 / 16.0;
+//! let mut sim = Simulation::<D2>::builder()
+//!     .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
+//!     .kernel(KernelKind::WendlandC2, 2.0 * dx)
+//!     .scheme(Colagrossi2017::new(WeaklyCompressible::linear(1.0, 10.0), 0.01))
+//!     .output(OutputConfig::new(&dir).every_steps(5).on_existing(OnExisting::Overwrite))
+//!     .build()?;
+//! sim.spawn_fluid(&ecsph::scene::lattice::<D2>([16, 16, 1], dx), dx, |r| {
+//!     DVec2::new(0.0, 0.1 * (2.0 * std::f64::consts::PI * r.x).sin())
+//! });
+//! sim.run_steps(10)?;
+//! sim.finish()?;
+//!
+//! let files = table_files(&dir, "particles")?; // step 0, 5 and 10
+//! assert_eq!(files.len(), 3);
+//! let last = read_snapshot(&files[2])?;
+//! assert_eq!(last.metadata["step"], "10");
+//! assert_eq!(last.metadata["dissipation"], "mcg");
+//! let vy = last.batch.column_by_name("vy").unwrap();
+//! let vy = vy.as_any().downcast_ref::<Float64Array>().unwrap();
+//! let peak = vy.values().iter().fold(0.0f64, |a, &v| a.max(v.abs()));
+//! assert!(peak < 0.1 && peak > 0.09); // a shear wave decaying
+//! let unit = last.batch.schema().field_with_name("vy").unwrap().metadata()["unit"].clone();
+//! assert_eq!(unit, "m/s");
+//! # std::fs::remove_dir_all(&dir).unwrap();
+//! # Ok::<(), SphError>(())
+//! ```
 
 mod columns;
 pub mod restart;
+pub mod vtk;
 
 pub use columns::{Extract, ParticleColumn, ParticleColumns};
+pub use vtk::VtkFormat;
 
 use crate::dim::Dim;
 use crate::error::{SphError, SphResult};
@@ -119,6 +161,9 @@ pub struct OutputConfig {
     pub on_existing: OnExisting,
     /// This process's rank (0 for a single process).
     pub rank: u32,
+    /// Each snapshot also as VTK for ParaView (`vtk/*.vtu` and `particles.pvd`, see
+    /// [`vtk`]); `None` (the default) for Parquet only.
+    pub vtk: Option<VtkFormat>,
 }
 
 impl OutputConfig {
@@ -131,6 +176,7 @@ impl OutputConfig {
             codec: Codec::default(),
             on_existing: OnExisting::Error,
             rank: 0,
+            vtk: None,
         }
     }
     /// A snapshot every `n` steps.
@@ -156,6 +202,12 @@ impl OutputConfig {
     /// The policy for an existing directory.
     pub fn on_existing(mut self, policy: OnExisting) -> Self {
         self.on_existing = policy;
+        self
+    }
+    /// Each snapshot also as a VTK unstructured grid for ParaView, indexed by
+    /// `particles.pvd` in the run directory (see [`vtk`]).
+    pub fn vtk(mut self, format: VtkFormat) -> Self {
+        self.vtk = Some(format);
         self
     }
 
@@ -206,6 +258,17 @@ impl RunMetadata {
 /// Key-value metadata prefix.
 pub const META_PREFIX: &str = "ecsph.";
 
+/// The version of the table layout, written as `ecsph.schema_version` into every file.
+/// A restart reads every version up to this one and refuses a newer one with
+/// [`SphError::Restart`] naming both.
+///
+/// - 0 (no key; ecsph 0.1.0 before the key existed): the particle table as in version 1;
+///   the diagnostics' `internal` and `total` included the constant `sum m c_v T0`, and
+///   the diagnostics fields and the particle table's `time` carried no unit.
+/// - 1: `internal` and `total` relative to the EOS reference state
+///   (`ecsph.internal_energy_reference`, J/kg), units on every field.
+pub const SCHEMA_VERSION: u32 = 1;
+
 /// The state of a run's Parquet output (a resource).
 #[derive(Resource, Debug)]
 pub struct ParquetOutput {
@@ -215,6 +278,8 @@ pub struct ParquetOutput {
     last_snapshot: Option<u64>,
     /// The last step whose diagnostics row has been written.
     diagnostics_flushed: Option<u64>,
+    /// The VTK series, when [`OutputConfig::vtk`] asks for one.
+    vtk: Option<vtk::VtkSeries>,
     /// Files written so far, in order.
     pub files: Vec<PathBuf>,
 }
@@ -252,6 +317,7 @@ impl ParquetOutput {
         let existing: Vec<PathBuf> = [
             parquet_files(&dir.join("particles"))?,
             parquet_files(&dir.join("diagnostics"))?,
+            vtk::vtu_files(dir)?,
         ]
         .concat();
         if !existing.is_empty() {
@@ -265,6 +331,10 @@ impl ParquetOutput {
                     for f in &existing {
                         fs::remove_file(f).map_err(|e| SphError::io("removing", f, e))?;
                     }
+                    let pvd = dir.join(vtk::PVD_NAME);
+                    if pvd.exists() {
+                        fs::remove_file(&pvd).map_err(|e| SphError::io("removing", &pvd, e))?;
+                    }
                 }
                 OnExisting::Append => {}
             }
@@ -274,9 +344,19 @@ impl ParquetOutput {
             fs::create_dir_all(&d).map_err(|e| SphError::io("creating directory", &d, e))?;
         }
         // Leftovers of a killed run are never part of a table; clear them.
-        for f in parquet_files(&dir.join(".staging"))? {
-            let _ = fs::remove_file(f);
+        let staging = dir.join(".staging");
+        for e in fs::read_dir(&staging).map_err(|e| SphError::io("reading", &staging, e))? {
+            let _ = e.map(|e| fs::remove_file(e.path()));
         }
+        let vtk = match config.vtk {
+            Some(format) => Some(vtk::VtkSeries::open(
+                dir,
+                format,
+                config.rank,
+                config.on_existing == OnExisting::Append,
+            )?),
+            None => None,
+        };
         let props = WriterProperties::builder()
             .set_compression(config.codec.compression()?)
             // One row group per snapshot: readers skip whole snapshots by `step` statistics.
@@ -288,6 +368,7 @@ impl ParquetOutput {
             next_time: 0.0,
             last_snapshot: None,
             diagnostics_flushed: None,
+            vtk,
             files: Vec::new(),
         })
     }
@@ -375,11 +456,17 @@ impl ParquetOutput {
 
     /// Writes a particle snapshot of `world` now, stamped with its [`Clock`].
     pub fn write_snapshot<D: Dim>(&mut self, world: &mut World) -> SphResult<PathBuf> {
-        let written = self.write_state::<D>(world, "particles", None)?;
+        let (written, batch) = self.write_state::<D>(world, "particles", None)?;
         let (step, time) = {
             let c = world.resource::<Clock>();
             (c.step, c.time)
         };
+        tracing::info!(path = %written.display(), step, time, rows = batch.num_rows(), "snapshot written");
+        if let Some(v) = &mut self.vtk {
+            let path = v.write(&batch, step, time)?;
+            tracing::debug!(path = %path.display(), "VTK snapshot written");
+            self.files.push(path);
+        }
         self.last_snapshot = Some(step);
         if let Every::Time(dt) = self.config.every {
             while self.next_time <= time + 1e-9 * dt {
@@ -398,7 +485,11 @@ impl ParquetOutput {
     ) -> SphResult<PathBuf> {
         let dir = self.config.dir.join("failure");
         fs::create_dir_all(&dir).map_err(|e| SphError::io("creating directory", &dir, e))?;
-        self.write_state::<D>(world, "failure", Some(error.to_string()))
+        let path = self
+            .write_state::<D>(world, "failure", Some(error.to_string()))
+            .map(|(path, _)| path)?;
+        tracing::warn!(path = %path.display(), "the failing state was written");
+        Ok(path)
     }
 
     fn write_state<D: Dim>(
@@ -406,7 +497,7 @@ impl ParquetOutput {
         world: &mut World,
         table: &str,
         error: Option<String>,
-    ) -> SphResult<PathBuf> {
+    ) -> SphResult<(PathBuf, RecordBatch)> {
         let Clock {
             step,
             time,
@@ -422,7 +513,7 @@ impl ParquetOutput {
             let arrays = cols.extract(world, &ids);
             let mut fields = vec![
                 Field::new("step", DataType::UInt64, false),
-                Field::new("time", DataType::Float64, false),
+                field_with_unit("time", DataType::Float64, false, "s"),
                 Field::new("id", DataType::UInt64, false),
             ];
             fields.extend(cols.fields());
@@ -454,7 +545,8 @@ impl ParquetOutput {
         }
         let props = self.props_with(&metadata, &extra);
         let name = format!("step-{step:012}.r{:04}.parquet", self.config.rank);
-        self.commit(table, &name, &batch, props)
+        let path = self.commit(table, &name, &batch, props)?;
+        Ok((path, batch))
     }
 
     /// Writes the diagnostics rows logged since the last flush, if any.
@@ -494,6 +586,7 @@ impl ParquetOutput {
             self.config.rank
         );
         let path = self.commit("diagnostics", &name, &batch, props)?;
+        tracing::debug!(path = %path.display(), rows = rows.len(), "diagnostics written");
         self.diagnostics_flushed = logged;
         Ok(Some(path))
     }
@@ -549,24 +642,42 @@ impl<W: Write> Write for Sink<W> {
     }
 }
 
-/// The schema of the `diagnostics/` table for dimension `D`.
+/// A field with its SI unit in the field metadata under `unit` (as the particle columns).
+pub fn field_with_unit(name: &str, data_type: DataType, nullable: bool, unit: &str) -> Field {
+    let f = Field::new(name, data_type, nullable);
+    if unit.is_empty() {
+        f
+    } else {
+        f.with_metadata(std::collections::HashMap::from([(
+            "unit".to_string(),
+            unit.to_string(),
+        )]))
+    }
+}
+
+/// The schema of the `diagnostics/` table for dimension `D`, each field with its unit
+/// (energies relative to the EOS reference state, see [`Diagnostics::internal`]).
 pub fn diagnostics_schema<D: Dim>() -> SchemaRef {
+    let f64 = |name: &str, unit: &str| field_with_unit(name, DataType::Float64, false, unit);
+    let density = if D::N == 2 { "kg/m^2" } else { "kg/m^3" };
     let mut fields = vec![
         Field::new("step", DataType::UInt64, false),
-        Field::new("time", DataType::Float64, false),
-        Field::new("dt", DataType::Float64, false),
+        f64("time", "s"),
+        f64("dt", "s"),
         Field::new("dt_limit", DataType::Utf8, false),
-        Field::new("kinetic", DataType::Float64, false),
-        Field::new("internal", DataType::Float64, false),
-        Field::new("potential", DataType::Float64, false),
-        Field::new("total", DataType::Float64, false),
+        f64("kinetic", "J"),
+        f64("internal", "J"),
+        f64("potential", "J"),
+        f64("total", "J"),
     ];
-    for c in momentum_names::<D>() {
-        fields.push(Field::new(c, DataType::Float64, false));
+    for (k, c) in momentum_names::<D>().into_iter().enumerate() {
+        let unit = if k < D::N { "kg m/s" } else { "kg m^2/s" };
+        fields.push(f64(c, unit));
     }
-    for name in ["dissipation", "max_speed", "rho_min", "rho_max"] {
-        fields.push(Field::new(name, DataType::Float64, false));
-    }
+    fields.push(f64("dissipation", "W"));
+    fields.push(f64("max_speed", "m/s"));
+    fields.push(f64("rho_min", density));
+    fields.push(f64("rho_max", density));
     fields.push(Field::new("particles", DataType::UInt64, false));
     Arc::new(Schema::new(fields))
 }

@@ -121,6 +121,24 @@ impl Snapshot {
             path: path.display().to_string(),
             reason,
         };
+        // Files written before the key existed are version 0, whose particle table is the
+        // current one.
+        let version = match self.metadata.get("schema_version") {
+            None => 0,
+            Some(v) => v.parse::<u32>().map_err(|_| {
+                restart(format!(
+                    "metadata `{META_PREFIX}schema_version` = {v:?} is not a version number"
+                ))
+            })?,
+        };
+        if version > crate::output::SCHEMA_VERSION {
+            return Err(restart(format!(
+                "the file has table schema version {version}, from a newer ecsph; this build \
+                 ({}) reads versions 0 to {}",
+                env!("CARGO_PKG_VERSION"),
+                crate::output::SCHEMA_VERSION
+            )));
+        }
         let dim = self
             .metadata
             .get("dimension")

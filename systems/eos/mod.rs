@@ -46,6 +46,10 @@ impl<D: Dim, E: EquationOfState + Resource + Clone> SphPlugin<D> for EosPlugin<E
     }
     fn describe(&self, m: &mut RunMetadata) {
         m.set("eos", self.0.describe());
+        m.set(
+            "internal_energy_reference",
+            format!("{:e}", self.0.reference_energy()),
+        );
     }
     fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
         sim.world_mut().insert_resource(Eos::new(self.0.clone()));
