@@ -222,61 +222,62 @@ fn plot(
 ) -> Result<(), Box<dyn std::error::Error>> {
     use plotters::prelude::*;
     common::register_font()?;
-    let root = BitMapBackend::new(path, (1200, 500)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let panels = root.split_evenly((1, 2));
-    let colors = [BLACK, RED, BLUE, GREEN];
-    for (panel, dim) in panels.iter().zip([2usize, 3]) {
-        let series: Vec<&Series> = all.iter().filter(|s| s.dim == dim).collect();
-        let lo = series
-            .iter()
-            .flat_map(|s| s.l.iter().cloned())
-            .fold(1.0, f64::min);
-        let hi = series
-            .iter()
-            .flat_map(|s| s.l.iter().cloned())
-            .fold(1.0, f64::max);
-        let pad = 0.05 * (hi - lo).max(1e-3);
-        let mut chart = ChartBuilder::on(panel)
-            .caption(
-                format!(
-                    "{}: L(t) / L(0)",
-                    if dim == 2 {
-                        "2D free disc"
-                    } else {
-                        "3D free ball"
-                    }
-                ),
-                ("sans-serif", 22),
-            )
-            .margin(14)
-            .x_label_area_size(44)
-            .y_label_area_size(70)
-            .build_cartesian_2d(0.0..t_end, (lo - pad)..(hi + pad))?;
-        chart
-            .configure_mesh()
-            .x_desc("t (s)")
-            .label_style(("sans-serif", 15))
-            .draw()?;
-        for (s, c) in series.iter().zip(colors) {
+    common::png_chart(path, (1200, 500), |root| {
+        root.fill(&WHITE)?;
+        let panels = root.split_evenly((1, 2));
+        let colors = [BLACK, RED, BLUE, GREEN];
+        for (panel, dim) in panels.iter().zip([2usize, 3]) {
+            let series: Vec<&Series> = all.iter().filter(|s| s.dim == dim).collect();
+            let lo = series
+                .iter()
+                .flat_map(|s| s.l.iter().cloned())
+                .fold(1.0, f64::min);
+            let hi = series
+                .iter()
+                .flat_map(|s| s.l.iter().cloned())
+                .fold(1.0, f64::max);
+            let pad = 0.05 * (hi - lo).max(1e-3);
+            let mut chart = ChartBuilder::on(panel)
+                .caption(
+                    format!(
+                        "{}: L(t) / L(0)",
+                        if dim == 2 {
+                            "2D free disc"
+                        } else {
+                            "3D free ball"
+                        }
+                    ),
+                    ("sans-serif", 22),
+                )
+                .margin(14)
+                .x_label_area_size(44)
+                .y_label_area_size(70)
+                .build_cartesian_2d(0.0..t_end, (lo - pad)..(hi + pad))?;
             chart
-                .draw_series(LineSeries::new(
-                    s.t.iter().cloned().zip(s.l.iter().cloned()),
-                    c.stroke_width(2),
-                ))?
-                .label(s.model.clone())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
-                });
+                .configure_mesh()
+                .x_desc("t (s)")
+                .label_style(("sans-serif", 15))
+                .draw()?;
+            for (s, c) in series.iter().zip(colors) {
+                chart
+                    .draw_series(LineSeries::new(
+                        s.t.iter().cloned().zip(s.l.iter().cloned()),
+                        c.stroke_width(2),
+                    ))?
+                    .label(s.model.clone())
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                    });
+            }
+            chart
+                .configure_series_labels()
+                .legend_area_size(30)
+                .position(SeriesLabelPosition::LowerLeft)
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 15))
+                .draw()?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerLeft)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 15))
-            .draw()?;
-    }
-    root.present()?;
-    Ok(())
+        Ok(())
+    })
 }

@@ -302,79 +302,80 @@ fn write_points(
 fn plot(path: &std::path::Path, points: &[Point]) -> Result<(), Box<dyn std::error::Error>> {
     use plotters::prelude::*;
     common::register_font()?;
-    let root = BitMapBackend::new(path, (900, 600)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            "MCG bulk viscosity on a lattice (static, Wendland C2)",
-            ("sans-serif", 22),
-        )
-        .margin(16)
-        .x_label_area_size(48)
-        .y_label_area_size(64)
-        .build_cartesian_2d(1.2..3.1, 1.2..3.0)?;
-    chart
-        .configure_mesh()
-        .x_desc("h / dx")
-        .y_desc("kappa / mu")
-        .label_style(("sans-serif", 16))
-        .draw()?;
-    for (dim, theory, color) in [(2usize, 2.0, BLUE), (3, 5.0 / 3.0, RED)] {
+    common::png_chart(path, (900, 600), |root| {
+        root.fill(&WHITE)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                "MCG bulk viscosity on a lattice (static, Wendland C2)",
+                ("sans-serif", 22),
+            )
+            .margin(16)
+            .x_label_area_size(48)
+            .y_label_area_size(64)
+            .build_cartesian_2d(1.2..3.1, 1.2..3.0)?;
         chart
-            .draw_series(LineSeries::new(
-                vec![(1.2, theory), (3.1, theory)],
-                color.stroke_width(1),
-            ))?
-            .label(format!("{dim}D theory {theory:.3}"))
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
-        let finest = points
-            .iter()
-            .filter(|p| {
-                p.dim == dim
-                    && p.method == "static"
-                    && matches!(p.model, PaperDissipation::MonaghanClearyGingold)
-            })
-            .map(|p| p.n)
-            .max()
-            .unwrap_or(0);
-        for (dir, filled) in [("x", false), ("averaged", true)] {
-            let mut series: Vec<(f64, f64)> = points
+            .configure_mesh()
+            .x_desc("h / dx")
+            .y_desc("kappa / mu")
+            .label_style(("sans-serif", 16))
+            .draw()?;
+        for (dim, theory, color) in [(2usize, 2.0, BLUE), (3, 5.0 / 3.0, RED)] {
+            chart
+                .draw_series(LineSeries::new(
+                    vec![(1.2, theory), (3.1, theory)],
+                    color.stroke_width(1),
+                ))?
+                .label(format!("{dim}D theory {theory:.3}"))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+            let finest = points
                 .iter()
                 .filter(|p| {
                     p.dim == dim
                         && p.method == "static"
-                        && p.direction == dir
-                        && p.n == finest
                         && matches!(p.model, PaperDissipation::MonaghanClearyGingold)
                 })
-                .map(|p| (p.h_over_dx, p.kappa_over_mu))
-                .collect();
-            series.sort_by(|a, b| a.0.total_cmp(&b.0));
-            let style = if filled {
-                color.filled()
-            } else {
-                color.stroke_width(2)
-            };
-            chart
-                .draw_series(series.iter().map(|&p| Circle::new(p, 5, style)))?
-                .label(format!(
-                    "{dim}D n={finest}, {}",
-                    if filled {
-                        "direction-averaged"
-                    } else {
-                        "along x"
-                    }
-                ))
-                .legend(move |(x, y)| Circle::new((x + 10, y), 5, style));
-            chart.draw_series(LineSeries::new(series, color.mix(0.5)))?;
+                .map(|p| p.n)
+                .max()
+                .unwrap_or(0);
+            for (dir, filled) in [("x", false), ("averaged", true)] {
+                let mut series: Vec<(f64, f64)> = points
+                    .iter()
+                    .filter(|p| {
+                        p.dim == dim
+                            && p.method == "static"
+                            && p.direction == dir
+                            && p.n == finest
+                            && matches!(p.model, PaperDissipation::MonaghanClearyGingold)
+                    })
+                    .map(|p| (p.h_over_dx, p.kappa_over_mu))
+                    .collect();
+                series.sort_by(|a, b| a.0.total_cmp(&b.0));
+                let style = if filled {
+                    color.filled()
+                } else {
+                    color.stroke_width(2)
+                };
+                chart
+                    .draw_series(series.iter().map(|&p| Circle::new(p, 5, style)))?
+                    .label(format!(
+                        "{dim}D n={finest}, {}",
+                        if filled {
+                            "direction-averaged"
+                        } else {
+                            "along x"
+                        }
+                    ))
+                    .legend(move |(x, y)| Circle::new((x + 10, y), 5, style));
+                chart.draw_series(LineSeries::new(series, color.mix(0.5)))?;
+            }
         }
-    }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 15))
-        .draw()?;
-    root.present()?;
-    Ok(())
+        chart
+            .configure_series_labels()
+            .legend_area_size(30)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 15))
+            .draw()?;
+        Ok(())
+    })
 }

@@ -150,89 +150,91 @@ fn plot(
 ) -> Result<(), Box<dyn std::error::Error>> {
     use plotters::prelude::*;
     common::register_font()?;
-    let root = BitMapBackend::new(path, (1200, 500)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let (left, right) = root.split_horizontally(600);
-    let (k0, i0, e0) = (log[0].kinetic, log[0].internal, log[0].total);
-    let t_end = log.last().unwrap().time;
-    let mut c = ChartBuilder::on(&left)
-        .caption("Energy budget (relative to E_k(0))", ("sans-serif", 20))
-        .margin(14)
-        .x_label_area_size(44)
-        .y_label_area_size(60)
-        .build_cartesian_2d(0.0..t_end, -0.05..1.05)?;
-    c.configure_mesh()
-        .x_desc("t (s)")
-        .label_style(("sans-serif", 15))
-        .draw()?;
-    let lines: [(&str, RGBColor, Vec<(f64, f64)>); 4] = [
-        (
-            "kinetic E_k / E_k(0)",
+    common::png_chart(path, (1200, 500), |root| {
+        root.fill(&WHITE)?;
+        let (left, right) = root.split_horizontally(600);
+        let (k0, i0, e0) = (log[0].kinetic, log[0].internal, log[0].total);
+        let t_end = log.last().unwrap().time;
+        let mut c = ChartBuilder::on(&left)
+            .caption("Energy budget (relative to E_k(0))", ("sans-serif", 20))
+            .margin(14)
+            .x_label_area_size(44)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..t_end, -0.05..1.05)?;
+        c.configure_mesh()
+            .x_desc("t (s)")
+            .label_style(("sans-serif", 15))
+            .draw()?;
+        let lines: [(&str, RGBColor, Vec<(f64, f64)>); 4] = [
+            (
+                "kinetic E_k / E_k(0)",
+                BLACK,
+                log.iter().map(|d| (d.time, d.kinetic / k0)).collect(),
+            ),
+            (
+                "internal gain (compression + heat)",
+                RED,
+                log.iter()
+                    .map(|d| (d.time, (d.internal - i0) / k0))
+                    .collect(),
+            ),
+            (
+                "int Phi_D dt",
+                BLUE,
+                log.iter()
+                    .zip(dissipated)
+                    .map(|(d, q)| (d.time, q / k0))
+                    .collect(),
+            ),
+            (
+                "E - E(0)",
+                GREEN,
+                log.iter().map(|d| (d.time, (d.total - e0) / k0)).collect(),
+            ),
+        ];
+        for (name, color, pts) in lines {
+            c.draw_series(LineSeries::new(pts, color.stroke_width(2)))?
+                .label(name)
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                });
+        }
+        c.configure_series_labels()
+            .legend_area_size(30)
+            .position(SeriesLabelPosition::MiddleRight)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .draw()?;
+        let (xmin, xmax) = (sweep.last().unwrap().0 * 0.7, sweep[0].0 * 1.4);
+        let (ymin, ymax) = (sweep.last().unwrap().1 * 0.5, sweep[0].1 * 2.0);
+        let mut c = ChartBuilder::on(&right)
+            .caption("max |E - E(0)| / E_k(0) against dt", ("sans-serif", 20))
+            .margin(14)
+            .x_label_area_size(44)
+            .y_label_area_size(70)
+            .build_cartesian_2d((xmin..xmax).log_scale(), (ymin..ymax).log_scale())?;
+        c.configure_mesh()
+            .x_desc("dt (s)")
+            .label_style(("sans-serif", 15))
+            .draw()?;
+        c.draw_series(sweep.iter().map(|&p| Circle::new(p, 5, RED.filled())))?
+            .label("measured")
+            .legend(|(x, y)| Circle::new((x + 10, y), 5, RED.filled()));
+        let (d0, e0) = sweep[0];
+        c.draw_series(LineSeries::new(
+            sweep.iter().map(|&(d, _)| (d, e0 * (d / d0).powi(2))),
             BLACK,
-            log.iter().map(|d| (d.time, d.kinetic / k0)).collect(),
-        ),
-        (
-            "internal gain (compression + heat)",
-            RED,
-            log.iter()
-                .map(|d| (d.time, (d.internal - i0) / k0))
-                .collect(),
-        ),
-        (
-            "int Phi_D dt",
-            BLUE,
-            log.iter()
-                .zip(dissipated)
-                .map(|(d, q)| (d.time, q / k0))
-                .collect(),
-        ),
-        (
-            "E - E(0)",
-            GREEN,
-            log.iter().map(|d| (d.time, (d.total - e0) / k0)).collect(),
-        ),
-    ];
-    for (name, color, pts) in lines {
-        c.draw_series(LineSeries::new(pts, color.stroke_width(2)))?
-            .label(name)
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-            });
-    }
-    c.configure_series_labels()
-        .position(SeriesLabelPosition::MiddleRight)
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()?;
-    let (xmin, xmax) = (sweep.last().unwrap().0 * 0.7, sweep[0].0 * 1.4);
-    let (ymin, ymax) = (sweep.last().unwrap().1 * 0.5, sweep[0].1 * 2.0);
-    let mut c = ChartBuilder::on(&right)
-        .caption("max |E - E(0)| / E_k(0) against dt", ("sans-serif", 20))
-        .margin(14)
-        .x_label_area_size(44)
-        .y_label_area_size(70)
-        .build_cartesian_2d((xmin..xmax).log_scale(), (ymin..ymax).log_scale())?;
-    c.configure_mesh()
-        .x_desc("dt (s)")
-        .label_style(("sans-serif", 15))
-        .draw()?;
-    c.draw_series(sweep.iter().map(|&p| Circle::new(p, 5, RED.filled())))?
-        .label("measured")
-        .legend(|(x, y)| Circle::new((x + 10, y), 5, RED.filled()));
-    let (d0, e0) = sweep[0];
-    c.draw_series(LineSeries::new(
-        sweep.iter().map(|&(d, _)| (d, e0 * (d / d0).powi(2))),
-        BLACK,
-    ))?
-    .label("slope 2")
-    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
-    c.configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()?;
-    root.present()?;
-    Ok(())
+        ))?
+        .label("slope 2")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+        c.configure_series_labels()
+            .legend_area_size(30)
+            .position(SeriesLabelPosition::UpperLeft)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .draw()?;
+        Ok(())
+    })
 }

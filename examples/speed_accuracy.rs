@@ -234,71 +234,72 @@ fn plot(
     let all_e = points.iter().map(|p| p.l1).chain(PYSPH.iter().map(|p| p.1));
     let (t0, t1) = all_t.fold((f64::INFINITY, 0.0f64), |(a, b), t| (a.min(t), b.max(t)));
     let (e0, e1) = all_e.fold((f64::INFINITY, 0.0f64), |(a, b), e| (a.min(e), b.max(e)));
-    let root = BitMapBackend::new(path, (1000, 700)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let mut c = ChartBuilder::on(&root)
-        .caption(
-            "Taylor-Green Re = 100, t = 0.5: L1 error against wall time",
-            ("sans-serif", 22),
+    common::png_chart(path, (1000, 700), |root| {
+        root.fill(&WHITE)?;
+        let mut c = ChartBuilder::on(&root)
+            .caption(
+                "Taylor-Green Re = 100, t = 0.5: L1 error against wall time",
+                ("sans-serif", 22),
+            )
+            .margin(16)
+            .x_label_area_size(48)
+            .y_label_area_size(80)
+            .build_cartesian_2d(
+                (t0 * 0.7..t1 * 1.5).log_scale(),
+                (e0 * 0.7..e1 * 1.5).log_scale(),
+            )?;
+        c.configure_mesh()
+            .x_desc("wall time (s)")
+            .y_desc("L1 velocity error")
+            .label_style(("sans-serif", 15))
+            .draw()?;
+        let shifted = RGBColor(200, 40, 40);
+        let plain = RGBColor(60, 90, 200);
+        let packed = RGBColor(230, 150, 0);
+        let packed_shifted = RGBColor(150, 40, 160);
+        c.draw_series(points.iter().map(|p| {
+            let color = match (p.start, p.shifting > 0.0) {
+                ("packed", true) => packed_shifted,
+                ("packed", false) => packed,
+                (_, true) => shifted,
+                _ => plain,
+            };
+            Circle::new((p.wall, p.l1), 4, color.filled())
+        }))?
+        .label(
+            "ecsph (purple: packed + A = 0.25; orange: packed; red: lattice + A = 12; blue: lattice)",
         )
-        .margin(16)
-        .x_label_area_size(48)
-        .y_label_area_size(80)
-        .build_cartesian_2d(
-            (t0 * 0.7..t1 * 1.5).log_scale(),
-            (e0 * 0.7..e1 * 1.5).log_scale(),
-        )?;
-    c.configure_mesh()
-        .x_desc("wall time (s)")
-        .y_desc("L1 velocity error")
-        .label_style(("sans-serif", 15))
-        .draw()?;
-    let shifted = RGBColor(200, 40, 40);
-    let plain = RGBColor(60, 90, 200);
-    let packed = RGBColor(230, 150, 0);
-    let packed_shifted = RGBColor(150, 40, 160);
-    c.draw_series(points.iter().map(|p| {
-        let color = match (p.start, p.shifting > 0.0) {
-            ("packed", true) => packed_shifted,
-            ("packed", false) => packed,
-            (_, true) => shifted,
-            _ => plain,
-        };
-        Circle::new((p.wall, p.l1), 4, color.filled())
-    }))?
-    .label(
-        "ecsph (purple: packed + A = 0.25; orange: packed; red: lattice + A = 12; blue: lattice)",
-    )
-    .legend(move |(x, y)| Circle::new((x + 10, y), 4, packed.filled()));
-    let mut pf: Vec<(f64, f64)> = points
-        .iter()
-        .zip(front)
-        .filter(|(_, f)| **f)
-        .map(|(p, _)| (p.wall, p.l1))
-        .collect();
-    pf.sort_by(|a, b| a.0.total_cmp(&b.0));
-    c.draw_series(LineSeries::new(pf, BLACK.stroke_width(2)))?
-        .label("ecsph Pareto front")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
-    let green = RGBColor(20, 140, 40);
-    for (name, e, t) in PYSPH {
-        c.draw_series(std::iter::once(TriangleMarker::new(
-            (t, e),
-            7,
-            green.filled(),
-        )))?;
-        c.draw_series(std::iter::once(Text::new(
-            name.to_string(),
-            (t * 1.05, e * 1.05),
-            ("sans-serif", 14).into_font().color(&green),
-        )))?;
-    }
-    c.configure_series_labels()
-        .position(SeriesLabelPosition::LowerLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()?;
-    root.present()?;
-    Ok(())
+        .legend(move |(x, y)| Circle::new((x + 10, y), 4, packed.filled()));
+        let mut pf: Vec<(f64, f64)> = points
+            .iter()
+            .zip(front)
+            .filter(|(_, f)| **f)
+            .map(|(p, _)| (p.wall, p.l1))
+            .collect();
+        pf.sort_by(|a, b| a.0.total_cmp(&b.0));
+        c.draw_series(LineSeries::new(pf, BLACK.stroke_width(2)))?
+            .label("ecsph Pareto front")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+        let green = RGBColor(20, 140, 40);
+        for (name, e, t) in PYSPH {
+            c.draw_series(std::iter::once(TriangleMarker::new(
+                (t, e),
+                7,
+                green.filled(),
+            )))?;
+            c.draw_series(std::iter::once(Text::new(
+                name.to_string(),
+                (t * 1.05, e * 1.05),
+                ("sans-serif", 14).into_font().color(&green),
+            )))?;
+        }
+        c.configure_series_labels()
+            .legend_area_size(30)
+            .position(SeriesLabelPosition::LowerLeft)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .draw()?;
+        Ok(())
+    })
 }

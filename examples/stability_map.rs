@@ -296,45 +296,45 @@ fn plot(path: &std::path::Path, runs: &[Run]) -> Result<(), Box<dyn std::error::
             rows.push(key);
         }
     }
-    let root = BitMapBackend::new(path, (1100, 60 + 26 * rows.len() as u32)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let labels = rows.clone();
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            "Stability map (green stable, orange inaccurate, red unstable)",
-            ("sans-serif", 20),
-        )
-        .margin(10)
-        .x_label_area_size(40)
-        .y_label_area_size(420)
-        .build_cartesian_2d(
-            (0.2f64..9.0).log_scale(),
-            -0.5f64..(rows.len() as f64 - 0.5),
-        )?;
-    chart
-        .configure_mesh()
-        .x_desc("dt / (h / (c0 + U))")
-        .x_labels(12)
-        .y_labels(rows.len())
-        .y_label_formatter(&|y| labels.get(y.round() as usize).cloned().unwrap_or_default())
-        .label_style(("sans-serif", 13))
-        .draw()?;
-    for r in runs {
-        let y = rows.iter().position(|k| *k == row_of(r)).unwrap() as f64;
-        let color = match r.status {
-            "stable" => GREEN,
-            "inaccurate" => RGBColor(255, 150, 0),
-            _ => RED,
-        };
-        chart.draw_series(std::iter::once(Circle::new((r.cfl, y), 8, color.filled())))?;
-        if r.status == "unstable" {
-            chart.draw_series(std::iter::once(Text::new(
-                r.cause.clone(),
-                (r.cfl * 1.12, y + 0.3),
-                ("sans-serif", 11),
-            )))?;
+    common::png_chart(path, (1100, 60 + 26 * rows.len() as u32), |root| {
+        root.fill(&WHITE)?;
+        let labels = rows.clone();
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                "Stability map (green stable, orange inaccurate, red unstable)",
+                ("sans-serif", 20),
+            )
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(420)
+            .build_cartesian_2d(
+                (0.2f64..9.0).log_scale(),
+                -0.5f64..(rows.len() as f64 - 0.5),
+            )?;
+        chart
+            .configure_mesh()
+            .x_desc("dt / (h / (c0 + U))")
+            .x_labels(12)
+            .y_labels(rows.len())
+            .y_label_formatter(&|y| labels.get(y.round() as usize).cloned().unwrap_or_default())
+            .label_style(("sans-serif", 13))
+            .draw()?;
+        for r in runs {
+            let y = rows.iter().position(|k| *k == row_of(r)).unwrap() as f64;
+            let color = match r.status {
+                "stable" => GREEN,
+                "inaccurate" => RGBColor(255, 150, 0),
+                _ => RED,
+            };
+            chart.draw_series(std::iter::once(Circle::new((r.cfl, y), 8, color.filled())))?;
+            if r.status == "unstable" {
+                chart.draw_series(std::iter::once(Text::new(
+                    r.cause.clone(),
+                    (r.cfl * 1.12, y + 0.3),
+                    ("sans-serif", 11),
+                )))?;
+            }
         }
-    }
-    root.present()?;
-    Ok(())
+        Ok(())
+    })
 }

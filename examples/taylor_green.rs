@@ -203,6 +203,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         scene.entropy.map_or("none (isentropic)", |e| e.name())
     );
     println!("# {configuration}");
+    let short = format!(
+        "{}, {} start",
+        scene
+            .shifting
+            .map_or("no shifting".to_string(), |s| format!(
+                "shifting A = {}",
+                s.coefficient
+            )),
+        if scene.relax_iterations > 0 {
+            "packed"
+        } else {
+            "lattice"
+        }
+    );
     println!(
         "{:>8} {:>7} {:>11} {:>11} {:>9} {:>10} {:>7} {:>11} {:>10}",
         "t", "steps", "E_k/E_k0", "exp(2bt)", "rel_err", "max|u|", "L1", "dE_int/E_k0", "dE/E_k0"
@@ -285,7 +299,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     let rate = (n as f64 * steps as f64) / wall;
     let png = args.out.join("energy.png");
-    plot(&png, &chart, b, args.t_end, args.nx, &configuration)?;
+    plot(&png, &chart, b, args.t_end, args.nx, &short)?;
     println!(
         "# wrote {} Parquet files and {} under {}",
         files.len(),
@@ -343,75 +357,76 @@ fn plot(
 ) -> Result<(), Box<dyn std::error::Error>> {
     use plotters::prelude::*;
     common::register_font()?;
-    let root = BitMapBackend::new(path, (800, 560)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            format!(
-                "Taylor-Green vortex, Re = {:.0}, nx = {nx}",
-                -8.0 * PI * PI / b
-            ),
-            ("sans-serif", 24),
-        )
-        .margin(16)
-        .x_label_area_size(48)
-        .y_label_area_size(64)
-        .build_cartesian_2d(0.0..t_end, 0.0..1.6)?;
-    chart
-        .configure_mesh()
-        .x_desc("t (s)")
-        .y_desc("energy / E_k(0)")
-        .label_style(("sans-serif", 16))
-        .draw()?;
-    let exact: Vec<(f64, f64)> = (0..=200)
-        .map(|k| {
-            let t = t_end * k as f64 / 200.0;
-            (t, (2.0 * b * t).exp())
-        })
-        .collect();
-    chart
-        .draw_series(LineSeries::new(exact, BLACK.stroke_width(2)))?
-        .label("exact kinetic exp(2bt)")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
-    chart
-        .draw_series(
-            points
-                .iter()
-                .map(|p| Circle::new((p.t, p.kinetic), 5, RED.filled())),
-        )?
-        .label(format!("kinetic ({configuration})"))
-        .legend(|(x, y)| Circle::new((x + 10, y), 5, RED.filled()));
-    chart
-        .draw_series(LineSeries::new(
-            points.iter().map(|p| (p.t, p.internal)),
-            BLUE.stroke_width(2),
-        ))?
-        .label("internal energy gained (II.12)")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE));
-    chart
-        .draw_series(LineSeries::new(
-            points.iter().map(|p| (p.t, p.total)),
-            GREEN.stroke_width(2),
-        ))?
-        .label("total")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], GREEN));
-    if points.iter().any(|p| p.accounted != p.total) {
-        let olive = RGBColor(128, 128, 0);
+    common::png_chart(path, (800, 560), |root| {
+        root.fill(&WHITE)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                format!(
+                    "Taylor-Green vortex, Re = {:.0}, nx = {nx}",
+                    -8.0 * PI * PI / b
+                ),
+                ("sans-serif", 24),
+            )
+            .margin(16)
+            .x_label_area_size(48)
+            .y_label_area_size(64)
+            .build_cartesian_2d(0.0..t_end, 0.0..1.6)?;
+        chart
+            .configure_mesh()
+            .x_desc("t (s)")
+            .y_desc("energy / E_k(0)")
+            .label_style(("sans-serif", 16))
+            .draw()?;
+        let exact: Vec<(f64, f64)> = (0..=200)
+            .map(|k| {
+                let t = t_end * k as f64 / 200.0;
+                (t, (2.0 * b * t).exp())
+            })
+            .collect();
+        chart
+            .draw_series(LineSeries::new(exact, BLACK.stroke_width(2)))?
+            .label("exact kinetic exp(2bt)")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+        chart
+            .draw_series(
+                points
+                    .iter()
+                    .map(|p| Circle::new((p.t, p.kinetic), 5, RED.filled())),
+            )?
+            .label(format!("kinetic ({configuration})"))
+            .legend(|(x, y)| Circle::new((x + 10, y), 5, RED.filled()));
         chart
             .draw_series(LineSeries::new(
-                points.iter().map(|p| (p.t, p.accounted)),
-                olive.stroke_width(2),
+                points.iter().map(|p| (p.t, p.internal)),
+                BLUE.stroke_width(2),
             ))?
-            .label("total less the shift's work (ShiftingWork)")
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], olive));
-    }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 16))
-        .draw()?;
-    root.present()?;
-    Ok(())
+            .label("internal energy gained (II.12)")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE));
+        chart
+            .draw_series(LineSeries::new(
+                points.iter().map(|p| (p.t, p.total)),
+                GREEN.stroke_width(2),
+            ))?
+            .label("total")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], GREEN));
+        if points.iter().any(|p| p.accounted != p.total) {
+            let olive = RGBColor(128, 128, 0);
+            chart
+                .draw_series(LineSeries::new(
+                    points.iter().map(|p| (p.t, p.accounted)),
+                    olive.stroke_width(2),
+                ))?
+                .label("total less the shift's work (ShiftingWork)")
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], olive));
+        }
+        chart
+            .configure_series_labels()
+            .legend_area_size(30)
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 15))
+            .draw()?;
+        Ok(())
+    })
 }

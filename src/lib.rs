@@ -65,13 +65,13 @@ pub mod prelude {
     pub use glam::{DVec2, DVec3};
 }
 
-/// The ECS this crate is built on, re-exported so that one dependency is enough (systems,
-/// queries and resources of a user's own crate use it as `ecsph::bevy_ecs`).
-pub use bevy_ecs;
-/// The vector types of positions and velocities.
-pub use glam;
 /// Arrow's arrays and schema, for reading snapshots back in Rust
 /// ([`output::restart::read_snapshot`]) without a dependency of one's own.
 pub use arrow_array;
 /// Arrow's schema types (fields, data types, field metadata).
 pub use arrow_schema;
+/// The ECS this crate is built on, re-exported so that one dependency is enough (systems,
+/// queries and resources of a user's own crate use it as `ecsph::bevy_ecs`).
+pub use bevy_ecs;
+/// The vector types of positions and velocities.
+pub use glam;

@@ -10,15 +10,52 @@ use std::path::Path;
 use std::sync::Arc;
 
 /// Installs the examples' log subscriber: ecsph's `tracing` events on stderr, filtered by
-/// `RUST_LOG` (default `warn`; `RUST_LOG=ecsph=info` shows snapshots and time-step limits,
+/// `RUST_LOG` (targets and levels, e.g. `ecsph=debug,warn`; default `warn`; `RUST_LOG=ecsph=info` shows snapshots and time-step limits,
 /// `RUST_LOG=ecsph=debug` every step and system set).
 pub fn init_logging() {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
+    use tracing_subscriber::prelude::*;
+    let spec = std::env::var("RUST_LOG").unwrap_or_default();
+    let filter: tracing_subscriber::filter::Targets = match spec.parse() {
+        Ok(f) if !spec.is_empty() => f,
+        Ok(_) => "warn".parse().expect("a valid filter"),
+        Err(e) => {
+            eprintln!("RUST_LOG={spec:?} is not a filter ({e}); using `warn`");
+            "warn".parse().expect("a valid filter")
+        }
+    };
+    let layer = tracing_subscriber::fmt::layer()
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()));
+    let _ = tracing_subscriber::registry()
+        .with(layer.with_filter(filter))
         .try_init();
+}
+
+/// Draws a `size` (pixels) chart with `draw` and saves it as a PNG at `path`: plotters
+/// renders into memory and the `png` crate encodes it (no `image` crate to build).
+pub fn png_chart(
+    path: &Path,
+    size: (u32, u32),
+    draw: impl FnOnce(
+        &plotters::drawing::DrawingArea<
+            plotters::prelude::BitMapBackend<'_>,
+            plotters::coord::Shift,
+        >,
+    ) -> Result<(), Box<dyn std::error::Error>>,
+) -> Result<(), Box<dyn std::error::Error>> {
+    use plotters::prelude::*;
+    let mut pixels = vec![0u8; 3 * size.0 as usize * size.1 as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut pixels, size).into_drawing_area();
+        draw(&root)?;
+        root.present()?;
+    }
+    let file = std::io::BufWriter::new(std::fs::File::create(path)?);
+    let mut png = png::Encoder::new(file, size.0, size.1);
+    png.set_color(png::ColorType::Rgb);
+    png.set_depth(png::BitDepth::Eight);
+    png.write_header()?.write_image_data(&pixels)?;
+    Ok(())
 }
 
 /// One named column of a points table.
@@ -132,39 +169,40 @@ pub fn chart(
         y1 = y0 + 1.0;
     }
     let pad = 0.05 * (y1 - y0);
-    let root = BitMapBackend::new(path, (900, 600)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let mut c = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
-        .margin(16)
-        .x_label_area_size(48)
-        .y_label_area_size(80)
-        .build_cartesian_2d(x0..x1, (y0 - pad)..(y1 + pad))?;
-    c.configure_mesh()
-        .x_desc(x_desc)
-        .y_desc(y_desc)
-        .label_style(("sans-serif", 15))
-        .draw()?;
-    for s in series {
-        let color = Palette99::pick(s.color).to_rgba();
-        match s.style {
-            Style::Line => c
-                .draw_series(LineSeries::new(s.points.clone(), color.stroke_width(2)))?
-                .label(s.label.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color)),
-            Style::Points => c
-                .draw_series(s.points.iter().map(|&p| Circle::new(p, 3, color.filled())))?
-                .label(s.label.clone())
-                .legend(move |(x, y)| Circle::new((x + 10, y), 4, color.filled())),
-        };
-    }
-    c.configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()?;
-    root.present()?;
-    Ok(())
+    png_chart(path, (900, 600), |root| {
+        root.fill(&WHITE)?;
+        let mut c = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 22))
+            .margin(16)
+            .x_label_area_size(48)
+            .y_label_area_size(80)
+            .build_cartesian_2d(x0..x1, (y0 - pad)..(y1 + pad))?;
+        c.configure_mesh()
+            .x_desc(x_desc)
+            .y_desc(y_desc)
+            .label_style(("sans-serif", 15))
+            .draw()?;
+        for s in series {
+            let color = Palette99::pick(s.color).to_rgba();
+            match s.style {
+                Style::Line => c
+                    .draw_series(LineSeries::new(s.points.clone(), color.stroke_width(2)))?
+                    .label(s.label.clone())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color)),
+                Style::Points => c
+                    .draw_series(s.points.iter().map(|&p| Circle::new(p, 3, color.filled())))?
+                    .label(s.label.clone())
+                    .legend(move |(x, y)| Circle::new((x + 10, y), 4, color.filled())),
+            };
+        }
+        c.configure_series_labels()
+            .legend_area_size(30)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .draw()?;
+        Ok(())
+    })
 }
 
 /// `mcg`, `morris` or `lambda0` (the general form with `lambda = 0`).

@@ -94,7 +94,7 @@ fn free_slip_walls_let_the_channel_flow_as_a_plug() {
 /// walls included) continues the run bit for bit.
 #[test]
 fn walls_in_the_table_and_restart_bit_for_bit() {
-    let dir = temp_dir("restart");
+    let dir = temp_dir("walls_restart");
     let scene = Channel {
         lattice: Lattice::Square,
         ..Channel::morris1997(ChannelFlow::Couette, 10)

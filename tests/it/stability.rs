@@ -1,10 +1,8 @@
 //! Runs that leave their stability envelope stop with a typed error that names the step, the
 //! particle, the quantity and the likely cause, and leave their output readable.
 
-mod common;
-
+use crate::common::*;
 use bevy_ecs::prelude::*;
-use common::*;
 use ecsph::output::restart::read_snapshot;
 use ecsph::output::table_files;
 use ecsph::prelude::*;

@@ -1,10 +1,8 @@
 //! Parquet output end to end: tables and metadata, restart bit for bit, SIGKILL safety,
 //! and restart mismatches as typed errors.
 
-mod common;
-
+use crate::common::*;
 use arrow_array::{Array, Float64Array, UInt64Array};
-use common::*;
 use ecsph::output::restart::read_snapshot;
 use ecsph::output::table_files;
 use ecsph::prelude::*;
@@ -235,7 +233,7 @@ fn killed_run_leaves_only_complete_files() {
     let mut child = std::process::Command::new(std::env::current_exe().unwrap())
         .args([
             "--exact",
-            "child_run_until_killed",
+            "parquet::child_run_until_killed",
             "--ignored",
             "--test-threads=1",
         ])

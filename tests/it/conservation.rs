@@ -1,9 +1,7 @@
 //! Conservation laws of the full step: linear momentum (every model), angular momentum
 //! (MCG only, II.24-II.25), and total energy with entropy heating (II.7-II.12).
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use ecsph::prelude::*;
 use ecsph::testing::{SplitMix64, hex_lattice};
 

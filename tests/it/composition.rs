@@ -2,9 +2,7 @@
 //! built-in system replaced or removed, a user plugin, family replacement in the builder, the
 //! paper's scheme.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use ecsph::prelude::*;
 use ecsph::systems::pressure::pressure_sums;
 use ecsph::systems::{body_force::body_force, checks::energy_check};

@@ -1,10 +1,8 @@
 //! The step schedule: only the systems a scene asks for, ambiguity detection, user systems
 //! composed like built-in ones, thread-count independence, and typed errors.
 
-mod common;
-
+use crate::common::*;
 use bevy_ecs::prelude::*;
-use common::*;
 use ecsph::prelude::*;
 
 fn liquid() -> WeaklyCompressible {
