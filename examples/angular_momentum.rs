@@ -5,7 +5,7 @@
 //! and lose angular momentum where the rigid rotation meets the free surface.
 //!
 //! ```text
-//! cargo run --release --example angular_momentum
+//! cargo run --release --features studies --example angular_momentum
 //! ```
 //! Writes `out/angular_momentum/history.parquet` (L(t)/L(0) per model) and
 //! `out/angular_momentum/angular_momentum.png`.

@@ -2,8 +2,8 @@
 //! step, peak memory per particle, 1 against 2 threads.
 //!
 //! ```text
-//! cargo run --release --example bench                 # 2D N = 1e4, 1e5; 3D 32^3
-//! cargo run --release --example bench -- --large      # adds 2D 1e6, 3D 64^3, 100^3
+//! cargo run --release --features studies --example bench                 # 2D N = 1e4, 1e5; 3D 32^3
+//! cargo run --release --features studies --example bench -- --large      # adds 2D 1e6, 3D 64^3, 100^3
 //! ```
 //! Each configuration also runs the same step over plain arrays (`ecsph::plain`, no ECS,
 //! same pair loops, bit-identical results) on the same particles: `ecs_over_plain` is the

@@ -2,8 +2,8 @@
 //! III.55; method in `ecsph::validation::bulk_viscosity`).
 //!
 //! ```text
-//! cargo run --release --example bulk_viscosity            # full table, ~8 min on 2 cores
-//! cargo run --release --example bulk_viscosity -- --quick # reference resolution only
+//! cargo run --release --features studies --example bulk_viscosity            # full table, ~8 min on 2 cores
+//! cargo run --release --features studies --example bulk_viscosity -- --quick # reference resolution only
 //! ```
 //! Writes `out/bulk_viscosity/points.parquet` (every measurement) and
 //! `out/bulk_viscosity/kappa_vs_h.png` (static kappa/mu of MCG against h/dx, along a lattice

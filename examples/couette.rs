@@ -7,7 +7,7 @@
 //! (default `out/couette`).
 //!
 //! ```text
-//! cargo run --release --example couette -- --ny 10,20,40
+//! cargo run --release --features studies --example couette -- --ny 10,20,40
 //! ```
 
 mod common;

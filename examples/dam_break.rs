@@ -8,7 +8,7 @@
 //! Martin & Moyce 1952) into `--out` (default `out/dam_break`).
 //!
 //! ```text
-//! cargo run --release --example dam_break -- --a 1,0.05715 --n 40
+//! cargo run --release --features studies --example dam_break -- --a 1,0.05715 --n 40
 //! ```
 
 mod common;

@@ -7,7 +7,7 @@
 //! continuity run and `axes.png` into `--out` (default `out/elliptical_drop`).
 //!
 //! ```text
-//! cargo run --release --example elliptical_drop -- --n-radius 20
+//! cargo run --release --features studies --example elliptical_drop -- --n-radius 20
 //! ```
 
 mod common;

@@ -3,7 +3,7 @@
 //! to the second-order time-integration error.
 //!
 //! ```text
-//! cargo run --release --example energy_budget
+//! cargo run --release --features studies --example energy_budget
 //! ```
 //! Scene: periodic unit box, 2D, Taylor-Green velocity field (U = 1 m/s), rho0 = 1, c0 = 10,
 //! mu = 0.02 (Re = 50), pairwise-split heating; `c_v = 1 J/(kg K)` so that the internal

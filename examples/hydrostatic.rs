@@ -8,8 +8,8 @@
 //! `--out` (default `out/hydrostatic`).
 //!
 //! ```text
-//! cargo run --release --example hydrostatic                  # 50 s, 20 particles over the depth
-//! cargo run --release --example hydrostatic -- --n 40 --t-end 10
+//! cargo run --release --features studies --example hydrostatic                  # 50 s, 20 particles over the depth
+//! cargo run --release --features studies --example hydrostatic -- --n 40 --t-end 10
 //! ```
 
 mod common;

@@ -4,8 +4,8 @@
 //! writes every row to Parquet before it is dropped, so memory stays flat however long the run.
 //!
 //! ```text
-//! cargo run --release --example long_run                       # 1e6 steps, no output
-//! cargo run --release --example long_run -- --output --steps 200000
+//! cargo run --release --features studies --example long_run                       # 1e6 steps, no output
+//! cargo run --release --features studies --example long_run -- --output --steps 200000
 //! ```
 //! Reads `VmRSS` from `/proc/self/status` (Linux).
 

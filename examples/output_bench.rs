@@ -1,7 +1,7 @@
 //! Write throughput of one particle snapshot, per Parquet codec, and with the VTK copy.
 //!
 //! ```text
-//! cargo run --release --example output_bench -- --n 1000
+//! cargo run --release --features studies --example output_bench -- --n 1000
 //! ```
 //! Writes an `n x n` 2D snapshot (all registered columns) with zstd-1, snappy and no
 //! compression, then zstd-1 Parquet plus the VTK file (zlib and raw), `--repeat` times each,

@@ -7,7 +7,7 @@
 //! (default `out/poiseuille`).
 //!
 //! ```text
-//! cargo run --release --example poiseuille -- --ny 10,20,40
+//! cargo run --release --features studies --example poiseuille -- --ny 10,20,40
 //! ```
 
 mod common;

@@ -8,8 +8,8 @@
 //! Writes `points.parquet` and `pareto.png` into `--out` (default `out/speed_accuracy`).
 //!
 //! ```text
-//! cargo run --release --example speed_accuracy -- --threads 1
-//! cargo run --release --example speed_accuracy -- --nx 200 --kernels wendland_c2:2
+//! cargo run --release --features studies --example speed_accuracy -- --threads 1
+//! cargo run --release --features studies --example speed_accuracy -- --nx 200 --kernels wendland_c2:2
 //! ```
 
 mod common;

@@ -1,7 +1,7 @@
 //! Where each method fails: a map of stable / unstable / inaccurate runs.
 //!
 //! ```text
-//! cargo run --release --example stability_map
+//! cargo run --release --features studies --example stability_map
 //! ```
 //! Sweeps the time step as a multiple of the acoustic limit (`cfl` = dt / (h/(c0+U)), the
 //! limit itself being 1), h/dx, the Reynolds number and the dissipation model (MCG, Morris,

@@ -10,7 +10,7 @@
 //! the first configuration into `--out` (default `out/standing_wave`).
 //!
 //! ```text
-//! cargo run --release --example standing_wave -- --n-wavelength 40 --periods 5
+//! cargo run --release --features studies --example standing_wave -- --n-wavelength 40 --periods 5
 //! ```
 
 mod common;

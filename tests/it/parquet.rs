@@ -39,8 +39,13 @@ fn empty_scene_with(output: Option<OutputConfig>) -> Simulation<D2> {
 }
 
 fn scene(dir: Option<&Path>, every: u64) -> Simulation<D2> {
+    scene_with(dir.map(|d| OutputConfig::new(d).every_steps(every)))
+}
+
+/// [`scene`] with any output configuration.
+fn scene_with(output: Option<OutputConfig>) -> Simulation<D2> {
     let (n, dx) = (N, 1.0 / N as f64);
-    let mut sim = empty_scene(dir, every);
+    let mut sim = empty_scene_with(output);
     let mut pts = ecsph::testing::lattice::<D2>([n, n, 1], dx);
     ecsph::testing::perturb(&mut pts, 0.1 * dx, 4);
     sim.spawn_fluid(&pts, dx, |_| DVec2::ZERO);
@@ -223,7 +228,9 @@ fn child_run_until_killed() {
     let Ok(dir) = std::env::var("ECSPH_CHILD_DIR") else {
         return;
     };
-    let mut sim = scene(Some(Path::new(&dir)), 1);
+    let mut sim = scene_with(Some(
+        OutputConfig::new(&dir).every_steps(1).vtk(VtkFormat::Zlib),
+    ));
     sim.run_steps(1_000_000).unwrap();
 }
 
@@ -273,6 +280,32 @@ fn killed_run_leaves_only_complete_files() {
                 p.display()
             );
         }
+    }
+    // Every VTK file is complete and every file the index names exists (the index may lag
+    // the files by the one snapshot being written when the kill came).
+    let vtu: Vec<_> = std::fs::read_dir(dir.join("vtk"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert!(vtu.len() >= 19, "{} VTK files", vtu.len());
+    for f in &vtu {
+        assert_eq!(f.extension().unwrap(), "vtu", "stray file {}", f.display());
+        let bytes = std::fs::read(f).unwrap();
+        assert!(
+            bytes.starts_with(b"<?xml") && bytes.ends_with(b"</VTKFile>\n"),
+            "{} is partial",
+            f.display()
+        );
+    }
+    let entries = pvd_entries(&dir);
+    assert!(
+        entries.len() + 1 >= vtu.len(),
+        "{} entries, {} files",
+        entries.len(),
+        vtu.len()
+    );
+    for (_, file) in &entries {
+        assert!(dir.join(file).is_file(), "{file}");
     }
     // The last complete snapshot restarts.
     let mut fresh = empty_scene(None, 10);
