@@ -304,7 +304,7 @@ fn plot(path: &std::path::Path, points: &[Point]) -> Result<(), Box<dyn std::err
     common::register_font()?;
     common::png_chart(path, (900, 600), |root| {
         root.fill(&WHITE)?;
-        let mut chart = ChartBuilder::on(&root)
+        let mut chart = ChartBuilder::on(root)
             .caption(
                 "MCG bulk viscosity on a lattice (static, Wendland C2)",
                 ("sans-serif", 22),

@@ -236,7 +236,7 @@ fn plot(
     let (e0, e1) = all_e.fold((f64::INFINITY, 0.0f64), |(a, b), e| (a.min(e), b.max(e)));
     common::png_chart(path, (1000, 700), |root| {
         root.fill(&WHITE)?;
-        let mut c = ChartBuilder::on(&root)
+        let mut c = ChartBuilder::on(root)
             .caption(
                 "Taylor-Green Re = 100, t = 0.5: L1 error against wall time",
                 ("sans-serif", 22),

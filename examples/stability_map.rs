@@ -299,7 +299,7 @@ fn plot(path: &std::path::Path, runs: &[Run]) -> Result<(), Box<dyn std::error::
     common::png_chart(path, (1100, 60 + 26 * rows.len() as u32), |root| {
         root.fill(&WHITE)?;
         let labels = rows.clone();
-        let mut chart = ChartBuilder::on(&root)
+        let mut chart = ChartBuilder::on(root)
             .caption(
                 "Stability map (green stable, orange inaccurate, red unstable)",
                 ("sans-serif", 20),

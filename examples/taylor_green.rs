@@ -359,7 +359,7 @@ fn plot(
     common::register_font()?;
     common::png_chart(path, (800, 560), |root| {
         root.fill(&WHITE)?;
-        let mut chart = ChartBuilder::on(&root)
+        let mut chart = ChartBuilder::on(root)
             .caption(
                 format!(
                     "Taylor-Green vortex, Re = {:.0}, nx = {nx}",

@@ -171,7 +171,7 @@ pub fn chart(
     let pad = 0.05 * (y1 - y0);
     png_chart(path, (900, 600), |root| {
         root.fill(&WHITE)?;
-        let mut c = ChartBuilder::on(&root)
+        let mut c = ChartBuilder::on(root)
             .caption(title, ("sans-serif", 22))
             .margin(16)
             .x_label_area_size(48)
