@@ -151,7 +151,7 @@ pub fn step_schedule() -> Schedule {
         schedule.configure_sets(pair[0].before(pair[1]));
         schedule.configure_sets(SetSpan::Exit(pair[0]).before(SetSpan::Enter(pair[1])));
     }
-    // A `set` span around each set (`RUST_LOG=ecsph=debug`); free when nobody listens.
+    // A `set` span around each set (`RUST_LOG=ecsph=debug`); a level check when nobody listens.
     for set in SphSystems::ALL {
         schedule.configure_sets(SetSpan::Enter(set).before(set));
         schedule.configure_sets(SetSpan::Exit(set).after(set));
