@@ -388,6 +388,7 @@ impl<D: Dim> Simulation<D> {
         if self.world.resource::<Clock>().ready {
             return Ok(());
         }
+        let _span = tracing::debug_span!("initialize").entered();
         self.schedule
             .initialize(&mut self.world)
             .map_err(|e| SphError::Schedule(e.to_string(self.schedule.graph(), &self.world)))?;
