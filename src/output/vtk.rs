@@ -83,30 +83,26 @@ fn element(vtk_type: &str, name: Option<&str>, components: usize, tuples: Option
     e
 }
 
+/// A one-component point-data array.
+fn scalar(vtk_type: &str, name: &str, bytes: Vec<u8>) -> Appended {
+    Appended {
+        element: element(vtk_type, Some(name), 1, None),
+        bytes,
+    }
+}
+
 /// The point-data arrays of one column; `None` for a type VTK has no array for.
 fn point_data(name: &str, array: &dyn Array) -> Option<(Appended, Option<Appended>)> {
     match array.data_type() {
         DataType::Float64 => {
             let a = array.as_any().downcast_ref::<Float64Array>()?;
             let bytes = le_f64(a.iter().map(|v| v.unwrap_or(f64::NAN)));
-            Some((
-                Appended {
-                    element: element("Float64", Some(name), 1, None),
-                    bytes,
-                },
-                None,
-            ))
+            Some((scalar("Float64", name, bytes), None))
         }
         DataType::UInt64 => {
             let a = array.as_any().downcast_ref::<UInt64Array>()?;
             let bytes = le_u64(a.iter().map(|v| v.unwrap_or(u64::MAX)));
-            Some((
-                Appended {
-                    element: element("UInt64", Some(name), 1, None),
-                    bytes,
-                },
-                None,
-            ))
+            Some((scalar("UInt64", name, bytes), None))
         }
         DataType::Utf8 => {
             let a = array.as_any().downcast_ref::<StringArray>()?;
@@ -127,10 +123,7 @@ fn point_data(name: &str, array: &dyn Array) -> Option<(Appended, Option<Appende
             // characters: VTK's XML string arrays are not readable from appended data).
             let names = categories.join("\n").into_bytes();
             Some((
-                Appended {
-                    element: element("UInt8", Some(name), 1, None),
-                    bytes: codes,
-                },
+                scalar("UInt8", name, codes),
                 Some(Appended {
                     element: element(
                         "UInt8",

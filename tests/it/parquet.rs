@@ -17,6 +17,17 @@ fn temp_dir(name: &str) -> PathBuf {
 
 const N: usize = 16;
 
+/// Column `name` of `batch` as array type `A` (panics with the name if absent or mistyped).
+fn column<A: Array + Clone + 'static>(batch: &arrow_array::RecordBatch, name: &str) -> A {
+    batch
+        .column_by_name(name)
+        .unwrap_or_else(|| panic!("no column {name}"))
+        .as_any()
+        .downcast_ref::<A>()
+        .unwrap_or_else(|| panic!("column {name} has another type"))
+        .clone()
+}
+
 /// The scene's physics without particles: what a restart loads into.
 fn empty_scene(dir: Option<&Path>, every: u64) -> Simulation<D2> {
     empty_scene_with(dir.map(|d| OutputConfig::new(d).every_steps(every)))
@@ -76,13 +87,7 @@ fn tables_hold_every_snapshot_and_step_with_metadata() {
     for (f, step) in files.iter().zip([0u64, 5, 10, 12]) {
         let snap = read_snapshot(f).unwrap();
         assert_eq!(snap.batch.num_rows(), 256);
-        let steps = snap
-            .batch
-            .column_by_name("step")
-            .unwrap()
-            .as_any()
-            .downcast_ref::<UInt64Array>()
-            .unwrap();
+        let steps = column::<UInt64Array>(&snap.batch, "step");
         assert!(steps.iter().all(|s| s == Some(step)));
         for key in [
             "version",
@@ -113,22 +118,8 @@ fn tables_hold_every_snapshot_and_step_with_metadata() {
     let mut kinetic = Vec::new();
     for f in table_files(&dir, "diagnostics").unwrap() {
         let snap = read_snapshot(&f).unwrap();
-        let s = snap
-            .batch
-            .column_by_name("step")
-            .unwrap()
-            .as_any()
-            .downcast_ref::<UInt64Array>()
-            .unwrap()
-            .clone();
-        let k = snap
-            .batch
-            .column_by_name("kinetic")
-            .unwrap()
-            .as_any()
-            .downcast_ref::<Float64Array>()
-            .unwrap()
-            .clone();
+        let s = column::<UInt64Array>(&snap.batch, "step");
+        let k = column::<Float64Array>(&snap.batch, "kinetic");
         steps.extend(s.iter().flatten());
         kinetic.extend(k.iter().flatten());
     }
@@ -337,14 +328,7 @@ fn a_bounded_diagnostics_log_loses_no_row() {
     let mut steps: Vec<u64> = Vec::new();
     for f in table_files(&dir, "diagnostics").unwrap() {
         let snap = read_snapshot(&f).unwrap();
-        let col = snap
-            .batch
-            .column_by_name("step")
-            .unwrap()
-            .as_any()
-            .downcast_ref::<UInt64Array>()
-            .unwrap()
-            .clone();
+        let col = column::<UInt64Array>(&snap.batch, "step");
         steps.extend(col.values().iter().copied());
     }
     steps.sort_unstable();
@@ -621,15 +605,7 @@ fn diagnostics_fields_carry_units_and_internal_energy_is_relative() {
         diag.metadata["internal_energy_reference"],
         format!("{e_ref:e}")
     );
-    let col = |name: &str| {
-        diag.batch
-            .column_by_name(name)
-            .unwrap()
-            .as_any()
-            .downcast_ref::<Float64Array>()
-            .unwrap()
-            .clone()
-    };
+    let col = |name: &str| column::<Float64Array>(&diag.batch, name);
     let (k, e, total) = (col("kinetic"), col("internal"), col("total"));
     assert!(
         e.value(0).abs() < 10.0 * k.value(0),
