@@ -25,7 +25,7 @@ use crate::error::SphResult;
 use crate::kernel::{KernelKind, SmoothingKernel};
 use crate::resources::{Domain, TimeStepping};
 use crate::simulation::Simulation;
-use crate::systems::dissipation::PaperDissipation;
+use crate::systems::dissipation::{EspanolRevenga2003, PaperDissipation};
 use crate::testing::{LatticeWorld, lattice};
 use bevy_ecs::prelude::*;
 use bevy_ecs::system::RunSystemOnce;
@@ -269,8 +269,15 @@ fn decay_rate<D: Dim>(
         .kernel(w.kernel, w.h_over_dx * dx)
         .eos(eos)
         .time_stepping(TimeStepping::default());
-    if mu > 0.0 {
-        b = b.paper_dissipation(w.model, mu);
+    match w.model {
+        _ if mu == 0.0 => {}
+        // The paper's table includes lambda = -mu in 3D (kappa = -mu/3): measured on purpose.
+        PaperDissipation::Newtonian { lambda } => {
+            b = b.dissipation(
+                EspanolRevenga2003::new(mu, lambda).allowing_negative_bulk_viscosity(),
+            );
+        }
+        model => b = b.paper_dissipation(model, mu),
     }
     let mut sim = b.build()?;
     let (k, e) = wave::<D>(m, pol);

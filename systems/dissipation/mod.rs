@@ -57,23 +57,28 @@ pub trait DissipationModel: Resource + Copy + std::fmt::Debug {
 
     /// Checks the parameters for dimension `n` (default: `mu >= 0` and `lambda` finite).
     fn validate(&self, _n: usize) -> SphResult<()> {
-        let v = self.viscosity();
-        if !(v.mu.is_finite() && v.mu >= 0.0) {
-            return Err(SphError::InvalidParameter {
-                name: "mu",
-                value: v.mu,
-                reason: "must be finite and >= 0",
-            });
-        }
-        if !v.lambda.is_finite() {
-            return Err(SphError::InvalidParameter {
-                name: "lambda",
-                value: v.lambda,
-                reason: "must be finite",
-            });
-        }
-        Ok(())
+        validate_viscosities(self.viscosity())
     }
+}
+
+/// `Ok` if `mu` is finite and `>= 0` and `lambda` finite: the check every model's
+/// [`DissipationModel::validate`] starts from.
+pub fn validate_viscosities(v: Viscosity) -> SphResult<()> {
+    if !(v.mu.is_finite() && v.mu >= 0.0) {
+        return Err(SphError::InvalidParameter {
+            name: "mu",
+            value: v.mu,
+            reason: "must be finite and >= 0",
+        });
+    }
+    if !v.lambda.is_finite() {
+        return Err(SphError::InvalidParameter {
+            name: "lambda",
+            value: v.lambda,
+            reason: "must be finite",
+        });
+    }
+    Ok(())
 }
 
 /// The dissipation plugin of model `M`: `M` and its [`Viscosity`] as resources,
@@ -141,7 +146,9 @@ impl PaperDissipation {
         match self {
             PaperDissipation::MonaghanClearyGingold => MonaghanClearyGingold { mu }.viscosity(),
             PaperDissipation::Morris => Morris1997 { mu }.viscosity(),
-            PaperDissipation::Newtonian { lambda } => EspanolRevenga2003 { mu, lambda }.viscosity(),
+            PaperDissipation::Newtonian { lambda } => {
+                EspanolRevenga2003::new(mu, lambda).viscosity()
+            }
         }
     }
 
@@ -153,7 +160,7 @@ impl PaperDissipation {
             }
             PaperDissipation::Morris => Box::new(DissipationPlugin(Morris1997 { mu })),
             PaperDissipation::Newtonian { lambda } => {
-                Box::new(DissipationPlugin(EspanolRevenga2003 { mu, lambda }))
+                Box::new(DissipationPlugin(EspanolRevenga2003::new(mu, lambda)))
             }
         }
     }
@@ -176,7 +183,7 @@ impl PaperDissipation {
             }
             PaperDissipation::Morris => run::<D, _>(world, Morris1997 { mu }),
             PaperDissipation::Newtonian { lambda } => {
-                run::<D, _>(world, EspanolRevenga2003 { mu, lambda })
+                run::<D, _>(world, EspanolRevenga2003::new(mu, lambda))
             }
         }
     }

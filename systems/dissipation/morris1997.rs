@@ -3,7 +3,12 @@
 //!
 //! Pair forces lie along `u_ij`, not `r_ij`: linear momentum is conserved, angular momentum is
 //! not. Its continuum limit is `mu lap(u)` (II.50), i.e. `lambda = -mu`: bulk viscosity
-//! `kappa = 0` in 2D and `-mu/3` in 3D.
+//! `kappa = 0` in 2D and `-mu/3` in 3D. It is accepted in 3D all the same: each pair
+//! dissipates `-u_ij . Q_ij = 2 mu F |u_ij|^2 V_i V_j >= 0`, so the discrete entropy production
+//! never changes sign; the negative `kappa` shows as a slower decay of compression waves
+//! (the paper's §III), not as an instability. The general form
+//! [`EspanolRevenga2003`](super::EspanolRevenga2003) at the same `lambda` refuses it unless
+//! asked, because below `lambda = -mu` its pairs can produce negative dissipation.
 
 use super::DissipationModel;
 use crate::dim::Vector;

@@ -157,6 +157,56 @@ fn results_do_not_depend_on_the_thread_count() {
     assert_eq!(d1, d2);
 }
 
+/// The general form (III.55) refuses `lambda < -2 mu / n` (negative bulk viscosity) unless
+/// asked; `lambda = -2 mu / n` itself (kappa = 0) and Morris (pairs dissipate `>= 0`) build.
+#[test]
+fn negative_bulk_viscosity_is_refused_unless_asked() {
+    let mu = 0.01;
+    let build2 = |m: EspanolRevenga2003| {
+        Simulation::<D2>::builder()
+            .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
+            .kernel(KernelKind::WendlandC2, 0.05)
+            .eos(liquid())
+            .dissipation(m)
+            .build()
+            .map(|_| ())
+    };
+    let build3 = |plugin: Box<dyn SphPlugin<D3>>| {
+        Simulation::<D3>::builder()
+            .domain(Domain::periodic(DVec3::ZERO, DVec3::ONE))
+            .kernel(KernelKind::WendlandC2, 0.05)
+            .eos(liquid())
+            .add_boxed_plugin(plugin)
+            .build()
+            .map(|_| ())
+    };
+    let refused = |r: SphResult<()>| {
+        matches!(r, Err(SphError::InvalidParameter { name: "lambda", reason, .. })
+            if reason.contains("negative bulk viscosity"))
+    };
+    // 2D: kappa = lambda + mu.
+    assert!(refused(build2(EspanolRevenga2003::new(mu, -1.2 * mu))));
+    assert_eq!(build2(EspanolRevenga2003::new(mu, -mu)), Ok(()));
+    assert_eq!(
+        build2(EspanolRevenga2003::new(mu, -1.2 * mu).allowing_negative_bulk_viscosity()),
+        Ok(())
+    );
+    // 3D: kappa = lambda + 2 mu / 3, so lambda = -mu is refused, Morris is not.
+    assert!(refused(build3(
+        PaperDissipation::Newtonian { lambda: -mu }.plugin::<D3>(mu)
+    )));
+    assert_eq!(
+        build3(
+            PaperDissipation::Newtonian {
+                lambda: -2.0 * mu / 3.0
+            }
+            .plugin::<D3>(mu)
+        ),
+        Ok(())
+    );
+    assert_eq!(build3(PaperDissipation::Morris.plugin::<D3>(mu)), Ok(()));
+}
+
 #[test]
 fn bad_scenes_are_typed_errors() {
     let base = || {
