@@ -43,7 +43,11 @@ struct Args {
     vtk: bool,
 }
 
-fn main() -> Result<(), Box<dyn std::error::Error>> {
+fn main() -> std::process::ExitCode {
+    common::exit(run())
+}
+
+fn run() -> Result<(), Box<dyn std::error::Error>> {
     common::init_logging();
     let args = Args::parse();
     if args.a.is_empty() || args.a.iter().any(|a| !(*a > 0.0)) || args.n < 4 {
@@ -69,6 +73,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             if args.vtk { o.vtk(VtkFormat::Zlib) } else { o }
         });
         let mut sim = scene.build(output)?;
+        // Ctrl-C / SIGTERM: the step completes, the output is finished, the error names the
+        // snapshot to restart from.
+        sim.world_mut().insert_resource(StopRequest::on_signals()?);
         println!(
             "# dam break a = {a} m: {} fluid particles, dx = {:.4e} m, c0 = {:.3} m/s",
             sim.particle_count(),

@@ -101,7 +101,11 @@ struct Args {
     vtk: bool,
 }
 
-fn main() -> Result<(), Box<dyn std::error::Error>> {
+fn main() -> std::process::ExitCode {
+    common::exit(run())
+}
+
+fn run() -> Result<(), Box<dyn std::error::Error>> {
     common::init_logging();
     let args = Args::parse();
     common::set_threads(args.threads)?;
@@ -169,6 +173,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let setup_started = Instant::now();
     let mut sim = scene.build(Some(output))?;
+    // Ctrl-C / SIGTERM: the step completes, the output is finished, the error names the
+    // snapshot to restart from.
+    sim.world_mut().insert_resource(StopRequest::on_signals()?);
     let setup = setup_started.elapsed().as_secs_f64();
     let n = sim.particle_count();
     let d0 = sim.diagnostics().clone();

@@ -167,7 +167,9 @@ fn decay_rate<M: DissipationModel>(
         .kernel(KernelKind::WendlandC2, args.h_over_dx * dx)
         .eos(eos)
         .dissipation(model)
-        .entropy(EntropyForm::PairwiseSplit);
+        .entropy(EntropyForm::PairwiseSplit)
+        // Ctrl-C / SIGTERM end the step, write a final snapshot, and return an error naming it.
+        .stop_on_signals();
     if let Some(o) = output {
         b = b.output(o);
     }

@@ -199,6 +199,19 @@ impl<D: Dim> SimulationBuilder<D> {
         self.add_plugin(config)
     }
 
+    /// Stops the run cleanly after the step during which `stop` was requested (see
+    /// [`crate::stop`]): pushes the [`StopRequest`](crate::stop::StopRequest) plugin.
+    pub fn stop_on(self, stop: crate::stop::StopRequest) -> Self {
+        self.add_plugin(stop)
+    }
+
+    /// Stops the run cleanly on SIGINT or SIGTERM: the current step completes, the output is
+    /// finished, and the step returns [`SphError::Interrupted`] naming the snapshot to restart
+    /// from. Pushes [`StopOnSignals`](crate::stop::StopOnSignals).
+    pub fn stop_on_signals(self) -> Self {
+        self.add_plugin(crate::stop::StopOnSignals)
+    }
+
     fn scene(&self) -> Scene<'_, D> {
         Scene {
             kernel: &self.kernel,

@@ -169,6 +169,27 @@ pub enum SphError {
         /// The library's message.
         message: String,
     },
+    /// The run was asked to stop ([`StopRequest`](crate::stop::StopRequest)): the step
+    /// completed and the output was finished.
+    #[error(
+        "stopped by {reason} after step {step} (t = {time:.6e} s); {}",
+        match snapshot {
+            Some(p) => format!("its final snapshot is {p}: continue with Simulation::restart_from(that file) and OnExisting::Append"),
+            None => "the run has no output: its state is in the World only".into(),
+        }
+    )]
+    Interrupted {
+        /// What asked (`"SIGINT"`, `"SIGTERM"`, `"a stop request"`).
+        reason: String,
+        /// The process exit status conventional for it (130 for SIGINT, 143 for SIGTERM).
+        exit_status: u8,
+        /// The last completed step.
+        step: u64,
+        /// Simulated time after it (s).
+        time: f64,
+        /// The snapshot of that step, for a run with output.
+        snapshot: Option<String>,
+    },
     /// A snapshot does not fit the simulation it is loaded into.
     #[error("cannot restart from {path}: {reason}")]
     Restart {

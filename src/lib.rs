@@ -17,6 +17,7 @@ pub mod schedule;
 pub mod schemes;
 pub mod simulation;
 pub mod state;
+pub mod stop;
 pub mod testing;
 #[cfg(feature = "validation")]
 pub mod validation;
@@ -43,6 +44,7 @@ pub mod prelude {
     pub use crate::schedule::{SphStep, SphSystems};
     pub use crate::schemes::Colagrossi2017;
     pub use crate::simulation::Simulation;
+    pub use crate::stop::{StopOnSignals, StopReason, StopRequest};
     pub use crate::systems::body_force::body_force;
     pub use crate::systems::checks::StabilityChecks;
     pub use crate::systems::density::antuono2010::Antuono2010;

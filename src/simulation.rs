@@ -473,7 +473,36 @@ impl<D: Dim> Simulation<D> {
                 self.record_failure(e);
             }
         }
-        result
+        result?;
+        self.stop_if_requested()
+    }
+
+    /// After a completed step: if a [`StopRequest`](crate::stop::StopRequest) is pending,
+    /// finishes the output and returns [`SphError::Interrupted`].
+    fn stop_if_requested(&mut self) -> SphResult<()> {
+        let Some(reason) = self
+            .world
+            .get_resource::<crate::stop::StopRequest>()
+            .and_then(|s| s.pending())
+        else {
+            return Ok(());
+        };
+        self.finish()?;
+        let snapshot = self
+            .world
+            .get_resource::<ParquetOutput>()
+            .and_then(|o| o.last_snapshot_path())
+            .map(|p| p.display().to_string());
+        let c = self.world.resource::<Clock>();
+        let error = SphError::Interrupted {
+            reason: reason.describe(),
+            exit_status: reason.exit_status(),
+            step: c.step,
+            time: c.time,
+            snapshot,
+        };
+        tracing::info!(%error, "run stopped");
+        Err(error)
     }
 
     /// After a failed step of a run with output: flushes the diagnostics, writes the failing

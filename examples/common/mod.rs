@@ -215,3 +215,21 @@ pub fn parse_model(name: &str) -> Result<ecsph::prelude::PaperDissipation, Strin
         other => Err(format!("unknown model `{other}` (mcg, morris, lambda0)")),
     }
 }
+
+/// The process exit for an example's result: the error's message (its `Display`, not its
+/// `Debug`) on stderr, and the status it calls for: 128 + the signal for a run stopped by
+/// SIGINT / SIGTERM (`SphError::Interrupted`), 1 for any other error.
+pub fn exit(result: Result<(), Box<dyn std::error::Error>>) -> std::process::ExitCode {
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            match e.downcast_ref::<ecsph::error::SphError>() {
+                Some(ecsph::error::SphError::Interrupted { exit_status, .. }) => {
+                    std::process::ExitCode::from(*exit_status)
+                }
+                _ => std::process::ExitCode::FAILURE,
+            }
+        }
+    }
+}

@@ -276,6 +276,7 @@ pub struct ParquetOutput {
     props: WriterProperties,
     next_time: f64,
     last_snapshot: Option<u64>,
+    last_snapshot_path: Option<PathBuf>,
     /// The last step whose diagnostics row has been written.
     diagnostics_flushed: Option<u64>,
     /// The VTK series, when [`OutputConfig::vtk`] asks for one.
@@ -367,6 +368,7 @@ impl ParquetOutput {
             props,
             next_time: 0.0,
             last_snapshot: None,
+            last_snapshot_path: None,
             diagnostics_flushed: None,
             vtk,
             files: Vec::new(),
@@ -389,6 +391,11 @@ impl ParquetOutput {
     /// The step of the last snapshot written.
     pub fn last_snapshot(&self) -> Option<u64> {
         self.last_snapshot
+    }
+
+    /// The file of the last snapshot written (by this process).
+    pub fn last_snapshot_path(&self) -> Option<&Path> {
+        self.last_snapshot_path.as_deref()
     }
 
     /// Whether a snapshot is due at this step and time.
@@ -468,6 +475,7 @@ impl ParquetOutput {
             self.files.push(path);
         }
         self.last_snapshot = Some(step);
+        self.last_snapshot_path = Some(written.clone());
         if let Every::Time(dt) = self.config.every {
             while self.next_time <= time + 1e-9 * dt {
                 self.next_time += dt;

@@ -310,6 +310,116 @@ fn killed_run_leaves_only_complete_files() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// The child of `a_signal_stops_the_run_after_its_step_with_a_final_snapshot`: a run with
+/// the signal handlers installed, a snapshot every 20 steps, until a signal stops it; it then
+/// prints the error and exits with the status the error carries.
+#[test]
+#[ignore = "started as a child process by a_signal_stops_the_run_after_its_step_with_a_final_snapshot"]
+fn child_run_until_signalled() {
+    let Ok(dir) = std::env::var("ECSPH_CHILD_DIR") else {
+        return;
+    };
+    let mut sim = scene_with(Some(OutputConfig::new(&dir).every_steps(20)));
+    sim.world_mut()
+        .insert_resource(StopRequest::on_signals().unwrap());
+    match sim.run_steps(u64::MAX) {
+        Err(e @ SphError::Interrupted { exit_status, .. }) => {
+            eprintln!("error: {e}");
+            std::process::exit(exit_status.into());
+        }
+        other => panic!("the run ended with {other:?}"),
+    }
+}
+
+/// SIGTERM and SIGINT to a running child: it completes its step, writes a final snapshot and
+/// every diagnostics row, and exits with 128 + the signal, naming the snapshot to restart
+/// from; a reader scanning `particles/` meanwhile only ever sees complete files.
+#[test]
+fn a_signal_stops_the_run_after_its_step_with_a_final_snapshot() {
+    for (signal, status) in [("TERM", 143), ("INT", 130)] {
+        let dir = temp_dir(&format!("signal-{signal}"));
+        let child = std::process::Command::new(std::env::current_exe().unwrap())
+            .args([
+                "--exact",
+                "parquet::child_run_until_signalled",
+                "--ignored",
+                "--test-threads=1",
+                "--nocapture",
+            ])
+            .env("ECSPH_CHILD_DIR", &dir)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        // The concurrent reader: every file the listing shows opens and holds every row.
+        let start = Instant::now();
+        let mut reads = 0;
+        loop {
+            let files = table_files(&dir, "particles").unwrap_or_default();
+            for f in &files {
+                let snap = read_snapshot(f).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+                assert_eq!(snap.batch.num_rows(), N * N, "{}", f.display());
+                reads += 1;
+            }
+            for f in table_files(&dir, "diagnostics").unwrap_or_default() {
+                read_snapshot(&f).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+            }
+            if files.len() >= 5 {
+                break;
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(60),
+                "the child run wrote too little"
+            );
+        }
+        let sent = std::process::Command::new("kill")
+            .args([format!("-{signal}"), child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(sent.success());
+        let out = child.wait_with_output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(status), "{stderr}");
+        assert!(
+            stderr.contains(&format!("stopped by SIG{signal} after step")),
+            "{stderr}"
+        );
+        // The final snapshot is the last file, named in the message, at the last step of the
+        // diagnostics, which hold every step once.
+        let files = table_files(&dir, "particles").unwrap();
+        let last = files.last().unwrap();
+        assert!(stderr.contains(&last.display().to_string()), "{stderr}");
+        let snap = read_snapshot(last).unwrap();
+        let step: u64 = snap.metadata["step"].parse().unwrap();
+        let mut steps: Vec<u64> = table_files(&dir, "diagnostics")
+            .unwrap()
+            .iter()
+            .flat_map(|f| {
+                column::<UInt64Array>(&read_snapshot(f).unwrap().batch, "step")
+                    .values()
+                    .to_vec()
+            })
+            .collect();
+        steps.sort_unstable();
+        assert_eq!(steps, (0..=step).collect::<Vec<_>>());
+        // And the run continues from it.
+        let mut fresh = empty_scene_with(Some(
+            OutputConfig::new(&dir)
+                .every_steps(20)
+                .on_existing(OnExisting::Append),
+        ));
+        fresh.restart_from(last).unwrap();
+        fresh.run_steps(3).unwrap();
+        fresh.finish().unwrap();
+        eprintln!(
+            "SIG{signal}: stopped after step {step} with exit status {status}; {reads} complete \
+             reads while the run wrote; restarted from {}",
+            last.display()
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
+
 /// The diagnostics log keeps a bounded window; a run with output writes every row before the
 /// window drops it: with a window of 4 rows, 60 steps and a snapshot every 25 steps, the
 /// diagnostics table holds each of the 61 steps exactly once, and the log never holds more
