@@ -7,6 +7,7 @@ use crate::error::{SphError, SphResult};
 use crate::resources::{Clock, DtLimit};
 use crate::state::ParticleState;
 use arrow_array::{Array, Float64Array, RecordBatch, StringArray, UInt64Array};
+use arrow_schema::DataType;
 use bevy_ecs::prelude::*;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use std::collections::HashMap;
@@ -22,12 +23,64 @@ pub struct Snapshot {
 }
 
 /// Reads a Parquet file from any `ChunkReader` (a file, or `bytes::Bytes` in memory).
+///
+/// A damaged file is a [`SphError::Parquet`] naming it: the footer's byte ranges are checked
+/// against the file's length before any page is read, batches are decoded 8192 rows at a time
+/// (memory follows the rows actually present, not a count the footer declares), the decoded
+/// rows must equal the declared ones, and a panic of the decoder on data it does not expect
+/// is caught and reported as the corruption it is.
 pub fn read_snapshot_from<R: parquet::file::reader::ChunkReader + 'static>(
     reader: R,
     path: &Path,
 ) -> SphResult<Snapshot> {
+    let corrupt = |message: String| SphError::Parquet {
+        path: path.display().to_string(),
+        message,
+    };
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| decode(reader, path))).unwrap_or_else(
+        |panic| {
+            let what = panic
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_default();
+            Err(corrupt(format!(
+                "the file is corrupt (the Parquet decoder stopped: {what})"
+            )))
+        },
+    )
+}
+
+fn decode<R: parquet::file::reader::ChunkReader + 'static>(
+    reader: R,
+    path: &Path,
+) -> SphResult<Snapshot> {
+    let corrupt = |message: String| SphError::Parquet {
+        path: path.display().to_string(),
+        message,
+    };
+    let length = reader.len();
     let builder =
         ParquetRecordBatchReaderBuilder::try_new(reader).map_err(|e| SphError::parquet(path, e))?;
+    for (g, group) in builder.metadata().row_groups().iter().enumerate() {
+        for (c, column) in group.columns().iter().enumerate() {
+            let start = column
+                .dictionary_page_offset()
+                .unwrap_or(column.data_page_offset());
+            let size = column.compressed_size();
+            let inside = start >= 0
+                && size >= 0
+                && (start as u64)
+                    .checked_add(size as u64)
+                    .is_some_and(|end| end <= length);
+            if !inside {
+                return Err(corrupt(format!(
+                    "the file is corrupt: column chunk {c} of row group {g} claims bytes \
+                     {start}..{start}+{size} of a {length}-byte file"
+                )));
+            }
+        }
+    }
     let metadata: HashMap<String, String> = builder
         .metadata()
         .file_metadata()
@@ -43,14 +96,33 @@ pub fn read_snapshot_from<R: parquet::file::reader::ChunkReader + 'static>(
                 .collect()
         })
         .unwrap_or_default();
+    let declared = builder.metadata().file_metadata().num_rows();
     let schema = builder.schema().clone();
-    let reader = builder.build().map_err(|e| SphError::parquet(path, e))?;
+    let reader = builder
+        .with_batch_size(8192)
+        .build()
+        .map_err(|e| SphError::parquet(path, e))?;
     let batches: Vec<RecordBatch> = reader
         .collect::<Result<_, _>>()
         .map_err(|e| SphError::parquet(path, e))?;
     let batch = arrow_select::concat::concat_batches(&schema, &batches)
         .map_err(|e| SphError::parquet(path, e))?;
+    if i64::try_from(batch.num_rows()) != Ok(declared) {
+        return Err(corrupt(format!(
+            "the footer declares {declared} rows, the row groups hold {}: the file is corrupt",
+            batch.num_rows()
+        )));
+    }
     Ok(Snapshot { batch, metadata })
+}
+
+/// `"0.5"` or `"[0.0, 1.5]"` as numbers; `None` for anything else.
+fn numbers(text: &str) -> Option<Vec<f64>> {
+    let inner = text.trim().trim_start_matches('[').trim_end_matches(']');
+    inner
+        .split(',')
+        .map(|t| t.trim().parse::<f64>().ok())
+        .collect()
 }
 
 /// Reads a snapshot file.
@@ -59,15 +131,32 @@ pub fn read_snapshot(path: &Path) -> SphResult<Snapshot> {
     read_snapshot_from(file, path)
 }
 
+/// An Arrow array type a restart reads, with the data type it names in errors.
+trait Column: Array + 'static {
+    const TYPE: DataType;
+}
+
+impl Column for Float64Array {
+    const TYPE: DataType = DataType::Float64;
+}
+
+impl Column for UInt64Array {
+    const TYPE: DataType = DataType::UInt64;
+}
+
+impl Column for StringArray {
+    const TYPE: DataType = DataType::Utf8;
+}
+
 impl Snapshot {
     /// Column `name` as array type `A`, complete (no missing values).
-    fn column<A: Array + 'static>(&self, name: &str, path: &Path) -> SphResult<&A> {
+    fn column<A: Column>(&self, name: &str, path: &Path) -> SphResult<&A> {
         self.column_except::<A>(name, path, &[])
     }
 
     /// Column `name` as array type `A`, missing values allowed only in rows `optional[row]`
     /// (wall rows, for the columns of fluid-only components).
-    fn column_except<A: Array + 'static>(
+    fn column_except<A: Column>(
         &self,
         name: &str,
         path: &Path,
@@ -85,7 +174,7 @@ impl Snapshot {
             restart(format!(
                 "column `{name}` has type {}, expected {}",
                 col.data_type(),
-                std::any::type_name::<A>()
+                A::TYPE
             ))
         })?;
         let missing = (0..arr.len())
@@ -111,6 +200,41 @@ impl Snapshot {
                 path: path.display().to_string(),
                 reason: format!("metadata `{META_PREFIX}{key}` is missing or not a number"),
             })
+    }
+
+    /// The snapshot's kernel, smoothing length and box against the simulation's run metadata:
+    /// a snapshot of another scene (another resolution or box) is refused, since its
+    /// neighbour sums and integrator state would not continue the run.
+    fn check_scene(&self, world: &World, path: &Path) -> SphResult<()> {
+        let Some(ours) = world.get_resource::<crate::output::RunMetadata>() else {
+            return Ok(());
+        };
+        for key in ["kernel", "h", "domain_lower", "domain_upper", "periodic"] {
+            let (Some(theirs), Some(mine)) = (self.metadata.get(key), ours.get(key)) else {
+                continue;
+            };
+            // Numbers (and lists of them) compare as numbers to round-off, so that an h
+            // computed as 1.5 * 0.05 continues a run set up with 1.5 / 20; the rest as text.
+            let same = match (numbers(theirs), numbers(mine)) {
+                (Some(a), Some(b)) => {
+                    a.len() == b.len()
+                        && a.iter()
+                            .zip(&b)
+                            .all(|(x, y)| (x - y).abs() <= 1e-12 * x.abs().max(y.abs()))
+                }
+                _ => theirs == mine,
+            };
+            if !same {
+                return Err(SphError::Restart {
+                    path: path.display().to_string(),
+                    reason: format!(
+                        "the snapshot is of another scene: its `{key}` is {theirs}, the \
+                         simulation's is {mine}"
+                    ),
+                });
+            }
+        }
+        Ok(())
     }
 
     /// Spawns the snapshot's fluid particles into `world` with the integrator state (force,
@@ -197,6 +321,43 @@ impl Snapshot {
             v
         };
         let (volume, rho) = (self.f64_column("V", path)?, self.f64_column("rho", path)?);
+        // Values: finite everywhere they are present, mass, volume and density positive.
+        let bad = |name: &str, row: usize, value: f64, must: &str| {
+            restart(format!(
+                "column `{name}` holds {value} at row {row} (particle id {}): {must}",
+                ids.value(row)
+            ))
+        };
+        let finite = pos
+            .iter()
+            .zip(axes)
+            .chain(u.iter().zip(vel))
+            .map(|(c, n)| (n, *c))
+            .chain(state_columns.iter().copied());
+        for (name, col) in finite {
+            for row in 0..col.len() {
+                if col.is_valid(row) && !col.value(row).is_finite() {
+                    return Err(bad(name, row, col.value(row), "every value must be finite"));
+                }
+            }
+        }
+        for (name, col) in [("m", m), ("V", volume), ("rho", rho)] {
+            for row in 0..col.len() {
+                let v = col.value(row);
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(bad(name, row, v, "must be finite and positive"));
+                }
+            }
+        }
+        let mut seen = std::collections::HashMap::with_capacity(ids.len());
+        for (row, &id) in ids.values().iter().enumerate() {
+            if let Some(first) = seen.insert(id, row) {
+                return Err(restart(format!(
+                    "particle id {id} appears twice (rows {first} and {row}): ids must be unique"
+                )));
+            }
+        }
+        self.check_scene(world, path)?;
         let mut fluid = Vec::with_capacity(self.batch.num_rows());
         let mut walls = Vec::new();
         for (row, &is_wall) in wall.iter().enumerate() {

@@ -13,6 +13,7 @@ mod bulk_viscosity;
 mod composition;
 mod conservation;
 mod free_surface;
+mod hostile;
 mod parquet;
 mod properties;
 mod schedule;
