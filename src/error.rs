@@ -95,6 +95,33 @@ pub enum SphError {
         /// The most likely cause.
         cause: String,
     },
+    /// Fluid particles entered a wall (with the default
+    /// [`WallPenetration::Error`](crate::systems::walls::penetration::WallPenetration)).
+    #[error(
+        "step {step}, t = {time:.6e} s: {count} fluid particle(s) inside walls, the first \
+         (by id) particle {id} at {position:?} in the cell of wall particle {wall_id} at \
+         {wall_position:?}; likely cause: the fluid reached the wall faster than its pressure \
+         pushes back (raise c0 or lower the CFL number), or the wall is thinner than the kernel \
+         support (scene::wall_layers_for); WallBoundary {{ penetration: \
+         WallPenetration::PushOut, .. }} puts such particles back on the surface and counts \
+         them instead"
+    )]
+    WallPenetration {
+        /// Step.
+        step: u64,
+        /// Simulated time (s).
+        time: f64,
+        /// Fluid particles inside walls.
+        count: u64,
+        /// The first of them by id.
+        id: u64,
+        /// Its position (m).
+        position: Vec<f64>,
+        /// The wall particle whose cell holds it.
+        wall_id: u64,
+        /// That wall particle's position (m).
+        wall_position: Vec<f64>,
+    },
     /// Two particles occupy the same position: the direction of their pair force is
     /// undefined.
     #[error(

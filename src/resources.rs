@@ -347,6 +347,10 @@ pub struct Diagnostics {
     pub max_density: f64,
     /// Number of fluid particles.
     pub particles: u64,
+    /// Fluid particles found inside a wall this step (`systems::walls::penetration`).
+    pub inside_walls: u64,
+    /// Of those, how many were put back on the wall surface (`WallPenetration::PushOut`).
+    pub wall_corrections: u64,
     /// `sum_i |m_i e_i|` (J): the scale of the internal energy's round-off, against which
     /// the energy check judges a change of the total.
     pub energy_magnitude: f64,
@@ -476,6 +480,8 @@ impl WallSlip {
 pub struct WallBoundary {
     /// Velocity condition for the dissipation term.
     pub slip: WallSlip,
+    /// What a fluid particle found inside a wall does to the run (default: an error).
+    pub penetration: crate::systems::walls::penetration::WallPenetration,
 }
 
 /// How the density (and so the volume `V = m / rho`) of a fluid particle is obtained.

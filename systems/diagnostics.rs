@@ -36,6 +36,7 @@ pub fn diagnostics<D: Dim>(
     clock: Res<Clock>,
     eos: Res<Eos>,
     body: Option<Res<BodyForce<D>>>,
+    penetration: Option<Res<crate::systems::walls::penetration::WallPenetrationCount>>,
     mut diag: ResMut<Diagnostics>,
     mut log: ResMut<DiagnosticsLog>,
     particles: Query<
@@ -98,6 +99,9 @@ pub fn diagnostics<D: Dim>(
         d.angular_momentum = DVec3::ZERO;
     }
     d.energy_magnitude = magnitude;
+    if let Some(p) = penetration {
+        (d.inside_walls, d.wall_corrections) = (p.inside, p.corrected);
+    }
     log.push(d.clone());
     *diag = d;
 }

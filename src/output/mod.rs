@@ -267,7 +267,9 @@ pub const META_PREFIX: &str = "ecsph.";
 ///   the diagnostics fields and the particle table's `time` carried no unit.
 /// - 1: `internal` and `total` relative to the EOS reference state
 ///   (`ecsph.internal_energy_reference`, J/kg), units on every field.
-pub const SCHEMA_VERSION: u32 = 1;
+/// - 2: the diagnostics gain `inside_walls` and `wall_corrections` (fluid particles found in
+///   a wall, and put back on its surface, in that step); the particle table is unchanged.
+pub const SCHEMA_VERSION: u32 = 2;
 
 /// The state of a run's Parquet output (a resource).
 #[derive(Resource, Debug)]
@@ -687,6 +689,8 @@ pub fn diagnostics_schema<D: Dim>() -> SchemaRef {
     fields.push(f64("rho_min", density));
     fields.push(f64("rho_max", density));
     fields.push(Field::new("particles", DataType::UInt64, false));
+    fields.push(Field::new("inside_walls", DataType::UInt64, false));
+    fields.push(Field::new("wall_corrections", DataType::UInt64, false));
     Arc::new(Schema::new(fields))
 }
 
@@ -735,9 +739,13 @@ fn diagnostics_batch<D: Dim>(
     cols.push(f(&|d| d.max_speed));
     cols.push(f(&|d| d.min_density));
     cols.push(f(&|d| d.max_density));
-    cols.push(Arc::new(
-        rows.iter().map(|d| d.particles).collect::<UInt64Array>(),
-    ));
+    for g in [
+        |d: &Diagnostics| d.particles,
+        |d: &Diagnostics| d.inside_walls,
+        |d: &Diagnostics| d.wall_corrections,
+    ] {
+        cols.push(Arc::new(rows.iter().map(g).collect::<UInt64Array>()));
+    }
     RecordBatch::try_new(diagnostics_schema::<D>(), cols)
 }
 

@@ -113,6 +113,7 @@ impl DamBreak {
             .density(DensityForm::Continuity { delta: self.delta })
             .walls(WallBoundary {
                 slip: WallSlip::FreeSlip,
+                ..Default::default()
             });
         if let Some(o) = output {
             b = b.output(o);

@@ -129,6 +129,7 @@ impl HydrostaticTank {
             .body_force(DVec2::new(0.0, -self.g))
             .walls(WallBoundary {
                 slip: WallSlip::NoSlip,
+                ..Default::default()
             });
         b = match self.diffusion {
             Diffusion::Antuono2010 => b.add_plugin(Antuono2010 { delta: self.delta }),

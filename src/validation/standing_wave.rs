@@ -123,6 +123,7 @@ impl StandingWave {
             .body_force(DVec2::new(0.0, -self.g))
             .walls(WallBoundary {
                 slip: WallSlip::FreeSlip,
+                ..Default::default()
             });
         if let DropDensity::Continuity(delta) = self.density {
             b = b.density(DensityForm::Continuity { delta });

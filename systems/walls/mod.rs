@@ -4,6 +4,8 @@
 //! - [`adami2012`]: the generalised wall boundary condition of Adami, Hu & Adams (2012):
 //!   wall pressure extrapolated from the fluid with the body force, wall velocity mirrored
 //!   for no-slip; [`adami2012::move_walls`] moves walls with their prescribed velocity.
+//! - [`penetration`]: fluid particles inside a wall found every step, an error by default or
+//!   put back on the surface and counted.
 //!
 //! How walls enter the other systems (each only when the scene has walls):
 //! - neighbours: walls are in the list, flagged by `NeighbourList::wall`;
@@ -17,6 +19,7 @@
 //!   turns kinetic energy into heat without loss.
 
 pub mod adami2012;
+pub mod penetration;
 
 use crate::dim::Dim;
 use crate::error::SphResult;
@@ -27,7 +30,8 @@ use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
 
 /// The wall treatment of Adami, Hu & Adams (2012): the boundary as a resource,
-/// [`adami2012::move_walls`] in the Drift set (after the fluid's drift) and
+/// [`adami2012::move_walls`] in the Drift set (after the fluid's drift),
+/// [`penetration::wall_penetration`] in the Neighbours set (after the search) and
 /// [`adami2012::extrapolate_walls`] in the Walls set.
 impl<D: Dim> SphPlugin<D> for WallBoundary {
     fn name(&self) -> &'static str {
@@ -42,10 +46,14 @@ impl<D: Dim> SphPlugin<D> for WallBoundary {
     }
     fn describe(&self, m: &mut RunMetadata) {
         m.set("walls", self.slip.name());
+        m.set("wall_penetration", format!("{:?}", self.penetration));
     }
     fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
         sim.world_mut().insert_resource(*self);
+        sim.world_mut()
+            .insert_resource(penetration::WallPenetrationCount::default());
         sim.add_system(SphSystems::Drift, adami2012::move_walls::<D>)
+            .add_system(SphSystems::Neighbours, penetration::wall_penetration::<D>)
             .add_system(SphSystems::Walls, adami2012::extrapolate_walls::<D>);
         Ok(())
     }

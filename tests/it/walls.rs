@@ -74,7 +74,10 @@ fn free_slip_walls_let_the_channel_flow_as_a_plug() {
     let t = 0.05;
     let plug = |slip: WallSlip| {
         let mut sim = scene.build(None).unwrap();
-        sim.world_mut().insert_resource(WallBoundary { slip });
+        sim.world_mut().insert_resource(WallBoundary {
+            slip,
+            ..Default::default()
+        });
         sim.run_until(t).unwrap();
         let world = sim.world_mut();
         world
