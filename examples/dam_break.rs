@@ -115,10 +115,21 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         let steps = sim.clock().step;
         let wall = started.elapsed().as_secs_f64();
         sim.finish()?;
+        let (inside, corrected, deepest) = scene.wall_corrections(&sim);
         println!(
-            "# a = {a}: {steps} steps in {wall:.1} s, {:.3e} particle-steps/s",
-            n as f64 * steps as f64 / wall
+            "# a = {a}: {steps} steps in {wall:.1} s, {:.3e} particle-steps/s; {inside} fluid \
+             particles found inside walls over the run, {corrected} put back on the surface \
+             (deepest {:.2e} dx)",
+            n as f64 * steps as f64 / wall,
+            deepest / scene.dx()
         );
+        lines.push(format!(
+            "RESULT case=dam_break_walls a={a} n={} T_max={} steps={steps} inside={inside} \
+             corrected={corrected} depth_max_over_dx={:.3e}",
+            args.n,
+            args.t_max,
+            deepest / scene.dx()
+        ));
         series.push(Series {
             label: format!("ecsph, a = {a} m"),
             points: front,

@@ -102,9 +102,14 @@ pub enum SphError {
          (by id) particle {id} at {position:?} in the cell of wall particle {wall_id} at \
          {wall_position:?}; likely cause: the fluid reached the wall faster than its pressure \
          pushes back (raise c0 or lower the CFL number), or the wall is thinner than the kernel \
-         support (scene::wall_layers_for); WallBoundary {{ penetration: \
-         WallPenetration::PushOut, .. }} puts such particles back on the surface and counts \
-         them instead"
+         support (scene::wall_layers_for); {}",
+        if *no_way_out {
+            "it is too deep for a way out within the kernel support (WallPenetration::PushOut \
+             could not place it)"
+        } else {
+            "WallBoundary { penetration: WallPenetration::PushOut, .. } puts such particles \
+             back on the surface and counts them instead"
+        }
     )]
     WallPenetration {
         /// Step.
@@ -121,6 +126,8 @@ pub enum SphError {
         wall_id: u64,
         /// That wall particle's position (m).
         wall_position: Vec<f64>,
+        /// With `PushOut`: the particle had no way out within reach.
+        no_way_out: bool,
     },
     /// Two particles occupy the same position: the direction of their pair force is
     /// undefined.

@@ -351,6 +351,8 @@ pub struct Diagnostics {
     pub inside_walls: u64,
     /// Of those, how many were put back on the wall surface (`WallPenetration::PushOut`).
     pub wall_corrections: u64,
+    /// The deepest of them, measured along the way it came in (m; 0 when none).
+    pub wall_depth_max: f64,
     /// `sum_i |m_i e_i|` (J): the scale of the internal energy's round-off, against which
     /// the energy check judges a change of the total.
     pub energy_magnitude: f64,

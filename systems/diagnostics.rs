@@ -100,7 +100,7 @@ pub fn diagnostics<D: Dim>(
     }
     d.energy_magnitude = magnitude;
     if let Some(p) = penetration {
-        (d.inside_walls, d.wall_corrections) = (p.inside, p.corrected);
+        (d.inside_walls, d.wall_corrections, d.wall_depth_max) = (p.inside, p.corrected, p.deepest);
     }
     log.push(d.clone());
     *diag = d;

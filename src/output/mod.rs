@@ -267,8 +267,9 @@ pub const META_PREFIX: &str = "ecsph.";
 ///   the diagnostics fields and the particle table's `time` carried no unit.
 /// - 1: `internal` and `total` relative to the EOS reference state
 ///   (`ecsph.internal_energy_reference`, J/kg), units on every field.
-/// - 2: the diagnostics gain `inside_walls` and `wall_corrections` (fluid particles found in
-///   a wall, and put back on its surface, in that step); the particle table is unchanged.
+/// - 2: the diagnostics gain `inside_walls`, `wall_corrections` (fluid particles found in a
+///   wall, and put back on its surface, in that step) and `wall_depth_max` (m, the deepest);
+///   the particle table is unchanged.
 pub const SCHEMA_VERSION: u32 = 2;
 
 /// The state of a run's Parquet output (a resource).
@@ -691,6 +692,7 @@ pub fn diagnostics_schema<D: Dim>() -> SchemaRef {
     fields.push(Field::new("particles", DataType::UInt64, false));
     fields.push(Field::new("inside_walls", DataType::UInt64, false));
     fields.push(Field::new("wall_corrections", DataType::UInt64, false));
+    fields.push(f64("wall_depth_max", "m"));
     Arc::new(Schema::new(fields))
 }
 
@@ -746,6 +748,7 @@ fn diagnostics_batch<D: Dim>(
     ] {
         cols.push(Arc::new(rows.iter().map(g).collect::<UInt64Array>()));
     }
+    cols.push(f(&|d| d.wall_depth_max));
     RecordBatch::try_new(diagnostics_schema::<D>(), cols)
 }
 

@@ -24,6 +24,7 @@ use crate::resources::{DensityForm, Domain, WallBoundary, WallSlip};
 use crate::scene::{fluid_block, wall_layers, wall_layers_for};
 use crate::simulation::Simulation;
 use crate::systems::dissipation::MonaghanClearyGingold;
+use crate::systems::walls::penetration::{WallPenetration, WallPenetrationCount};
 use bevy_ecs::prelude::With;
 use glam::DVec2;
 
@@ -57,6 +58,10 @@ pub struct DamBreak {
     pub delta: f64,
     /// The wall probe's height over `a` (on the right wall).
     pub probe_height: f64,
+    /// Fluid particles found inside a wall: [`WallPenetration::PushOut`] here, counted. The
+    /// impact on the far wall brings particles to its surface: measured at `n = 40`, the first
+    /// at `T = 3.2`, 6e-4 dx deep (VALIDATION.md); `WallPenetration::Error` stops there.
+    pub penetration: WallPenetration,
 }
 
 impl Default for DamBreak {
@@ -71,6 +76,7 @@ impl Default for DamBreak {
             alpha: 0.02,
             delta: 0.1,
             probe_height: 0.2,
+            penetration: WallPenetration::PushOut,
         }
     }
 }
@@ -113,7 +119,7 @@ impl DamBreak {
             .density(DensityForm::Continuity { delta: self.delta })
             .walls(WallBoundary {
                 slip: WallSlip::FreeSlip,
-                ..Default::default()
+                penetration: self.penetration,
             });
         if let Some(o) = output {
             b = b.output(o);
@@ -143,6 +149,16 @@ impl DamBreak {
         }
         sim.initialize()?;
         Ok(sim)
+    }
+
+    /// Fluid particles found inside the walls and pushed back out over the steps run, and the
+    /// deepest (m).
+    pub fn wall_corrections(&self, sim: &Simulation<D2>) -> (u64, u64, f64) {
+        sim.world()
+            .get_resource::<WallPenetrationCount>()
+            .map_or((0, 0, 0.0), |c| {
+                (c.total_inside, c.total_corrected, c.deepest_ever)
+            })
     }
 
     /// The surge front over `a`: the largest fluid `x` plus half a spacing.

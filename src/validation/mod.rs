@@ -8,3 +8,4 @@ pub mod elliptical_drop;
 pub mod hydrostatic;
 pub mod standing_wave;
 pub mod taylor_green;
+pub mod wall_jet;

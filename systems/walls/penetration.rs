@@ -10,10 +10,11 @@
 //! neighbours (the cube test is exact for axis-aligned wall lattices; the support radius
 //! exceeds `a_w` so every cube that could hold `i` is a neighbour).
 //!
-//! The push-out moves `i` through the face of its cube nearest to it whose far side is not
-//! solid (so a particle in the top layer of a wall leaves through the top), to just outside
-//! the surface, and removes the component of its velocity relative to the wall that points
-//! into the wall. It runs after the neighbour search, so the moved particle's neighbours are
+//! The push-out moves `i` along the axis that leaves the solid soonest on the side of its
+//! fluid neighbours (so a particle in the top layer of a wall leaves through the top, and no
+//! particle is ever pushed through a wall to its far side), to just outside the surface, and removes the component of its velocity relative to the wall that points
+//! into the wall (of both the predicted velocity and the half-step velocity the closing kick
+//! starts from). It runs after the neighbour search, so the moved particle's neighbours are
 //! those of its position before the correction for the rest of the step (it moved less than
 //! one wall spacing).
 
@@ -39,13 +40,24 @@ pub enum WallPenetration {
     PushOut,
 }
 
-/// Fluid particles found inside walls in the current step, and how many were pushed out.
-#[derive(Resource, Copy, Clone, Debug, Default, PartialEq, Eq)]
+/// Fluid particles found inside walls in the current step, how many were pushed out, and
+/// the same summed over the steps this process ran (the diagnostics table holds the
+/// per-step values across restarts).
+#[derive(Resource, Copy, Clone, Debug, Default, PartialEq)]
 pub struct WallPenetrationCount {
     /// Found inside a wall this step.
     pub inside: u64,
     /// Put back on the surface this step ([`WallPenetration::PushOut`]).
     pub corrected: u64,
+    /// The longest way out of the solid among them (m): how deep the deepest one was, along
+    /// the way it came in (0 when none).
+    pub deepest: f64,
+    /// `inside` summed over the steps run.
+    pub total_inside: u64,
+    /// `corrected` summed over the steps run.
+    pub total_corrected: u64,
+    /// The largest `deepest` of the steps run (m).
+    pub deepest_ever: f64,
 }
 
 /// Scratch of [`wall_penetration`].
@@ -55,8 +67,20 @@ pub struct PenetrationScratch<D: Dim> {
     walls: Vec<(f64, D::Vector)>,
     /// `u^(n+1/2)` per slot (fluid only).
     mid: Vec<D::Vector>,
-    /// Per fluid slot: `(wall slot, exit displacement, face normal)` for a particle inside.
-    out: Vec<Option<(u32, D::Vector, D::Vector)>>,
+    /// Per fluid slot, for a particle inside: the wall slot holding it and its way out
+    /// (`None`: no way out within reach).
+    out: Vec<Option<(u32, Option<Exit<D::Vector>>)>>,
+}
+
+/// The way out of the solid for one particle (see [`find_exit`]).
+#[derive(Copy, Clone, Debug, PartialEq)]
+pub struct Exit<V> {
+    /// The displacement to just outside the solid (m).
+    pub shift: V,
+    /// The outward normals of the faces crossed, `crossed` of them.
+    pub normals: [V; 3],
+    /// How many faces the path crosses (1 to 3).
+    pub crossed: usize,
 }
 
 /// Whether `rij = r_i - r_w` lies strictly inside the cube of half side `half`.
@@ -65,18 +89,22 @@ fn in_cube<V: Vector>(rij: V, half: f64) -> bool {
     (0..V::DIM).all(|k| rij.get(k).abs() < half)
 }
 
-/// For a fluid slot `i` inside some wall cube: the wall slot, the displacement that takes it
-/// back out of the solid, and the outward normal of the face it leaves through.
+/// `None` for a fluid slot `i` outside every wall cube; for one inside, the wall slot whose
+/// cube holds it and its way out: the displacement that takes it out of the solid and the
+/// outward normals of the faces it leaves through (up to three; a concave corner takes two).
 ///
-/// The way out is back along the particle's drift relative to the wall, `-(u_i^(n+1/2) -
-/// u_w)` (`mid[i]`; the way it came in), through as many cubes as lie on that ray; a particle
-/// at rest relative to the wall leaves towards its fluid neighbours.
+/// The candidates are the paths of up to three axis moves, each leaving the cube it is in
+/// through one face, that end outside every cube; only those whose end lies within reach of
+/// the particle's neighbour list count (beyond it a cube could go unseen). The way out is the
+/// shortest path that leads towards the particle's fluid neighbours (towards the fluid, never
+/// through the wall to its far side), or, with no fluid neighbour, back against its drift
+/// relative to the wall (`mid[i] = u_i^(n+1/2)`); no way out within reach is `Some((w, None))`.
 pub fn find_exit<D: Dim>(
     list: &NeighbourList<D>,
     walls: &[(f64, D::Vector)],
     mid: &[D::Vector],
     i: usize,
-) -> Option<(u32, D::Vector, D::Vector)> {
+) -> Option<(u32, Option<Exit<D::Vector>>)> {
     // The cube holding the point `r_i + off`: (wall slot, point relative to its centre).
     let host = |off: D::Vector| {
         let mut found = None;
@@ -88,41 +116,62 @@ pub fn find_exit<D: Dim>(
         found
     };
     let (first, _) = host(D::Vector::ZERO)?;
-    let mut d = -(mid[i] - walls[first].1);
-    if !(d.length_squared() > 0.0) {
-        d = D::Vector::ZERO;
-        list.for_each_neighbour(i, |f, rif| {
-            if !list.is_wall(f) {
-                d = d - rif;
-            }
-        });
+    let mut towards = D::Vector::ZERO;
+    list.for_each_neighbour(i, |f, rif| {
+        if !list.is_wall(f) {
+            towards -= rif;
+        }
+    });
+    if !(towards.length_squared() > 0.0) {
+        towards = -(mid[i] - walls[first].1);
     }
-    if !(d.length_squared() > 0.0) {
-        d.set(D::N - 1, 1.0);
-    }
-    let d = d / d.length();
-    let (mut off, mut normal) = (D::Vector::ZERO, D::Vector::ZERO);
-    // Each pass leaves one cube; the support holds a few cubes along any ray.
-    for _ in 0..64 {
-        let Some((w, local)) = host(off) else {
-            break;
-        };
-        let half = walls[w].0;
-        let (mut s, mut axis) = (f64::INFINITY, 0);
-        for k in 0..D::N {
-            let dk = d.get(k);
-            if dk != 0.0 {
-                let sk = (half.copysign(dk) - local.get(k)) / dk;
-                if sk < s {
-                    (s, axis) = (sk, k);
+    // A cube holding a point within `reach` of `r_i` has its centre within the support.
+    let reach = list.radius - walls[first].0 * (D::N as f64).sqrt();
+    let mut frontier: Vec<(D::Vector, Vec<D::Vector>)> = vec![(D::Vector::ZERO, Vec::new())];
+    let mut candidates: Vec<(D::Vector, Vec<D::Vector>)> = Vec::new();
+    for _ in 0..3 {
+        let mut next = Vec::new();
+        for (off, normals) in frontier {
+            let Some((w, local)) = host(off) else {
+                candidates.push((off, normals));
+                continue;
+            };
+            let half = walls[w].0;
+            for k in 0..D::N {
+                for sign in [1.0, -1.0] {
+                    let mut n = D::Vector::ZERO;
+                    n.set(k, sign);
+                    if normals.last().is_some_and(|&p| p == -n) {
+                        continue;
+                    }
+                    let moved = off + n * (half - sign * local.get(k) + 1e-3 * half);
+                    if moved.length() < reach {
+                        let mut path = normals.clone();
+                        path.push(n);
+                        next.push((moved, path));
+                    }
                 }
             }
         }
-        off = off + d * (s + 1e-3 * half);
-        normal = D::Vector::ZERO;
-        normal.set(axis, 1.0f64.copysign(d.get(axis)));
+        frontier = next;
     }
-    Some((first as u32, off, normal))
+    candidates.extend(frontier.into_iter().filter(|(off, _)| host(*off).is_none()));
+    let shortest = |c: &mut dyn Iterator<Item = &(D::Vector, Vec<D::Vector>)>| {
+        c.min_by(|a, b| a.0.length_squared().total_cmp(&b.0.length_squared()))
+            .cloned()
+    };
+    let exit = shortest(&mut candidates.iter().filter(|c| c.0.dot(towards) > 0.0))
+        .or_else(|| shortest(&mut candidates.iter()))
+        .map(|(shift, path)| {
+            let mut normals = [D::Vector::ZERO; 3];
+            normals[..path.len()].copy_from_slice(&path);
+            Exit {
+                shift,
+                normals,
+                crossed: path.len(),
+            }
+        });
+    Some((first as u32, exit))
 }
 
 /// Finds the fluid particles inside walls (see the [module](self)); with
@@ -143,13 +192,13 @@ pub fn wall_penetration<D: Dim>(
             &ParticleId,
             &mut Position<D>,
             &mut Velocity<D>,
-            &HalfStep<D>,
+            &mut HalfStep<D>,
         ),
         (With<Fluid>, Without<Wall>),
     >,
     mut scratch: Local<PenetrationScratch<D>>,
 ) {
-    *count = WallPenetrationCount::default();
+    (count.inside, count.corrected, count.deepest) = (0, 0, 0.0);
     if list.walls == 0 {
         return;
     }
@@ -177,45 +226,65 @@ pub fn wall_penetration<D: Dim>(
     });
     let inside = out.iter().filter(|o| o.is_some()).count() as u64;
     count.inside = inside;
+    count.deepest = out
+        .iter()
+        .flatten()
+        .filter_map(|(_, exit)| exit.map(|e| e.shift.length()))
+        .fold(0.0, f64::max);
+    count.total_inside += inside;
+    count.deepest_ever = count.deepest_ever.max(count.deepest);
     if inside == 0 {
         return;
     }
-    match boundary.penetration {
-        WallPenetration::Error => {
-            let (id, r, wall_slot) = fluid
-                .iter()
-                .filter_map(|(d, id, r, _, _)| out[d.0 as usize].map(|(w, _, _)| (id.0, r.0, w)))
-                .min_by_key(|&(id, _, _)| id)
-                .expect("a particle inside");
-            let (wall_id, wall_position) = walls
-                .iter()
-                .find(|(d, ..)| d.0 == wall_slot)
-                .map(|(d, wid, ..)| (wid.0, l.positions[d.0 as usize]))
-                .expect("the wall slot holds a wall");
-            status.fail(SphError::WallPenetration {
-                step: clock.step,
-                time: clock.time,
-                count: inside,
-                id,
-                position: (0..D::N).map(|k| r.get(k)).collect(),
-                wall_id,
-                wall_position: (0..D::N).map(|k| wall_position.get(k)).collect(),
-            });
-        }
-        WallPenetration::PushOut => {
-            for (d, _, mut r, mut u, _) in &mut fluid {
-                let Some((w, shift, n)) = out[d.0 as usize] else {
-                    continue;
-                };
-                r.0 = domain.wrap(r.0 + shift);
-                list.positions[d.0 as usize] = r.0;
-                let into = (u.0 - walls_ref[w as usize].1).dot(n);
-                if into < 0.0 {
-                    u.0 -= n * into;
+    // With PushOut, a particle with no way out within reach is an error all the same.
+    let stuck = |o: &Option<(u32, Option<Exit<D::Vector>>)>| match boundary.penetration {
+        WallPenetration::Error => o.is_some(),
+        WallPenetration::PushOut => matches!(o, Some((_, None))),
+    };
+    let failing = fluid
+        .iter()
+        .filter(|(d, ..)| stuck(&out[d.0 as usize]))
+        .map(|(d, id, r, _, _)| (id.0, r.0, out[d.0 as usize].map_or(0, |(w, _)| w)))
+        .min_by_key(|&(id, _, _)| id);
+    if let Some((id, r, wall_slot)) = failing {
+        let (wall_id, wall_position) = walls
+            .iter()
+            .find(|(d, ..)| d.0 == wall_slot)
+            .map(|(d, wid, ..)| (wid.0, l.positions[d.0 as usize]))
+            .expect("the wall slot holds a wall");
+        status.fail(SphError::WallPenetration {
+            step: clock.step,
+            time: clock.time,
+            count: inside,
+            id,
+            position: (0..D::N).map(|k| r.get(k)).collect(),
+            wall_id,
+            wall_position: (0..D::N).map(|k| wall_position.get(k)).collect(),
+            no_way_out: boundary.penetration == WallPenetration::PushOut,
+        });
+        return;
+    }
+    if boundary.penetration == WallPenetration::PushOut {
+        for (d, _, mut r, mut u, mut mid) in &mut fluid {
+            let Some((w, Some(exit))) = out[d.0 as usize] else {
+                continue;
+            };
+            r.0 = domain.wrap(r.0 + exit.shift);
+            list.positions[d.0 as usize] = r.0;
+            // Both the predicted velocity and the half-step one the closing kick starts from
+            // lose their part into the wall, through every face crossed.
+            let u_w = walls_ref[w as usize].1;
+            for n in &exit.normals[..exit.crossed] {
+                for v in [&mut u.0, &mut mid.velocity] {
+                    let into = (*v - u_w).dot(*n);
+                    if into < 0.0 {
+                        *v -= *n * into;
+                    }
                 }
-                count.corrected += 1;
             }
+            count.corrected += 1;
         }
+        count.total_corrected += count.corrected;
     }
 }
 
@@ -297,20 +366,36 @@ mod tests {
             *w.resource::<WallPenetrationCount>(),
             WallPenetrationCount {
                 inside: 2,
-                corrected: 2
+                corrected: 2,
+                total_inside: 2,
+                total_corrected: 2,
+                ..*w.resource::<WallPenetrationCount>()
             }
         );
+        // The deep one: from y = -0.17 straight up to the surface (plus the margin).
+        let deepest = w.resource::<WallPenetrationCount>().deepest;
+        assert!((deepest - 0.17).abs() < 1e-3, "{deepest}");
         assert_eq!(after[0], fluid[0]);
         for k in 1..3 {
             let (r, u) = after[k];
             assert!(r.y > 0.0 && r.y < 1e-3, "{r}");
-            // Back along the way it came: x moves by -u_x / u_y of the rise.
-            let rise = r.y - fluid[k].0.y;
-            let expect_x = fluid[k].0.x + fluid[k].1.x / fluid[k].1.y * rise;
-            assert!((r.x - expect_x).abs() < 1e-12, "{r} vs {expect_x}");
+            assert_eq!(r.x, fluid[k].0.x);
             assert_eq!(u, DVec2::new(fluid[k].1.x, 0.0));
         }
         assert!(w.resource::<RunStatus>().error.is_none());
+    }
+
+    /// A particle inside the floor already moving back up (its drift reversed): it still leaves towards the fluid, never through the floor.
+    #[test]
+    fn the_way_out_is_towards_the_fluid_whatever_the_velocity() {
+        let fluid = [
+            (DVec2::new(0.45, 0.05), DVec2::ZERO),
+            (DVec2::new(0.45, -0.04), DVec2::new(0.0, 1.0)),
+        ];
+        let mut w = world(WallPenetration::PushOut, &fluid);
+        let (r, u) = run(&mut w)[1];
+        assert!(r.y > 0.0 && r.y < 1e-3 && r.x == 0.45, "{r}");
+        assert_eq!(u, DVec2::new(0.0, 1.0), "moving out already: kept");
     }
 
     #[test]

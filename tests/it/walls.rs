@@ -153,3 +153,101 @@ fn wall_particles_need_the_wall_treatment() {
         "{err}"
     );
 }
+
+/// A jet at `U = 2 m/s` onto the top of a plate (`c0 = 10 (U + sqrt(2 g h_j))`, dx = 0.02):
+/// with the default policy the first particle to reach the plate stops the run with an error
+/// naming it (measured: at the first impact, step 366); with `PushOut` the run goes on, every
+/// particle found is put back and counted, none is inside the plate after any step (a
+/// brute-force test against the plate's box), and none went deeper than the compression of
+/// one spacing, `(U / c0) dx` (measured 1.1e-2 dx against the bound 5.0e-2 dx; the depth
+/// halves when c0 doubles, VALIDATION.md).
+#[test]
+fn a_jet_on_a_wall_top_is_an_error_by_default_and_pushed_out_when_asked() {
+    use ecsph::validation::wall_jet::WallJet;
+    let strict = WallJet {
+        dx: 0.02,
+        ..Default::default()
+    };
+    let mut sim = strict.build().unwrap();
+    let err = sim.run_until(0.25).unwrap_err();
+    let SphError::WallPenetration { id, position, .. } = &err else {
+        panic!("{err}")
+    };
+    eprintln!("default policy: {err}");
+    assert!(
+        position[0].abs() < strict.plate_half_width() && position[1] < 0.0,
+        "{id}"
+    );
+    let scene = WallJet {
+        penetration: WallPenetration::PushOut,
+        ..strict
+    };
+    let mut sim = scene.build().unwrap();
+    let n0 = sim.particle_count();
+    while sim.clock().time < 0.25 {
+        sim.step().unwrap();
+        assert_eq!(scene.inside_plate(&mut sim), 0, "step {}", sim.clock().step);
+    }
+    let c = *sim.world().resource::<WallPenetrationCount>();
+    eprintln!(
+        "push-out: {} steps, {} found and put back, deepest {:.3e} dx",
+        sim.clock().step,
+        c.total_corrected,
+        c.deepest_ever / scene.dx
+    );
+    assert_eq!(sim.particle_count(), n0);
+    assert!(c.total_inside > 0 && c.total_corrected == c.total_inside);
+    let bound = scene.speed / scene.c0() * scene.dx;
+    assert!(
+        c.deepest_ever > 0.0 && c.deepest_ever < bound,
+        "{} vs {bound}",
+        c.deepest_ever
+    );
+}
+
+/// The dam break run to T = 20 (impacts on the far wall, the plunging breaker, sloshing;
+/// n = 10): no particle lost, none inside a wall after any step (a brute-force test against
+/// the tank's walls), and the diagnostics count the ones put back.
+#[test]
+fn dam_break_to_t_20_loses_no_particle_and_leaves_none_in_a_wall() {
+    use ecsph::validation::dam_break::DamBreak;
+    let scene = DamBreak {
+        n: 10,
+        ..Default::default()
+    };
+    let mut sim = scene.build(None).unwrap();
+    let n0 = sim.particle_count();
+    let (a, end) = (scene.a, scene.time_of(20.0));
+    let mut steps = 0;
+    while sim.clock().time < end {
+        sim.step().unwrap();
+        steps += 1;
+        if steps % 10 == 0 || sim.diagnostics().inside_walls > 0 {
+            let world = sim.world_mut();
+            let bad: Vec<_> = world
+                .query_filtered::<(&ParticleId, &Position<D2>, &Velocity<D2>), With<Fluid>>()
+                .iter(world)
+                .filter(|(_, r, _)| {
+                    r.0.y < 0.0 || r.0.x < 0.0 || (r.0.x > 4.0 * a && r.0.y < 8.0 * a)
+                })
+                .map(|(id, r, u)| (id.0, r.0, u.0))
+                .collect();
+            if !bad.is_empty() {
+                eprintln!(
+                    "step {steps}: {bad:?}; inside this step {}",
+                    sim.diagnostics().inside_walls
+                );
+            }
+            let inside = bad.len();
+            assert_eq!(inside, 0, "step {steps}");
+        }
+    }
+    assert_eq!(sim.particle_count(), n0);
+    let (found, corrected, deepest) = scene.wall_corrections(&sim);
+    eprintln!(
+        "dam break n = 10 to T = 20: {steps} steps, {found} found in walls and put back, \
+         deepest {:.2e} dx",
+        deepest / scene.dx()
+    );
+    assert_eq!(found, corrected);
+}
