@@ -1,6 +1,8 @@
 //! The 2D dam break: a water column `a` wide and `2a` high at rest against the left wall of
-//! a tank `4a` long (open top, walls `8a` high, above the inviscid run-up on the far wall),
-//! collapsing under gravity `g`.
+//! a closed tank `4a` long and `8a` high, collapsing under gravity `g`. The lid is there for
+//! long runs: the thin film that runs up the far wall after the first impact reaches `8a`
+//! at 40 particles across `a` (`T = 7`), and an open tank of that height loses it over the
+//! wall.
 //!
 //! Free surface by the continuity form of density with delta-SPH diffusion; walls by the
 //! Adami et al. (2012) condition, free-slip, with MCG carrying an artificial viscosity
@@ -107,7 +109,7 @@ impl DamBreak {
         let nu = self.alpha * h * self.c0() / 8.0;
         let mut b = Simulation::<D2>::builder()
             .name("dam_break")
-            // Room for splashes that leave the tank over its walls.
+            // The box around the closed tank, with room to spare.
             .domain(Domain::bounded(
                 DVec2::new(-pad - 2.0 * a, -pad),
                 DVec2::new(tank.x + pad + 2.0 * a, 20.0 * a),
@@ -135,7 +137,7 @@ impl DamBreak {
             tank,
             dx,
             layers,
-            [[true, true], [true, false], [false; 2]],
+            [[true, true], [true, true], [false; 2]],
         );
         sim.spawn_walls(&walls, dx, |_| DVec2::ZERO);
         // Hydrostatic start, p = rho0 g (2a - y).

@@ -67,6 +67,8 @@ pub struct PenetrationScratch<D: Dim> {
     walls: Vec<(f64, D::Vector)>,
     /// `u^(n+1/2)` per slot (fluid only).
     mid: Vec<D::Vector>,
+    /// Whether the fluid particle in a slot lies inside a wall cube.
+    flags: Vec<bool>,
     /// Per fluid slot, for a particle inside: the wall slot holding it and its way out
     /// (`None`: no way out within reach).
     out: Vec<Option<(u32, Option<Exit<D::Vector>>)>>,
@@ -96,13 +98,15 @@ fn in_cube<V: Vector>(rij: V, half: f64) -> bool {
 /// The candidates are the paths of up to three axis moves, each leaving the cube it is in
 /// through one face, that end outside every cube; only those whose end lies within reach of
 /// the particle's neighbour list count (beyond it a cube could go unseen). The way out is the
-/// shortest path that leads towards the particle's fluid neighbours (towards the fluid, never
-/// through the wall to its far side), or, with no fluid neighbour, back against its drift
-/// relative to the wall (`mid[i] = u_i^(n+1/2)`); no way out within reach is `Some((w, None))`.
+/// shortest path that leads towards the particle's fluid neighbours outside the walls
+/// (`inside[j]` false: towards the fluid, never through a wall to its far side), or, with
+/// none, back against its drift relative to the wall (`mid[i] = u_i^(n+1/2)`), or away from
+/// the wall mass around it; no way out within reach is `Some((w, None))`.
 pub fn find_exit<D: Dim>(
     list: &NeighbourList<D>,
     walls: &[(f64, D::Vector)],
     mid: &[D::Vector],
+    inside: &[bool],
     i: usize,
 ) -> Option<(u32, Option<Exit<D::Vector>>)> {
     // The cube holding the point `r_i + off`: (wall slot, point relative to its centre).
@@ -116,15 +120,20 @@ pub fn find_exit<D: Dim>(
         found
     };
     let (first, _) = host(D::Vector::ZERO)?;
-    let mut towards = D::Vector::ZERO;
-    list.for_each_neighbour(i, |f, rif| {
-        if !list.is_wall(f) {
-            towards -= rif;
+    // Which side is out: towards its fluid neighbours that are outside the walls, else back
+    // against its drift, else away from the wall mass around it.
+    let (mut away, mut towards) = (D::Vector::ZERO, D::Vector::ZERO);
+    list.for_each_neighbour(i, |j, rij| {
+        if list.is_wall(j) {
+            away += rij;
+        } else if !inside[j] {
+            towards -= rij;
         }
     });
-    if !(towards.length_squared() > 0.0) {
-        towards = -(mid[i] - walls[first].1);
-    }
+    let out_side = [towards, -(mid[i] - walls[first].1), away]
+        .into_iter()
+        .find(|v| v.length_squared() > 0.0)
+        .unwrap_or(D::Vector::ZERO);
     // A cube holding a point within `reach` of `r_i` has its centre within the support.
     let reach = list.radius - walls[first].0 * (D::N as f64).sqrt();
     let mut frontier: Vec<(D::Vector, Vec<D::Vector>)> = vec![(D::Vector::ZERO, Vec::new())];
@@ -144,7 +153,10 @@ pub fn find_exit<D: Dim>(
                     if normals.last().is_some_and(|&p| p == -n) {
                         continue;
                     }
-                    let moved = off + n * (half - sign * local.get(k) + 1e-3 * half);
+                    // Past the face by a margin that grows with the travel, so that two
+                    // particles in one corner cell never land on one point.
+                    let travel = half - sign * local.get(k);
+                    let moved = off + n * (travel * 1.01 + 1e-3 * half);
                     if moved.length() < reach {
                         let mut path = normals.clone();
                         path.push(n);
@@ -160,7 +172,7 @@ pub fn find_exit<D: Dim>(
         c.min_by(|a, b| a.0.length_squared().total_cmp(&b.0.length_squared()))
             .cloned()
     };
-    let exit = shortest(&mut candidates.iter().filter(|c| c.0.dot(towards) > 0.0))
+    let exit = shortest(&mut candidates.iter().filter(|c| c.0.dot(out_side) > 0.0))
         .or_else(|| shortest(&mut candidates.iter()))
         .map(|(shift, path)| {
             let mut normals = [D::Vector::ZERO; 3];
@@ -202,7 +214,12 @@ pub fn wall_penetration<D: Dim>(
     if list.walls == 0 {
         return;
     }
-    let PenetrationScratch { walls: w, mid, out } = &mut *scratch;
+    let PenetrationScratch {
+        walls: w,
+        mid,
+        flags,
+        out,
+    } = &mut *scratch;
     gather(
         mid,
         list.len(),
@@ -217,11 +234,21 @@ pub fn wall_penetration<D: Dim>(
     );
     let (walls_ref, mid) = (&*w, &*mid);
     let l = &*list;
+    l.par_compute(flags, |i| {
+        !l.is_wall(i) && {
+            let mut hit = false;
+            l.for_each_neighbour(i, |j, rij| {
+                hit |= l.is_wall(j) && in_cube(rij, walls_ref[j].0);
+            });
+            hit
+        }
+    });
+    let flags = &*flags;
     l.par_compute(out, |i| {
-        if l.is_wall(i) {
-            None
+        if flags[i] {
+            find_exit(l, walls_ref, mid, flags, i)
         } else {
-            find_exit(l, walls_ref, mid, i)
+            None
         }
     });
     let inside = out.iter().filter(|o| o.is_some()).count() as u64;
@@ -306,6 +333,15 @@ mod tests {
     /// in the upper face of a free-standing block's top, each pushed out through the face a
     /// reader would expect.
     fn world(policy: WallPenetration, fluid: &[(DVec2, DVec2)]) -> World {
+        world_with(policy, fluid, [[false, false], [true, false], [false; 2]])
+    }
+
+    /// [`world`] with walls on the faces `walled` of the box `[0, 1]^2`.
+    fn world_with(
+        policy: WallPenetration,
+        fluid: &[(DVec2, DVec2)],
+        walled: crate::scene::Faces,
+    ) -> World {
         let dx = 0.1;
         let mut world = World::new();
         insert_default_resources::<D2>(
@@ -327,13 +363,7 @@ mod tests {
             id += 1;
         }
         // The floor: three layers below y = 0, x in [0, 1], no side walls.
-        for r in wall_layers::<D2>(
-            DVec2::ZERO,
-            DVec2::new(1.0, 1.0),
-            dx,
-            3,
-            [[false, false], [true, false], [false; 2]],
-        ) {
+        for r in wall_layers::<D2>(DVec2::ZERO, DVec2::new(1.0, 1.0), dx, 3, walled) {
             world.spawn(WallParticle::<D2>::new(id, r, DVec2::ZERO, dx * dx, 1.0));
             id += 1;
         }
@@ -374,11 +404,12 @@ mod tests {
         );
         // The deep one: from y = -0.17 straight up to the surface (plus the margin).
         let deepest = w.resource::<WallPenetrationCount>().deepest;
-        assert!((deepest - 0.17).abs() < 1e-3, "{deepest}");
+        assert!(deepest > 0.17 && deepest < 0.172, "{deepest}");
         assert_eq!(after[0], fluid[0]);
         for k in 1..3 {
             let (r, u) = after[k];
-            assert!(r.y > 0.0 && r.y < 1e-3, "{r}");
+            // Past the surface by 1e-3 a/2 + 1% of the travel.
+            assert!(r.y > 0.0 && r.y < 2e-3, "{r}");
             assert_eq!(r.x, fluid[k].0.x);
             assert_eq!(u, DVec2::new(fluid[k].1.x, 0.0));
         }
@@ -396,6 +427,29 @@ mod tests {
         let (r, u) = run(&mut w)[1];
         assert!(r.y > 0.0 && r.y < 1e-3 && r.x == 0.45, "{r}");
         assert_eq!(u, DVec2::new(0.0, 1.0), "moving out already: kept");
+    }
+
+    /// Two particles in the cell of a concave corner (floor and right wall): both leave
+    /// towards the fluid, through two faces, and never onto one point.
+    #[test]
+    fn a_concave_corner_sends_two_particles_to_two_points() {
+        let fluid = [
+            (DVec2::new(0.8, 0.2), DVec2::ZERO),
+            (DVec2::new(1.01, -0.02), DVec2::new(0.5, -0.5)),
+            (DVec2::new(1.03, -0.01), DVec2::new(0.5, -0.5)),
+        ];
+        let mut w = world_with(
+            WallPenetration::PushOut,
+            &fluid,
+            [[false, true], [true, false], [false; 2]],
+        );
+        let after = run(&mut w);
+        assert_eq!(w.resource::<WallPenetrationCount>().corrected, 2);
+        for &(r, u) in &after[1..] {
+            assert!(r.x < 1.0 && r.x > 0.99 && r.y > 0.0 && r.y < 0.01, "{r}");
+            assert_eq!(u, DVec2::ZERO, "both faces stop it");
+        }
+        assert_ne!(after[1].0, after[2].0);
     }
 
     #[test]
