@@ -18,6 +18,7 @@ use crate::resources::{DensityForm, Domain, WallBoundary, WallSlip};
 use crate::scene::{fluid_block, wall_layers, wall_layers_for};
 use crate::simulation::Simulation;
 use crate::systems::dissipation::PaperDissipation;
+use crate::systems::walls::penetration::WallPenetration;
 use crate::validation::elliptical_drop::DropDensity;
 use bevy_ecs::prelude::With;
 use glam::DVec2;
@@ -50,6 +51,11 @@ pub struct StandingWave {
     pub mach_factor: f64,
     /// Density (kg/m^2).
     pub rho0: f64,
+    /// Fluid particles found inside the floor: [`WallPenetration::PushOut`] here, counted.
+    /// Bottom particles settle onto the free-slip floor over the periods: measured at 20 per
+    /// wavelength, the first inside at t = 5.6 s (7 periods), 3e-4 dx deep (VALIDATION.md);
+    /// `WallPenetration::Error` stops there.
+    pub penetration: WallPenetration,
 }
 
 impl Default for StandingWave {
@@ -67,6 +73,7 @@ impl Default for StandingWave {
             g: 9.81,
             mach_factor: 10.0,
             rho0: 1000.0,
+            penetration: WallPenetration::PushOut,
         }
     }
 }
@@ -123,7 +130,7 @@ impl StandingWave {
             .body_force(DVec2::new(0.0, -self.g))
             .walls(WallBoundary {
                 slip: WallSlip::FreeSlip,
-                ..Default::default()
+                penetration: self.penetration,
             });
         if let DropDensity::Continuity(delta) = self.density {
             b = b.density(DensityForm::Continuity { delta });
