@@ -94,6 +94,14 @@ pub struct Wall;
 #[derive(Component, Copy, Clone, Debug, Default, PartialEq)]
 pub struct WallSlipVelocity<D: Dim>(pub D::Vector);
 
+/// The velocity of a wall's surface in its own plane while the wall particles stay where
+/// they are (m/s): a belt, a sliding lid, a rotating cylinder's skin. Optional, on wall
+/// particles; the no-slip condition and the friction heating take the wall's velocity as
+/// [`Velocity`] + this, while the wall is moved (and the continuity density sees it moving)
+/// with [`Velocity`] alone. So a lid-driven cavity needs no periodic belt of wall particles.
+#[derive(Component, Copy, Clone, Debug, Default, PartialEq)]
+pub struct SurfaceVelocity<D: Dim>(pub D::Vector);
+
 /// Everything a fluid particle needs, with derived quantities zeroed until the first
 /// evaluation.
 #[derive(Bundle, Clone, Debug)]

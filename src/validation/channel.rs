@@ -82,6 +82,10 @@ pub struct Channel {
     pub force: f64,
     /// Couette top-wall speed (m/s).
     pub wall_speed: f64,
+    /// Couette: the top wall stays in place and only its surface moves
+    /// ([`SurfaceVelocity`](crate::components::SurfaceVelocity)), instead of the wall
+    /// particles being translated.
+    pub sliding_lid: bool,
     /// Particle arrangement.
     pub lattice: Lattice,
 }
@@ -104,6 +108,7 @@ impl Channel {
             rho0: 1e3,
             force: 2e-4,
             wall_speed: 2.5e-5,
+            sliding_lid: false,
             lattice: Lattice::Hexagonal,
         }
     }
@@ -225,13 +230,26 @@ impl Channel {
         sim.spawn_fluid(&fluid, volume.sqrt(), |_| DVec2::ZERO);
         let (top, speed) = (self.width, self.wall_speed);
         let couette = self.flow == ChannelFlow::Couette;
-        sim.spawn_walls(&walls, volume.sqrt(), |r| {
-            if couette && r.y > top {
+        let lid = |r: DVec2| couette && r.y > top;
+        let moving = !self.sliding_lid;
+        let entities = sim.spawn_walls(&walls, volume.sqrt(), |r| {
+            if moving && lid(r) {
                 DVec2::new(speed, 0.0)
             } else {
                 DVec2::ZERO
             }
         });
+        if self.sliding_lid {
+            for (e, r) in entities.into_iter().zip(&walls) {
+                if lid(*r) {
+                    sim.world_mut()
+                        .entity_mut(e)
+                        .insert(crate::components::SurfaceVelocity::<D2>(DVec2::new(
+                            speed, 0.0,
+                        )));
+                }
+            }
+        }
         // The lattice's own summation density is rho0 up to its quadrature error: start at
         // rest density exactly.
         sim.calibrate_masses(self.rho0)?;

@@ -21,8 +21,8 @@ pub mod monaghan2005;
 pub mod morris1997;
 
 use crate::components::{
-    DenseIndex, Fluid, Force, Velocity, ViscousForce, ViscousHeating, Volume, Wall,
-    WallSlipVelocity,
+    DenseIndex, Fluid, Force, SurfaceVelocity, Velocity, ViscousForce, ViscousHeating, Volume,
+    Wall, WallSlipVelocity,
 };
 use crate::dim::{Dim, Vector};
 use crate::error::{SphError, SphResult};
@@ -289,13 +289,16 @@ pub fn dissipation<D: Dim, M: DissipationModel>(
         particles
             .iter()
             .map(|(d, u, v, ..)| (d.0, (u.0, v.0)))
-            .chain(walls.iter().map(|(d, _, slip, v)| (d.0, (slip.0, v.0)))),
+            .chain(walls.iter().map(|(d, _, slip, v, _)| (d.0, (slip.0, v.0)))),
     );
     if pairs == WallPairs::NoSlip {
         gather(
             wall_u,
             list.len(),
-            walls.iter().map(|(d, u, ..)| (d.0, u.0)),
+            // The frame of the friction heating: the wall's surface.
+            walls
+                .iter()
+                .map(|(d, u, _, _, s)| (d.0, u.0 + s.map_or(D::Vector::ZERO, |s| s.0))),
         );
     }
     with_kernel!(kernel.kind, K => dissipation_sums::<D, K, M>(&list, kernel.h, model, vel, pairs, wall_u, out));
@@ -316,6 +319,7 @@ pub type WallQuery<'w, 's, D> = Query<
         &'static Velocity<D>,
         &'static WallSlipVelocity<D>,
         &'static Volume,
+        Option<&'static SurfaceVelocity<D>>,
     ),
     (With<Wall>, Without<Fluid>),
 >;

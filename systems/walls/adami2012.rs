@@ -7,12 +7,14 @@
 //!   move with constant prescribed velocity);
 //! - no-slip velocity (eq. 22-23): `u~_w = sum_f u_f W_wf / sum_f W_wf` and the velocity the
 //!   wall shows the dissipation term `2 u_w - u~_w` (m/s), so that the interpolated velocity at
-//!   the wall surface is the wall's own.
+//!   the wall surface is the wall's own; `u_w` is the wall's [`Velocity`] plus its
+//!   [`SurfaceVelocity`] where it has one (a belt or sliding lid that stays in place).
 //!
 //! A wall particle with no fluid neighbour keeps `p_w = 0` and shows its own velocity.
 
 use crate::components::{
-    DenseIndex, Density, Fluid, Position, Pressure, Velocity, Wall, WallSlipVelocity,
+    DenseIndex, Density, Fluid, Position, Pressure, SurfaceVelocity, Velocity, Wall,
+    WallSlipVelocity,
 };
 use crate::dim::{Dim, Vector};
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
@@ -70,6 +72,7 @@ pub fn extrapolate_walls<D: Dim>(
         (
             &DenseIndex,
             &Velocity<D>,
+            Option<&SurfaceVelocity<D>>,
             &mut Pressure,
             &mut WallSlipVelocity<D>,
         ),
@@ -91,11 +94,13 @@ pub fn extrapolate_walls<D: Dim>(
     );
     let g = body_force.map_or(D::Vector::ZERO, |f| f.0);
     with_kernel!(kernel.kind, K => wall_sums::<D, K>(&list, kernel.h, g, gathered, out));
-    for (d, u, mut p, mut slip) in &mut walls {
+    for (d, u, surface, mut p, mut slip) in &mut walls {
+        // The velocity no-slip holds the fluid to: the wall's, plus its surface's own.
+        let u_wall = u.0 + surface.map_or(D::Vector::ZERO, |s| s.0);
         (p.0, slip.0) = match out[d.0 as usize] {
-            Some((pw, smoothed)) => (pw, u.0 * 2.0 - smoothed),
+            Some((pw, smoothed)) => (pw, u_wall * 2.0 - smoothed),
             // No fluid around: no pressure, and the wall's own velocity.
-            None => (0.0, u.0),
+            None => (0.0, u_wall),
         };
     }
 }

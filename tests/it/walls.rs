@@ -66,6 +66,39 @@ fn couette_within_one_percent_and_converging() {
     );
 }
 
+/// Couette flow driven by a sliding lid (`SurfaceVelocity`: the top wall's surface moves, its
+/// particles stay in place, no periodic belt): within 1% of the series solution at 40 across,
+/// as with a translated lid, and no wall particle moves.
+#[test]
+fn a_sliding_lid_drives_couette_flow_without_moving() {
+    let scene = Channel {
+        sliding_lid: true,
+        ..Channel::morris1997(ChannelFlow::Couette, 40)
+    };
+    let mut sim = scene.build(None).unwrap();
+    let walls_at = |sim: &mut Simulation<D2>| {
+        let world = sim.world_mut();
+        let mut v: Vec<(u64, DVec2)> = world
+            .query_filtered::<(&ParticleId, &Position<D2>), With<Wall>>()
+            .iter(world)
+            .map(|(id, r)| (id.0, r.0))
+            .collect();
+        v.sort_by_key(|p| p.0);
+        v
+    };
+    let before = walls_at(&mut sim);
+    let mut errors = Vec::new();
+    for t in [0.0225, 0.1125, 0.5] {
+        sim.run_until(t).unwrap();
+        errors.push(scene.linf_rel(&mut sim));
+    }
+    eprintln!("Couette, sliding lid, ny = 40, L_inf / v0: {errors:?}");
+    for e in &errors {
+        assert!(*e < 0.01, "{e}");
+    }
+    assert_eq!(walls_at(&mut sim), before);
+}
+
 /// Free-slip walls exert no shear: a body-force-driven channel accelerates as a plug,
 /// `u = F t` everywhere, while no-slip holds the wall layer back.
 #[test]
