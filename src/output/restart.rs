@@ -33,10 +33,6 @@ pub fn read_snapshot_from<R: parquet::file::reader::ChunkReader + 'static>(
     reader: R,
     path: &Path,
 ) -> SphResult<Snapshot> {
-    let corrupt = |message: String| SphError::Parquet {
-        path: path.display().to_string(),
-        message,
-    };
     std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| decode(reader, path))).unwrap_or_else(
         |panic| {
             let what = panic
@@ -44,9 +40,10 @@ pub fn read_snapshot_from<R: parquet::file::reader::ChunkReader + 'static>(
                 .map(|s| s.to_string())
                 .or_else(|| panic.downcast_ref::<String>().cloned())
                 .unwrap_or_default();
-            Err(corrupt(format!(
-                "the file is corrupt (the Parquet decoder stopped: {what})"
-            )))
+            Err(SphError::parquet(
+                path,
+                format!("the file is corrupt (the Parquet decoder stopped: {what})"),
+            ))
         },
     )
 }
@@ -55,10 +52,6 @@ fn decode<R: parquet::file::reader::ChunkReader + 'static>(
     reader: R,
     path: &Path,
 ) -> SphResult<Snapshot> {
-    let corrupt = |message: String| SphError::Parquet {
-        path: path.display().to_string(),
-        message,
-    };
     let length = reader.len();
     let builder =
         ParquetRecordBatchReaderBuilder::try_new(reader).map_err(|e| SphError::parquet(path, e))?;
@@ -74,10 +67,13 @@ fn decode<R: parquet::file::reader::ChunkReader + 'static>(
                     .checked_add(size as u64)
                     .is_some_and(|end| end <= length);
             if !inside {
-                return Err(corrupt(format!(
-                    "the file is corrupt: column chunk {c} of row group {g} claims bytes \
+                return Err(SphError::parquet(
+                    path,
+                    format!(
+                        "the file is corrupt: column chunk {c} of row group {g} claims bytes \
                      {start}..{start}+{size} of a {length}-byte file"
-                )));
+                    ),
+                ));
             }
         }
     }
@@ -108,10 +104,13 @@ fn decode<R: parquet::file::reader::ChunkReader + 'static>(
     let batch = arrow_select::concat::concat_batches(&schema, &batches)
         .map_err(|e| SphError::parquet(path, e))?;
     if i64::try_from(batch.num_rows()) != Ok(declared) {
-        return Err(corrupt(format!(
-            "the footer declares {declared} rows, the row groups hold {}: the file is corrupt",
-            batch.num_rows()
-        )));
+        return Err(SphError::parquet(
+            path,
+            format!(
+                "the footer declares {declared} rows, the row groups hold {}: the file is corrupt",
+                batch.num_rows()
+            ),
+        ));
     }
     Ok(Snapshot { batch, metadata })
 }

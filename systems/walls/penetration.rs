@@ -221,18 +221,13 @@ pub fn wall_penetration<D: Dim>(
         out,
     } = &mut *scratch;
     gather(
-        mid,
-        list.len(),
-        fluid.iter().map(|(d, _, _, _, h)| (d.0, h.velocity)),
-    );
-    gather(
         w,
         list.len(),
         walls
             .iter()
             .map(|(d, _, v, u)| (d.0, (0.5 * v.0.powf(1.0 / D::N as f64), u.0))),
     );
-    let (walls_ref, mid) = (&*w, &*mid);
+    let walls_ref = &*w;
     let l = &*list;
     l.par_compute(flags, |i| {
         !l.is_wall(i) && {
@@ -244,6 +239,16 @@ pub fn wall_penetration<D: Dim>(
         }
     });
     let flags = &*flags;
+    // The common case, every step of most runs: nothing inside, nothing more to do.
+    if !flags.contains(&true) {
+        return;
+    }
+    gather(
+        mid,
+        l.len(),
+        fluid.iter().map(|(d, _, _, _, h)| (d.0, h.velocity)),
+    );
+    let mid = &*mid;
     l.par_compute(out, |i| {
         if flags[i] {
             find_exit(l, walls_ref, mid, flags, i)
