@@ -102,6 +102,14 @@ pub struct WallSlipVelocity<D: Dim>(pub D::Vector);
 #[derive(Component, Copy, Clone, Debug, Default, PartialEq)]
 pub struct SurfaceVelocity<D: Dim>(pub D::Vector);
 
+/// The acceleration of a wall particle (m/s^2), for walls in prescribed accelerated motion
+/// (a shaken tank): optional, on wall particles. The extrapolated wall pressure (Adami, Hu &
+/// Adams 2012, eq. 27) uses `g - a_w`, so that the fluid at an accelerating wall feels the
+/// wall's inertia. Whatever prescribes the motion keeps it and the wall's [`Velocity`]
+/// consistent.
+#[derive(Component, Copy, Clone, Debug, Default, PartialEq)]
+pub struct WallAcceleration<D: Dim>(pub D::Vector);
+
 /// Everything a fluid particle needs, with derived quantities zeroed until the first
 /// evaluation.
 #[derive(Bundle, Clone, Debug)]

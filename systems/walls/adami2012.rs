@@ -3,8 +3,8 @@
 //!
 //! For each wall particle `w`, with sums over its fluid neighbours `f` only:
 //! - pressure (eq. 27): `p_w = [sum_f p_f W_wf + (g - a_w) . sum_f rho_f r_wf W_wf] / sum_f W_wf`
-//!   (Pa), `r_wf = r_w - r_f`, `g` the body force per unit mass (m/s^2), `a_w = 0` (walls
-//!   move with constant prescribed velocity);
+//!   (Pa), `r_wf = r_w - r_f`, `g` the body force per unit mass (m/s^2), `a_w` the wall's
+//!   [`WallAcceleration`] (m/s^2; zero without one);
 //! - no-slip velocity (eq. 22-23): `u~_w = sum_f u_f W_wf / sum_f W_wf` and the velocity the
 //!   wall shows the dissipation term `2 u_w - u~_w` (m/s), so that the interpolated velocity at
 //!   the wall surface is the wall's own; `u_w` is the wall's [`Velocity`] plus its
@@ -14,7 +14,7 @@
 
 use crate::components::{
     DenseIndex, Density, Fluid, Position, Pressure, SurfaceVelocity, Velocity, Wall,
-    WallSlipVelocity,
+    WallAcceleration, WallSlipVelocity,
 };
 use crate::dim::{Dim, Vector};
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
@@ -28,17 +28,18 @@ use bevy_ecs::prelude::*;
 #[derive(Default)]
 pub struct WallScratch<D: Dim> {
     fluid: Vec<(f64, f64, D::Vector)>,
-    out: Vec<Option<(f64, D::Vector)>>,
+    out: Vec<Option<WallAverages<D::Vector>>>,
 }
 
-/// Extrapolated `(p_w, u~_w)` at every wall particle of `list` that has fluid neighbours
-/// (`None` otherwise, and at fluid slots); `fluid[j] = (p_j, rho_j, u_j)` in cell order.
+/// The kernel averages at every wall particle of `list` that has fluid neighbours (`None`
+/// otherwise, and at fluid slots): `(sum_f p_f W_wf, sum_f rho_f r_wf W_wf, sum_f u_f W_wf)`
+/// over `sum_f W_wf`, so that eq. 27 is `p_w = p_avg + (g - a_w) . r_avg` and eq. 22
+/// `u~_w = u_avg`; `fluid[j] = (p_j, rho_j, u_j)` in cell order.
 pub fn wall_sums<D: Dim, K: Kernel>(
     list: &NeighbourList<D>,
     h: f64,
-    g: D::Vector,
     fluid: &[(f64, f64, D::Vector)],
-    out: &mut Vec<Option<(f64, D::Vector)>>,
+    out: &mut Vec<Option<WallAverages<D::Vector>>>,
 ) {
     let kern = KernelEval::<D, K>::new(h);
     list.par_compute(out, |w| {
@@ -57,8 +58,23 @@ pub fn wall_sums<D: Dim, K: Kernel>(
             sr += rwf * (rho * wk);
             su += u * wk;
         });
-        (sw > 0.0).then(|| ((sp + g.dot(sr)) / sw, su / sw))
+        (sw > 0.0).then(|| WallAverages {
+            pressure: sp / sw,
+            moment: sr / sw,
+            velocity: su / sw,
+        })
     });
+}
+
+/// Kernel averages of the fluid around one wall particle (see [`wall_sums`]).
+#[derive(Copy, Clone, Debug, Default, PartialEq)]
+pub struct WallAverages<V> {
+    /// `sum_f p_f W_wf / sum_f W_wf` (Pa).
+    pub pressure: f64,
+    /// `sum_f rho_f r_wf W_wf / sum_f W_wf` (kg m^(1-n)).
+    pub moment: V,
+    /// `sum_f u_f W_wf / sum_f W_wf` (m/s), `u~_w`.
+    pub velocity: V,
 }
 
 /// Writes every wall particle's [`Pressure`] and [`WallSlipVelocity`] from the fluid around
@@ -73,6 +89,7 @@ pub fn extrapolate_walls<D: Dim>(
             &DenseIndex,
             &Velocity<D>,
             Option<&SurfaceVelocity<D>>,
+            Option<&WallAcceleration<D>>,
             &mut Pressure,
             &mut WallSlipVelocity<D>,
         ),
@@ -93,12 +110,16 @@ pub fn extrapolate_walls<D: Dim>(
         fluid.iter().map(|(d, p, rho, u)| (d.0, (p.0, rho.0, u.0))),
     );
     let g = body_force.map_or(D::Vector::ZERO, |f| f.0);
-    with_kernel!(kernel.kind, K => wall_sums::<D, K>(&list, kernel.h, g, gathered, out));
-    for (d, u, surface, mut p, mut slip) in &mut walls {
+    with_kernel!(kernel.kind, K => wall_sums::<D, K>(&list, kernel.h, gathered, out));
+    for (d, u, surface, accel, mut p, mut slip) in &mut walls {
         // The velocity no-slip holds the fluid to: the wall's, plus its surface's own.
         let u_wall = u.0 + surface.map_or(D::Vector::ZERO, |s| s.0);
+        let a_w = accel.map_or(D::Vector::ZERO, |a| a.0);
         (p.0, slip.0) = match out[d.0 as usize] {
-            Some((pw, smoothed)) => (pw, u_wall * 2.0 - smoothed),
+            Some(avg) => (
+                avg.pressure + (g - a_w).dot(avg.moment),
+                u_wall * 2.0 - avg.velocity,
+            ),
             // No fluid around: no pressure, and the wall's own velocity.
             None => (0.0, u_wall),
         };
@@ -191,6 +212,62 @@ mod tests {
             // u~_w is the fluid's velocity averaged over the kernel: positive; the mirror is
             // its negative, and vanishes nowhere (the wall is not the fluid).
             assert!(slip.0.x < 0.0 && slip.0.y.abs() < 1e-12, "{}", slip.0);
+            checked += 1;
+        }
+        assert!(checked > 20);
+    }
+
+    /// A floor accelerating upwards at `a` (eq. 27's `a_w`) under a fluid in the matching
+    /// state, `p = rho0 (g + a) (H - y)`: the wall pressure continues that profile, which
+    /// without `a_w` would be `rho0 g` steep below the surface (the test fails by `a / (g + a)`).
+    #[test]
+    fn an_accelerating_floor_carries_the_fluid_s_inertia() {
+        use crate::components::WallAcceleration;
+        let dx = 0.1;
+        let (h, rho0, g, a, height) = (1.3 * dx, 1000.0, 9.81, 4.0, 2.0);
+        let mut world = World::new();
+        insert_default_resources::<D2>(
+            &mut world,
+            SmoothingKernel::new(KernelKind::WendlandC2, h),
+            Domain::unbounded(),
+        );
+        world.insert_resource(BodyForce::<D2>(DVec2::new(0.0, -g)));
+        let mut id = 0;
+        for i in 0..40 {
+            for j in 0..20 {
+                let r = DVec2::new((i as f64 + 0.5) * dx, (j as f64 + 0.5) * dx);
+                let mut p = FluidParticle::<D2>::new(id, r, DVec2::ZERO, rho0 * dx * dx, 0.0);
+                p.density = Density(rho0);
+                p.pressure = Pressure(rho0 * (g + a) * (height - r.y));
+                world.spawn(p);
+                id += 1;
+            }
+            for j in 0..3 {
+                let r = DVec2::new((i as f64 + 0.5) * dx, -(j as f64 + 0.5) * dx);
+                world.spawn((
+                    WallParticle::<D2>::new(id, r, DVec2::ZERO, dx * dx, rho0),
+                    WallAcceleration::<D2>(DVec2::new(0.0, a)),
+                ));
+                id += 1;
+            }
+        }
+        world.run_system_once(find_neighbours::<D2>).unwrap();
+        world.run_system_once(extrapolate_walls::<D2>).unwrap();
+        let mut checked = 0;
+        for (r, p) in world
+            .query_filtered::<(&Position<D2>, &Pressure), With<Wall>>()
+            .iter(&world)
+        {
+            if r.0.x < 0.6 || r.0.x > 3.4 || r.0.y < 0.5 * dx - 2.0 * h {
+                continue;
+            }
+            let expect = rho0 * (g + a) * (height - r.0.y);
+            assert!(
+                (p.0 - expect).abs() < 1e-3 * expect,
+                "p_w {} vs {expect} at {}",
+                p.0,
+                r.0
+            );
             checked += 1;
         }
         assert!(checked > 20);
