@@ -152,23 +152,19 @@ mod tests {
     use bevy_ecs::system::RunSystemOnce;
     use glam::DVec2;
 
-    /// Fluid above y = 0 in hydrostatic balance `p = rho0 g (H - y)`, walls below: the
-    /// extrapolated wall pressure continues the hydrostatic profile into the wall,
-    /// `p_w = rho0 g (H - y_w)`, exactly for a linear profile up to the kernel's lattice
-    /// quadrature (the kernel sums of the fluid are symmetric along x); a shear flow
-    /// `u = (S y, 0)` over a fixed wall shows the mirrored velocity `2 u_w - u~_w = -u~_w`.
-    #[test]
-    fn hydrostatic_pressure_and_no_slip_mirror() {
-        let dx = 0.1;
-        let (h, rho0, g, height) = (1.3 * dx, 1000.0, 9.81, 2.0);
+    /// The strip of the 2D tests: fluid `[0, 4] x [0, 2]` (dx = 0.1) at rest density with
+    /// `p = rho0 g_p (H - y)` and `u = (S y, 0)`, over a floor of three layers accelerating at
+    /// `(0, a)`, gravity `g`; neighbours found and the walls extrapolated.
+    fn strip(g: f64, g_p: f64, shear: f64, a: f64) -> World {
+        use crate::components::WallAcceleration;
+        let (dx, rho0, height) = (0.1, 1000.0, 2.0);
         let mut world = World::new();
         insert_default_resources::<D2>(
             &mut world,
-            SmoothingKernel::new(KernelKind::WendlandC2, h),
+            SmoothingKernel::new(KernelKind::WendlandC2, 1.3 * dx),
             Domain::unbounded(),
         );
         world.insert_resource(BodyForce::<D2>(DVec2::new(0.0, -g)));
-        let shear = 3.0;
         let mut id = 0;
         for i in 0..40 {
             for j in 0..20 {
@@ -181,18 +177,34 @@ mod tests {
                     0.0,
                 );
                 p.density = Density(rho0);
-                p.pressure = Pressure(rho0 * g * (height - r.y));
+                p.pressure = Pressure(rho0 * g_p * (height - r.y));
                 world.spawn(p);
                 id += 1;
             }
             for j in 0..3 {
                 let r = DVec2::new((i as f64 + 0.5) * dx, -(j as f64 + 0.5) * dx);
-                world.spawn(WallParticle::<D2>::new(id, r, DVec2::ZERO, dx * dx, rho0));
+                world.spawn((
+                    WallParticle::<D2>::new(id, r, DVec2::ZERO, dx * dx, rho0),
+                    WallAcceleration::<D2>(DVec2::new(0.0, a)),
+                ));
                 id += 1;
             }
         }
         world.run_system_once(find_neighbours::<D2>).unwrap();
         world.run_system_once(extrapolate_walls::<D2>).unwrap();
+        world
+    }
+
+    /// Fluid above y = 0 in hydrostatic balance `p = rho0 g (H - y)`, walls below: the
+    /// extrapolated wall pressure continues the hydrostatic profile into the wall,
+    /// `p_w = rho0 g (H - y_w)`, exactly for a linear profile up to the kernel's lattice
+    /// quadrature (the kernel sums of the fluid are symmetric along x); a shear flow
+    /// `u = (S y, 0)` over a fixed wall shows the mirrored velocity `2 u_w - u~_w = -u~_w`.
+    #[test]
+    fn hydrostatic_pressure_and_no_slip_mirror() {
+        let dx = 0.1;
+        let (h, rho0, g, height) = (1.3 * dx, 1000.0, 9.81, 2.0);
+        let mut world = strip(g, g, 3.0, 0.0);
         let mut checked = 0;
         for (r, p, slip) in world
             .query_filtered::<(&Position<D2>, &Pressure, &WallSlipVelocity<D2>), With<Wall>>()
@@ -222,37 +234,9 @@ mod tests {
     /// without `a_w` would be `rho0 g` steep below the surface (the test fails by `a / (g + a)`).
     #[test]
     fn an_accelerating_floor_carries_the_fluid_s_inertia() {
-        use crate::components::WallAcceleration;
         let dx = 0.1;
         let (h, rho0, g, a, height) = (1.3 * dx, 1000.0, 9.81, 4.0, 2.0);
-        let mut world = World::new();
-        insert_default_resources::<D2>(
-            &mut world,
-            SmoothingKernel::new(KernelKind::WendlandC2, h),
-            Domain::unbounded(),
-        );
-        world.insert_resource(BodyForce::<D2>(DVec2::new(0.0, -g)));
-        let mut id = 0;
-        for i in 0..40 {
-            for j in 0..20 {
-                let r = DVec2::new((i as f64 + 0.5) * dx, (j as f64 + 0.5) * dx);
-                let mut p = FluidParticle::<D2>::new(id, r, DVec2::ZERO, rho0 * dx * dx, 0.0);
-                p.density = Density(rho0);
-                p.pressure = Pressure(rho0 * (g + a) * (height - r.y));
-                world.spawn(p);
-                id += 1;
-            }
-            for j in 0..3 {
-                let r = DVec2::new((i as f64 + 0.5) * dx, -(j as f64 + 0.5) * dx);
-                world.spawn((
-                    WallParticle::<D2>::new(id, r, DVec2::ZERO, dx * dx, rho0),
-                    WallAcceleration::<D2>(DVec2::new(0.0, a)),
-                ));
-                id += 1;
-            }
-        }
-        world.run_system_once(find_neighbours::<D2>).unwrap();
-        world.run_system_once(extrapolate_walls::<D2>).unwrap();
+        let mut world = strip(g, g + a, 0.0, a);
         let mut checked = 0;
         for (r, p) in world
             .query_filtered::<(&Position<D2>, &Pressure), With<Wall>>()
