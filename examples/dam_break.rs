@@ -130,6 +130,25 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             args.t_max,
             deepest / scene.dx()
         ));
+        // The energy balance: what gravity released, where it went, and what the walls did
+        // (the scene has no heating, so the dissipated energy leaves the balance).
+        let first = sim
+            .world()
+            .resource::<DiagnosticsLog>()
+            .first()
+            .cloned()
+            .unwrap_or_default();
+        let d = sim.diagnostics().clone();
+        lines.push(format!(
+            "RESULT case=dam_break_energy a={a} n={} T_max={} released={:.4e} kinetic={:.4e} \
+             wall_work={:.4e} balance={:.4e}",
+            args.n,
+            args.t_max,
+            first.potential - d.potential,
+            d.kinetic,
+            d.wall_work,
+            (d.total - d.wall_work) - (first.total - first.wall_work)
+        ));
         series.push(Series {
             label: format!("ecsph, a = {a} m"),
             points: front,

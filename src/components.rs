@@ -110,6 +110,21 @@ pub struct SurfaceVelocity<D: Dim>(pub D::Vector);
 #[derive(Component, Copy, Clone, Debug, Default, PartialEq)]
 pub struct WallAcceleration<D: Dim>(pub D::Vector);
 
+/// Membership of a wall particle in a rigid wall body in prescribed motion (a shaken or
+/// rotating tank): `body` names the motion (a
+/// [`PrescribedMotion`](crate::systems::walls::motion::PrescribedMotion) plugin), `reference`
+/// is the particle's position in the body's reference placement (m), where the motion's
+/// displacement and rotation are zero. The motion system sets [`Position`], [`Velocity`] and
+/// [`WallAcceleration`] from it each step, exactly (not integrated).
+#[derive(Component, Copy, Clone, Debug, Default, PartialEq)]
+#[require(WallAcceleration<D>)]
+pub struct WallBody<D: Dim> {
+    /// The body's number.
+    pub body: u32,
+    /// Position in the reference placement (m).
+    pub reference: D::Vector,
+}
+
 /// Everything a fluid particle needs, with derived quantities zeroed until the first
 /// evaluation.
 #[derive(Bundle, Clone, Debug)]

@@ -353,6 +353,10 @@ pub struct Diagnostics {
     pub wall_corrections: u64,
     /// The deepest of them, measured along the way it came in (m; 0 when none).
     pub wall_depth_max: f64,
+    /// The work the walls have done on the fluid since the start, `W_walls` (J; see
+    /// [`WallWork`](crate::systems::walls::work::WallWork)): `total - wall_work` is the
+    /// invariant of a scene with walls.
+    pub wall_work: f64,
     /// `sum_i |m_i e_i|` (J): the scale of the internal energy's round-off, against which
     /// the energy check judges a change of the total.
     pub energy_magnitude: f64,

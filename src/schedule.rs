@@ -23,6 +23,9 @@ pub struct SphStep;
 pub enum SphSystems {
     /// First half kick, drift and prediction (skipped before the first force evaluation).
     Drift,
+    /// Prescribed motion: wall bodies placed, with their velocity and acceleration, at the
+    /// time of the drifted positions (also before the first force evaluation).
+    Kinematics,
     /// Cell list and neighbour pairs.
     Neighbours,
     /// Summation density and volume (II.13, II.16).
@@ -56,6 +59,7 @@ impl SphSystems {
     pub fn name(self) -> &'static str {
         match self {
             SphSystems::Drift => "Drift",
+            SphSystems::Kinematics => "Kinematics",
             SphSystems::Neighbours => "Neighbours",
             SphSystems::Density => "Density",
             SphSystems::Eos => "Eos",
@@ -73,8 +77,9 @@ impl SphSystems {
     }
 
     /// Every set, in order.
-    pub const ALL: [SphSystems; 14] = [
+    pub const ALL: [SphSystems; 15] = [
         SphSystems::Drift,
+        SphSystems::Kinematics,
         SphSystems::Neighbours,
         SphSystems::Density,
         SphSystems::Eos,

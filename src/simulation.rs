@@ -345,6 +345,27 @@ impl<D: Dim> Simulation<D> {
         })
     }
 
+    /// Spawns wall particles of wall body `body` at `positions` (m; their reference
+    /// placement) on a lattice of spacing `dx` (m): they follow the motion of the
+    /// [`PrescribedMotion`](crate::systems::walls::motion::PrescribedMotion) plugin of that body.
+    pub fn spawn_wall_body(&mut self, positions: &[D::Vector], dx: f64, body: u32) -> Vec<Entity> {
+        let first = self.next_id();
+        let rho0 = self.world.resource::<Eos>().reference_density();
+        let volume = pow_n::<D>(dx);
+        self.spawn_chunked(positions, first, |id, r| {
+            (
+                WallParticle::<D>::new(
+                    id,
+                    r,
+                    <D::Vector as crate::dim::Vector>::ZERO,
+                    volume,
+                    rho0,
+                ),
+                crate::components::WallBody::<D> { body, reference: r },
+            )
+        })
+    }
+
     /// Sets every mass to `rho0 V_i` with `V_i` from the current positions (II.16), so that
     /// summation density starts at `rho0` exactly; removes the lattice offset of
     /// summation density at small `h/dx`.

@@ -37,6 +37,7 @@ pub fn diagnostics<D: Dim>(
     eos: Res<Eos>,
     body: Option<Res<BodyForce<D>>>,
     penetration: Option<Res<crate::systems::walls::penetration::WallPenetrationCount>>,
+    wall_work: Option<Res<crate::systems::walls::work::WallWork>>,
     mut diag: ResMut<Diagnostics>,
     mut log: ResMut<DiagnosticsLog>,
     particles: Query<
@@ -99,6 +100,7 @@ pub fn diagnostics<D: Dim>(
         d.angular_momentum = DVec3::ZERO;
     }
     d.energy_magnitude = magnitude;
+    d.wall_work = wall_work.map_or(0.0, |w| w.work);
     if let Some(p) = penetration {
         (d.inside_walls, d.wall_corrections, d.wall_depth_max) = (p.inside, p.corrected, p.deepest);
     }

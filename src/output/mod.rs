@@ -270,7 +270,10 @@ pub const META_PREFIX: &str = "ecsph.";
 /// - 2: the diagnostics gain `inside_walls`, `wall_corrections` (fluid particles found in a
 ///   wall, and put back on its surface, in that step) and `wall_depth_max` (m, the deepest);
 ///   the particle table is unchanged.
-pub const SCHEMA_VERSION: u32 = 2;
+/// - 3: the diagnostics gain `wall_work` (J, the work of the walls on the fluid); the
+///   particle table gains `body, x0, y0[, z0]` (wall bodies in prescribed motion) where a
+///   scene has them, and snapshots carry `ecsph.wall_work` and `ecsph.wall_power`.
+pub const SCHEMA_VERSION: u32 = 3;
 
 /// The state of a run's Parquet output (a resource).
 #[derive(Resource, Debug)]
@@ -551,6 +554,12 @@ impl ParquetOutput {
             ("dt_next", format!("{dt_next:e}")),
             ("dt_limit", limit.name().to_string()),
         ];
+        // The walls' work so far and the power of the last evaluation: a restart continues
+        // the balance's trapezoidal sum.
+        if let Some(w) = world.get_resource::<crate::systems::walls::work::WallWork>() {
+            extra.push(("wall_work", format!("{:e}", w.work)));
+            extra.push(("wall_power", format!("{:e}", w.power())));
+        }
         if let Some(e) = error {
             extra.push(("error", e));
         }
@@ -693,6 +702,7 @@ pub fn diagnostics_schema<D: Dim>() -> SchemaRef {
     fields.push(Field::new("inside_walls", DataType::UInt64, false));
     fields.push(Field::new("wall_corrections", DataType::UInt64, false));
     fields.push(f64("wall_depth_max", "m"));
+    fields.push(f64("wall_work", "J"));
     Arc::new(Schema::new(fields))
 }
 
@@ -749,6 +759,7 @@ fn diagnostics_batch<D: Dim>(
         cols.push(Arc::new(rows.iter().map(g).collect::<UInt64Array>()));
     }
     cols.push(f(&|d| d.wall_depth_max));
+    cols.push(f(&|d| d.wall_work));
     RecordBatch::try_new(diagnostics_schema::<D>(), cols)
 }
 

@@ -357,8 +357,31 @@ impl Snapshot {
             }
         }
         self.check_scene(world, path)?;
+        // Wall bodies in prescribed motion: their number and reference position.
+        let body = match self.batch.column_by_name("body") {
+            None => None,
+            Some(c) => Some(c.as_any().downcast_ref::<UInt64Array>().ok_or_else(|| {
+                restart(format!(
+                    "column `body` has type {}, expected {}",
+                    c.data_type(),
+                    UInt64Array::TYPE
+                ))
+            })?),
+        };
+        // Null where a row is not in a body (fluid, fixed walls).
+        let no_body: Vec<bool> = (0..self.batch.num_rows())
+            .map(|row| body.is_none_or(|b| b.is_null(row) || !wall[row]))
+            .collect();
+        let reference: Vec<&Float64Array> = match body {
+            Some(_) => ["x0", "y0", "z0"][..D::N]
+                .iter()
+                .map(|n| self.column_except::<Float64Array>(n, path, &no_body))
+                .collect::<SphResult<_>>()?,
+            None => Vec::new(),
+        };
         let mut fluid = Vec::with_capacity(self.batch.num_rows());
         let mut walls = Vec::new();
+        let mut bodies = Vec::new();
         for (row, &is_wall) in wall.iter().enumerate() {
             if is_wall {
                 let mut w = WallParticle::<D>::new(
@@ -369,7 +392,32 @@ impl Snapshot {
                     rho.value(row),
                 );
                 w.mass = crate::components::Mass(m.value(row));
-                walls.push(w);
+                match body.filter(|_| !no_body[row]) {
+                    Some(b) => {
+                        let body = u32::try_from(b.value(row)).map_err(|_| {
+                            restart(format!(
+                                "column `body` holds {} at row {row}: not a body number",
+                                b.value(row)
+                            ))
+                        })?;
+                        let r0 = vec(&reference, row);
+                        if !r0.is_finite() {
+                            return Err(restart(format!(
+                                "wall body particle at row {row} (id {}) has no finite reference \
+                                 position (`x0`..)",
+                                ids.value(row)
+                            )));
+                        }
+                        bodies.push((
+                            w,
+                            crate::components::WallBody::<D> {
+                                body,
+                                reference: r0,
+                            },
+                        ));
+                    }
+                    None => walls.push(w),
+                }
                 continue;
             }
             let state = ParticleState::<D>::from_columns(|name| {
@@ -388,7 +436,7 @@ impl Snapshot {
             state.write_bundle(&mut p);
             fluid.push(p);
         }
-        if !walls.is_empty()
+        if !(walls.is_empty() && bodies.is_empty())
             && world
                 .query_filtered::<(), With<Wall>>()
                 .iter(world)
@@ -401,6 +449,15 @@ impl Snapshot {
         }
         world.spawn_batch(fluid);
         world.spawn_batch(walls);
+        world.spawn_batch(bodies);
+        if let Some(mut w) = world.get_resource_mut::<crate::systems::walls::work::WallWork>() {
+            // Snapshots before version 3 have no balance: it restarts from zero.
+            let get = |k: &str| self.metadata.get(k).and_then(|v| v.parse::<f64>().ok());
+            *w = crate::systems::walls::work::WallWork::restored(
+                get("wall_work").unwrap_or(0.0),
+                get("wall_power").unwrap_or(0.0),
+            );
+        }
         *world.resource_mut::<Clock>() = Clock {
             time,
             step,

@@ -82,6 +82,31 @@ impl Default for HydrostaticTank {
     }
 }
 
+/// Puts every fluid particle of `sim` in the hydrostatic state of the linear EOS under water
+/// `depth` deep (m) with the free surface at `y = depth`: `rho = rho0 exp(g (depth - y) /
+/// c0^2)`, and `m = rho dx^2`, so that each particle keeps the lattice's volume. With
+/// `m = rho0 dx^2` the volumes would sum to less than the tank's water, and the pressure
+/// gradient's lattice sums (`sum_j V_j r_ji (x) grad W_ij = I`, II.49) would be short by
+/// `g (H - y) / c0^2`, which the pressure makes up by a bias of that order.
+pub fn hydrostatic_start(
+    sim: &mut Simulation<D2>,
+    rho0: f64,
+    c0: f64,
+    g: f64,
+    depth: f64,
+    dx: f64,
+) {
+    let c2 = c0 * c0;
+    let world = sim.world_mut();
+    for (r, mut rho, mut m) in world
+        .query_filtered::<(&Position<D2>, &mut Density, &mut Mass), With<Fluid>>()
+        .iter_mut(world)
+    {
+        rho.0 = rho0 * (g * (depth - r.0.y) / c2).exp();
+        m.0 = rho.0 * dx * dx;
+    }
+}
+
 /// What the tank looks like at one time.
 #[derive(Copy, Clone, Debug, Default, PartialEq)]
 pub struct TankState {
@@ -154,19 +179,7 @@ impl HydrostaticTank {
             [[true, true], [true, false], [false; 2]],
         );
         sim.spawn_walls(&walls, dx, |_| DVec2::ZERO);
-        let (rho0, c2, g) = (self.rho0, self.c0() * self.c0(), self.g);
-        let world = sim.world_mut();
-        // Each particle keeps the lattice's volume dx^2 at its hydrostatic density (m = rho
-        // dx^2): with m = rho0 dx^2 the volumes would sum to less than the tank's water, and the
-        // pressure gradient's lattice sums (sum_j V_j r_ji (x) grad W_ij = I, II.49) would be
-        // short by g (H - y) / c0^2, which the pressure makes up by a bias of that order.
-        for (r, mut rho, mut m) in world
-            .query_filtered::<(&Position<D2>, &mut Density, &mut Mass), With<Fluid>>()
-            .iter_mut(world)
-        {
-            rho.0 = rho0 * (g * (depth - r.0.y) / c2).exp();
-            m.0 = rho.0 * dx * dx;
-        }
+        hydrostatic_start(&mut sim, self.rho0, self.c0(), self.g, depth, dx);
         sim.initialize()?;
         Ok(sim)
     }

@@ -6,6 +6,7 @@ pub mod channel;
 pub mod dam_break;
 pub mod elliptical_drop;
 pub mod hydrostatic;
+pub mod sloshing;
 pub mod standing_wave;
 pub mod taylor_green;
 pub mod wall_jet;

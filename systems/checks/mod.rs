@@ -34,8 +34,9 @@ pub struct StabilityChecks {
     pub density_band: (f64, f64),
     /// Smallest allowed `dt` as a fraction of the first step's.
     pub dt_floor: f64,
-    /// Largest allowed rise of the total energy, as a fraction of the initial kinetic energy
-    /// (`None`: not checked). Only meaningful for isolated scenes with viscous heating; the
+    /// Largest allowed rise of the total energy less the walls' work (the balance of
+    /// [`WallWork`](crate::systems::walls::work::WallWork)), as a fraction of the initial
+    /// kinetic energy (`None`: not checked; a scene that starts at rest is not checked). The
     /// builder turns it off for shifted scenes.
     pub energy_rise: Option<f64>,
     /// Check that every particle's state is finite after every set, naming the first set
@@ -86,10 +87,10 @@ impl<D: Dim> SphPlugin<D> for StabilityChecks {
     }
 }
 
-/// Fails the run when the total energy of a scene whose energy is an invariant
-/// ([`EnergyInvariant`]) rises by more than [`StabilityChecks::energy_rise`] times the initial
-/// kinetic energy: an isolated scene's total energy may fall (dissipation without heating)
-/// but never rise beyond the integration error.
+/// Fails the run when the total energy of a scene whose energy balance closes
+/// ([`EnergyInvariant`]), less the walls' work, rises by more than
+/// [`StabilityChecks::energy_rise`] times the initial kinetic energy: the balance may fall
+/// (dissipation without heating) but never rise beyond the integration error.
 pub fn energy_check(
     checks: Res<StabilityChecks>,
     invariant: Option<Res<EnergyInvariant>>,
@@ -102,20 +103,26 @@ pub fn energy_check(
     let (Some(tol), Some(first)) = (checks.energy_rise, log.first()) else {
         return;
     };
+    let d = &*diag;
+    // The scale is the initial kinetic energy: a scene that starts at rest has none and is not
+    // checked, since a user's force (a system in the BodyForces set) does work the
+    // diagnostics cannot know of. Its balance is still in the diagnostics (`total`,
+    // `wall_work`).
     if !invariant.is_none_or(|i| i.0) || first.kinetic <= 0.0 {
         return;
     }
-    let d = &*diag;
-    // Beyond the tolerance and the rounding of the energy terms themselves.
-    if d.total - first.total > tol * first.kinetic + 8.0 * f64::EPSILON * d.energy_magnitude {
+    // The balance: what the fluid gained less what the walls gave it, beyond the tolerance
+    // and the rounding of the energy terms themselves.
+    let gain = (d.total - d.wall_work) - (first.total - first.wall_work);
+    if gain > tol * first.kinetic + 8.0 * f64::EPSILON * d.energy_magnitude {
         status.fail(SphError::Unstable {
             step: d.step,
             time: d.time,
             stage: "Diagnostics",
             id: None,
             position: Vec::new(),
-            quantity: "total energy rise / initial kinetic energy",
-            value: (d.total - first.total) / first.kinetic,
+            quantity: "energy balance rise / initial kinetic energy",
+            value: gain / first.kinetic,
             cause: match (report, stepping) {
                 (Some(r), Some(s)) => r.violated(&s),
                 _ => None,

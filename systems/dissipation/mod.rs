@@ -34,6 +34,7 @@ use crate::resources::{Viscosity, WallBoundary, WallSlip};
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
 use crate::systems::gather;
+use crate::systems::walls::work::WallWork;
 use crate::with_kernel;
 use bevy_ecs::prelude::*;
 
@@ -274,6 +275,7 @@ pub fn dissipation<D: Dim, M: DissipationModel>(
     mut particles: DissipationQuery<D>,
     walls: WallQuery<D>,
     boundary: Option<Res<WallBoundary>>,
+    work: Option<ResMut<WallWork>>,
     mut scratch: Local<DissipationScratch<D>>,
 ) {
     let model = *model;
@@ -302,12 +304,46 @@ pub fn dissipation<D: Dim, M: DissipationModel>(
         );
     }
     with_kernel!(kernel.kind, K => dissipation_sums::<D, K, M>(&list, kernel.h, model, vel, pairs, wall_u, out));
+    if let (Some(mut work), WallPairs::NoSlip) = (work, pairs) {
+        with_kernel!(kernel.kind, K => work.friction_power = friction_power::<D, K, M>(&list, kernel.h, model, vel, wall_u));
+    }
     for (d, _, _, mut f, mut q, mut heat) in particles.iter_mut() {
         let (qi, hi) = out[d.0 as usize];
         f.0 += qi;
         q.0 = qi;
         heat.0 = hi;
     }
+}
+
+/// The friction power of the walls on the fluid, `sum_(i, w) Q_iw . u_w^s` (W), over the wall
+/// particles whose surface moves (`wall_u[w] != 0`; zero for fixed walls), in cell order on
+/// one thread (see [`WallWork`]). `vel` and `wall_u` as in [`dissipation_sums`].
+pub fn friction_power<D: Dim, K: Kernel, M: DissipationModel>(
+    list: &NeighbourList<D>,
+    h: f64,
+    model: M,
+    vel: &[(D::Vector, f64)],
+    wall_u: &[D::Vector],
+) -> f64 {
+    let kern = KernelEval::<D, K>::new(h);
+    let mut power = 0.0;
+    for (w, &uw) in wall_u.iter().enumerate() {
+        if uw == D::Vector::ZERO || !list.is_wall(w) {
+            continue;
+        }
+        let (slip, vw) = vel[w];
+        list.for_each_neighbour(w, |f, rwf| {
+            if list.is_wall(f) {
+                return;
+            }
+            let (uf, vf) = vel[f];
+            let r2 = rwf.length_squared();
+            // Q_fw, with r_fw = -r_wf and the wall showing its no-slip velocity.
+            let q = model.pair(uf - slip, -rwf, r2) * (kern.f(r2.sqrt()) * vw * vf);
+            power += q.dot(uw);
+        });
+    }
+    power
 }
 
 /// The wall particles as the dissipation systems read them.

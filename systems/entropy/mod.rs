@@ -18,6 +18,7 @@ use crate::plugin::SphPlugin;
 use crate::resources::EntropyForm;
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
+use crate::systems::walls::work::WallWork;
 use bevy_ecs::prelude::*;
 
 /// The entropy equation in the given form: the form as a resource and [`entropy_rate`] in
@@ -53,8 +54,14 @@ pub fn entropy_rate<D: Dim>(
         ),
         With<Fluid>,
     >,
+    work: Option<ResMut<WallWork>>,
 ) {
     let form = *form;
+    if let (EntropyForm::Paper, Some(mut work)) = (form, work) {
+        // The paper's heating -u_i . Q_i^V returns each wall pair's kinetic change as heat:
+        // the walls' friction does no net work on the fluid's energy in this form.
+        work.friction_power = 0.0;
+    }
     for (m, t, u, q, heat, mut sdot) in &mut particles {
         let h = match form {
             EntropyForm::PairwiseSplit => heat.0,

@@ -14,7 +14,7 @@
 
 use crate::components::{
     DenseIndex, Density, Fluid, Position, Pressure, SurfaceVelocity, Velocity, Wall,
-    WallAcceleration, WallSlipVelocity,
+    WallAcceleration, WallBody, WallSlipVelocity,
 };
 use crate::dim::{Dim, Vector};
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
@@ -127,11 +127,15 @@ pub fn extrapolate_walls<D: Dim>(
 }
 
 /// Moves the wall particles with their prescribed [`Velocity`] over the step (in the Drift
-/// set, alongside the fluid's drift).
+/// set, alongside the fluid's drift); the particles of a [`WallBody`] follow its motion
+/// instead ([`prescribe_wall_motion`](super::motion::prescribe_wall_motion)).
 pub fn move_walls<D: Dim>(
     clock: Res<Clock>,
     domain: Res<Domain<D>>,
-    mut walls: Query<(&mut Position<D>, &Velocity<D>), (With<Wall>, Without<Fluid>)>,
+    mut walls: Query<
+        (&mut Position<D>, &Velocity<D>),
+        (With<Wall>, Without<Fluid>, Without<WallBody<D>>),
+    >,
 ) {
     let dt = clock.dt;
     for (mut r, u) in &mut walls {

@@ -6,6 +6,9 @@
 //!   for no-slip; [`adami2012::move_walls`] moves walls with their prescribed velocity.
 //! - [`penetration`]: fluid particles inside a wall found every step, an error by default or
 //!   put back on the surface and counted.
+//! - [`motion`]: wall bodies in prescribed rigid motion (shaken, pitching, rotating), with
+//!   the wall acceleration of eq. 27.
+//! - [`work`]: the work walls do on the fluid, so that the energy balance closes with walls.
 //!
 //! How walls enter the other systems (each only when the scene has walls):
 //! - neighbours: walls are in the list, flagged by `NeighbourList::wall`;
@@ -19,7 +22,9 @@
 //!   turns kinetic energy into heat without loss.
 
 pub mod adami2012;
+pub mod motion;
 pub mod penetration;
+pub mod work;
 
 use crate::dim::Dim;
 use crate::error::SphResult;
@@ -31,8 +36,9 @@ use crate::simulation::Simulation;
 
 /// The wall treatment of Adami, Hu & Adams (2012): the boundary as a resource,
 /// [`adami2012::move_walls`] in the Drift set (after the fluid's drift),
-/// [`penetration::wall_penetration`] in the Neighbours set (after the search) and
-/// [`adami2012::extrapolate_walls`] in the Walls set.
+/// [`penetration::wall_penetration`] in the Neighbours set (after the search),
+/// [`adami2012::extrapolate_walls`] and [`work::wall_pressure_power`] in the Walls set and
+/// [`work::accumulate_wall_work`] in the Kick set.
 impl<D: Dim> SphPlugin<D> for WallBoundary {
     fn name(&self) -> &'static str {
         "walls_adami2012"
@@ -40,9 +46,10 @@ impl<D: Dim> SphPlugin<D> for WallBoundary {
     fn family(&self) -> Option<&'static str> {
         Some("walls")
     }
-    /// Walls do work on the fluid (a moving wall; the extrapolated wall pressure).
+    /// Walls do work on the fluid (a moving wall; the extrapolated wall pressure), and the
+    /// plugin accounts for it in [`work::WallWork`]: the balance `E - W_walls` is checked.
     fn conserves_energy(&self) -> bool {
-        false
+        true
     }
     fn describe(&self, m: &mut RunMetadata) {
         m.set("walls", self.slip.name());
@@ -52,9 +59,12 @@ impl<D: Dim> SphPlugin<D> for WallBoundary {
         sim.world_mut().insert_resource(*self);
         sim.world_mut()
             .insert_resource(penetration::WallPenetrationCount::default());
+        sim.world_mut().init_resource::<work::WallWork>();
         sim.add_system(SphSystems::Drift, adami2012::move_walls::<D>)
             .add_system(SphSystems::Neighbours, penetration::wall_penetration::<D>)
-            .add_system(SphSystems::Walls, adami2012::extrapolate_walls::<D>);
+            .add_system(SphSystems::Walls, adami2012::extrapolate_walls::<D>)
+            .add_system(SphSystems::Walls, work::wall_pressure_power::<D>)
+            .add_system(SphSystems::Kick, work::accumulate_wall_work);
         Ok(())
     }
 }

@@ -19,4 +19,5 @@ mod properties;
 mod schedule;
 mod stability;
 mod taylor_green;
+mod wall_energy;
 mod walls;

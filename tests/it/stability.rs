@@ -126,7 +126,7 @@ fn energy_created_from_nothing_is_caught() {
         matches!(
             err,
             SphError::Unstable {
-                quantity: "total energy rise / initial kinetic energy",
+                quantity: "energy balance rise / initial kinetic energy",
                 ..
             }
         ),

@@ -284,3 +284,74 @@ fn dam_break_to_t_20_loses_no_particle_and_leaves_none_in_a_wall() {
     );
     assert_eq!(found, corrected);
 }
+
+/// A tank shaken at 0.9 of its first mode's frequency from rest (`validation::sloshing`, 20
+/// particles across, A = 2 mm, 3.4 periods): the first mode's amplitude follows the linear
+/// theory (transient and forced response, viscous damping) within 10% of its peak. Measured
+/// 5.2% at 20, 7.7% at 40 and 8.8% at 80 across: what bounds it is SPH's first mode being
+/// 0.7-1.0% stiffer than potential theory at 40-80 (fitted; amplified fivefold this near
+/// resonance) and 1.5-2 times the viscous damping (the density diffusion's), VALIDATION.md.
+/// Without the wall motion nothing would slosh; the tank's walls follow the motion exactly.
+#[test]
+fn a_shaken_tank_sloshes_as_linear_theory_says() {
+    use ecsph::validation::sloshing::{SloshingTank, errors};
+    let scene = SloshingTank {
+        n: 20,
+        ..Default::default()
+    };
+    let mut sim = scene.build(None).unwrap();
+    let samples = scene.run(&mut sim, 4.0, 0.02).unwrap();
+    let (beta, wall) = errors(&samples);
+    let peak = samples
+        .iter()
+        .map(|s| s.beta_theory.abs())
+        .fold(0.0, f64::max);
+    eprintln!("sloshing n = 20: beta_1 error {beta:.3e}, wall {wall:.3e} of the peak {peak:.3e} m");
+    assert!(peak > 5e-3, "the tank did not slosh: {peak}");
+    assert!(beta < 0.10, "first mode off the linear theory by {beta}");
+    // The wall body is where its motion puts it (exactly, not integrated).
+    let t = sim.clock().time;
+    let shift =
+        ecsph::systems::walls::motion::WallMotion::<D2>::state(&scene.motion(), t).displacement;
+    let world = sim.world_mut();
+    for (r, b) in world.query::<(&Position<D2>, &WallBody<D2>)>().iter(world) {
+        assert_eq!(r.0, b.reference + shift);
+    }
+}
+
+/// The same tank shaken at resonance at ten times the amplitude (A = 2 cm) for 15 s: waves
+/// run up the walls and hit the lid; no particle is lost and none is left inside a wall
+/// (the scene puts them back and counts them).
+#[test]
+fn a_tank_shaken_at_resonance_loses_no_particle() {
+    use ecsph::validation::sloshing::SloshingTank;
+    let scene = SloshingTank {
+        n: 20,
+        amplitude: 0.02,
+        frequency_ratio: 1.0,
+        ..Default::default()
+    };
+    let mut sim = scene.build(None).unwrap();
+    let count = sim.particle_count();
+    let mut max_kinetic = 0.0f64;
+    while sim.clock().time < 15.0 {
+        sim.step().unwrap();
+        let d = sim.diagnostics();
+        assert_eq!(
+            d.inside_walls, d.wall_corrections,
+            "left inside at step {}",
+            d.step
+        );
+        max_kinetic = max_kinetic.max(d.kinetic);
+    }
+    let pen = *sim.world().resource::<WallPenetrationCount>();
+    eprintln!(
+        "resonant sloshing to 15 s: {} steps, max kinetic {max_kinetic:.3e} J, {} put back, deepest {:.2e} dx",
+        sim.clock().step,
+        pen.total_corrected,
+        pen.deepest_ever / scene.dx()
+    );
+    assert_eq!(sim.particle_count(), count);
+    // Violent: the kinetic energy of a wave as high as the tank is deep, ~ rho g h^2 L / 8.
+    assert!(max_kinetic > 10.0, "{max_kinetic}");
+}

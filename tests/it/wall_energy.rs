@@ -1,0 +1,191 @@
+//! The energy balance with walls (`systems::walls::work`): `E(t) - E(0) = W_walls(t)` for
+//! shaken and sliding walls, to the integration error, which falls at second order with
+//! `dt`; and the balance continues across a restart bit for bit.
+
+use bevy_ecs::prelude::With;
+use ecsph::prelude::*;
+use ecsph::scene::{CLOSED, fluid_block, wall_layers, wall_layers_for};
+use ecsph::systems::walls::motion::{HarmonicTranslation, PrescribedMotion};
+use ecsph::systems::walls::work::WallWork;
+use std::path::PathBuf;
+
+/// How the box's walls move.
+#[derive(Copy, Clone, Debug, PartialEq)]
+enum Drive {
+    /// All walls one body, shaken along `x` (`A = 0.02 m`, period 1 s).
+    Shaken,
+    /// Fixed walls, the lid's surface sliding at 0.5 m/s (`SurfaceVelocity`).
+    Lid,
+}
+
+/// A closed unit box full of water (summation density, MCG `mu = 1 Pa s` with heating in
+/// `form`, no-slip walls, no gravity (the settling under gravity makes the fixed walls'
+/// pressure do work of its own), a background pressure of 1 kPa that keeps the fluid out of
+/// tension (the shake's pressure swing is `rho0 a L / 2` = 0.4 kPa), `n` particles across, fixed `dt` if given, empty (for a restart) if `empty`.
+fn water_box(
+    n: usize,
+    drive: Drive,
+    form: EntropyForm,
+    dt: Option<f64>,
+    output: Option<OutputConfig>,
+    empty: bool,
+) -> Simulation<D2> {
+    let (amp, omega) = (0.02, 2.0 * std::f64::consts::PI);
+    let dx = 1.0 / n as f64;
+    let h = 1.3 * dx;
+    let layers = wall_layers_for(&SmoothingKernel::new(KernelKind::WendlandC2, h), dx);
+    let pad = (layers as f64 + 1.0) * dx + 2.0 * amp;
+    let mut b = Simulation::<D2>::builder()
+        .name("water_box")
+        .domain(Domain::bounded(DVec2::splat(-pad), DVec2::splat(1.0 + pad)))
+        .kernel(KernelKind::WendlandC2, h)
+        .eos(WeaklyCompressible::linear(1000.0, 20.0).with_background_pressure(1.0e3))
+        .dissipation(MonaghanClearyGingold::new(1.0))
+        .entropy(form)
+        .walls(WallBoundary::default())
+        .time_stepping(TimeStepping {
+            fixed: dt,
+            ..Default::default()
+        });
+    if drive == Drive::Shaken {
+        b = b.add_plugin(PrescribedMotion::<D2>::new(
+            0,
+            HarmonicTranslation::<D2> {
+                amplitude: DVec2::new(amp, 0.0),
+                omega,
+            },
+        ));
+    }
+    if let Some(o) = output {
+        b = b.output(o);
+    }
+    let mut sim = b.build().unwrap();
+    if empty {
+        return sim;
+    }
+    let (lo, hi) = (DVec2::ZERO, DVec2::ONE);
+    sim.spawn_fluid(&fluid_block::<D2>(lo, hi, dx), dx, |_| DVec2::ZERO);
+    let walls = wall_layers::<D2>(lo, hi, dx, layers, CLOSED);
+    match drive {
+        Drive::Shaken => {
+            sim.spawn_wall_body(&walls, dx, 0);
+        }
+        Drive::Lid => {
+            let entities = sim.spawn_walls(&walls, dx, |_| DVec2::ZERO);
+            for (e, r) in entities.into_iter().zip(&walls) {
+                if r.y > 1.0 && r.x > 0.0 && r.x < 1.0 {
+                    sim.world_mut()
+                        .entity_mut(e)
+                        .insert(SurfaceVelocity::<D2>(DVec2::new(0.5, 0.0)));
+                }
+            }
+        }
+    }
+    sim.calibrate_masses(1000.0).unwrap();
+    sim.initialize().unwrap();
+    sim
+}
+
+/// `(max |E - E0 - W|, max |W|)` over the steps to `t_end`.
+fn balance(sim: &mut Simulation<D2>, t_end: f64) -> (f64, f64) {
+    let first = sim.diagnostics().clone();
+    assert_eq!(first.wall_work, 0.0);
+    let (mut err, mut wmax) = (0.0f64, 0.0f64);
+    while sim.clock().time < t_end - 1e-12 {
+        sim.step().unwrap();
+        let d = sim.diagnostics();
+        assert_eq!(d.wall_work, sim.world().resource::<WallWork>().work);
+        err = err.max((d.total - first.total - d.wall_work).abs());
+        wmax = wmax.max(d.wall_work.abs());
+    }
+    (err, wmax)
+}
+
+/// The residual of the balance at the run's own `dt` and at a fixed `dt` and `dt/2`: under
+/// 1% of the walls' work (which is the whole change of `E`: without it the residual would be
+/// 100%), and second order in `dt` (ratio 4; > 3 asserted).
+fn check_balance(drive: Drive, form: EntropyForm, t_end: f64) -> (f64, f64, f64) {
+    let mut sim = water_box(20, drive, form, None, None, false);
+    let (err, w) = balance(&mut sim, t_end);
+    let dt = sim.clock().dt;
+    let (err1, _) = balance(
+        &mut water_box(20, drive, form, Some(dt), None, false),
+        t_end,
+    );
+    let (err2, _) = balance(
+        &mut water_box(20, drive, form, Some(0.5 * dt), None, false),
+        t_end,
+    );
+    eprintln!(
+        "{drive:?} {form:?}: max|W| {w:.4e} J; max|E - E0 - W| {err:.3e} (adaptive), \
+         {err1:.3e} (dt {dt:.3e}), {err2:.3e} (dt/2): ratio {:.2}",
+        err1 / err2
+    );
+    assert!(w > 1.0, "the walls did no work: {w}");
+    assert!(err < 0.01 * w, "residual {err} against work {w}");
+    assert!(err1 / err2 > 3.0, "not second order: {err1} -> {err2}");
+    (err, err1, err2)
+}
+
+/// A box shaken along x: the walls' pressure does work on the fluid (E changes by ~19 J over
+/// a period); `E - E0 - W_walls` is the integration error.
+#[test]
+fn a_shaken_box_gains_the_walls_work_and_nothing_else() {
+    check_balance(Drive::Shaken, EntropyForm::PairwiseSplit, 1.0);
+}
+
+/// A lid sliding over the box: friction does work, which the fluid keeps as kinetic energy
+/// and heat; with the paper's heating (II.12 as printed) the wall pairs return their kinetic
+/// change as heat and do no net friction work.
+#[test]
+fn a_sliding_lid_s_friction_work_is_kinetic_energy_and_heat() {
+    check_balance(Drive::Lid, EntropyForm::PairwiseSplit, 0.5);
+    let mut sim = water_box(20, Drive::Lid, EntropyForm::Paper, None, None, false);
+    sim.run_steps(20).unwrap();
+    assert_eq!(sim.world().resource::<WallWork>().friction_power, 0.0);
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("ecsph-wallwork-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// A restart from a snapshot of the shaken box continues it bit for bit: the wall body's
+/// membership and reference positions come back from the table (`body, x0, y0`), the walls'
+/// work and last power from the snapshot's metadata.
+#[test]
+fn a_shaken_box_restarts_bit_for_bit() {
+    let dir = temp_dir("restart");
+    let form = EntropyForm::PairwiseSplit;
+    let out = OutputConfig::new(&dir).every_steps(30);
+    let mut full = water_box(20, Drive::Shaken, form, None, Some(out), false);
+    full.run_steps(60).unwrap();
+    full.finish().unwrap();
+    let snap = dir.join("particles/step-000000000030.r0000.parquet");
+    let mut fresh = water_box(20, Drive::Shaken, form, None, None, true);
+    fresh.restart_from(&snap).unwrap();
+    fresh.run_steps(30).unwrap();
+    let state = |sim: &mut Simulation<D2>| {
+        let world = sim.world_mut();
+        let mut v: Vec<(u64, [f64; 5])> = world
+            .query::<(&ParticleId, &Position<D2>, &Velocity<D2>, &Entropy)>()
+            .iter(world)
+            .map(|(id, r, u, s)| (id.0, [r.0.x, r.0.y, u.0.x, u.0.y, s.0]))
+            .collect();
+        v.sort_by_key(|p| p.0);
+        v
+    };
+    let walls = fresh
+        .world_mut()
+        .query_filtered::<(), With<WallBody<D2>>>()
+        .iter(fresh.world())
+        .count();
+    assert!(walls > 0, "the wall body came back");
+    assert_eq!(state(&mut fresh), state(&mut full));
+    assert_eq!(
+        fresh.world().resource::<WallWork>().work,
+        full.world().resource::<WallWork>().work
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
