@@ -189,3 +189,63 @@ fn a_shaken_box_restarts_bit_for_bit() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A closed square box of water turned about its centre at a steady `omega` (a
+/// `SteadyRotation` wall body, no-slip, `nu = 0.05 m^2/s`): the walls spin the fluid up towards
+/// solid-body rotation. The rotating walls' pressure and friction do all the work
+/// (`E - E0 - W_walls` at the integration error), and the fluid's angular momentum about the
+/// centre approaches `I omega`. Measured at t = 4 s (8 spin-up times `L^2 / (2 pi^2 nu)`):
+/// `L / (I omega)` = 1.031 at 20 across, 1.017 at 40: the no-slip mirror `2 u_w - u~_w` of
+/// Adami et al. (2012) is exact for a uniform wall velocity, but for a rotating wall `u~_w`
+/// is the fluid's velocity at its kernel centroid, a smoothing length inside, so the mirror
+/// leads the wall by `Omega x (r_w - r~)`, a first-order excess (VALIDATION.md); 5% asserted.
+#[test]
+fn a_rotating_box_spins_its_water_up_with_the_work_it_does() {
+    use ecsph::systems::walls::motion::SteadyRotation;
+    let (n, omega, mu) = (20, 1.0, 50.0);
+    let dx = 1.0 / n as f64;
+    let h = 1.3 * dx;
+    let layers = wall_layers_for(&SmoothingKernel::new(KernelKind::WendlandC2, h), dx);
+    let centre = DVec2::splat(0.5);
+    let mut sim = Simulation::<D2>::builder()
+        .name("rotating_box")
+        .domain(Domain::bounded(DVec2::splat(-1.0), DVec2::splat(2.0)))
+        .kernel(KernelKind::WendlandC2, h)
+        .eos(WeaklyCompressible::linear(1000.0, 20.0).with_background_pressure(1.0e3))
+        .dissipation(MonaghanClearyGingold::new(mu))
+        .entropy(EntropyForm::PairwiseSplit)
+        .walls(WallBoundary::default())
+        .add_plugin(PrescribedMotion::<D2>::new(
+            0,
+            SteadyRotation::<D2> {
+                omega,
+                centre,
+                axis: DVec3::Z,
+            },
+        ))
+        .build()
+        .unwrap();
+    let (lo, hi) = (DVec2::ZERO, DVec2::ONE);
+    sim.spawn_fluid(&fluid_block::<D2>(lo, hi, dx), dx, |_| DVec2::ZERO);
+    sim.spawn_wall_body(&wall_layers::<D2>(lo, hi, dx, layers, CLOSED), dx, 0);
+    sim.calibrate_masses(1000.0).unwrap();
+    sim.initialize().unwrap();
+    let (err, w) = balance(&mut sim, 4.0);
+    let world = sim.world_mut();
+    let (mut l, mut inertia) = (0.0, 0.0);
+    for (m, r, u) in world
+        .query_filtered::<(&Mass, &Position<D2>, &Velocity<D2>), With<Fluid>>()
+        .iter(world)
+    {
+        let rho = r.0 - centre;
+        l += m.0 * (rho.x * u.0.y - rho.y * u.0.x);
+        inertia += m.0 * rho.length_squared();
+    }
+    let spun = l / (inertia * omega);
+    eprintln!(
+        "rotating box: max|W| {w:.4e} J, max|E - E0 - W| {err:.3e}, L / (I omega) = {spun:.4}"
+    );
+    assert!(w > 1.0, "{w}");
+    assert!(err < 0.01 * w, "residual {err} against work {w}");
+    assert!((spun - 1.0).abs() < 0.05, "L / (I omega) = {spun}");
+}
