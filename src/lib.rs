@@ -63,7 +63,12 @@ pub mod prelude {
     pub use crate::systems::pressure::{PressureForce, clear_forces, pressure_force};
     pub use crate::systems::shifting::{ParticleShifting, ShiftingWork};
     pub use crate::systems::timestep::time_step;
+    pub use crate::systems::walls::motion::{
+        HarmonicRotation, HarmonicTranslation, PrescribedMotion, RigidState, SteadyRotation,
+        WallMotion,
+    };
     pub use crate::systems::walls::penetration::{WallPenetration, WallPenetrationCount};
+    pub use crate::systems::walls::work::WallWork;
     pub use bevy_ecs::prelude::*;
     pub use glam::{DVec2, DVec3};
 }
