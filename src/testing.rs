@@ -127,6 +127,7 @@ pub struct LatticeWorld<D: Dim> {
     perturbation: Option<(f64, u64)>,
     periodic: bool,
     velocity: Option<fn(D::Vector) -> D::Vector>,
+    points: Option<(Vec<D::Vector>, D::Vector)>,
 }
 
 impl<D: Dim> LatticeWorld<D> {
@@ -141,7 +142,15 @@ impl<D: Dim> LatticeWorld<D> {
             perturbation: None,
             periodic: true,
             velocity: None,
+            points: None,
         }
+    }
+    /// Other points than the lattice's (a hexagonal lattice, a packed arrangement) in the
+    /// periodic box `[0, lengths]`; each particle's mass is `rho0` times the box volume over
+    /// the number of points. `counts` and the perturbation are then unused.
+    pub fn at(mut self, points: Vec<D::Vector>, lengths: D::Vector) -> Self {
+        self.points = Some((points, lengths));
+        self
     }
     /// The kernel (Wendland C2 by default).
     pub fn kernel(mut self, kind: KernelKind) -> Self {
@@ -170,6 +179,9 @@ impl<D: Dim> LatticeWorld<D> {
     }
     /// The box length along each axis (m).
     pub fn lengths(&self) -> D::Vector {
+        if let Some((_, l)) = &self.points {
+            return *l;
+        }
         let l = [
             self.counts[0] as f64 * self.dx,
             self.counts[1] as f64 * self.dx,
@@ -187,11 +199,22 @@ impl<D: Dim> LatticeWorld<D> {
         };
         let kernel = SmoothingKernel::new(self.kernel, self.h_over_dx * self.dx);
         insert_default_resources::<D>(&mut world, kernel, domain);
-        let mut points = lattice::<D>(self.counts, self.dx);
-        if let Some((a, seed)) = self.perturbation {
-            perturb(&mut points, a * self.dx, seed);
-        }
-        let mass = self.rho0 * pow_n::<D>(self.dx);
+        let (points, mass) = match &self.points {
+            Some((points, l)) => {
+                let volume: f64 = (0..D::N).map(|k| l.get(k)).product();
+                (
+                    points.clone(),
+                    self.rho0 * volume / points.len().max(1) as f64,
+                )
+            }
+            None => {
+                let mut points = lattice::<D>(self.counts, self.dx);
+                if let Some((a, seed)) = self.perturbation {
+                    perturb(&mut points, a * self.dx, seed);
+                }
+                (points, self.rho0 * pow_n::<D>(self.dx))
+            }
+        };
         let particles: Vec<FluidParticle<D>> = points
             .into_iter()
             .enumerate()

@@ -118,12 +118,58 @@ fn wave<D: Dim>(m: [i32; 3], pol: Polarization) -> (D::Vector, D::Vector) {
 /// Static coefficient `a = -sum f . u / (|k|^2 sum u . u)` (Pa s) of the model's discrete force
 /// density `f_i = Q_i^V / V_i` on the field `e sin(k . r)` on the periodic lattice.
 pub fn static_coefficient<D: Dim>(setup: &WaveSetup, m: [i32; 3], pol: Polarization) -> f64 {
+    static_coefficient_on::<D>(setup, Arrangement::Lattice, m, pol)
+}
+
+/// How the particles of a static measurement are placed.
+#[derive(Copy, Clone, Debug, PartialEq)]
+pub enum Arrangement {
+    /// The square or cubic lattice.
+    Lattice,
+    /// 2D only: the hexagonal lattice ([`hex_lattice`](crate::scene::hex_lattice)), `n` points
+    /// per row over the unit length along x, rows `sqrt(3)/2` spacings apart (waves along x).
+    Hexagonal,
+    /// The lattice perturbed by half a spacing and relaxed ([`relax`](crate::scene::relax))
+    /// for this many iterations: a packed, isotropic arrangement.
+    Packed(usize),
+}
+
+/// [`static_coefficient`] on the particles of `arrangement`.
+pub fn static_coefficient_on<D: Dim>(
+    setup: &WaveSetup,
+    arrangement: Arrangement,
+    m: [i32; 3],
+    pol: Polarization,
+) -> f64 {
     let dx = 1.0 / setup.n as f64;
     let (k, e) = wave::<D>(m, pol);
-    let mut world = LatticeWorld::<D>::new([setup.n; 3], dx, setup.h_over_dx)
+    let base = LatticeWorld::<D>::new([setup.n; 3], dx, setup.h_over_dx)
         .kernel(setup.kernel)
-        .rho0(1.0)
-        .build();
+        .rho0(1.0);
+    let mut world = match arrangement {
+        Arrangement::Lattice => base.build(),
+        Arrangement::Hexagonal => {
+            // n points per row, dx apart, over the unit length along x; an even number of
+            // rows sqrt(3)/2 dx apart, so that the box is periodic (a wave along x only).
+            let rows = 2 * ((setup.n as f64 / 3f64.sqrt()).round() as usize).max(1);
+            let points: Vec<D::Vector> = crate::scene::hex_lattice(setup.n, rows, dx)
+                .into_iter()
+                .map(|p| D::Vector::from_slice(&[p.x, p.y, 0.0][..D::N]))
+                .collect();
+            let mut l = D::Vector::ZERO;
+            l.set(0, 1.0);
+            l.set(1, rows as f64 * dx * 3f64.sqrt() / 2.0);
+            base.at(points, l).build()
+        }
+        Arrangement::Packed(iterations) => {
+            let mut points = lattice::<D>([setup.n; 3], dx);
+            crate::testing::perturb(&mut points, 0.5 * dx, 7);
+            let domain = Domain::<D>::periodic(D::Vector::ZERO, D::Vector::splat(1.0));
+            let kernel = SmoothingKernel::new(setup.kernel, setup.h_over_dx * dx);
+            crate::scene::relax::<D>(&mut points, &domain, &kernel, dx, iterations);
+            base.at(points, D::Vector::splat(1.0)).build()
+        }
+    };
     for (r, mut u) in world
         .query::<(&Position<D>, &mut Velocity<D>)>()
         .iter_mut(&mut world)
@@ -341,4 +387,35 @@ pub fn dynamic_coefficients<D: Dim>(setup: &DynamicSetup) -> SphResult<(f64, f64
 /// The kernel support used by the setup, for reports (m).
 pub fn support_radius(setup: &WaveSetup) -> f64 {
     SmoothingKernel::new(setup.kernel, setup.h_over_dx / setup.n as f64).radius()
+}
+
+/// The lattice quadrature of MCG's shear term along a lattice axis: `(n + 2) sum_j V F(r_j)
+/// x_j^2 y_j^2 / r_j^2` over an infinite cubic lattice of spacing `dx = 1`, with the volume
+/// `V = 1 / sum_j W(r_j)` summation density gives there (II.16, self term included), whose
+/// continuum value is 1.
+///
+/// For `u = e_y sin(k x)` the MCG force `(n+2) mu sum_j F V_j (u_ij . r_ij) r_ij / r_ij^2`
+/// reads, to leading order in `k`, `-mu k^2 u` times this sum: the fourth moment of `F` on the
+/// lattice. The second moment `sum V F r^2 = n` is isotropic on any cubic lattice, the fourth
+/// is not (cubic symmetry allows a term in `sum_k e_k^4`), so this factor is the part of the
+/// axis shear viscosity that refinement at fixed `h/dx` does not remove.
+pub fn lattice_shear_factor<D: Dim>(kernel: KernelKind, h_over_dx: f64) -> f64 {
+    let k = crate::kernel::SmoothingKernel::new(kernel, h_over_dx);
+    let reach = k.radius().ceil() as i32;
+    let third = if D::N == 3 { reach } else { 0 };
+    let (mut sum, mut w) = (0.0, k.w::<D>(0.0));
+    for i in -reach..=reach {
+        for j in -reach..=reach {
+            for l in -third..=third {
+                let (x, y, z) = (i as f64, j as f64, l as f64);
+                let r2 = x * x + y * y + z * z;
+                if r2 == 0.0 || r2 >= k.radius() * k.radius() {
+                    continue;
+                }
+                sum += k.f::<D>(r2.sqrt()) * x * x * y * y / r2;
+                w += k.w::<D>(r2.sqrt());
+            }
+        }
+    }
+    (D::N as f64 + 2.0) * sum / w
 }

@@ -121,3 +121,40 @@ fn dynamic_3d_mcg_and_morris() {
         "dynamic 3D Morris",
     );
 }
+
+/// MCG's shear viscosity along a lattice axis does not converge to `mu` at fixed h/dx: it
+/// converges to the lattice quadrature of the fourth moment of `F` (`lattice_shear_factor`,
+/// 0.800 at h/dx 1.3, 0.959 at 2 for Wendland C2 in 2D): the extrapolation in n (error ~
+/// n^-2) from 40 and 80 per side lands on it to 1e-3, far from 1. On the hexagonal lattice,
+/// whose fourth moments are isotropic, the same operator is within 1.5% of `mu` at n = 80
+/// (the resolution and kernel-sum errors; measured 0.9906 and 0.9959).
+#[test]
+fn axis_shear_viscosity_is_the_lattice_fourth_moment() {
+    for (h_over_dx, hex_floor) in [(1.3, 0.985), (2.0, 0.985)] {
+        let at = |n| {
+            static_coefficient::<D2>(
+                &setup(n, h_over_dx, PaperDissipation::MonaghanClearyGingold),
+                [1, 0, 0],
+                Polarization::Transverse,
+            ) / MU
+        };
+        let (a40, a80) = (at(40), at(80));
+        let extrapolated = (4.0 * a80 - a40) / 3.0;
+        let factor = lattice_shear_factor::<D2>(KernelKind::WendlandC2, h_over_dx);
+        let hex = static_coefficient_on::<D2>(
+            &setup(80, h_over_dx, PaperDissipation::MonaghanClearyGingold),
+            Arrangement::Hexagonal,
+            [1, 0, 0],
+            Polarization::Transverse,
+        ) / MU;
+        eprintln!(
+            "h/dx {h_over_dx}: axis {a40:.4} (n 40), {a80:.4} (80), extrapolated {extrapolated:.4}; lattice factor {factor:.4}; hexagonal {hex:.4}"
+        );
+        assert!(
+            (extrapolated - factor).abs() < 1e-3,
+            "{extrapolated} vs {factor}"
+        );
+        assert!(factor < 0.97, "the square lattice's factor {factor}");
+        assert!(hex > hex_floor && hex < 1.005, "hexagonal {hex}");
+    }
+}

@@ -1,0 +1,166 @@
+//! The shear viscosity MCG (II.43) carries on a lattice, as a table h/dx x n x dimension x
+//! kernel: the static coefficient of a shear wave `u = e_y sin(2 pi x)` along a lattice axis
+//! (what a user's first periodic shear check measures) and direction-averaged (axis and
+//! diagonal weighted to cancel the lattice's degree-4 anisotropy), its extrapolation in n
+//! (error ~ n^-2), and the lattice quadrature factor of the fourth moment of `F`
+//! (`ecsph::validation::bulk_viscosity::lattice_shear_factor`), which is what the axis value
+//! converges to at fixed h/dx; the same axis value on a hexagonal lattice (2D, whose fourth
+//! moments are isotropic) and on a packed arrangement (`scene::relax`, at the middle n, h/dx <= 2).
+//!
+//! Writes `shear.parquet` into `--out` (default `out/shear_viscosity`).
+//!
+//! ```text
+//! cargo run --release --features studies --example shear_viscosity
+//! ```
+
+mod common;
+
+use clap::Parser;
+use common::{Column, write_table};
+use ecsph::prelude::*;
+use ecsph::validation::bulk_viscosity::{
+    Arrangement, Polarization, WaveSetup, lattice_shear_factor, static_coefficient,
+    static_coefficient_on, static_coefficients,
+};
+
+#[derive(Parser, Debug)]
+struct Args {
+    /// Smoothing lengths over spacing.
+    #[arg(long, value_delimiter = ',', default_value = "1.3,1.5,2,2.5,3")]
+    h_over_dx: Vec<f64>,
+    /// Kernels: wendland_c2, quintic, cubic, gaussian.
+    #[arg(long, value_delimiter = ',', default_value = "wendland_c2,quintic")]
+    kernels: Vec<String>,
+    /// Particles per side in 2D.
+    #[arg(long, value_delimiter = ',', default_value = "40,80,160")]
+    n2: Vec<usize>,
+    /// Particles per side in 3D.
+    #[arg(long, value_delimiter = ',', default_value = "24,32,48")]
+    n3: Vec<usize>,
+    /// Relaxation iterations of the packed arrangements (0: none measured).
+    #[arg(long, default_value_t = 300)]
+    packed: usize,
+    /// Output directory.
+    #[arg(long, default_value = "out/shear_viscosity")]
+    out: std::path::PathBuf,
+}
+
+struct Row {
+    dim: &'static str,
+    kernel: String,
+    h_over_dx: f64,
+    n: usize,
+    axis: f64,
+    averaged: f64,
+    lattice: f64,
+    hexagonal: f64,
+    packed: f64,
+}
+
+fn sweep<D: Dim>(args: &Args, kernel: KernelKind, name: &str, ns: &[usize], rows: &mut Vec<Row>) {
+    let mu = 1e-3;
+    for &h_over_dx in &args.h_over_dx {
+        let lattice = lattice_shear_factor::<D>(kernel, h_over_dx);
+        let mut axis_by_n = Vec::new();
+        for &n in ns {
+            let setup = WaveSetup {
+                n,
+                h_over_dx,
+                kernel,
+                model: PaperDissipation::MonaghanClearyGingold,
+                mu,
+            };
+            let axis = static_coefficient::<D>(&setup, [1, 0, 0], Polarization::Transverse) / mu;
+            let averaged = static_coefficients::<D>(&setup).1 / mu;
+            let shear_x =
+                |a| static_coefficient_on::<D>(&setup, a, [1, 0, 0], Polarization::Transverse) / mu;
+            let hexagonal = if D::N == 2 {
+                shear_x(Arrangement::Hexagonal)
+            } else {
+                f64::NAN
+            };
+            // At the middle resolution and h/dx <= 2: the relaxation costs iterations x pairs.
+            let middle = ns[ns.len() / 2];
+            let packed = if args.packed > 0 && n == middle && h_over_dx <= 2.0 {
+                shear_x(Arrangement::Packed(args.packed))
+            } else {
+                f64::NAN
+            };
+            println!(
+                "{} {name:>12} h/dx {h_over_dx:>4} n {n:>4}: axis {axis:.4}  averaged {averaged:.4}  lattice factor {lattice:.4}  hexagonal {hexagonal:.4}  packed {packed:.4}",
+                D::NAME
+            );
+            axis_by_n.push((n, axis));
+            rows.push(Row {
+                dim: D::NAME,
+                kernel: name.to_string(),
+                h_over_dx,
+                n,
+                axis,
+                averaged,
+                lattice,
+                hexagonal,
+                packed,
+            });
+        }
+        if let [.., (n1, a1), (n2, a2)] = axis_by_n[..] {
+            // Richardson in n, error ~ n^-2.
+            let (r1, r2) = ((n1 * n1) as f64, (n2 * n2) as f64);
+            let extrapolated = (r2 * a2 - r1 * a1) / (r2 - r1);
+            println!(
+                "RESULT case=shear_viscosity dim={} kernel={name} h_over_dx={h_over_dx} n={n2} mu_eff_axis={a2:.4} mu_eff_averaged={:.4} mu_eff_axis_extrapolated={extrapolated:.4} lattice_factor={lattice:.4} mu_eff_axis_hexagonal={:.4} mu_eff_axis_packed_n{}={:.4}",
+                D::NAME,
+                rows.last().map_or(f64::NAN, |r| r.averaged),
+                rows.last().map_or(f64::NAN, |r| r.hexagonal),
+                ns[ns.len() / 2],
+                rows.iter()
+                    .rev()
+                    .find(|r| r.packed.is_finite() && r.h_over_dx == h_over_dx && r.dim == D::NAME)
+                    .map_or(f64::NAN, |r| r.packed)
+            );
+        }
+    }
+}
+
+fn main() -> std::process::ExitCode {
+    common::exit(run())
+}
+
+fn run() -> Result<(), Box<dyn std::error::Error>> {
+    common::init_logging();
+    let args = Args::parse();
+    std::fs::create_dir_all(&args.out)?;
+    let mut rows = Vec::new();
+    for name in &args.kernels {
+        let kernel = match name.as_str() {
+            "wendland_c2" => KernelKind::WendlandC2,
+            "quintic" => KernelKind::QuinticSpline,
+            "cubic" => KernelKind::CubicSpline,
+            "gaussian" => KernelKind::Gaussian,
+            other => return Err(format!("unknown kernel `{other}`").into()),
+        };
+        sweep::<D2>(&args, kernel, name, &args.n2, &mut rows);
+        sweep::<D3>(&args, kernel, name, &args.n3, &mut rows);
+    }
+    write_table(
+        &args.out.join("shear.parquet"),
+        vec![
+            Column::Str("dim", rows.iter().map(|r| r.dim.to_string()).collect()),
+            Column::Str("kernel", rows.iter().map(|r| r.kernel.clone()).collect()),
+            Column::F64("h_over_dx", rows.iter().map(|r| r.h_over_dx).collect()),
+            Column::U64("n", rows.iter().map(|r| r.n as u64).collect()),
+            Column::F64("mu_eff_axis", rows.iter().map(|r| r.axis).collect()),
+            Column::F64("mu_eff_averaged", rows.iter().map(|r| r.averaged).collect()),
+            Column::F64("lattice_factor", rows.iter().map(|r| r.lattice).collect()),
+            Column::F64(
+                "mu_eff_axis_hexagonal",
+                rows.iter().map(|r| r.hexagonal).collect(),
+            ),
+            Column::F64(
+                "mu_eff_axis_packed",
+                rows.iter().map(|r| r.packed).collect(),
+            ),
+        ],
+    )?;
+    Ok(())
+}
