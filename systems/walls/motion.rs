@@ -15,6 +15,33 @@
 //! Adams 2012, eq. 27) in the Kinematics set, from the motion's closed form at the time the
 //! drifted fluid positions belong to: no integration error accumulates in the wall's path.
 //! The work the moving walls do on the fluid is in [`WallWork`](super::work::WallWork).
+//!
+//! ```
+//! use ecsph::prelude::*;
+//! use ecsph::scene::{CLOSED, fluid_block, wall_layers};
+//!
+//! // A closed box of water shaken along x: 1 cm at 5 rad/s, from rest.
+//! let dx = 0.05;
+//! let mut sim = Simulation::<D2>::builder()
+//!     .domain(Domain::bounded(DVec2::splat(-0.3), DVec2::splat(1.3)))
+//!     .kernel(KernelKind::WendlandC2, 1.3 * dx)
+//!     .eos(WeaklyCompressible::linear(1000.0, 20.0).with_background_pressure(1e3))
+//!     .dissipation(MonaghanClearyGingold::new(1.0))
+//!     .walls(WallBoundary::default())
+//!     .add_plugin(PrescribedMotion::<D2>::new(
+//!         0,
+//!         HarmonicTranslation::<D2> { amplitude: DVec2::new(0.01, 0.0), omega: 5.0 },
+//!     ))
+//!     .build()?;
+//! let (lo, hi) = (DVec2::ZERO, DVec2::ONE);
+//! sim.spawn_fluid(&fluid_block::<D2>(lo, hi, dx), dx, |_| DVec2::ZERO);
+//! sim.spawn_wall_body(&wall_layers::<D2>(lo, hi, dx, 3, CLOSED), dx, 0);
+//! sim.run_steps(50)?;
+//! // The walls moved with the motion and did work on the water.
+//! assert!(sim.world().resource::<WallWork>().work.abs() > 0.0);
+//! assert_eq!(sim.diagnostics().wall_work, sim.world().resource::<WallWork>().work);
+//! # Ok::<(), SphError>(())
+//! ```
 
 use crate::components::{Fluid, Position, Velocity, Wall, WallAcceleration, WallBody};
 use crate::dim::{Dim, Vector};
