@@ -271,7 +271,8 @@ pub const META_PREFIX: &str = "ecsph.";
 ///   wall, and put back on its surface, in that step) and `wall_depth_max` (m, the deepest);
 ///   the particle table is unchanged.
 /// - 3: the diagnostics gain `wall_work` (J, the work of the walls on the fluid); the
-///   particle table gains `body, x0, y0[, z0]` (wall bodies in prescribed motion) where a
+///   particle table gains `surface_vx, surface_vy[, surface_vz]` (m/s, sliding walls) in
+///   scenes with walls and `body, x0, y0[, z0]` (wall bodies in prescribed motion) where a
 ///   scene has them, and snapshots carry `ecsph.wall_work` and `ecsph.wall_power`.
 pub const SCHEMA_VERSION: u32 = 3;
 

@@ -379,9 +379,26 @@ impl Snapshot {
                 .collect::<SphResult<_>>()?,
             None => Vec::new(),
         };
+        // Sliding walls: their surface velocity, where the table has it (null elsewhere).
+        let surface: Option<Vec<&Float64Array>> = ["surface_vx", "surface_vy", "surface_vz"]
+            [..D::N]
+            .iter()
+            .map(|n| {
+                self.batch
+                    .column_by_name(n)
+                    .and_then(|c| c.as_any().downcast_ref::<Float64Array>())
+            })
+            .collect();
+        let sliding = |row: usize| {
+            let cols = surface.as_ref()?;
+            cols.iter()
+                .all(|c| c.is_valid(row))
+                .then(|| crate::components::SurfaceVelocity::<D>(vec(cols, row)))
+        };
         let mut fluid = Vec::with_capacity(self.batch.num_rows());
         let mut walls = Vec::new();
         let mut bodies = Vec::new();
+        let mut sliders = Vec::new();
         for (row, &is_wall) in wall.iter().enumerate() {
             if is_wall {
                 let mut w = WallParticle::<D>::new(
@@ -416,7 +433,18 @@ impl Snapshot {
                             },
                         ));
                     }
-                    None => walls.push(w),
+                    None => match sliding(row) {
+                        Some(s) if s.0.is_finite() => sliders.push((w, s)),
+                        Some(_) => {
+                            return Err(bad(
+                                "surface_vx",
+                                row,
+                                f64::NAN,
+                                "every value must be finite",
+                            ));
+                        }
+                        None => walls.push(w),
+                    },
                 }
                 continue;
             }
@@ -436,7 +464,7 @@ impl Snapshot {
             state.write_bundle(&mut p);
             fluid.push(p);
         }
-        if !(walls.is_empty() && bodies.is_empty())
+        if !(walls.is_empty() && bodies.is_empty() && sliders.is_empty())
             && world
                 .query_filtered::<(), With<Wall>>()
                 .iter(world)
@@ -450,6 +478,7 @@ impl Snapshot {
         world.spawn_batch(fluid);
         world.spawn_batch(walls);
         world.spawn_batch(bodies);
+        world.spawn_batch(sliders);
         if let Some(mut w) = world.get_resource_mut::<crate::systems::walls::work::WallWork>() {
             // Snapshots before version 3 have no balance: it restarts from zero.
             let get = |k: &str| self.metadata.get(k).and_then(|v| v.parse::<f64>().ok());

@@ -51,6 +51,19 @@ impl<D: Dim> SphPlugin<D> for WallBoundary {
     fn conserves_energy(&self) -> bool {
         true
     }
+    /// The surface velocity of sliding walls (`surface_vx, surface_vy[, surface_vz]`, m/s,
+    /// null elsewhere), so that a restart keeps a lid sliding.
+    fn columns(&self, columns: &mut crate::output::ParticleColumns) {
+        use crate::dim::Vector;
+        for (k, name) in ["surface_vx", "surface_vy", "surface_vz"]
+            .into_iter()
+            .take(D::N)
+            .enumerate()
+        {
+            columns
+                .add_f64::<crate::components::SurfaceVelocity<D>>(name, "m/s", move |s| s.0.get(k));
+        }
+    }
     fn describe(&self, m: &mut RunMetadata) {
         m.set("walls", self.slip.name());
         m.set("wall_penetration", format!("{:?}", self.penetration));

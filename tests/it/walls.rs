@@ -170,6 +170,45 @@ fn walls_in_the_table_and_restart_bit_for_bit() {
     assert_eq!(state(&mut fresh), state(&mut full));
 }
 
+/// A restart of a channel driven by a sliding lid (`SurfaceVelocity`, columns
+/// `surface_vx, surface_vy`) keeps the lid sliding: bit for bit with the uninterrupted run.
+#[test]
+fn a_sliding_lid_restarts_bit_for_bit() {
+    let dir = temp_dir("sliding_restart");
+    let scene = Channel {
+        lattice: Lattice::Square,
+        sliding_lid: true,
+        ..Channel::morris1997(ChannelFlow::Couette, 10)
+    };
+    let mut full = scene
+        .build(Some(OutputConfig::new(&dir).every_steps(10)))
+        .unwrap();
+    full.run_steps(20).unwrap();
+    full.finish().unwrap();
+    let snap = dir.join("particles/step-000000000010.r0000.parquet");
+    let mut fresh = scene.empty(None).unwrap();
+    fresh.restart_from(&snap).unwrap();
+    let sliding = fresh
+        .world_mut()
+        .query::<&SurfaceVelocity<D2>>()
+        .iter(fresh.world())
+        .count();
+    assert_eq!(sliding, 4 * scene.nx, "the lid's 4 layers slide again");
+    fresh.run_steps(10).unwrap();
+    let state = |sim: &mut Simulation<D2>| {
+        let world = sim.world_mut();
+        let mut v: Vec<(u64, [f64; 4])> = world
+            .query::<(&ParticleId, &Position<D2>, &Velocity<D2>)>()
+            .iter(world)
+            .map(|(id, r, u)| (id.0, [r.0.x, r.0.y, u.0.x, u.0.y]))
+            .collect();
+        v.sort_by_key(|p| p.0);
+        v
+    };
+    assert_eq!(state(&mut fresh), state(&mut full));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// A scene with wall particles but no wall treatment is refused before the first step.
 #[test]
 fn wall_particles_need_the_wall_treatment() {
