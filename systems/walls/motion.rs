@@ -176,6 +176,53 @@ impl<D: Dim> WallMotion<D> for SteadyRotation<D> {
     }
 }
 
+/// A rigid motion evaluated at one time: what every point of the body needs, computed once
+/// per body and step ([`WallMotion::state`] may be costly: a user's signal, trigonometry).
+#[derive(Copy, Clone, Debug)]
+pub struct Placement<D: Dim> {
+    state: RigidState<D::Vector>,
+    centre: D::Vector,
+    axis: DVec3,
+    rotation: Option<DQuat>,
+}
+
+impl<D: Dim> Placement<D> {
+    /// `motion` at time `t` (s).
+    pub fn new(motion: &dyn WallMotion<D>, t: f64) -> Self {
+        let state = motion.state(t);
+        let still = state.angle == 0.0
+            && state.angular_velocity == 0.0
+            && state.angular_acceleration == 0.0;
+        let axis = motion.axis();
+        Self {
+            state,
+            centre: motion.centre(),
+            axis,
+            rotation: (!still).then(|| DQuat::from_axis_angle(axis, state.angle)),
+        }
+    }
+
+    /// Position (m), velocity (m/s) and acceleration (m/s^2) of the point whose reference
+    /// position is `r0` (m).
+    pub fn apply(&self, r0: D::Vector) -> (D::Vector, D::Vector, D::Vector) {
+        let s = &self.state;
+        let Some(q) = self.rotation else {
+            return (r0 + s.displacement, s.velocity, s.acceleration);
+        };
+        let to_v = |v: DVec3| D::Vector::from_slice(&v.to_array()[..D::N]);
+        let k = self.axis;
+        let rho = q * (r0 - self.centre).to_3d();
+        let k_rho = k.cross(rho);
+        let (w, alpha) = (s.angular_velocity, s.angular_acceleration);
+        let centripetal = (rho - k * k.dot(rho)) * (-w * w);
+        (
+            self.centre + s.displacement + to_v(rho),
+            s.velocity + to_v(k_rho * w),
+            s.acceleration + to_v(k_rho * alpha + centripetal),
+        )
+    }
+}
+
 /// Position (m), velocity (m/s) and acceleration (m/s^2) at time `t` of the point of `motion`
 /// whose reference position is `r0`.
 pub fn rigid_kinematics<D: Dim>(
@@ -183,22 +230,7 @@ pub fn rigid_kinematics<D: Dim>(
     r0: D::Vector,
     t: f64,
 ) -> (D::Vector, D::Vector, D::Vector) {
-    let s = motion.state(t);
-    let c = motion.centre();
-    let to_v = |v: DVec3| D::Vector::from_slice(&v.to_array()[..D::N]);
-    if s.angle == 0.0 && s.angular_velocity == 0.0 && s.angular_acceleration == 0.0 {
-        return (r0 + s.displacement, s.velocity, s.acceleration);
-    }
-    let k = motion.axis();
-    let rho = DQuat::from_axis_angle(k, s.angle) * (r0 - c).to_3d();
-    let k_rho = k.cross(rho);
-    let (w, alpha) = (s.angular_velocity, s.angular_acceleration);
-    let centripetal = (rho - k * k.dot(rho)) * (-w * w);
-    (
-        c + s.displacement + to_v(rho),
-        s.velocity + to_v(k_rho * w),
-        s.acceleration + to_v(k_rho * alpha + centripetal),
-    )
+    Placement::new(motion, t).apply(r0)
 }
 
 /// The motions of the scene's wall bodies, by body number (a resource).
@@ -315,19 +347,27 @@ pub fn prescribe_wall_motion<D: Dim>(
         ),
         (With<Wall>, Without<Fluid>),
     >,
+    mut placements: Local<Vec<(u32, Placement<D>)>>,
 ) {
     let t = if clock.ready {
         clock.time + clock.dt
     } else {
         clock.time
     };
+    // Each body's motion evaluated once.
+    placements.clear();
+    placements.extend(
+        motions
+            .0
+            .iter()
+            .map(|(b, m)| (*b, Placement::new(m.as_ref(), t))),
+    );
     for (body, mut r, mut u, mut a) in &mut walls {
-        // A particle of a body without a motion stays where it is; validate_particles
-        // reports it before the first step.
-        let Some(motion) = motions.get(body.body) else {
+        // A particle of a body without a motion stays where it is.
+        let Some((_, place)) = placements.iter().find(|(b, _)| *b == body.body) else {
             continue;
         };
-        let (rt, ut, at) = rigid_kinematics(motion, body.reference, t);
+        let (rt, ut, at) = place.apply(body.reference);
         r.0 = domain.wrap(rt);
         u.0 = ut;
         a.0 = at;

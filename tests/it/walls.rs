@@ -12,6 +12,18 @@ fn temp_dir(name: &str) -> PathBuf {
     d
 }
 
+/// Every particle's `(id, [x, y, vx, vy])`, by id: what a restart must reproduce bit for bit.
+fn kinematic_state(sim: &mut Simulation<D2>) -> Vec<(u64, [f64; 4])> {
+    let world = sim.world_mut();
+    let mut v: Vec<(u64, [f64; 4])> = world
+        .query::<(&ParticleId, &Position<D2>, &Velocity<D2>)>()
+        .iter(world)
+        .map(|(id, r, u)| (id.0, [r.0.x, r.0.y, u.0.x, u.0.y]))
+        .collect();
+    v.sort_by_key(|p| p.0);
+    v
+}
+
 fn linf_at(scene: &Channel, times: &[f64]) -> Vec<f64> {
     let mut sim = scene.build(None).unwrap();
     times
@@ -157,17 +169,7 @@ fn walls_in_the_table_and_restart_bit_for_bit() {
     let mut fresh = scene.empty(None).unwrap();
     fresh.restart_from(&snap).unwrap();
     fresh.run_steps(10).unwrap();
-    let state = |sim: &mut Simulation<D2>| {
-        let world = sim.world_mut();
-        let mut v: Vec<(u64, [f64; 4])> = world
-            .query::<(&ParticleId, &Position<D2>, &Velocity<D2>)>()
-            .iter(world)
-            .map(|(id, r, u)| (id.0, [r.0.x, r.0.y, u.0.x, u.0.y]))
-            .collect();
-        v.sort_by_key(|p| p.0);
-        v
-    };
-    assert_eq!(state(&mut fresh), state(&mut full));
+    assert_eq!(kinematic_state(&mut fresh), kinematic_state(&mut full));
 }
 
 /// A restart of a channel driven by a sliding lid (`SurfaceVelocity`, columns
@@ -195,17 +197,7 @@ fn a_sliding_lid_restarts_bit_for_bit() {
         .count();
     assert_eq!(sliding, 4 * scene.nx, "the lid's 4 layers slide again");
     fresh.run_steps(10).unwrap();
-    let state = |sim: &mut Simulation<D2>| {
-        let world = sim.world_mut();
-        let mut v: Vec<(u64, [f64; 4])> = world
-            .query::<(&ParticleId, &Position<D2>, &Velocity<D2>)>()
-            .iter(world)
-            .map(|(id, r, u)| (id.0, [r.0.x, r.0.y, u.0.x, u.0.y]))
-            .collect();
-        v.sort_by_key(|p| p.0);
-        v
-    };
-    assert_eq!(state(&mut fresh), state(&mut full));
+    assert_eq!(kinematic_state(&mut fresh), kinematic_state(&mut full));
     let _ = std::fs::remove_dir_all(&dir);
 }
 
