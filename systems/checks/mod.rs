@@ -244,5 +244,20 @@ pub fn validate_particles<D: Dim>(world: &mut World) -> SphResult<()> {
             return Err(bad("volume", v.0, "a wall particle's volume must be finite and positive"));
         }
     }
+    // Every wall body has its motion (else its particles would stay put, silently).
+    let bodies: Vec<u32> = world
+        .get_resource::<crate::systems::walls::motion::WallMotions<D>>()
+        .map(|m| m.0.iter().map(|(b, _)| *b).collect())
+        .unwrap_or_default();
+    for (id, body) in world.query::<(&ParticleId, &WallBody<D>)>().iter(world) {
+        if !bodies.contains(&body.body) {
+            return Err(SphError::InvalidParticle {
+                id: id.0,
+                quantity: "wall body",
+                value: body.body as f64,
+                reason: "no PrescribedMotion plugin moves this wall body (add one with its number)",
+            });
+        }
+    }
     Ok(())
 }

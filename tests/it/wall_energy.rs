@@ -249,3 +249,39 @@ fn a_rotating_box_spins_its_water_up_with_the_work_it_does() {
     assert!(err < 0.01 * w, "residual {err} against work {w}");
     assert!((spun - 1.0).abs() < 0.05, "L / (I omega) = {spun}");
 }
+
+/// Wall particles of a body that no `PrescribedMotion` moves are refused before the first
+/// step, naming the particle and the body.
+#[test]
+fn a_wall_body_without_its_motion_is_refused() {
+    let dx = 0.1;
+    let mut sim = Simulation::<D2>::builder()
+        .domain(Domain::bounded(DVec2::splat(-1.0), DVec2::splat(2.0)))
+        .kernel(KernelKind::WendlandC2, 1.3 * dx)
+        .eos(WeaklyCompressible::linear(1000.0, 20.0))
+        .walls(WallBoundary::default())
+        .add_plugin(PrescribedMotion::<D2>::new(
+            0,
+            HarmonicTranslation::<D2> {
+                amplitude: DVec2::new(0.01, 0.0),
+                omega: 1.0,
+            },
+        ))
+        .build()
+        .unwrap();
+    let (lo, hi) = (DVec2::ZERO, DVec2::ONE);
+    sim.spawn_fluid(&fluid_block::<D2>(lo, hi, dx), dx, |_| DVec2::ZERO);
+    sim.spawn_wall_body(&wall_layers::<D2>(lo, hi, dx, 2, CLOSED), dx, 3);
+    let err = sim.initialize().unwrap_err();
+    assert!(
+        matches!(
+            err,
+            SphError::InvalidParticle {
+                quantity: "wall body",
+                value: 3.0,
+                ..
+            }
+        ),
+        "{err}"
+    );
+}
