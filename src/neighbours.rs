@@ -79,15 +79,24 @@ impl<D: Dim> Default for NeighbourList<D> {
 struct Block {
     /// Neighbours per particle of the block.
     counts: Vec<u32>,
-    /// The neighbour dense indices (kept per block: the parallel build needs no
-    /// concatenating copy).
+    /// The neighbour dense indices in `list[..used]` (kept per block: the parallel build
+    /// needs no concatenating copy). The rest is room the candidate scan writes into, kept
+    /// initialised between steps so that no step copies or clears it.
     list: Vec<u32>,
+    /// Entries of `list` in use.
+    used: usize,
     /// The first coincident pair found.
     same: Option<(u32, u32)>,
     /// Stencil of the current cell.
     stencil: Vec<(u32, [f64; 3])>,
-    /// Candidates of one range.
-    cand: Vec<u32>,
+}
+
+/// Makes `list[used..used + more]` writable.
+#[inline]
+fn room(list: &mut Vec<u32>, used: usize, more: usize) {
+    if list.len() < used + more {
+        list.resize((used + more).max(list.len() + list.len() / 8), 0);
+    }
 }
 
 /// Cell grid geometry.
@@ -225,6 +234,48 @@ impl Grid {
             }
         }
     }
+}
+
+/// The candidates `cands` (dense indices from `first` on) within `sqrt(r2)` of `qi`, written
+/// to the front of `out` in order; returns their number and the smallest squared distance
+/// over all of them (`INFINITY` if none), which is 0 for a coincident pair.
+///
+/// Branch-free: every candidate is written and the count advances only for those inside
+/// (about a third in 2D: a branch on it would be mispredicted often). Everything the loop
+/// reads is a local, so nothing is reloaded per candidate.
+#[inline(always)]
+fn scan<V: Vector>(qi: V, cands: &[V], first: u32, r2: f64, out: &mut [u32]) -> (usize, f64) {
+    let out = &mut out[..cands.len()];
+    let mut cnt = 0;
+    // Two running minima, so that the compare chain does not bound the loop; a plain compare
+    // (one `minsd`), not `f64::min`'s NaN handling: positions are finite.
+    let mut nearest = [f64::INFINITY; 2];
+    let mut j = first;
+    let pairs = cands.chunks_exact(2);
+    let rest = pairs.remainder();
+    for q in pairs {
+        let d2 = [(qi - q[0]).length_squared(), (qi - q[1]).length_squared()];
+        // `cnt` never passes the candidate's own index: the checks are never taken.
+        out[cnt] = j;
+        cnt += (d2[0] < r2) as usize;
+        out[cnt] = j + 1;
+        cnt += (d2[1] < r2) as usize;
+        for k in 0..2 {
+            if d2[k] < nearest[k] {
+                nearest[k] = d2[k];
+            }
+        }
+        j += 2;
+    }
+    if let [q] = rest {
+        let d2 = (qi - *q).length_squared();
+        out[cnt] = j;
+        cnt += (d2 < r2) as usize;
+        if d2 < nearest[0] {
+            nearest[0] = d2;
+        }
+    }
+    (cnt, if nearest[1] < nearest[0] { nearest[1] } else { nearest[0] })
 }
 
 impl<D: Dim> NeighbourList<D> {
@@ -412,12 +463,12 @@ impl<D: Dim> NeighbourList<D> {
                 let Block {
                     counts,
                     list,
+                    used,
                     same,
                     stencil,
-                    cand,
                 } = block;
                 counts.clear();
-                list.clear();
+                *used = 0;
                 *same = None;
                 let mut last_cell = u32::MAX;
                 for i in b * BLOCK..((b + 1) * BLOCK).min(n) {
@@ -428,7 +479,7 @@ impl<D: Dim> NeighbourList<D> {
                         grid.stencil(c, D::N, lengths, stencil);
                         last_cell = lc;
                     }
-                    let before = list.len();
+                    let before = *used;
                     // Runs of stencil cells adjacent in cell order with the same shift are one
                     // contiguous range of candidates (a row of three cells in the interior).
                     let mut k = 0;
@@ -446,40 +497,47 @@ impl<D: Dim> NeighbourList<D> {
                         let (s, e) = (cell_start[first as usize], cell_start[last as usize + 1]);
                         let shift = D::Vector::from_slice(&shift[..D::N]);
                         if exact {
-                            // Branch-free: every candidate is written, the count advances only
-                            // for those inside the support (about a third: a branch on it
-                            // would be mispredicted often).
                             let qi = pi - shift;
-                            let len = (e - s) as usize;
-                            if cand.len() < len {
-                                cand.resize(len, 0);
-                            }
-                            let mut cnt = 0;
-                            let mut zero = false;
-                            for j in s..e {
-                                let d2 = (qi - positions[j as usize]).length_squared();
-                                cand[cnt] = j;
-                                let inside = (d2 < r2) & (j as usize != i);
-                                zero |= inside & (d2 == 0.0);
-                                cnt += inside as usize;
-                            }
-                            list.extend_from_slice(&cand[..cnt]);
-                            if zero && same.is_none() {
-                                let at = list.len() - cnt;
-                                let j = list[at..].iter().copied().find(|&j| {
-                                    (qi - positions[j as usize]).length_squared() == 0.0
-                                });
-                                *same = j.map(|j| (i as u32, j));
+                            // The particle itself lies in its own cell's range (zero shift):
+                            // scan around it rather than test `j != i` per candidate.
+                            let (s, e) = (s as usize, e as usize);
+                            let around = if shift == D::Vector::ZERO && (s..e).contains(&i) {
+                                [(s, i), (i + 1, e)]
+                            } else {
+                                [(s, e), (e, e)]
+                            };
+                            for (s, e) in around {
+                                if s == e {
+                                    continue;
+                                }
+                                room(list, *used, e - s);
+                                let at = *used;
+                                let (cnt, nearest) = scan(
+                                    qi,
+                                    &positions[s..e],
+                                    s as u32,
+                                    r2,
+                                    &mut list[at..at + (e - s)],
+                                );
+                                *used += cnt;
+                                if nearest == 0.0 && same.is_none() {
+                                    let j = list[at..*used].iter().copied().find(|&j| {
+                                        (qi - positions[j as usize]).length_squared() == 0.0
+                                    });
+                                    *same = j.map(|j| (i as u32, j));
+                                }
                             }
                         } else {
                             // A periodic axis with < 3 cells: stencil cells repeat, so the
                             // shift is not unique; take the per-pair minimum image.
+                            room(list, *used, (e - s) as usize);
                             for j in s..e {
                                 let d2 = domain
                                     .separation(pi, positions[j as usize])
                                     .length_squared();
                                 if d2 < r2 && j as usize != i {
-                                    list.push(j);
+                                    list[*used] = j;
+                                    *used += 1;
                                     if d2 == 0.0 && same.is_none() {
                                         *same = Some((i as u32, j));
                                     }
@@ -487,12 +545,13 @@ impl<D: Dim> NeighbourList<D> {
                             }
                         }
                     }
-                    counts.push((list.len() - before) as u32);
+                    counts.push((*used - before) as u32);
                 }
-                // Growth by doubling can leave up to half of the block unused, for good:
-                // trim it to 10% above this step's need (counts change little per step).
-                if list.capacity() > list.len() + list.len() / 4 {
-                    list.shrink_to(list.len() + list.len() / 10);
+                // Keep the room at most a quarter above this step's need (counts change
+                // little per step), so that one dense step does not hold memory for good.
+                if list.len() > *used + *used / 4 + 1024 {
+                    list.truncate(*used + *used / 10 + 1024);
+                    list.shrink_to_fit();
                 }
             });
         self.offsets.clear();
@@ -503,13 +562,13 @@ impl<D: Dim> NeighbourList<D> {
             .iter()
             .find_map(|b| b.same)
             .map(|(i, j)| (i as usize, j as usize));
-        for Block { counts, list, .. } in &self.blocks[..nblocks] {
+        for Block { counts, used, .. } in &self.blocks[..nblocks] {
             for &c in counts {
                 acc += c;
                 self.offsets.push(acc);
             }
             debug_assert_eq!(
-                list.len(),
+                *used,
                 counts.iter().map(|&c| c as usize).sum::<usize>()
             );
         }
