@@ -4,6 +4,8 @@
 //! ```text
 //! cargo run --release --features studies --example bench                 # 2D N = 1e4, 1e5; 3D 32^3
 //! cargo run --release --features studies --example bench -- --large      # adds 2D 1e6, 3D 64^3, 100^3
+//! cargo run --release --features studies --example bench -- --roofline   # flops and bytes against this core's peaks
+//! cargo run --release --features studies --example bench -- --neighbours # the neighbour build alone
 //! ```
 //! Each configuration also runs the same step over plain arrays (`ecsph::plain`, no ECS,
 //! same pair loops, bit-identical results) on the same particles: `ecs_over_plain` is the
@@ -16,7 +18,7 @@
 use bevy_ecs::prelude::*;
 use bevy_ecs::system::RunSystemOnce;
 use clap::Parser;
-use ecsph::dim::Dim;
+use ecsph::dim::{D2, D3, Dim};
 use ecsph::prelude::*;
 use ecsph::testing::{SplitMix64, lattice, perturb};
 use std::time::Instant;
@@ -33,6 +35,182 @@ struct Args {
     /// per configuration so that each peak-memory reading is its own).
     #[arg(long)]
     one: Option<String>,
+    /// The roofline: this core's measured peak multiply-add rate and memory bandwidth, the
+    /// full model's flops and bytes per particle-step counted from the code, and the fractions
+    /// of both limits that 2D 1e5 and 3D 32^3 reach on 1 thread.
+    #[arg(long)]
+    roofline: bool,
+    /// The neighbour build alone (`NeighbourList::rebuild`, best of 40 on 1 thread), 2D 1e5
+    /// at h/dx 1.3 and 3D 32^3 at 1.2: ns per particle and candidates tested per particle.
+    #[arg(long)]
+    neighbours: bool,
+    /// h/dx of `--one` (default 1.3 in 2D, ~20 neighbours; 1.2 in 3D, ~59): another value
+    /// matches a peer's neighbour count (`examples/peers/peers.py`).
+    #[arg(long)]
+    h_over_dx: Option<f64>,
+}
+
+/// Floating-point operations (add, sub, mul, div, sqrt: one each) per ordered pair of each pair
+/// loop, counted from the code for dimension `n`; per candidate of the neighbour scan; and
+/// per particle outside the pair loops (EOS, kick-drift-kick, time step, diagnostics).
+struct Counts {
+    candidate: f64,
+    density: f64,
+    pressure: f64,
+    dissipation: f64,
+    particle: f64,
+    /// Bytes each step's systems stream per particle (components and scratch read or
+    /// written once each), neighbour list excluded; `4` bytes per stored neighbour are added
+    /// once for the write and once per pair loop that reads it.
+    bytes: f64,
+}
+
+fn counts(n: usize) -> Counts {
+    let n = n as f64;
+    Counts {
+        // r_i - r_j (n), its square (2n - 1).
+        candidate: 3.0 * n - 1.0,
+        // separation n, |r| 2n (sqrt included), W: q, q/2, 1 - q/2, t^2, t^4, 2q, 2q + 1,
+        // product, alpha (9), the sum 1.
+        density: 3.0 * n + 10.0,
+        // separation n, |r| 2n, F (7), p_i V_i^2 + p_j V_j^2 (1), times F (1), r_ij times it
+        // (n), the sum (n).
+        pressure: 5.0 * n + 9.0,
+        // separation n, r^2 2n - 1, u_ij n, u.r 2n - 1, coefficient and / r^2 (2), r_ij times
+        // it (n), sqrt 1, F 7, V_j 1, Q_ij n, the sums n + 2n (heat: u.Q, 2n - 1, and 1).
+        dissipation: 11.0 * n + 9.0,
+        // EOS (about 10), kick-drift-kick (6n + 6), time step (2n + 4), diagnostics (3n + 6).
+        particle: 11.0 * n + 26.0,
+        // 31 vectors (8n bytes each) and 368 bytes of scalars and indices, summed over the
+        // systems of the step (see BENCHMARKS.md, "Roofline").
+        bytes: 31.0 * 8.0 * n + 368.0,
+    }
+}
+
+/// This core's multiply-add rate (flop/s) for code built like ecsph's: 16 independent
+/// `x = x * m + a` chains, which the compiler vectorises for the build's target (two f64
+/// lanes on baseline x86-64; no FMA contraction, as in ecsph's loops). Best of 5.
+fn probe_flops() -> f64 {
+    let mut best = f64::INFINITY;
+    let iters = 20_000_000u64;
+    let mut acc = [1.0f64; 16];
+    for _ in 0..5 {
+        let (m, a) = (std::hint::black_box(0.999_999_9), std::hint::black_box(1e-9));
+        let start = Instant::now();
+        for _ in 0..iters {
+            for x in acc.iter_mut() {
+                *x = *x * m + a;
+            }
+        }
+        std::hint::black_box(&acc);
+        best = best.min(start.elapsed().as_secs_f64());
+    }
+    (iters * 16 * 2) as f64 / best
+}
+
+/// This core's memory bandwidth (bytes/s): STREAM triad `a = b + s c` over three arrays of
+/// 2^24 f64 (128 MiB each, far beyond the caches), 24 bytes per element as STREAM counts
+/// them. Best of 5.
+fn probe_bandwidth() -> f64 {
+    let n = 1 << 24;
+    let (mut a, b, c) = (vec![0.0f64; n], vec![1.0f64; n], vec![2.0f64; n]);
+    let mut best = f64::INFINITY;
+    for _ in 0..5 {
+        let s = std::hint::black_box(3.0);
+        let start = Instant::now();
+        for ((x, y), z) in a.iter_mut().zip(&b).zip(&c) {
+            *x = y + s * z;
+        }
+        std::hint::black_box(&a);
+        best = best.min(start.elapsed().as_secs_f64());
+    }
+    (24 * n) as f64 / best
+}
+
+/// Particle-steps/s, neighbours and candidates per particle of the bench scene, 1 thread.
+fn rate_of<D: Dim>(n: usize, h_over_dx: f64, steps: u64) -> SphResult<(f64, f64, f64)> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("pool");
+    pool.install(|| {
+        let mut sim = scene::<D>(n, h_over_dx)?;
+        let count = sim.particle_count() as f64;
+        let mut best = f64::INFINITY;
+        for _ in 0..3 {
+            let start = Instant::now();
+            sim.run_steps(steps)?;
+            best = best.min(start.elapsed().as_secs_f64() / steps as f64);
+        }
+        let list = sim.world().resource::<NeighbourList<D>>();
+        Ok((
+            count / best,
+            list.pair_count() as f64 / count,
+            list.candidates as f64 / count,
+        ))
+    })
+}
+
+fn neighbour_build<D: Dim>(n: usize, h_over_dx: f64) {
+    let (pts, _) = particles::<D>(n);
+    let ids: Vec<u64> = (0..pts.len() as u64).collect();
+    let domain = Domain::<D>::periodic(D::Vector::ZERO, D::Vector::splat(1.0));
+    let radius = 2.0 * h_over_dx / n as f64;
+    let mut list = NeighbourList::<D>::default();
+    let mut best = f64::INFINITY;
+    for _ in 0..40 {
+        let start = Instant::now();
+        list.rebuild(&pts, &ids, &domain, radius);
+        best = best.min(start.elapsed().as_secs_f64());
+    }
+    let count = pts.len() as f64;
+    println!(
+        "RESULT case=neighbour_build dim={} n={} neighbours={:.1} candidates={:.1} ns_per_particle={:.1}",
+        D::N,
+        pts.len(),
+        list.pair_count() as f64 / count,
+        list.candidates as f64 / count,
+        best * 1e9 / count
+    );
+}
+
+fn roofline(steps: u64) -> SphResult<()> {
+    let flops = probe_flops();
+    let bandwidth = probe_bandwidth();
+    println!(
+        "probes (1 core): {:.2} Gflop/s multiply-add, {:.2} GB/s triad, balance {:.2} flop/byte",
+        flops / 1e9,
+        bandwidth / 1e9,
+        flops / bandwidth
+    );
+    for (dim, n, h_over_dx) in [(2usize, 316usize, 1.3), (3, 32, 1.2)] {
+        let (rate, nb, cand) = if dim == 2 {
+            rate_of::<D2>(n, h_over_dx, steps)?
+        } else {
+            rate_of::<D3>(n, h_over_dx, steps.min(10))?
+        };
+        let c = counts(dim);
+        let per_step_flops = cand * c.candidate
+            + nb * (c.density + c.pressure + c.dissipation)
+            + c.particle;
+        let per_step_bytes = c.bytes + 4.0 * nb * 4.0;
+        let (achieved_flops, achieved_bytes) = (rate * per_step_flops, rate * per_step_bytes);
+        println!(
+            "{dim}D: {rate:.3e} particle-steps/s, {nb:.1} neighbours, {cand:.1} candidates; {per_step_flops:.0} flop and {per_step_bytes:.0} B per particle-step (intensity {:.2} flop/B): {:.2} Gflop/s = {:.1}% of the flop peak, {:.2} GB/s = {:.1}% of the bandwidth",
+            per_step_flops / per_step_bytes,
+            achieved_flops / 1e9,
+            100.0 * achieved_flops / flops,
+            achieved_bytes / 1e9,
+            100.0 * achieved_bytes / bandwidth
+        );
+        println!(
+            "RESULT case=roofline dim={dim} n={} neighbours={nb:.1} candidates={cand:.1} particle_steps_per_s={rate:.3e} flop_per_particle_step={per_step_flops:.0} bytes_per_particle_step={per_step_bytes:.0} peak_flops={flops:.3e} peak_bytes_per_s={bandwidth:.3e} flop_fraction={:.3} bandwidth_fraction={:.3}",
+            n.pow(dim as u32),
+            achieved_flops / flops,
+            achieved_bytes / bandwidth
+        );
+    }
+    Ok(())
 }
 
 /// The particles of the scene: positions and velocities.
@@ -191,6 +369,18 @@ fn measure<D: Dim>(n: usize, h_over_dx: f64, steps: u64, threads: usize) -> SphR
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args = Args::parse();
+    if args.roofline {
+        roofline(args.steps)?;
+        return Ok(());
+    }
+    if args.neighbours {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
+        pool.install(|| {
+            neighbour_build::<D2>(316, 1.3);
+            neighbour_build::<D3>(32, 1.2);
+        });
+        return Ok(());
+    }
     if let Some(one) = &args.one {
         let v: Vec<usize> = one
             .split(',')
@@ -200,9 +390,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             return Err("--one DIM,N,THREADS".into());
         };
         if dim == 2 {
-            measure::<D2>(n, 1.3, args.steps, threads)?;
+            measure::<D2>(n, args.h_over_dx.unwrap_or(1.3), args.steps, threads)?;
         } else {
-            measure::<D3>(n, 1.2, args.steps.min(10), threads)?;
+            measure::<D3>(n, args.h_over_dx.unwrap_or(1.2), args.steps.min(10), threads)?;
         }
         return Ok(());
     }

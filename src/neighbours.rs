@@ -44,6 +44,9 @@ pub struct NeighbourList<D: Dim> {
     /// A pair of distinct particles at the same position (dense indices), if the last build
     /// found one: their pair direction `e_ij` is undefined.
     pub coincident: Option<(usize, usize)>,
+    /// Candidate pairs the last build tested (distance computations; the self pairs not
+    /// counted): the build's work, against [`pair_count`](Self::pair_count) found.
+    pub candidates: usize,
     /// Per block of [`BLOCK`] particles: the CSR storage and the build's scratch.
     blocks: Vec<Block>,
     cell_of: Vec<u32>,
@@ -65,6 +68,7 @@ impl<D: Dim> Default for NeighbourList<D> {
             radius: 0.0,
             domain: Domain::unbounded(),
             coincident: None,
+            candidates: 0,
             blocks: Vec::new(),
             cell_of: Vec::new(),
             cell_start: Vec::new(),
@@ -85,6 +89,8 @@ struct Block {
     list: Vec<u32>,
     /// Entries of `list` in use.
     used: usize,
+    /// Candidates tested.
+    tested: usize,
     /// The first coincident pair found.
     same: Option<(u32, u32)>,
     /// Stencil of the current cell.
@@ -464,11 +470,13 @@ impl<D: Dim> NeighbourList<D> {
                     counts,
                     list,
                     used,
+                    tested,
                     same,
                     stencil,
                 } = block;
                 counts.clear();
                 *used = 0;
+                *tested = 0;
                 *same = None;
                 let mut last_cell = u32::MAX;
                 for i in b * BLOCK..((b + 1) * BLOCK).min(n) {
@@ -511,6 +519,7 @@ impl<D: Dim> NeighbourList<D> {
                                     continue;
                                 }
                                 room(list, *used, e - s);
+                                *tested += e - s;
                                 let at = *used;
                                 let (cnt, nearest) = scan(
                                     qi,
@@ -531,6 +540,7 @@ impl<D: Dim> NeighbourList<D> {
                             // A periodic axis with < 3 cells: stencil cells repeat, so the
                             // shift is not unique; take the per-pair minimum image.
                             room(list, *used, (e - s) as usize);
+                            *tested += (e - s) as usize;
                             for j in s..e {
                                 let d2 = domain
                                     .separation(pi, positions[j as usize])
@@ -562,6 +572,7 @@ impl<D: Dim> NeighbourList<D> {
             .iter()
             .find_map(|b| b.same)
             .map(|(i, j)| (i as usize, j as usize));
+        self.candidates = self.blocks[..nblocks].iter().map(|b| b.tested).sum();
         for Block { counts, used, .. } in &self.blocks[..nblocks] {
             for &c in counts {
                 acc += c;

@@ -3,6 +3,15 @@
 in one run on one machine, and prints the ratio.
 
     python3 examples/peers/peers.py [--nx 50] [--t-end 0.5] [--threads 1]
+    bash examples/peers/install.sh DIR && python3 examples/peers/peers.py --same-size DIR
+
+``--same-size DIR`` (peers installed in DIR by ``install.sh``): each peer's own 2D scene on
+1 thread (SPlisHSPlasH 2.19 WCSPH dam break, salva2d 0.11 DFSPH block, PySPH 1.0b2 WCSPH dam
+break), then ecsph's full model (``examples/bench.rs``: periodic box, summation density, EOS,
+pressure, MCG, entropy) at the peer's fluid-particle count and neighbour count, alternated
+twice (peer, ecsph, peer, ecsph); one line ``RESULT case=peer peer=.. scene=.. n=..
+neighbours=.. peer_particle_steps_per_s=.. ecsph_particle_steps_per_s=.. ratio=..`` per peer
+(means of the two runs; ratio = ecsph / peer).
 
 Peers are optional: each is skipped with a notice when it is not installed. Nothing here is a
 test dependency.
@@ -70,12 +79,101 @@ def run_pysph(nx, t_end, threads, out):
     return wall, l1
 
 
+# Each peer scene: the command (run in DIR), how to read (fluid particles, particle-steps/s)
+# from its output, and ecsph's h/dx (Wendland C2, support 2h) for the peer's neighbour count:
+# SPlisHSPlasH's support 4 r = 2 dx was measured at about 13 neighbours per fluid particle
+# (walls included), and salva's 2 x 2 r is the same geometry, so h/dx = 1.06 (13 on ecsph's
+# perturbed lattice; 2 dx would give 10); PySPH's dam break has h = 1.3 dx with a 2h support
+# (20 neighbours), as ecsph's default.
+def peer_scenes(d):
+    gl = subprocess.run(["ldconfig", "-p"], capture_output=True, text=True).stdout
+    gl = next((l.split()[-1] for l in gl.splitlines() if "libGLdispatch.so.0 " in l), "")
+
+    def sps(out):
+        m = re.search(r"fluid=(\d+).*particle-steps/s=(\S+)", out)
+        return int(m.group(1)), float(m.group(2))
+
+    def salva(out):
+        m = re.search(r"fluid=(\d+).*fluid-particle-steps/s=(\S+)", out)
+        return int(m.group(1)), float(m.group(2))
+
+    def pysph(out):
+        import json
+        res = json.loads(out.split("PYSPH RESULT ", 1)[1].splitlines()[0])
+        return res["fluid_particles"], res["fluid_particle_steps_per_s"]
+
+    return [
+        ("splishsplash_wcsph", "dam_break_2d", d / "venv_sps" / "bin" / "python",
+         ([str(d / "venv_sps" / "bin" / "python"), str(ROOT / "examples" / "peers" / "bench_sps.py"),
+           "0.01", "0.1", "0", "2d"], {"OMP_NUM_THREADS": "1", "LD_PRELOAD": gl}), sps, 1.06),
+        ("salva2d_dfsph", "falling_block", d / "salva" / "target" / "release" / "salva",
+         ([str(d / "salva" / "target" / "release" / "salva"), "100", "50", "100", "1e-3", "dfsph",
+           "artificial"], {"RAYON_NUM_THREADS": "1"}), salva, 1.06),
+        ("pysph_wcsph", "dam_break_2d", d / "venv" / "bin" / "python",
+         ([str(d / "venv" / "bin" / "python"), str(ROOT / "examples" / "peers" / "pysph_bench.py"),
+           str(d / "runs" / "db"), "dam_break_2d", "--tf", "0.2", "--pfreq", "1000000"],
+          {"OMP_NUM_THREADS": "1"}), pysph, 1.3),
+    ]
+
+
+def run_bench(n, h_over_dx):
+    """ecsph's bench scene with about n particles (a square lattice) at h/dx, 1 thread."""
+    side = max(8, round(n ** 0.5))
+    proc = subprocess.run(
+        [str(ROOT / "target" / "release" / "examples" / "bench"), "--one", f"2,{side},1",
+         "--h-over-dx", f"{h_over_dx}", "--steps", "200"],
+        check=True, capture_output=True, text=True)
+    line = next(l for l in proc.stdout.splitlines() if l.startswith("RESULT case=bench"))
+    get = lambda k: float(re.search(rf"\b{k}=(\S+)", line).group(1))
+    return int(get("n")), get("neighbours"), get("particle_steps_per_s")
+
+
+def same_size(d):
+    import os
+    subprocess.run(["cargo", "build", "--release", "--quiet", "--features", "studies",
+                    "--example", "bench"], cwd=ROOT, check=True)
+    made = 0
+    for peer, scene, exe, (cmd, env), parse, h_over_dx in peer_scenes(d):
+        if not Path(exe).exists():
+            print(f"# {peer}: not installed in {d} (examples/peers/install.sh): skipped")
+            continue
+        peer_rates, ours, n_peer, nb = [], [], 0, 0.0
+        for _ in range(2):
+            p = subprocess.run(cmd, capture_output=True, text=True, cwd=d,
+                               env={**os.environ, **env})
+            try:
+                n_peer, rate = parse(p.stdout)
+            except Exception:
+                print(f"# {peer} failed: {p.stdout[-500:]} {p.stderr[-500:]}")
+                break
+            peer_rates.append(rate)
+            n, nb, r = run_bench(n_peer, h_over_dx)
+            ours.append(r)
+        if len(ours) < 2:
+            continue
+        pm, om = sum(peer_rates) / 2, sum(ours) / 2
+        print(f"# {peer} ({scene}, {n_peer} fluid particles): {peer_rates[0]:.3e}, {peer_rates[1]:.3e}"
+              f" particle-steps/s; ecsph n = {n}, {nb:.1f} neighbours: {ours[0]:.3e}, {ours[1]:.3e}")
+        print(f"RESULT case=peer peer={peer} scene={scene} n={n_peer} neighbours={nb:.1f} "
+              f"peer_particle_steps_per_s={pm:.3e} ecsph_particle_steps_per_s={om:.3e} "
+              f"ratio={om / pm:.2f}")
+        made += 1
+    if made == 0:
+        print("# no peer ran")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--nx", type=int, default=50)
     ap.add_argument("--t-end", type=float, default=0.5)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--same-size", type=Path, metavar="DIR",
+                    help="peers installed in DIR by install.sh: each peer's own scene against "
+                         "ecsph's at the same particle and neighbour count")
     args = ap.parse_args()
+    if args.same_size is not None:
+        same_size(args.same_size.resolve())
+        return
     made = 0
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
