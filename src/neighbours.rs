@@ -94,7 +94,7 @@ struct Block {
     /// The first coincident pair found.
     same: Option<(u32, u32)>,
     /// Stencil of the current cell.
-    stencil: Vec<(u32, [f64; 3])>,
+    stencil: Vec<(u32, u32, [f64; 3])>,
 }
 
 /// Makes `list[used..used + more]` writable.
@@ -122,6 +122,10 @@ impl Grid {
             count: [1; 3],
             periodic: [false; 3],
         };
+        // Cells of R and the 3^n stencil. Cells of R / 2 with the 5^n stencil test fewer
+        // candidates (3D: 230 instead of 390 for 59 neighbours) but in shorter, more numerous
+        // ranges, and measured slower (`examples/bench.rs --neighbours`: 3D 706 against
+        // 621 ns per particle; 2D likewise).
         let mut size = [radius; 3];
         let mut extent = [0.0f64; 3];
         #[allow(clippy::needless_range_loop)] // k indexes four arrays and the vectors
@@ -192,18 +196,26 @@ impl Grid {
         self.count[0] * self.count[1] * self.count[2]
     }
 
-    /// Whether every periodic axis has at least 3 cells: then the 3^n stencil cells are
-    /// distinct and each carries the one periodic shift that turns its particles into the
-    /// minimum images of the centre cell's neighbours.
+    /// Whether every periodic axis has at least 3 cells: then the stencil cells are distinct
+    /// and each carries the one periodic shift that turns its particles into the minimum
+    /// images of the centre cell's neighbours.
     fn shifts_exact(&self, n: usize) -> bool {
         (0..n).all(|k| !self.periodic[k] || self.count[k] >= 3)
     }
 
-    /// The distinct cells around `c`, in a fixed order, each with the shift (m) to add to
-    /// its particles' positions (zero unless the cell lies across a periodic face).
-    fn stencil(&self, c: [usize; 3], n: usize, lengths: [f64; 3], out: &mut Vec<(u32, [f64; 3])>) {
+    /// The distinct cells around `c` as ranges of cells adjacent in cell order, in a fixed
+    /// order: `(first, last, shift)`, the cells `first..=last` of one row along x whose
+    /// particles' positions take the shift (m) to become images of the centre cell's
+    /// neighbours (zero unless the cells lie across a periodic face).
+    fn stencil(
+        &self,
+        c: [usize; 3],
+        n: usize,
+        lengths: [f64; 3],
+        out: &mut Vec<(u32, u32, [f64; 3])>,
+    ) {
         out.clear();
-        // Per axis up to three (index, shift) entries.
+        // Per axis up to three distinct (index, shift) entries.
         let mut axes = [[(0usize, 0.0f64); 3]; 3];
         let mut len = [1usize; 3];
         for k in 0..n {
@@ -232,10 +244,26 @@ impl Grid {
             }
             len[k] = used;
         }
+        // Runs along x of cells adjacent in cell order with one shift: one range each.
+        let mut runs = [(0usize, 0usize, 0.0f64); 3];
+        let mut nruns = 0;
+        for &(x, sx) in &axes[0][..len[0]] {
+            match runs[..nruns].last_mut() {
+                Some(run) if run.1 + 1 == x && run.2 == sx => run.1 = x,
+                _ => {
+                    runs[nruns] = (x, x, sx);
+                    nruns += 1;
+                }
+            }
+        }
         for &(z, sz) in &axes[2][..len[2]] {
             for &(y, sy) in &axes[1][..len[1]] {
-                for &(x, sx) in &axes[0][..len[0]] {
-                    out.push((self.linear([x, y, z]) as u32, [sx, sy, sz]));
+                for &(lo, hi, sx) in &runs[..nruns] {
+                    out.push((
+                        self.linear([lo, y, z]) as u32,
+                        self.linear([hi, y, z]) as u32,
+                        [sx, sy, sz],
+                    ));
                 }
             }
         }
@@ -488,20 +516,7 @@ impl<D: Dim> NeighbourList<D> {
                         last_cell = lc;
                     }
                     let before = *used;
-                    // Runs of stencil cells adjacent in cell order with the same shift are one
-                    // contiguous range of candidates (a row of three cells in the interior).
-                    let mut k = 0;
-                    while k < stencil.len() {
-                        let (first, shift) = stencil[k];
-                        let mut last = first;
-                        while k + 1 < stencil.len()
-                            && stencil[k + 1].0 == last + 1
-                            && stencil[k + 1].1 == shift
-                        {
-                            k += 1;
-                            last += 1;
-                        }
-                        k += 1;
+                    for &(first, last, shift) in stencil.iter() {
                         let (s, e) = (cell_start[first as usize], cell_start[last as usize + 1]);
                         let shift = D::Vector::from_slice(&shift[..D::N]);
                         if exact {
