@@ -41,7 +41,8 @@ struct Args {
     #[arg(long)]
     roofline: bool,
     /// The neighbour build alone (`NeighbourList::rebuild`, best of 40 on 1 thread), 2D 1e5
-    /// at h/dx 1.3 and 3D 32^3 at 1.2: ns per particle and candidates tested per particle.
+    /// at h/dx 1.3 and 3D 32^3 at 1.2: ns per particle and candidates tested per particle;
+    /// then each pair loop (density, pressure, MCG) alone on that list, ns per particle.
     #[arg(long)]
     neighbours: bool,
     /// h/dx of `--one` (default 1.3 in 2D, ~20 neighbours; 1.2 in 3D, ~59): another value
@@ -164,8 +165,47 @@ fn neighbour_build<D: Dim>(n: usize, h_over_dx: f64) {
         best = best.min(start.elapsed().as_secs_f64());
     }
     let count = pts.len() as f64;
+    // The three pair loops of the full model on the same list, each best of 40.
+    use ecsph::kernel::WendlandC2;
+    use ecsph::systems::density::kernel_sums;
+    use ecsph::systems::dissipation::{WallPairs, dissipation_sums};
+    use ecsph::systems::pressure::pressure_sums;
+    let h = h_over_dx / n as f64;
+    let best_of = |f: &mut dyn FnMut()| {
+        (0..40)
+            .map(|_| {
+                let start = Instant::now();
+                f();
+                start.elapsed().as_secs_f64()
+            })
+            .fold(f64::INFINITY, f64::min)
+            * 1e9
+            / count
+    };
+    let mut sums = Vec::new();
+    let density = best_of(&mut || kernel_sums::<D, WendlandC2>(&list, h, &mut sums));
+    let pv2: Vec<f64> = sums.iter().map(|s| 1e3 / (s * s)).collect();
+    let mut force = Vec::new();
+    let pressure = best_of(&mut || pressure_sums::<D, WendlandC2>(&list, h, &pv2, &mut force));
+    let (_, vel) = particles::<D>(n);
+    let vel: Vec<(D::Vector, f64)> = (0..list.len())
+        .map(|d| (vel[list.ids[d] as usize], 1.0 / sums[d]))
+        .collect();
+    let mut out = Vec::new();
+    let model = MonaghanClearyGingold::new(MU);
+    let dissipation = best_of(&mut || {
+        dissipation_sums::<D, WendlandC2, MonaghanClearyGingold>(
+            &list,
+            h,
+            model,
+            &vel,
+            WallPairs::None,
+            &[],
+            &mut out,
+        )
+    });
     println!(
-        "RESULT case=neighbour_build dim={} n={} neighbours={:.1} candidates={:.1} ns_per_particle={:.1}",
+        "RESULT case=neighbour_build dim={} n={} neighbours={:.1} candidates={:.1} ns_per_particle={:.1} density_ns={density:.1} pressure_ns={pressure:.1} dissipation_ns={dissipation:.1}",
         D::N,
         pts.len(),
         list.pair_count() as f64 / count,
