@@ -96,7 +96,10 @@ fn probe_flops() -> f64 {
     let iters = 20_000_000u64;
     let mut acc = [1.0f64; 16];
     for _ in 0..5 {
-        let (m, a) = (std::hint::black_box(0.999_999_9), std::hint::black_box(1e-9));
+        let (m, a) = (
+            std::hint::black_box(0.999_999_9),
+            std::hint::black_box(1e-9),
+        );
         let start = Instant::now();
         for _ in 0..iters {
             for x in acc.iter_mut() {
@@ -230,9 +233,8 @@ fn roofline(steps: u64) -> SphResult<()> {
             rate_of::<D3>(n, h_over_dx, steps.min(10))?
         };
         let c = counts(dim);
-        let per_step_flops = cand * c.candidate
-            + nb * (c.density + c.pressure + c.dissipation)
-            + c.particle;
+        let per_step_flops =
+            cand * c.candidate + nb * (c.density + c.pressure + c.dissipation) + c.particle;
         let per_step_bytes = c.bytes + 4.0 * nb * 4.0;
         let (achieved_flops, achieved_bytes) = (rate * per_step_flops, rate * per_step_bytes);
         println!(
@@ -432,7 +434,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if dim == 2 {
             measure::<D2>(n, args.h_over_dx.unwrap_or(1.3), args.steps, threads)?;
         } else {
-            measure::<D3>(n, args.h_over_dx.unwrap_or(1.2), args.steps.min(10), threads)?;
+            measure::<D3>(
+                n,
+                args.h_over_dx.unwrap_or(1.2),
+                args.steps.min(10),
+                threads,
+            )?;
         }
         return Ok(());
     }

@@ -309,7 +309,14 @@ fn scan<V: Vector>(qi: V, cands: &[V], first: u32, r2: f64, out: &mut [u32]) -> 
             nearest[0] = d2;
         }
     }
-    (cnt, if nearest[1] < nearest[0] { nearest[1] } else { nearest[0] })
+    (
+        cnt,
+        if nearest[1] < nearest[0] {
+            nearest[1]
+        } else {
+            nearest[0]
+        },
+    )
 }
 
 impl<D: Dim> NeighbourList<D> {
@@ -377,6 +384,51 @@ impl<D: Dim> NeighbourList<D> {
                 let j = j as usize;
                 f(j, self.domain.separation(pi, self.positions[j]));
             }
+        }
+    }
+
+    /// [`for_each_neighbour`](Self::for_each_neighbour) two neighbours at a time:
+    /// `two(acc, j, r_ij, |r_ij|^2)` for consecutive pairs of the list, `one(acc, j, r_ij,
+    /// |r_ij|^2)` for the last one of an odd count and for every neighbour of a particle near
+    /// a periodic face; both add to the caller's accumulator `acc`. The squared
+    /// distances of a pair are computed lane by lane with exactly the operations of
+    /// `length_squared`, so the compiler can put the two in one vector register (and the
+    /// callers their `sqrt` and kernel), while each value stays the same bit for bit; callers
+    /// add the two lanes in list order, so sums are unchanged too.
+    #[inline(always)]
+    pub fn for_each_neighbour_pair<A>(
+        &self,
+        i: usize,
+        acc: &mut A,
+        mut two: impl FnMut(&mut A, [usize; 2], [D::Vector; 2], [f64; 2]),
+        mut one: impl FnMut(&mut A, usize, D::Vector, f64),
+    ) {
+        let pi = self.positions[i];
+        let neighbours = self.of(i);
+        if !self.interior[i] {
+            for &j in neighbours {
+                let j = j as usize;
+                let rij = self.domain.separation(pi, self.positions[j]);
+                one(acc, j, rij, rij.length_squared());
+            }
+            return;
+        }
+        let pairs = neighbours.chunks_exact(2);
+        let rest = pairs.remainder();
+        for c in pairs {
+            let j = [c[0] as usize, c[1] as usize];
+            let rij = [pi - self.positions[j[0]], pi - self.positions[j[1]]];
+            let mut r2 = [0.0f64; 2];
+            for k in 0..D::N {
+                let d = [rij[0].get(k), rij[1].get(k)];
+                r2 = [r2[0] + d[0] * d[0], r2[1] + d[1] * d[1]];
+            }
+            two(acc, j, rij, r2);
+        }
+        if let [j] = rest {
+            let j = *j as usize;
+            let rij = pi - self.positions[j];
+            one(acc, j, rij, rij.length_squared());
         }
     }
 
@@ -593,10 +645,7 @@ impl<D: Dim> NeighbourList<D> {
                 acc += c;
                 self.offsets.push(acc);
             }
-            debug_assert_eq!(
-                *used,
-                counts.iter().map(|&c| c as usize).sum::<usize>()
-            );
+            debug_assert_eq!(*used, counts.iter().map(|&c| c as usize).sum::<usize>());
         }
     }
 }

@@ -36,6 +36,17 @@ pub trait Kernel: Copy + Send + Sync + 'static {
     fn w(q: f64) -> f64;
     /// `f(q) = -w'(q) / q >= 0`, finite at `q = 0`.
     fn f(q: f64) -> f64;
+    /// `w` of two arguments, each lane equal to `w` bit for bit; a kernel overrides it with
+    /// branch-free lanes so that the two share vector instructions.
+    #[inline(always)]
+    fn w2(q: [f64; 2]) -> [f64; 2] {
+        [Self::w(q[0]), Self::w(q[1])]
+    }
+    /// `f` of two arguments, as [`w2`](Self::w2).
+    #[inline(always)]
+    fn f2(q: [f64; 2]) -> [f64; 2] {
+        [Self::f(q[0]), Self::f(q[1])]
+    }
 }
 
 /// The kernels ecsph provides.
@@ -193,6 +204,22 @@ impl<D: Dim, K: Kernel> KernelEval<D, K> {
     #[inline(always)]
     pub fn f(&self, r: f64) -> f64 {
         self.alpha_f * K::f(r * self.inv_h)
+    }
+
+    /// `W` of two distances at once, each lane equal to [`w`](Self::w) bit for bit.
+    #[inline(always)]
+    pub fn w2(&self, r: [f64; 2]) -> [f64; 2] {
+        let q = [r[0] * self.inv_h, r[1] * self.inv_h];
+        let w = K::w2(q);
+        [self.alpha_w * w[0], self.alpha_w * w[1]]
+    }
+
+    /// `F` of two distances at once, each lane equal to [`f`](Self::f) bit for bit.
+    #[inline(always)]
+    pub fn f2(&self, r: [f64; 2]) -> [f64; 2] {
+        let q = [r[0] * self.inv_h, r[1] * self.inv_h];
+        let f = K::f2(q);
+        [self.alpha_f * f[0], self.alpha_f * f[1]]
     }
 
     /// `W(0; h)`, the self term of the density sum (II.13).

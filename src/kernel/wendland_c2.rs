@@ -27,6 +27,29 @@ impl Kernel for WendlandC2 {
         }
     }
     #[inline(always)]
+    fn w2(q: [f64; 2]) -> [f64; 2] {
+        // Branch-free, lane by lane the same operations as `w`.
+        let t = [1.0 - 0.5 * q[0], 1.0 - 0.5 * q[1]];
+        let t2 = [t[0] * t[0], t[1] * t[1]];
+        let w = [
+            t2[0] * t2[0] * (2.0 * q[0] + 1.0),
+            t2[1] * t2[1] * (2.0 * q[1] + 1.0),
+        ];
+        [
+            if q[0] < 2.0 { w[0] } else { 0.0 },
+            if q[1] < 2.0 { w[1] } else { 0.0 },
+        ]
+    }
+    #[inline(always)]
+    fn f2(q: [f64; 2]) -> [f64; 2] {
+        let t = [1.0 - 0.5 * q[0], 1.0 - 0.5 * q[1]];
+        let f = [5.0 * t[0] * t[0] * t[0], 5.0 * t[1] * t[1] * t[1]];
+        [
+            if q[0] < 2.0 { f[0] } else { 0.0 },
+            if q[1] < 2.0 { f[1] } else { 0.0 },
+        ]
+    }
+    #[inline(always)]
     fn f(q: f64) -> f64 {
         if q < 2.0 {
             let t = 1.0 - 0.5 * q;

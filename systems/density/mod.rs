@@ -11,7 +11,7 @@ pub mod antuono2010;
 pub mod molteni_colagrossi2009;
 
 use crate::components::{DenseIndex, Density, Fluid, Mass, Volume};
-use crate::dim::{Dim, Vector};
+use crate::dim::Dim;
 use crate::error::SphResult;
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
@@ -50,7 +50,16 @@ pub fn kernel_sums<D: Dim, K: Kernel>(list: &NeighbourList<D>, h: f64, out: &mut
     let kern = KernelEval::<D, K>::new(h);
     list.par_compute(out, |i| {
         let mut sum = kern.w0();
-        list.for_each_neighbour(i, |_, rij| sum += kern.w(rij.length()));
+        list.for_each_neighbour_pair(
+            i,
+            &mut sum,
+            |sum, _, _, r2| {
+                let w = kern.w2([r2[0].sqrt(), r2[1].sqrt()]);
+                *sum += w[0];
+                *sum += w[1];
+            },
+            |sum, _, _, r2| *sum += kern.w(r2.sqrt()),
+        );
         sum
     });
 }

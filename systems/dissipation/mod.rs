@@ -242,26 +242,35 @@ fn sums<D: Dim, K: Kernel, M: DissipationModel, const WALLS: u8>(
             return (D::Vector::ZERO, 0.0);
         }
         let (ui, vi) = vel[i];
-        let mut q = D::Vector::ZERO;
-        let mut heat = 0.0;
-        let mut wall_heat = 0.0;
-        list.for_each_neighbour(i, |j, rij| {
+        // (Q, heat, wall heat) summed in list order.
+        let mut acc = (D::Vector::ZERO, 0.0, 0.0);
+        let add = |acc: &mut (D::Vector, f64, f64), j: usize, rij: D::Vector, r2: f64, f: f64| {
             let wall = WALLS != 0 && list.wall[j];
             if WALLS == 2 && wall {
                 return;
             }
             let (uj, vj) = vel[j];
-            let r2 = rij.length_squared();
             let uij = ui - uj;
-            let qij = model.pair(uij, rij, r2) * (kern.f(r2.sqrt()) * vj);
-            q += qij;
+            let qij = model.pair(uij, rij, r2) * (f * vj);
+            acc.0 += qij;
             if wall {
                 // The whole pair's dissipation, in the wall's frame, heats the fluid.
-                wall_heat -= (ui - wall_u[j]).dot(qij);
+                acc.2 -= (ui - wall_u[j]).dot(qij);
             } else {
-                heat -= uij.dot(qij);
+                acc.1 -= uij.dot(qij);
             }
-        });
+        };
+        list.for_each_neighbour_pair(
+            i,
+            &mut acc,
+            |acc, j, rij, r2| {
+                let f = kern.f2([r2[0].sqrt(), r2[1].sqrt()]);
+                add(acc, j[0], rij[0], r2[0], f[0]);
+                add(acc, j[1], rij[1], r2[1], f[1]);
+            },
+            |acc, j, rij, r2| add(acc, j, rij, r2, kern.f(r2.sqrt())),
+        );
+        let (q, heat, wall_heat) = acc;
         (q * vi, (0.5 * heat + wall_heat) * vi)
     });
 }

@@ -59,9 +59,17 @@ pub fn pressure_sums<D: Dim, K: Kernel>(
     list.par_compute(out, |i| {
         let mut acc = D::Vector::ZERO;
         let pi = pv2[i];
-        list.for_each_neighbour(i, |j, rij| {
-            acc += rij * ((pv2[j] + pi) * kern.f(rij.length()));
-        });
+        list.for_each_neighbour_pair(
+            i,
+            &mut acc,
+            |acc, j, rij, r2| {
+                let f = kern.f2([r2[0].sqrt(), r2[1].sqrt()]);
+                let s = [(pv2[j[0]] + pi) * f[0], (pv2[j[1]] + pi) * f[1]];
+                *acc += rij[0] * s[0];
+                *acc += rij[1] * s[1];
+            },
+            |acc, j, rij, r2| *acc += rij * ((pv2[j] + pi) * kern.f(r2.sqrt())),
+        );
         acc
     });
 }
