@@ -245,13 +245,20 @@ fn plot(
             .x_label_area_size(48)
             .y_label_area_size(80)
             .build_cartesian_2d(
-                (t0 * 0.7..t1 * 1.5).log_scale(),
+                // Room on the right for the labels of the reference points.
+                (t0 * 0.7..t1 * 4.0).log_scale(),
                 (e0 * 0.7..e1 * 1.5).log_scale(),
             )?;
         c.configure_mesh()
             .x_desc("wall time (s)")
             .y_desc("L1 velocity error")
             .label_style(("sans-serif", 15))
+            // Three decimals without trailing zeros: log-axis ticks such as 0.3 print as
+            // `0.30000000000000004` otherwise.
+            .y_label_formatter(&|v| {
+                let s = format!("{v:.3}");
+                s.trim_end_matches('0').trim_end_matches('.').to_string()
+            })
             .draw()?;
         let shifted = RGBColor(200, 40, 40);
         let plain = RGBColor(60, 90, 200);
