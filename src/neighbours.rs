@@ -747,6 +747,49 @@ mod tests {
         assert_eq!(pairs, list.pair_count());
     }
 
+    /// The two-at-a-time loop visits the same neighbours in the same order with the same
+    /// separations and squared distances, bit for bit, near the periodic faces and away.
+    #[test]
+    fn neighbour_pairs_match_the_one_at_a_time_loop() {
+        let mut rng = SplitMix64::new(9);
+        for _ in 0..2 {
+            let pts: Vec<DVec3> = (0..700)
+                .map(|_| DVec3::new(rng.uniform(), rng.uniform(), rng.uniform()))
+                .collect();
+            let ids: Vec<u64> = (0..700).collect();
+            let domain = Domain::<D3>::periodic(DVec3::ZERO, DVec3::ONE);
+            let mut list = NeighbourList::<D3>::default();
+            list.rebuild(&pts, &ids, &domain, 0.17);
+            let (mut odd, mut even) = (0, 0);
+            for i in 0..list.len() {
+                let mut one = Vec::new();
+                list.for_each_neighbour(i, |j, r| one.push((j, r, r.length_squared())));
+                let mut two = Vec::new();
+                list.for_each_neighbour_pair(
+                    i,
+                    &mut two,
+                    |v, j, r, r2| {
+                        v.push((j[0], r[0], r2[0]));
+                        v.push((j[1], r[1], r2[1]));
+                    },
+                    |v, j, r, r2| v.push((j, r, r2)),
+                );
+                let bits = |v: &[(usize, DVec3, f64)]| -> Vec<(usize, [u64; 4])> {
+                    v.iter()
+                        .map(|(j, r, r2)| (*j, [r.x, r.y, r.z, *r2].map(f64::to_bits)))
+                        .collect()
+                };
+                assert_eq!(bits(&one), bits(&two), "neighbours of {i}");
+                if one.len() % 2 == 1 {
+                    odd += 1
+                } else {
+                    even += 1
+                }
+            }
+            assert!(odd > 50 && even > 50, "{odd} odd and {even} even counts");
+        }
+    }
+
     #[test]
     fn sparse_cloud_gets_a_bounded_grid() {
         // Two clusters far apart: the cell count must not explode.

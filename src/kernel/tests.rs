@@ -165,3 +165,36 @@ fn names_round_trip() {
     }
     assert_eq!(KernelKind::from_name("nope"), None);
 }
+
+/// `w2` and `f2` (the two-lane forms the pair loops call) equal `w` and `f` bit for bit, lane by
+/// lane, for every kernel, at distances across the support, at its edge, just beyond it and at
+/// zero: the pair loops' results must not depend on whether a neighbour came in a pair.
+#[test]
+fn two_lane_forms_equal_the_scalar_ones_bit_for_bit() {
+    fn check<K: Kernel>() {
+        let support = K::SUPPORT;
+        let mut qs: Vec<f64> = (0..=1000)
+            .map(|k| support * 1.1 * k as f64 / 1000.0)
+            .collect();
+        qs.extend([
+            support,
+            support * (1.0 - f64::EPSILON),
+            support * (1.0 + f64::EPSILON),
+        ]);
+        for pair in qs.windows(2) {
+            let (a, b) = (pair[0], pair[1]);
+            let (w, f) = (K::w2([a, b]), K::f2([b, a]));
+            for (got, want, q) in [
+                (w[0], K::w(a), a),
+                (w[1], K::w(b), b),
+                (f[0], K::f(b), b),
+                (f[1], K::f(a), a),
+            ] {
+                assert_eq!(got.to_bits(), want.to_bits(), "{:?} at q = {q}", K::KIND);
+            }
+        }
+    }
+    for kind in KernelKind::ALL {
+        with_kernel!(kind, K => check::<K>());
+    }
+}
