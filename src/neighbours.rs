@@ -125,7 +125,7 @@ impl Grid {
         // Cells of R and the 3^n stencil. Cells of R / 2 with the 5^n stencil test fewer
         // candidates (3D: 230 instead of 390 for 59 neighbours) but in shorter, more numerous
         // ranges, and measured slower (`examples/bench.rs --neighbours`: 3D 706 against
-        // 621 ns per particle; 2D likewise).
+        // 621 ns per particle; in 2D an earlier measurement found no gain either).
         let mut size = [radius; 3];
         let mut extent = [0.0f64; 3];
         #[allow(clippy::needless_range_loop)] // k indexes four arrays and the vectors
