@@ -1,35 +1,62 @@
-//! 2D dam break: a water column `a` wide and `2a` high collapsing in a tank `4a` long (see
-//! `ecsph::validation::dam_break`), for one or more column sizes `a`.
+//! 2D dam break (see `ecsph::validation::dam_break`), two geometries:
 //!
-//! Prints one line per output time, `RESULT case=dam_break a=.. T=.. front=.. p_probe=..`,
-//! with `T = t sqrt(2 g / a)`, `front` the surge front's distance from the left wall over `a`
-//! and `p_probe` the right-wall probe pressure over `rho0 g a`. Writes the particle tables of
-//! the first `a`, `probes.parquet` (every `a`, every output time) and `front.png` (against
-//! Martin & Moyce 1952) into `--out` (default `out/dam_break`).
+//! - `--scene martin-moyce` (default): a column `a` wide and `2a` high in a tank `4a` long,
+//!   the surge front against Martin & Moyce (1952), `T = t sqrt(2 g / a)`;
+//! - `--scene wall-impact`: the tank of Buchner (2002) / Colagrossi & Landrini (2003) and
+//!   Lobovsky et al. (2014), a column `2H` wide and `H = a` high, the far-wall pressure at four
+//!   probes against both experiments, `T = t sqrt(g / H)`.
+//!
+//! Each `--a` (column size) runs at each `--n` (particles per `a`, coarse to fine). Prints one
+//! line per output time, `RESULT case=dam_break a=.. n=.. T=.. front=.. p_probe=..`; with three
+//! or more resolutions, `RESULT case=dam_break_convergence ..` (the front's differences between
+//! resolutions and the observed order); in the wall-impact scene, per probe, `RESULT
+//! case=dam_break_impact ..` (the first impact's arrival time, peak and its time, and the mean
+//! pressure after it). Writes the particle tables of the first run, `probes.parquet` (every run,
+//! every output time), `pressure.parquet` (every run, every probe, every step) and the charts
+//! `front.png` and `pressure_y*.png` into `--out` (default `out/dam_break`).
 //!
 //! ```text
 //! cargo run --release --features studies --example dam_break -- --a 1,0.05715 --n 40
+//! cargo run --release --features studies --example dam_break -- --scene wall-impact --a 0.3 --n 40,80,160 --t-max 7 --every 0.1
 //! ```
 
 mod common;
 
-use clap::Parser;
+use clap::{Parser, ValueEnum};
 use common::{Column, Series, Style, chart, write_table};
 use ecsph::prelude::*;
-use ecsph::validation::dam_break::{DamBreak, MARTIN_MOYCE_1952};
+use ecsph::validation::dam_break::{
+    BUCHNER_2002, DamBreak, Diffusion, LOBOVSKY_2014, MARTIN_MOYCE_1952,
+};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::time::Instant;
 
+#[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
+enum Scene {
+    /// Martin & Moyce (1952): column a x 2a, tank 4a, the surge front.
+    MartinMoyce,
+    /// Buchner (2002) / Lobovsky et al. (2014): column 2H x H, tank 5.366 H, wall pressure.
+    WallImpact,
+}
+
 #[derive(Parser, Debug)]
 struct Args {
-    /// Column widths a (m), one run each.
+    /// The geometry.
+    #[arg(long, value_enum, default_value = "martin-moyce")]
+    scene: Scene,
+    /// Length units a (m): the column width (martin-moyce) or height (wall-impact); one run
+    /// each.
     #[arg(long, value_delimiter = ',', default_value = "1,0.05715")]
     a: Vec<f64>,
-    /// Particles across the column width.
-    #[arg(long, default_value_t = 40)]
-    n: usize,
-    /// Last output time T = t sqrt(2 g / a) (the front reaches the right wall near T = 3;
-    /// later times show the impact on the wall probe).
+    /// Particles per a, one run each (coarse to fine).
+    #[arg(long, value_delimiter = ',', default_value = "40")]
+    n: Vec<usize>,
+    /// Density diffusion: `antuono` (Antuono et al. 2010, renormalised gradient) or
+    /// `molteni` (Molteni & Colagrossi 2009).
+    #[arg(long, default_value = "antuono")]
+    diffusion: String,
+    /// Last output time T (martin-moyce: the front reaches the right wall near T = 3; later
+    /// times show the impact on the wall probe).
     #[arg(long, default_value_t = 6.0)]
     t_max: f64,
     /// Output interval in T.
@@ -47,140 +74,301 @@ fn main() -> std::process::ExitCode {
     common::exit(run())
 }
 
+/// One probe's record of one run: `(T, p / (rho0 g a))` after every step.
+struct Trace {
+    a: f64,
+    n: usize,
+    y: f64,
+    points: Vec<(f64, f64)>,
+}
+
 fn run() -> Result<(), Box<dyn std::error::Error>> {
     common::init_logging();
     let args = Args::parse();
-    if args.a.is_empty() || args.a.iter().any(|a| !(*a > 0.0)) || args.n < 4 {
-        return Err("need positive --a values and --n >= 4".into());
+    if args.a.is_empty() || args.a.iter().any(|a| !(*a > 0.0)) {
+        return Err("need positive --a values".into());
+    }
+    if args.n.is_empty() || args.n.iter().any(|&n| n < 4) {
+        return Err("need --n values >= 4".into());
     }
     if !(args.t_max > 0.0 && args.every > 0.0) {
         return Err("need --t-max > 0 and --every > 0".into());
     }
+    let diffusion = match args.diffusion.as_str() {
+        "antuono" => Diffusion::Antuono2010,
+        "molteni" => Diffusion::MolteniColagrossi2009,
+        other => return Err(format!("unknown diffusion `{other}` (antuono, molteni)").into()),
+    };
     let rows = (args.t_max / args.every).round() as usize;
-    let (mut ca, mut ct, mut cf, mut cp) = (vec![], vec![], vec![], vec![]);
+    let (mut ca, mut cn, mut ct, mut cf, mut cp) = (vec![], vec![], vec![], vec![], vec![]);
     let mut series = Vec::new();
     let mut lines = Vec::new();
-    for (k, &a) in args.a.iter().enumerate() {
-        let scene = DamBreak {
-            a,
-            n: args.n,
-            ..Default::default()
-        };
-        let output = (k == 0).then(|| {
-            let o = OutputConfig::new(&args.out)
-                .every_time(scene.time_of(args.every))
-                .on_existing(OnExisting::Overwrite);
-            if args.vtk { o.vtk(VtkFormat::Zlib) } else { o }
-        });
-        let mut sim = scene.build(output)?;
-        // Ctrl-C / SIGTERM: the step completes, the output is finished, the error names the
-        // snapshot to restart from.
-        sim.world_mut().insert_resource(StopRequest::on_signals()?);
-        println!(
-            "# dam break a = {a} m: {} fluid particles, dx = {:.4e} m, c0 = {:.3} m/s",
-            sim.particle_count(),
-            scene.dx(),
-            scene.c0()
-        );
-        println!(
-            "{:>8} {:>10} {:>10} {:>8}",
-            "T", "front/a", "p/(rho g a)", "steps"
-        );
-        let progress = ProgressBar::new(rows as u64).with_style(ProgressStyle::with_template(
-            "{bar:40} T = {msg} [{elapsed}]",
-        )?);
-        let started = Instant::now();
-        let mut front = vec![];
-        for row in 0..=rows {
-            let big_t = args.every * row as f64;
-            if row > 0 {
-                sim.run_until(scene.time_of(big_t))?;
+    let mut traces: Vec<Trace> = Vec::new();
+    // front[a index][n index] = front at each output time
+    let mut fronts: Vec<Vec<Vec<f64>>> = vec![vec![]; args.a.len()];
+    let mut k = 0;
+    for (ia, &a) in args.a.iter().enumerate() {
+        for &n in &args.n {
+            let scene = DamBreak {
+                diffusion,
+                ..match args.scene {
+                    Scene::MartinMoyce => DamBreak {
+                        a,
+                        n,
+                        ..Default::default()
+                    },
+                    Scene::WallImpact => DamBreak::wall_impact(a, n),
+                }
+            };
+            let output = (k == 0).then(|| {
+                let o = OutputConfig::new(&args.out)
+                    .every_time(scene.time_of(args.every))
+                    .on_existing(OnExisting::Overwrite);
+                if args.vtk { o.vtk(VtkFormat::Zlib) } else { o }
+            });
+            k += 1;
+            let mut sim = scene.build(output)?;
+            // Ctrl-C / SIGTERM: the step completes, the output is finished, the error names the
+            // snapshot to restart from.
+            sim.world_mut().insert_resource(StopRequest::on_signals()?);
+            println!(
+                "# dam break a = {a} m, n = {n}: {} fluid particles, dx = {:.4e} m, c0 = {:.3} m/s",
+                sim.particle_count(),
+                scene.dx(),
+                scene.c0()
+            );
+            println!(
+                "{:>8} {:>10} {:>10} {:>8}",
+                "T", "front/a", "p/(rho g a)", "steps"
+            );
+            let progress = ProgressBar::new(rows as u64).with_style(ProgressStyle::with_template(
+                "{bar:40} T = {msg} [{elapsed}]",
+            )?);
+            let started = Instant::now();
+            let mut front = vec![];
+            let mut run_traces: Vec<Trace> = scene
+                .probes
+                .iter()
+                .map(|&y| Trace {
+                    a,
+                    n,
+                    y,
+                    points: vec![(0.0, 0.0)],
+                })
+                .collect();
+            let unit = scene.time_of(1.0);
+            for row in 0..=rows {
+                let big_t = args.every * row as f64;
+                // Step to the output time (the last step shortened to land on it), sampling
+                // the wall probes after every step: an impact lasts a few hundred steps.
+                let end = scene.time_of(big_t);
+                loop {
+                    let clock = sim.clock();
+                    let left = end - clock.time;
+                    if row == 0 || left <= 1e-12 * end.max(clock.dt) {
+                        break;
+                    }
+                    if clock.dt > left {
+                        sim.world_mut().resource_mut::<Clock>().dt = left;
+                    }
+                    sim.step()?;
+                    let t = sim.clock().time / unit;
+                    for (tr, p) in run_traces.iter_mut().zip(scene.pressures(&mut sim)) {
+                        tr.points.push((t, p));
+                    }
+                }
+                let (f, p) = (scene.front(&mut sim), scene.probe(&mut sim));
+                progress.set_position(row as u64);
+                progress.set_message(format!("{big_t:.2}"));
+                println!("{big_t:>8.3} {f:>10.4} {p:>10.4} {:>8}", sim.clock().step);
+                ca.push(a);
+                cn.push(n as f64);
+                ct.push(big_t);
+                cf.push(f);
+                cp.push(p);
+                front.push((big_t, f));
+                lines.push(format!(
+                    "RESULT case=dam_break scene={:?} a={a} n={n} T={big_t:.3} front={f:.4} \
+                     p_probe={p:.4}",
+                    args.scene
+                ));
             }
-            let (f, p) = (scene.front(&mut sim), scene.probe(&mut sim));
-            progress.set_position(row as u64);
-            progress.set_message(format!("{big_t:.2}"));
-            println!("{big_t:>8.3} {f:>10.4} {p:>10.4} {:>8}", sim.clock().step);
-            ca.push(a);
-            ct.push(big_t);
-            cf.push(f);
-            cp.push(p);
-            front.push((big_t, f));
+            progress.finish_and_clear();
+            let count = sim.particle_count();
+            let steps = sim.clock().step;
+            let wall = started.elapsed().as_secs_f64();
+            sim.finish()?;
+            let (inside, corrected, deepest) = scene.wall_corrections(&sim);
+            println!(
+                "# a = {a}, n = {n}: {steps} steps in {wall:.1} s, {:.3e} particle-steps/s; \
+                 {inside} fluid particles found inside walls over the run, {corrected} put back \
+                 on the surface (deepest {:.2e} dx)",
+                count as f64 * steps as f64 / wall,
+                deepest / scene.dx()
+            );
             lines.push(format!(
-                "RESULT case=dam_break a={a} n={} T={big_t:.3} front={f:.4} p_probe={p:.4}",
-                args.n
+                "RESULT case=dam_break_walls a={a} n={n} T_max={} steps={steps} inside={inside} \
+                 corrected={corrected} depth_max_over_dx={:.3e} wall_s={wall:.1}",
+                args.t_max,
+                deepest / scene.dx()
             ));
+            // The energy balance: what gravity released, where it went, and what the walls did
+            // (the scene has no heating, so the dissipated energy leaves the balance).
+            let first = sim
+                .world()
+                .resource::<DiagnosticsLog>()
+                .first()
+                .cloned()
+                .unwrap_or_default();
+            let d = sim.diagnostics().clone();
+            lines.push(format!(
+                "RESULT case=dam_break_energy a={a} n={n} T_max={} released={:.4e} \
+                 kinetic={:.4e} wall_work={:.4e} balance={:.4e}",
+                args.t_max,
+                first.potential - d.potential,
+                d.kinetic,
+                d.wall_work,
+                (d.total - d.wall_work) - (first.total - first.wall_work)
+            ));
+            if args.scene == Scene::WallImpact {
+                for tr in &run_traces {
+                    lines.push(impact_line(tr));
+                }
+            }
+            fronts[ia].push(front.iter().map(|p| p.1).collect());
+            series.push(Series {
+                label: format!("ecsph, a = {a} m, n = {n}"),
+                points: front,
+                style: Style::Line,
+                color: k,
+            });
+            traces.extend(run_traces);
         }
-        progress.finish_and_clear();
-        let n = sim.particle_count();
-        let steps = sim.clock().step;
-        let wall = started.elapsed().as_secs_f64();
-        sim.finish()?;
-        let (inside, corrected, deepest) = scene.wall_corrections(&sim);
-        println!(
-            "# a = {a}: {steps} steps in {wall:.1} s, {:.3e} particle-steps/s; {inside} fluid \
-             particles found inside walls over the run, {corrected} put back on the surface \
-             (deepest {:.2e} dx)",
-            n as f64 * steps as f64 / wall,
-            deepest / scene.dx()
-        );
-        lines.push(format!(
-            "RESULT case=dam_break_walls a={a} n={} T_max={} steps={steps} inside={inside} \
-             corrected={corrected} depth_max_over_dx={:.3e}",
-            args.n,
-            args.t_max,
-            deepest / scene.dx()
-        ));
-        // The energy balance: what gravity released, where it went, and what the walls did
-        // (the scene has no heating, so the dissipated energy leaves the balance).
-        let first = sim
-            .world()
-            .resource::<DiagnosticsLog>()
-            .first()
-            .cloned()
-            .unwrap_or_default();
-        let d = sim.diagnostics().clone();
-        lines.push(format!(
-            "RESULT case=dam_break_energy a={a} n={} T_max={} released={:.4e} kinetic={:.4e} \
-             wall_work={:.4e} balance={:.4e}",
-            args.n,
-            args.t_max,
-            first.potential - d.potential,
-            d.kinetic,
-            d.wall_work,
-            (d.total - d.wall_work) - (first.total - first.wall_work)
-        ));
+    }
+    // Convergence of the front: differences between successive resolutions at each output
+    // time, and the observed order from the three finest (equal refinement ratios assumed).
+    if args.n.len() >= 3 {
+        let m = args.n.len();
+        let ratio = args.n[m - 1] as f64 / args.n[m - 2] as f64;
+        for (ia, &a) in args.a.iter().enumerate() {
+            let f = &fronts[ia];
+            for row in 1..=rows {
+                let big_t = args.every * row as f64;
+                let (c, mid, fine) = (f[m - 3][row], f[m - 2][row], f[m - 1][row]);
+                let (d1, d2) = ((c - mid).abs(), (mid - fine).abs());
+                let order = if d2 > 0.0 && d1 > 0.0 {
+                    (d1 / d2).ln() / ratio.ln()
+                } else {
+                    f64::NAN
+                };
+                lines.push(format!(
+                    "RESULT case=dam_break_convergence a={a} n={},{},{} T={big_t:.3} \
+                     front={c:.4},{mid:.4},{fine:.4} diff_coarse={d1:.3e} diff_fine={d2:.3e} \
+                     order={order:.2}",
+                    args.n[m - 3],
+                    args.n[m - 2],
+                    args.n[m - 1]
+                ));
+            }
+        }
+    }
+    let time_label = match args.scene {
+        Scene::MartinMoyce => "T = t sqrt(2 g / a)",
+        Scene::WallImpact => "T = t sqrt(g / H)",
+    };
+    if args.scene == Scene::MartinMoyce {
         series.push(Series {
-            label: format!("ecsph, a = {a} m"),
-            points: front,
-            style: Style::Line,
-            color: k + 1,
+            label: "Martin & Moyce 1952 (n^2 = 2, a = 2.25 in)".into(),
+            points: MARTIN_MOYCE_1952.to_vec(),
+            style: Style::Points,
+            color: 0,
         });
     }
-    series.push(Series {
-        label: "Martin & Moyce 1952 (n^2 = 2, a = 2.25 in)".into(),
-        points: MARTIN_MOYCE_1952.to_vec(),
-        style: Style::Points,
-        color: 0,
-    });
     write_table(
         &args.out.join("probes.parquet"),
         vec![
             Column::F64("a", ca),
+            Column::F64("n", cn),
             Column::F64("T", ct),
             Column::F64("front_over_a", cf),
             Column::F64("p_probe_over_rho_g_a", cp),
         ],
     )?;
+    let (mut pa, mut pn, mut py, mut pt, mut pp) = (vec![], vec![], vec![], vec![], vec![]);
+    for tr in &traces {
+        for &(t, p) in &tr.points {
+            pa.push(tr.a);
+            pn.push(tr.n as f64);
+            py.push(tr.y);
+            pt.push(t);
+            pp.push(p);
+        }
+    }
+    write_table(
+        &args.out.join("pressure.parquet"),
+        vec![
+            Column::F64("a", pa),
+            Column::F64("n", pn),
+            Column::F64("y_over_a", py),
+            Column::F64("T", pt),
+            Column::F64("p_over_rho_g_a", pp),
+        ],
+    )?;
     let png = args.out.join("front.png");
     chart(
         &png,
-        &format!("dam break surge front, {} particles across a", args.n),
-        "T = t sqrt(2 g / a)",
+        &format!("dam break surge front, n = {:?} per a", args.n),
+        time_label,
         "front / a",
         &series,
     )?;
+    if args.scene == Scene::WallImpact {
+        let mut heights: Vec<f64> = traces.iter().map(|t| t.y).collect();
+        heights.dedup();
+        heights.sort_by(f64::total_cmp);
+        heights.dedup();
+        for y in heights {
+            let mut s: Vec<Series> = traces
+                .iter()
+                .filter(|t| t.y == y)
+                .enumerate()
+                .map(|(i, t)| Series {
+                    label: format!(
+                        "ecsph, a = {} m, n = {}, averaged over {SMOOTHING} T",
+                        t.a, t.n
+                    ),
+                    points: smoothed(&t.points, SMOOTHING),
+                    style: Style::Line,
+                    color: i + 1,
+                })
+                .collect();
+            if let Some((_, data)) = LOBOVSKY_2014.iter().find(|(h, _)| (*h - y).abs() < 1e-9) {
+                s.push(Series {
+                    label: format!("Lobovsky et al. 2014, {:.0} mm of H = 0.3 m", y * 300.0),
+                    points: data.to_vec(),
+                    style: Style::Points,
+                    color: 0,
+                });
+            }
+            if (y - 0.2).abs() < 1e-9 {
+                s.push(Series {
+                    label: "Buchner 2002".into(),
+                    points: BUCHNER_2002.to_vec(),
+                    style: Style::Points,
+                    color: 0,
+                });
+            }
+            chart(
+                &args.out.join(format!("pressure_y{y}.png")),
+                &format!("far-wall pressure at y = {y} H"),
+                time_label,
+                "p / (rho g H)",
+                &s,
+            )?;
+        }
+    }
     println!(
-        "# wrote {} and probes.parquet under {}",
+        "# wrote {} and probes.parquet, pressure.parquet under {}",
         png.display(),
         args.out.display()
     );
@@ -188,4 +376,69 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         println!("{l}");
     }
     Ok(())
+}
+
+/// The window of the smoothed probe signal, in `T`: the acoustic ringing of a weakly
+/// compressible impact has periods of a few `dx / c0`; pressure sensors and their sampling
+/// average over milliseconds (0.02 T is 3.5 ms at H = 0.3 m).
+const SMOOTHING: f64 = 0.02;
+
+/// `points` (increasing in `T`) averaged over the window `[T - w/2, T + w/2]`.
+fn smoothed(points: &[(f64, f64)], w: f64) -> Vec<(f64, f64)> {
+    let (mut lo, mut hi, mut sum) = (0, 0, 0.0);
+    points
+        .iter()
+        .map(|&(t, _)| {
+            while hi < points.len() && points[hi].0 <= t + 0.5 * w {
+                sum += points[hi].1;
+                hi += 1;
+            }
+            while points[lo].0 < t - 0.5 * w {
+                sum -= points[lo].1;
+                lo += 1;
+            }
+            (t, sum / (hi - lo) as f64)
+        })
+        .collect()
+}
+
+/// The first impact at one probe: the arrival (the first time the pressure passes
+/// `0.1 rho0 g a`), the peak within `0.5` after it (raw, and of the signal smoothed over
+/// [`SMOOTHING`]), and the mean over `[T + 0.5, T + 1.5]` (the quasi-steady load of the
+/// run-up).
+fn impact_line(tr: &Trace) -> String {
+    let arrival = tr.points.iter().find(|p| p.1 > 0.1).map(|p| p.0);
+    let peak =
+        |pts: &[(f64, f64)], t0: f64| {
+            pts.iter().filter(|p| p.0 >= t0 && p.0 <= t0 + 0.5).fold(
+                (t0, f64::NEG_INFINITY),
+                |b, p| if p.1 > b.1 { *p } else { b },
+            )
+        };
+    let (raw, smooth, mean) = match arrival {
+        Some(t0) => {
+            let later: Vec<f64> = tr
+                .points
+                .iter()
+                .filter(|p| p.0 >= t0 + 0.5 && p.0 <= t0 + 1.5)
+                .map(|p| p.1)
+                .collect();
+            let mean = later.iter().sum::<f64>() / later.len().max(1) as f64;
+            let s = smoothed(&tr.points, SMOOTHING);
+            (peak(&tr.points, t0), peak(&s, t0), mean)
+        }
+        None => ((f64::NAN, f64::NAN), (f64::NAN, f64::NAN), f64::NAN),
+    };
+    format!(
+        "RESULT case=dam_break_impact a={} n={} y_over_a={} T_arrival={:.3} T_peak={:.3} \
+         p_peak={:.3} T_peak_smoothed={:.3} p_peak_smoothed={:.3} p_mean_after={mean:.3}",
+        tr.a,
+        tr.n,
+        tr.y,
+        arrival.unwrap_or(f64::NAN),
+        raw.0,
+        raw.1,
+        smooth.0,
+        smooth.1
+    )
 }

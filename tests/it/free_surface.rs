@@ -131,6 +131,64 @@ fn dam_break_is_self_similar_and_between_experiment_and_ritter() {
     }
 }
 
+/// The wall-impact dam break (the tank of Buchner 2002 and Lobovsky et al. 2014, `H / dx =
+/// 14`): in `T = t sqrt(g / H)` and `p / (rho g H)` the probes read the same for two column
+/// heights to round-off (no physical length scale); the water reaches the lowest sensor (3 mm of
+/// H = 0.3 m) when Lobovsky et al. measured it, T = 2.43, within 0.1 (three spacings of travel
+/// at the front's speed, ~2 sqrt(g H); measured 2.47 here, 2.44 at H / dx = 20); it reaches the
+/// higher probes later, as the water climbs the wall; and every probe then stays loaded.
+#[test]
+fn wall_impact_reaches_lobovskys_sensor_on_time_and_is_self_similar() {
+    use ecsph::validation::dam_break::DamBreak;
+    let run = |h: f64| {
+        let scene = DamBreak::wall_impact(h, 14);
+        let mut sim = scene.build(None).unwrap();
+        let unit = scene.time_of(1.0);
+        let mut trace: Vec<(f64, Vec<f64>)> = vec![];
+        while sim.clock().time < scene.time_of(4.0) {
+            sim.step().unwrap();
+            trace.push((sim.clock().time / unit, scene.pressures(&mut sim)));
+        }
+        (scene.probes.clone(), trace)
+    };
+    let (probes, a) = run(0.3);
+    let (_, b) = run(0.6);
+    assert_eq!(a.len(), b.len(), "step counts differ");
+    for ((ta, pa), (tb, pb)) in a.iter().zip(&b) {
+        assert!((ta - tb).abs() < 1e-9, "T {ta} vs {tb}");
+        for (x, y) in pa.iter().zip(pb) {
+            assert!(
+                (x - y).abs() < 1e-6 * (1.0 + x.abs()),
+                "p {x} vs {y} at T {ta}"
+            );
+        }
+    }
+    let arrival: Vec<f64> = (0..probes.len())
+        .map(|k| a.iter().find(|s| s.1[k] > 0.1).map_or(f64::NAN, |s| s.0))
+        .collect();
+    eprintln!("arrival at {probes:?} H: {arrival:?}");
+    assert!(
+        (arrival[0] - 2.43).abs() < 0.1,
+        "first arrival {}",
+        arrival[0]
+    );
+    for w in arrival.windows(2) {
+        assert!(
+            w[1] >= w[0],
+            "the water reached a higher probe first: {arrival:?}"
+        );
+    }
+    for k in 0..probes.len() {
+        let late: Vec<f64> = a.iter().filter(|s| s.0 > 3.0).map(|s| s.1[k]).collect();
+        let mean = late.iter().sum::<f64>() / late.len() as f64;
+        assert!(
+            mean > 0.1,
+            "probe {} H unloaded after the impact: {mean}",
+            probes[k]
+        );
+    }
+}
+
 /// A hydrostatic tank stays at rest with Antuono et al.'s (2010) renormalised diffusion: the
 /// pressure next to the bottom within `g H / c0^2` (1%, the size of the first compressibility
 /// correction; measured 0.58% at 10 particles over the depth, 0.22% at 20), no particle in a
