@@ -9,4 +9,5 @@ pub mod hydrostatic;
 pub mod sloshing;
 pub mod standing_wave;
 pub mod taylor_green;
+pub mod taylor_green_3d;
 pub mod wall_jet;
