@@ -47,8 +47,9 @@ struct Args {
     /// Smoothing length over particle spacing.
     #[arg(long, default_value_t = 1.5)]
     h_over_dx: f64,
-    /// Particle shifting coefficient A; 0 turns shifting off.
-    #[arg(long, default_value_t = 0.25)]
+    /// Particle shifting coefficient A (Lind et al. 2012); 0, the default, is the paper's
+    /// model alone (in this flow the shift is a second dissipation: VALIDATION.md).
+    #[arg(long, default_value_t = 0.0)]
     shifting: f64,
     /// Packing iterations on the perturbed starting lattice (0: the regular lattice).
     #[arg(long, default_value_t = 300)]

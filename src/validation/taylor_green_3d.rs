@@ -12,9 +12,12 @@
 //!
 //! Weakly compressible at Mach `U / c0 = 0.1` (the workshop's Mach number); the start sets the
 //! masses so that summation density reproduces the exact pressure through the EOS, as in the
-//! 2D scene ([`crate::validation::taylor_green`]). [`TaylorGreen3d::default`] is the full
-//! model: summation density, MCG, the entropy equation (II.12) so that the dissipated kinetic
-//! energy reappears as heat, a packed start and weak particle shifting.
+//! 2D scene ([`crate::validation::taylor_green`]). [`TaylorGreen3d::default`] is the paper's
+//! whole model: summation density, MCG, the entropy equation (II.12) so that the dissipated
+//! kinetic energy reappears as heat, on a packed start. Without particle shifting: the weak
+//! shift that helps the 2D vortex at Re = 100 acts here as a second, unphysical dissipation
+//! (measured at 32^3: by t = 20 its work removes 57% of the initial kinetic energy, and
+//! `-dE/dt` peaks 50% above the DNS while the viscous part peaks at 38% of it; VALIDATION.md).
 
 use crate::components::{Mass, Position};
 use crate::dim::D3;
@@ -70,10 +73,7 @@ impl Default for TaylorGreen3d {
             h_over_dx: 1.5,
             kernel: KernelKind::WendlandC2,
             model: PaperDissipation::MonaghanClearyGingold,
-            shifting: Some(ParticleShifting {
-                coefficient: 0.25,
-                ..Default::default()
-            }),
+            shifting: None,
             entropy: Some(EntropyForm::PairwiseSplit),
             cv: 1.0,
             perturbation: 0.5,

@@ -115,44 +115,57 @@ fn packed_start_reaches_the_accuracy_target_where_the_lattice_start_fails() {
 /// The 3D Taylor-Green vortex at Re = 1600, coarse (16^3, to t = 1, the laminar start): the
 /// model's viscous dissipation at the start is the analytic `nu <|grad u|^2> = 0.75 nu` within
 /// 10% (a resolution error of order `(k h)^2 / 10` = 3.5% at `k h = 0.59`; measured -5.5%, and
-/// -1.7% at 32^3), the kinetic energy only falls, and kinetic + internal energy less the
-/// shifting's recorded work stays constant to 1e-5 E(0) (the time integration's error; measured
-/// 1e-6).
+/// -1.7% at 32^3), the kinetic energy only falls, and kinetic + internal energy stays constant
+/// to 1e-5 E(0) (the time integration's error; measured 1e-6), with and without particle
+/// shifting once its recorded work is counted.
 #[test]
 fn taylor_green_3d_starts_with_the_analytic_dissipation_and_keeps_the_energy_budget() {
+    use ecsph::systems::shifting::ParticleShifting;
     use ecsph::validation::taylor_green_3d::{TaylorGreen3d, total_mass};
-    let scene = TaylorGreen3d {
-        n: 16,
-        relax_iterations: 50,
-        ..Default::default()
-    };
-    let mut sim = scene.build(None).unwrap();
-    let mass = total_mass(&mut sim);
-    let d0 = sim.diagnostics().clone();
-    let e0 = d0.kinetic / mass;
-    let eps0 = d0.dissipation / mass;
-    let exact = 0.75 / scene.re;
-    assert!(
-        (eps0 / exact - 1.0).abs() < 0.1,
-        "Phi_D / M = {eps0:.4e}, 0.75 nu = {exact:.4e}"
-    );
-    let mut last = e0;
-    for k in 1..=4 {
-        sim.run_until(0.25 * k as f64).unwrap();
-        let d = sim.diagnostics().clone();
-        let e = d.kinetic / mass;
+    for shifting in [
+        None,
+        Some(ParticleShifting {
+            coefficient: 0.25,
+            ..Default::default()
+        }),
+    ] {
+        let scene = TaylorGreen3d {
+            n: 16,
+            relax_iterations: 50,
+            shifting,
+            ..Default::default()
+        };
+        let mut sim = scene.build(None).unwrap();
+        let mass = total_mass(&mut sim);
+        let d0 = sim.diagnostics().clone();
+        let e0 = d0.kinetic / mass;
+        let eps0 = d0.dissipation / mass;
+        let exact = 0.75 / scene.re;
         assert!(
-            e < last,
-            "kinetic energy rose at t = {}: {e} > {last}",
-            0.25 * k as f64
+            (eps0 / exact - 1.0).abs() < 0.1,
+            "Phi_D / M = {eps0:.4e}, 0.75 nu = {exact:.4e}"
         );
-        last = e;
-        let shift = sim.world().resource::<ShiftingWork>().total();
-        let drift = (d.total - d0.total - shift) / mass;
-        assert!(
-            drift.abs() < 1e-5 * e0,
-            "t = {}: budget off by {drift:.3e}",
-            d.time
-        );
+        let mut last = e0;
+        for k in 1..=4 {
+            sim.run_until(0.25 * k as f64).unwrap();
+            let d = sim.diagnostics().clone();
+            let e = d.kinetic / mass;
+            assert!(
+                e < last,
+                "kinetic energy rose at t = {}: {e} > {last}",
+                0.25 * k as f64
+            );
+            last = e;
+            let shift = sim
+                .world()
+                .get_resource::<ShiftingWork>()
+                .map_or(0.0, |w| w.total());
+            let drift = (d.total - d0.total - shift) / mass;
+            assert!(
+                drift.abs() < 1e-5 * e0,
+                "t = {}: budget off by {drift:.3e}",
+                d.time
+            );
+        }
     }
 }
