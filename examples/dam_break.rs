@@ -429,9 +429,25 @@ fn impact_line(tr: &Trace) -> String {
         }
         None => ((f64::NAN, f64::NAN), (f64::NAN, f64::NAN), f64::NAN),
     };
+    // The load on a fixed window, against the experiment's digitised points on the same window.
+    let window = |pts: &[(f64, f64)]| {
+        let inside: Vec<f64> = pts
+            .iter()
+            .filter(|p| p.0 >= WINDOW.0 && p.0 <= WINDOW.1)
+            .map(|p| p.1)
+            .collect();
+        inside.iter().sum::<f64>() / inside.len().max(1) as f64
+    };
+    let experiment = LOBOVSKY_2014
+        .iter()
+        .find(|(h, _)| (*h - tr.y).abs() < 1e-9)
+        .map(|(_, d)| *d)
+        .or(((tr.y - 0.2).abs() < 1e-9).then_some(&BUCHNER_2002[..]))
+        .map_or(f64::NAN, trapezoid_mean);
     format!(
         "RESULT case=dam_break_impact a={} n={} y_over_a={} T_arrival={:.3} T_peak={:.3} \
-         p_peak={:.3} T_peak_smoothed={:.3} p_peak_smoothed={:.3} p_mean_after={mean:.3}",
+         p_peak={:.3} T_peak_smoothed={:.3} p_peak_smoothed={:.3} p_mean_after={mean:.3} \
+         p_mean_3_4={:.3} experiment_mean_3_4={experiment:.3}",
         tr.a,
         tr.n,
         tr.y,
@@ -439,6 +455,31 @@ fn impact_line(tr: &Trace) -> String {
         raw.0,
         raw.1,
         smooth.0,
-        smooth.1
+        smooth.1,
+        window(&tr.points)
     )
+}
+
+/// The fixed window of the mean load, in `T`: after the first impact's peak at every probe
+/// and before the plunging wave returns (T ~ 5.5).
+const WINDOW: (f64, f64) = (3.0, 4.0);
+
+/// The mean over [`WINDOW`] of digitised `(T, p)` points: the trapezoid rule on the points
+/// inside, linearly interpolated to the window's ends.
+fn trapezoid_mean(points: &[(f64, f64)]) -> f64 {
+    let mut pts: Vec<(f64, f64)> = points.to_vec();
+    pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let at = |t: f64| {
+        let k = pts.partition_point(|p| p.0 < t).clamp(1, pts.len() - 1);
+        let ((t0, p0), (t1, p1)) = (pts[k - 1], pts[k]);
+        p0 + (p1 - p0) * (t - t0) / (t1 - t0)
+    };
+    let mut curve = vec![(WINDOW.0, at(WINDOW.0))];
+    curve.extend(pts.iter().filter(|p| p.0 > WINDOW.0 && p.0 < WINDOW.1));
+    curve.push((WINDOW.1, at(WINDOW.1)));
+    let area: f64 = curve
+        .windows(2)
+        .map(|w| 0.5 * (w[0].1 + w[1].1) * (w[1].0 - w[0].0))
+        .sum();
+    area / (WINDOW.1 - WINDOW.0)
 }

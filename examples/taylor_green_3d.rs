@@ -193,25 +193,31 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             label: format!("ecsph n = {n}: -dE/dt"),
             points: rate.clone(),
             style: Style::Line,
-            color: 2 * k + 1,
+            color: 3 * k + 1,
         });
         eps_series.push(Series {
             label: format!("ecsph n = {n}: Phi_D / M"),
             points: model_series,
             style: Style::Line,
-            color: 2 * k + 2,
+            color: 3 * k + 2,
         });
         e_series.push(Series {
             label: format!("ecsph n = {n}: kinetic E"),
             points: samples.clone(),
             style: Style::Line,
-            color: 2 * k + 1,
+            color: 3 * k + 1,
         });
         e_series.push(Series {
             label: format!("ecsph n = {n}: internal energy gained"),
             points: rows_out.iter().map(|r| (r.0, r.3)).collect(),
             style: Style::Line,
-            color: 2 * k + 2,
+            color: 3 * k + 2,
+        });
+        e_series.push(Series {
+            label: format!("ecsph n = {n}: kinetic + internal gained"),
+            points: rows_out.iter().map(|r| (r.0, r.1 + r.3)).collect(),
+            style: Style::Line,
+            color: 3 * k + 3,
         });
     }
     eps_series.push(Series {
