@@ -17,7 +17,7 @@
 //! kinetic energy reappears as heat, on a packed start. Without particle shifting: the weak
 //! shift that helps the 2D vortex at Re = 100 acts here as a second, unphysical dissipation
 //! (measured at 32^3: by t = 20 its work removes 57% of the initial kinetic energy, and
-//! `-dE/dt` peaks 50% above the DNS while the viscous part peaks at 38% of it; VALIDATION.md).
+//! `-dE/dt` peaks 15% above the DNS while the viscous part peaks at 38% of it; VALIDATION.md).
 
 use crate::components::{Mass, Position};
 use crate::dim::D3;
