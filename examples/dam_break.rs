@@ -252,9 +252,13 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         let ratio = args.n[m - 1] as f64 / args.n[m - 2] as f64;
         for (ia, &a) in args.a.iter().enumerate() {
             let f = &fronts[ia];
-            for row in 1..=rows {
-                let big_t = args.every * row as f64;
-                let (c, mid, fine) = (f[m - 3][row], f[m - 2][row], f[m - 1][row]);
+            let rows_of = |k: usize| f[k].iter().skip(1);
+            for (row, ((&c, &mid), &fine)) in rows_of(m - 3)
+                .zip(rows_of(m - 2))
+                .zip(rows_of(m - 1))
+                .enumerate()
+            {
+                let big_t = args.every * (row + 1) as f64;
                 let (d1, d2) = ((c - mid).abs(), (mid - fine).abs());
                 let order = if d2 > 0.0 && d1 > 0.0 {
                     (d1 / d2).ln() / ratio.ln()

@@ -178,14 +178,10 @@ fn wall_impact_reaches_lobovskys_sensor_on_time_and_is_self_similar() {
             "the water reached a higher probe first: {arrival:?}"
         );
     }
-    for k in 0..probes.len() {
+    for (k, y) in probes.iter().enumerate() {
         let late: Vec<f64> = a.iter().filter(|s| s.0 > 3.0).map(|s| s.1[k]).collect();
         let mean = late.iter().sum::<f64>() / late.len() as f64;
-        assert!(
-            mean > 0.1,
-            "probe {} H unloaded after the impact: {mean}",
-            probes[k]
-        );
+        assert!(mean > 0.1, "probe {y} H unloaded after the impact: {mean}");
     }
 }
 
