@@ -29,6 +29,11 @@ struct Args {
     /// last two per h/dx; writes `static_3d.parquet`.
     #[arg(long, value_delimiter = ',')]
     static_3d: Option<Vec<usize>>,
+    /// Only the 3D dynamic MCG measurement (decaying waves, h/dx 1.3, c0 = 2) at these lattice
+    /// sizes (e.g. `24,32`), with the Richardson extrapolation in n (error ~ n^-2) of the last
+    /// two; writes `dynamic_3d.parquet`.
+    #[arg(long, value_delimiter = ',')]
+    dynamic_3d: Option<Vec<usize>>,
     /// Output directory.
     #[arg(long, default_value = "out/bulk_viscosity")]
     out: std::path::PathBuf,
@@ -125,6 +130,45 @@ fn dynamic_point<D: Dim>(
     })
 }
 
+/// The 3D dynamic MCG kappa/mu (and mu_eff/mu) over `ns`, extrapolated in n.
+fn dynamic_3d(ns: &[usize], out: &std::path::Path) -> Result<(), Box<dyn std::error::Error>> {
+    if ns.len() < 2 || ns.iter().any(|&n| n < 8) || ns.windows(2).any(|w| w[1] <= w[0]) {
+        return Err("--dynamic-3d needs at least two increasing sizes >= 8".into());
+    }
+    let mcg = PaperDissipation::MonaghanClearyGingold;
+    let mut points = Vec::new();
+    for &n in ns {
+        let started = std::time::Instant::now();
+        let p = dynamic_point::<D3>(mcg, n, 1.3, 2.0)?;
+        println!(
+            "3D dynamic MCG h/dx=1.3 n={n:<3} kappa/mu = {:.4} (theory {:.4}, error {:+.2}%), mu_eff/mu {:.4}, {:.1} s",
+            p.kappa_over_mu,
+            p.expected,
+            100.0 * (p.kappa_over_mu / p.expected - 1.0),
+            p.mu_eff_over_mu,
+            started.elapsed().as_secs_f64()
+        );
+        points.push(p);
+    }
+    let (p1, p2) = (&points[points.len() - 2], &points[points.len() - 1]);
+    let r = (p2.n as f64 / p1.n as f64).powi(2);
+    let extrapolate = |a: f64, b: f64| b + (b - a) / (r - 1.0);
+    let kappa = extrapolate(p1.kappa_over_mu, p2.kappa_over_mu);
+    let mu = extrapolate(p1.mu_eff_over_mu, p2.mu_eff_over_mu);
+    write_points(&out.join("dynamic_3d.parquet"), &points)?;
+    for p in &points {
+        println!(
+            "RESULT case=kappa_dynamic_3d h_over_dx=1.3 n={} kappa_over_mu={:.4} mu_eff_over_mu={:.4} theory={:.4}",
+            p.n, p.kappa_over_mu, p.mu_eff_over_mu, p.expected
+        );
+    }
+    println!(
+        "RESULT case=kappa_dynamic_3d_extrapolated h_over_dx=1.3 n={},{} kappa_over_mu={kappa:.4} mu_eff_over_mu={mu:.4} theory={:.4}",
+        p1.n, p2.n, p2.expected
+    );
+    Ok(())
+}
+
 /// The 3D static MCG kappa/mu, direction-averaged, over `ns` per h/dx, extrapolated in n.
 fn static_3d(ns: &[usize], out: &std::path::Path) -> Result<(), Box<dyn std::error::Error>> {
     if ns.len() < 2 || ns.iter().any(|&n| n < 8) || ns.windows(2).any(|w| w[1] <= w[0]) {
@@ -174,6 +218,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     std::fs::create_dir_all(&args.out)?;
     if let Some(ns) = &args.static_3d {
         return static_3d(ns, &args.out);
+    }
+    if let Some(ns) = &args.dynamic_3d {
+        return dynamic_3d(ns, &args.out);
     }
     let mut points = Vec::new();
     let print = |p: &Point| {
