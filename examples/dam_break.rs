@@ -149,11 +149,12 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             let mut run_traces: Vec<Trace> = scene
                 .probes
                 .iter()
-                .map(|&y| Trace {
+                .zip(scene.pressures(&mut sim))
+                .map(|(&y, p)| Trace {
                     a,
                     n,
                     y,
-                    points: vec![(0.0, 0.0)],
+                    points: vec![(0.0, p)],
                 })
                 .collect();
             let unit = scene.time_of(1.0);
@@ -427,7 +428,7 @@ fn impact_line(tr: &Trace) -> String {
                 .filter(|p| p.0 >= t0 + 0.5 && p.0 <= t0 + 1.5)
                 .map(|p| p.1)
                 .collect();
-            let mean = later.iter().sum::<f64>() / later.len().max(1) as f64;
+            let mean = mean_of(&later);
             let s = smoothed(&tr.points, SMOOTHING);
             (peak(&tr.points, t0), peak(&s, t0), mean)
         }
@@ -440,7 +441,7 @@ fn impact_line(tr: &Trace) -> String {
             .filter(|p| p.0 >= WINDOW.0 && p.0 <= WINDOW.1)
             .map(|p| p.1)
             .collect();
-        inside.iter().sum::<f64>() / inside.len().max(1) as f64
+        mean_of(&inside)
     };
     let experiment = LOBOVSKY_2014
         .iter()
@@ -462,6 +463,15 @@ fn impact_line(tr: &Trace) -> String {
         smooth.1,
         window(&tr.points)
     )
+}
+
+/// The mean of `values`; NaN when there are none (a run that ends before the window).
+fn mean_of(values: &[f64]) -> f64 {
+    if values.is_empty() {
+        f64::NAN
+    } else {
+        values.iter().sum::<f64>() / values.len() as f64
+    }
 }
 
 /// The fixed window of the mean load, in `T`: after the first impact's peak at every probe
