@@ -10,7 +10,7 @@
 //! [`TaylorGreen::plain`] is the paper's model as it stands, without shifting.
 
 use crate::components::{Mass, Position, Velocity};
-use crate::dim::D2;
+use crate::dim::{D2, Dim};
 use crate::eos::WeaklyCompressible;
 use crate::error::SphResult;
 use crate::kernel::KernelKind;
@@ -151,23 +151,22 @@ impl TaylorGreen {
             b = b.output(o);
         }
         let mut sim = b.build()?;
-        let mut points = lattice::<D2>([self.nx, self.nx, 1], dx);
-        crate::testing::perturb(&mut points, self.perturbation * dx, 12345);
-        if self.relax_iterations > 0 {
-            let domain = Domain::<D2>::periodic(DVec2::ZERO, DVec2::ONE);
-            for p in &mut points {
-                *p = domain.wrap(*p);
-            }
-            let kernel = crate::kernel::SmoothingKernel::new(self.kernel, self.h_over_dx * dx);
-            crate::scene::relax::<D2>(&mut points, &domain, &kernel, dx, self.relax_iterations);
-        }
-        sim.spawn_fluid(&points, dx, |r| self.velocity(r, 0.0));
-        sim.calibrate_masses(1.0)?;
-        let c2 = self.c0 * self.c0;
-        let world = sim.world_mut();
-        for (r, mut m) in world.query::<(&Position<D2>, &mut Mass)>().iter_mut(world) {
-            m.0 *= 1.0 + self.pressure(r.0) / c2;
-        }
+        let domain = Domain::<D2>::periodic(DVec2::ZERO, DVec2::ONE);
+        let start = PackedStart {
+            counts: [self.nx, self.nx, 1],
+            dx,
+            kernel: self.kernel,
+            h_over_dx: self.h_over_dx,
+            perturbation: self.perturbation,
+            relax_iterations: self.relax_iterations,
+        };
+        start.spawn(
+            &mut sim,
+            &domain,
+            self.c0,
+            |r| self.velocity(r, 0.0),
+            |r| self.pressure(r),
+        )?;
         sim.initialize()?;
         Ok(sim)
     }
@@ -183,6 +182,49 @@ impl TaylorGreen {
             den += ue;
         }
         num / den
+    }
+}
+
+/// The start shared by the Taylor-Green scenes: a lattice perturbed by `perturbation * dx`
+/// (seeded), packed by `relax_iterations` of [`crate::scene::relax`], spawned with the given
+/// velocity, masses calibrated to `rho0 = 1` and then scaled by `1 + p / c0^2`, so that
+/// summation density reproduces the exact pressure through the linear EOS.
+pub(crate) struct PackedStart {
+    pub counts: [usize; 3],
+    pub dx: f64,
+    pub kernel: KernelKind,
+    pub h_over_dx: f64,
+    pub perturbation: f64,
+    pub relax_iterations: usize,
+}
+
+impl PackedStart {
+    pub fn spawn<D: Dim>(
+        &self,
+        sim: &mut Simulation<D>,
+        domain: &Domain<D>,
+        c0: f64,
+        velocity: impl Fn(D::Vector) -> D::Vector,
+        pressure: impl Fn(D::Vector) -> f64,
+    ) -> SphResult<()> {
+        let dx = self.dx;
+        let mut points = lattice::<D>(self.counts, dx);
+        crate::testing::perturb(&mut points, self.perturbation * dx, 12345);
+        if self.relax_iterations > 0 {
+            for p in &mut points {
+                *p = domain.wrap(*p);
+            }
+            let kernel = crate::kernel::SmoothingKernel::new(self.kernel, self.h_over_dx * dx);
+            crate::scene::relax::<D>(&mut points, domain, &kernel, dx, self.relax_iterations);
+        }
+        sim.spawn_fluid(&points, dx, velocity);
+        sim.calibrate_masses(1.0)?;
+        let c2 = c0 * c0;
+        let world = sim.world_mut();
+        for (r, mut m) in world.query::<(&Position<D>, &mut Mass)>().iter_mut(world) {
+            m.0 *= 1.0 + pressure(r.0) / c2;
+        }
+        Ok(())
     }
 }
 

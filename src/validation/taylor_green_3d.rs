@@ -19,7 +19,7 @@
 //! (measured at 32^3: by t = 20 its work removes 57% of the initial kinetic energy, and
 //! `-dE/dt` peaks 15% above the DNS while the viscous part peaks at 38% of it; VALIDATION.md).
 
-use crate::components::{Mass, Position};
+use crate::components::Mass;
 use crate::dim::D3;
 use crate::eos::WeaklyCompressible;
 use crate::error::SphResult;
@@ -29,6 +29,7 @@ use crate::resources::{Domain, EntropyForm};
 use crate::simulation::Simulation;
 use crate::systems::dissipation::PaperDissipation;
 use crate::systems::shifting::ParticleShifting;
+use crate::validation::taylor_green::PackedStart;
 use glam::DVec3;
 use std::f64::consts::PI;
 
@@ -131,22 +132,21 @@ impl TaylorGreen3d {
             b = b.output(o);
         }
         let mut sim = b.build()?;
-        let mut points = crate::scene::lattice::<D3>([self.n; 3], dx);
-        crate::testing::perturb(&mut points, self.perturbation * dx, 12345);
-        if self.relax_iterations > 0 {
-            for p in &mut points {
-                *p = domain.wrap(*p);
-            }
-            let kernel = crate::kernel::SmoothingKernel::new(self.kernel, self.h_over_dx * dx);
-            crate::scene::relax::<D3>(&mut points, &domain, &kernel, dx, self.relax_iterations);
-        }
-        sim.spawn_fluid(&points, dx, |r| self.velocity(r));
-        sim.calibrate_masses(1.0)?;
-        let c2 = self.c0 * self.c0;
-        let world = sim.world_mut();
-        for (r, mut m) in world.query::<(&Position<D3>, &mut Mass)>().iter_mut(world) {
-            m.0 *= 1.0 + self.pressure(r.0) / c2;
-        }
+        let start = PackedStart {
+            counts: [self.n; 3],
+            dx,
+            kernel: self.kernel,
+            h_over_dx: self.h_over_dx,
+            perturbation: self.perturbation,
+            relax_iterations: self.relax_iterations,
+        };
+        start.spawn(
+            &mut sim,
+            &domain,
+            self.c0,
+            |r| self.velocity(r),
+            |r| self.pressure(r),
+        )?;
         sim.initialize()?;
         Ok(sim)
     }
