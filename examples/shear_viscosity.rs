@@ -6,6 +6,8 @@
 //! (`ecsph::validation::bulk_viscosity::lattice_shear_factor`), which is what the axis value
 //! converges to at fixed h/dx; the same axis value on a hexagonal lattice (2D, whose fourth
 //! moments are isotropic) and on a packed arrangement (`scene::relax`, at the middle n, h/dx <= 2).
+//! Each value also with the fourth-moment correction (`FourthMomentCorrected`, columns
+//! `*_corrected`), which makes the lattice quadrature exact and leaves the resolution error.
 //!
 //! Writes `shear.parquet` into `--out` (default `out/shear_viscosity`).
 //!
@@ -19,8 +21,8 @@ use clap::Parser;
 use common::{Column, write_table};
 use ecsph::prelude::*;
 use ecsph::validation::bulk_viscosity::{
-    Arrangement, Polarization, WaveSetup, lattice_shear_factor, static_coefficient,
-    static_coefficient_on, static_coefficients,
+    Arrangement, Polarization, WaveSetup, directions, lattice_shear_factor, static_coefficient,
+    static_coefficient_on, static_coefficient_with, static_coefficients,
 };
 
 #[derive(Parser, Debug)]
@@ -55,6 +57,8 @@ struct Row {
     lattice: f64,
     hexagonal: f64,
     packed: f64,
+    /// The same four with the fourth-moment correction.
+    corrected: [f64; 4],
 }
 
 fn sweep<D: Dim>(args: &Args, kernel: KernelKind, name: &str, ns: &[usize], rows: &mut Vec<Row>) {
@@ -86,11 +90,39 @@ fn sweep<D: Dim>(args: &Args, kernel: KernelKind, name: &str, ns: &[usize], rows
             } else {
                 f64::NAN
             };
+            let corrected_x = |a| {
+                static_coefficient_with::<D>(&setup, a, [1, 0, 0], Polarization::Transverse, true)
+                    / mu
+            };
+            let axis_c = corrected_x(Arrangement::Lattice);
+            let averaged_c = directions::<D>()
+                .iter()
+                .map(|&(m, w)| {
+                    w * static_coefficient_with::<D>(
+                        &setup,
+                        Arrangement::Lattice,
+                        m,
+                        Polarization::Transverse,
+                        true,
+                    )
+                })
+                .sum::<f64>()
+                / mu;
+            let hexagonal_c = if hexagonal.is_finite() {
+                corrected_x(Arrangement::Hexagonal)
+            } else {
+                f64::NAN
+            };
+            let packed_c = if packed.is_finite() {
+                corrected_x(Arrangement::Packed(args.packed))
+            } else {
+                f64::NAN
+            };
             println!(
-                "{} {name:>12} h/dx {h_over_dx:>4} n {n:>4}: axis {axis:.4}  averaged {averaged:.4}  lattice factor {lattice:.4}  hexagonal {hexagonal:.4}  packed {packed:.4}",
+                "{} {name:>12} h/dx {h_over_dx:>4} n {n:>4}: axis {axis:.4}  averaged {averaged:.4}  lattice factor {lattice:.4}  hexagonal {hexagonal:.4}  packed {packed:.4} | corrected: axis {axis_c:.4}  averaged {averaged_c:.4}  hexagonal {hexagonal_c:.4}  packed {packed_c:.4}",
                 D::NAME
             );
-            axis_by_n.push((n, axis));
+            axis_by_n.push((n, axis, axis_c));
             rows.push(Row {
                 dim: D::NAME,
                 kernel: name.to_string(),
@@ -101,22 +133,29 @@ fn sweep<D: Dim>(args: &Args, kernel: KernelKind, name: &str, ns: &[usize], rows
                 lattice,
                 hexagonal,
                 packed,
+                corrected: [axis_c, averaged_c, hexagonal_c, packed_c],
             });
         }
-        if let [.., (n1, a1), (n2, a2)] = axis_by_n[..] {
+        if let [.., (n1, a1, c1), (n2, a2, c2)] = axis_by_n[..] {
             // Richardson in n, error ~ n^-2.
             let (r1, r2) = ((n1 * n1) as f64, (n2 * n2) as f64);
             let extrapolated = (r2 * a2 - r1 * a1) / (r2 - r1);
+            let extrapolated_c = (r2 * c2 - r1 * c1) / (r2 - r1);
+            let last = rows.last().expect("a row per n");
+            let packed_row = rows
+                .iter()
+                .rev()
+                .find(|r| r.packed.is_finite() && r.h_over_dx == h_over_dx && r.dim == D::NAME);
             println!(
-                "RESULT case=shear_viscosity dim={} kernel={name} h_over_dx={h_over_dx} n={n2} mu_eff_axis={a2:.4} mu_eff_averaged={:.4} mu_eff_axis_extrapolated={extrapolated:.4} lattice_factor={lattice:.4} mu_eff_axis_hexagonal={:.4} mu_eff_axis_packed_n{}={:.4}",
+                "RESULT case=shear_viscosity dim={} kernel={name} h_over_dx={h_over_dx} n={n2} mu_eff_axis={a2:.4} mu_eff_averaged={:.4} mu_eff_axis_extrapolated={extrapolated:.4} lattice_factor={lattice:.4} mu_eff_axis_hexagonal={:.4} mu_eff_axis_packed_n{}={:.4} mu_eff_axis_corrected={c2:.4} mu_eff_averaged_corrected={:.4} mu_eff_axis_corrected_extrapolated={extrapolated_c:.4} mu_eff_axis_hexagonal_corrected={:.4} mu_eff_axis_packed_corrected={:.4}",
                 D::NAME,
-                rows.last().map_or(f64::NAN, |r| r.averaged),
-                rows.last().map_or(f64::NAN, |r| r.hexagonal),
+                last.averaged,
+                last.hexagonal,
                 ns[ns.len() / 2],
-                rows.iter()
-                    .rev()
-                    .find(|r| r.packed.is_finite() && r.h_over_dx == h_over_dx && r.dim == D::NAME)
-                    .map_or(f64::NAN, |r| r.packed)
+                packed_row.map_or(f64::NAN, |r| r.packed),
+                last.corrected[1],
+                last.corrected[2],
+                packed_row.map_or(f64::NAN, |r| r.corrected[3]),
             );
         }
     }
@@ -159,6 +198,22 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             Column::F64(
                 "mu_eff_axis_packed",
                 rows.iter().map(|r| r.packed).collect(),
+            ),
+            Column::F64(
+                "mu_eff_axis_corrected",
+                rows.iter().map(|r| r.corrected[0]).collect(),
+            ),
+            Column::F64(
+                "mu_eff_averaged_corrected",
+                rows.iter().map(|r| r.corrected[1]).collect(),
+            ),
+            Column::F64(
+                "mu_eff_axis_hexagonal_corrected",
+                rows.iter().map(|r| r.corrected[2]).collect(),
+            ),
+            Column::F64(
+                "mu_eff_axis_packed_corrected",
+                rows.iter().map(|r| r.corrected[3]).collect(),
             ),
         ],
     )?;

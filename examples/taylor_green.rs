@@ -58,6 +58,9 @@ struct Args {
     /// Dissipation model: mcg, morris.
     #[arg(long, default_value = "mcg")]
     model: String,
+    /// Weight the dissipation's pairs with the fourth-moment correction (`FourthMomentCorrected`).
+    #[arg(long)]
+    fourth_moment: bool,
     /// Background pressure p_b (Pa).
     #[arg(long, default_value_t = 0.0)]
     background_pressure: f64,
@@ -136,6 +139,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         h_over_dx: args.h_over_dx,
         kernel,
         model,
+        fourth_moment: args.fourth_moment,
         background_pressure: args.background_pressure,
         perturbation: if args.lattice { 0.0 } else { args.perturb },
         relax_iterations: if args.lattice { 0 } else { args.relax },

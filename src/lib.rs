@@ -52,8 +52,8 @@ pub mod prelude {
     pub use crate::systems::density::summation_density;
     pub use crate::systems::diagnostics::diagnostics;
     pub use crate::systems::dissipation::{
-        DissipationModel, DissipationPlugin, EspanolRevenga2003, MonaghanClearyGingold, Morris1997,
-        PaperDissipation, dissipation,
+        DissipationModel, DissipationPlugin, EspanolRevenga2003, FourthMomentCorrected,
+        FourthMomentCorrection, MonaghanClearyGingold, Morris1997, PaperDissipation, dissipation,
     };
     pub use crate::systems::entropy::entropy_rate;
     pub use crate::systems::eos::{EosPlugin, EosSummary, equation_of_state};

@@ -5,7 +5,9 @@ use crate::eos::EquationOfState;
 use crate::plugin::{SphPlugin, SphScheme};
 use crate::resources::EntropyForm;
 use crate::systems::density::SummationDensity;
-use crate::systems::dissipation::{DissipationPlugin, MonaghanClearyGingold};
+use crate::systems::dissipation::{
+    DissipationPlugin, FourthMomentCorrected, MonaghanClearyGingold,
+};
 use crate::systems::eos::EosPlugin;
 use crate::systems::pressure::PressureForce;
 use bevy_ecs::prelude::Resource;
@@ -15,6 +17,12 @@ use bevy_ecs::prelude::Resource;
 /// (II.3, II.4), the pressure force (II.19), the Monaghan-Cleary-Gingold dissipation (II.43)
 /// and the entropy equation (II.12) that returns the dissipated energy as heat, so the total
 /// energy is conserved (II.7-II.11).
+///
+/// By default the MCG pairs carry the fourth-moment correction
+/// ([`FourthMomentCorrected`]): on a square or cubic lattice the literal II.43 carries a shear
+/// viscosity 4% (h/dx = 2) to 20% (h/dx = 1.3) below the `mu` set, the corrected pairs carry
+/// it within 0.3% (2D, n = 80) at every h/dx, at the price of one more pair pass (about 1.8x
+/// the step in 2D). [`uncorrected`](Self::uncorrected) is II.43 as the paper writes it.
 ///
 /// ```
 /// use ecsph::prelude::*;
@@ -28,6 +36,7 @@ use bevy_ecs::prelude::Resource;
 /// assert_eq!(meta.get("scheme"), Some("colagrossi2017"));
 /// assert_eq!(meta.get("dissipation"), Some("mcg"));
 /// assert_eq!(meta.get("entropy"), Some("pairwise_split"));
+/// assert_eq!(meta.get("dissipation_correction"), Some("fourth-moment"));
 /// ```
 #[derive(Copy, Clone, Debug)]
 pub struct Colagrossi2017<E> {
@@ -38,6 +47,8 @@ pub struct Colagrossi2017<E> {
     /// How the viscous heating enters the entropy (default: the pairwise split, see
     /// [`EntropyForm`]; [`EntropyForm::Paper`] is II.12 literally).
     pub entropy: EntropyForm,
+    /// Weight the MCG pairs with the fourth-moment correction (default `true`).
+    pub fourth_moment: bool,
 }
 
 impl<E> Colagrossi2017<E> {
@@ -47,7 +58,15 @@ impl<E> Colagrossi2017<E> {
             eos,
             mu,
             entropy: EntropyForm::default(),
+            fourth_moment: true,
         }
+    }
+
+    /// The same model with II.43 exactly as the paper writes it: no fourth-moment
+    /// correction (cheaper; its shear viscosity depends on the lattice, see the type's doc).
+    pub fn uncorrected(mut self) -> Self {
+        self.fourth_moment = false;
+        self
     }
 
     /// The same model with the heating of II.12 in the given form.
@@ -66,7 +85,11 @@ impl<D: Dim, E: EquationOfState + Resource + Clone> SphScheme<D> for Colagrossi2
             Box::new(SummationDensity),
             Box::new(EosPlugin(self.eos)),
             Box::new(PressureForce),
-            Box::new(DissipationPlugin(MonaghanClearyGingold { mu: self.mu })),
+            if self.fourth_moment {
+                Box::new(FourthMomentCorrected(MonaghanClearyGingold { mu: self.mu }))
+            } else {
+                Box::new(DissipationPlugin(MonaghanClearyGingold { mu: self.mu }))
+            },
             Box::new(self.entropy),
         ]
     }

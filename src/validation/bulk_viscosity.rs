@@ -141,6 +141,19 @@ pub fn static_coefficient_on<D: Dim>(
     m: [i32; 3],
     pol: Polarization,
 ) -> f64 {
+    static_coefficient_with::<D>(setup, arrangement, m, pol, false)
+}
+
+/// [`static_coefficient_on`], with the model's pairs weighted by the fourth-moment correction
+/// ([`FourthMomentCorrected`](crate::systems::dissipation::FourthMomentCorrected)) when
+/// `corrected`.
+pub fn static_coefficient_with<D: Dim>(
+    setup: &WaveSetup,
+    arrangement: Arrangement,
+    m: [i32; 3],
+    pol: Polarization,
+    corrected: bool,
+) -> f64 {
     let dx = 1.0 / setup.n as f64;
     let (k, e) = wave::<D>(m, pol);
     let base = LatticeWorld::<D>::new([setup.n; 3], dx, setup.h_over_dx)
@@ -182,10 +195,17 @@ pub fn static_coefficient_on<D: Dim>(
     world
         .run_system_once(crate::systems::density::summation_density::<D>)
         .expect("density");
-    setup
-        .model
-        .run_once::<D>(&mut world, setup.mu)
-        .expect("dissipation");
+    if corrected {
+        setup
+            .model
+            .run_corrected_once::<D>(&mut world, setup.mu)
+            .expect("dissipation");
+    } else {
+        setup
+            .model
+            .run_once::<D>(&mut world, setup.mu)
+            .expect("dissipation");
+    }
     let (mut fu, mut uu) = (0.0, 0.0);
     for (u, q, v) in world
         .query::<(&Velocity<D>, &ViscousForce<D>, &Volume)>()

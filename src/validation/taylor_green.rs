@@ -39,6 +39,9 @@ pub struct TaylorGreen {
     pub kernel: KernelKind,
     /// Dissipation model.
     pub model: PaperDissipation,
+    /// Weight the dissipation's pairs with the fourth-moment correction
+    /// ([`FourthMomentCorrected`](crate::systems::dissipation::FourthMomentCorrected)).
+    pub fourth_moment: bool,
     /// Background pressure (Pa).
     pub background_pressure: f64,
     /// Particle shifting, if any.
@@ -67,6 +70,7 @@ impl Default for TaylorGreen {
             h_over_dx: 2.0,
             kernel: KernelKind::WendlandC2,
             model: PaperDissipation::MonaghanClearyGingold,
+            fourth_moment: false,
             background_pressure: 0.0,
             shifting: Some(ParticleShifting {
                 coefficient: 0.25,
@@ -139,8 +143,12 @@ impl TaylorGreen {
                     .with_background_pressure(self.background_pressure)
                     .with_thermal(self.cv, 1.0, 0.0),
             )
-            .paper_dissipation(self.model, 1.0 / self.re)
             .stability(self.checks);
+        b = if self.fourth_moment {
+            b.add_boxed_plugin(self.model.corrected_plugin(1.0 / self.re))
+        } else {
+            b.paper_dissipation(self.model, 1.0 / self.re)
+        };
         if let Some(s) = self.shifting {
             b = b.particle_shifting(s);
         }

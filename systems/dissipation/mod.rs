@@ -11,12 +11,17 @@
 //! [`ViscousHeating`], half of `-u_ij . Q_ij` summed over its pairs (W), so that
 //! `sum_i ViscousHeating_i = -sum_i u_i . Q_i^V = Phi_D` (A.7) exactly.
 //!
+//! [`fourth_moment`] wraps any model with pair weights that make its lattice quadrature of
+//! the fourth moment exact ([`FourthMomentCorrected`]): the shear viscosity as set on any
+//! arrangement and `h/dx`.
+//!
 //! A new model, in any crate, is a type implementing [`DissipationModel`] (its pair force and
 //! the continuum viscosities it stands for), added with
 //! [`SimulationBuilder::dissipation`](crate::builder::SimulationBuilder::dissipation): the pair
 //! loop is monomorphised for it, so it runs at the built-in models' speed.
 
 pub mod espanol_revenga2003;
+pub mod fourth_moment;
 pub mod monaghan2005;
 pub mod morris1997;
 
@@ -39,6 +44,7 @@ use crate::with_kernel;
 use bevy_ecs::prelude::*;
 
 pub use espanol_revenga2003::EspanolRevenga2003;
+pub use fourth_moment::{FourthMomentCorrected, FourthMomentCorrection};
 pub use monaghan2005::MonaghanClearyGingold;
 pub use morris1997::Morris1997;
 
@@ -166,6 +172,20 @@ impl PaperDissipation {
         }
     }
 
+    /// The model with shear viscosity `mu` (Pa s) and the fourth-moment correction
+    /// ([`FourthMomentCorrected`]) as a plugin.
+    pub fn corrected_plugin<D: Dim>(self, mu: f64) -> Box<dyn SphPlugin<D>> {
+        match self {
+            PaperDissipation::MonaghanClearyGingold => {
+                Box::new(FourthMomentCorrected(MonaghanClearyGingold { mu }))
+            }
+            PaperDissipation::Morris => Box::new(FourthMomentCorrected(Morris1997 { mu })),
+            PaperDissipation::Newtonian { lambda } => {
+                Box::new(FourthMomentCorrected(EspanolRevenga2003::new(mu, lambda)))
+            }
+        }
+    }
+
     /// Runs the model's [`dissipation`] system once on `world` (which must hold the
     /// neighbour list and the particles), with shear viscosity `mu`: for system-level tests
     /// and operator studies.
@@ -188,6 +208,18 @@ impl PaperDissipation {
             }
         }
     }
+
+    /// [`run_once`](Self::run_once) with the fourth-moment correction
+    /// ([`FourthMomentCorrected`]): its system first, then the weighted pairs. The
+    /// [`FourthMomentCorrection`] stays in `world` (remove it to go back to the plain model).
+    pub fn run_corrected_once<D: Dim>(self, world: &mut World, mu: f64) -> SphResult<()> {
+        use bevy_ecs::system::RunSystemOnce;
+        world.init_resource::<FourthMomentCorrection<D>>();
+        world
+            .run_system_once(fourth_moment::fourth_moment_correction::<D>)
+            .map_err(|e| SphError::System(e.to_string()))?;
+        self.run_once::<D>(world, mu)
+    }
 }
 
 /// Scratch of the dissipation systems.
@@ -209,6 +241,33 @@ pub enum WallPairs {
     FreeSlip,
 }
 
+/// A weight `w_ij` on each pair of a dissipation sum: `1` for the plain models, the
+/// [`FourthMomentCorrection`] when present. Must be symmetric (`w_ij = w_ji`) and `>= 0` so
+/// that momentum is conserved and every pair dissipates.
+pub trait PairWeights<D: Dim>: Sync {
+    /// The weight of pair `(i, j)` at separation `r_ij` (m), `r2 = |r_ij|^2`; `wall` when `j`
+    /// is a wall particle.
+    fn weight(&self, i: usize, j: usize, wall: bool, rij: D::Vector, r2: f64) -> f64;
+}
+
+/// Every pair weighs 1 (the models as the paper writes them).
+#[derive(Copy, Clone, Debug, Default)]
+pub struct Unweighted;
+
+impl<D: Dim> PairWeights<D> for Unweighted {
+    #[inline(always)]
+    fn weight(&self, _: usize, _: usize, _: bool, _: D::Vector, _: f64) -> f64 {
+        1.0
+    }
+}
+
+impl<D: Dim, const NQ: usize> PairWeights<D> for fourth_moment::CorrectionRows<'_, NQ> {
+    #[inline(always)]
+    fn weight(&self, i: usize, j: usize, wall: bool, rij: D::Vector, r2: f64) -> f64 {
+        fourth_moment::CorrectionRows::weight(self, i, (!wall).then_some(j), rij, r2)
+    }
+}
+
 /// `Q_i^V` (N) and the heating share (W) of every particle in cell order. `vel[j] = (u_j,
 /// V_j)`; with walls, `vel` holds a wall's no-slip velocity and `wall_u` its own velocity.
 pub fn dissipation_sums<D: Dim, K: Kernel, M: DissipationModel>(
@@ -220,18 +279,34 @@ pub fn dissipation_sums<D: Dim, K: Kernel, M: DissipationModel>(
     wall_u: &[D::Vector],
     out: &mut Vec<(D::Vector, f64)>,
 ) {
-    // One monomorphised loop per case, so a scene without walls pays nothing for them.
-    match walls {
-        WallPairs::None => sums::<D, K, M, 0>(list, h, model, vel, wall_u, out),
-        WallPairs::NoSlip => sums::<D, K, M, 1>(list, h, model, vel, wall_u, out),
-        WallPairs::FreeSlip => sums::<D, K, M, 2>(list, h, model, vel, wall_u, out),
-    }
+    weighted_dissipation_sums::<D, K, M, _>(list, h, model, &Unweighted, vel, walls, wall_u, out)
 }
 
-fn sums<D: Dim, K: Kernel, M: DissipationModel, const WALLS: u8>(
+/// [`dissipation_sums`] with every pair weighted by `weights`.
+#[allow(clippy::too_many_arguments)]
+pub fn weighted_dissipation_sums<D: Dim, K: Kernel, M: DissipationModel, W: PairWeights<D>>(
     list: &NeighbourList<D>,
     h: f64,
     model: M,
+    weights: &W,
+    vel: &[(D::Vector, f64)],
+    walls: WallPairs,
+    wall_u: &[D::Vector],
+    out: &mut Vec<(D::Vector, f64)>,
+) {
+    // One monomorphised loop per case, so a scene without walls pays nothing for them.
+    match walls {
+        WallPairs::None => sums::<D, K, M, W, 0>(list, h, model, weights, vel, wall_u, out),
+        WallPairs::NoSlip => sums::<D, K, M, W, 1>(list, h, model, weights, vel, wall_u, out),
+        WallPairs::FreeSlip => sums::<D, K, M, W, 2>(list, h, model, weights, vel, wall_u, out),
+    }
+}
+
+fn sums<D: Dim, K: Kernel, M: DissipationModel, W: PairWeights<D>, const WALLS: u8>(
+    list: &NeighbourList<D>,
+    h: f64,
+    model: M,
+    weights: &W,
     vel: &[(D::Vector, f64)],
     wall_u: &[D::Vector],
     out: &mut Vec<(D::Vector, f64)>,
@@ -251,6 +326,8 @@ fn sums<D: Dim, K: Kernel, M: DissipationModel, const WALLS: u8>(
             }
             let (uj, vj) = vel[j];
             let uij = ui - uj;
+            // `x * 1.0` folds away: the unweighted loop is the paper's, bit for bit.
+            let f = f * weights.weight(i, j, wall, rij, r2);
             let qij = model.pair(uij, rij, r2) * (f * vj);
             acc.0 += qij;
             if wall {
@@ -285,6 +362,7 @@ pub fn dissipation<D: Dim, M: DissipationModel>(
     walls: WallQuery<D>,
     boundary: Option<Res<WallBoundary>>,
     work: Option<ResMut<WallWork>>,
+    correction: Option<Res<FourthMomentCorrection<D>>>,
     mut scratch: Local<DissipationScratch<D>>,
 ) {
     let model = *model;
@@ -312,9 +390,33 @@ pub fn dissipation<D: Dim, M: DissipationModel>(
                 .map(|(d, u, _, _, s)| (d.0, u.0 + s.map_or(D::Vector::ZERO, |s| s.0))),
         );
     }
-    with_kernel!(kernel.kind, K => dissipation_sums::<D, K, M>(&list, kernel.h, model, vel, pairs, wall_u, out));
+    // The correction, when its plugin put it there, is this step's (its system runs first).
+    let correction = correction.filter(|c| c.len() == list.len());
+    match correction.as_deref() {
+        None => {
+            with_kernel!(kernel.kind, K => dissipation_sums::<D, K, M>(&list, kernel.h, model, vel, pairs, wall_u, out));
+        }
+        Some(c) if D::N == 2 => {
+            let rows = c.rows::<5>();
+            with_kernel!(kernel.kind, K => weighted_dissipation_sums::<D, K, M, _>(&list, kernel.h, model, &rows, vel, pairs, wall_u, out));
+        }
+        Some(c) => {
+            let rows = c.rows::<15>();
+            with_kernel!(kernel.kind, K => weighted_dissipation_sums::<D, K, M, _>(&list, kernel.h, model, &rows, vel, pairs, wall_u, out));
+        }
+    }
     if let (Some(mut work), WallPairs::NoSlip) = (work, pairs) {
-        with_kernel!(kernel.kind, K => work.friction_power = friction_power::<D, K, M>(&list, kernel.h, model, vel, wall_u));
+        work.friction_power = match correction.as_deref() {
+            None => {
+                with_kernel!(kernel.kind, K => friction_power::<D, K, M, _>(&list, kernel.h, model, &Unweighted, vel, wall_u))
+            }
+            Some(c) if D::N == 2 => {
+                with_kernel!(kernel.kind, K => friction_power::<D, K, M, _>(&list, kernel.h, model, &c.rows::<5>(), vel, wall_u))
+            }
+            Some(c) => {
+                with_kernel!(kernel.kind, K => friction_power::<D, K, M, _>(&list, kernel.h, model, &c.rows::<15>(), vel, wall_u))
+            }
+        };
     }
     for (d, _, _, mut f, mut q, mut heat) in particles.iter_mut() {
         let (qi, hi) = out[d.0 as usize];
@@ -326,11 +428,13 @@ pub fn dissipation<D: Dim, M: DissipationModel>(
 
 /// The friction power of the walls on the fluid, `sum_(i, w) Q_iw . u_w^s` (W), over the wall
 /// particles whose surface moves (`wall_u[w] != 0`; zero for fixed walls), in cell order on
-/// one thread (see [`WallWork`]). `vel` and `wall_u` as in [`dissipation_sums`].
-pub fn friction_power<D: Dim, K: Kernel, M: DissipationModel>(
+/// one thread (see [`WallWork`]). `vel` and `wall_u` as in [`dissipation_sums`], each pair
+/// weighted by `weights` as there.
+pub fn friction_power<D: Dim, K: Kernel, M: DissipationModel, W: PairWeights<D>>(
     list: &NeighbourList<D>,
     h: f64,
     model: M,
+    weights: &W,
     vel: &[(D::Vector, f64)],
     wall_u: &[D::Vector],
 ) -> f64 {
@@ -348,7 +452,8 @@ pub fn friction_power<D: Dim, K: Kernel, M: DissipationModel>(
             let (uf, vf) = vel[f];
             let r2 = rwf.length_squared();
             // Q_fw, with r_fw = -r_wf and the wall showing its no-slip velocity.
-            let q = model.pair(uf - slip, -rwf, r2) * (kern.f(r2.sqrt()) * vw * vf);
+            let fw = kern.f(r2.sqrt()) * weights.weight(f, w, true, -rwf, r2);
+            let q = model.pair(uf - slip, -rwf, r2) * (fw * vw * vf);
             power += q.dot(uw);
         });
     }

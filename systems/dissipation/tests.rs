@@ -191,3 +191,213 @@ fn shear_wave_force_matches_mu_laplacian() {
         assert!(rel.abs() < 0.08, "{model:?}: mu_eff / mu - 1 = {rel}");
     }
 }
+
+mod fourth_moment {
+    use super::*;
+    use crate::kernel::KernelKind;
+    use crate::systems::dissipation::fourth_moment::{
+        fourth_moment_correction, isotropic_components, quartic_count,
+    };
+    use crate::systems::dissipation::{FourthMomentCorrection, PaperDissipation};
+    use crate::validation::bulk_viscosity::{
+        Arrangement, Polarization, WaveSetup, kappa_over_mu, lattice_shear_factor,
+        static_coefficient_with,
+    };
+
+    fn axis<D: Dim>(n: usize, h_over_dx: f64, pol: Polarization, corrected: bool) -> f64 {
+        let setup = WaveSetup {
+            n,
+            h_over_dx,
+            kernel: KernelKind::WendlandC2,
+            model: PaperDissipation::MonaghanClearyGingold,
+            mu: MU,
+        };
+        static_coefficient_with::<D>(&setup, Arrangement::Lattice, [1, 0, 0], pol, corrected)
+    }
+
+    /// A shear wave along a lattice axis at h/dx = 1.3: the literal MCG carries the lattice
+    /// factor of its fourth moment (0.80 in 2D, 0.86 in 3D, whatever n), the corrected pairs
+    /// carry `mu` up to the resolution error, which falls as `(k h)^2`: a quarter per doubling
+    /// of n at fixed h/dx.
+    #[test]
+    fn the_corrected_shear_viscosity_converges_to_mu_at_second_order() {
+        let t = Polarization::Transverse;
+        for (d3, coarse) in [(false, 20), (true, 10)] {
+            let (plain, c1, c2, factor) = if d3 {
+                (
+                    axis::<D3>(2 * coarse, 1.3, t, false) / MU,
+                    axis::<D3>(coarse, 1.3, t, true) / MU,
+                    axis::<D3>(2 * coarse, 1.3, t, true) / MU,
+                    lattice_shear_factor::<D3>(KernelKind::WendlandC2, 1.3),
+                )
+            } else {
+                (
+                    axis::<D2>(2 * coarse, 1.3, t, false) / MU,
+                    axis::<D2>(coarse, 1.3, t, true) / MU,
+                    axis::<D2>(2 * coarse, 1.3, t, true) / MU,
+                    lattice_shear_factor::<D2>(KernelKind::WendlandC2, 1.3),
+                )
+            };
+            // The literal operator sits at its lattice factor, within the resolution error.
+            assert!(
+                (plain - factor).abs() < 0.02,
+                "3D {d3}: {plain} vs {factor}"
+            );
+            assert!(factor < 0.87, "{factor}");
+            let (e1, e2) = ((1.0 - c1).abs(), (1.0 - c2).abs());
+            let order = (e1 / e2).log2();
+            assert!(
+                (1.6..2.4).contains(&order),
+                "3D {d3}: errors {e1:.2e}, {e2:.2e}, order {order:.2}"
+            );
+            assert!(e2 < 0.02, "3D {d3}: {c2}");
+        }
+    }
+
+    /// The paper's claim direction by direction: with the corrected pairs, `kappa / mu` along a
+    /// lattice axis is MCG's 2 (2D) instead of the lattice's 2.8 at h/dx = 1.3.
+    #[test]
+    fn the_corrected_operator_carries_the_papers_bulk_viscosity_along_an_axis() {
+        let n = 40;
+        let kappa = |corrected| {
+            kappa_over_mu::<D2>(
+                axis::<D2>(n, 1.3, Polarization::Longitudinal, corrected),
+                axis::<D2>(n, 1.3, Polarization::Transverse, corrected),
+            )
+        };
+        let (plain, corrected) = (kappa(false), kappa(true));
+        assert!(plain > 2.5, "{plain}");
+        // Both coefficients carry the same relative resolution error, ~ (k h)^2 / 10 here.
+        assert!((corrected - 2.0).abs() < 0.02, "{corrected}");
+    }
+
+    /// The corrected pairs are still a pair force: momentum and angular momentum conserved to
+    /// round-off, heating equal to `-sum u . Q` exactly, and every pair's weight in `[0, 2]`
+    /// so that the dissipation is positive, on a disordered open block (free surfaces on
+    /// every side) with random velocities.
+    #[test]
+    fn the_corrected_pairs_conserve_momentum_and_energy() {
+        for model in models() {
+            let mut w = LatticeWorld::<D2>::new([14, 14], 0.1, 1.5)
+                .perturbed(0.25, 3)
+                .open()
+                .build();
+            random_velocities::<D2>(&mut w, 4);
+            w.run_system_once(find_neighbours::<D2>).unwrap();
+            w.run_system_once(summation_density::<D2>).unwrap();
+            model.run_corrected_once::<D2>(&mut w, MU).unwrap();
+            let (sum, torque, scale, heat, work) = totals::<D2>(&mut w);
+            assert!(sum.length() < 1e-14 * scale, "{model:?}: {sum}");
+            if model == PaperDissipation::MonaghanClearyGingold {
+                assert!(torque.length() < 1e-13 * scale, "{torque}");
+            }
+            assert!(
+                heat > 0.0 && (heat - work).abs() < 1e-12 * work,
+                "{heat} {work}"
+            );
+            let c = w.resource::<FourthMomentCorrection<D2>>();
+
+            assert_eq!(c.coefficients.len(), 14 * 14 * quartic_count(2));
+        }
+        let mut w = LatticeWorld::<D3>::new([7, 7, 7], 0.1, 1.3)
+            .perturbed(0.2, 5)
+            .open()
+            .build();
+        random_velocities::<D3>(&mut w, 6);
+        w.run_system_once(find_neighbours::<D3>).unwrap();
+        w.run_system_once(summation_density::<D3>).unwrap();
+        PaperDissipation::MonaghanClearyGingold
+            .run_corrected_once::<D3>(&mut w, MU)
+            .unwrap();
+        let (sum, torque, scale, heat, work) = totals::<D3>(&mut w);
+        assert!(sum.length() < 1e-14 * scale && torque.length() < 1e-13 * scale);
+        assert!(heat > 0.0 && (heat - work).abs() < 1e-12 * work);
+    }
+
+    /// The weights restore the isotropic fourth moment exactly on the particle's own
+    /// neighbourhood: `sum_j V F r^2 w_i(e) p_I(e) = Gamma_i S_I / (n+2)` on a disordered
+    /// arrangement (to round-off; the pair weights use the mean of `i` and `j`, the moments
+    /// `i`'s own).
+    #[test]
+    fn the_weighted_fourth_moment_is_isotropic() {
+        use crate::kernel::SmoothingKernel;
+        use crate::neighbours::NeighbourList;
+        use crate::systems::dissipation::fourth_moment::quartics;
+        let mut w = LatticeWorld::<D3>::new([8, 8, 8], 0.1, 1.5)
+            .perturbed(0.2, 9)
+            .build();
+        w.run_system_once(find_neighbours::<D3>).unwrap();
+        w.run_system_once(summation_density::<D3>).unwrap();
+        w.init_resource::<FourthMomentCorrection<D3>>();
+        w.run_system_once(fourth_moment_correction::<D3>).unwrap();
+        let mut volume = vec![0.0; 512];
+        for (d, v) in w.query::<(&DenseIndex, &Volume)>().iter(&w) {
+            volume[d.0 as usize] = v.0;
+        }
+        let list = w.resource::<NeighbourList<D3>>();
+        let kernel = *w.resource::<SmoothingKernel>();
+        let c = w.resource::<FourthMomentCorrection<D3>>();
+        let s = isotropic_components();
+        for i in [0, 100, 511] {
+            let d = c.row(i);
+            let (mut moment, mut gamma) = ([0.0; 15], volume[i] * kernel.w::<D3>(0.0));
+            list.for_each_neighbour(i, |j, rij| {
+                let r2 = rij.length_squared();
+                let q = quartics(rij);
+                let wi = 1.0 + d.iter().zip(&q).map(|(a, b)| a * b).sum::<f64>() / (r2 * r2);
+                let omega = volume[j] * kernel.f::<D3>(r2.sqrt()) * r2;
+                gamma += volume[j] * kernel.w::<D3>(r2.sqrt());
+                for (m, qk) in moment.iter_mut().zip(&q) {
+                    *m += omega * wi * qk / (r2 * r2);
+                }
+            });
+            for k in 0..15 {
+                let target = gamma * s[k] / 5.0;
+                assert!(
+                    (moment[k] - target).abs() < 1e-10,
+                    "{i} {k}: {} vs {target}",
+                    moment[k]
+                );
+            }
+        }
+    }
+
+    /// A particle whose neighbours cannot span the quartics (two neighbours) keeps the plain
+    /// weights, is counted, and nothing is NaN.
+    #[test]
+    fn a_sparse_neighbourhood_falls_back_to_the_plain_pairs() {
+        let mut w = LatticeWorld::<D2>::new([3, 1], 0.1, 1.3).build();
+        w.run_system_once(find_neighbours::<D2>).unwrap();
+        w.run_system_once(summation_density::<D2>).unwrap();
+        PaperDissipation::MonaghanClearyGingold
+            .run_corrected_once::<D2>(&mut w, MU)
+            .unwrap();
+        let c = w.resource::<FourthMomentCorrection<D2>>();
+        assert_eq!(c.singular, 3);
+        assert!(c.coefficients.iter().all(|&d| d == 0.0));
+    }
+
+    /// The coefficients do not depend on the number of threads.
+    #[test]
+    fn the_coefficients_are_the_same_on_one_and_two_threads() {
+        let run = |threads| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let mut w = LatticeWorld::<D2>::new([40, 40], 0.1, 2.0)
+                    .perturbed(0.2, 11)
+                    .build();
+                w.run_system_once(find_neighbours::<D2>).unwrap();
+                w.run_system_once(summation_density::<D2>).unwrap();
+                w.init_resource::<FourthMomentCorrection<D2>>();
+                w.run_system_once(fourth_moment_correction::<D2>).unwrap();
+                w.resource::<FourthMomentCorrection<D2>>()
+                    .coefficients
+                    .clone()
+            })
+        };
+        assert_eq!(run(1), run(2));
+    }
+}

@@ -314,11 +314,22 @@ fn a_family_holds_one_plugin() {
     assert_eq!(sim.world().resource::<Viscosity>().lambda, 2e-3);
 }
 
-/// The paper's scheme is the same scene as the plugins named one by one, bit for bit.
+/// The paper's scheme is the same scene as the plugins named one by one, bit for bit: the
+/// literal II.43 when uncorrected, the fourth-moment-corrected MCG by default.
 #[test]
 fn the_colagrossi2017_scheme_is_its_plugins() {
+    let literal = run(
+        scene(|b| b.scheme(Colagrossi2017::new(liquid(), 1e-2).uncorrected())),
+        10,
+    );
+    assert_eq!(literal, run(scene(|b| b), 10));
     let by_scheme = run(scene(|b| b.scheme(Colagrossi2017::new(liquid(), 1e-2))), 10);
-    assert_eq!(by_scheme, run(scene(|b| b), 10));
+    let corrected = run(
+        scene(|b| b.add_plugin(FourthMomentCorrected(MonaghanClearyGingold::new(1e-2)))),
+        10,
+    );
+    assert_eq!(by_scheme, corrected);
+    assert_ne!(by_scheme, literal);
 }
 
 /// Scenes that do work on the fluid say so in the metadata, and the energy check is off for
