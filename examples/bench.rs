@@ -207,8 +207,52 @@ fn neighbour_build<D: Dim>(n: usize, h_over_dx: f64) {
             &mut out,
         )
     });
+    // The fourth-moment correction (the Colagrossi2017 scheme's default): its own pass and
+    // the dissipation pass with the weighted pairs.
+    use ecsph::systems::dissipation::fourth_moment::fourth_moment_coefficients;
+    use ecsph::systems::dissipation::weighted_dissipation_sums;
+    let volume: Vec<f64> = sums.iter().map(|s| 1.0 / s).collect();
+    let mut correction = FourthMomentCorrection::<D>::default();
+    let correct = best_of(&mut || {
+        fourth_moment_coefficients::<D, WendlandC2>(
+            &list,
+            h,
+            &volume,
+            true,
+            &mut correction.coefficients,
+        );
+    });
+    let weighted = if D::N == 2 {
+        let rows = correction.rows::<5>();
+        best_of(&mut || {
+            weighted_dissipation_sums::<D, WendlandC2, MonaghanClearyGingold, _>(
+                &list,
+                h,
+                model,
+                &rows,
+                &vel,
+                WallPairs::None,
+                &[],
+                &mut out,
+            )
+        })
+    } else {
+        let rows = correction.rows::<15>();
+        best_of(&mut || {
+            weighted_dissipation_sums::<D, WendlandC2, MonaghanClearyGingold, _>(
+                &list,
+                h,
+                model,
+                &rows,
+                &vel,
+                WallPairs::None,
+                &[],
+                &mut out,
+            )
+        })
+    };
     println!(
-        "RESULT case=neighbour_build dim={} n={} neighbours={:.1} candidates={:.1} ns_per_particle={:.1} density_ns={density:.1} pressure_ns={pressure:.1} dissipation_ns={dissipation:.1}",
+        "RESULT case=neighbour_build dim={} n={} neighbours={:.1} candidates={:.1} ns_per_particle={:.1} density_ns={density:.1} pressure_ns={pressure:.1} dissipation_ns={dissipation:.1} fourth_moment_ns={correct:.1} weighted_dissipation_ns={weighted:.1}",
         D::N,
         pts.len(),
         list.pair_count() as f64 / count,

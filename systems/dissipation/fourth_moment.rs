@@ -258,16 +258,11 @@ fn cholesky_solve<const NQ: usize>(g: &mut [[f64; NQ]; NQ], b: &mut [f64; NQ]) -
 
 /// The degree-8 monomials `p_I p_J` the Gram matrix needs, each once: `(I, J)` of a
 /// representative pair per distinct exponent, and for every `(I, J)` the index of its
-/// product; the first [`octic_count`] entries serve dimension `n`. The Gram matrix is
+/// product; the first 9 entries serve 2D. The Gram matrix is
 /// accumulated as these 9 (2D) or 45 (3D) moments rather than its 15 or 120 entries.
 struct Octics {
     rep: [[usize; 2]; 45],
     index: [[usize; MAX_QUARTICS]; MAX_QUARTICS],
-}
-
-/// Number of degree-8 monomials in dimension `n`: 9 (2D) or 45 (3D).
-const fn octic_count(n: usize) -> usize {
-    if n == 2 { 9 } else { 45 }
 }
 
 const OCTICS: Octics = {
@@ -327,9 +322,9 @@ pub fn fourth_moment_coefficients<D: Dim, K: Kernel>(
     out: &mut Vec<f64>,
 ) -> usize {
     if D::N == 2 {
-        coefficients::<D, K, 5>(list, h, volume, walls_count, out)
+        coefficients::<D, K, 5, 9>(list, h, volume, walls_count, out)
     } else {
-        coefficients::<D, K, MAX_QUARTICS>(list, h, volume, walls_count, out)
+        coefficients::<D, K, MAX_QUARTICS, 45>(list, h, volume, walls_count, out)
     }
 }
 
@@ -343,7 +338,11 @@ impl<const NQ: usize> Default for Row<NQ> {
     }
 }
 
-fn coefficients<D: Dim, K: Kernel, const NQ: usize>(
+/// The representative pairs of [`OCTICS`] as a constant of its own, so that the pair loop
+/// over them unrolls with constant indices.
+const OCTIC_PAIRS: [[usize; 2]; 45] = OCTICS.rep;
+
+fn coefficients<D: Dim, K: Kernel, const NQ: usize, const N8: usize>(
     list: &NeighbourList<D>,
     h: f64,
     volume: &[f64],
@@ -359,31 +358,54 @@ fn coefficients<D: Dim, K: Kernel, const NQ: usize>(
         if list.is_wall(i) {
             return Row([0.0; NQ], false);
         }
-        // (Gamma_i, the degree-8 moments, m) summed in list order.
-        let n8 = octic_count(D::N);
-        let mut gamma = volume[i] * w0;
-        let mut m8 = [0.0; 45];
-        let mut m = [0.0; NQ];
-        list.for_each_neighbour(i, |j, rij| {
-            if !walls_count && list.is_wall(j) {
-                return;
-            }
-            let r2 = rij.length_squared();
-            let r = r2.sqrt();
-            let vj = volume[j];
-            gamma += vj * kern.w(r);
+        // (Gamma_i, the degree-8 moments, m) summed in list order, two neighbours at a time
+        // for the kernel.
+        type Acc<const NQ: usize, const N8: usize> = (f64, [f64; N8], [f64; NQ]);
+        #[inline(always)]
+        fn add<V: Vector, const NQ: usize, const N8: usize>(
+            acc: &mut Acc<NQ, N8>,
+            rij: V,
+            r2: f64,
+            vj: f64,
+            w: f64,
+            f: f64,
+        ) {
+            acc.0 += vj * w;
             // omega p(e) with omega = V F r^2 and p(e) = p(r) / r^4.
-            let omega = vj * kern.f(r) * r2;
+            let omega = vj * f * r2;
             let inv = 1.0 / (r2 * r2);
             let q = quartics(rij);
             let p: [f64; NQ] = std::array::from_fn(|a| q[a] * inv);
+            let wp: [f64; NQ] = std::array::from_fn(|a| omega * p[a]);
             for a in 0..NQ {
-                m[a] += omega * p[a];
+                acc.2[a] += wp[a];
             }
-            for (m8k, &[a, b]) in m8.iter_mut().zip(&OCTICS.rep).take(n8) {
-                *m8k += omega * p[a] * p[b];
+            for k in 0..N8 {
+                let [a, b] = OCTIC_PAIRS[k];
+                acc.1[k] += wp[a] * p[b];
             }
-        });
+        }
+        let mut acc: Acc<NQ, N8> = (volume[i] * w0, [0.0; N8], [0.0; NQ]);
+        list.for_each_neighbour_pair(
+            i,
+            &mut acc,
+            |acc, j, rij, r2| {
+                let r = [r2[0].sqrt(), r2[1].sqrt()];
+                let (w, f) = (kern.w2(r), kern.f2(r));
+                for l in 0..2 {
+                    if walls_count || !list.is_wall(j[l]) {
+                        add(acc, rij[l], r2[l], volume[j[l]], w[l], f[l]);
+                    }
+                }
+            },
+            |acc, j, rij, r2| {
+                if walls_count || !list.is_wall(j) {
+                    let r = r2.sqrt();
+                    add(acc, rij, r2, volume[j], kern.w(r), kern.f(r));
+                }
+            },
+        );
+        let (gamma, m8, mut m) = acc;
         let mut g = [[0.0; NQ]; NQ];
         for (a, row) in g.iter_mut().enumerate() {
             for (b, v) in row.iter_mut().enumerate() {
