@@ -362,6 +362,7 @@ fn coefficients<D: Dim, K: Kernel, const NQ: usize, const N8: usize>(
         // for the kernel.
         type Acc<const NQ: usize, const N8: usize> = (f64, [f64; N8], [f64; NQ]);
         #[inline(always)]
+        #[allow(clippy::needless_range_loop)] // constant bounds and indices: fully unrolled
         fn add<V: Vector, const NQ: usize, const N8: usize>(
             acc: &mut Acc<NQ, N8>,
             rij: V,
