@@ -76,6 +76,7 @@ fn static_point<D: Dim>(model: PaperDissipation, n: usize, h_over_dx: f64, along
         kernel: KernelKind::WendlandC2,
         model,
         mu: MU,
+        fourth_moment: false,
     };
     let (al, at) = if along_x {
         (
@@ -111,6 +112,7 @@ fn dynamic_point<D: Dim>(
             kernel: KernelKind::WendlandC2,
             model,
             mu: MU,
+            fourth_moment: false,
         },
         c0,
         amplitude: 1e-3 * c0,

@@ -11,8 +11,13 @@
 //!
 //! Writes `shear.parquet` into `--out` (default `out/shear_viscosity`).
 //!
+//! `--dynamic` instead lets the same wave decay in a simulation (kinetic energy
+//! `~ exp(-2 mu_eff k^2 t / rho)`, the inviscid run's rate subtracted: what a user's periodic
+//! shear test measures), Wendland C2, literal and corrected, at `--dynamic-n2` / `--dynamic-n3`.
+//!
 //! ```text
 //! cargo run --release --features studies --example shear_viscosity
+//! cargo run --release --features studies --example shear_viscosity -- --dynamic
 //! ```
 
 mod common;
@@ -22,7 +27,7 @@ use common::{Column, write_table};
 use ecsph::prelude::*;
 use ecsph::validation::bulk_viscosity::{
     Arrangement, Polarization, WaveSetup, directions, lattice_shear_factor, static_coefficient,
-    static_coefficient_on, static_coefficient_with, static_coefficients,
+    static_coefficient_on, static_coefficients,
 };
 
 #[derive(Parser, Debug)]
@@ -42,6 +47,15 @@ struct Args {
     /// Relaxation iterations of the packed arrangements (0: none measured).
     #[arg(long, default_value_t = 300)]
     packed: usize,
+    /// The decaying wave in a simulation instead of the static operator.
+    #[arg(long)]
+    dynamic: bool,
+    /// Particles per side of the 2D decaying waves.
+    #[arg(long, value_delimiter = ',', default_value = "32,64")]
+    dynamic_n2: Vec<usize>,
+    /// Particles per side of the 3D decaying waves.
+    #[arg(long, value_delimiter = ',', default_value = "16,24")]
+    dynamic_n3: Vec<usize>,
     /// Output directory.
     #[arg(long, default_value = "out/shear_viscosity")]
     out: std::path::PathBuf,
@@ -73,6 +87,11 @@ fn sweep<D: Dim>(args: &Args, kernel: KernelKind, name: &str, ns: &[usize], rows
                 kernel,
                 model: PaperDissipation::MonaghanClearyGingold,
                 mu,
+                fourth_moment: false,
+            };
+            let corrected_setup = WaveSetup {
+                fourth_moment: true,
+                ..setup
             };
             let axis = static_coefficient::<D>(&setup, [1, 0, 0], Polarization::Transverse) / mu;
             let averaged = static_coefficients::<D>(&setup).1 / mu;
@@ -91,20 +110,14 @@ fn sweep<D: Dim>(args: &Args, kernel: KernelKind, name: &str, ns: &[usize], rows
                 f64::NAN
             };
             let corrected_x = |a| {
-                static_coefficient_with::<D>(&setup, a, [1, 0, 0], Polarization::Transverse, true)
+                static_coefficient_on::<D>(&corrected_setup, a, [1, 0, 0], Polarization::Transverse)
                     / mu
             };
             let axis_c = corrected_x(Arrangement::Lattice);
             let averaged_c = directions::<D>()
                 .iter()
                 .map(|&(m, w)| {
-                    w * static_coefficient_with::<D>(
-                        &setup,
-                        Arrangement::Lattice,
-                        m,
-                        Polarization::Transverse,
-                        true,
-                    )
+                    w * static_coefficient::<D>(&corrected_setup, m, Polarization::Transverse)
                 })
                 .sum::<f64>()
                 / mu;
@@ -161,6 +174,46 @@ fn sweep<D: Dim>(args: &Args, kernel: KernelKind, name: &str, ns: &[usize], rows
     }
 }
 
+/// The decay of `u = e_y sin(2 pi x)` along the lattice axis, literal and corrected MCG:
+/// `(dim, h/dx, n, mu_eff literal, mu_eff corrected)` per run.
+fn dynamic<D: Dim>(args: &Args, ns: &[usize], rows: &mut Vec<(String, f64, usize, f64, f64)>) {
+    use ecsph::validation::bulk_viscosity::{DynamicSetup, dynamic_coefficient};
+    let mu = 1e-3;
+    for &h_over_dx in &args.h_over_dx {
+        for &n in ns {
+            let measure = |fourth_moment| {
+                let setup = DynamicSetup {
+                    wave: WaveSetup {
+                        n,
+                        h_over_dx,
+                        kernel: KernelKind::WendlandC2,
+                        model: PaperDissipation::MonaghanClearyGingold,
+                        mu,
+                        fourth_moment,
+                    },
+                    c0: 2.0,
+                    amplitude: 2e-3,
+                    decay_times: 0.3,
+                };
+                dynamic_coefficient::<D>(&setup, [1, 0, 0], Polarization::Transverse)
+                    .map_or(f64::NAN, |d| d.coefficient / mu)
+            };
+            let started = std::time::Instant::now();
+            let (literal, corrected) = (measure(false), measure(true));
+            println!(
+                "{} dynamic h/dx {h_over_dx:>4} n {n:>4}: mu_eff/mu literal {literal:.4}  corrected {corrected:.4}  ({:.1} s)",
+                D::NAME,
+                started.elapsed().as_secs_f64()
+            );
+            println!(
+                "RESULT case=shear_viscosity_dynamic dim={} kernel=wendland_c2 h_over_dx={h_over_dx} n={n} mu_eff_axis={literal:.4} mu_eff_axis_corrected={corrected:.4}",
+                D::NAME
+            );
+            rows.push((D::NAME.to_string(), h_over_dx, n, literal, corrected));
+        }
+    }
+}
+
 fn main() -> std::process::ExitCode {
     common::exit(run())
 }
@@ -169,6 +222,22 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     common::init_logging();
     let args = Args::parse();
     std::fs::create_dir_all(&args.out)?;
+    if args.dynamic {
+        let mut rows = Vec::new();
+        dynamic::<D2>(&args, &args.dynamic_n2, &mut rows);
+        dynamic::<D3>(&args, &args.dynamic_n3, &mut rows);
+        write_table(
+            &args.out.join("shear_dynamic.parquet"),
+            vec![
+                Column::Str("dim", rows.iter().map(|r| r.0.clone()).collect()),
+                Column::F64("h_over_dx", rows.iter().map(|r| r.1).collect()),
+                Column::U64("n", rows.iter().map(|r| r.2 as u64).collect()),
+                Column::F64("mu_eff_axis", rows.iter().map(|r| r.3).collect()),
+                Column::F64("mu_eff_axis_corrected", rows.iter().map(|r| r.4).collect()),
+            ],
+        )?;
+        return Ok(());
+    }
     let mut rows = Vec::new();
     for name in &args.kernels {
         let kernel = match name.as_str() {

@@ -1,6 +1,8 @@
 //! Speed against accuracy on the 2D Taylor-Green vortex (Re = 100, t = 0.5): a sweep over
 //! resolution, kernel, h/dx and the start (regular lattice, lattice with particle shifting
-//! A = 12, packed arrangement, packed with A = 0.25: `start` and `shifting` columns), each
+//! A = 12, packed arrangement, packed with A = 0.25, and the last with the fourth-moment
+//! correction of the MCG pairs (`FourthMomentCorrected`): `start`, `shifting` and
+//! `fourth_moment` columns), each
 //! run's L1 velocity error against its
 //! wall time, with the Pareto front marked and PySPH's measured points (1.0b2, 1 thread, same
 //! machine type) as labelled markers.
@@ -51,6 +53,7 @@ struct Point {
     h_over_dx: f64,
     shifting: f64,
     start: &'static str,
+    fourth_moment: bool,
     l1: f64,
     wall: f64,
     particle_steps: f64,
@@ -91,16 +94,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         rayon::current_num_threads()
     );
     println!(
-        "{:>5} {:>16} {:>6} {:>6} {:>8} {:>9} {:>9} {:>12}",
-        "nx", "kernel", "h/dx", "A", "start", "L1", "wall_s", "psteps/s"
+        "{:>5} {:>16} {:>6} {:>6} {:>8} {:>3} {:>9} {:>9} {:>12}",
+        "nx", "kernel", "h/dx", "A", "start", "m4", "L1", "wall_s", "psteps/s"
     );
     for &nx in resolutions {
         for &(kernel, h_over_dx) in &kernels {
-            for (start, shifting) in [
-                ("lattice", 0.0),
-                ("lattice", 12.0),
-                ("packed", 0.0),
-                ("packed", 0.25),
+            for (start, shifting, fourth_moment) in [
+                ("lattice", 0.0, false),
+                ("lattice", 12.0, false),
+                ("packed", 0.0, false),
+                ("packed", 0.25, false),
+                ("packed", 0.25, true),
             ] {
                 let base = if start == "packed" {
                     TaylorGreen::default()
@@ -115,6 +119,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         coefficient: shifting,
                         ..Default::default()
                     }),
+                    fourth_moment,
                     ..base
                 };
                 let started = Instant::now();
@@ -131,17 +136,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     }
                 };
                 let particle_steps = (sim.particle_count() as u64 * sim.clock().step) as f64;
+                let m4 = if fourth_moment { "yes" } else { "no" };
                 println!(
-                    "{nx:>5} {kernel:>16} {h_over_dx:>6} {shifting:>6} {start:>8} {l1:>9.4} {wall:>9.2} {:>12.3e}",
+                    "{nx:>5} {kernel:>16} {h_over_dx:>6} {shifting:>6} {start:>8} {m4:>3} {l1:>9.4} {wall:>9.2} {:>12.3e}",
                     particle_steps / wall
                 );
                 points.push(Point {
-                    label: format!("nx={nx} {kernel} h/dx={h_over_dx} A={shifting} {start}"),
+                    label: format!(
+                        "nx={nx} {kernel} h/dx={h_over_dx} A={shifting} {start}{}",
+                        if fourth_moment { " fourth-moment" } else { "" }
+                    ),
                     nx,
                     kernel: kernel.to_string(),
                     h_over_dx,
                     shifting,
                     start,
+                    fourth_moment,
                     l1,
                     wall,
                     particle_steps,
@@ -168,6 +178,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             Column::Str(
                 "start",
                 points.iter().map(|p| p.start.to_string()).collect(),
+            ),
+            Column::Str(
+                "fourth_moment",
+                points
+                    .iter()
+                    .map(|p| if p.fourth_moment { "yes" } else { "no" }.to_string())
+                    .collect(),
             ),
             Column::F64("l1", points.iter().map(|p| p.l1).collect()),
             Column::F64("wall_s", points.iter().map(|p| p.wall).collect()),
@@ -206,12 +223,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     for (p, f) in points.iter().zip(&front) {
         println!(
-            "RESULT case=speed_accuracy nx={} kernel={} h_over_dx={} shifting={} start={} threads={} l1={:.4} wall_s={:.3} pareto={f}",
+            "RESULT case=speed_accuracy nx={} kernel={} h_over_dx={} shifting={} start={} fourth_moment={} threads={} l1={:.4} wall_s={:.3} pareto={f}",
             p.nx,
             p.kernel,
             p.h_over_dx,
             p.shifting,
             p.start,
+            p.fourth_moment,
             rayon::current_num_threads(),
             p.l1,
             p.wall
@@ -264,8 +282,10 @@ fn plot(
         let plain = RGBColor(60, 90, 200);
         let packed = RGBColor(230, 150, 0);
         let packed_shifted = RGBColor(150, 40, 160);
+        let corrected = RGBColor(0, 160, 160);
         c.draw_series(points.iter().map(|p| {
             let color = match (p.start, p.shifting > 0.0) {
+                _ if p.fourth_moment => corrected,
                 ("packed", true) => packed_shifted,
                 ("packed", false) => packed,
                 (_, true) => shifted,
@@ -274,7 +294,7 @@ fn plot(
             Circle::new((p.wall, p.l1), 4, color.filled())
         }))?
         .label(
-            "ecsph (purple: packed + A = 0.25; orange: packed; red: lattice + A = 12; blue: lattice)",
+            "ecsph (cyan: packed + A = 0.25 + fourth-moment correction; purple: packed + A = 0.25; orange: packed; red: lattice + A = 12; blue: lattice)",
         )
         .legend(move |(x, y)| Circle::new((x + 10, y), 4, packed.filled()));
         let mut pf: Vec<(f64, f64)> = points

@@ -25,7 +25,7 @@ use crate::error::SphResult;
 use crate::kernel::{KernelKind, SmoothingKernel};
 use crate::resources::{Domain, TimeStepping};
 use crate::simulation::Simulation;
-use crate::systems::dissipation::{EspanolRevenga2003, PaperDissipation};
+use crate::systems::dissipation::{EspanolRevenga2003, FourthMomentCorrected, PaperDissipation};
 use crate::testing::{LatticeWorld, lattice};
 use bevy_ecs::prelude::*;
 use bevy_ecs::system::RunSystemOnce;
@@ -89,6 +89,9 @@ pub struct WaveSetup {
     pub model: PaperDissipation,
     /// Shear viscosity (Pa s); density is 1 kg/m^n.
     pub mu: f64,
+    /// Weight the model's pairs with the fourth-moment correction
+    /// ([`FourthMomentCorrected`](crate::systems::dissipation::FourthMomentCorrected)).
+    pub fourth_moment: bool,
 }
 
 /// Unit wave vector and polarisation for direction `m` (`L = 1`): `(k, e)`.
@@ -141,19 +144,6 @@ pub fn static_coefficient_on<D: Dim>(
     m: [i32; 3],
     pol: Polarization,
 ) -> f64 {
-    static_coefficient_with::<D>(setup, arrangement, m, pol, false)
-}
-
-/// [`static_coefficient_on`], with the model's pairs weighted by the fourth-moment correction
-/// ([`FourthMomentCorrected`](crate::systems::dissipation::FourthMomentCorrected)) when
-/// `corrected`.
-pub fn static_coefficient_with<D: Dim>(
-    setup: &WaveSetup,
-    arrangement: Arrangement,
-    m: [i32; 3],
-    pol: Polarization,
-    corrected: bool,
-) -> f64 {
     let dx = 1.0 / setup.n as f64;
     let (k, e) = wave::<D>(m, pol);
     let base = LatticeWorld::<D>::new([setup.n; 3], dx, setup.h_over_dx)
@@ -195,7 +185,7 @@ pub fn static_coefficient_with<D: Dim>(
     world
         .run_system_once(crate::systems::density::summation_density::<D>)
         .expect("density");
-    if corrected {
+    if setup.fourth_moment {
         setup
             .model
             .run_corrected_once::<D>(&mut world, setup.mu)
@@ -339,10 +329,14 @@ fn decay_rate<D: Dim>(
         _ if mu == 0.0 => {}
         // The paper's table includes lambda = -mu in 3D (kappa = -mu/3): measured on purpose.
         PaperDissipation::Newtonian { lambda } => {
-            b = b.dissipation(
-                EspanolRevenga2003::new(mu, lambda).allowing_negative_bulk_viscosity(),
-            );
+            let model = EspanolRevenga2003::new(mu, lambda).allowing_negative_bulk_viscosity();
+            b = if w.fourth_moment {
+                b.add_plugin(FourthMomentCorrected(model))
+            } else {
+                b.dissipation(model)
+            };
         }
+        model if w.fourth_moment => b = b.add_boxed_plugin(model.corrected_plugin(mu)),
         model => b = b.paper_dissipation(model, mu),
     }
     let mut sim = b.build()?;

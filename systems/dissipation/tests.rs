@@ -201,7 +201,7 @@ mod fourth_moment {
     use crate::systems::dissipation::{FourthMomentCorrection, PaperDissipation};
     use crate::validation::bulk_viscosity::{
         Arrangement, Polarization, WaveSetup, kappa_over_mu, lattice_shear_factor,
-        static_coefficient_with,
+        static_coefficient_on,
     };
 
     fn axis<D: Dim>(n: usize, h_over_dx: f64, pol: Polarization, corrected: bool) -> f64 {
@@ -211,8 +211,9 @@ mod fourth_moment {
             kernel: KernelKind::WendlandC2,
             model: PaperDissipation::MonaghanClearyGingold,
             mu: MU,
+            fourth_moment: corrected,
         };
-        static_coefficient_with::<D>(&setup, Arrangement::Lattice, [1, 0, 0], pol, corrected)
+        static_coefficient_on::<D>(&setup, Arrangement::Lattice, [1, 0, 0], pol)
     }
 
     /// A shear wave along a lattice axis at h/dx = 1.3: the literal MCG carries the lattice

@@ -21,6 +21,7 @@ fn setup(n: usize, h_over_dx: f64, model: PaperDissipation) -> WaveSetup {
         kernel: KernelKind::WendlandC2,
         model,
         mu: MU,
+        fourth_moment: false,
     }
 }
 
@@ -157,4 +158,32 @@ fn axis_shear_viscosity_is_the_lattice_fourth_moment() {
         assert!(factor < 0.97, "the square lattice's factor {factor}");
         assert!(hex > hex_floor && hex < 1.005, "hexagonal {hex}");
     }
+}
+
+/// A user's periodic shear check along a lattice axis, decaying in a simulation (h/dx = 1.3,
+/// the worst lattice quadrature): the literal MCG carries the lattice's 0.80 of `mu`, the
+/// fourth-moment-corrected pairs carry `mu` up to the resolution error, which at n = 24 is
+/// `~0.1 (k h)^2 ~ 0.01` (static: 0.996 at n = 32): the correction's system runs before the
+/// pair system in the schedule, every step.
+#[test]
+fn the_corrected_shear_wave_decays_at_the_viscosity_set() {
+    let measure = |fourth_moment| {
+        let d = DynamicSetup {
+            wave: WaveSetup {
+                fourth_moment,
+                ..setup(24, 1.3, PaperDissipation::MonaghanClearyGingold)
+            },
+            c0: 2.0,
+            amplitude: 2e-3,
+            decay_times: 0.3,
+        };
+        dynamic_coefficient::<D2>(&d, [1, 0, 0], Polarization::Transverse)
+            .unwrap()
+            .coefficient
+            / MU
+    };
+    let (literal, corrected) = (measure(false), measure(true));
+    eprintln!("shear wave along x, h/dx 1.3, n 24: literal {literal:.4}, corrected {corrected:.4}");
+    assert!((literal - 0.80).abs() < 0.01, "{literal}");
+    assert!((corrected - 1.0).abs() < 0.01, "{corrected}");
 }
