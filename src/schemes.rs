@@ -22,7 +22,7 @@ use bevy_ecs::prelude::Resource;
 /// ([`FourthMomentCorrected`]): on a square or cubic lattice the literal II.43 carries a shear
 /// viscosity 4% (h/dx = 2) to 20% (h/dx = 1.3) below the `mu` set, the corrected pairs carry
 /// it within 0.3% (2D, n = 80) at every h/dx, at the price of one more pair pass (about 1.8x
-/// the step in 2D). [`uncorrected`](Self::uncorrected) is II.43 as the paper writes it.
+/// the step in 2D, 3x in 3D). [`uncorrected`](Self::uncorrected) is II.43 as the paper writes it.
 ///
 /// ```
 /// use ecsph::prelude::*;
