@@ -36,7 +36,8 @@ struct Args {
     /// Kinematic viscosity (m^2/s).
     #[arg(long, default_value_t = 1e-3)]
     nu: f64,
-    /// Dissipation models: mcg, morris, lambda0.
+    /// Dissipation models: mcg, morris, lambda0; `+m4` adds the fourth-moment correction
+    /// (e.g. `mcg+m4`).
     #[arg(long, value_delimiter = ',', default_value = "mcg,morris")]
     models: Vec<String>,
     /// Density treatments: calibrated, continuity (delta 0.1), continuity0.
@@ -63,7 +64,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             other => return Err(format!("unknown density `{other}`").into()),
         };
         for m in &args.models {
-            configs.push((m.clone(), parse_model(m)?, density));
+            let (name, corrected) = match m.strip_suffix("+m4") {
+                Some(base) => (base, true),
+                None => (m.as_str(), false),
+            };
+            configs.push((m.clone(), (parse_model(name)?, corrected), density));
         }
     }
     let probe = StandingWave {
@@ -88,7 +93,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let scene = StandingWave {
             n_wavelength: args.n_wavelength,
             h_over_dx: args.h_over_dx,
-            model: *model,
+            model: model.0,
+            fourth_moment: model.1,
             density: *density,
             nu: args.nu,
             ..Default::default()

@@ -35,6 +35,9 @@ pub struct StandingWave {
     pub kernel: KernelKind,
     /// Dissipation model.
     pub model: PaperDissipation,
+    /// Weight the dissipation's pairs with the fourth-moment correction
+    /// ([`FourthMomentCorrected`](crate::systems::dissipation::FourthMomentCorrected)).
+    pub fourth_moment: bool,
     /// Density treatment at the free surface.
     pub density: DropDensity,
     /// Wavelength (m).
@@ -65,6 +68,7 @@ impl Default for StandingWave {
             h_over_dx: 2.0,
             kernel: KernelKind::WendlandC2,
             model: PaperDissipation::MonaghanClearyGingold,
+            fourth_moment: false,
             density: DropDensity::CalibratedSummation,
             wavelength: 1.0,
             depth: 1.0,
@@ -126,7 +130,11 @@ impl StandingWave {
             .domain(domain)
             .kernel(self.kernel, h)
             .eos(WeaklyCompressible::linear(self.rho0, self.c0()))
-            .paper_dissipation(self.model, self.rho0 * self.nu)
+            .add_boxed_plugin(if self.fourth_moment {
+                self.model.corrected_plugin(self.rho0 * self.nu)
+            } else {
+                self.model.plugin(self.rho0 * self.nu)
+            })
             .body_force(DVec2::new(0.0, -self.g))
             .walls(WallBoundary {
                 slip: WallSlip::FreeSlip,
