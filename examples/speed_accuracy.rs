@@ -265,7 +265,8 @@ fn plot(
             .build_cartesian_2d(
                 // Room on the right for the labels of the reference points.
                 (t0 * 0.7..t1 * 4.0).log_scale(),
-                (e0 * 0.7..e1 * 1.5).log_scale(),
+                // Room below for the legend, under the most accurate points.
+                (e0 * 0.25..e1 * 1.5).log_scale(),
             )?;
         c.configure_mesh()
             .x_desc("wall time (s)")
