@@ -210,7 +210,6 @@ fn neighbour_build<D: Dim>(n: usize, h_over_dx: f64) {
     // The fourth-moment correction (the Colagrossi2017 scheme's default): its own pass and
     // the dissipation pass with the weighted pairs.
     use ecsph::systems::dissipation::fourth_moment::fourth_moment_coefficients;
-    use ecsph::systems::dissipation::weighted_dissipation_sums;
     let volume: Vec<f64> = sums.iter().map(|s| 1.0 / s).collect();
     let mut correction = FourthMomentCorrection::<D>::default();
     let correct = best_of(&mut || {
@@ -223,33 +222,9 @@ fn neighbour_build<D: Dim>(n: usize, h_over_dx: f64) {
         );
     });
     let weighted = if D::N == 2 {
-        let rows = correction.rows::<5>();
-        best_of(&mut || {
-            weighted_dissipation_sums::<D, WendlandC2, MonaghanClearyGingold, _>(
-                &list,
-                h,
-                model,
-                &rows,
-                &vel,
-                WallPairs::None,
-                &[],
-                &mut out,
-            )
-        })
+        weighted_pass::<D, 5>(&list, h, &correction, &vel, &mut out, &best_of)
     } else {
-        let rows = correction.rows::<15>();
-        best_of(&mut || {
-            weighted_dissipation_sums::<D, WendlandC2, MonaghanClearyGingold, _>(
-                &list,
-                h,
-                model,
-                &rows,
-                &vel,
-                WallPairs::None,
-                &[],
-                &mut out,
-            )
-        })
+        weighted_pass::<D, 15>(&list, h, &correction, &vel, &mut out, &best_of)
     };
     println!(
         "RESULT case=neighbour_build dim={} n={} neighbours={:.1} candidates={:.1} ns_per_particle={:.1} density_ns={density:.1} pressure_ns={pressure:.1} dissipation_ns={dissipation:.1} fourth_moment_ns={correct:.1} weighted_dissipation_ns={weighted:.1}",
@@ -259,6 +234,33 @@ fn neighbour_build<D: Dim>(n: usize, h_over_dx: f64) {
         list.candidates as f64 / count,
         best * 1e9 / count
     );
+}
+
+/// The MCG pair pass weighted by `correction`'s rows of `NQ`, timed by `best_of` (ns per particle).
+fn weighted_pass<D: Dim, const NQ: usize>(
+    list: &NeighbourList<D>,
+    h: f64,
+    correction: &FourthMomentCorrection<D>,
+    vel: &[(D::Vector, f64)],
+    out: &mut Vec<(D::Vector, f64)>,
+    best_of: &dyn Fn(&mut dyn FnMut()) -> f64,
+) -> f64 {
+    use ecsph::kernel::WendlandC2;
+    use ecsph::systems::dissipation::{WallPairs, weighted_dissipation_sums};
+    let rows = correction.rows::<NQ>();
+    let model = MonaghanClearyGingold::new(MU);
+    best_of(&mut || {
+        weighted_dissipation_sums::<D, WendlandC2, MonaghanClearyGingold, _>(
+            list,
+            h,
+            model,
+            &rows,
+            vel,
+            WallPairs::None,
+            &[],
+            out,
+        )
+    })
 }
 
 fn roofline(steps: u64) -> SphResult<()> {
