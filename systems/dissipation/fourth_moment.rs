@@ -58,6 +58,7 @@ use crate::simulation::Simulation;
 use crate::systems::gather;
 use crate::with_kernel;
 use bevy_ecs::prelude::*;
+use rayon::prelude::*;
 
 /// Largest number of quartic monomials (3D).
 pub const MAX_QUARTICS: usize = 15;
@@ -328,16 +329,6 @@ pub fn fourth_moment_coefficients<D: Dim, K: Kernel>(
     }
 }
 
-/// One particle's `d_i` and whether its Gram matrix was singular.
-#[derive(Copy, Clone)]
-struct Row<const NQ: usize>([f64; NQ], bool);
-
-impl<const NQ: usize> Default for Row<NQ> {
-    fn default() -> Self {
-        Row([0.0; NQ], false)
-    }
-}
-
 /// The representative pairs of [`OCTICS`] as a constant of its own, so that the pair loop
 /// over them unrolls with constant indices.
 const OCTIC_PAIRS: [[usize; 2]; 45] = OCTICS.rep;
@@ -353,10 +344,13 @@ fn coefficients<D: Dim, K: Kernel, const NQ: usize, const N8: usize>(
     let s = isotropic_components();
     let norm = 1.0 / (D::N as f64 + 2.0);
     let w0 = kern.w0();
-    let mut rows: Vec<Row<NQ>> = Vec::new();
-    list.par_compute(&mut rows, |i| {
+    // Each row depends on its particle alone (as in `NeighbourList::par_compute`), written in
+    // place: the same values for any number of threads, no allocation per step.
+    out.clear();
+    out.resize(list.len() * NQ, 0.0);
+    let row = |i: usize| -> Option<[f64; NQ]> {
         if list.is_wall(i) {
-            return Row([0.0; NQ], false);
+            return Some([0.0; NQ]);
         }
         // (Gamma_i, the degree-8 moments, m) summed in list order, two neighbours at a time
         // for the kernel.
@@ -416,14 +410,19 @@ fn coefficients<D: Dim, K: Kernel, const NQ: usize, const N8: usize>(
         for a in 0..NQ {
             m[a] = gamma * norm * s[a] - m[a];
         }
-        match cholesky_solve(&mut g, &mut m) {
-            Some(()) => Row(m, false),
-            None => Row([0.0; NQ], true),
-        }
-    });
-    out.clear();
-    out.extend(rows.iter().flat_map(|r| r.0.iter().copied()));
-    rows.iter().filter(|r| r.1).count()
+        cholesky_solve(&mut g, &mut m).map(|()| m)
+    };
+    out.par_chunks_mut(NQ)
+        .enumerate()
+        .with_min_len(256)
+        .map(|(i, out)| match row(i) {
+            Some(d) => {
+                out.copy_from_slice(&d);
+                0
+            }
+            None => 1,
+        })
+        .sum()
 }
 
 /// Computes [`FourthMomentCorrection`] from the current neighbour list and volumes (after
