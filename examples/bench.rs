@@ -185,54 +185,68 @@ fn neighbour_build<D: Dim>(n: usize, h_over_dx: f64) {
             * 1e9
             / count
     };
-    let mut sums = Vec::new();
-    let density = best_of(&mut || kernel_sums::<D, WendlandC2>(&list, h, &mut sums));
-    let pv2: Vec<f64> = sums.iter().map(|s| 1e3 / (s * s)).collect();
-    let mut force = Vec::new();
-    let pressure = best_of(&mut || pressure_sums::<D, WendlandC2>(&list, h, &pv2, &mut force));
-    let (_, vel) = particles::<D>(n);
-    let vel: Vec<(D::Vector, f64)> = (0..list.len())
-        .map(|d| (vel[list.ids[d] as usize], 1.0 / sums[d]))
-        .collect();
-    let mut out = Vec::new();
-    let model = MonaghanClearyGingold::new(MU);
-    let dissipation = best_of(&mut || {
-        dissipation_sums::<D, WendlandC2, MonaghanClearyGingold>(
-            &list,
-            h,
-            model,
-            &vel,
-            WallPairs::None,
-            &[],
-            &mut out,
-        )
-    });
-    // The fourth-moment correction (the Colagrossi2017 scheme's default): its own pass and
-    // the dissipation pass with the weighted pairs.
-    use ecsph::systems::dissipation::fourth_moment::fourth_moment_coefficients;
-    let volume: Vec<f64> = sums.iter().map(|s| 1.0 / s).collect();
-    let mut correction = FourthMomentCorrection::<D>::default();
-    let correct = best_of(&mut || {
-        fourth_moment_coefficients::<D, WendlandC2>(
-            &list,
-            h,
-            &volume,
-            true,
-            &mut correction.coefficients,
-        );
-    });
-    let weighted = if D::N == 2 {
-        weighted_pass::<D, 5>(&list, h, &correction, &vel, &mut out, &best_of)
-    } else {
-        weighted_pass::<D, 15>(&list, h, &correction, &vel, &mut out, &best_of)
-    };
+    // Each pass on the machine's widest lanes, then on the portable ones (same results).
+    let mut timed = Vec::new();
+    for portable in [false, true] {
+        ecsph::simd::set_portable(portable);
+        let mut sums = Vec::new();
+        let density = best_of(&mut || kernel_sums::<D, WendlandC2>(&list, h, &mut sums));
+        let pv2: Vec<f64> = sums.iter().map(|s| 1e3 / (s * s)).collect();
+        let mut force = Vec::new();
+        let pressure = best_of(&mut || pressure_sums::<D, WendlandC2>(&list, h, &pv2, &mut force));
+        let (_, vel) = particles::<D>(n);
+        let vel: Vec<(D::Vector, f64)> = (0..list.len())
+            .map(|d| (vel[list.ids[d] as usize], 1.0 / sums[d]))
+            .collect();
+        let mut out = Vec::new();
+        let model = MonaghanClearyGingold::new(MU);
+        let dissipation = best_of(&mut || {
+            dissipation_sums::<D, WendlandC2, MonaghanClearyGingold>(
+                &list,
+                h,
+                model,
+                &vel,
+                WallPairs::None,
+                &[],
+                &mut out,
+            )
+        });
+        // The fourth-moment correction (the Colagrossi2017 scheme's default): its own pass and
+        // the dissipation pass with the weighted pairs.
+        use ecsph::systems::dissipation::fourth_moment::fourth_moment_coefficients;
+        let volume: Vec<f64> = sums.iter().map(|s| 1.0 / s).collect();
+        let mut correction = FourthMomentCorrection::<D>::default();
+        let correct = best_of(&mut || {
+            fourth_moment_coefficients::<D, WendlandC2>(
+                &list,
+                h,
+                &volume,
+                true,
+                &mut correction.coefficients,
+            );
+        });
+        let weighted = if D::N == 2 {
+            weighted_pass::<D, 5>(&list, h, &correction, &vel, &mut out, &best_of)
+        } else {
+            weighted_pass::<D, 15>(&list, h, &correction, &vel, &mut out, &best_of)
+        };
+        timed.push((density, pressure, dissipation, correct, weighted));
+    }
+    ecsph::simd::set_portable(false);
+    let (density, pressure, dissipation, correct, weighted) = timed[0];
+    let (density_p, pressure_p, dissipation_p, _, weighted_p) = timed[1];
     println!(
-        "RESULT case=neighbour_build dim={} n={} neighbours={:.1} candidates={:.1} ns_per_particle={:.1} density_ns={density:.1} pressure_ns={pressure:.1} dissipation_ns={dissipation:.1} fourth_moment_ns={correct:.1} weighted_dissipation_ns={weighted:.1}",
+        "RESULT case=neighbour_build dim={} n={} neighbours={:.1} candidates={:.1} ns_per_particle={:.1} density_ns={density:.1} pressure_ns={pressure:.1} dissipation_ns={dissipation:.1} fourth_moment_ns={correct:.1} weighted_dissipation_ns={weighted:.1} simd={} portable_density_ns={density_p:.1} portable_pressure_ns={pressure_p:.1} portable_dissipation_ns={dissipation_p:.1} portable_weighted_dissipation_ns={weighted_p:.1}",
         D::N,
         pts.len(),
         list.pair_count() as f64 / count,
         list.candidates as f64 / count,
-        best * 1e9 / count
+        best * 1e9 / count,
+        if ecsph::simd::avx2() {
+            "avx2"
+        } else {
+            "portable"
+        }
     );
 }
 

@@ -15,6 +15,7 @@ pub mod resources;
 pub mod scene;
 pub mod schedule;
 pub mod schemes;
+pub mod simd;
 pub mod simulation;
 pub mod state;
 pub mod stop;

@@ -10,6 +10,7 @@
 
 use crate::dim::{Dim, Vector};
 use crate::resources::Domain;
+use crate::simd::Lanes;
 use bevy_ecs::prelude::Resource;
 use rayon::prelude::*;
 
@@ -49,6 +50,8 @@ pub struct NeighbourList<D: Dim> {
     pub candidates: usize,
     /// Per block of [`BLOCK`] particles: the CSR storage and the build's scratch.
     blocks: Vec<Block>,
+    /// The positions by axis in cell order, for the candidate scan's lanes.
+    coords: [Vec<f64>; 3],
     cell_of: Vec<u32>,
     cell_start: Vec<u32>,
     fill: Vec<u32>,
@@ -70,6 +73,7 @@ impl<D: Dim> Default for NeighbourList<D> {
             coincident: None,
             candidates: 0,
             blocks: Vec::new(),
+            coords: Default::default(),
             cell_of: Vec::new(),
             cell_start: Vec::new(),
             fill: Vec::new(),
@@ -270,53 +274,178 @@ impl Grid {
     }
 }
 
-/// The candidates `cands` (dense indices from `first` on) within `sqrt(r2)` of `qi`, written
-/// to the front of `out` in order; returns their number and the smallest squared distance
-/// over all of them (`INFINITY` if none), which is 0 for a coincident pair.
+/// The candidates `s..e` (dense indices) within `sqrt(r2)` of `qi`, written to the front of
+/// `out` in order, four at a time in lanes over the axis arrays `coords`; returns their number
+/// and whether one of them may coincide with `qi` (a squared distance below the smallest
+/// normal `f64`: the caller looks for an exact zero).
 ///
 /// Branch-free: every candidate is written and the count advances only for those inside
-/// (about a third in 2D: a branch on it would be mispredicted often). Everything the loop
-/// reads is a local, so nothing is reloaded per candidate.
+/// (about a third in 2D: a branch on it would be mispredicted often). Each squared distance
+/// is `length_squared`'s, the same operations in the same order, so the list is the one the
+/// one-at-a-time test gives.
 #[inline(always)]
-fn scan<V: Vector>(qi: V, cands: &[V], first: u32, r2: f64, out: &mut [u32]) -> (usize, f64) {
-    let out = &mut out[..cands.len()];
-    let mut cnt = 0;
-    // Two running minima, so that the compare chain does not bound the loop; a plain compare
-    // (one `minsd`), not `f64::min`'s NaN handling: positions are finite.
-    let mut nearest = [f64::INFINITY; 2];
-    let mut j = first;
-    let pairs = cands.chunks_exact(2);
-    let rest = pairs.remainder();
-    for q in pairs {
-        let d2 = [(qi - q[0]).length_squared(), (qi - q[1]).length_squared()];
-        // `cnt` never passes the candidate's own index: the checks are never taken.
-        out[cnt] = j;
-        cnt += (d2[0] < r2) as usize;
-        out[cnt] = j + 1;
-        cnt += (d2[1] < r2) as usize;
-        for k in 0..2 {
-            if d2[k] < nearest[k] {
-                nearest[k] = d2[k];
+fn scan<L: Lanes>(
+    qi: [f64; 3],
+    dims: usize,
+    coords: &[Vec<f64>; 3],
+    (s, e): (usize, usize),
+    r2: f64,
+    out: &mut [u32],
+) -> (usize, bool) {
+    let out = &mut out[..e - s];
+    let (mut cnt, mut maybe_same) = (0, 0u32);
+    let (bound, tiny) = (L::splat(r2), L::splat(f64::MIN_POSITIVE));
+    let q = qi.map(L::splat);
+    let mut j = s;
+    while j + 4 <= e {
+        let d = q[0] - L::load(&coords[0][j..]);
+        let mut d2 = d * d;
+        for k in 1..dims {
+            let d = q[k] - L::load(&coords[k][j..]);
+            d2 = d2 + d * d;
+        }
+        let inside = d2.lt_mask(bound);
+        maybe_same |= d2.lt_mask(tiny);
+        // `cnt` never passes the candidate's own slot: the checks are never taken.
+        for k in 0..4 {
+            out[cnt] = (j + k) as u32;
+            cnt += ((inside >> k) & 1) as usize;
+        }
+        j += 4;
+    }
+    while j < e {
+        let d = qi[0] - coords[0][j];
+        let mut d2 = d * d;
+        for k in 1..dims {
+            let d = qi[k] - coords[k][j];
+            d2 += d * d;
+        }
+        out[cnt] = j as u32;
+        cnt += (d2 < r2) as usize;
+        maybe_same |= (d2 < f64::MIN_POSITIVE) as u32;
+        j += 1;
+    }
+    (cnt, maybe_same != 0)
+}
+
+/// What the parallel neighbour build shares between its blocks.
+struct BuildCtx<'a, D: Dim> {
+    positions: &'a [D::Vector],
+    coords: &'a [Vec<f64>; 3],
+    cell_start: &'a [u32],
+    domain: &'a Domain<D>,
+    grid: Grid,
+    exact: bool,
+    lengths: [f64; 3],
+    r2: f64,
+    n: usize,
+}
+
+/// [`build_block`] on the AVX2 lanes.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn build_block_avx2<D: Dim>(ctx: &BuildCtx<'_, D>, b: usize, block: &mut Block) {
+    build_block::<D, crate::simd::x86::Avx>(ctx, b, block)
+}
+
+/// The neighbours of block `b` of dense indices, scanning candidates four at a time in `L`.
+#[inline(always)]
+fn build_block<D: Dim, L: Lanes>(ctx: &BuildCtx<'_, D>, b: usize, block: &mut Block) {
+    let BuildCtx {
+        positions,
+        coords,
+        cell_start,
+        domain,
+        grid,
+        exact,
+        lengths,
+        r2,
+        n,
+    } = *ctx;
+    let Block {
+        counts,
+        list,
+        used,
+        tested,
+        same,
+        stencil,
+    } = block;
+    counts.clear();
+    *used = 0;
+    *tested = 0;
+    *same = None;
+    let mut last_cell = u32::MAX;
+    for i in b * BLOCK..((b + 1) * BLOCK).min(n) {
+        let pi = positions[i];
+        let c = grid.coords(pi, D::N);
+        let lc = grid.linear(c) as u32;
+        if lc != last_cell {
+            grid.stencil(c, D::N, lengths, stencil);
+            last_cell = lc;
+        }
+        let before = *used;
+        for &(first, last, shift) in stencil.iter() {
+            let (s, e) = (cell_start[first as usize], cell_start[last as usize + 1]);
+            let shift = D::Vector::from_slice(&shift[..D::N]);
+            if exact {
+                let qi = pi - shift;
+                // The particle itself lies in its own cell's range (zero shift):
+                // scan around it rather than test `j != i` per candidate.
+                let (s, e) = (s as usize, e as usize);
+                let around = if shift == D::Vector::ZERO && (s..e).contains(&i) {
+                    [(s, i), (i + 1, e)]
+                } else {
+                    [(s, e), (e, e)]
+                };
+                for (s, e) in around {
+                    if s == e {
+                        continue;
+                    }
+                    room(list, *used, e - s);
+                    *tested += e - s;
+                    let at = *used;
+                    let q = [0, 1, 2].map(|k| if k < D::N { qi.get(k) } else { 0.0 });
+                    let (cnt, maybe_same) =
+                        scan::<L>(q, D::N, coords, (s, e), r2, &mut list[at..at + (e - s)]);
+                    *used += cnt;
+                    if maybe_same && same.is_none() {
+                        let j = list[at..*used]
+                            .iter()
+                            .copied()
+                            .find(|&j| (qi - positions[j as usize]).length_squared() == 0.0);
+                        *same = j.map(|j| (i as u32, j));
+                    }
+                }
+            } else {
+                // A periodic axis with < 3 cells: stencil cells repeat, so the
+                // shift is not unique; take the per-pair minimum image.
+                room(list, *used, (e - s) as usize);
+                *tested += (e - s) as usize;
+                for j in s..e {
+                    let d2 = domain
+                        .separation(pi, positions[j as usize])
+                        .length_squared();
+                    if d2 < r2 && j as usize != i {
+                        list[*used] = j;
+                        *used += 1;
+                        if d2 == 0.0 && same.is_none() {
+                            *same = Some((i as u32, j));
+                        }
+                    }
+                }
             }
         }
-        j += 2;
+        counts.push((*used - before) as u32);
     }
-    if let [q] = rest {
-        let d2 = (qi - *q).length_squared();
-        out[cnt] = j;
-        cnt += (d2 < r2) as usize;
-        if d2 < nearest[0] {
-            nearest[0] = d2;
-        }
+    // Keep the room at most a quarter above this step's need (counts change
+    // little per step), so that one dense step does not hold memory for good.
+    if list.len() > *used + *used / 4 + 1024 {
+        list.truncate(*used + *used / 10 + 1024);
+        list.shrink_to_fit();
     }
-    (
-        cnt,
-        if nearest[1] < nearest[0] {
-            nearest[1]
-        } else {
-            nearest[0]
-        },
-    )
 }
 
 impl<D: Dim> NeighbourList<D> {
@@ -359,6 +488,75 @@ impl<D: Dim> NeighbourList<D> {
             .enumerate()
             .with_min_len(256)
             .for_each(|(i, o)| *o = f(i));
+    }
+
+    /// `out[i] = p.particle(i)` for every particle `i` in cell order, in parallel, on the
+    /// widest [`Lanes`] this machine has (AVX2 or the portable arrays,
+    /// the same values bit for bit). Fixed blocks of particles, each value depending on `i`
+    /// alone: the result is the same for any number of threads.
+    pub fn par_compute_lanes<P: crate::simd::ParticleLoop>(&self, out: &mut Vec<P::Out>, p: &P) {
+        out.clear();
+        out.resize(self.len(), P::Out::default());
+        let wide = P::WIDE && crate::simd::avx2();
+        out.par_chunks_mut(256).enumerate().for_each(|(b, chunk)| {
+            #[cfg(target_arch = "x86_64")]
+            if wide {
+                // SAFETY: `avx2()` detected AVX2 on this CPU.
+                unsafe { crate::simd::avx2_block(p, b * 256, chunk) };
+                return;
+            }
+            let _ = wide;
+            crate::simd::portable_block(p, b * 256, chunk);
+        });
+    }
+
+    /// Calls `f(acc, j, r_ij, r_ij^2)` for the neighbours of `i` four at a time, in list
+    /// order: lane `k` of a call holds neighbour `4c + k`, `r_ij = r_i - r_j` its
+    /// minimum-image separation (m) and `r_ij^2` (m^2) in lanes. The last call of a
+    /// particle whose count is not a multiple of 4 is padded with `j = i`, `r_ij = 0` and
+    /// `r_ij^2 = pad`: a caller passes a `pad` beyond the kernel's support (any `r^2 >= R^2`),
+    /// where its kernel lanes are zero and the padded lanes add nothing.
+    #[inline(always)]
+    pub fn for_each_neighbour_x4<L: crate::simd::Lanes, A>(
+        &self,
+        i: usize,
+        pad: f64,
+        acc: &mut A,
+        mut f: impl FnMut(&mut A, [usize; 4], [D::Vector; 4], L),
+    ) {
+        let pi = self.positions[i];
+        let neighbours = self.of(i);
+        let interior = self.interior[i];
+        let sep = |j: usize| {
+            if interior {
+                pi - self.positions[j]
+            } else {
+                self.domain.separation(pi, self.positions[j])
+            }
+        };
+        // One call site of `f`, so that it is inlined into the lanes' code.
+        for c in neighbours.chunks(4) {
+            let mut j = [i; 4];
+            let mut rij = [D::Vector::ZERO; 4];
+            let mut r2 = [pad; 4];
+            if let [a, b, c, d] = *c {
+                j = [a as usize, b as usize, c as usize, d as usize];
+                rij = [sep(j[0]), sep(j[1]), sep(j[2]), sep(j[3])];
+                r2 = [
+                    rij[0].length_squared(),
+                    rij[1].length_squared(),
+                    rij[2].length_squared(),
+                    rij[3].length_squared(),
+                ];
+            } else {
+                for (k, &n) in c.iter().enumerate() {
+                    j[k] = n as usize;
+                    rij[k] = sep(j[k]);
+                    r2[k] = rij[k].length_squared();
+                }
+            }
+            f(acc, j, rij, L::from_array(r2));
+        }
     }
 
     /// Minimum-image separation `r_i - r_j` of dense indices `i`, `j` (m).
@@ -533,7 +731,6 @@ impl<D: Dim> NeighbourList<D> {
         let nblocks = n.div_ceil(BLOCK);
         self.blocks.resize_with(nblocks, Default::default);
         let r2 = radius * radius;
-        let (positions, cell_start, domain) = (&self.positions, &self.cell_start, &self.domain);
         let exact = grid.shifts_exact(D::N);
         let lengths = [0, 1, 2].map(|k| {
             if k < D::N && domain.is_periodic(k) {
@@ -542,94 +739,34 @@ impl<D: Dim> NeighbourList<D> {
                 0.0
             }
         });
+        for (k, c) in self.coords.iter_mut().enumerate().take(D::N) {
+            c.clear();
+            c.extend(self.positions.iter().map(|p| p.get(k)));
+        }
+        let ctx = BuildCtx::<D> {
+            positions: &self.positions,
+            coords: &self.coords,
+            cell_start: &self.cell_start,
+            domain: &self.domain,
+            grid,
+            exact,
+            lengths,
+            r2,
+            n,
+        };
+        let wide = crate::simd::avx2();
         self.blocks
             .par_iter_mut()
             .enumerate()
             .for_each(|(b, block)| {
-                let Block {
-                    counts,
-                    list,
-                    used,
-                    tested,
-                    same,
-                    stencil,
-                } = block;
-                counts.clear();
-                *used = 0;
-                *tested = 0;
-                *same = None;
-                let mut last_cell = u32::MAX;
-                for i in b * BLOCK..((b + 1) * BLOCK).min(n) {
-                    let pi = positions[i];
-                    let c = grid.coords(pi, D::N);
-                    let lc = grid.linear(c) as u32;
-                    if lc != last_cell {
-                        grid.stencil(c, D::N, lengths, stencil);
-                        last_cell = lc;
-                    }
-                    let before = *used;
-                    for &(first, last, shift) in stencil.iter() {
-                        let (s, e) = (cell_start[first as usize], cell_start[last as usize + 1]);
-                        let shift = D::Vector::from_slice(&shift[..D::N]);
-                        if exact {
-                            let qi = pi - shift;
-                            // The particle itself lies in its own cell's range (zero shift):
-                            // scan around it rather than test `j != i` per candidate.
-                            let (s, e) = (s as usize, e as usize);
-                            let around = if shift == D::Vector::ZERO && (s..e).contains(&i) {
-                                [(s, i), (i + 1, e)]
-                            } else {
-                                [(s, e), (e, e)]
-                            };
-                            for (s, e) in around {
-                                if s == e {
-                                    continue;
-                                }
-                                room(list, *used, e - s);
-                                *tested += e - s;
-                                let at = *used;
-                                let (cnt, nearest) = scan(
-                                    qi,
-                                    &positions[s..e],
-                                    s as u32,
-                                    r2,
-                                    &mut list[at..at + (e - s)],
-                                );
-                                *used += cnt;
-                                if nearest == 0.0 && same.is_none() {
-                                    let j = list[at..*used].iter().copied().find(|&j| {
-                                        (qi - positions[j as usize]).length_squared() == 0.0
-                                    });
-                                    *same = j.map(|j| (i as u32, j));
-                                }
-                            }
-                        } else {
-                            // A periodic axis with < 3 cells: stencil cells repeat, so the
-                            // shift is not unique; take the per-pair minimum image.
-                            room(list, *used, (e - s) as usize);
-                            *tested += (e - s) as usize;
-                            for j in s..e {
-                                let d2 = domain
-                                    .separation(pi, positions[j as usize])
-                                    .length_squared();
-                                if d2 < r2 && j as usize != i {
-                                    list[*used] = j;
-                                    *used += 1;
-                                    if d2 == 0.0 && same.is_none() {
-                                        *same = Some((i as u32, j));
-                                    }
-                                }
-                            }
-                        }
-                    }
-                    counts.push((*used - before) as u32);
+                #[cfg(target_arch = "x86_64")]
+                if wide {
+                    // SAFETY: `avx2()` detected AVX2 on this CPU.
+                    unsafe { build_block_avx2(&ctx, b, block) };
+                    return;
                 }
-                // Keep the room at most a quarter above this step's need (counts change
-                // little per step), so that one dense step does not hold memory for good.
-                if list.len() > *used + *used / 4 + 1024 {
-                    list.truncate(*used + *used / 10 + 1024);
-                    list.shrink_to_fit();
-                }
+                let _ = wide;
+                build_block::<D, crate::simd::Portable>(&ctx, b, block);
             });
         self.offsets.clear();
         self.offsets.reserve(n + 1);
@@ -715,6 +852,45 @@ mod tests {
         mixed.periodic = [true, false, true];
         check(&pts, &mixed, 0.2);
         check(&pts, &Domain::<D3>::unbounded(), 0.2);
+    }
+
+    /// The candidate scan on the AVX2 lanes and on the portable ones finds the same lists in
+    /// the same order (and the coincident pair), in 2D and 3D.
+    #[test]
+    fn the_scan_is_the_same_on_every_vector_unit() {
+        fn lists<D: Dim>(
+            pts: &[D::Vector],
+            domain: &Domain<D>,
+            r: f64,
+            portable: bool,
+        ) -> (Vec<Vec<u32>>, Option<(usize, usize)>) {
+            crate::simd::set_portable(portable);
+            let ids: Vec<u64> = (0..pts.len() as u64).collect();
+            let mut list = NeighbourList::<D>::default();
+            list.rebuild(pts, &ids, domain, r);
+            crate::simd::set_portable(false);
+            (
+                (0..list.len()).map(|i| list.of(i).to_vec()).collect(),
+                list.coincident,
+            )
+        }
+        let mut rng = SplitMix64::new(5);
+        let mut p2: Vec<DVec2> = (0..3000)
+            .map(|_| DVec2::new(rng.uniform(), rng.uniform()))
+            .collect();
+        p2.push(p2[17]);
+        let d2 = Domain::<D2>::periodic(DVec2::ZERO, DVec2::ONE);
+        let (a, ca) = lists::<D2>(&p2, &d2, 0.03, true);
+        assert_eq!((a, ca), lists::<D2>(&p2, &d2, 0.03, false));
+        assert!(ca.is_some());
+        let p3: Vec<DVec3> = (0..3000)
+            .map(|_| DVec3::new(rng.uniform(), rng.uniform(), rng.uniform()))
+            .collect();
+        let d3 = Domain::<D3>::periodic(DVec3::ZERO, DVec3::ONE);
+        assert_eq!(
+            lists::<D3>(&p3, &d3, 0.1, true),
+            lists::<D3>(&p3, &d3, 0.1, false)
+        );
     }
 
     /// The pair loops' separations: the interior fast path (no minimum image) gives exactly

@@ -21,6 +21,7 @@ pub use quintic_spline::QuinticSpline;
 pub use wendland_c2::WendlandC2;
 
 use crate::dim::{Dim, pow_n};
+use crate::simd::Lanes;
 use bevy_ecs::prelude::Resource;
 use std::marker::PhantomData;
 
@@ -46,6 +47,17 @@ pub trait Kernel: Copy + Send + Sync + 'static {
     #[inline(always)]
     fn f2(q: [f64; 2]) -> [f64; 2] {
         [Self::f(q[0]), Self::f(q[1])]
+    }
+    /// `w` of four lanes, each equal to `w` bit for bit (zero from `q >= support` on); a
+    /// kernel overrides it with branch-free lanes for the vector unit.
+    #[inline(always)]
+    fn w4<L: Lanes>(q: L) -> L {
+        L::from_array(crate::simd::map4(q.to_array(), Self::w))
+    }
+    /// `f` of four lanes, as [`w4`](Self::w4).
+    #[inline(always)]
+    fn f4<L: Lanes>(q: L) -> L {
+        L::from_array(crate::simd::map4(q.to_array(), Self::f))
     }
 }
 
@@ -220,6 +232,18 @@ impl<D: Dim, K: Kernel> KernelEval<D, K> {
         let q = [r[0] * self.inv_h, r[1] * self.inv_h];
         let f = K::f2(q);
         [self.alpha_f * f[0], self.alpha_f * f[1]]
+    }
+
+    /// `W` of four distances in lanes, each lane equal to [`w`](Self::w) bit for bit.
+    #[inline(always)]
+    pub fn w4<L: Lanes>(&self, r: L) -> L {
+        L::splat(self.alpha_w) * K::w4(r * L::splat(self.inv_h))
+    }
+
+    /// `F` of four distances in lanes, each lane equal to [`f`](Self::f) bit for bit.
+    #[inline(always)]
+    pub fn f4<L: Lanes>(&self, r: L) -> L {
+        L::splat(self.alpha_f) * K::f4(r * L::splat(self.inv_h))
     }
 
     /// `W(0; h)`, the self term of the density sum (II.13).

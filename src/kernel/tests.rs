@@ -166,22 +166,28 @@ fn names_round_trip() {
     assert_eq!(KernelKind::from_name("nope"), None);
 }
 
-/// `w2` and `f2` (the two-lane forms the pair loops call) equal `w` and `f` bit for bit, lane by
+/// Distances `q` across the support (0 to 1.1 of it), at its edge and one ulp either side:
+/// where the lane forms of the kernels are checked against the scalar ones.
+fn lane_distances<K: Kernel>() -> Vec<f64> {
+    let support = K::SUPPORT;
+    let mut qs: Vec<f64> = (0..=1000)
+        .map(|k| support * 1.1 * k as f64 / 1000.0)
+        .collect();
+    qs.extend([
+        support,
+        support * (1.0 - f64::EPSILON),
+        support * (1.0 + f64::EPSILON),
+    ]);
+    qs
+}
+
+/// `w2` and `f2` (the two-lane forms the fourth-moment rows call) equal `w` and `f` bit for bit, lane by
 /// lane, for every kernel, at distances across the support, at its edge, just beyond it and at
 /// zero: the pair loops' results must not depend on whether a neighbour came in a pair.
 #[test]
 fn two_lane_forms_equal_the_scalar_ones_bit_for_bit() {
     fn check<K: Kernel>() {
-        let support = K::SUPPORT;
-        let mut qs: Vec<f64> = (0..=1000)
-            .map(|k| support * 1.1 * k as f64 / 1000.0)
-            .collect();
-        qs.extend([
-            support,
-            support * (1.0 - f64::EPSILON),
-            support * (1.0 + f64::EPSILON),
-        ]);
-        for pair in qs.windows(2) {
+        for pair in lane_distances::<K>().windows(2) {
             let (a, b) = (pair[0], pair[1]);
             let (w, f) = (K::w2([a, b]), K::f2([b, a]));
             for (got, want, q) in [
@@ -196,5 +202,54 @@ fn two_lane_forms_equal_the_scalar_ones_bit_for_bit() {
     }
     for kind in KernelKind::ALL {
         with_kernel!(kind, K => check::<K>());
+    }
+}
+
+/// `w4` and `f4` (the four-lane forms of the pair loops, [`crate::simd`]) equal `w` and `f` bit
+/// for bit, lane by lane, for every kernel, on the portable lanes and (where the CPU has it)
+/// the AVX2 lanes, at the same distances as above: a pair's value must not depend on its lane,
+/// nor on the machine.
+#[test]
+fn four_lane_forms_equal_the_scalar_ones_bit_for_bit() {
+    use crate::simd::{Lanes, Portable};
+    fn check<K: Kernel, L: Lanes>() {
+        let mut qs = lane_distances::<K>();
+        qs.extend([1.0, 1.0 - f64::EPSILON, 0.0]);
+        for q in qs.windows(4) {
+            let q = [q[0], q[3], q[1], q[2]];
+            let (w, f) = (
+                K::w4(L::from_array(q)).to_array(),
+                K::f4(L::from_array(q)).to_array(),
+            );
+            for k in 0..4 {
+                assert_eq!(
+                    w[k].to_bits(),
+                    K::w(q[k]).to_bits(),
+                    "{:?} w at q = {}",
+                    K::KIND,
+                    q[k]
+                );
+                assert_eq!(
+                    f[k].to_bits(),
+                    K::f(q[k]).to_bits(),
+                    "{:?} f at q = {}",
+                    K::KIND,
+                    q[k]
+                );
+            }
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn check_avx<K: Kernel>() {
+        check::<K, crate::simd::x86::Avx>();
+    }
+    for kind in KernelKind::ALL {
+        with_kernel!(kind, K => check::<K, Portable>());
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 checked.
+            with_kernel!(kind, K => unsafe { check_avx::<K>() });
+        }
     }
 }

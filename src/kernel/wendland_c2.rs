@@ -1,4 +1,5 @@
 use super::{Kernel, KernelKind};
+use crate::simd::Lanes;
 use std::f64::consts::PI;
 
 /// Wendland C2: `w(q) = (1 - q/2)^4 (2q + 1)` for `q < 2`, so `f(q) = 5 (1 - q/2)^3`.
@@ -48,6 +49,19 @@ impl Kernel for WendlandC2 {
             if q[0] < 2.0 { f[0] } else { 0.0 },
             if q[1] < 2.0 { f[1] } else { 0.0 },
         ]
+    }
+    #[inline(always)]
+    fn w4<L: Lanes>(q: L) -> L {
+        let t = L::splat(1.0) - L::splat(0.5) * q;
+        let t2 = t * t;
+        let w = t2 * t2 * (L::splat(2.0) * q + L::splat(1.0));
+        q.lt_select(L::splat(2.0), w, L::splat(0.0))
+    }
+    #[inline(always)]
+    fn f4<L: Lanes>(q: L) -> L {
+        let t = L::splat(1.0) - L::splat(0.5) * q;
+        let f = L::splat(5.0) * t * t * t;
+        q.lt_select(L::splat(2.0), f, L::splat(0.0))
     }
     #[inline(always)]
     fn f(q: f64) -> f64 {

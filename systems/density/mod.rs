@@ -19,9 +19,12 @@ use crate::output::RunMetadata;
 use crate::plugin::SphPlugin;
 use crate::resources::DensityForm;
 use crate::schedule::SphSystems;
+use crate::simd::{Lanes, ParticleLoop};
 use crate::simulation::Simulation;
+use crate::systems::integrate::CHUNK;
 use crate::with_kernel;
 use bevy_ecs::prelude::*;
+use rayon::prelude::*;
 
 /// Summation density (II.13, II.16), the paper's form and the default:
 /// [`summation_density`] in the Density set.
@@ -45,23 +48,35 @@ impl<D: Dim> SphPlugin<D> for SummationDensity {
     }
 }
 
-/// `sum_j W_ij` over the neighbour list, the self term `W(0)` included (m^-n).
+/// `sum_j W_ij` over the neighbour list, the self term `W(0)` included (m^-n): the self term
+/// plus the neighbours summed four lanes at a time ([`crate::simd`]).
 pub fn kernel_sums<D: Dim, K: Kernel>(list: &NeighbourList<D>, h: f64, out: &mut Vec<f64>) {
-    let kern = KernelEval::<D, K>::new(h);
-    list.par_compute(out, |i| {
-        let mut sum = kern.w0();
-        list.for_each_neighbour_pair(
-            i,
-            &mut sum,
-            |sum, _, _, r2| {
-                let w = kern.w2([r2[0].sqrt(), r2[1].sqrt()]);
-                *sum += w[0];
-                *sum += w[1];
-            },
-            |sum, _, _, r2| *sum += kern.w(r2.sqrt()),
-        );
-        sum
-    });
+    list.par_compute_lanes(
+        out,
+        &KernelSums::<D, K> {
+            list,
+            kern: KernelEval::new(h),
+        },
+    );
+}
+
+struct KernelSums<'a, D: Dim, K: Kernel> {
+    list: &'a NeighbourList<D>,
+    kern: KernelEval<D, K>,
+}
+
+impl<D: Dim, K: Kernel> ParticleLoop for KernelSums<'_, D, K> {
+    type Out = f64;
+    #[inline(always)]
+    fn particle<L: Lanes>(&self, i: usize) -> f64 {
+        let kern = self.kern;
+        let mut sum = L::splat(0.0);
+        self.list
+            .for_each_neighbour_x4(i, kern.radius_sq(), &mut sum, |sum, _, _, r2: L| {
+                *sum = *sum + kern.w4(r2.sqrt());
+            });
+        kern.w0() + sum.sum()
+    }
 }
 
 /// II.13 and II.16: writes [`Volume`] and [`Density`] of every fluid particle.
@@ -72,10 +87,34 @@ pub fn summation_density<D: Dim>(
     mut sums: Local<Vec<f64>>,
 ) {
     with_kernel!(kernel.kind, K => kernel_sums::<D, K>(&list, kernel.h, &mut sums));
-    for (d, m, mut v, mut rho) in &mut particles {
+    let sums = &*sums;
+    let one = |d: &DenseIndex, m: &Mass, v: &mut Volume, rho: &mut Density| {
         let s = sums[d.0 as usize];
         v.0 = 1.0 / s;
         rho.0 = m.0 * s;
+    };
+    match particles.contiguous_iter_mut() {
+        Ok(tables) => {
+            for (d, m, mut v, mut rho) in tables {
+                (
+                    d.par_chunks(CHUNK),
+                    m.par_chunks(CHUNK),
+                    v.par_chunks_mut(CHUNK),
+                    rho.par_chunks_mut(CHUNK),
+                )
+                    .into_par_iter()
+                    .for_each(|(d, m, v, rho)| {
+                        for k in 0..d.len() {
+                            one(&d[k], &m[k], &mut v[k], &mut rho[k]);
+                        }
+                    });
+            }
+        }
+        Err(_) => {
+            for (d, m, mut v, mut rho) in &mut particles {
+                one(d, m, &mut v, &mut rho);
+            }
+        }
     }
 }
 

@@ -37,11 +37,14 @@ use crate::output::{ParticleColumns, RunMetadata};
 use crate::plugin::{Scene, SphPlugin};
 use crate::resources::{Viscosity, WallBoundary, WallSlip};
 use crate::schedule::SphSystems;
+use crate::simd::{Lanes, ParticleLoop, map4};
 use crate::simulation::Simulation;
 use crate::systems::gather;
+use crate::systems::integrate::CHUNK;
 use crate::systems::walls::work::WallWork;
 use crate::with_kernel;
 use bevy_ecs::prelude::*;
+use rayon::prelude::*;
 
 pub use espanol_revenga2003::EspanolRevenga2003;
 pub use fourth_moment::{FourthMomentCorrected, FourthMomentCorrection};
@@ -61,6 +64,29 @@ pub trait DissipationModel: Resource + Copy + std::fmt::Debug {
     /// `Q_ij / (F(r_ij) V_i V_j)` (N m^(2-n)), the force on `i` from `j` per unit of that factor,
     /// given `u_ij` (m/s), `r_ij` (m) and `r_ij^2` (m^2). `V::DIM` is the dimension `n`.
     fn pair<V: Vector>(&self, uij: V, rij: V, r2: f64) -> V;
+
+    /// [`pair`](Self::pair) of four pairs in lanes (the pair loop's form, [`crate::simd`]):
+    /// `uij[k]` and `rij[k]` hold component `k < n` of the four pairs (the rest is unused),
+    /// `r2` their `r_ij^2`. The default calls [`pair`](Self::pair) lane by lane; a model
+    /// overrides it with lane operations for the vector unit, equal to `pair` bit for bit
+    /// (the built-in models do; a test checks it).
+    #[inline(always)]
+    fn pair4<V: Vector, L: Lanes>(&self, uij: [L; 3], rij: [L; 3], r2: L) -> [L; 3] {
+        let (u, r, r2) = (uij.map(L::to_array), rij.map(L::to_array), r2.to_array());
+        let mut out = [[0.0; 4]; 3];
+        for lane in 0..4 {
+            let (mut uv, mut rv) = (V::ZERO, V::ZERO);
+            for k in 0..V::DIM {
+                uv.set(k, u[k][lane]);
+                rv.set(k, r[k][lane]);
+            }
+            let q = self.pair(uv, rv, r2[lane]);
+            for (k, o) in out.iter_mut().enumerate().take(V::DIM) {
+                o[lane] = q.get(k);
+            }
+        }
+        out.map(L::from_array)
+    }
 
     /// Checks the parameters for dimension `n` (default: `mu >= 0` and `lambda` finite).
     fn validate(&self, _n: usize) -> SphResult<()> {
@@ -248,6 +274,22 @@ pub trait PairWeights<D: Dim>: Sync {
     /// The weight of pair `(i, j)` at separation `r_ij` (m), `r2 = |r_ij|^2`; `wall` when `j`
     /// is a wall particle.
     fn weight(&self, i: usize, j: usize, wall: bool, rij: D::Vector, r2: f64) -> f64;
+
+    /// [`weight`](Self::weight) of four pairs `(i, j[k])` in lanes (default: lane by lane).
+    #[inline(always)]
+    fn weight4<L: Lanes>(
+        &self,
+        i: usize,
+        j: [usize; 4],
+        wall: [bool; 4],
+        rij: [D::Vector; 4],
+        r2: L,
+    ) -> L {
+        let r2 = r2.to_array();
+        L::from_array(map4([0, 1, 2, 3], |k| {
+            self.weight(i, j[k], wall[k], rij[k], r2[k])
+        }))
+    }
 }
 
 /// Every pair weighs 1 (the models as the paper writes them).
@@ -258,6 +300,17 @@ impl<D: Dim> PairWeights<D> for Unweighted {
     #[inline(always)]
     fn weight(&self, _: usize, _: usize, _: bool, _: D::Vector, _: f64) -> f64 {
         1.0
+    }
+    #[inline(always)]
+    fn weight4<L: Lanes>(
+        &self,
+        _: usize,
+        _: [usize; 4],
+        _: [bool; 4],
+        _: [D::Vector; 4],
+        _: L,
+    ) -> L {
+        L::splat(1.0)
     }
 }
 
@@ -311,45 +364,100 @@ fn sums<D: Dim, K: Kernel, M: DissipationModel, W: PairWeights<D>, const WALLS: 
     wall_u: &[D::Vector],
     out: &mut Vec<(D::Vector, f64)>,
 ) {
-    let kern = KernelEval::<D, K>::new(h);
-    list.par_compute(out, |i| {
+    list.par_compute_lanes(
+        out,
+        &DissipationSums::<D, K, M, W, WALLS> {
+            list,
+            kern: KernelEval::new(h),
+            model,
+            weights,
+            vel,
+            wall_u,
+        },
+    );
+}
+
+struct DissipationSums<'a, D: Dim, K: Kernel, M, W, const WALLS: u8> {
+    list: &'a NeighbourList<D>,
+    kern: KernelEval<D, K>,
+    model: M,
+    weights: &'a W,
+    vel: &'a [(D::Vector, f64)],
+    wall_u: &'a [D::Vector],
+}
+
+impl<D: Dim, K: Kernel, M: DissipationModel, W: PairWeights<D>, const WALLS: u8> ParticleLoop
+    for DissipationSums<'_, D, K, M, W, WALLS>
+{
+    type Out = (D::Vector, f64);
+    // In 2D, filling the lanes (two components, a division and a square root per pair) costs
+    // more than they save: the portable lanes are 15-20% faster there (`bench --neighbours`),
+    // the AVX2 ones 30% faster in 3D.
+    const WIDE: bool = D::N == 3;
+    #[inline(always)]
+    fn particle<L: Lanes>(&self, i: usize) -> (D::Vector, f64) {
+        let Self {
+            list,
+            kern,
+            model,
+            weights,
+            vel,
+            wall_u,
+        } = *self;
         if WALLS != 0 && list.wall[i] {
             return (D::Vector::ZERO, 0.0);
         }
         let (ui, vi) = vel[i];
-        // (Q, heat, wall heat) summed in list order.
-        let mut acc = (D::Vector::ZERO, 0.0, 0.0);
-        let add = |acc: &mut (D::Vector, f64, f64), j: usize, rij: D::Vector, r2: f64, f: f64| {
-            let wall = WALLS != 0 && list.wall[j];
-            if WALLS == 2 && wall {
-                return;
-            }
-            let (uj, vj) = vel[j];
-            let uij = ui - uj;
-            // `x * 1.0` folds away: the unweighted loop is the paper's, bit for bit.
-            let f = f * weights.weight(i, j, wall, rij, r2);
-            let qij = model.pair(uij, rij, r2) * (f * vj);
-            acc.0 += qij;
-            if wall {
-                // The whole pair's dissipation, in the wall's frame, heats the fluid.
-                acc.2 -= (ui - wall_u[j]).dot(qij);
-            } else {
-                acc.1 -= uij.dot(qij);
-            }
+        let lanes = |v: [D::Vector; 4]| {
+            let c = |k: usize| L::from_array(map4(v, |v| if k < D::N { v.get(k) } else { 0.0 }));
+            [c(0), c(1), c(2)]
         };
-        list.for_each_neighbour_pair(
-            i,
-            &mut acc,
-            |acc, j, rij, r2| {
-                let f = kern.f2([r2[0].sqrt(), r2[1].sqrt()]);
-                add(acc, j[0], rij[0], r2[0], f[0]);
-                add(acc, j[1], rij[1], r2[1], f[1]);
-            },
-            |acc, j, rij, r2| add(acc, j, rij, r2, kern.f(r2.sqrt())),
-        );
-        let (q, heat, wall_heat) = acc;
-        (q * vi, (0.5 * heat + wall_heat) * vi)
-    });
+        let ones = |m: [bool; 4]| L::from_array(map4(m, |m| if m { 1.0 } else { 0.0 }));
+        // (Q, heat, wall heat) in lanes, four pairs at a time in list order.
+        let zero = L::splat(0.0);
+        let mut acc = ([zero; 3], zero, zero);
+        list.for_each_neighbour_x4(i, kern.radius_sq(), &mut acc, |acc, j, rij, r2: L| {
+            let wall = map4(j, |j| WALLS != 0 && list.wall[j]);
+            let mut f = kern.f4(r2.sqrt());
+            if WALLS == 2 {
+                // Free slip: wall pairs add nothing.
+                f = f * ones(map4(wall, |w| !w));
+            }
+            // `x * 1` folds away for the paper's unweighted pairs.
+            let f = f * weights.weight4(i, j, wall, rij, r2);
+            let vj = L::from_array(map4(j, |j| vel[j].1));
+            let uij = lanes(map4(j, |j| ui - vel[j].0));
+            let q = model.pair4::<D::Vector, L>(uij, lanes(rij), r2);
+            let s = f * vj;
+            let mut heat = zero;
+            let mut wall_heat = zero;
+            let uw = if WALLS == 1 {
+                lanes(map4(j, |j| ui - wall_u[j]))
+            } else {
+                [zero; 3]
+            };
+            for k in 0..D::N {
+                let qk = q[k] * s;
+                acc.0[k] = acc.0[k] + qk;
+                heat = heat + uij[k] * qk;
+                if WALLS == 1 {
+                    wall_heat = wall_heat + uw[k] * qk;
+                }
+            }
+            if WALLS == 1 {
+                // The whole pair's dissipation, in the wall's frame, heats the fluid.
+                acc.1 = acc.1 - heat * ones(map4(wall, |w| !w));
+                acc.2 = acc.2 - wall_heat * ones(wall);
+            } else {
+                acc.1 = acc.1 - heat;
+            }
+        });
+        let mut q = D::Vector::ZERO;
+        for k in 0..D::N {
+            q.set(k, acc.0[k].sum());
+        }
+        (q * vi, (0.5 * acc.1.sum() + acc.2.sum()) * vi)
+    }
 }
 
 /// The dissipation of model `M` (II.43 for MCG): gathers `u, V` (and the walls'), sums the
@@ -418,11 +526,36 @@ pub fn dissipation<D: Dim, M: DissipationModel>(
             }
         };
     }
-    for (d, _, _, mut f, mut q, mut heat) in particles.iter_mut() {
-        let (qi, hi) = out[d.0 as usize];
-        f.0 += qi;
-        q.0 = qi;
-        heat.0 = hi;
+    let out = &*out;
+    let one =
+        |d: &DenseIndex, f: &mut Force<D>, q: &mut ViscousForce<D>, heat: &mut ViscousHeating| {
+            let (qi, hi) = out[d.0 as usize];
+            f.0 += qi;
+            q.0 = qi;
+            heat.0 = hi;
+        };
+    match particles.contiguous_iter_mut() {
+        Ok(tables) => {
+            for (d, _, _, mut f, mut q, mut heat) in tables {
+                (
+                    d.par_chunks(CHUNK),
+                    f.par_chunks_mut(CHUNK),
+                    q.par_chunks_mut(CHUNK),
+                    heat.par_chunks_mut(CHUNK),
+                )
+                    .into_par_iter()
+                    .for_each(|(d, f, q, heat)| {
+                        for k in 0..d.len() {
+                            one(&d[k], &mut f[k], &mut q[k], &mut heat[k]);
+                        }
+                    });
+            }
+        }
+        Err(_) => {
+            for (d, _, _, mut f, mut q, mut heat) in particles.iter_mut() {
+                one(d, &mut f, &mut q, &mut heat);
+            }
+        }
     }
 }
 

@@ -11,6 +11,7 @@
 use super::DissipationModel;
 use crate::dim::Vector;
 use crate::resources::Viscosity;
+use crate::simd::Lanes;
 use bevy_ecs::prelude::*;
 
 /// The MCG model with shear viscosity `mu` (Pa s):
@@ -43,5 +44,16 @@ impl DissipationModel for MonaghanClearyGingold {
         // Loop-invariant: hoisted out of the pair loop.
         let coefficient = 2.0 * (V::DIM as f64 + 2.0) * self.mu;
         rij * (-coefficient * uij.dot(rij) / r2)
+    }
+    #[inline(always)]
+    fn pair4<V: Vector, L: Lanes>(&self, uij: [L; 3], rij: [L; 3], r2: L) -> [L; 3] {
+        // `pair`'s operations lane by lane: the dot product left to right, then the scale.
+        let coefficient = 2.0 * (V::DIM as f64 + 2.0) * self.mu;
+        let mut dot = uij[0] * rij[0];
+        for k in 1..V::DIM {
+            dot = dot + uij[k] * rij[k];
+        }
+        let c = L::splat(-coefficient) * dot / r2;
+        [rij[0] * c, rij[1] * c, rij[2] * c]
     }
 }

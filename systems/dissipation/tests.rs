@@ -402,3 +402,54 @@ mod fourth_moment {
         assert_eq!(run(1), run(2));
     }
 }
+
+/// The four-lane pair forms (`DissipationModel::pair4`, what the pair loop calls) equal
+/// `pair` bit for bit, lane by lane, for every built-in model in 2D and 3D, on the portable
+/// lanes and, where the CPU has them, the AVX2 lanes.
+#[test]
+fn four_lane_pair_forms_equal_pair_bit_for_bit() {
+    use crate::simd::{Lanes, Portable};
+    use crate::systems::dissipation::{
+        DissipationModel, EspanolRevenga2003, MonaghanClearyGingold, Morris1997,
+    };
+    fn check<V: Vector, L: Lanes, M: DissipationModel>(m: M) {
+        let mut rng = SplitMix64::new(11);
+        for _ in 0..200 {
+            let u: [V; 4] = std::array::from_fn(|_| rng.vector::<V>());
+            let r: [V; 4] = std::array::from_fn(|_| rng.vector::<V>() * 1e-2);
+            let r2 = r.map(|r| r.length_squared());
+            let comps = |v: [V; 4]| {
+                [0, 1, 2].map(|k| L::from_array(v.map(|v| if k < V::DIM { v.get(k) } else { 0.0 })))
+            };
+            let q = m.pair4::<V, L>(comps(u), comps(r), L::from_array(r2));
+            for lane in 0..4 {
+                let want = m.pair(u[lane], r[lane], r2[lane]);
+                for (k, qk) in q.iter().enumerate().take(V::DIM) {
+                    assert_eq!(
+                        qk.to_array()[lane].to_bits(),
+                        want.get(k).to_bits(),
+                        "{m:?}"
+                    );
+                }
+            }
+        }
+    }
+    fn all<L: Lanes>() {
+        check::<DVec2, L, _>(MonaghanClearyGingold::new(MU));
+        check::<DVec3, L, _>(MonaghanClearyGingold::new(MU));
+        check::<DVec2, L, _>(Morris1997 { mu: MU });
+        check::<DVec3, L, _>(EspanolRevenga2003::new(MU, 0.5 * MU));
+    }
+    all::<Portable>();
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2")]
+        fn wide() {
+            all::<crate::simd::x86::Avx>();
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 checked.
+            unsafe { wide() };
+        }
+    }
+}

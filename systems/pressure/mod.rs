@@ -12,10 +12,13 @@ use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
 use crate::plugin::SphPlugin;
 use crate::schedule::SphSystems;
+use crate::simd::{Lanes, ParticleLoop, map4};
 use crate::simulation::Simulation;
 use crate::systems::gather;
+use crate::systems::integrate::CHUNK;
 use crate::with_kernel;
 use bevy_ecs::prelude::*;
+use rayon::prelude::*;
 
 /// The pressure force of II.19: [`pressure_force`] in the Pressure set.
 #[derive(Copy, Clone, Debug, Default)]
@@ -48,30 +51,51 @@ pub struct PressureScratch<D: Dim> {
     force: Vec<D::Vector>,
 }
 
-/// The pair sum of II.19 for `pv2[i] = p_i V_i^2`, into `out` (N).
+/// The pair sum of II.19 for `pv2[i] = p_i V_i^2`, into `out` (N): four neighbours at a time
+/// in lanes ([`crate::simd`]).
 pub fn pressure_sums<D: Dim, K: Kernel>(
     list: &NeighbourList<D>,
     h: f64,
     pv2: &[f64],
     out: &mut Vec<D::Vector>,
 ) {
-    let kern = KernelEval::<D, K>::new(h);
-    list.par_compute(out, |i| {
-        let mut acc = D::Vector::ZERO;
-        let pi = pv2[i];
-        list.for_each_neighbour_pair(
-            i,
-            &mut acc,
-            |acc, j, rij, r2| {
-                let f = kern.f2([r2[0].sqrt(), r2[1].sqrt()]);
-                let s = [(pv2[j[0]] + pi) * f[0], (pv2[j[1]] + pi) * f[1]];
-                *acc += rij[0] * s[0];
-                *acc += rij[1] * s[1];
-            },
-            |acc, j, rij, r2| *acc += rij * ((pv2[j] + pi) * kern.f(r2.sqrt())),
-        );
-        acc
-    });
+    list.par_compute_lanes(
+        out,
+        &PressureSums::<D, K> {
+            list,
+            kern: KernelEval::new(h),
+            pv2,
+        },
+    );
+}
+
+struct PressureSums<'a, D: Dim, K: Kernel> {
+    list: &'a NeighbourList<D>,
+    kern: KernelEval<D, K>,
+    pv2: &'a [f64],
+}
+
+impl<D: Dim, K: Kernel> ParticleLoop for PressureSums<'_, D, K> {
+    type Out = D::Vector;
+    #[inline(always)]
+    fn particle<L: Lanes>(&self, i: usize) -> D::Vector {
+        let (kern, pv2) = (self.kern, self.pv2);
+        let pi = L::splat(pv2[i]);
+        let mut acc = [L::splat(0.0); 3];
+        self.list
+            .for_each_neighbour_x4(i, kern.radius_sq(), &mut acc, |acc, j, rij, r2: L| {
+                let f = kern.f4(r2.sqrt());
+                let s = (L::from_array(map4(j, |j| pv2[j])) + pi) * f;
+                for (k, a) in acc.iter_mut().enumerate().take(D::N) {
+                    *a = *a + L::from_array(map4(rij, |r| r.get(k))) * s;
+                }
+            });
+        let mut out = D::Vector::ZERO;
+        for (k, a) in acc.iter().enumerate().take(D::N) {
+            out.set(k, a.sum());
+        }
+        out
+    }
 }
 
 /// II.19: adds the pressure force to [`Force`]. Wall particles enter with their
@@ -93,8 +117,24 @@ pub fn pressure_force<D: Dim>(
             .chain(walls.iter().map(|(d, p, v)| (d.0, p.0 * v.0 * v.0))),
     );
     with_kernel!(kernel.kind, K => pressure_sums::<D, K>(&list, kernel.h, pv2, force));
-    for (d, _, _, mut f) in &mut particles {
-        f.0 += force[d.0 as usize];
+    let force = &*force;
+    match particles.contiguous_iter_mut() {
+        Ok(tables) => {
+            for (d, _, _, mut f) in tables {
+                (d.par_chunks(CHUNK), f.par_chunks_mut(CHUNK))
+                    .into_par_iter()
+                    .for_each(|(d, f)| {
+                        for (d, f) in d.iter().zip(f) {
+                            f.0 += force[d.0 as usize];
+                        }
+                    });
+            }
+        }
+        Err(_) => {
+            for (d, _, _, mut f) in &mut particles {
+                f.0 += force[d.0 as usize];
+            }
+        }
     }
 }
 

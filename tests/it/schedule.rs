@@ -128,6 +128,21 @@ fn user_force_equals_builtin_body_force() {
     }
 }
 
+/// An `n` x `n` periodic box with MCG and the pairwise-split heating, random velocities.
+fn heated_box(n: usize) -> Simulation<D2> {
+    let mut sim = periodic_box(
+        n,
+        1.3,
+        Some(PaperDissipation::MonaghanClearyGingold),
+        1e-2,
+        Some(EntropyForm::PairwiseSplit),
+        liquid(),
+        TimeStepping::default(),
+    );
+    set_velocities(&mut sim, 0.3, 9, |_| DVec2::ZERO);
+    sim
+}
+
 /// Results are bit-identical with 1 and 2 threads.
 #[test]
 fn results_do_not_depend_on_the_thread_count() {
@@ -137,16 +152,7 @@ fn results_do_not_depend_on_the_thread_count() {
             .build()
             .unwrap();
         pool.install(|| {
-            let mut sim = periodic_box(
-                40,
-                1.3,
-                Some(PaperDissipation::MonaghanClearyGingold),
-                1e-2,
-                Some(EntropyForm::PairwiseSplit),
-                liquid(),
-                TimeStepping::default(),
-            );
-            set_velocities(&mut sim, 0.3, 9, |_| DVec2::ZERO);
+            let mut sim = heated_box(40);
             sim.run_steps(15).unwrap();
             (state(&mut sim), sim.diagnostics().clone())
         })
@@ -403,4 +409,58 @@ fn system_failures_are_errors_not_aborts() {
         err.to_string().contains("panics") && err.to_string().contains("panicked"),
         "{err}"
     );
+}
+
+/// The pair loops run four neighbours at a time on AVX2 where the CPU has it and on portable
+/// lanes elsewhere (`ecsph::simd`); a run is the same bit for bit on both: the 2D box of the
+/// test above, a 3D box with the paper's scheme (fourth-moment weights on every pair), and
+/// channels with no-slip (a sliding lid) and free-slip walls.
+#[test]
+fn results_do_not_depend_on_the_vector_unit() {
+    use ecsph::validation::channel::{Channel, ChannelFlow};
+    fn both<T: PartialEq + std::fmt::Debug>(run: impl Fn() -> T) {
+        ecsph::simd::set_portable(true);
+        let portable = run();
+        ecsph::simd::set_portable(false);
+        let wide = run();
+        assert_eq!(portable, wide);
+    }
+    both(|| {
+        let mut sim = heated_box(24);
+        sim.run_steps(10).unwrap();
+        (state(&mut sim), sim.diagnostics().clone())
+    });
+    both(|| {
+        let n = 10;
+        let dx = 1.0 / n as f64;
+        let mut sim = Simulation::<D3>::builder()
+            .domain(Domain::periodic(DVec3::ZERO, DVec3::ONE))
+            .kernel(KernelKind::WendlandC2, 1.5 * dx)
+            .scheme(Colagrossi2017::new(liquid(), 1e-2))
+            .build()
+            .unwrap();
+        let mut pts = ecsph::testing::lattice::<D3>([n; 3], dx);
+        ecsph::testing::perturb(&mut pts, 0.1 * dx, 3);
+        sim.spawn_fluid(&pts, dx, |r| DVec3::new((6.0 * r.y).sin(), 0.0, 0.2 * r.x));
+        sim.run_steps(5).unwrap();
+        state(&mut sim)
+    });
+    for (flow, lid, slip) in [
+        (ChannelFlow::Couette, true, WallSlip::NoSlip),
+        (ChannelFlow::Poiseuille, false, WallSlip::FreeSlip),
+    ] {
+        both(|| {
+            let scene = Channel {
+                sliding_lid: lid,
+                ..Channel::morris1997(flow, 12)
+            };
+            let mut sim = scene.build(None).unwrap();
+            sim.world_mut().insert_resource(WallBoundary {
+                slip,
+                ..Default::default()
+            });
+            sim.run_steps(20).unwrap();
+            (state(&mut sim), sim.diagnostics().clone())
+        });
+    }
 }
