@@ -1,6 +1,6 @@
 //! Whole-system diagnostics each step: energies (II.7), momenta, dissipation rate (A.7),
-//! extremes. Sums run in query order on one thread, so they do not depend on the thread
-//! count.
+//! extremes. Sums run over fixed chunks of particles in query order (in parallel), and the
+//! chunks' partial sums are added in chunk order, so they do not depend on the thread count.
 
 use crate::components::{Density, Entropy, Fluid, Mass, Position, Velocity, ViscousHeating};
 use crate::dim::{Dim, Vector};
@@ -8,6 +8,7 @@ use crate::eos::Eos;
 use crate::resources::{BodyForce, Clock, Diagnostics, DiagnosticsLog};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
+use rayon::prelude::*;
 
 /// Neumaier's compensated sum.
 #[derive(Copy, Clone, Debug, Default)]
@@ -29,7 +30,66 @@ impl Neumaier {
     fn value(&self) -> f64 {
         self.sum + self.compensation
     }
+    /// Adds another compensated sum (its sum, compensated, and its compensation).
+    fn merge(&mut self, other: Neumaier) {
+        self.add(other.sum);
+        self.compensation += other.compensation;
+    }
 }
+
+/// The sums of one chunk of particles.
+#[derive(Copy, Clone, Debug)]
+struct Partial {
+    kinetic: f64,
+    internal: Neumaier,
+    potential: Neumaier,
+    magnitude: f64,
+    momentum: DVec3,
+    angular_momentum: DVec3,
+    dissipation: f64,
+    u2_max: f64,
+    min_density: f64,
+    max_density: f64,
+    particles: u64,
+}
+
+impl Default for Partial {
+    fn default() -> Self {
+        Self {
+            kinetic: 0.0,
+            internal: Neumaier::default(),
+            potential: Neumaier::default(),
+            magnitude: 0.0,
+            momentum: DVec3::ZERO,
+            angular_momentum: DVec3::ZERO,
+            dissipation: 0.0,
+            u2_max: 0.0,
+            min_density: f64::INFINITY,
+            max_density: f64::NEG_INFINITY,
+            particles: 0,
+        }
+    }
+}
+
+impl Partial {
+    fn merge(&mut self, o: &Partial) {
+        self.kinetic += o.kinetic;
+        self.internal.merge(o.internal);
+        self.potential.merge(o.potential);
+        self.magnitude += o.magnitude;
+        self.momentum += o.momentum;
+        self.angular_momentum += o.angular_momentum;
+        self.dissipation += o.dissipation;
+        self.u2_max = self.u2_max.max(o.u2_max);
+        self.min_density = self.min_density.min(o.min_density);
+        self.max_density = self.max_density.max(o.max_density);
+        self.particles += o.particles;
+    }
+}
+
+/// Particles per chunk of the diagnostics' sums: fixed, so the sums do not depend on the
+/// number of threads.
+const CHUNK: usize = 4096;
 
 /// Computes [`Diagnostics`] and appends them to the [`DiagnosticsLog`].
 pub fn diagnostics<D: Dim>(
@@ -58,35 +118,92 @@ pub fn diagnostics<D: Dim>(
         time: clock.time,
         dt: clock.dt,
         dt_limit: clock.limit,
-        min_density: f64::INFINITY,
-        max_density: f64::NEG_INFINITY,
         ..Default::default()
     };
-    let mut u2_max = 0.0f64;
     // The internal energy includes a large constant (c_v T0 per kilogram of a liquid) next to
     // changes of the order of the kinetic energy: the reported value is relative to the EOS's
     // reference state, and compensated sums keep the total meaningful.
+    let eos = &*eos;
     let e_ref = eos.reference_energy();
-    let (mut internal, mut potential, mut magnitude) =
-        (Neumaier::default(), Neumaier::default(), 0.0);
-    for (m, r, u, rho, s, heat) in &particles {
+    let add = |p: &mut Partial,
+               m: &Mass,
+               r: &Position<D>,
+               u: &Velocity<D>,
+               rho: &Density,
+               s: &Entropy,
+               heat: &ViscousHeating| {
         let (m, r, u) = (m.0, r.0, u.0);
         let u2 = u.length_squared();
-        d.kinetic += 0.5 * m * u2;
+        p.kinetic += 0.5 * m * u2;
         let e = eos.energy(rho.0, s.0);
-        internal.add(m * (e - e_ref));
-        magnitude += (m * e).abs();
+        p.internal.add(m * (e - e_ref));
+        p.magnitude += (m * e).abs();
         if let Some(g) = g {
-            potential.add(-m * g.dot(r));
+            p.potential.add(-m * g.dot(r));
         }
-        d.momentum += u.to_3d() * m;
-        d.angular_momentum += r.cross3(u) * m;
-        d.dissipation += heat.0;
-        u2_max = u2_max.max(u2);
-        d.min_density = d.min_density.min(rho.0);
-        d.max_density = d.max_density.max(rho.0);
-        d.particles += 1;
+        p.momentum += u.to_3d() * m;
+        p.angular_momentum += r.cross3(u) * m;
+        p.dissipation += heat.0;
+        p.u2_max = p.u2_max.max(u2);
+        p.min_density = p.min_density.min(rho.0);
+        p.max_density = p.max_density.max(rho.0);
+        p.particles += 1;
+    };
+    let mut total = Partial::default();
+    match particles.contiguous_iter() {
+        Ok(tables) => {
+            for (m, r, u, rho, s, heat) in tables {
+                let chunks: Vec<Partial> = (
+                    m.par_chunks(CHUNK),
+                    r.par_chunks(CHUNK),
+                    u.par_chunks(CHUNK),
+                    rho.par_chunks(CHUNK),
+                    s.par_chunks(CHUNK),
+                    heat.par_chunks(CHUNK),
+                )
+                    .into_par_iter()
+                    .map(|(m, r, u, rho, s, heat)| {
+                        let mut p = Partial::default();
+                        for k in 0..m.len() {
+                            add(&mut p, &m[k], &r[k], &u[k], &rho[k], &s[k], &heat[k]);
+                        }
+                        p
+                    })
+                    .collect();
+                for p in &chunks {
+                    total.merge(p);
+                }
+            }
+        }
+        Err(_) => {
+            // Not contiguous (a user's sparse component in the query): the same chunks, in order.
+            let mut p = Partial::default();
+            for (k, (m, r, u, rho, s, heat)) in particles.iter().enumerate() {
+                if k > 0 && k % CHUNK == 0 {
+                    total.merge(&p);
+                    p = Partial::default();
+                }
+                add(&mut p, m, r, u, rho, s, heat);
+            }
+            total.merge(&p);
+        }
     }
+    let Partial {
+        kinetic,
+        internal,
+        potential,
+        magnitude,
+        momentum,
+        angular_momentum,
+        dissipation,
+        u2_max,
+        min_density,
+        max_density,
+        particles,
+    } = total;
+    (d.kinetic, d.momentum, d.angular_momentum, d.dissipation) =
+        (kinetic, momentum, angular_momentum, dissipation);
+    (d.min_density, d.max_density, d.particles) = (min_density, max_density, particles);
     d.max_speed = u2_max.sqrt();
     d.internal = internal.value();
     d.potential = potential.value();

@@ -15,7 +15,9 @@ use crate::output::RunMetadata;
 use crate::plugin::{Scene, SphPlugin};
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
+use crate::systems::integrate::CHUNK;
 use bevy_ecs::prelude::*;
+use rayon::prelude::*;
 
 /// The equation-of-state plugin: `E` (as itself and as [`Eos`]) and
 /// [`equation_of_state::<E>`](equation_of_state) in the Eos set.
@@ -73,13 +75,42 @@ pub fn equation_of_state<E: EquationOfState + Resource>(
     mut summary: ResMut<EosSummary>,
     mut particles: Query<(&Density, &Entropy, &mut Pressure, &mut Temperature), With<Fluid>>,
 ) {
-    let mut c_max = 0.0f64;
-    for (rho, s, mut p, mut t) in &mut particles {
+    let eos = &*eos;
+    let one = |rho: &Density, s: &Entropy, p: &mut Pressure, t: &mut Temperature| {
         let st = eos.state(rho.0, s.0);
         p.0 = st.pressure;
         t.0 = st.temperature;
-        c_max = c_max.max(st.sound_speed);
-    }
+        st.sound_speed
+    };
+    // The maximum is the same in any order, so the parallel chunks give the serial result.
+    let c_max = match particles.contiguous_iter_mut() {
+        Ok(tables) => tables
+            .map(|(rho, s, mut p, mut t)| {
+                (
+                    rho.par_chunks(CHUNK),
+                    s.par_chunks(CHUNK),
+                    p.par_chunks_mut(CHUNK),
+                    t.par_chunks_mut(CHUNK),
+                )
+                    .into_par_iter()
+                    .map(|(rho, s, p, t)| {
+                        let mut c = 0.0f64;
+                        for k in 0..rho.len() {
+                            c = c.max(one(&rho[k], &s[k], &mut p[k], &mut t[k]));
+                        }
+                        c
+                    })
+                    .reduce(|| 0.0, f64::max)
+            })
+            .fold(0.0, f64::max),
+        Err(_) => {
+            let mut c = 0.0f64;
+            for (rho, s, mut p, mut t) in &mut particles {
+                c = c.max(one(rho, s, &mut p, &mut t));
+            }
+            c
+        }
+    };
     summary.max_sound_speed = c_max;
 }
 
