@@ -88,28 +88,45 @@ fn counts(n: usize) -> Counts {
     }
 }
 
-/// This core's multiply-add rate (flop/s) for code built like ecsph's: 16 independent
-/// `x = x * m + a` chains, which the compiler vectorises for the build's target (two f64
-/// lanes on baseline x86-64; no FMA contraction, as in ecsph's loops). Best of 5.
-fn probe_flops() -> f64 {
-    let mut best = f64::INFINITY;
-    let iters = 20_000_000u64;
-    let mut acc = [1.0f64; 16];
-    for _ in 0..5 {
-        let (m, a) = (
-            std::hint::black_box(0.999_999_9),
-            std::hint::black_box(1e-9),
-        );
-        let start = Instant::now();
-        for _ in 0..iters {
-            for x in acc.iter_mut() {
-                *x = *x * m + a;
+/// This core's multiply-add rate (flop/s): 32 independent `x = x * m + a` chains (no FMA
+/// contraction, as in ecsph's loops), built for the baseline target (two f64 lanes on x86-64)
+/// and, where the CPU has AVX2, once more for four lanes (what ecsph's pair loops run on
+/// there). Best of 5 each: `(two lanes, four lanes)`; four lanes is `None` without AVX2.
+fn probe_flops() -> (f64, Option<f64>) {
+    const ITERS: u64 = 20_000_000;
+    #[inline(always)]
+    fn chains() -> f64 {
+        let mut best = f64::INFINITY;
+        let mut acc = [1.0f64; 32];
+        for _ in 0..5 {
+            let (m, a) = (
+                std::hint::black_box(0.999_999_9),
+                std::hint::black_box(1e-9),
+            );
+            let start = Instant::now();
+            for _ in 0..ITERS {
+                for x in acc.iter_mut() {
+                    *x = *x * m + a;
+                }
             }
+            std::hint::black_box(&acc);
+            best = best.min(start.elapsed().as_secs_f64());
         }
-        std::hint::black_box(&acc);
-        best = best.min(start.elapsed().as_secs_f64());
+        (ITERS * 32 * 2) as f64 / best
     }
-    (iters * 16 * 2) as f64 / best
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn wide() -> f64 {
+        chains()
+    }
+    #[cfg(target_arch = "x86_64")]
+    let four = std::arch::is_x86_feature_detected!("avx2").then(|| {
+        // SAFETY: AVX2 checked.
+        unsafe { wide() }
+    });
+    #[cfg(not(target_arch = "x86_64"))]
+    let four = None;
+    (chains(), four)
 }
 
 /// This core's memory bandwidth (bytes/s): STREAM triad `a = b + s c` over three arrays of
@@ -278,11 +295,14 @@ fn weighted_pass<D: Dim, const NQ: usize>(
 }
 
 fn roofline(steps: u64) -> SphResult<()> {
-    let flops = probe_flops();
+    let (two_lanes, four_lanes) = probe_flops();
+    // The peak of the lanes the pair loops run on.
+    let flops = four_lanes.unwrap_or(two_lanes);
     let bandwidth = probe_bandwidth();
     println!(
-        "probes (1 core): {:.2} Gflop/s multiply-add, {:.2} GB/s triad, balance {:.2} flop/byte",
-        flops / 1e9,
+        "probes (1 core): {:.2} Gflop/s multiply-add on two lanes, {} on four (AVX2), {:.2} GB/s triad, balance {:.2} flop/byte",
+        two_lanes / 1e9,
+        four_lanes.map_or("n/a".into(), |f| format!("{:.2} Gflop/s", f / 1e9)),
         bandwidth / 1e9,
         flops / bandwidth
     );
@@ -306,7 +326,7 @@ fn roofline(steps: u64) -> SphResult<()> {
             100.0 * achieved_bytes / bandwidth
         );
         println!(
-            "RESULT case=roofline dim={dim} n={} neighbours={nb:.1} candidates={cand:.1} particle_steps_per_s={rate:.3e} flop_per_particle_step={per_step_flops:.0} bytes_per_particle_step={per_step_bytes:.0} peak_flops={flops:.3e} peak_bytes_per_s={bandwidth:.3e} flop_fraction={:.3} bandwidth_fraction={:.3}",
+            "RESULT case=roofline dim={dim} n={} neighbours={nb:.1} candidates={cand:.1} particle_steps_per_s={rate:.3e} flop_per_particle_step={per_step_flops:.0} bytes_per_particle_step={per_step_bytes:.0} peak_flops={flops:.3e} peak_flops_two_lanes={two_lanes:.3e} peak_bytes_per_s={bandwidth:.3e} flop_fraction={:.3} bandwidth_fraction={:.3}",
             n.pow(dim as u32),
             achieved_flops / flops,
             achieved_bytes / bandwidth
@@ -411,8 +431,15 @@ fn measure<D: Dim>(n: usize, h_over_dx: f64, steps: u64, threads: usize) -> SphR
         let mut sim = scene::<D>(n, h_over_dx)?;
         let count = sim.particle_count();
         let pairs = sim.world().resource::<NeighbourList<D>>().pair_count();
+        // Each step timed on its own: the mean is the figure; the fastest step is the one
+        // least disturbed on a shared machine (`best_particle_steps_per_s`).
+        let mut best = f64::INFINITY;
         let start = Instant::now();
-        sim.run_steps(steps)?;
+        for _ in 0..steps {
+            let t = Instant::now();
+            sim.run_steps(1)?;
+            best = best.min(t.elapsed().as_secs_f64());
+        }
         let per_step = start.elapsed().as_secs_f64() / steps as f64;
         // Peak over set-up and stepping (set-up's temporaries included).
         let rss = peak_rss().unwrap_or(0).saturating_sub(rss_before);
@@ -456,9 +483,10 @@ fn measure<D: Dim>(n: usize, h_over_dx: f64, steps: u64, threads: usize) -> SphR
             shares.join(" ")
         );
         println!(
-            "RESULT case=bench dim={} n={count} threads={threads} neighbours={:.1} particle_steps_per_s={rate:.3e} pairs_per_s={:.3e} bytes_per_particle={:.0} steady_bytes_per_particle={:.0} ecs_over_plain={ratio:.3} plain_particle_steps_per_s={:.3e} eos_dyn_over_static={eos_dyn_over_static:.3} {}",
+            "RESULT case=bench dim={} n={count} threads={threads} neighbours={:.1} particle_steps_per_s={rate:.3e} best_particle_steps_per_s={:.3e} pairs_per_s={:.3e} bytes_per_particle={:.0} steady_bytes_per_particle={:.0} ecs_over_plain={ratio:.3} plain_particle_steps_per_s={:.3e} eos_dyn_over_static={eos_dyn_over_static:.3} {}",
             D::N,
             pairs as f64 / count as f64,
+            count as f64 / best,
             pairs as f64 / per_step,
             rss as f64 / count as f64,
             steady as f64 / count as f64,
