@@ -14,7 +14,9 @@ use crate::kernel::SmoothingKernel;
 use crate::resources::{Clock, DtLimit, RunStatus, TimeStepping, Viscosity};
 use crate::systems::checks::StabilityChecks;
 use crate::systems::eos::EosSummary;
+use crate::systems::integrate::CHUNK;
 use bevy_ecs::prelude::*;
+use rayon::prelude::*;
 
 /// The candidate steps (s).
 #[derive(Copy, Clone, Debug, Default, PartialEq)]
@@ -103,6 +105,39 @@ pub fn likely_cause(
     }
 }
 
+/// What the time step reads from the particles: the largest `|u|^2` (m^2/s^2) and `|a|^2`
+/// (m^2/s^4), the smallest density (kg/m^n), over the particles that pass the checks, and the
+/// first that does not: (id, position, quantity, value, rho/rho0, p).
+struct Extremes<D: Dim> {
+    u2_max: f64,
+    a2_max: f64,
+    rho_min: f64,
+    bad: Option<(u64, D::Vector, &'static str, f64, f64, f64)>,
+}
+
+impl<D: Dim> Default for Extremes<D> {
+    fn default() -> Self {
+        Self {
+            u2_max: 0.0,
+            a2_max: 0.0,
+            rho_min: f64::INFINITY,
+            bad: None,
+        }
+    }
+}
+
+impl<D: Dim> Extremes<D> {
+    /// These extremes followed by `later`'s (particles later in query order).
+    fn then(self, later: Self) -> Self {
+        Self {
+            u2_max: self.u2_max.max(later.u2_max),
+            a2_max: self.a2_max.max(later.a2_max),
+            rho_min: self.rho_min.min(later.rho_min),
+            bad: self.bad.or(later.bad),
+        }
+    }
+}
+
 /// Computes the next `dt` into the [`Clock`] and marks it ready; reports non-finite state,
 /// densities outside the band and a `dt` below the floor ([`StabilityChecks`]).
 pub fn time_step<D: Dim>(
@@ -132,33 +167,78 @@ pub fn time_step<D: Dim>(
         .as_ref()
         .map_or((0.0, f64::INFINITY), |c| c.density_band);
     let rho0 = eos.reference_density();
-    let (mut u2_max, mut a2_max, mut rho_min) = (0.0f64, 0.0f64, f64::INFINITY);
-    // The first offending particle: (id, position, quantity, value, rho/rho0, p).
-    let mut bad: Option<(u64, D::Vector, &'static str, f64, f64, f64)> = None;
-    for (id, r, u, f, m, rho, p) in &particles {
+    // The maxima are the same in any order, and the first offender is the first in query
+    // order of the chunks' first offenders: the parallel chunks give the serial result.
+    let one = |e: &mut Extremes<D>,
+               id: &ParticleId,
+               r: &Position<D>,
+               u: &Velocity<D>,
+               f: &Force<D>,
+               m: &Mass,
+               rho: &Density,
+               p: &Pressure| {
         let (u2, a2) = (u.0.length_squared(), (f.0 / m.0).length_squared());
         let ratio = rho.0 / rho0;
-        if bad.is_none() {
-            let quantity = if !u2.is_finite() {
-                Some(("velocity", u2.sqrt()))
-            } else if !a2.is_finite() {
-                Some(("force", a2.sqrt()))
-            } else if !ratio.is_finite() || ratio < band.0 || ratio > band.1 {
-                Some(("rho/rho0", ratio))
-            } else {
-                None
-            };
-            if let Some((q, v)) = quantity {
-                bad = Some((id.0, r.0, q, v, ratio, p.0));
-                continue;
+        let quantity = if !u2.is_finite() {
+            Some(("velocity", u2.sqrt()))
+        } else if !a2.is_finite() {
+            Some(("force", a2.sqrt()))
+        } else if !ratio.is_finite() || ratio < band.0 || ratio > band.1 {
+            Some(("rho/rho0", ratio))
+        } else {
+            None
+        };
+        match quantity {
+            // Offenders are left out of the limits, which then describe the rest.
+            Some((q, v)) => {
+                if e.bad.is_none() {
+                    e.bad = Some((id.0, r.0, q, v, ratio, p.0));
+                }
+            }
+            None => {
+                e.u2_max = e.u2_max.max(u2);
+                e.a2_max = e.a2_max.max(a2);
+                e.rho_min = e.rho_min.min(rho.0);
             }
         }
-        if u2.is_finite() && a2.is_finite() {
-            u2_max = u2_max.max(u2);
-            a2_max = a2_max.max(a2);
-            rho_min = rho_min.min(rho.0);
+    };
+    let mut all = Extremes::<D>::default();
+    match particles.contiguous_iter() {
+        Ok(tables) => {
+            for (id, r, u, f, m, rho, p) in tables {
+                let table = (
+                    id.par_chunks(CHUNK),
+                    r.par_chunks(CHUNK),
+                    u.par_chunks(CHUNK),
+                    f.par_chunks(CHUNK),
+                    m.par_chunks(CHUNK),
+                    rho.par_chunks(CHUNK),
+                    p.par_chunks(CHUNK),
+                )
+                    .into_par_iter()
+                    .map(|(id, r, u, f, m, rho, p)| {
+                        let mut e = Extremes::default();
+                        for k in 0..id.len() {
+                            one(&mut e, &id[k], &r[k], &u[k], &f[k], &m[k], &rho[k], &p[k]);
+                        }
+                        e
+                    })
+                    .reduce(Extremes::default, Extremes::then);
+                all = all.then(table);
+            }
+        }
+        Err(_) => {
+            for (id, r, u, f, m, rho, p) in &particles {
+                one(&mut all, id, r, u, f, m, rho, p);
+            }
         }
     }
+    let Extremes {
+        u2_max,
+        a2_max,
+        rho_min,
+        bad,
+    } = all;
     let h = kernel.h;
     let mu_l = dissipation.map_or(0.0, |d| d.longitudinal().max(d.mu));
     let limits = StepLimits {

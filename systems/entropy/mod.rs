@@ -18,8 +18,10 @@ use crate::plugin::SphPlugin;
 use crate::resources::EntropyForm;
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
+use crate::systems::integrate::CHUNK;
 use crate::systems::walls::work::WallWork;
 use bevy_ecs::prelude::*;
+use rayon::prelude::*;
 
 /// The entropy equation in the given form: the form as a resource and [`entropy_rate`] in
 /// the Entropy set.
@@ -62,12 +64,43 @@ pub fn entropy_rate<D: Dim>(
         // the walls' friction does no net work on the fluid's energy in this form.
         work.friction_power = 0.0;
     }
-    for (m, t, u, q, heat, mut sdot) in &mut particles {
+    let one = |m: &Mass,
+               t: &Temperature,
+               u: &Velocity<D>,
+               q: &ViscousForce<D>,
+               heat: &ViscousHeating,
+               sdot: &mut EntropyRate| {
         let h = match form {
             EntropyForm::PairwiseSplit => heat.0,
             EntropyForm::Paper => -u.0.dot(q.0),
         };
         sdot.0 = h / (m.0 * t.0);
+    };
+    match particles.contiguous_iter_mut() {
+        // Each particle on its own: any split of the chunks gives the same result.
+        Ok(tables) => {
+            for (m, t, u, q, heat, mut sdot) in tables {
+                (
+                    m.par_chunks(CHUNK),
+                    t.par_chunks(CHUNK),
+                    u.par_chunks(CHUNK),
+                    q.par_chunks(CHUNK),
+                    heat.par_chunks(CHUNK),
+                    sdot.par_chunks_mut(CHUNK),
+                )
+                    .into_par_iter()
+                    .for_each(|(m, t, u, q, heat, sdot)| {
+                        for k in 0..m.len() {
+                            one(&m[k], &t[k], &u[k], &q[k], &heat[k], &mut sdot[k]);
+                        }
+                    });
+            }
+        }
+        Err(_) => {
+            for (m, t, u, q, heat, mut sdot) in &mut particles {
+                one(m, t, u, q, heat, &mut sdot);
+            }
+        }
     }
 }
 

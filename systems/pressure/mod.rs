@@ -39,8 +39,18 @@ impl<D: Dim> SphPlugin<D> for PressureForce {
 
 /// Opens the force accumulator of the step: sets every fluid particle's [`Force`] to zero.
 pub fn clear_forces<D: Dim>(mut particles: Query<&mut Force<D>, With<Fluid>>) {
-    for mut f in &mut particles {
-        f.0 = D::Vector::ZERO;
+    match particles.contiguous_iter_mut() {
+        Ok(tables) => {
+            for mut f in tables {
+                f.par_chunks_mut(CHUNK)
+                    .for_each(|f| f.fill(Force(D::Vector::ZERO)));
+            }
+        }
+        Err(_) => {
+            for mut f in &mut particles {
+                f.0 = D::Vector::ZERO;
+            }
+        }
     }
 }
 
