@@ -49,6 +49,10 @@ struct Args {
     /// matches a peer's neighbour count (`examples/peers/peers.py`).
     #[arg(long)]
     h_over_dx: Option<f64>,
+    /// Run the pressure force and the dissipation as two pair passes (`SeparatePairLoops`)
+    /// instead of the default fused pass.
+    #[arg(long)]
+    separate: bool,
 }
 
 /// Floating-point operations (add, sub, mul, div, sqrt: one each) per ordered pair of each pair
@@ -74,17 +78,19 @@ fn counts(n: usize) -> Counts {
         // separation n, |r| 2n (sqrt included), W: q, q/2, 1 - q/2, t^2, t^4, 2q, 2q + 1,
         // product, alpha (9), the sum 1.
         density: 3.0 * n + 10.0,
-        // separation n, |r| 2n, F (7), p_i V_i^2 + p_j V_j^2 (1), times F (1), r_ij times it
-        // (n), the sum (n).
-        pressure: 5.0 * n + 9.0,
+        // Fused into the dissipation pass (the default), which computes the separation, |r|
+        // and F: p_i V_i^2 + p_j V_j^2 (1), times F (1), r_ij times it (n), the sum (n). (The
+        // separate pass adds separation n, |r| 2n and F 7.)
+        pressure: 2.0 * n + 2.0,
         // separation n, r^2 2n - 1, u_ij n, u.r 2n - 1, coefficient and / r^2 (2), r_ij times
         // it (n), sqrt 1, F 7, V_j 1, Q_ij n, the sums n + 2n (heat: u.Q, 2n - 1, and 1).
         dissipation: 11.0 * n + 9.0,
         // EOS (about 10), kick-drift-kick (6n + 6), time step (2n + 4), diagnostics (3n + 6).
         particle: 11.0 * n + 26.0,
-        // 31 vectors (8n bytes each) and 368 bytes of scalars and indices, summed over the
-        // systems of the step (see BENCHMARKS.md, "Roofline").
-        bytes: 31.0 * 8.0 * n + 368.0,
+        // 29 vectors (8n bytes each) and 364 bytes of scalars and indices, summed over the
+        // systems of the step (see BENCHMARKS.md, "Roofline"; the fused pass reads the dense
+        // index and reads and writes the force once, where the separate passes do it twice).
+        bytes: 29.0 * 8.0 * n + 364.0,
     }
 }
 
@@ -155,7 +161,7 @@ fn rate_of<D: Dim>(n: usize, h_over_dx: f64, steps: u64) -> SphResult<(f64, f64,
         .build()
         .expect("pool");
     pool.install(|| {
-        let mut sim = scene::<D>(n, h_over_dx)?;
+        let mut sim = scene::<D>(n, h_over_dx, false)?;
         let count = sim.particle_count() as f64;
         let mut best = f64::INFINITY;
         for _ in 0..3 {
@@ -228,6 +234,26 @@ fn neighbour_build<D: Dim>(n: usize, h_over_dx: f64) {
                 &mut out,
             )
         });
+        // Pressure and dissipation fused into one pass (the default).
+        let mut both = Vec::new();
+        let fused = best_of(&mut || {
+            ecsph::systems::dissipation::fused::pressure_dissipation_sums::<
+                D,
+                WendlandC2,
+                MonaghanClearyGingold,
+                _,
+            >(
+                &list,
+                h,
+                model,
+                &ecsph::systems::dissipation::Unweighted,
+                &pv2,
+                &vel,
+                WallPairs::None,
+                &[],
+                &mut both,
+            )
+        });
         // The fourth-moment correction (the Colagrossi2017 scheme's default): its own pass and
         // the dissipation pass with the weighted pairs.
         use ecsph::systems::dissipation::fourth_moment::fourth_moment_coefficients;
@@ -247,13 +273,13 @@ fn neighbour_build<D: Dim>(n: usize, h_over_dx: f64) {
         } else {
             weighted_pass::<D, 15>(&list, h, &correction, &vel, &mut out, &best_of)
         };
-        timed.push((density, pressure, dissipation, correct, weighted));
+        timed.push((density, pressure, dissipation, correct, weighted, fused));
     }
     ecsph::simd::set_portable(false);
-    let (density, pressure, dissipation, correct, weighted) = timed[0];
-    let (density_p, pressure_p, dissipation_p, _, weighted_p) = timed[1];
+    let (density, pressure, dissipation, correct, weighted, fused) = timed[0];
+    let (density_p, pressure_p, dissipation_p, _, weighted_p, fused_p) = timed[1];
     println!(
-        "RESULT case=neighbour_build dim={} n={} neighbours={:.1} candidates={:.1} ns_per_particle={:.1} density_ns={density:.1} pressure_ns={pressure:.1} dissipation_ns={dissipation:.1} fourth_moment_ns={correct:.1} weighted_dissipation_ns={weighted:.1} simd={} portable_density_ns={density_p:.1} portable_pressure_ns={pressure_p:.1} portable_dissipation_ns={dissipation_p:.1} portable_weighted_dissipation_ns={weighted_p:.1}",
+        "RESULT case=neighbour_build dim={} n={} neighbours={:.1} candidates={:.1} ns_per_particle={:.1} density_ns={density:.1} pressure_ns={pressure:.1} dissipation_ns={dissipation:.1} pressure_dissipation_ns={fused:.1} fourth_moment_ns={correct:.1} weighted_dissipation_ns={weighted:.1} simd={} portable_density_ns={density_p:.1} portable_pressure_ns={pressure_p:.1} portable_dissipation_ns={dissipation_p:.1} portable_pressure_dissipation_ns={fused_p:.1} portable_weighted_dissipation_ns={weighted_p:.1}",
         D::N,
         pts.len(),
         list.pair_count() as f64 / count,
@@ -315,7 +341,8 @@ fn roofline(steps: u64) -> SphResult<()> {
         let c = counts(dim);
         let per_step_flops =
             cand * c.candidate + nb * (c.density + c.pressure + c.dissipation) + c.particle;
-        let per_step_bytes = c.bytes + 4.0 * nb * 4.0;
+        // The list: written once, read by the density pass and the fused force pass.
+        let per_step_bytes = c.bytes + 4.0 * nb * 3.0;
         let (achieved_flops, achieved_bytes) = (rate * per_step_flops, rate * per_step_bytes);
         println!(
             "{dim}D: {rate:.3e} particle-steps/s, {nb:.1} neighbours, {cand:.1} candidates; {per_step_flops:.0} flop and {per_step_bytes:.0} B per particle-step (intensity {:.2} flop/B): {:.2} Gflop/s = {:.1}% of the flop peak, {:.2} GB/s = {:.1}% of the bandwidth",
@@ -347,9 +374,13 @@ fn particles<D: Dim>(n: usize) -> (Vec<D::Vector>, Vec<D::Vector>) {
 
 const MU: f64 = 1e-3;
 
-fn scene<D: Dim>(n: usize, h_over_dx: f64) -> SphResult<Simulation<D>> {
+fn scene<D: Dim>(n: usize, h_over_dx: f64, separate: bool) -> SphResult<Simulation<D>> {
     let dx = 1.0 / n as f64;
-    let mut sim = Simulation::<D>::builder()
+    let mut builder = Simulation::<D>::builder();
+    if separate {
+        builder = builder.add_plugin(SeparatePairLoops);
+    }
+    let mut sim = builder
         .domain(Domain::periodic(D::Vector::ZERO, D::Vector::splat(1.0)))
         .kernel(KernelKind::WendlandC2, h_over_dx * dx)
         .eos(WeaklyCompressible::linear(1.0, 10.0))
@@ -419,7 +450,13 @@ fn time_system<M>(world: &mut World, system: impl IntoSystem<(), (), M> + Copy, 
     start.elapsed().as_secs_f64() / reps as f64
 }
 
-fn measure<D: Dim>(n: usize, h_over_dx: f64, steps: u64, threads: usize) -> SphResult<()> {
+fn measure<D: Dim>(
+    n: usize,
+    h_over_dx: f64,
+    steps: u64,
+    threads: usize,
+    separate: bool,
+) -> SphResult<()> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
@@ -428,7 +465,7 @@ fn measure<D: Dim>(n: usize, h_over_dx: f64, steps: u64, threads: usize) -> SphR
         // The process holds nothing else: its peak is this scene's (less the binary's own).
         let rss_before = peak_rss().unwrap_or(0);
         let now_before = current_rss().unwrap_or(0);
-        let mut sim = scene::<D>(n, h_over_dx)?;
+        let mut sim = scene::<D>(n, h_over_dx, separate)?;
         let count = sim.particle_count();
         let pairs = sim.world().resource::<NeighbourList<D>>().pair_count();
         // Each step timed on its own: the mean is the figure; the fastest step is the one
@@ -450,23 +487,37 @@ fn measure<D: Dim>(n: usize, h_over_dx: f64, steps: u64, threads: usize) -> SphR
         // Each system alone on the same World.
         let world = sim.world_mut();
         let reps = 5;
-        let parts = [
+        // The fused pass (the default) is reported as `pressure_dissipation`, the separate
+        // passes as `pressure` and `dissipation`.
+        let forces = if separate {
+            vec![
+                ("pressure", time_system(world, pressure_force::<D>, reps)),
+                ("dissipation", time_system(world, dissipation::<D, MonaghanClearyGingold>, reps)),
+            ]
+        } else {
+            vec![(
+                "pressure_dissipation",
+                time_system(world, pressure_and_dissipation::<D, MonaghanClearyGingold>, reps),
+            )]
+        };
+        let mut parts = vec![
             ("kick_drift", time_system(world, kick_drift::<D>, reps)),
             ("neighbours", time_system(world, find_neighbours::<D>, reps)),
             ("density", time_system(world, summation_density::<D>, reps)),
             // The scene's own, statically dispatched EOS system.
             ("eos", time_system(world, equation_of_state::<WeaklyCompressible>, reps)),
-            ("pressure", time_system(world, pressure_force::<D>, reps)),
-            ("dissipation", time_system(world, dissipation::<D, MonaghanClearyGingold>, reps)),
+        ];
+        parts.extend(forces);
+        parts.extend([
             ("entropy", time_system(world, entropy_rate::<D>, reps)),
             ("kick", time_system(world, kick::<D>, reps)),
             ("timestep", time_system(world, time_step::<D>, reps)),
             ("diagnostics", time_system(world, diagnostics::<D>, reps)),
-        ];
+        ]);
         let total: f64 = parts.iter().map(|p| p.1).sum();
         // The same EOS pass through the boxed, dynamically dispatched equation of state.
         let eos_dyn_over_static =
-            time_system(world, equation_of_state::<Eos>, reps) / parts[3].1;
+            time_system(world, equation_of_state::<Eos>, reps) / parts[3].1; // parts[3]: eos
         drop(sim);
         let plain = plain_per_step::<D>(n, h_over_dx, steps, dt);
         let ratio = per_step / plain;
@@ -483,8 +534,9 @@ fn measure<D: Dim>(n: usize, h_over_dx: f64, steps: u64, threads: usize) -> SphR
             shares.join(" ")
         );
         println!(
-            "RESULT case=bench dim={} n={count} threads={threads} neighbours={:.1} particle_steps_per_s={rate:.3e} best_particle_steps_per_s={:.3e} pairs_per_s={:.3e} bytes_per_particle={:.0} steady_bytes_per_particle={:.0} ecs_over_plain={ratio:.3} plain_particle_steps_per_s={:.3e} eos_dyn_over_static={eos_dyn_over_static:.3} {}",
+            "RESULT case=bench dim={} n={count} threads={threads} pair_loops={} neighbours={:.1} particle_steps_per_s={rate:.3e} best_particle_steps_per_s={:.3e} pairs_per_s={:.3e} bytes_per_particle={:.0} steady_bytes_per_particle={:.0} ecs_over_plain={ratio:.3} plain_particle_steps_per_s={:.3e} eos_dyn_over_static={eos_dyn_over_static:.3} {}",
             D::N,
+            if separate { "separate" } else { "fused" },
             pairs as f64 / count as f64,
             count as f64 / best,
             pairs as f64 / per_step,
@@ -520,13 +572,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             return Err("--one DIM,N,THREADS".into());
         };
         if dim == 2 {
-            measure::<D2>(n, args.h_over_dx.unwrap_or(1.3), args.steps, threads)?;
+            measure::<D2>(
+                n,
+                args.h_over_dx.unwrap_or(1.3),
+                args.steps,
+                threads,
+                args.separate,
+            )?;
         } else {
             measure::<D3>(
                 n,
                 args.h_over_dx.unwrap_or(1.2),
                 args.steps.min(10),
                 threads,
+                args.separate,
             )?;
         }
         return Ok(());

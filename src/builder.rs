@@ -323,6 +323,9 @@ impl<D: Dim> SimulationBuilder<D> {
         for p in &self.plugins {
             p.build(&mut sim)?;
         }
+        for p in &self.plugins {
+            p.finish(&mut sim)?;
+        }
         Ok(sim)
     }
 }

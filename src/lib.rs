@@ -52,6 +52,7 @@ pub mod prelude {
     pub use crate::systems::density::molteni_colagrossi2009::ContinuityDensity;
     pub use crate::systems::density::summation_density;
     pub use crate::systems::diagnostics::diagnostics;
+    pub use crate::systems::dissipation::fused::{SeparatePairLoops, pressure_and_dissipation};
     pub use crate::systems::dissipation::{
         DissipationModel, DissipationPlugin, EspanolRevenga2003, FourthMomentCorrected,
         FourthMomentCorrection, MonaghanClearyGingold, Morris1997, PaperDissipation, dissipation,

@@ -17,8 +17,8 @@ use crate::resources::Domain;
 use crate::state::StateArrays;
 use crate::systems::density::kernel_sums;
 use crate::systems::dissipation::MonaghanClearyGingold;
-use crate::systems::dissipation::{WallPairs, dissipation_sums};
-use crate::systems::pressure::pressure_sums;
+use crate::systems::dissipation::fused::pressure_dissipation_sums;
+use crate::systems::dissipation::{Unweighted, WallPairs};
 use crate::with_kernel;
 
 /// A periodic or open fluid scene as plain arrays.
@@ -55,9 +55,8 @@ pub struct PlainStep<D: Dim> {
     // Scratch, reused every step.
     sums: Vec<f64>,
     pv2: Vec<f64>,
-    pforce: Vec<D::Vector>,
     vel: Vec<(D::Vector, f64)>,
-    visc: Vec<(D::Vector, f64)>,
+    forces: Vec<(D::Vector, (D::Vector, f64))>,
     spare: StateArrays<D>,
     perm_v: Vec<D::Vector>,
     perm_f: Vec<f64>,
@@ -106,9 +105,8 @@ impl<D: Dim> PlainStep<D> {
             model: MonaghanClearyGingold::new(mu),
             sums: Vec::new(),
             pv2: Vec::new(),
-            pforce: Vec::new(),
             vel: Vec::new(),
-            visc: Vec::new(),
+            forces: Vec::new(),
             spare: StateArrays::default(),
             perm_v: Vec::new(),
             perm_f: Vec::new(),
@@ -186,7 +184,6 @@ impl<D: Dim> PlainStep<D> {
                 .zip(&self.volume)
                 .map(|(p, v)| p * v * v),
         );
-        with_kernel!(self.kernel.kind, K => pressure_sums::<D, K>(list, h, &self.pv2, &mut self.pforce));
         self.vel.clear();
         self.vel.extend(
             self.state
@@ -196,11 +193,12 @@ impl<D: Dim> PlainStep<D> {
                 .map(|(u, v)| (*u, *v)),
         );
         let model = self.model;
-        with_kernel!(self.kernel.kind, K => dissipation_sums::<D, K, MonaghanClearyGingold>(
-            list, h, model, &self.vel, WallPairs::None, &[], &mut self.visc));
+        // Pressure (II.19) and MCG (II.43) in one pass, as the systems run them by default.
+        with_kernel!(self.kernel.kind, K => pressure_dissipation_sums::<D, K, MonaghanClearyGingold, _>(
+            list, h, model, &Unweighted, &self.pv2, &self.vel, WallPairs::None, &[], &mut self.forces));
         for i in 0..self.len() {
-            let (q, heat) = self.visc[i];
-            self.state.force[i] = self.pforce[i] + q;
+            let (p, (q, heat)) = self.forces[i];
+            self.state.force[i] = p + q;
             self.state.entropy_rate[i] = heat / (self.mass[i] * self.temperature[i]);
         }
     }

@@ -94,6 +94,13 @@ pub trait SphPlugin<D: Dim>: Any + Send + Sync {
 
     /// Inserts the plugin's resources and adds its systems to their sets.
     fn build(&self, sim: &mut Simulation<D>) -> SphResult<()>;
+
+    /// Runs once every plugin of the scene is built (as bevy's `Plugin::finish`): for what
+    /// depends on the other plugins' systems, such as fusing two pair passes into one
+    /// ([`crate::systems::dissipation::fused`]). Default: nothing.
+    fn finish(&self, _sim: &mut Simulation<D>) -> SphResult<()> {
+        Ok(())
+    }
 }
 
 /// A named bundle of plugins: a model as a paper states it (as PySPH's `Scheme`).

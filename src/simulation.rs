@@ -33,7 +33,21 @@ pub struct Simulation<D: Dim> {
     slots: HashMap<SphSystems, u32>,
     /// Which slot each system added by function was placed in (for `replace_system`).
     placed: Vec<(Interned<dyn SystemSet>, Slot)>,
+    /// Systems standing in for several others (see [`Simulation::fuse_systems`]).
+    fusions: Vec<Fusion<D>>,
     _d: PhantomData<D>,
+}
+
+/// One system standing in for several (a fused pair pass): what it replaced, where those
+/// were, and how to put them back.
+struct Fusion<D: Dim> {
+    parts: Vec<Interned<dyn SystemSet>>,
+    slots: Vec<Slot>,
+    fused: Interned<dyn SystemSet>,
+    /// Metadata key the fusion wrote.
+    key: &'static str,
+    /// Puts the parts back, one per slot of `slots`, in order (with [`Simulation::place`]).
+    restore: fn(&mut Simulation<D>, &[Slot]),
 }
 
 /// The integrator state at the start of the current step (kept only for runs with output),
@@ -131,6 +145,7 @@ impl<D: Dim> Simulation<D> {
             last_good: LastGood::default(),
             slots: HashMap::new(),
             placed: Vec::new(),
+            fusions: Vec::new(),
             _d: PhantomData,
         }
     }
@@ -201,6 +216,84 @@ impl<D: Dim> Simulation<D> {
         slot
     }
 
+    /// Whether the system `s` (a system function) is in the step, added with
+    /// [`add_system`](Self::add_system) and neither removed nor fused into another.
+    pub fn has_system<N>(&self, s: impl IntoSystemSet<N>) -> bool {
+        let key = s.into_system_set().intern();
+        self.placed.iter().any(|(k, _)| *k == key)
+    }
+
+    /// Places `system` in `slot` (a place another system had: see
+    /// [`fuse_systems`](Self::fuse_systems)), remembered as [`add_system`](Self::add_system) does.
+    pub(crate) fn place<M, N, S>(&mut self, slot: Slot, system: S)
+    where
+        S: IntoScheduleConfigs<ScheduleSystem, M> + IntoSystemSet<N> + Copy,
+    {
+        self.placed.push((system.into_system_set().intern(), slot));
+        self.schedule.add_systems(system.in_set(slot));
+    }
+
+    /// Puts `fused`, one system doing the work of `parts` (systems added with
+    /// [`add_system`](Self::add_system)), at the place of the last of them, and records it
+    /// in the run metadata under `key`. The fusion is an implementation detail the user never
+    /// has to know about: [`replace_system`](Self::replace_system) or
+    /// [`remove_system`](Self::remove_system) of any part first puts the parts back (`restore`
+    /// places them again, one per slot, in order) and then acts on them.
+    pub(crate) fn fuse_systems<M, N, S>(
+        &mut self,
+        parts: &[Interned<dyn SystemSet>],
+        fused: S,
+        key: &'static str,
+        value: &str,
+        restore: fn(&mut Simulation<D>, &[Slot]),
+    ) -> SphResult<()>
+    where
+        S: IntoScheduleConfigs<ScheduleSystem, M> + IntoSystemSet<N> + Copy,
+    {
+        let mut slots = Vec::with_capacity(parts.len());
+        for &part in parts {
+            let Some(&(_, slot)) = self.placed.iter().find(|(k, _)| *k == part) else {
+                return Err(SphError::Schedule(format!(
+                    "fuse_systems: {part:?} is not in the schedule"
+                )));
+            };
+            slots.push(slot);
+        }
+        for &part in parts {
+            self.remove_placed(part)?;
+        }
+        let slot = *slots.last().expect("a fusion has parts");
+        self.place(slot, fused);
+        self.world.resource_mut::<RunMetadata>().set(key, value);
+        self.fusions.push(Fusion {
+            parts: parts.to_vec(),
+            slots,
+            fused: fused.into_system_set().intern(),
+            key,
+            restore,
+        });
+        Ok(())
+    }
+
+    /// Undoes every fusion that `key` is a part of (its parts back in their places); a
+    /// fused system itself named by `key` just stops being a fusion.
+    fn unfuse(&mut self, key: Interned<dyn SystemSet>) -> SphResult<()> {
+        while let Some(k) = self
+            .fusions
+            .iter()
+            .position(|f| f.fused == key || f.parts.contains(&key))
+        {
+            let f = self.fusions.remove(k);
+            self.world.resource_mut::<RunMetadata>().set(f.key, "no");
+            // (A fused system already gone with its whole set leaves nothing to put back.)
+            if f.fused != key && self.placed.iter().any(|(k, _)| *k == f.fused) {
+                self.remove_placed(f.fused)?;
+                (f.restore)(self, &f.slots);
+            }
+        }
+        Ok(())
+    }
+
     /// Replaces the system `old` (a system function, e.g.
     /// `ecsph::systems::pressure::pressure_force::<D2>`) by `new`, at the same place of the step:
     /// same set, same position among the set's systems. Typed error if `old` is not in the
@@ -214,12 +307,13 @@ impl<D: Dim> Simulation<D> {
         S: IntoScheduleConfigs<ScheduleSystem, M>,
     {
         let key = old.into_system_set().intern();
+        self.unfuse(key)?;
         let Some(&(_, slot)) = self.placed.iter().find(|(k, _)| *k == key) else {
             return Err(SphError::Schedule(format!(
                 "replace_system: {key:?} was not added with add_system (or was removed)"
             )));
         };
-        self.remove_system(key)?;
+        self.remove_placed(key)?;
         let configs: ScheduleConfigs<ScheduleSystem> = new.chain().in_set(slot);
         self.schedule.add_systems(configs);
         Ok(self)
@@ -229,6 +323,11 @@ impl<D: Dim> Simulation<D> {
     /// order of the others is kept. Returns how many systems were removed; typed error if none.
     pub fn remove_system<N>(&mut self, old: impl IntoSystemSet<N>) -> SphResult<usize> {
         let key = old.into_system_set().intern();
+        self.unfuse(key)?;
+        self.remove_placed(key)
+    }
+
+    fn remove_placed(&mut self, key: Interned<dyn SystemSet>) -> SphResult<usize> {
         let n = self
             .schedule
             .remove_systems_in_set(

@@ -484,4 +484,7 @@ impl<D: Dim, M: DissipationModel> SphPlugin<D> for FourthMomentCorrected<M> {
         sim.add_system(SphSystems::Dissipation, fourth_moment_correction::<D>);
         SphPlugin::<D>::build(&DissipationPlugin(self.0), sim)
     }
+    fn finish(&self, sim: &mut Simulation<D>) -> SphResult<()> {
+        SphPlugin::<D>::finish(&DissipationPlugin(self.0), sim)
+    }
 }

@@ -22,6 +22,7 @@
 
 pub mod espanol_revenga2003;
 pub mod fourth_moment;
+pub mod fused;
 pub mod monaghan2005;
 pub mod morris1997;
 
@@ -144,6 +145,9 @@ impl<D: Dim, M: DissipationModel> SphPlugin<D> for DissipationPlugin<M> {
         sim.world_mut().insert_resource(self.0.viscosity());
         sim.add_system(SphSystems::Dissipation, dissipation::<D, M>);
         Ok(())
+    }
+    fn finish(&self, sim: &mut Simulation<D>) -> SphResult<()> {
+        fused::fuse_pressure::<D, M>(sim)
     }
 }
 
@@ -386,6 +390,88 @@ struct DissipationSums<'a, D: Dim, K: Kernel, M, W, const WALLS: u8> {
     wall_u: &'a [D::Vector],
 }
 
+/// The lane accumulators of one particle's dissipation sum: `Q` by axis, the heating, the
+/// wall-frame heating.
+type DissipationAcc<L> = ([L; 3], L, L);
+
+impl<D: Dim, K: Kernel, M: DissipationModel, W: PairWeights<D>, const WALLS: u8>
+    DissipationSums<'_, D, K, M, W, WALLS>
+{
+    /// Adds four pairs `(i, j[k])` to `acc`, given `F(r_ij)` in `f` (the caller computed it,
+    /// so that a fused pass computes it once for all its terms).
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn add4<L: Lanes>(
+        &self,
+        i: usize,
+        ui: D::Vector,
+        acc: &mut DissipationAcc<L>,
+        j: [usize; 4],
+        rij: [D::Vector; 4],
+        r2: L,
+        f: L,
+    ) {
+        let Self {
+            list,
+            model,
+            weights,
+            vel,
+            wall_u,
+            ..
+        } = *self;
+        let lanes = |v: [D::Vector; 4]| {
+            let c = |k: usize| L::from_array(map4(v, |v| if k < D::N { v.get(k) } else { 0.0 }));
+            [c(0), c(1), c(2)]
+        };
+        let ones = |m: [bool; 4]| L::from_array(map4(m, |m| if m { 1.0 } else { 0.0 }));
+        let zero = L::splat(0.0);
+        let wall = map4(j, |j| WALLS != 0 && list.wall[j]);
+        let mut f = f;
+        if WALLS == 2 {
+            // Free slip: wall pairs add nothing.
+            f = f * ones(map4(wall, |w| !w));
+        }
+        // `x * 1` folds away for the paper's unweighted pairs.
+        let f = f * weights.weight4(i, j, wall, rij, r2);
+        let vj = L::from_array(map4(j, |j| vel[j].1));
+        let uij = lanes(map4(j, |j| ui - vel[j].0));
+        let q = model.pair4::<D::Vector, L>(uij, lanes(rij), r2);
+        let s = f * vj;
+        let mut heat = zero;
+        let mut wall_heat = zero;
+        let uw = if WALLS == 1 {
+            lanes(map4(j, |j| ui - wall_u[j]))
+        } else {
+            [zero; 3]
+        };
+        for k in 0..D::N {
+            let qk = q[k] * s;
+            acc.0[k] = acc.0[k] + qk;
+            heat = heat + uij[k] * qk;
+            if WALLS == 1 {
+                wall_heat = wall_heat + uw[k] * qk;
+            }
+        }
+        if WALLS == 1 {
+            // The whole pair's dissipation, in the wall's frame, heats the fluid.
+            acc.1 = acc.1 - heat * ones(map4(wall, |w| !w));
+            acc.2 = acc.2 - wall_heat * ones(wall);
+        } else {
+            acc.1 = acc.1 - heat;
+        }
+    }
+
+    /// `(Q_i^V, heating share)` from the accumulators of particle `i` of volume `vi`.
+    #[inline(always)]
+    fn total<L: Lanes>(acc: &DissipationAcc<L>, vi: f64) -> (D::Vector, f64) {
+        let mut q = D::Vector::ZERO;
+        for k in 0..D::N {
+            q.set(k, acc.0[k].sum());
+        }
+        (q * vi, (0.5 * acc.1.sum() + acc.2.sum()) * vi)
+    }
+}
+
 impl<D: Dim, K: Kernel, M: DissipationModel, W: PairWeights<D>, const WALLS: u8> ParticleLoop
     for DissipationSums<'_, D, K, M, W, WALLS>
 {
@@ -396,67 +482,18 @@ impl<D: Dim, K: Kernel, M: DissipationModel, W: PairWeights<D>, const WALLS: u8>
     const WIDE: bool = D::N == 3;
     #[inline(always)]
     fn particle<L: Lanes>(&self, i: usize) -> (D::Vector, f64) {
-        let Self {
-            list,
-            kern,
-            model,
-            weights,
-            vel,
-            wall_u,
-        } = *self;
+        let (list, kern) = (self.list, self.kern);
         if WALLS != 0 && list.wall[i] {
             return (D::Vector::ZERO, 0.0);
         }
-        let (ui, vi) = vel[i];
-        let lanes = |v: [D::Vector; 4]| {
-            let c = |k: usize| L::from_array(map4(v, |v| if k < D::N { v.get(k) } else { 0.0 }));
-            [c(0), c(1), c(2)]
-        };
-        let ones = |m: [bool; 4]| L::from_array(map4(m, |m| if m { 1.0 } else { 0.0 }));
-        // (Q, heat, wall heat) in lanes, four pairs at a time in list order.
+        let (ui, vi) = self.vel[i];
         let zero = L::splat(0.0);
+        // (Q, heat, wall heat) in lanes, four pairs at a time in list order.
         let mut acc = ([zero; 3], zero, zero);
         list.for_each_neighbour_x4(i, kern.radius_sq(), &mut acc, |acc, j, rij, r2: L| {
-            let wall = map4(j, |j| WALLS != 0 && list.wall[j]);
-            let mut f = kern.f4(r2.sqrt());
-            if WALLS == 2 {
-                // Free slip: wall pairs add nothing.
-                f = f * ones(map4(wall, |w| !w));
-            }
-            // `x * 1` folds away for the paper's unweighted pairs.
-            let f = f * weights.weight4(i, j, wall, rij, r2);
-            let vj = L::from_array(map4(j, |j| vel[j].1));
-            let uij = lanes(map4(j, |j| ui - vel[j].0));
-            let q = model.pair4::<D::Vector, L>(uij, lanes(rij), r2);
-            let s = f * vj;
-            let mut heat = zero;
-            let mut wall_heat = zero;
-            let uw = if WALLS == 1 {
-                lanes(map4(j, |j| ui - wall_u[j]))
-            } else {
-                [zero; 3]
-            };
-            for k in 0..D::N {
-                let qk = q[k] * s;
-                acc.0[k] = acc.0[k] + qk;
-                heat = heat + uij[k] * qk;
-                if WALLS == 1 {
-                    wall_heat = wall_heat + uw[k] * qk;
-                }
-            }
-            if WALLS == 1 {
-                // The whole pair's dissipation, in the wall's frame, heats the fluid.
-                acc.1 = acc.1 - heat * ones(map4(wall, |w| !w));
-                acc.2 = acc.2 - wall_heat * ones(wall);
-            } else {
-                acc.1 = acc.1 - heat;
-            }
+            self.add4(i, ui, acc, j, rij, r2, kern.f4(r2.sqrt()));
         });
-        let mut q = D::Vector::ZERO;
-        for k in 0..D::N {
-            q.set(k, acc.0[k].sum());
-        }
-        (q * vi, (0.5 * acc.1.sum() + acc.2.sum()) * vi)
+        Self::total(&acc, vi)
     }
 }
 
@@ -475,29 +512,15 @@ pub fn dissipation<D: Dim, M: DissipationModel>(
 ) {
     let model = *model;
     let DissipationScratch { vel, wall_u, out } = &mut *scratch;
-    let pairs = match (list.walls, boundary.as_deref().map(|b| b.slip)) {
-        (0, _) => WallPairs::None,
-        (_, Some(WallSlip::FreeSlip)) => WallPairs::FreeSlip,
-        _ => WallPairs::NoSlip,
-    };
-    gather(
+    let pairs = wall_pairs(&list, boundary.as_deref());
+    gather_velocities(
+        &list,
+        pairs,
+        particles.iter().map(|(d, u, v, ..)| (d.0, (u.0, v.0))),
+        &walls,
         vel,
-        list.len(),
-        particles
-            .iter()
-            .map(|(d, u, v, ..)| (d.0, (u.0, v.0)))
-            .chain(walls.iter().map(|(d, _, slip, v, _)| (d.0, (slip.0, v.0)))),
+        wall_u,
     );
-    if pairs == WallPairs::NoSlip {
-        gather(
-            wall_u,
-            list.len(),
-            // The frame of the friction heating: the wall's surface.
-            walls
-                .iter()
-                .map(|(d, u, _, _, s)| (d.0, u.0 + s.map_or(D::Vector::ZERO, |s| s.0))),
-        );
-    }
     // The correction, when its plugin put it there, is this step's (its system runs first).
     let correction = correction.filter(|c| c.len() == list.len());
     match correction.as_deref() {
@@ -513,19 +536,16 @@ pub fn dissipation<D: Dim, M: DissipationModel>(
             with_kernel!(kernel.kind, K => weighted_dissipation_sums::<D, K, M, _>(&list, kernel.h, model, &rows, vel, pairs, wall_u, out));
         }
     }
-    if let (Some(mut work), WallPairs::NoSlip) = (work, pairs) {
-        work.friction_power = match correction.as_deref() {
-            None => {
-                with_kernel!(kernel.kind, K => friction_power::<D, K, M, _>(&list, kernel.h, model, &Unweighted, vel, wall_u))
-            }
-            Some(c) if D::N == 2 => {
-                with_kernel!(kernel.kind, K => friction_power::<D, K, M, _>(&list, kernel.h, model, &c.rows::<5>(), vel, wall_u))
-            }
-            Some(c) => {
-                with_kernel!(kernel.kind, K => friction_power::<D, K, M, _>(&list, kernel.h, model, &c.rows::<15>(), vel, wall_u))
-            }
-        };
-    }
+    record_friction(
+        work,
+        pairs,
+        &list,
+        &kernel,
+        model,
+        correction.as_deref(),
+        vel,
+        wall_u,
+    );
     let out = &*out;
     let one =
         |d: &DenseIndex, f: &mut Force<D>, q: &mut ViscousForce<D>, heat: &mut ViscousHeating| {
@@ -557,6 +577,70 @@ pub fn dissipation<D: Dim, M: DissipationModel>(
             }
         }
     }
+}
+
+/// How this step's pair sums treat walls: none in the list, free slip, or no slip.
+fn wall_pairs<D: Dim>(list: &NeighbourList<D>, boundary: Option<&WallBoundary>) -> WallPairs {
+    match (list.walls, boundary.map(|b| b.slip)) {
+        (0, _) => WallPairs::None,
+        (_, Some(WallSlip::FreeSlip)) => WallPairs::FreeSlip,
+        _ => WallPairs::NoSlip,
+    }
+}
+
+/// Gathers `vel[d] = (u, V)` in cell order from `fluid` (dense index, `(u, V)`) and the
+/// walls (their no-slip velocity), and for no-slip walls `wall_u[d]`, the velocity of the
+/// wall's surface: the frame of the friction heating.
+fn gather_velocities<D: Dim>(
+    list: &NeighbourList<D>,
+    pairs: WallPairs,
+    fluid: impl Iterator<Item = (u32, (D::Vector, f64))>,
+    walls: &WallQuery<D>,
+    vel: &mut Vec<(D::Vector, f64)>,
+    wall_u: &mut Vec<D::Vector>,
+) {
+    gather(
+        vel,
+        list.len(),
+        fluid.chain(walls.iter().map(|(d, _, slip, v, _)| (d.0, (slip.0, v.0)))),
+    );
+    if pairs == WallPairs::NoSlip {
+        gather(
+            wall_u,
+            list.len(),
+            walls
+                .iter()
+                .map(|(d, u, _, _, s)| (d.0, u.0 + s.map_or(D::Vector::ZERO, |s| s.0))),
+        );
+    }
+}
+
+/// Writes the walls' friction power into [`WallWork`] (no-slip scenes that record it).
+#[allow(clippy::too_many_arguments)]
+fn record_friction<D: Dim, M: DissipationModel>(
+    work: Option<ResMut<WallWork>>,
+    pairs: WallPairs,
+    list: &NeighbourList<D>,
+    kernel: &SmoothingKernel,
+    model: M,
+    correction: Option<&FourthMomentCorrection<D>>,
+    vel: &[(D::Vector, f64)],
+    wall_u: &[D::Vector],
+) {
+    let (Some(mut work), WallPairs::NoSlip) = (work, pairs) else {
+        return;
+    };
+    work.friction_power = match correction {
+        None => {
+            with_kernel!(kernel.kind, K => friction_power::<D, K, M, _>(list, kernel.h, model, &Unweighted, vel, wall_u))
+        }
+        Some(c) if D::N == 2 => {
+            with_kernel!(kernel.kind, K => friction_power::<D, K, M, _>(list, kernel.h, model, &c.rows::<5>(), vel, wall_u))
+        }
+        Some(c) => {
+            with_kernel!(kernel.kind, K => friction_power::<D, K, M, _>(list, kernel.h, model, &c.rows::<15>(), vel, wall_u))
+        }
+    };
 }
 
 /// The friction power of the walls on the fluid, `sum_(i, w) Q_iw . u_w^s` (W), over the wall

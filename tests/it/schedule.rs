@@ -56,13 +56,19 @@ fn a_minimal_scene_schedules_only_what_it_needs() {
     );
     full.initialize().unwrap();
     let names = full.system_names();
-    for needed in ["Morris1997", "entropy_rate", "body_force"] {
+    // The pressure force and Morris's dissipation share one pair pass (`fused`).
+    for needed in [
+        "pressure_and_dissipation",
+        "Morris1997",
+        "entropy_rate",
+        "body_force",
+    ] {
         assert!(has(&names, needed), "{needed} missing from {names:?}");
     }
     // Systems run in the algorithm's order.
     let pos = |s: &str| names.iter().position(|n| n.contains(s)).unwrap();
     assert!(pos("kick_drift") < pos("find_neighbours"));
-    assert!(pos("pressure_force") < pos("Morris1997"));
+    assert!(pos("clear_forces") < pos("Morris1997"));
     assert!(pos("Morris1997") < pos("body_force"));
     assert!(pos("entropy_rate") < pos("integrate::kick<"));
 }
@@ -463,4 +469,147 @@ fn results_do_not_depend_on_the_vector_unit() {
             (state(&mut sim), sim.diagnostics().clone())
         });
     }
+}
+
+/// The pressure and dissipation pair passes run fused by default (one pass over the pairs,
+/// `F(r_ij)` once per pair; `ecsph::systems::dissipation::fused`); a run is the same bit for bit
+/// with the separate passes, which replacing either system puts back, on the scenes of the
+/// test above: no walls, the paper's scheme with fourth-moment weights, no-slip and free-slip
+/// walls.
+#[test]
+fn fused_pair_passes_equal_the_separate_passes() {
+    use ecsph::systems::dissipation::fused::METADATA_KEY;
+    use ecsph::systems::pressure::pressure_force;
+    use ecsph::validation::channel::{Channel, ChannelFlow};
+    fn both<D: Dim, T: PartialEq + std::fmt::Debug>(
+        make: impl Fn() -> Simulation<D>,
+        run: impl Fn(&mut Simulation<D>) -> T,
+    ) {
+        let mut fused = make();
+        let meta = |sim: &Simulation<D>| {
+            sim.world()
+                .resource::<RunMetadata>()
+                .get(METADATA_KEY)
+                .map(str::to_owned)
+        };
+        assert!(
+            meta(&fused).is_some_and(|m| m.starts_with("pressure_force+")),
+            "{:?}",
+            meta(&fused)
+        );
+        assert!(!fused.has_system(pressure_force::<D>));
+        let a = run(&mut fused);
+        let mut separate = make();
+        separate
+            .replace_system(pressure_force::<D>, pressure_force::<D>)
+            .unwrap();
+        assert_eq!(meta(&separate).as_deref(), Some("no"));
+        let b = run(&mut separate);
+        assert_eq!(a, b);
+    }
+    both(
+        || heated_box(24),
+        |sim| {
+            sim.run_steps(10).unwrap();
+            (state(sim), sim.diagnostics().clone())
+        },
+    );
+    both(
+        || {
+            let n = 10;
+            let dx = 1.0 / n as f64;
+            let mut sim = Simulation::<D3>::builder()
+                .domain(Domain::periodic(DVec3::ZERO, DVec3::ONE))
+                .kernel(KernelKind::WendlandC2, 1.5 * dx)
+                .scheme(Colagrossi2017::new(liquid(), 1e-2))
+                .build()
+                .unwrap();
+            let mut pts = ecsph::testing::lattice::<D3>([n; 3], dx);
+            ecsph::testing::perturb(&mut pts, 0.1 * dx, 3);
+            sim.spawn_fluid(&pts, dx, |r| DVec3::new((6.0 * r.y).sin(), 0.0, 0.2 * r.x));
+            sim
+        },
+        |sim| {
+            sim.run_steps(5).unwrap();
+            state(sim)
+        },
+    );
+    for (flow, lid, slip) in [
+        (ChannelFlow::Couette, true, WallSlip::NoSlip),
+        (ChannelFlow::Poiseuille, false, WallSlip::FreeSlip),
+    ] {
+        both(
+            || {
+                let scene = Channel {
+                    sliding_lid: lid,
+                    ..Channel::morris1997(flow, 12)
+                };
+                let mut sim = scene.build(None).unwrap();
+                sim.world_mut().insert_resource(WallBoundary {
+                    slip,
+                    ..Default::default()
+                });
+                sim
+            },
+            |sim| {
+                sim.run_steps(20).unwrap();
+                (state(sim), sim.diagnostics().clone())
+            },
+        );
+    }
+}
+
+/// The fusion never gets in a user's way: a scene that asks for the separate passes keeps
+/// them, replacing the dissipation system puts the pressure force back in its own set, and a
+/// scene without the built-in pressure force is not fused.
+#[test]
+fn fusion_is_an_implementation_a_scene_can_opt_out_of() {
+    use ecsph::systems::dissipation::fused::{
+        METADATA_KEY, SeparatePairLoops, pressure_and_dissipation,
+    };
+    use ecsph::systems::dissipation::{MonaghanClearyGingold, dissipation};
+    use ecsph::systems::pressure::pressure_force;
+    let builder = || {
+        Simulation::<D2>::builder()
+            .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
+            .kernel(KernelKind::WendlandC2, 0.13)
+            .eos(liquid())
+            .dissipation(MonaghanClearyGingold::new(1e-2))
+    };
+    let meta = |sim: &Simulation<D2>| {
+        sim.world()
+            .resource::<RunMetadata>()
+            .get(METADATA_KEY)
+            .map(str::to_owned)
+    };
+    let fused = pressure_and_dissipation::<D2, MonaghanClearyGingold>;
+    let sim = builder().build().unwrap();
+    assert_eq!(meta(&sim).as_deref(), Some("pressure_force+mcg"));
+    assert!(sim.has_system(fused));
+    assert!(!sim.has_system(pressure_force::<D2>));
+
+    let sim = builder().add_plugin(SeparatePairLoops).build().unwrap();
+    assert_eq!(meta(&sim).as_deref(), Some("no"));
+    assert!(sim.has_system(pressure_force::<D2>));
+    assert!(sim.has_system(dissipation::<D2, MonaghanClearyGingold>));
+    assert!(!sim.has_system(fused));
+
+    let mut sim = builder().build().unwrap();
+    let dx = 0.125;
+    sim.spawn_fluid(&ecsph::testing::lattice::<D2>([8, 8, 1], dx), dx, |_| {
+        DVec2::ZERO
+    });
+    fn user_dissipation() {}
+    sim.replace_system(dissipation::<D2, MonaghanClearyGingold>, user_dissipation)
+        .unwrap();
+    assert!(sim.has_system(pressure_force::<D2>));
+    sim.initialize().unwrap();
+    let names = sim.system_names();
+    let pos = |s: &str| names.iter().position(|n| n.contains(s)).unwrap();
+    assert!(pos("pressure_force") < pos("user_dissipation"), "{names:?}");
+    assert!(!has(&names, "pressure_and_dissipation"), "{names:?}");
+
+    let sim = builder().without_family("pressure").build().unwrap();
+    assert_eq!(meta(&sim), None);
+    assert!(sim.has_system(dissipation::<D2, MonaghanClearyGingold>));
 }

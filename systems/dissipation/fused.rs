@@ -1,0 +1,307 @@
+//! The pressure force (II.19) and a dissipation model (II.43, II.46, III.55) in one pair pass.
+//!
+//! Both sums run over the same pairs and both need `|r_ij|` and `F(r_ij)`, whose square root
+//! (and the kernel's polynomial) dominate a pair's cost. [`pressure_and_dissipation::<D, M>`]
+//! computes them once per pair and writes exactly what [`pressure_force`] followed by
+//! [`dissipation::<D, M>`](super::dissipation) write, bit for bit: each sum keeps its own lane
+//! accumulators in list order, and [`Force`] receives the pressure force first and `Q_i^V`
+//! second, as in the separate passes (a test checks it).
+//!
+//! The fusion is an implementation, not a model: a scene with [`PressureForce`] and a
+//! [`DissipationPlugin`](super::DissipationPlugin) (or [`FourthMomentCorrected`](super::FourthMomentCorrected))
+//! gets it when its plugins are finished, and the run metadata says so (`fused_pair_loops`).
+//! Replacing or removing either system (`Simulation::replace_system(pressure_force::<D>, ..)`)
+//! puts the separate passes back first, so user code never needs to know. The one visible
+//! difference: the pressure force enters [`Force`] in the Dissipation set instead of the
+//! Pressure set, so a user system placed between the two that reads [`Force`] should ask for
+//! the separate passes with [`SeparatePairLoops`].
+
+use super::{
+    DissipationAcc, DissipationModel, DissipationSums, FourthMomentCorrection, PairWeights,
+    Unweighted, WallPairs, WallQuery, dissipation, gather_velocities, record_friction, wall_pairs,
+};
+use crate::components::{
+    DenseIndex, Fluid, Force, Pressure, Velocity, ViscousForce, ViscousHeating, Volume, Wall,
+};
+use crate::dim::{Dim, Vector};
+use crate::error::SphResult;
+use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
+use crate::neighbours::NeighbourList;
+use crate::output::RunMetadata;
+use crate::plugin::SphPlugin;
+use crate::resources::WallBoundary;
+use crate::schedule::Slot;
+use crate::simd::{Lanes, ParticleLoop, map4};
+use crate::simulation::Simulation;
+use crate::systems::gather;
+use crate::systems::integrate::CHUNK;
+use crate::systems::pressure::pressure_force;
+use crate::systems::walls::work::WallWork;
+use crate::with_kernel;
+use bevy_ecs::prelude::*;
+use rayon::prelude::*;
+
+/// The run-metadata key that names the fused passes (`"no"` once they are separated again).
+pub const METADATA_KEY: &str = "fused_pair_loops";
+
+/// Opt-out of the fusion: the scene keeps [`pressure_force`] and the dissipation system as
+/// two pair passes (the same results, about 15% slower per step: `examples/bench.rs`).
+#[derive(Resource, Copy, Clone, Debug, Default)]
+pub struct SeparatePairLoops;
+
+impl<D: Dim> SphPlugin<D> for SeparatePairLoops {
+    fn name(&self) -> &'static str {
+        "separate_pair_loops"
+    }
+    fn describe(&self, m: &mut RunMetadata) {
+        m.set(METADATA_KEY, "no");
+    }
+    fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
+        sim.world_mut().insert_resource(SeparatePairLoops);
+        Ok(())
+    }
+}
+
+/// Fuses [`pressure_force`] and [`dissipation::<D, M>`](dissipation) into
+/// [`pressure_and_dissipation::<D, M>`] when both are in the step and the scene did not ask for
+/// [`SeparatePairLoops`]; the dissipation plugins call it from their
+/// [`finish`](SphPlugin::finish).
+pub fn fuse_pressure<D: Dim, M: DissipationModel>(sim: &mut Simulation<D>) -> SphResult<()> {
+    if sim.world().contains_resource::<SeparatePairLoops>()
+        || !sim.has_system(pressure_force::<D>)
+        || !sim.has_system(dissipation::<D, M>)
+    {
+        return Ok(());
+    }
+    let model = sim.world().resource::<M>().name();
+    fn restore<D: Dim, M: DissipationModel>(sim: &mut Simulation<D>, slots: &[Slot]) {
+        sim.place(slots[0], pressure_force::<D>);
+        sim.place(slots[1], dissipation::<D, M>);
+    }
+    let parts = [
+        pressure_force::<D>.into_system_set().intern(),
+        dissipation::<D, M>.into_system_set().intern(),
+    ];
+    sim.fuse_systems(
+        &parts,
+        pressure_and_dissipation::<D, M>,
+        METADATA_KEY,
+        &format!("pressure_force+{model}"),
+        restore::<D, M>,
+    )
+}
+
+/// The pair loop of the fused pass: the pressure sum of II.19 beside a dissipation sum.
+struct PressureDissipationSums<'a, D: Dim, K: Kernel, M, W, const WALLS: u8> {
+    dissipation: DissipationSums<'a, D, K, M, W, WALLS>,
+    /// `p_j V_j^2` by dense index.
+    pv2: &'a [f64],
+}
+
+impl<D: Dim, K: Kernel, M: DissipationModel, W: PairWeights<D>, const WALLS: u8> ParticleLoop
+    for PressureDissipationSums<'_, D, K, M, W, WALLS>
+{
+    /// (pressure force, (`Q_i^V`, heating share)).
+    type Out = (D::Vector, (D::Vector, f64));
+    // As the dissipation pass alone (its division and square root dominate).
+    const WIDE: bool = D::N == 3;
+    #[inline(always)]
+    fn particle<L: Lanes>(&self, i: usize) -> Self::Out {
+        let d = &self.dissipation;
+        let (list, kern, pv2) = (d.list, d.kern, self.pv2);
+        // A wall particle's forces are not used.
+        if WALLS != 0 && list.wall[i] {
+            return Default::default();
+        }
+        let (ui, vi) = d.vel[i];
+        let pi = L::splat(pv2[i]);
+        let zero = L::splat(0.0);
+        let mut acc: ([L; 3], DissipationAcc<L>) = ([zero; 3], ([zero; 3], zero, zero));
+        list.for_each_neighbour_x4(i, kern.radius_sq(), &mut acc, |acc, j, rij, r2: L| {
+            let f = kern.f4(r2.sqrt());
+            // II.19, as `pressure_force` sums it.
+            let s = (L::from_array(map4(j, |j| pv2[j])) + pi) * f;
+            for (k, a) in acc.0.iter_mut().enumerate().take(D::N) {
+                *a = *a + L::from_array(map4(rij, |r| r.get(k))) * s;
+            }
+            d.add4(i, ui, &mut acc.1, j, rij, r2, f);
+        });
+        let mut p = D::Vector::ZERO;
+        for (k, a) in acc.0.iter().enumerate().take(D::N) {
+            p.set(k, a.sum());
+        }
+        (p, DissipationSums::<D, K, M, W, WALLS>::total(&acc.1, vi))
+    }
+}
+
+/// The pressure force (N) and `(Q_i^V` (N), heating share (W)) of every particle in cell order,
+/// in one pass: `pv2[j] = p_j V_j^2`, the rest as in
+/// [`weighted_dissipation_sums`](super::weighted_dissipation_sums). Equal bit for bit to
+/// [`pressure_sums`](crate::systems::pressure::pressure_sums) and the dissipation sums.
+#[allow(clippy::too_many_arguments)]
+pub fn pressure_dissipation_sums<D: Dim, K: Kernel, M: DissipationModel, W: PairWeights<D>>(
+    list: &NeighbourList<D>,
+    h: f64,
+    model: M,
+    weights: &W,
+    pv2: &[f64],
+    vel: &[(D::Vector, f64)],
+    walls: WallPairs,
+    wall_u: &[D::Vector],
+    out: &mut Vec<(D::Vector, (D::Vector, f64))>,
+) {
+    fn run<D: Dim, K: Kernel, M: DissipationModel, W: PairWeights<D>, const WALLS: u8>(
+        list: &NeighbourList<D>,
+        dissipation: DissipationSums<'_, D, K, M, W, WALLS>,
+        pv2: &[f64],
+        out: &mut Vec<(D::Vector, (D::Vector, f64))>,
+    ) {
+        list.par_compute_lanes(out, &PressureDissipationSums { dissipation, pv2 });
+    }
+    macro_rules! sums {
+        ($walls:literal) => {
+            run::<D, K, M, W, $walls>(
+                list,
+                DissipationSums {
+                    list,
+                    kern: KernelEval::new(h),
+                    model,
+                    weights,
+                    vel,
+                    wall_u,
+                },
+                pv2,
+                out,
+            )
+        };
+    }
+    match walls {
+        WallPairs::None => sums!(0),
+        WallPairs::NoSlip => sums!(1),
+        WallPairs::FreeSlip => sums!(2),
+    }
+}
+
+/// Scratch of the fused pass.
+#[derive(Default)]
+pub struct FusedScratch<D: Dim> {
+    pv2: Vec<f64>,
+    vel: Vec<(D::Vector, f64)>,
+    wall_u: Vec<D::Vector>,
+    out: Vec<(D::Vector, (D::Vector, f64))>,
+}
+
+/// The fluid particles as the fused pass reads and writes them.
+pub type FusedQuery<'w, 's, D> = Query<
+    'w,
+    's,
+    (
+        &'static DenseIndex,
+        &'static Velocity<D>,
+        &'static Volume,
+        &'static Pressure,
+        &'static mut Force<D>,
+        &'static mut ViscousForce<D>,
+        &'static mut ViscousHeating,
+    ),
+    With<Fluid>,
+>;
+
+/// II.19 and the dissipation of model `M` in one pair pass: adds the pressure force and then
+/// `Q_i^V` to [`Force`], writes [`ViscousForce`] and [`ViscousHeating`] (see the module doc).
+#[allow(clippy::too_many_arguments)]
+pub fn pressure_and_dissipation<D: Dim, M: DissipationModel>(
+    list: Res<NeighbourList<D>>,
+    kernel: Res<SmoothingKernel>,
+    model: Res<M>,
+    mut particles: FusedQuery<D>,
+    walls: WallQuery<D>,
+    wall_pressure: Query<(&DenseIndex, &Pressure, &Volume), (With<Wall>, Without<Fluid>)>,
+    boundary: Option<Res<WallBoundary>>,
+    work: Option<ResMut<WallWork>>,
+    correction: Option<Res<FourthMomentCorrection<D>>>,
+    mut scratch: Local<FusedScratch<D>>,
+) {
+    let model = *model;
+    let FusedScratch {
+        pv2,
+        vel,
+        wall_u,
+        out,
+    } = &mut *scratch;
+    gather(
+        pv2,
+        list.len(),
+        particles
+            .iter()
+            .map(|(d, _, v, p, ..)| (d.0, p.0 * v.0 * v.0))
+            .chain(wall_pressure.iter().map(|(d, p, v)| (d.0, p.0 * v.0 * v.0))),
+    );
+    let pairs = wall_pairs(&list, boundary.as_deref());
+    gather_velocities(
+        &list,
+        pairs,
+        particles.iter().map(|(d, u, v, ..)| (d.0, (u.0, v.0))),
+        &walls,
+        vel,
+        wall_u,
+    );
+    let correction = correction.filter(|c| c.len() == list.len());
+    let h = kernel.h;
+    match correction.as_deref() {
+        None => {
+            with_kernel!(kernel.kind, K => pressure_dissipation_sums::<D, K, M, _>(&list, h, model, &Unweighted, pv2, vel, pairs, wall_u, out));
+        }
+        Some(c) if D::N == 2 => {
+            let rows = c.rows::<5>();
+            with_kernel!(kernel.kind, K => pressure_dissipation_sums::<D, K, M, _>(&list, h, model, &rows, pv2, vel, pairs, wall_u, out));
+        }
+        Some(c) => {
+            let rows = c.rows::<15>();
+            with_kernel!(kernel.kind, K => pressure_dissipation_sums::<D, K, M, _>(&list, h, model, &rows, pv2, vel, pairs, wall_u, out));
+        }
+    }
+    record_friction(
+        work,
+        pairs,
+        &list,
+        &kernel,
+        model,
+        correction.as_deref(),
+        vel,
+        wall_u,
+    );
+    let out = &*out;
+    let one =
+        |d: &DenseIndex, f: &mut Force<D>, q: &mut ViscousForce<D>, heat: &mut ViscousHeating| {
+            let (p, (qi, hi)) = out[d.0 as usize];
+            // In the separate passes' order: the pressure force, then Q.
+            f.0 += p;
+            f.0 += qi;
+            q.0 = qi;
+            heat.0 = hi;
+        };
+    match particles.contiguous_iter_mut() {
+        Ok(tables) => {
+            for (d, _, _, _, mut f, mut q, mut heat) in tables {
+                (
+                    d.par_chunks(CHUNK),
+                    f.par_chunks_mut(CHUNK),
+                    q.par_chunks_mut(CHUNK),
+                    heat.par_chunks_mut(CHUNK),
+                )
+                    .into_par_iter()
+                    .for_each(|(d, f, q, heat)| {
+                        for k in 0..d.len() {
+                            one(&d[k], &mut f[k], &mut q[k], &mut heat[k]);
+                        }
+                    });
+            }
+        }
+        Err(_) => {
+            for (d, _, _, _, mut f, mut q, mut heat) in particles.iter_mut() {
+                one(d, &mut f, &mut q, &mut heat);
+            }
+        }
+    }
+}
