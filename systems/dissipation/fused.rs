@@ -7,7 +7,7 @@
 //! accumulators in list order, and [`Force`] receives the pressure force first and `Q_i^V`
 //! second, as in the separate passes (a test checks it).
 //!
-//! The fusion is an implementation, not a model: a scene with [`PressureForce`] and a
+//! The fusion is an implementation, not a model: a scene with [`PressureForce`](crate::systems::pressure::PressureForce) and a
 //! [`DissipationPlugin`](super::DissipationPlugin) (or [`FourthMomentCorrected`](super::FourthMomentCorrected))
 //! gets it when its plugins are finished, and the run metadata says so (`fused_pair_loops`).
 //! Replacing or removing either system (`Simulation::replace_system(pressure_force::<D>, ..)`)
