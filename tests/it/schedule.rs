@@ -417,6 +417,23 @@ fn system_failures_are_errors_not_aborts() {
     );
 }
 
+/// A 3D periodic box with the paper's scheme (fourth-moment weights on every pair), 10^3
+/// perturbed particles in a shear and a uniform flow.
+fn paper_box_3d() -> Simulation<D3> {
+    let n = 10;
+    let dx = 1.0 / n as f64;
+    let mut sim = Simulation::<D3>::builder()
+        .domain(Domain::periodic(DVec3::ZERO, DVec3::ONE))
+        .kernel(KernelKind::WendlandC2, 1.5 * dx)
+        .scheme(Colagrossi2017::new(liquid(), 1e-2))
+        .build()
+        .unwrap();
+    let mut pts = ecsph::testing::lattice::<D3>([n; 3], dx);
+    ecsph::testing::perturb(&mut pts, 0.1 * dx, 3);
+    sim.spawn_fluid(&pts, dx, |r| DVec3::new((6.0 * r.y).sin(), 0.0, 0.2 * r.x));
+    sim
+}
+
 /// The pair loops run four neighbours at a time on AVX2 where the CPU has it and on portable
 /// lanes elsewhere (`ecsph::simd`); a run is the same bit for bit on both: the 2D box of the
 /// test above, a 3D box with the paper's scheme (fourth-moment weights on every pair), and
@@ -437,17 +454,7 @@ fn results_do_not_depend_on_the_vector_unit() {
         (state(&mut sim), sim.diagnostics().clone())
     });
     both(|| {
-        let n = 10;
-        let dx = 1.0 / n as f64;
-        let mut sim = Simulation::<D3>::builder()
-            .domain(Domain::periodic(DVec3::ZERO, DVec3::ONE))
-            .kernel(KernelKind::WendlandC2, 1.5 * dx)
-            .scheme(Colagrossi2017::new(liquid(), 1e-2))
-            .build()
-            .unwrap();
-        let mut pts = ecsph::testing::lattice::<D3>([n; 3], dx);
-        ecsph::testing::perturb(&mut pts, 0.1 * dx, 3);
-        sim.spawn_fluid(&pts, dx, |r| DVec3::new((6.0 * r.y).sin(), 0.0, 0.2 * r.x));
+        let mut sim = paper_box_3d();
         sim.run_steps(5).unwrap();
         state(&mut sim)
     });
@@ -514,26 +521,10 @@ fn fused_pair_passes_equal_the_separate_passes() {
             (state(sim), sim.diagnostics().clone())
         },
     );
-    both(
-        || {
-            let n = 10;
-            let dx = 1.0 / n as f64;
-            let mut sim = Simulation::<D3>::builder()
-                .domain(Domain::periodic(DVec3::ZERO, DVec3::ONE))
-                .kernel(KernelKind::WendlandC2, 1.5 * dx)
-                .scheme(Colagrossi2017::new(liquid(), 1e-2))
-                .build()
-                .unwrap();
-            let mut pts = ecsph::testing::lattice::<D3>([n; 3], dx);
-            ecsph::testing::perturb(&mut pts, 0.1 * dx, 3);
-            sim.spawn_fluid(&pts, dx, |r| DVec3::new((6.0 * r.y).sin(), 0.0, 0.2 * r.x));
-            sim
-        },
-        |sim| {
-            sim.run_steps(5).unwrap();
-            state(sim)
-        },
-    );
+    both(paper_box_3d, |sim| {
+        sim.run_steps(5).unwrap();
+        state(sim)
+    });
     for (flow, lid, slip) in [
         (ChannelFlow::Couette, true, WallSlip::NoSlip),
         (ChannelFlow::Poiseuille, false, WallSlip::FreeSlip),
