@@ -417,6 +417,25 @@ fn system_failures_are_errors_not_aborts() {
     );
 }
 
+/// Morris et al.'s (1997) channel at 12 particles across, with the given wall slip.
+fn channel(
+    flow: ecsph::validation::channel::ChannelFlow,
+    sliding_lid: bool,
+    slip: WallSlip,
+) -> Simulation<D2> {
+    use ecsph::validation::channel::Channel;
+    let scene = Channel {
+        sliding_lid,
+        ..Channel::morris1997(flow, 12)
+    };
+    let mut sim = scene.build(None).unwrap();
+    sim.world_mut().insert_resource(WallBoundary {
+        slip,
+        ..Default::default()
+    });
+    sim
+}
+
 /// A 3D periodic box with the paper's scheme (fourth-moment weights on every pair), 10^3
 /// perturbed particles in a shear and a uniform flow.
 fn paper_box_3d() -> Simulation<D3> {
@@ -440,7 +459,7 @@ fn paper_box_3d() -> Simulation<D3> {
 /// channels with no-slip (a sliding lid) and free-slip walls.
 #[test]
 fn results_do_not_depend_on_the_vector_unit() {
-    use ecsph::validation::channel::{Channel, ChannelFlow};
+    use ecsph::validation::channel::ChannelFlow;
     fn both<T: PartialEq + std::fmt::Debug>(run: impl Fn() -> T) {
         ecsph::simd::set_portable(true);
         let portable = run();
@@ -463,15 +482,7 @@ fn results_do_not_depend_on_the_vector_unit() {
         (ChannelFlow::Poiseuille, false, WallSlip::FreeSlip),
     ] {
         both(|| {
-            let scene = Channel {
-                sliding_lid: lid,
-                ..Channel::morris1997(flow, 12)
-            };
-            let mut sim = scene.build(None).unwrap();
-            sim.world_mut().insert_resource(WallBoundary {
-                slip,
-                ..Default::default()
-            });
+            let mut sim = channel(flow, lid, slip);
             sim.run_steps(20).unwrap();
             (state(&mut sim), sim.diagnostics().clone())
         });
@@ -487,7 +498,7 @@ fn results_do_not_depend_on_the_vector_unit() {
 fn fused_pair_passes_equal_the_separate_passes() {
     use ecsph::systems::dissipation::fused::METADATA_KEY;
     use ecsph::systems::pressure::pressure_force;
-    use ecsph::validation::channel::{Channel, ChannelFlow};
+    use ecsph::validation::channel::ChannelFlow;
     fn both<D: Dim, T: PartialEq + std::fmt::Debug>(
         make: impl Fn() -> Simulation<D>,
         run: impl Fn(&mut Simulation<D>) -> T,
@@ -530,18 +541,7 @@ fn fused_pair_passes_equal_the_separate_passes() {
         (ChannelFlow::Poiseuille, false, WallSlip::FreeSlip),
     ] {
         both(
-            || {
-                let scene = Channel {
-                    sliding_lid: lid,
-                    ..Channel::morris1997(flow, 12)
-                };
-                let mut sim = scene.build(None).unwrap();
-                sim.world_mut().insert_resource(WallBoundary {
-                    slip,
-                    ..Default::default()
-                });
-                sim
-            },
+            || channel(flow, lid, slip),
             |sim| {
                 sim.run_steps(20).unwrap();
                 (state(sim), sim.diagnostics().clone())
