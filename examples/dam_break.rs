@@ -10,7 +10,8 @@
 //! line per output time, `RESULT case=dam_break a=.. n=.. T=.. front=.. p_probe=..`; with three
 //! or more resolutions, `RESULT case=dam_break_convergence ..` (the front's differences between
 //! resolutions and the observed order); in the wall-impact scene, per probe, `RESULT
-//! case=dam_break_impact ..` (the first impact's arrival time, peak and its time, and the mean
+//! case=dam_break_impact ..` (the first impact's arrival time, peak and its time, its impulse
+//! `int p dT` over 0.1 and 0.3 after the arrival against the experiment's, and the mean
 //! pressure after it). Writes the particle tables of the first run, `probes.parquet` (every run,
 //! every output time), `pressure.parquet` (every run, every probe, every step) and the charts
 //! `front.png` and `pressure_y*.png` into `--out` (default `out/dam_break`).
@@ -68,6 +69,15 @@ struct Args {
     /// Each snapshot also as VTK for ParaView (`vtk/*.vtu`, opened through `particles.pvd`).
     #[arg(long)]
     vtk: bool,
+    /// Sound speed over the largest free-fall speed (the scene's default: 10). A larger
+    /// value shortens the model's acoustic ringing of an impact; the step, and so the cost,
+    /// shrinks as its inverse.
+    #[arg(long)]
+    mach_factor: Option<f64>,
+    /// Artificial-viscosity coefficient alpha (`nu = alpha h c0 / 8`; the scene's default:
+    /// 0.02). To keep `nu` when raising `--mach-factor`, lower alpha in proportion.
+    #[arg(long)]
+    alpha: Option<f64>,
 }
 
 fn main() -> std::process::ExitCode {
@@ -109,7 +119,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let mut k = 0;
     for (ia, &a) in args.a.iter().enumerate() {
         for &n in &args.n {
-            let scene = DamBreak {
+            let mut scene = DamBreak {
                 diffusion,
                 ..match args.scene {
                     Scene::MartinMoyce => DamBreak {
@@ -120,6 +130,12 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                     Scene::WallImpact => DamBreak::wall_impact(a, n),
                 }
             };
+            if let Some(m) = args.mach_factor {
+                scene.mach_factor = m;
+            }
+            if let Some(alpha) = args.alpha {
+                scene.alpha = alpha;
+            }
             let output = (k == 0).then(|| {
                 let o = OutputConfig::new(&args.out)
                     .every_time(scene.time_of(args.every))
@@ -443,16 +459,31 @@ fn impact_line(tr: &Trace) -> String {
             .collect();
         mean_of(&inside)
     };
-    let experiment = LOBOVSKY_2014
+    let data = LOBOVSKY_2014
         .iter()
         .find(|(h, _)| (*h - tr.y).abs() < 1e-9)
         .map(|(_, d)| *d)
-        .or(((tr.y - 0.2).abs() < 1e-9).then_some(&BUCHNER_2002[..]))
-        .map_or(f64::NAN, trapezoid_mean);
+        .or(((tr.y - 0.2).abs() < 1e-9).then_some(&BUCHNER_2002[..]));
+    let experiment = data.map_or(f64::NAN, trapezoid_mean);
+    // The impulse of the first impact over each window after the arrival, the model's and
+    // the experiment's, each from its first point above `0.1 rho0 g a` (the same rule as the
+    // model's arrival: interpolating across the digitised points' gap before the rise would
+    // move the experiment's start by 0.02, its 0.1-window impulse by 15%).
+    let impulses = |pts: &[(f64, f64)], t0: Option<f64>| {
+        IMPULSE.map(|w| t0.map_or(f64::NAN, |t0| integral(pts, t0, t0 + w)))
+    };
+    let model_impulse = impulses(&tr.points, arrival);
+    let experiment_impulse = data.map_or([f64::NAN; 2], |d| {
+        let mut pts = d.to_vec();
+        pts.sort_by(|x, y| x.0.total_cmp(&y.0));
+        let t0 = pts.iter().find(|p| p.1 > 0.1).map(|p| p.0);
+        impulses(&pts, t0)
+    });
     format!(
         "RESULT case=dam_break_impact a={} n={} y_over_a={} T_arrival={:.3} T_peak={:.3} \
          p_peak={:.3} T_peak_smoothed={:.3} p_peak_smoothed={:.3} p_mean_after={mean:.3} \
-         p_mean_3_4={:.3} experiment_mean_3_4={experiment:.3}",
+         p_mean_3_4={:.3} experiment_mean_3_4={experiment:.3} impulse_0_1={:.4} \
+         impulse_0_3={:.4} experiment_impulse_0_1={:.4} experiment_impulse_0_3={:.4}",
         tr.a,
         tr.n,
         tr.y,
@@ -461,7 +492,11 @@ fn impact_line(tr: &Trace) -> String {
         raw.1,
         smooth.0,
         smooth.1,
-        window(&tr.points)
+        window(&tr.points),
+        model_impulse[0],
+        model_impulse[1],
+        experiment_impulse[0],
+        experiment_impulse[1],
     )
 }
 
@@ -481,19 +516,36 @@ const WINDOW: (f64, f64) = (3.0, 4.0);
 /// The mean over [`WINDOW`] of digitised `(T, p)` points: the trapezoid rule on the points
 /// inside, linearly interpolated to the window's ends.
 fn trapezoid_mean(points: &[(f64, f64)]) -> f64 {
+    integral(points, WINDOW.0, WINDOW.1) / (WINDOW.1 - WINDOW.0)
+}
+
+/// `int_a^b p dT` of `(T, p)` points by the trapezoid rule, linearly interpolated to `a` and
+/// `b` (NaN when the points do not reach `b`).
+fn integral(points: &[(f64, f64)], a: f64, b: f64) -> f64 {
     let mut pts: Vec<(f64, f64)> = points.to_vec();
-    pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+    pts.sort_by(|x, y| x.0.total_cmp(&y.0));
+    if pts.len() < 2 || pts[pts.len() - 1].0 < b {
+        return f64::NAN;
+    }
     let at = |t: f64| {
         let k = pts.partition_point(|p| p.0 < t).clamp(1, pts.len() - 1);
         let ((t0, p0), (t1, p1)) = (pts[k - 1], pts[k]);
-        p0 + (p1 - p0) * (t - t0) / (t1 - t0)
+        if t1 > t0 {
+            p0 + (p1 - p0) * (t - t0) / (t1 - t0)
+        } else {
+            p1
+        }
     };
-    let mut curve = vec![(WINDOW.0, at(WINDOW.0))];
-    curve.extend(pts.iter().filter(|p| p.0 > WINDOW.0 && p.0 < WINDOW.1));
-    curve.push((WINDOW.1, at(WINDOW.1)));
-    let area: f64 = curve
+    let mut curve = vec![(a, at(a))];
+    curve.extend(pts.iter().filter(|p| p.0 > a && p.0 < b));
+    curve.push((b, at(b)));
+    curve
         .windows(2)
         .map(|w| 0.5 * (w[0].1 + w[1].1) * (w[1].0 - w[0].0))
-        .sum();
-    area / (WINDOW.1 - WINDOW.0)
+        .sum()
 }
+
+/// The impulse windows after the arrival, in `T`: the first impact's spike (0.1 T is 17 ms
+/// at H = 0.3 m) and the run-up that follows. The impulse `int p dT` of an impact does not
+/// depend on the model's sound speed, which its peak does (VALIDATION.md).
+const IMPULSE: [f64; 2] = [0.1, 0.3];

@@ -244,8 +244,11 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             "wendland_c2" => KernelKind::WendlandC2,
             "quintic" => KernelKind::QuinticSpline,
             "cubic" => KernelKind::CubicSpline,
-            "gaussian" => KernelKind::Gaussian,
-            other => return Err(format!("unknown kernel `{other}`").into()),
+            other => KernelKind::from_name(other).ok_or_else(|| {
+                format!(
+                    "unknown kernel `{other}` (wendland_c2, quintic, cubic, gaussian, wendland_c4, wendland_c6)"
+                )
+            })?,
         };
         sweep::<D2>(&args, kernel, name, &args.n2, &mut rows);
         sweep::<D3>(&args, kernel, name, &args.n3, &mut rows);

@@ -52,7 +52,7 @@ struct Args {
     /// Smoothing length over particle spacing.
     #[arg(long, default_value_t = 2.0)]
     h_over_dx: f64,
-    /// Kernel: wendland_c2, cubic_spline, quintic_spline, gaussian.
+    /// Kernel: wendland_c2, cubic_spline, quintic_spline, gaussian, wendland_c4, wendland_c6.
     #[arg(long, default_value = "wendland_c2")]
     kernel: String,
     /// Dissipation model: mcg, morris.

@@ -14,11 +14,15 @@ mod cubic_spline;
 mod gaussian;
 mod quintic_spline;
 mod wendland_c2;
+mod wendland_c4;
+mod wendland_c6;
 
 pub use cubic_spline::CubicSpline;
 pub use gaussian::Gaussian;
 pub use quintic_spline::QuinticSpline;
 pub use wendland_c2::WendlandC2;
+pub use wendland_c4::WendlandC4;
+pub use wendland_c6::WendlandC6;
 
 use crate::dim::{Dim, pow_n};
 use crate::simd::Lanes;
@@ -74,15 +78,23 @@ pub enum KernelKind {
     QuinticSpline,
     /// The paper's Gaussian `exp(-q^2) / (pi^(n/2) h^n)`, truncated smoothly at `3h`.
     Gaussian,
+    /// Wendland C4 (Wendland 1995; Dehnen & Aly 2012), support `2h`: smoother than C2, for
+    /// `h/dx` of 2 and more.
+    WendlandC4,
+    /// Wendland C6 (Wendland 1995; Dehnen & Aly 2012), support `2h`: the smoothest, for the
+    /// largest `h/dx`.
+    WendlandC6,
 }
 
 impl KernelKind {
     /// Every kernel, for sweeps and property tests.
-    pub const ALL: [KernelKind; 4] = [
+    pub const ALL: [KernelKind; 6] = [
         KernelKind::WendlandC2,
         KernelKind::CubicSpline,
         KernelKind::QuinticSpline,
         KernelKind::Gaussian,
+        KernelKind::WendlandC4,
+        KernelKind::WendlandC6,
     ];
 
     /// Support radius in units of `h`.
@@ -97,6 +109,8 @@ impl KernelKind {
             KernelKind::CubicSpline => "cubic_spline",
             KernelKind::QuinticSpline => "quintic_spline",
             KernelKind::Gaussian => "gaussian",
+            KernelKind::WendlandC4 => "wendland_c4",
+            KernelKind::WendlandC6 => "wendland_c6",
         }
     }
 
@@ -132,6 +146,14 @@ macro_rules! with_kernel {
             }
             $crate::kernel::KernelKind::Gaussian => {
                 type $K = $crate::kernel::Gaussian;
+                $body
+            }
+            $crate::kernel::KernelKind::WendlandC4 => {
+                type $K = $crate::kernel::WendlandC4;
+                $body
+            }
+            $crate::kernel::KernelKind::WendlandC6 => {
+                type $K = $crate::kernel::WendlandC6;
                 $body
             }
         }

@@ -112,6 +112,33 @@ fn packed_start_reaches_the_accuracy_target_where_the_lattice_start_fails() {
     );
 }
 
+/// The smoother Wendland C4 kernel at a larger h/dx (2.5, ~80 neighbours) in the default
+/// configuration (packed start, shifting A = 0.25): as accurate as the default Wendland C2 at
+/// h/dx 2 at nx 50 (measured L1 0.0088 against 0.0090; at nx 100 0.0039 against 0.0049,
+/// VALIDATION.md), the same energy budget, and a max-speed decay within the default's 10% of
+/// the exact rate (measured -0.766 against -0.790).
+#[test]
+fn wendland_c4_at_h_over_dx_2_5_keeps_the_default_accuracy() {
+    let scene = TaylorGreen {
+        kernel: ecsph::kernel::KernelKind::WendlandC4,
+        h_over_dx: 2.5,
+        ..TaylorGreen::default()
+    };
+    let c4 = run(&scene);
+    let b = scene.decay_rate();
+    eprintln!(
+        "nx = 50, Wendland C4 h/dx 2.5: L1 {:.4}, decay fit {:.4} (exact {b:.4}), budget {:.2e}",
+        c4.l1, c4.decay, c4.budget
+    );
+    assert!(c4.l1 <= 0.012, "C4 L1 {}", c4.l1);
+    assert!(c4.budget < 1e-4, "C4 energy budget {}", c4.budget);
+    assert!(
+        (c4.decay / b - 1.0).abs() < 0.1,
+        "decay fit {} vs {b}",
+        c4.decay
+    );
+}
+
 /// The 3D Taylor-Green vortex at Re = 1600, coarse (16^3, to t = 1, the laminar start): the
 /// model's viscous dissipation at the start is the analytic `nu <|grad u|^2> = 0.75 nu` within
 /// 10% (a resolution error of order `(k h)^2 / 10` = 3.5% at `k h = 0.59`; measured -5.5%, and
