@@ -35,7 +35,7 @@ struct Args {
     #[arg(
         long,
         value_delimiter = ',',
-        default_value = "wendland_c2:1.3,wendland_c2:1.5,wendland_c2:2,quintic_spline:1,cubic_spline:1.3"
+        default_value = "wendland_c2:1.3,wendland_c2:1.5,wendland_c2:2,quintic_spline:1,cubic_spline:1.3,wendland_c4:2.5,wendland_c6:3"
     )]
     kernels: Vec<String>,
     /// End time (s).
