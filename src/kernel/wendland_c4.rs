@@ -9,6 +9,8 @@ use std::f64::consts::PI;
 #[derive(Copy, Clone, Debug, Default)]
 pub struct WendlandC4;
 
+// `w2` / `f2`: the trait's per-lane defaults (the scalar forms below inline to the same
+// instructions per lane).
 impl Kernel for WendlandC4 {
     const KIND: KernelKind = KernelKind::WendlandC4;
     const SUPPORT: f64 = 2.0;
@@ -38,27 +40,6 @@ impl Kernel for WendlandC4 {
         } else {
             0.0
         }
-    }
-    #[inline(always)]
-    fn w2(q: [f64; 2]) -> [f64; 2] {
-        // Branch-free, lane by lane the same operations as `w`.
-        let one = |q: f64| {
-            let t = 1.0 - 0.5 * q;
-            let t2 = t * t;
-            let w = t2 * t2 * t2 * ((35.0 / 12.0 * q + 3.0) * q + 1.0);
-            if q < 2.0 { w } else { 0.0 }
-        };
-        [one(q[0]), one(q[1])]
-    }
-    #[inline(always)]
-    fn f2(q: [f64; 2]) -> [f64; 2] {
-        let one = |q: f64| {
-            let t = 1.0 - 0.5 * q;
-            let t2 = t * t;
-            let f = 7.0 / 3.0 * (t2 * t2 * t) * (5.0 * q + 2.0);
-            if q < 2.0 { f } else { 0.0 }
-        };
-        [one(q[0]), one(q[1])]
     }
     #[inline(always)]
     fn w4<L: Lanes>(q: L) -> L {

@@ -17,6 +17,8 @@ fn t7(q: f64) -> f64 {
     t4 * t2 * t
 }
 
+// `w2` / `f2`: the trait's per-lane defaults (the scalar forms below inline to the same
+// instructions per lane).
 impl Kernel for WendlandC6 {
     const KIND: KernelKind = KernelKind::WendlandC6;
     const SUPPORT: f64 = 2.0;
@@ -43,24 +45,6 @@ impl Kernel for WendlandC6 {
         } else {
             0.0
         }
-    }
-    #[inline(always)]
-    fn w2(q: [f64; 2]) -> [f64; 2] {
-        // Branch-free, lane by lane the same operations as `w`.
-        let one = |q: f64| {
-            let t = 1.0 - 0.5 * q;
-            let w = t7(q) * t * (((4.0 * q + 25.0 / 4.0) * q + 4.0) * q + 1.0);
-            if q < 2.0 { w } else { 0.0 }
-        };
-        [one(q[0]), one(q[1])]
-    }
-    #[inline(always)]
-    fn f2(q: [f64; 2]) -> [f64; 2] {
-        let one = |q: f64| {
-            let f = 11.0 / 4.0 * t7(q) * ((8.0 * q + 7.0) * q + 2.0);
-            if q < 2.0 { f } else { 0.0 }
-        };
-        [one(q[0]), one(q[1])]
     }
     #[inline(always)]
     fn w4<L: Lanes>(q: L) -> L {
