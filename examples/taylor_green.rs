@@ -61,6 +61,9 @@ struct Args {
     /// Weight the dissipation's pairs with the fourth-moment correction (`FourthMomentCorrected`).
     #[arg(long)]
     fourth_moment: bool,
+    /// The pressure force with Bonet & Lok's (1999) kernel-gradient correction (`BonetLok1999`).
+    #[arg(long)]
+    kernel_correction: bool,
     /// Background pressure p_b (Pa).
     #[arg(long, default_value_t = 0.0)]
     background_pressure: f64,
@@ -140,6 +143,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         kernel,
         model,
         fourth_moment: args.fourth_moment,
+        kernel_correction: args.kernel_correction,
         background_pressure: args.background_pressure,
         perturbation: if args.lattice { 0.0 } else { args.perturb },
         relax_iterations: if args.lattice { 0 } else { args.relax },

@@ -67,6 +67,16 @@ pub struct ParticleId(pub u64);
 #[derive(Component, Copy, Clone, Debug, Default, PartialEq, Eq)]
 pub struct Fluid;
 
+/// Marks a fluid particle of a distributed run that another rank owns: a copy of its state,
+/// made at the start of the step by the halo exchange
+/// ([`systems::decomposition`](crate::systems::decomposition)) so that the owned particles
+/// near the slab faces see complete neighbourhoods. Ghosts take part in every pair sum and are
+/// advanced like owned particles within the step, and are dropped at the start of the next;
+/// whole-system reductions (time step, diagnostics, output) skip them
+/// (`Without<Ghost>`), and so should a user system that sums over the particles.
+#[derive(Component, Copy, Clone, Debug, Default, PartialEq, Eq)]
+pub struct Ghost;
+
 /// Where the particle sits in this step's cell-ordered arrays (written by the neighbour
 /// system). Pair systems gather into and scatter from those arrays through it.
 #[derive(Component, Copy, Clone, Debug, Default, PartialEq, Eq)]

@@ -224,6 +224,17 @@ pub enum SphError {
         /// The snapshot of that step, for a run with output.
         snapshot: Option<String>,
     },
+    /// Another rank of a distributed run failed ([`crate::distributed`]): this rank stopped at
+    /// the same step, cleanly.
+    #[error("rank {rank} of {size} failed: {message}")]
+    OnRank {
+        /// The rank that failed (the lowest, if several did).
+        rank: usize,
+        /// Ranks in the run.
+        size: usize,
+        /// Its error.
+        message: String,
+    },
     /// A snapshot does not fit the simulation it is loaded into.
     #[error("cannot restart from {path}: {reason}")]
     Restart {

@@ -3,6 +3,7 @@
 pub mod builder;
 pub mod components;
 pub mod dim;
+pub mod distributed;
 pub mod eos;
 pub mod error;
 pub mod kernel;
@@ -31,6 +32,7 @@ pub mod prelude {
     pub use crate::builder::SimulationBuilder;
     pub use crate::components::*;
     pub use crate::dim::{D2, D3, Dim, Vector};
+    pub use crate::distributed::{Communicator, Ranks, ThreadRanks};
     pub use crate::eos::{
         Eos, EquationOfState, IdealGas, Mechanical, ThermoState, WeaklyCompressible,
     };
@@ -62,7 +64,9 @@ pub mod prelude {
     pub use crate::systems::integrate::{kick, kick_drift};
     pub use crate::systems::neighbours::find_neighbours;
     pub use crate::systems::output::write_output;
-    pub use crate::systems::pressure::{PressureForce, clear_forces, pressure_force};
+    pub use crate::systems::pressure::{
+        BonetLok1999, PressureForce, clear_forces, corrected_pressure_force, pressure_force,
+    };
     pub use crate::systems::shifting::{ParticleShifting, ShiftingWork};
     pub use crate::systems::timestep::time_step;
     pub use crate::systems::walls::motion::{

@@ -45,6 +45,14 @@ pub struct NeighbourList<D: Dim> {
     /// A pair of distinct particles at the same position (dense indices), if the last build
     /// found one: their pair direction `e_ij` is undefined.
     pub coincident: Option<(usize, usize)>,
+    /// The bounds and point count of the whole system when this list holds only part of it
+    /// (a rank of a distributed run): the cell grid is then the one the whole system would
+    /// get, so that every particle's neighbours come in the same order as on one rank.
+    /// `None`: the grid is fitted to the points given.
+    pub frame: Option<GridFrame>,
+    /// `ghost[d]`: whether the particle at dense index `d` is a [`Ghost`](crate::components::Ghost)
+    /// (another rank's particle; empty when there are none). Written by the neighbour system.
+    pub ghost: Vec<bool>,
     /// Candidate pairs the last build tested (distance computations; the self pairs not
     /// counted): the build's work, against [`pair_count`](Self::pair_count) found.
     pub candidates: usize,
@@ -71,6 +79,8 @@ impl<D: Dim> Default for NeighbourList<D> {
             radius: 0.0,
             domain: Domain::unbounded(),
             coincident: None,
+            frame: None,
+            ghost: Vec::new(),
             candidates: 0,
             blocks: Vec::new(),
             coords: Default::default(),
@@ -79,6 +89,36 @@ impl<D: Dim> Default for NeighbourList<D> {
             fill: Vec::new(),
             order: Vec::new(),
         }
+    }
+}
+
+/// The axis-aligned bounds (m) and the number of points of a whole system, of which a
+/// [`NeighbourList`] may hold a part (see [`NeighbourList::frame`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GridFrame {
+    /// Smallest coordinate per axis (m).
+    pub lower: [f64; 3],
+    /// Largest coordinate per axis (m).
+    pub upper: [f64; 3],
+    /// Number of points (fluid and wall).
+    pub points: usize,
+}
+
+impl GridFrame {
+    /// The bounds and count of `points`.
+    pub fn of<D: Dim>(points: &[D::Vector]) -> Self {
+        let mut f = GridFrame {
+            lower: [f64::INFINITY; 3],
+            upper: [f64::NEG_INFINITY; 3],
+            points: points.len(),
+        };
+        for p in points {
+            for k in 0..D::N {
+                f.lower[k] = f.lower[k].min(p.get(k));
+                f.upper[k] = f.upper[k].max(p.get(k));
+            }
+        }
+        f
     }
 }
 
@@ -119,7 +159,20 @@ struct Grid {
 }
 
 impl Grid {
-    fn new<D: Dim>(points: &[D::Vector], domain: &Domain<D>, radius: f64) -> Self {
+    fn new<D: Dim>(
+        points: &[D::Vector],
+        domain: &Domain<D>,
+        radius: f64,
+        frame: Option<&GridFrame>,
+    ) -> Self {
+        let local;
+        let frame = match frame {
+            Some(f) => f,
+            None => {
+                local = GridFrame::of::<D>(points);
+                &local
+            }
+        };
         let mut g = Grid {
             origin: [0.0; 3],
             inv_size: [0.0; 3],
@@ -139,18 +192,14 @@ impl Grid {
                 g.origin[k] = domain.lower.get(k);
                 extent[k] = domain.length(k);
             } else {
-                let (lo, hi) = points
-                    .iter()
-                    .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
-                        (lo.min(p.get(k)), hi.max(p.get(k)))
-                    });
+                let (lo, hi) = (frame.lower[k], frame.upper[k]);
                 g.origin[k] = if lo.is_finite() { lo } else { 0.0 };
                 extent[k] = if hi >= lo { hi - lo } else { 0.0 };
             }
         }
         // Keep the grid at most a few cells per particle: a sparse cloud gets wider cells
         // (any width >= R is correct with the 3^n stencil).
-        let cap = (4 * points.len() + 64) as f64;
+        let cap = (4 * frame.points + 64) as f64;
         let cells = |size: &[f64; 3]| -> f64 {
             (0..D::N)
                 .map(|k| (extent[k] / size[k]).floor().max(1.0))
@@ -636,6 +685,12 @@ impl<D: Dim> NeighbourList<D> {
         self.walls > 0 && self.wall[i]
     }
 
+    /// Whether the particle at dense index `i` is a ghost (another rank's particle).
+    #[inline(always)]
+    pub fn is_ghost(&self, i: usize) -> bool {
+        !self.ghost.is_empty() && self.ghost[i]
+    }
+
     /// The dense (cell-order) index of the `k`-th point given to the last
     /// [`rebuild`](Self::rebuild).
     pub fn dense_of(&self, k: usize) -> usize {
@@ -665,7 +720,7 @@ impl<D: Dim> NeighbourList<D> {
         );
         self.radius = radius;
         self.domain = domain.clone();
-        let grid = Grid::new::<D>(points, domain, radius);
+        let grid = Grid::new::<D>(points, domain, radius, self.frame.as_ref());
 
         // Stable counting sort by cell.
         self.cell_of.clear();

@@ -26,6 +26,11 @@ pub enum SphSystems {
     /// Prescribed motion: wall bodies placed, with their velocity and acceleration, at the
     /// time of the drifted positions (also before the first force evaluation).
     Kinematics,
+    /// Distributed runs: particles that left this rank's subdomain move to their owner, and
+    /// the halo's ghost copies of the neighbouring ranks' particles arrive, all at the drifted
+    /// state ([`systems::decomposition`](crate::systems::decomposition)). Empty on one
+    /// process.
+    Exchange,
     /// Cell list and neighbour pairs.
     Neighbours,
     /// Summation density and volume (II.13, II.16).
@@ -60,6 +65,7 @@ impl SphSystems {
         match self {
             SphSystems::Drift => "Drift",
             SphSystems::Kinematics => "Kinematics",
+            SphSystems::Exchange => "Exchange",
             SphSystems::Neighbours => "Neighbours",
             SphSystems::Density => "Density",
             SphSystems::Eos => "Eos",
@@ -77,9 +83,10 @@ impl SphSystems {
     }
 
     /// Every set, in order.
-    pub const ALL: [SphSystems; 15] = [
+    pub const ALL: [SphSystems; 16] = [
         SphSystems::Drift,
         SphSystems::Kinematics,
+        SphSystems::Exchange,
         SphSystems::Neighbours,
         SphSystems::Density,
         SphSystems::Eos,

@@ -515,7 +515,25 @@ impl<D: Dim> Simulation<D> {
         self.validate_particles()?;
         self.wrap_into_periodic_box();
         self.schedule.run(&mut self.world);
-        self.take_error()
+        let result = self.take_error();
+        self.agree_across_ranks(result)
+    }
+
+    /// A distributed run's closing agreement of a step ([`Ranks::end_step`]): this rank's
+    /// result, or another rank's failure.
+    ///
+    /// [`Ranks::end_step`]: crate::distributed::Ranks::end_step
+    fn agree_across_ranks(&mut self, result: SphResult<()>) -> SphResult<()> {
+        let Some(ranks) = self
+            .world
+            .get_resource::<crate::distributed::Ranks>()
+            .filter(|r| r.size() > 1)
+            .cloned()
+        else {
+            return result;
+        };
+        ranks.end_step(result.as_ref().err())?;
+        result
     }
 
     /// Puts every particle placed outside a periodic box back into it (its periodic image),
@@ -572,6 +590,7 @@ impl<D: Dim> Simulation<D> {
         let span = tracing::debug_span!("step", step, time).entered();
         self.schedule.run(&mut self.world);
         let result = self.take_error();
+        let result = self.agree_across_ranks(result);
         match &result {
             Ok(()) => {
                 let c = self.world.resource::<Clock>();
@@ -636,7 +655,13 @@ impl<D: Dim> Simulation<D> {
         };
         let _ = out.flush_diagnostics::<D>(&mut self.world);
         let _ = out.write_failure::<D>(&mut self.world, error);
-        if self.last_good.restore(&mut self.world) {
+        // A distributed run's step changed the particles a rank holds, and the refresh below
+        // would wait for the other ranks: the failing state is all this rank leaves.
+        let distributed = self
+            .world
+            .get_resource::<crate::distributed::Ranks>()
+            .is_some_and(|r| r.size() > 1);
+        if !distributed && self.last_good.restore(&mut self.world) {
             // The continuity form's density is state (restored above); summation's is not.
             let summation = !matches!(
                 self.world.get_resource::<DensityForm>(),
@@ -688,11 +713,21 @@ impl<D: Dim> Simulation<D> {
 
     /// Loads a `particles/` snapshot (written by a run of the same dimension) into this
     /// simulation, which must hold no particles yet, and continues from it: stepping on
-    /// reproduces the original run bit for bit.
+    /// reproduces the original run bit for bit. A snapshot of a run split over ranks is read
+    /// whole (the same step's files of every rank, `step-<step>.r*.parquet`), so that a run
+    /// on any number of ranks, one included, continues it.
     pub fn restart_from(&mut self, path: impl AsRef<std::path::Path>) -> SphResult<()> {
         let path = path.as_ref();
-        let snapshot = crate::output::restart::read_snapshot(path)?;
+        let snapshot = crate::output::restart::read_snapshot_parts(path)?;
         snapshot.restore::<D>(&mut self.world, path)?;
+        // Every rank now holds the whole snapshot: the decomposition starts afresh, on
+        // whatever number of ranks this run has.
+        if let Some(mut d) = self
+            .world
+            .get_resource_mut::<crate::systems::decomposition::Decomposition>()
+        {
+            *d = Default::default();
+        }
         let c = self.world.resource::<Clock>();
         tracing::info!(path = %path.display(), step = c.step, time = c.time, "restarted from a snapshot");
         self.schedule

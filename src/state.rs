@@ -83,6 +83,32 @@ macro_rules! integrator_state {
                 $( bundle.$field = $comp(self.$field); )*
             }
 
+            /// Appends the state's values to `out`, in [`columns`](Self::columns) order (what a
+            /// distributed run sends when a particle changes rank or becomes a ghost).
+            pub fn push_values(&self, out: &mut Vec<f64>) {
+                $(
+                    for k in 0..<$value as StateValue>::COMPONENTS {
+                        out.push(self.$field.component(k));
+                    }
+                )*
+            }
+
+            /// Number of values [`push_values`](Self::push_values) appends.
+            pub fn value_count() -> usize {
+                0 $( + <$value as StateValue>::COMPONENTS )*
+            }
+
+            /// The state from values in [`columns`](Self::columns) order.
+            pub fn from_values(values: &mut impl Iterator<Item = f64>) -> Self {
+                let mut s = Self::default();
+                $(
+                    for k in 0..<$value as StateValue>::COMPONENTS {
+                        s.$field.set_component(k, values.next().unwrap_or(f64::NAN));
+                    }
+                )*
+                s
+            }
+
             /// The particle-table column names of the state, for dimension `D`, in order.
             pub fn columns() -> Vec<&'static str> {
                 let mut names = Vec::new();
@@ -220,6 +246,10 @@ mod tests {
             values.iter().find(|(n, _)| *n == name).unwrap().1
         });
         assert_eq!(back, s);
+        let mut flat = Vec::new();
+        s.push_values(&mut flat);
+        assert_eq!(flat.len(), ParticleState::<D3>::value_count());
+        assert_eq!(ParticleState::<D3>::from_values(&mut flat.into_iter()), s);
         let mut arrays = StateArrays::<D2>::default();
         for k in 0..3 {
             arrays.push(ParticleState {

@@ -2,8 +2,9 @@
 //! extremes. Sums run over fixed chunks of particles in query order (in parallel), and the
 //! chunks' partial sums are added in chunk order, so they do not depend on the thread count.
 
-use crate::components::{Density, Entropy, Fluid, Mass, Position, Velocity, ViscousHeating};
+use crate::components::{Density, Entropy, Fluid, Ghost, Mass, Position, Velocity, ViscousHeating};
 use crate::dim::{Dim, Vector};
+use crate::distributed::{Ranks, ranks_of};
 use crate::eos::Eos;
 use crate::resources::{BodyForce, Clock, Diagnostics, DiagnosticsLog};
 use bevy_ecs::prelude::*;
@@ -87,6 +88,51 @@ impl Partial {
     }
 }
 
+impl Partial {
+    /// The sums of every rank, added in rank order (the same on every rank; equal to the
+    /// one-rank sums to round-off), and the extremes (exact).
+    fn reduce(&mut self, ranks: &Ranks) -> crate::error::SphResult<()> {
+        let mut sums = [
+            self.kinetic,
+            self.internal.value(),
+            self.potential.value(),
+            self.magnitude,
+            self.momentum.x,
+            self.momentum.y,
+            self.momentum.z,
+            self.angular_momentum.x,
+            self.angular_momentum.y,
+            self.angular_momentum.z,
+            self.dissipation,
+            self.particles as f64,
+        ];
+        ranks.sum(&mut sums)?;
+        let mut extremes = [self.u2_max, -self.min_density, self.max_density];
+        ranks.max(&mut extremes)?;
+        let [k, i, p, mag, mx, my, mz, lx, ly, lz, d, n] = sums;
+        *self = Partial {
+            kinetic: k,
+            internal: Neumaier {
+                sum: i,
+                compensation: 0.0,
+            },
+            potential: Neumaier {
+                sum: p,
+                compensation: 0.0,
+            },
+            magnitude: mag,
+            momentum: DVec3::new(mx, my, mz),
+            angular_momentum: DVec3::new(lx, ly, lz),
+            dissipation: d,
+            u2_max: extremes[0],
+            min_density: -extremes[1],
+            max_density: extremes[2],
+            particles: n as u64,
+        };
+        Ok(())
+    }
+}
+
 /// Particles per chunk of the diagnostics' sums: fixed, so the sums do not depend on the
 /// number of threads.
 const CHUNK: usize = 4096;
@@ -100,6 +146,8 @@ pub fn diagnostics<D: Dim>(
     wall_work: Option<Res<crate::systems::walls::work::WallWork>>,
     mut diag: ResMut<Diagnostics>,
     mut log: ResMut<DiagnosticsLog>,
+    ranks: Option<Res<Ranks>>,
+    mut status: ResMut<crate::resources::RunStatus>,
     particles: Query<
         (
             &Mass,
@@ -109,7 +157,7 @@ pub fn diagnostics<D: Dim>(
             &Entropy,
             &ViscousHeating,
         ),
-        With<Fluid>,
+        (With<Fluid>, Without<Ghost>),
     >,
 ) {
     let g = body.map(|b| b.0);
@@ -187,6 +235,12 @@ pub fn diagnostics<D: Dim>(
             }
             total.merge(&p);
         }
+    }
+    if let Some(ranks) = ranks_of(ranks.as_deref())
+        && let Err(e) = total.reduce(ranks)
+    {
+        status.fail(e);
+        return;
     }
     let Partial {
         kinetic,

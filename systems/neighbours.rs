@@ -1,11 +1,12 @@
 //! Neighbour search: rebuilds the cell-ordered [`NeighbourList`] and each particle's
 //! [`DenseIndex`] every step.
 
-use crate::components::{DenseIndex, Fluid, ParticleId, Position, Wall};
+use crate::components::{DenseIndex, Fluid, Ghost, ParticleId, Position, Wall};
 use crate::dim::{Dim, Vector};
+use crate::distributed::{Ranks, ranks_of};
 use crate::error::SphError;
 use crate::kernel::SmoothingKernel;
-use crate::neighbours::NeighbourList;
+use crate::neighbours::{GridFrame, NeighbourList};
 use crate::resources::{Clock, Domain, RunStatus};
 use bevy_ecs::prelude::*;
 
@@ -15,28 +16,48 @@ pub struct NeighbourScratch<D: Dim> {
     points: Vec<D::Vector>,
     ids: Vec<u64>,
     wall: Vec<bool>,
+    ghost: Vec<bool>,
 }
 
 /// Bins the fluid and wall particles, sorts them by cell and lists the pairs within the
 /// kernel support `R = support * h`. Fails (through [`RunStatus`]) on a non-finite position or
 /// a particle outside a bounded domain.
+///
+/// In a distributed run ([`Ranks`]) the grid is the whole system's: its bounds and point
+/// count (owned fluid particles and the walls, which every rank holds) are reduced over the
+/// ranks, so that the cells, and with them the order of every neighbour list, are those of
+/// the one-rank run.
 pub fn find_neighbours<D: Dim>(
     mut list: ResMut<NeighbourList<D>>,
     kernel: Res<SmoothingKernel>,
     domain: Res<Domain<D>>,
     clock: Res<Clock>,
     mut status: ResMut<RunStatus>,
+    ranks: Option<Res<Ranks>>,
+    decomposition: Option<Res<crate::systems::decomposition::Decomposition>>,
     mut particles: Query<
-        (&Position<D>, &ParticleId, &mut DenseIndex, Has<Wall>),
+        (
+            &Position<D>,
+            &ParticleId,
+            &mut DenseIndex,
+            Has<Wall>,
+            Has<Ghost>,
+        ),
         Or<(With<Fluid>, With<Wall>)>,
     >,
     mut scratch: Local<NeighbourScratch<D>>,
 ) {
-    let NeighbourScratch { points, ids, wall } = &mut *scratch;
+    let NeighbourScratch {
+        points,
+        ids,
+        wall,
+        ghost,
+    } = &mut *scratch;
     points.clear();
     ids.clear();
     wall.clear();
-    for (r, id, _, is_wall) in &particles {
+    ghost.clear();
+    for (r, id, _, is_wall, is_ghost) in &particles {
         if !r.0.is_finite() || !domain.contains(r.0) {
             let position: Vec<f64> = (0..D::N).map(|k| r.0.get(k)).collect();
             status.fail(if r.0.is_finite() {
@@ -64,9 +85,37 @@ pub fn find_neighbours<D: Dim>(
         points.push(r.0);
         ids.push(id.0);
         wall.push(is_wall);
+        ghost.push(is_ghost);
     }
     if !wall.iter().any(|&w| w) {
         wall.clear();
+    }
+    list.frame = None;
+    // Before the first exchange every rank holds the whole scene: nothing to reduce.
+    let partitioned = decomposition.is_some_and(|d| d.started());
+    if let Some(ranks) = ranks_of(ranks.as_deref()).filter(|_| partitioned) {
+        // Bounds over everything present (ghosts are other ranks' owned particles), count of
+        // the owned fluid, and of the walls on rank 0 only (every rank holds them all).
+        let mut frame = GridFrame::of::<D>(points);
+        let owned = (0..points.len())
+            .filter(|&k| !ghost[k] && (ranks.rank() == 0 || wall.is_empty() || !wall[k]))
+            .count();
+        let mut extremes = [0.0; 6];
+        for k in 0..3 {
+            extremes[k] = -frame.lower[k];
+            extremes[3 + k] = frame.upper[k];
+        }
+        let mut count = [owned as f64];
+        if let Err(e) = ranks.max(&mut extremes).and_then(|_| ranks.sum(&mut count)) {
+            status.fail(e);
+            return;
+        }
+        for k in 0..3 {
+            frame.lower[k] = -extremes[k];
+            frame.upper[k] = extremes[3 + k];
+        }
+        frame.points = count[0] as usize;
+        list.frame = Some(frame);
     }
     list.rebuild_with_walls(points, ids, wall, &domain, kernel.radius());
     if let Some((a, b)) = list.coincident {
@@ -78,8 +127,17 @@ pub fn find_neighbours<D: Dim>(
             position: (0..D::N).map(|k| list.positions[a].get(k)).collect(),
         });
     }
-    for ((_, _, mut dense, _), &d) in particles.iter_mut().zip(&list.dense) {
+    for ((_, _, mut dense, _, _), &d) in particles.iter_mut().zip(&list.dense) {
         dense.0 = d;
+    }
+    list.ghost.clear();
+    if ghost.iter().any(|&g| g) {
+        let mut flags = std::mem::take(&mut list.ghost);
+        flags.resize(ghost.len(), false);
+        for (k, &g) in ghost.iter().enumerate() {
+            flags[list.dense[k] as usize] = g;
+        }
+        list.ghost = flags;
     }
 }
 

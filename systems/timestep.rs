@@ -6,8 +6,11 @@
 //! shear viscosity alone would under-estimate the limit by a factor 3 for MCG.
 //! Also the run's check for non-finite velocities and forces.
 
-use crate::components::{Density, Fluid, Force, Mass, ParticleId, Position, Pressure, Velocity};
+use crate::components::{
+    Density, Fluid, Force, Ghost, Mass, ParticleId, Position, Pressure, Velocity,
+};
 use crate::dim::{Dim, Vector};
+use crate::distributed::{Ranks, ranks_of};
 use crate::eos::Eos;
 use crate::error::SphError;
 use crate::kernel::SmoothingKernel;
@@ -150,6 +153,7 @@ pub fn time_step<D: Dim>(
     dissipation: Option<Res<Viscosity>>,
     mut status: ResMut<RunStatus>,
     mut report: ResMut<StepReport>,
+    ranks: Option<Res<Ranks>>,
     particles: Query<
         (
             &ParticleId,
@@ -160,7 +164,7 @@ pub fn time_step<D: Dim>(
             &Density,
             &Pressure,
         ),
-        With<Fluid>,
+        (With<Fluid>, Without<Ghost>),
     >,
 ) {
     let band = checks
@@ -234,15 +238,29 @@ pub fn time_step<D: Dim>(
         }
     }
     let Extremes {
-        u2_max,
-        a2_max,
-        rho_min,
+        mut u2_max,
+        mut a2_max,
+        mut rho_min,
         bad,
     } = all;
+    let mut c_max = eos_summary.max_sound_speed;
+    // A distributed run: the extremes of every rank (exact in any order), before the limits,
+    // which are not monotone in all of them together. An offender here fails this rank alone,
+    // and the others learn it at their next agreement.
+    if let Some(ranks) = ranks_of(ranks.as_deref())
+        && bad.is_none()
+    {
+        let mut e = [u2_max, a2_max, -rho_min, c_max];
+        if let Err(err) = ranks.max(&mut e) {
+            status.fail(err);
+            return;
+        }
+        [u2_max, a2_max, rho_min, c_max] = [e[0], e[1], -e[2], e[3]];
+    }
     let h = kernel.h;
     let mu_l = dissipation.map_or(0.0, |d| d.longitudinal().max(d.mu));
     let limits = StepLimits {
-        acoustic: stepping.cfl * h / (eos_summary.max_sound_speed + u2_max.sqrt()),
+        acoustic: stepping.cfl * h / (c_max + u2_max.sqrt()),
         viscous: if mu_l > 0.0 {
             stepping.viscous * rho_min * h * h / mu_l
         } else {

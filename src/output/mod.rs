@@ -542,9 +542,24 @@ impl ParquetOutput {
             all.extend(arrays);
             RecordBatch::try_new(Arc::new(Schema::new(fields)), all)
         };
-        world.resource_mut::<NeighbourList<D>>().ids = ids;
         let path = self.config.dir.join(table);
         let batch = batch.map_err(|e| SphError::parquet(&path, e))?;
+        // A distributed run: this rank's own fluid particles, and the walls (which every rank
+        // holds) on rank 0 only.
+        let batch = {
+            let list = world.resource::<NeighbourList<D>>();
+            let walls_here = self.config.rank == 0 || list.walls == 0;
+            if list.ghost.is_empty() && walls_here {
+                batch
+            } else {
+                let keep: arrow_array::BooleanArray = (0..ids.len())
+                    .map(|d| Some(!list.is_ghost(d) && (walls_here || !list.is_wall(d))))
+                    .collect();
+                arrow_select::filter::filter_record_batch(&batch, &keep)
+                    .map_err(|e| SphError::parquet(&path, e))?
+            }
+        };
+        world.resource_mut::<NeighbourList<D>>().ids = ids;
         let metadata = world
             .get_resource::<RunMetadata>()
             .cloned()
@@ -589,7 +604,12 @@ impl ParquetOutput {
                 log.last().map(|d| d.step).or(flushed),
             )
         };
-        if rows.is_empty() {
+        // A distributed run's diagnostics are reduced over the ranks: rank 0 writes them.
+        let reduced_elsewhere = self.config.rank != 0
+            && world
+                .get_resource::<crate::distributed::Ranks>()
+                .is_some_and(|r| r.size() > 1);
+        if rows.is_empty() || reduced_elsewhere {
             self.diagnostics_flushed = logged;
             return Ok(None);
         }

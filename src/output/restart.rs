@@ -130,6 +130,67 @@ pub fn read_snapshot(path: &Path) -> SphResult<Snapshot> {
     read_snapshot_from(file, path)
 }
 
+/// The files of one step of a distributed run's `particles/` table: `path` and its siblings
+/// `step-<step>.r<rank>.parquet` of every rank, in rank order (just `path` for any other
+/// name, or when it has none).
+pub fn snapshot_parts(path: &Path) -> SphResult<Vec<std::path::PathBuf>> {
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+    let Some(step) = name
+        .strip_suffix(".parquet")
+        .and_then(|n| n.rsplit_once(".r"))
+        .filter(|(s, r)| s.starts_with("step-") && r.chars().all(|c| c.is_ascii_digit()))
+        .map(|(s, _)| format!("{s}.r"))
+    else {
+        return Ok(vec![path.to_path_buf()]);
+    };
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let mut parts: Vec<std::path::PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| SphError::io("listing", dir, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .and_then(|n| n.strip_prefix(&step))
+                .and_then(|r| r.strip_suffix(".parquet"))
+                .is_some_and(|r| !r.is_empty() && r.chars().all(|c| c.is_ascii_digit()))
+        })
+        .collect();
+    parts.sort();
+    if parts.is_empty() {
+        parts.push(path.to_path_buf());
+    }
+    Ok(parts)
+}
+
+/// Reads one step of a run's `particles/` table as one snapshot: the file `path` and, for a
+/// run split over ranks, the same step's files of every other rank (see [`snapshot_parts`]),
+/// their rows joined in rank order, the metadata of the first.
+pub fn read_snapshot_parts(path: &Path) -> SphResult<Snapshot> {
+    let parts = snapshot_parts(path)?;
+    if parts.len() == 1 {
+        return read_snapshot(&parts[0]);
+    }
+    let snapshots: Vec<Snapshot> = parts
+        .iter()
+        .map(|p| read_snapshot(p))
+        .collect::<SphResult<_>>()?;
+    let schema = snapshots[0].batch.schema();
+    for (s, p) in snapshots.iter().zip(&parts) {
+        if s.batch.schema().fields() != schema.fields() {
+            return Err(SphError::Restart {
+                path: p.display().to_string(),
+                reason: format!("its columns differ from those of {}", parts[0].display()),
+            });
+        }
+    }
+    let batch = arrow_select::concat::concat_batches(&schema, snapshots.iter().map(|s| &s.batch))
+        .map_err(|e| SphError::parquet(path, e))?;
+    Ok(Snapshot {
+        batch,
+        metadata: snapshots.into_iter().next().expect("parts").metadata,
+    })
+}
+
 /// An Arrow array type a restart reads, with the data type it names in errors.
 trait Column: Array + 'static {
     const TYPE: DataType;

@@ -44,6 +44,9 @@ pub struct TaylorGreen {
     pub fourth_moment: bool,
     /// Background pressure (Pa).
     pub background_pressure: f64,
+    /// The pressure force with Bonet & Lok's (1999) kernel-gradient correction
+    /// ([`BonetLok1999`](crate::systems::pressure::BonetLok1999)) instead of II.19 as written.
+    pub kernel_correction: bool,
     /// Particle shifting, if any.
     pub shifting: Option<ParticleShifting>,
     /// The entropy equation (II.12), if any: with it the kinetic energy the dissipation
@@ -72,6 +75,7 @@ impl Default for TaylorGreen {
             model: PaperDissipation::MonaghanClearyGingold,
             fourth_moment: false,
             background_pressure: 0.0,
+            kernel_correction: false,
             shifting: Some(ParticleShifting {
                 coefficient: 0.25,
                 ..Default::default()
@@ -133,6 +137,18 @@ impl TaylorGreen {
 
     /// Builds the scene, optionally with Parquet output.
     pub fn build(&self, output: Option<OutputConfig>) -> SphResult<Simulation<D2>> {
+        self.build_with(output, |b| b)
+    }
+
+    /// Builds the scene with `extra` applied to the builder before the output is added (a
+    /// distributed run's decomposition plugin, a user's probe).
+    pub fn build_with(
+        &self,
+        output: Option<OutputConfig>,
+        extra: impl FnOnce(
+            crate::builder::SimulationBuilder<D2>,
+        ) -> crate::builder::SimulationBuilder<D2>,
+    ) -> SphResult<Simulation<D2>> {
         let dx = 1.0 / self.nx as f64;
         let mut b = Simulation::<D2>::builder()
             .name("taylor_green")
@@ -149,12 +165,16 @@ impl TaylorGreen {
         } else {
             b.paper_dissipation(self.model, 1.0 / self.re)
         };
+        if self.kernel_correction {
+            b = b.add_plugin(crate::systems::pressure::BonetLok1999);
+        }
         if let Some(s) = self.shifting {
             b = b.particle_shifting(s);
         }
         if let Some(e) = self.entropy {
             b = b.entropy(e);
         }
+        b = extra(b);
         if let Some(o) = output {
             b = b.output(o);
         }

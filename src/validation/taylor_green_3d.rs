@@ -114,6 +114,18 @@ impl TaylorGreen3d {
 
     /// Builds the scene, optionally with Parquet output.
     pub fn build(&self, output: Option<OutputConfig>) -> SphResult<Simulation<D3>> {
+        self.build_with(output, |b| b)
+    }
+
+    /// Builds the scene with `extra` applied to the builder before the output is added (a
+    /// distributed run's decomposition plugin).
+    pub fn build_with(
+        &self,
+        output: Option<OutputConfig>,
+        extra: impl FnOnce(
+            crate::builder::SimulationBuilder<D3>,
+        ) -> crate::builder::SimulationBuilder<D3>,
+    ) -> SphResult<Simulation<D3>> {
         let (dx, side) = (self.dx(), self.side());
         let domain = Domain::<D3>::periodic(DVec3::ZERO, DVec3::splat(side));
         let mut b = Simulation::<D3>::builder()
@@ -128,6 +140,7 @@ impl TaylorGreen3d {
         if let Some(e) = self.entropy {
             b = b.entropy(e);
         }
+        b = extra(b);
         if let Some(o) = output {
             b = b.output(o);
         }

@@ -663,7 +663,8 @@ pub fn friction_power<D: Dim, K: Kernel, M: DissipationModel, W: PairWeights<D>>
         }
         let (slip, vw) = vel[w];
         list.for_each_neighbour(w, |f, rwf| {
-            if list.is_wall(f) {
+            // A ghost's pairs are its owner's to count (distributed runs).
+            if list.is_wall(f) || list.is_ghost(f) {
                 return;
             }
             let (uf, vf) = vel[f];

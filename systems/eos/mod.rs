@@ -7,7 +7,7 @@
 //! speed, the energy diagnostics). A new equation of state is a type implementing
 //! [`EquationOfState`] and `Resource`, in any crate.
 
-use crate::components::{Density, Entropy, Fluid, Pressure, Temperature};
+use crate::components::{Density, Entropy, Fluid, Ghost, Pressure, Temperature};
 use crate::dim::Dim;
 use crate::eos::{Eos, EquationOfState};
 use crate::error::{SphError, SphResult};
@@ -64,7 +64,8 @@ impl<D: Dim, E: EquationOfState + Resource + Clone> SphPlugin<D> for EosPlugin<E
 /// What the EOS pass found that the time-step control needs.
 #[derive(Resource, Copy, Clone, Debug, Default, PartialEq)]
 pub struct EosSummary {
-    /// Largest isentropic sound speed over the particles (m/s).
+    /// Largest isentropic sound speed over the particles this rank owns (m/s; ghosts of a
+    /// distributed run left out: the time step reduces it over the ranks).
     pub max_sound_speed: f64,
 }
 
@@ -73,7 +74,11 @@ pub struct EosSummary {
 pub fn equation_of_state<E: EquationOfState + Resource>(
     eos: Res<E>,
     mut summary: ResMut<EosSummary>,
-    mut particles: Query<(&Density, &Entropy, &mut Pressure, &mut Temperature), With<Fluid>>,
+    mut particles: Query<
+        (&Density, &Entropy, &mut Pressure, &mut Temperature),
+        (With<Fluid>, Without<Ghost>),
+    >,
+    mut ghosts: Query<(&Density, &Entropy, &mut Pressure, &mut Temperature), With<Ghost>>,
 ) {
     let eos = &*eos;
     let one = |rho: &Density, s: &Entropy, p: &mut Pressure, t: &mut Temperature| {
@@ -111,6 +116,9 @@ pub fn equation_of_state<E: EquationOfState + Resource>(
             c
         }
     };
+    for (rho, s, mut p, mut t) in &mut ghosts {
+        one(rho, s, &mut p, &mut t);
+    }
     summary.max_sound_speed = c_max;
 }
 

@@ -23,7 +23,12 @@ impl<D: Dim> SphPlugin<D> for OutputConfig {
         m.set("codec", self.codec.name());
     }
     fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
-        let out = ParquetOutput::open(self.clone())?;
+        let mut config = self.clone();
+        // A distributed run: file names carry this process's rank.
+        if let Some(r) = sim.world().get_resource::<crate::distributed::Ranks>() {
+            config.rank = r.rank() as u32;
+        }
+        let out = ParquetOutput::open(config)?;
         sim.world_mut().insert_resource(out);
         sim.add_system(SphSystems::Output, write_output::<D>);
         Ok(())

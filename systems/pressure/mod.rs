@@ -5,6 +5,10 @@
 //! the Pressure set) zeroes each step: a scene may replace or drop the pressure force and
 //! the accumulator still starts from zero.
 
+pub mod bonet_lok1999;
+
+pub use bonet_lok1999::{BonetLok1999, corrected_pressure_force};
+
 use crate::components::{DenseIndex, Fluid, Force, Pressure, Volume, Wall};
 use crate::dim::{Dim, Vector};
 use crate::error::SphResult;
@@ -113,7 +117,7 @@ impl<D: Dim, K: Kernel> ParticleLoop for PressureSums<'_, D, K> {
 pub fn pressure_force<D: Dim>(
     list: Res<NeighbourList<D>>,
     kernel: Res<SmoothingKernel>,
-    mut particles: Query<(&DenseIndex, &Pressure, &Volume, &mut Force<D>), With<Fluid>>,
+    mut particles: PressureParticles<D>,
     walls: Query<(&DenseIndex, &Pressure, &Volume), (With<Wall>, Without<Fluid>)>,
     mut scratch: Local<PressureScratch<D>>,
 ) {
@@ -127,7 +131,25 @@ pub fn pressure_force<D: Dim>(
             .chain(walls.iter().map(|(d, p, v)| (d.0, p.0 * v.0 * v.0))),
     );
     with_kernel!(kernel.kind, K => pressure_sums::<D, K>(&list, kernel.h, pv2, force));
-    let force = &*force;
+    add_to_forces(&mut particles, force);
+}
+
+/// The fluid particles a pressure system reads and pushes.
+pub(crate) type PressureParticles<'w, 's, D> = Query<
+    'w,
+    's,
+    (
+        &'static DenseIndex,
+        &'static Pressure,
+        &'static Volume,
+        &'static mut Force<D>,
+    ),
+    With<Fluid>,
+>;
+
+/// `F_i += force[dense index of i]` for every fluid particle, in parallel over bevy's table
+/// slices.
+pub(crate) fn add_to_forces<D: Dim>(particles: &mut PressureParticles<D>, force: &[D::Vector]) {
     match particles.contiguous_iter_mut() {
         Ok(tables) => {
             for (d, _, _, mut f) in tables {
@@ -141,7 +163,7 @@ pub fn pressure_force<D: Dim>(
             }
         }
         Err(_) => {
-            for (d, _, _, mut f) in &mut particles {
+            for (d, _, _, mut f) in particles.iter_mut() {
                 f.0 += force[d.0 as usize];
             }
         }

@@ -13,10 +13,11 @@
 
 use crate::components::{DenseIndex, Fluid, Mass, Position, Pressure, Velocity, Volume, Wall};
 use crate::dim::{Dim, Vector};
+use crate::distributed::{Ranks, ranks_of};
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
 use crate::resources::DensityForm;
-use crate::resources::{Clock, Domain};
+use crate::resources::{Clock, Domain, RunStatus};
 use crate::systems::gather;
 use crate::with_kernel;
 use bevy_ecs::prelude::*;
@@ -163,6 +164,8 @@ pub fn shift_particles<D: Dim>(
     domain: Res<Domain<D>>,
     density_form: Option<Res<DensityForm>>,
     mut work_done: ResMut<ShiftingWork>,
+    ranks: Option<Res<Ranks>>,
+    mut status: ResMut<RunStatus>,
     mut particles: Query<
         (
             &DenseIndex,
@@ -194,11 +197,19 @@ pub fn shift_particles<D: Dim>(
             .map(|(d, v, ..)| (d.0, v.0))
             .chain(walls.iter().map(|(d, v, _)| (d.0, v.0))),
     );
-    let u_max = particles
+    // Over the particles this rank owns, then over the ranks (exact: a maximum).
+    let mut u2_max = [particles
         .iter()
+        .filter(|(d, ..)| !list.is_ghost(d.0 as usize))
         .map(|(_, _, _, _, u, _)| u.0.length_squared())
-        .fold(0.0, f64::max)
-        .sqrt();
+        .fold(0.0, f64::max)];
+    if let Some(ranks) = ranks_of(ranks.as_deref())
+        && let Err(e) = ranks.max(&mut u2_max)
+    {
+        status.fail(e);
+        return;
+    }
+    let u_max = u2_max[0].sqrt();
     let diffusion = shifting.coefficient * kernel.h * u_max * clock.dt;
     if diffusion == 0.0 {
         return;
@@ -236,8 +247,9 @@ pub fn shift_particles<D: Dim>(
                 .map(|(d, v, _, p, ..)| (d.0, p.0 * v.0 * v.0)),
         );
         with_kernel!(kernel.kind, K => compression_work::<D, K>(&list, kernel.h, pv2, delta, work));
-        // Summed in index order: independent of the thread count.
-        work_done.mechanical += work.iter().sum::<f64>();
+        // Summed in index order: independent of the thread count. Ghosts are another
+        // rank's to count.
+        work_done.mechanical += owned_sum(&list, work);
     }
     // The kinetic energy of the correction per particle, in `work`'s slots.
     work.clear();
@@ -250,7 +262,21 @@ pub fn shift_particles<D: Dim>(
             u.0 += du[i];
         }
     }
-    work_done.kinetic += work.iter().sum::<f64>();
+    work_done.kinetic += owned_sum(&list, work);
+}
+
+/// `sum_i values[i]` over the particles this rank owns, in index order.
+fn owned_sum<D: Dim>(list: &NeighbourList<D>, values: &[f64]) -> f64 {
+    if list.ghost.is_empty() {
+        values.iter().sum()
+    } else {
+        values
+            .iter()
+            .zip(&list.ghost)
+            .filter(|(_, g)| !**g)
+            .map(|(v, _)| v)
+            .sum()
+    }
 }
 
 #[cfg(test)]

@@ -77,6 +77,7 @@ impl<D: Dim> SphPlugin<D> for WallBoundary {
             .add_system(SphSystems::Neighbours, penetration::wall_penetration::<D>)
             .add_system(SphSystems::Walls, adami2012::extrapolate_walls::<D>)
             .add_system(SphSystems::Walls, work::wall_pressure_power::<D>)
+            .add_system(SphSystems::BodyForces, work::reduce_wall_power)
             .add_system(SphSystems::Kick, work::accumulate_wall_work);
         Ok(())
     }

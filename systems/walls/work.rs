@@ -90,7 +90,8 @@ pub fn wall_pressure_powers<D: Dim, K: Kernel>(
         let (pw, uw) = state[w];
         let mut power = 0.0;
         list.for_each_neighbour(w, |f, rwf| {
-            if list.is_wall(f) {
+            // A ghost's pairs are its owner's to count (distributed runs).
+            if list.is_wall(f) || list.is_ghost(f) {
                 return;
             }
             let (pf, uf) = state[f];
@@ -130,6 +131,24 @@ pub fn wall_pressure_power<D: Dim>(
     with_kernel!(kernel.kind, K => wall_pressure_powers::<D, K>(&list, kernel.h, state, out));
     // In cell order on one thread: the same sum for any thread count.
     work.pressure_power = out.iter().sum();
+}
+
+/// A distributed run: the walls' power summed over the ranks (each counts the pairs of the
+/// fluid particles it owns), so that every rank's [`WallWork`] is the whole system's. In the
+/// BodyForces set, after the pressure and friction powers of the step.
+pub fn reduce_wall_power(
+    ranks: Option<Res<crate::distributed::Ranks>>,
+    mut work: ResMut<WallWork>,
+    mut status: ResMut<crate::resources::RunStatus>,
+) {
+    let Some(ranks) = crate::distributed::ranks_of(ranks.as_deref()) else {
+        return;
+    };
+    let mut p = [work.pressure_power, work.friction_power];
+    match ranks.sum(&mut p) {
+        Ok(()) => [work.pressure_power, work.friction_power] = p,
+        Err(e) => status.fail(e),
+    }
 }
 
 /// `W_walls += dt/2 (P_previous + P_now)`. In the Kick set.

@@ -12,6 +12,7 @@ mod common;
 mod bulk_viscosity;
 mod composition;
 mod conservation;
+mod distributed;
 mod free_surface;
 mod hostile;
 mod parquet;

@@ -1,0 +1,302 @@
+//! A distributed run, either over MPI processes (build with `--features mpi,studies`, start
+//! with `mpirun -n N`) or over `--thread-ranks N` ranks inside one process: the Taylor-Green
+//! vortex (periodic, slabs across the periodic face) or the dam break (walls, gravity,
+//! re-balancing as the column collapses), slab-decomposed with a halo exchange each step.
+//!
+//! Prints, on rank 0, `RESULT case=distributed scene=.. ranks=.. threads=.. particles=..
+//! steps=.. particle_steps_per_s=.. exchange_share=.. bytes_per_rank_step=.. ghosts_per_rank=..
+//! imbalance_max=.. rebalances=..`, and with `--check` also runs the same scene on one rank
+//! (rank 0, after the distributed run) and compares every particle's state bit for bit
+//! (`bit_identical=true`, or exits with status 1). `--fail-on-rank R` makes rank R fail in the
+//! third step (a user system that reports an error), to show every rank stopping with it.
+//!
+//! ```text
+//! cargo run --release --features studies --example distributed -- --thread-ranks 2 --check
+//! cargo build --release --features mpi,studies --example distributed
+//! mpirun -n 3 target/release/examples/distributed --scene dam-break --check
+//! ```
+
+use clap::{Parser, ValueEnum};
+use ecsph::distributed::Communicator;
+use ecsph::prelude::*;
+use ecsph::systems::decomposition::{Decomposition, SlabDecomposition};
+use ecsph::validation::dam_break::DamBreak;
+use ecsph::validation::taylor_green::TaylorGreen;
+use ecsph::validation::taylor_green_3d::TaylorGreen3d;
+use std::sync::Arc;
+use std::time::Instant;
+
+#[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
+enum SceneKind {
+    /// Taylor-Green vortex, Re 100, the default configuration (packed start, shifting, the
+    /// entropy equation).
+    TaylorGreen,
+    /// The wall-impact dam break (Lobovsky et al. 2014 geometry), H = 0.6 m.
+    DamBreak,
+    /// The 3D Taylor-Green vortex, Re 1600 (`n` particles per side of the 2 pi box).
+    TaylorGreen3d,
+}
+
+#[derive(Parser, Debug, Clone)]
+struct Args {
+    /// The scene.
+    #[arg(long, value_enum, default_value = "taylor-green")]
+    scene: SceneKind,
+    /// Resolution: particles per side (Taylor-Green) or per column height (dam break).
+    #[arg(long, default_value_t = 64)]
+    n: usize,
+    /// Steps to run after the first force evaluation.
+    #[arg(long, default_value_t = 50)]
+    steps: u64,
+    /// Packing iterations of the Taylor-Green start.
+    #[arg(long, default_value_t = 100)]
+    relax: usize,
+    /// Ranks as threads of this process (without MPI); 0: the MPI job's ranks (feature `mpi`),
+    /// or one rank.
+    #[arg(long, default_value_t = 0)]
+    thread_ranks: usize,
+    /// rayon threads per rank (0: rayon's default).
+    #[arg(long, default_value_t = 1)]
+    threads: usize,
+    /// Halo depth in kernel supports.
+    #[arg(long, default_value_t = 4.0)]
+    halo_supports: f64,
+    /// Re-balance above this imbalance (max / mean - 1).
+    #[arg(long, default_value_t = 0.1)]
+    rebalance_above: f64,
+    /// Also run one rank and compare the states bit for bit.
+    #[arg(long)]
+    check: bool,
+    /// Make this rank fail in the third step.
+    #[arg(long)]
+    fail_on_rank: Option<usize>,
+    /// Write the Parquet tables here (every rank its own files in one dataset), a snapshot
+    /// every `--every` steps.
+    #[arg(long)]
+    out: Option<std::path::PathBuf>,
+    /// Steps between snapshots with `--out`.
+    #[arg(long, default_value_t = 10)]
+    every: u64,
+}
+
+/// The distributed run writes the output; the one-rank reference of `--check` does not.
+fn output(args: &Args, decomposition: &Option<SlabDecomposition>) -> Option<OutputConfig> {
+    decomposition.as_ref().and(args.out.as_ref()).map(|dir| {
+        OutputConfig::new(dir)
+            .every_steps(args.every)
+            .on_existing(OnExisting::Overwrite)
+    })
+}
+
+fn add<D: Dim>(
+    d: Option<SlabDecomposition>,
+) -> impl FnOnce(SimulationBuilder<D>) -> SimulationBuilder<D> {
+    move |b| match d {
+        Some(d) => b.add_plugin(d),
+        None => b,
+    }
+}
+
+fn build_2d(args: &Args, d: Option<SlabDecomposition>) -> SphResult<Simulation<D2>> {
+    let out = output(args, &d);
+    match args.scene {
+        SceneKind::DamBreak => DamBreak::wall_impact(0.6, args.n).build_with(out, add(d)),
+        _ => TaylorGreen {
+            nx: args.n,
+            relax_iterations: args.relax,
+            ..TaylorGreen::default()
+        }
+        .build_with(out, add(d)),
+    }
+}
+
+fn build_3d(args: &Args, d: Option<SlabDecomposition>) -> SphResult<Simulation<D3>> {
+    let out = output(args, &d);
+    TaylorGreen3d {
+        n: args.n,
+        relax_iterations: args.relax,
+        ..TaylorGreen3d::default()
+    }
+    .build_with(out, add(d))
+}
+
+/// Per owned particle, sorted: id, then the bits of r, u, s, rho.
+fn owned_state<D: Dim>(sim: &mut Simulation<D>) -> Vec<Vec<u64>> {
+    let world = sim.world_mut();
+    let mut v: Vec<Vec<u64>> = world
+        .query_filtered::<(&ParticleId, &Position<D>, &Velocity<D>, &Entropy, &Density), (With<Fluid>, Without<Ghost>)>()
+        .iter(world)
+        .map(|(id, r, u, s, rho)| {
+            let mut row = vec![id.0];
+            row.extend((0..D::N).map(|k| r.0.get(k).to_bits()));
+            row.extend((0..D::N).map(|k| u.0.get(k).to_bits()));
+            row.extend([s.0.to_bits(), rho.0.to_bits()]);
+            row
+        })
+        .collect();
+    v.sort_unstable();
+    v
+}
+
+/// One rank's run; rank 0 returns the RESULT line (and the check's verdict).
+fn run_rank<D: Dim>(
+    args: &Args,
+    comm: Arc<dyn Communicator>,
+    build: fn(&Args, Option<SlabDecomposition>) -> SphResult<Simulation<D>>,
+) -> SphResult<Option<(String, bool)>> {
+    let ranks = Ranks::from_arc(comm);
+    let (me, size) = (ranks.rank(), ranks.size());
+    let decomposition = SlabDecomposition::new(ranks.clone())
+        .halo_supports(args.halo_supports)
+        .rebalance_above(args.rebalance_above);
+    let mut sim = build(args, Some(decomposition))?;
+    if args.fail_on_rank == Some(me) {
+        sim.add_systems(
+            SphSystems::BodyForces,
+            move |clock: Res<Clock>, mut status: ResMut<RunStatus>| {
+                if clock.step == 2 {
+                    status.fail(SphError::System(format!("failure injected on rank {me}")));
+                }
+            },
+        );
+    }
+    let particles = sim.diagnostics().particles;
+    let (seconds_before, _) = exchange_stats(&sim);
+    let t0 = Instant::now();
+    let (mut bytes, mut ghosts, mut imbalance) = (0usize, 0usize, 0.0f64);
+    for _ in 0..args.steps {
+        sim.step()?;
+        let d = sim.world().resource::<Decomposition>();
+        bytes += d.bytes_sent;
+        ghosts += d.ghosts;
+        imbalance = imbalance.max(d.imbalance);
+    }
+    let wall = t0.elapsed().as_secs_f64();
+    let (seconds_after, rebalances) = exchange_stats(&sim);
+    // Per-rank figures reduced over the ranks: the largest share, the mean bytes and ghosts.
+    let steps = args.steps.max(1) as f64;
+    let mut maxima = [(seconds_after - seconds_before) / wall.max(1e-12), wall];
+    ranks.max(&mut maxima)?;
+    let mut sums = [bytes as f64 / steps, ghosts as f64 / steps];
+    ranks.sum(&mut sums)?;
+    sim.finish()?;
+    let state = owned_state(&mut sim);
+    let flat: Vec<u8> = state
+        .iter()
+        .flatten()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
+    let all = ranks.all_gather(&flat)?;
+    if me != 0 {
+        return Ok(None);
+    }
+    let mut line = format!(
+        "RESULT case=distributed scene={:?} ranks={size} threads={} particles={particles} steps={} \
+         particle_steps_per_s={:.4e} exchange_share={:.4} bytes_per_rank_step={:.0} \
+         ghosts_per_rank={:.0} imbalance_max={:.4} rebalances={rebalances}",
+        args.scene,
+        rayon::current_num_threads(),
+        args.steps,
+        particles as f64 * args.steps as f64 / maxima[1],
+        maxima[0],
+        sums[0] / size as f64,
+        sums[1] / size as f64,
+        imbalance,
+    );
+    let mut identical = true;
+    if args.check {
+        let mut merged: Vec<Vec<u64>> = all
+            .iter()
+            .flat_map(|b| {
+                b.chunks_exact(8 * (3 + 2 * D::N))
+                    .map(|c| {
+                        c.chunks_exact(8)
+                            .map(|w| u64::from_le_bytes(w.try_into().expect("8 bytes")))
+                            .collect()
+                    })
+                    .collect::<Vec<Vec<u64>>>()
+            })
+            .collect();
+        merged.sort_unstable();
+        let mut one = build(args, None)?;
+        one.run_steps(args.steps)?;
+        let reference = owned_state(&mut one);
+        let differing = reference
+            .iter()
+            .zip(&merged)
+            .filter(|(a, b)| a != b)
+            .count()
+            + reference.len().abs_diff(merged.len());
+        if let Some((a, b)) = reference.iter().zip(&merged).find(|(a, b)| a != b) {
+            eprintln!(
+                "first difference: one rank {a:?}, distributed {b:?} ({} vs {} rows)",
+                reference.len(),
+                merged.len()
+            );
+        }
+        identical = differing == 0;
+        line.push_str(&format!(
+            " bit_identical={identical} differing={differing} time_identical={}",
+            one.clock().time.to_bits() == sim.clock().time.to_bits()
+        ));
+    }
+    Ok(Some((line, identical)))
+}
+
+fn dispatch(args: &Args, comm: Arc<dyn Communicator>) -> SphResult<Option<(String, bool)>> {
+    match args.scene {
+        SceneKind::TaylorGreen3d => run_rank::<D3>(args, comm, build_3d),
+        _ => run_rank::<D2>(args, comm, build_2d),
+    }
+}
+
+fn exchange_stats<D: Dim>(sim: &Simulation<D>) -> (f64, u64) {
+    let d = sim.world().resource::<Decomposition>();
+    (d.seconds, d.rebalances)
+}
+
+fn report(rank: usize, result: SphResult<Option<(String, bool)>>) -> i32 {
+    match result {
+        Ok(Some((line, identical))) => {
+            println!("{line}");
+            if identical { 0 } else { 1 }
+        }
+        Ok(None) => 0,
+        Err(e) => {
+            eprintln!("rank {rank}: {e}");
+            2
+        }
+    }
+}
+
+fn main() {
+    let args = Args::parse();
+    if args.threads > 0 {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(args.threads)
+            .build_global()
+            .expect("the rayon pool is set once");
+    }
+    let code = if args.thread_ranks > 0 {
+        let codes = ThreadRanks::run(args.thread_ranks, |comm| {
+            let rank = comm.rank();
+            report(rank, dispatch(&args, Arc::new(comm)))
+        });
+        codes.into_iter().max().unwrap_or(0)
+    } else {
+        let comm = mpi_or_single();
+        let rank = comm.rank();
+        report(rank, dispatch(&args, comm))
+    };
+    std::process::exit(code);
+}
+
+#[cfg(feature = "mpi")]
+fn mpi_or_single() -> Arc<dyn Communicator> {
+    Arc::new(ecsph::distributed::mpi::MpiRanks::init().expect("MPI initialises once"))
+}
+
+#[cfg(not(feature = "mpi"))]
+fn mpi_or_single() -> Arc<dyn Communicator> {
+    Arc::new(ecsph::distributed::SingleRank)
+}

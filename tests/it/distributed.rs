@@ -1,0 +1,344 @@
+//! Distributed runs over ranks that are threads ([`ThreadRanks`]): the particle state after N
+//! steps on 2 and 3 ranks equals the one-rank run bit for bit (adaptive time step, shifting,
+//! the fourth-moment correction, walls and gravity, periodic faces across ranks, re-balancing
+//! every step), the diagnostics match to round-off, a halo too shallow for the step's chain of
+//! neighbour sums is caught, and a failure on one rank stops every rank with its error.
+//! The same tests over MPI processes: `examples/distributed.rs` under `mpirun` (CI).
+
+use ecsph::prelude::*;
+use ecsph::systems::decomposition::{Decomposition, SlabDecomposition};
+use ecsph::validation::dam_break::DamBreak;
+use ecsph::validation::taylor_green::TaylorGreen;
+use std::collections::BTreeMap;
+
+/// Per particle id: the bits of x, y, vx, vy, s, rho.
+type State = BTreeMap<u64, [u64; 6]>;
+
+fn owned_state(sim: &mut Simulation<D2>) -> State {
+    let world = sim.world_mut();
+    world
+        .query_filtered::<(
+            &ParticleId,
+            &Position<D2>,
+            &Velocity<D2>,
+            &Entropy,
+            &Density,
+        ), (With<Fluid>, Without<Ghost>)>()
+        .iter(world)
+        .map(|(id, r, u, s, rho)| {
+            (
+                id.0,
+                [r.0.x, r.0.y, u.0.x, u.0.y, s.0, rho.0].map(f64::to_bits),
+            )
+        })
+        .collect()
+}
+
+struct Outcome {
+    state: State,
+    time: f64,
+    kinetic: f64,
+    total: f64,
+    wall_work: f64,
+    particles: u64,
+    ghosts: usize,
+    /// Particles moved to another rank and re-balances, over all steps and ranks.
+    migrated: usize,
+    rebalances: u64,
+}
+
+/// Runs `build` on `ranks` thread ranks (0: one process, no decomposition) for `steps`
+/// steps and merges the owned particles of every rank.
+fn run(
+    ranks: usize,
+    steps: u64,
+    build: impl Fn(Option<SlabDecomposition>) -> Simulation<D2> + Sync,
+    configure: impl Fn(SlabDecomposition) -> SlabDecomposition + Sync,
+) -> Outcome {
+    if ranks == 0 {
+        let mut sim = build(None);
+        sim.run_steps(steps).unwrap();
+        let d = sim.diagnostics().clone();
+        return Outcome {
+            state: owned_state(&mut sim),
+            time: sim.clock().time,
+            kinetic: d.kinetic,
+            total: d.total,
+            wall_work: d.wall_work,
+            particles: d.particles,
+            ghosts: 0,
+            migrated: 0,
+            rebalances: 0,
+        };
+    }
+    let parts = ThreadRanks::run(ranks, |comm| {
+        let mut sim = build(Some(configure(SlabDecomposition::new(Ranks::new(comm)))));
+        sim.run_steps(steps).unwrap();
+        let d = sim.diagnostics().clone();
+        let dec = sim.world().resource::<Decomposition>().clone();
+        (owned_state(&mut sim), sim.clock().time, d, dec)
+    });
+    let mut state = State::new();
+    for (part, ..) in &parts {
+        for (id, s) in part {
+            assert!(state.insert(*id, *s).is_none(), "particle {id} owned twice");
+        }
+    }
+    let (_, time, d, _) = &parts[0];
+    for (_, t, other, _) in &parts {
+        assert_eq!(t.to_bits(), time.to_bits(), "ranks disagree on the time");
+        assert_eq!(
+            other.total.to_bits(),
+            d.total.to_bits(),
+            "ranks disagree on the diagnostics"
+        );
+    }
+    Outcome {
+        state,
+        time: *time,
+        kinetic: d.kinetic,
+        total: d.total,
+        wall_work: d.wall_work,
+        particles: d.particles,
+        ghosts: parts.iter().map(|p| p.3.ghosts).sum(),
+        migrated: parts.iter().map(|p| p.3.migrated_total).sum(),
+        rebalances: parts[0].3.rebalances,
+    }
+}
+
+fn taylor_green() -> TaylorGreen {
+    TaylorGreen {
+        nx: 96,
+        relax_iterations: 30,
+        fourth_moment: true,
+        ..TaylorGreen::default()
+    }
+}
+
+fn build_tg(d: Option<SlabDecomposition>) -> Simulation<D2> {
+    taylor_green()
+        .build_with(None, |b| match d {
+            Some(d) => b.add_plugin(d),
+            None => b,
+        })
+        .unwrap()
+}
+
+fn dam_break() -> DamBreak {
+    DamBreak::wall_impact(0.6, 20)
+}
+
+fn build_db(d: Option<SlabDecomposition>) -> Simulation<D2> {
+    dam_break()
+        .build_with(None, |b| match d {
+            Some(d) => b.add_plugin(d),
+            None => b,
+        })
+        .unwrap()
+}
+
+fn assert_same(one: &Outcome, many: &Outcome, what: &str) {
+    assert_eq!(one.time.to_bits(), many.time.to_bits(), "{what}: time");
+    assert_eq!(one.state.len(), many.state.len(), "{what}: particle count");
+    let differing = one
+        .state
+        .iter()
+        .filter(|(id, s)| many.state.get(id) != Some(s))
+        .count();
+    assert_eq!(
+        differing, 0,
+        "{what}: particles whose state differs in some bit"
+    );
+    assert_eq!(one.particles, many.particles, "{what}: diagnostics count");
+    // The diagnostics' sums are reduced in rank order: equal to round-off, not to the bit.
+    let tol = 1e-12 * one.kinetic.abs().max(1e-300) + 1e-12 * one.total.abs();
+    assert!((one.kinetic - many.kinetic).abs() <= tol, "{what}: kinetic");
+    assert!(
+        (one.total - many.total).abs() <= tol,
+        "{what}: total energy"
+    );
+    // The walls' work: each rank counts its own fluid's pairs, summed over the ranks.
+    assert!(
+        (one.wall_work - many.wall_work).abs() <= 1e-9 * one.wall_work.abs() + 1e-12 * one.kinetic,
+        "{what}: wall work {} against {}",
+        many.wall_work,
+        one.wall_work
+    );
+}
+
+/// Periodic Taylor-Green with shifting, the entropy equation and the fourth-moment
+/// correction (the deepest chain of neighbour sums of the built-in systems), slabs along the
+/// periodic x: 2 and 3 ranks give the one-rank state bit for bit after 40 adaptive steps.
+#[test]
+fn taylor_green_on_two_and_three_ranks_is_bit_identical() {
+    let steps = 40;
+    let one = run(0, steps, build_tg, |d| d);
+    for ranks in [2, 3] {
+        let many = run(ranks, steps, build_tg, |d| d);
+        assert!(many.ghosts > 0);
+        assert_same(&one, &many, &format!("{ranks} ranks"));
+    }
+}
+
+/// A user-chosen pressure plugin in place of II.19: Bonet & Lok's (1999) corrected force reads
+/// its neighbours' correction matrices, which read their neighbours' volumes (three supports,
+/// inside the default halo): bit-identical on 2 ranks.
+#[test]
+fn the_kernel_gradient_correction_on_two_ranks_is_bit_identical() {
+    let build = |d: Option<SlabDecomposition>| {
+        TaylorGreen {
+            kernel_correction: true,
+            ..taylor_green()
+        }
+        .build_with(None, |b| match d {
+            Some(d) => b.add_plugin(d),
+            None => b,
+        })
+        .unwrap()
+    };
+    let steps = 20;
+    let one = run(0, steps, build, |d| d);
+    let two = run(2, steps, build, |d| d);
+    assert!(two.ghosts > 0);
+    assert_same(&one, &two, "2 ranks, corrected pressure");
+}
+
+/// The dam break (walls every rank holds, gravity, Antuono et al.'s density diffusion,
+/// free-slip walls) on 3 ranks, re-cut at every step (every exchange
+/// migrates particles between uneven slabs): bit-identical to one rank.
+#[test]
+fn dam_break_on_three_ranks_rebalanced_every_step_is_bit_identical() {
+    let steps = 60;
+    let one = run(0, steps, build_db, |d| d);
+    let many = run(3, steps, build_db, |d| d.axis(0).rebalance_above(0.0));
+    assert_same(&one, &many, "3 ranks, rebalanced");
+    assert!(
+        many.rebalances > 0 && many.migrated > 0,
+        "{} re-balances, {} moved",
+        many.rebalances,
+        many.migrated
+    );
+    let two = run(2, steps, build_db, |d| d.axis(0));
+    assert_same(&one, &two, "2 ranks");
+}
+
+/// The test can fail: a halo of one support radius leaves the owned particles near a slab
+/// face with incomplete second- and third-order neighbourhoods, and their state differs.
+#[test]
+fn a_halo_shallower_than_the_step_is_caught() {
+    let steps = 5;
+    let one = run(0, steps, build_tg, |d| d);
+    let shallow = run(2, steps, build_tg, |d| d.halo_supports(1.0));
+    let differing = one
+        .state
+        .iter()
+        .filter(|(id, s)| shallow.state.get(id) != Some(s))
+        .count();
+    assert!(
+        differing > 0,
+        "a one-support halo should not reproduce the one-rank run"
+    );
+}
+
+/// An error on one rank (a user system that fails on rank 1 only, in the fourth step's
+/// density stage) stops every rank in the same step: the failing rank returns its own error,
+/// the others [`SphError::OnRank`] naming it, from wherever they had got to; nobody hangs.
+#[test]
+fn a_failure_on_one_rank_stops_every_rank() {
+    let results = ThreadRanks::run(3, |comm| {
+        let ranks = Ranks::new(comm);
+        let me = ranks.rank();
+        let mut sim = build_db(Some(SlabDecomposition::new(ranks).axis(0)));
+        sim.run_steps(3).unwrap();
+        if me == 1 {
+            sim.add_systems(SphSystems::Density, |mut status: ResMut<RunStatus>| {
+                status.fail(SphError::System("injected on rank 1".into()))
+            });
+        }
+        let outcome = (0..3).find_map(|k| sim.step().err().map(|e| (k, e)));
+        (me, outcome)
+    });
+    for (me, outcome) in results {
+        let Some((k, error)) = outcome else {
+            panic!("rank {me} did not stop")
+        };
+        assert_eq!(k, 0, "rank {me} stopped a step late");
+        match (me, error) {
+            (1, SphError::System(m)) => assert!(m.contains("injected"), "{m}"),
+            (
+                _,
+                SphError::OnRank {
+                    rank: 1,
+                    size: 3,
+                    message,
+                },
+            ) if me != 1 => assert!(message.contains("injected on rank 1"), "{message}"),
+            (me, other) => panic!("rank {me}: {other}"),
+        }
+    }
+}
+
+/// The output of a 2-rank run (each rank's particles in its own file of one dataset) restarts
+/// on 3 ranks, and on one: both continue the uninterrupted one-rank run bit for bit.
+#[test]
+fn a_two_rank_snapshot_restarts_on_three_ranks_and_on_one() {
+    let dir = std::env::temp_dir().join(format!("ecsph-dist-restart-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (first, more) = (10, 10);
+    let reference = run(0, first + more, build_tg, |d| d);
+    let out = || {
+        OutputConfig::new(&dir)
+            .every_steps(first)
+            .on_existing(OnExisting::Append)
+    };
+    std::fs::create_dir_all(&dir).unwrap();
+    ThreadRanks::run(2, |comm| {
+        let d = SlabDecomposition::new(Ranks::new(comm));
+        let mut sim = taylor_green()
+            .build_with(Some(out()), |b| b.add_plugin(d))
+            .unwrap();
+        sim.run_steps(first).unwrap();
+        sim.finish().unwrap();
+    });
+    let snapshot = dir.join(format!("particles/step-{first:012}.r0000.parquet"));
+    assert!(
+        dir.join(format!("particles/step-{first:012}.r0001.parquet"))
+            .exists()
+    );
+    let restart = |sim: &mut Simulation<D2>| {
+        // The scene's own particles out, the snapshot's in.
+        let world = sim.world_mut();
+        let fluid: Vec<Entity> = world
+            .query_filtered::<Entity, With<Fluid>>()
+            .iter(world)
+            .collect();
+        for e in fluid {
+            world.despawn(e);
+        }
+        sim.restart_from(&snapshot).unwrap();
+        assert_eq!(sim.clock().step, first);
+    };
+    let three = run(
+        3,
+        more,
+        |d| {
+            let mut sim = build_tg(d);
+            restart(&mut sim);
+            sim
+        },
+        |d| d,
+    );
+    assert_same(&reference, &three, "restarted on 3 ranks");
+    let one = run(
+        0,
+        more,
+        |_| {
+            let mut sim = build_tg(None);
+            restart(&mut sim);
+            sim
+        },
+        |d| d,
+    );
+    assert_same(&reference, &one, "restarted on 1 rank");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
