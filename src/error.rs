@@ -213,7 +213,8 @@ pub enum SphError {
         }
     )]
     Interrupted {
-        /// What asked (`"SIGINT"`, `"SIGTERM"`, `"a stop request"`).
+        /// What asked (`"SIGINT"`, `"SIGTERM"`, `"a stop request"`; in a distributed run
+        /// followed by `" on rank R of N"`, the lowest rank that was asked).
         reason: String,
         /// The process exit status conventional for it (130 for SIGINT, 143 for SIGTERM).
         exit_status: u8,

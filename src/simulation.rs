@@ -619,12 +619,25 @@ impl<D: Dim> Simulation<D> {
     /// After a completed step: if a [`StopRequest`](crate::stop::StopRequest) is pending,
     /// finishes the output and returns [`SphError::Interrupted`].
     fn stop_if_requested(&mut self) -> SphResult<()> {
-        let Some(reason) = self
+        let local = self
             .world
             .get_resource::<crate::stop::StopRequest>()
-            .and_then(|s| s.pending())
-        else {
-            return Ok(());
+            .and_then(|s| s.pending());
+        // A distributed run stops after the same step on every rank, whichever was asked.
+        let ranks = self
+            .world
+            .get_resource::<crate::distributed::Ranks>()
+            .filter(|r| r.size() > 1)
+            .cloned();
+        let (reason, on_rank) = match ranks {
+            Some(ranks) => match ranks.agree_stop(local) {
+                Some((rank, reason)) => (reason, Some((rank, ranks.size()))),
+                None => return Ok(()),
+            },
+            None => match local {
+                Some(reason) => (reason, None),
+                None => return Ok(()),
+            },
         };
         self.finish()?;
         let snapshot = self
@@ -634,7 +647,10 @@ impl<D: Dim> Simulation<D> {
             .map(|p| p.display().to_string());
         let c = self.world.resource::<Clock>();
         let error = SphError::Interrupted {
-            reason: reason.describe(),
+            reason: match on_rank {
+                Some((rank, size)) => format!("{} on rank {rank} of {size}", reason.describe()),
+                None => reason.describe(),
+            },
             exit_status: reason.exit_status(),
             step: c.step,
             time: c.time,

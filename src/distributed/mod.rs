@@ -31,6 +31,12 @@
 //! their next agreement: from there every rank returns an error ([`SphError::OnRank`] on the
 //! others, naming the failed rank and its message), and none waits for a message that will not
 //! come.
+//!
+//! # Stopping
+//! A stop asked of one rank (SIGINT or SIGTERM delivered to one process, or to each at a
+//! slightly different time; [`StopRequest::request`](crate::stop::StopRequest::request)) is
+//! agreed after every step ([`Ranks::agree_stop`]): every rank stops after the same step, and
+//! none waits in the next step for one that has stopped.
 
 pub mod threads;
 pub use threads::ThreadRanks;
@@ -39,6 +45,7 @@ pub use threads::ThreadRanks;
 pub mod mpi;
 
 use crate::error::{SphError, SphResult};
+use crate::stop::StopReason;
 use bevy_ecs::prelude::Resource;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -223,6 +230,36 @@ impl Ranks {
             (Err(_), Some(_)) => Ok(()),
             (r, _) => r,
         }
+    }
+}
+
+impl Ranks {
+    /// The stop agreement after a completed step (called by
+    /// [`Simulation::step`](crate::simulation::Simulation::step) right after
+    /// [`end_step`](Self::end_step) found no failure): `local` is this rank's pending stop;
+    /// returns the stop of the lowest rank that has one, and that rank, or `None` when no rank
+    /// was asked. The same answer on every rank.
+    pub fn agree_stop(&self, local: Option<StopReason>) -> Option<(usize, StopReason)> {
+        // 0: none; 1: a request; 2 + n: signal n.
+        let code = match local {
+            None => 0.0,
+            Some(StopReason::Requested) => 1.0,
+            Some(StopReason::Signal(n)) => 2.0 + n as f64,
+        };
+        self.comm
+            .all_gather(&to_bytes(&[code]))
+            .iter()
+            .map(|b| from_bytes(b).next().unwrap_or(0.0))
+            .enumerate()
+            .find(|&(_, c)| c > 0.0)
+            .map(|(rank, c)| {
+                let reason = if c == 1.0 {
+                    StopReason::Requested
+                } else {
+                    StopReason::Signal((c - 2.0) as i32)
+                };
+                (rank, reason)
+            })
     }
 }
 

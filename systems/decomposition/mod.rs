@@ -9,7 +9,8 @@
 //! 2. re-balances when the particle counts differ by more than
 //!    [`SlabDecomposition::rebalance_above`] (cuts at the count quantiles of all positions);
 //! 3. moves every owned particle that has left the slab to its new owner (its integrator
-//!    state, [`ParticleState`], its half-step state [`HalfStep`], id and mass);
+//!    state, [`ParticleState`], its half-step state [`HalfStep`], id, mass and the
+//!    [`Carried`] components the plugin names);
 //! 4. sends a ghost copy of every owned particle within the halo width of another rank's
 //!    slab (distance along the axis, through the periodic face when the axis is periodic).
 //!
@@ -28,11 +29,11 @@
 //! Wall particles are not decomposed: every rank holds all of them (a scene builds the same
 //! walls on every rank), and computes their extrapolated values itself.
 //!
-//! Only what step 3 lists travels: a migrating particle is respawned on its new rank with the
-//! built-in fluid bundle, and a ghost is that bundle plus [`Ghost`]. Components a user added
-//! to particles (a tracer, a tag) stay behind with the old entity, which is despawned; a
-//! scene that needs them across ranks derives them from the id or the position, or runs on
-//! one rank.
+//! A migrating particle is respawned on its new rank with the built-in fluid bundle, and a
+//! ghost is that bundle plus [`Ghost`]. A component a user added to particles (a tracer, a
+//! tag) travels with them, onto ghosts too, when it implements [`Carried`] and the plugin
+//! names it ([`SlabDecomposition::carry`]); any other component stays behind with the old
+//! entity, which is despawned.
 
 use crate::components::{Fluid, FluidParticle, Ghost, HalfStep, Mass, ParticleId, Position};
 use crate::dim::{Dim, Vector};
@@ -46,7 +47,80 @@ use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
 use crate::state::{ParticleState, StateQuery};
 use bevy_ecs::prelude::*;
+use std::any::type_name;
 use std::time::Instant;
+
+/// A particle component that a distributed run moves with its particle to another rank and
+/// copies onto the particle's ghosts, as `VALUES` numbers (register it with
+/// [`SlabDecomposition::carry`]).
+///
+/// ```
+/// use ecsph::prelude::*;
+/// use ecsph::systems::decomposition::Carried;
+///
+/// /// A passive tracer concentration (kg/kg).
+/// #[derive(Component, Clone, Copy, Debug, PartialEq)]
+/// struct Tracer(f64);
+///
+/// impl Carried for Tracer {
+///     const VALUES: usize = 1;
+///     fn write(&self, out: &mut Vec<f64>) {
+///         out.push(self.0);
+///     }
+///     fn read(values: &[f64]) -> Self {
+///         Tracer(values[0])
+///     }
+/// }
+/// ```
+pub trait Carried: Component + Sized {
+    /// How many `f64` values [`write`](Self::write) pushes.
+    const VALUES: usize;
+    /// Pushes exactly [`VALUES`](Self::VALUES) values (an integer travels as its `f64`
+    /// value or as `f64::from_bits`, which keeps all 64 bits).
+    fn write(&self, out: &mut Vec<f64>);
+    /// The component from the [`VALUES`](Self::VALUES) values `write` pushed.
+    fn read(values: &[f64]) -> Self;
+}
+
+/// One registered [`Carried`] component: its wire width and how to copy it out of and into
+/// an entity.
+#[derive(Clone, Copy, Debug)]
+struct Carrier {
+    name: &'static str,
+    values: usize,
+    encode: fn(&World, Entity, &mut Vec<f64>),
+    insert: fn(&mut World, Entity, &[f64]),
+}
+
+/// Wire form of a carried component: a presence flag (1 or 0), then its values (`NaN` when
+/// absent), so that a particle without it arrives without it.
+fn encode_carried<C: Carried>(world: &World, e: Entity, out: &mut Vec<f64>) {
+    match world.get::<C>(e) {
+        Some(c) => {
+            out.push(1.0);
+            let at = out.len();
+            c.write(out);
+            debug_assert_eq!(
+                out.len() - at,
+                C::VALUES,
+                "Carried::write of {}",
+                type_name::<C>()
+            );
+            // A wrong `VALUES` would shift every later value: keep the width.
+            out.resize(at + C::VALUES, f64::NAN);
+        }
+        None => {
+            out.push(0.0);
+            out.extend(std::iter::repeat_n(f64::NAN, C::VALUES));
+        }
+    }
+}
+
+fn insert_carried<C: Carried>(world: &mut World, e: Entity, values: &[f64]) {
+    if values[0] == 1.0 {
+        world.entity_mut(e).insert(C::read(&values[1..]));
+    }
+}
 
 /// The slab decomposition plugin: the run's [`Ranks`], the [`Decomposition`] state and the
 /// [`exchange`] system in [`SphSystems::Exchange`]. With one rank it adds nothing that acts.
@@ -65,6 +139,8 @@ pub struct SlabDecomposition {
     /// Re-balance when the largest rank holds more than `1 + rebalance_above` times the mean
     /// count. Default 0.1.
     pub rebalance_above: f64,
+    /// The user components that travel with their particles ([`carry`](Self::carry)).
+    carried: Vec<Carrier>,
 }
 
 impl SlabDecomposition {
@@ -75,7 +151,29 @@ impl SlabDecomposition {
             axis: None,
             halo_supports: 4.0,
             rebalance_above: 0.1,
+            carried: Vec::new(),
         }
+    }
+
+    /// Moves the particle component `C` with its particle to a new rank and copies it onto
+    /// the particle's ghosts (which a user's pair system may read as neighbours). Naming a
+    /// component twice carries it once.
+    pub fn carry<C: Carried>(mut self) -> Self {
+        let name = type_name::<C>();
+        if !self.carried.iter().any(|c| c.name == name) {
+            self.carried.push(Carrier {
+                name,
+                values: C::VALUES,
+                encode: encode_carried::<C>,
+                insert: insert_carried::<C>,
+            });
+        }
+        self
+    }
+
+    /// The type names of the carried components, in registration order.
+    pub fn carried(&self) -> impl Iterator<Item = &'static str> + '_ {
+        self.carried.iter().map(|c| c.name)
     }
 
     /// Slabs along `axis` (0 = x).
@@ -139,6 +237,12 @@ impl<D: Dim> SphPlugin<D> for SlabDecomposition {
                 self.rebalance_above
             ),
         );
+        if !self.carried.is_empty() {
+            m.set(
+                "decomposition_carried",
+                self.carried().collect::<Vec<_>>().join(", "),
+            );
+        }
     }
     fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
         let world = sim.world_mut();
@@ -218,11 +322,18 @@ fn encode<D: Dim>(p: &Wire<D>, out: &mut Vec<f64>) {
     out.push(p.half.entropy);
 }
 
-fn decode<D: Dim>(bytes: &[u8], out: &mut Vec<FluidParticle<D>>) {
-    let per = 2 + ParticleState::<D>::value_count() + D::N + 1;
+/// The particles in `bytes` into `out`, and their carried components' wire values
+/// (`width` per particle, see [`encode_carried`]) into `extras`.
+fn decode<D: Dim>(
+    bytes: &[u8],
+    width: usize,
+    out: &mut Vec<FluidParticle<D>>,
+    extras: &mut Vec<f64>,
+) {
+    let base = 2 + ParticleState::<D>::value_count() + D::N + 1;
     let values: Vec<f64> = from_bytes(bytes).collect();
-    for chunk in values.chunks_exact(per) {
-        let mut it = chunk.iter().copied();
+    for chunk in values.chunks_exact(base + width) {
+        let mut it = chunk[..base].iter().copied();
         let id = it.next().unwrap_or_default().to_bits();
         let mass = it.next().unwrap_or_default();
         let state = ParticleState::<D>::from_values(&mut it);
@@ -233,7 +344,41 @@ fn decode<D: Dim>(bytes: &[u8], out: &mut Vec<FluidParticle<D>>) {
         }
         p.half_step.entropy = it.next().unwrap_or(f64::NAN);
         out.push(p);
+        extras.extend_from_slice(&chunk[base..]);
     }
+}
+
+/// Spawns the particles that arrived (as ghosts when `ghost`) with their carried components.
+fn spawn_arrived<D: Dim>(
+    world: &mut World,
+    arrived: Vec<FluidParticle<D>>,
+    extras: &[f64],
+    carried: &[Carrier],
+    ghost: bool,
+) {
+    let entities: Vec<Entity> = if ghost {
+        world
+            .spawn_batch(arrived.into_iter().map(|p| (p, Ghost)))
+            .collect()
+    } else {
+        world.spawn_batch(arrived).collect()
+    };
+    if carried.is_empty() {
+        return;
+    }
+    let width = wire_width(carried);
+    for (row, e) in extras.chunks_exact(width).zip(entities) {
+        let mut at = 0;
+        for c in carried {
+            (c.insert)(world, e, &row[at..at + 1 + c.values]);
+            at += 1 + c.values;
+        }
+    }
+}
+
+/// Wire values per particle of the carried components.
+fn wire_width(carried: &[Carrier]) -> usize {
+    carried.iter().map(|c| 1 + c.values).sum()
 }
 
 /// The owned fluid particles' entities and axis coordinates: all the exchange scans.
@@ -243,12 +388,19 @@ fn owned_axis<D: Dim>(world: &mut World, axis: usize) -> Vec<(Entity, f64)> {
 }
 
 /// Encodes the particles `entities` (owned fluid) into `out`.
-fn encode_all<D: Dim>(world: &mut World, entities: &[Entity], out: &mut Vec<f64>) {
+fn encode_all<D: Dim>(
+    world: &mut World,
+    entities: &[Entity],
+    carried: &[Carrier],
+    out: &mut Vec<f64>,
+) {
     let mut q = world.query_filtered::<
         (&ParticleId, &Mass, &HalfStep<D>, StateQuery<D>),
         (With<Fluid>, Without<Ghost>),
     >();
-    out.reserve(entities.len() * (2 + ParticleState::<D>::value_count() + D::N + 1));
+    out.reserve(
+        entities.len() * (2 + ParticleState::<D>::value_count() + D::N + 1 + wire_width(carried)),
+    );
     for &e in entities {
         if let Ok((id, m, half, s)) = q.get(world, e) {
             encode(
@@ -260,6 +412,9 @@ fn encode_all<D: Dim>(world: &mut World, entities: &[Entity], out: &mut Vec<f64>
                 },
                 out,
             );
+            for c in carried {
+                (c.encode)(world, e, out);
+            }
         }
     }
 }
@@ -295,6 +450,7 @@ fn exchange_in<D: Dim>(
 ) -> SphResult<()> {
     let ranks = &config.ranks;
     let (me, size) = (ranks.rank(), ranks.size());
+    let width = wire_width(&config.carried);
     let ghosts: Vec<Entity> = world
         .query_filtered::<Entity, With<Ghost>>()
         .iter(world)
@@ -365,7 +521,7 @@ fn exchange_in<D: Dim>(
         }
         let mut send = vec![Vec::<f64>::new(); size];
         for (q, entities) in leaving.iter().enumerate() {
-            encode_all::<D>(world, entities, &mut send[q]);
+            encode_all::<D>(world, entities, &config.carried, &mut send[q]);
             migrated += entities.len();
         }
         for e in leaving.into_iter().flatten() {
@@ -373,11 +529,11 @@ fn exchange_in<D: Dim>(
         }
         let send: Vec<Vec<u8>> = send.iter().map(|v| to_bytes(v)).collect();
         bytes_sent += send.iter().map(Vec::len).sum::<usize>();
-        let mut arrived = Vec::new();
+        let (mut arrived, mut extras) = (Vec::new(), Vec::new());
         for bytes in ranks.all_to_all(send)? {
-            decode::<D>(&bytes, &mut arrived);
+            decode::<D>(&bytes, width, &mut arrived, &mut extras);
         }
-        world.spawn_batch(arrived);
+        spawn_arrived::<D>(world, arrived, &extras, &config.carried, false);
     }
     let particles = owned_axis::<D>(world, dec.axis);
     // The halo: a copy of every owned particle within `halo` of another rank's slab.
@@ -419,16 +575,16 @@ fn exchange_in<D: Dim>(
     }
     let mut send = vec![Vec::<f64>::new(); size];
     for (q, entities) in halo.iter().enumerate() {
-        encode_all::<D>(world, entities, &mut send[q]);
+        encode_all::<D>(world, entities, &config.carried, &mut send[q]);
     }
     let send: Vec<Vec<u8>> = send.iter().map(|v| to_bytes(v)).collect();
     bytes_sent += send.iter().map(Vec::len).sum::<usize>();
-    let mut arrived = Vec::new();
+    let (mut arrived, mut extras) = (Vec::new(), Vec::new());
     for bytes in ranks.all_to_all(send)? {
-        decode::<D>(&bytes, &mut arrived);
+        decode::<D>(&bytes, width, &mut arrived, &mut extras);
     }
     dec.ghosts = arrived.len();
-    world.spawn_batch(arrived.into_iter().map(|p| (p, Ghost)));
+    spawn_arrived::<D>(world, arrived, &extras, &config.carried, true);
     dec.owned = particles.len();
     dec.migrated = migrated;
     dec.migrated_total += migrated;

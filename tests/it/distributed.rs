@@ -6,7 +6,7 @@
 //! The same tests over MPI processes: `examples/distributed.rs` under `mpirun` (CI).
 
 use ecsph::prelude::*;
-use ecsph::systems::decomposition::{Decomposition, SlabDecomposition};
+use ecsph::systems::decomposition::{Carried, Decomposition, SlabDecomposition};
 use ecsph::validation::dam_break::DamBreak;
 use ecsph::validation::taylor_green::TaylorGreen;
 use std::collections::BTreeMap;
@@ -341,4 +341,168 @@ fn a_two_rank_snapshot_restarts_on_three_ranks_and_on_one() {
     );
     assert_same(&reference, &one, "restarted on 1 rank");
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A user's particle components: a passive tracer and a two-value tag derived from the id.
+#[derive(Component, Clone, Copy, Debug, PartialEq)]
+struct Tracer(f64);
+
+#[derive(Component, Clone, Copy, Debug, PartialEq)]
+struct Tag {
+    id: u64,
+    half: f64,
+}
+
+impl Carried for Tracer {
+    const VALUES: usize = 1;
+    fn write(&self, out: &mut Vec<f64>) {
+        out.push(self.0);
+    }
+    fn read(values: &[f64]) -> Self {
+        Tracer(values[0])
+    }
+}
+
+impl Carried for Tag {
+    const VALUES: usize = 2;
+    fn write(&self, out: &mut Vec<f64>) {
+        out.extend([f64::from_bits(self.id), self.half]);
+    }
+    fn read(values: &[f64]) -> Self {
+        Tag {
+            id: values[0].to_bits(),
+            half: values[1],
+        }
+    }
+}
+
+fn tracer_of(id: u64) -> f64 {
+    (id as f64 * 0.37).sin()
+}
+
+/// The components a user named travel with their particles between ranks and onto ghosts, a
+/// particle without one arrives without it, and the run stays bit-identical to one rank; an
+/// unnamed component is lost where a particle changes rank (so that the test can fail).
+#[test]
+fn carried_components_travel_with_their_particles() {
+    let steps = 30;
+    // The tracer on every fluid particle, the tag on those with an even id only.
+    let label = |mut sim: Simulation<D2>| {
+        let world = sim.world_mut();
+        let fluid: Vec<(Entity, u64)> = world
+            .query_filtered::<(Entity, &ParticleId), With<Fluid>>()
+            .iter(world)
+            .map(|(e, id)| (e, id.0))
+            .collect();
+        for (e, id) in fluid {
+            world.entity_mut(e).insert(Tracer(tracer_of(id)));
+            if id % 2 == 0 {
+                world.entity_mut(e).insert(Tag {
+                    id,
+                    half: 0.5 * id as f64,
+                });
+            }
+        }
+        sim
+    };
+    let one = run(0, steps, |d| label(build_db(d)), |d| d);
+    let many = run(
+        3,
+        steps,
+        |d| label(build_db(d)),
+        |d| {
+            d.axis(0)
+                .rebalance_above(0.0)
+                .carry::<Tracer>()
+                .carry::<Tag>()
+                .carry::<Tracer>()
+        },
+    );
+    assert_same(&one, &many, "3 ranks, carried components");
+    let counts = ThreadRanks::run(3, |comm| {
+        let d = SlabDecomposition::new(Ranks::new(comm))
+            .axis(0)
+            .rebalance_above(0.0)
+            .carry::<Tracer>()
+            .carry::<Tag>();
+        assert_eq!(d.carried().count(), 2);
+        let mut sim = label(build_db(Some(d)));
+        sim.run_steps(steps).unwrap();
+        let migrated = sim.world().resource::<Decomposition>().migrated_total;
+        let world = sim.world_mut();
+        let (mut owned, mut ghosts, mut tags) = (0, 0, 0);
+        for (id, tracer, tag, ghost) in world
+            .query_filtered::<(&ParticleId, Option<&Tracer>, Option<&Tag>, Has<Ghost>), With<Fluid>>()
+            .iter(world)
+        {
+            assert_eq!(tracer, Some(&Tracer(tracer_of(id.0))), "particle {}", id.0);
+            let want = (id.0 % 2 == 0).then_some(Tag { id: id.0, half: 0.5 * id.0 as f64 });
+            assert_eq!(tag, want.as_ref(), "particle {}", id.0);
+            tags += tag.is_some() as usize;
+            if ghost {
+                ghosts += 1
+            } else {
+                owned += 1
+            }
+        }
+        (owned, ghosts, tags, migrated)
+    });
+    let moved: usize = counts.iter().map(|c| c.3).sum();
+    assert!(moved > 0 && counts.iter().all(|c| c.1 > 0), "{counts:?}");
+    assert_eq!(
+        counts.iter().map(|c| c.0 as u64).sum::<u64>(),
+        one.particles,
+        "{counts:?}"
+    );
+    // Not named: every particle that arrived on another rank, and every ghost, lacks it.
+    let missing = ThreadRanks::run(2, |comm| {
+        let d = SlabDecomposition::new(Ranks::new(comm))
+            .axis(0)
+            .rebalance_above(0.0);
+        let mut sim = label(build_db(Some(d)));
+        sim.run_steps(steps).unwrap();
+        let world = sim.world_mut();
+        world
+            .query_filtered::<(), (With<Fluid>, Without<Tracer>)>()
+            .iter(world)
+            .count()
+    });
+    assert!(missing.iter().sum::<usize>() > 0, "{missing:?}");
+}
+
+/// A stop asked of one rank only (rank 1, after its third step) stops every rank after the
+/// same step, each with the interruption naming rank 1; nobody waits in the next step.
+#[test]
+fn a_stop_asked_of_one_rank_stops_every_rank_after_the_same_step() {
+    let results = ThreadRanks::run(3, |comm| {
+        let ranks = Ranks::new(comm);
+        let me = ranks.rank();
+        let stop = StopRequest::new();
+        let mut sim = dam_break()
+            .build_with(None, |b| {
+                b.add_plugin(SlabDecomposition::new(ranks).axis(0))
+                    .stop_on(stop.clone())
+            })
+            .unwrap();
+        sim.run_steps(3).unwrap();
+        if me == 1 {
+            stop.request();
+        }
+        let outcome = (0..3).find_map(|k| sim.step().err().map(|e| (k, e)));
+        (me, outcome, sim.clock().step)
+    });
+    for (me, outcome, step) in results {
+        match outcome {
+            Some((
+                0,
+                SphError::Interrupted {
+                    reason, step: s, ..
+                },
+            )) => {
+                assert_eq!((s, step), (4, 4), "rank {me}");
+                assert_eq!(reason, "a stop request on rank 1 of 3", "rank {me}");
+            }
+            other => panic!("rank {me}: {other:?}"),
+        }
+    }
 }
