@@ -9,11 +9,16 @@
 //! (rank 0, after the distributed run) and compares every particle's state bit for bit
 //! (`bit_identical=true`, or exits with status 1). `--fail-on-rank R` makes rank R fail in the
 //! third step (a user system that reports an error), to show every rank stopping with it.
+//! `--restart-from SNAPSHOT` continues a snapshot written by a run on any number of ranks;
+//! with `--check` the one-rank reference runs uninterrupted from the start to the same step.
 //!
 //! ```text
 //! cargo run --release --features studies --example distributed -- --thread-ranks 2 --check
 //! cargo build --release --features mpi,studies --example distributed
 //! mpirun -n 3 target/release/examples/distributed --scene dam-break --check
+//! mpirun -n 2 target/release/examples/distributed --steps 30 --out out/tg
+//! mpirun -n 3 target/release/examples/distributed --steps 20 --check \
+//!     --restart-from out/tg/particles/step-000000000030.r0000.parquet
 //! ```
 
 use clap::{Parser, ValueEnum};
@@ -77,6 +82,11 @@ struct Args {
     /// Steps between snapshots with `--out`.
     #[arg(long, default_value_t = 10)]
     every: u64,
+    /// Continue from this `particles/` snapshot (any rank's file of the step: every rank's
+    /// files of it are read) instead of the scene's start; with `--check` the one-rank
+    /// reference runs from the scene's start through the snapshot's step and on, uninterrupted.
+    #[arg(long)]
+    restart_from: Option<std::path::PathBuf>,
 }
 
 /// The distributed run writes the output; the one-rank reference of `--check` does not.
@@ -138,6 +148,19 @@ fn owned_state<D: Dim>(sim: &mut Simulation<D>) -> Vec<Vec<u64>> {
     v
 }
 
+/// Replaces the scene's particles by the snapshot's and continues from its step.
+fn restart<D: Dim>(sim: &mut Simulation<D>, snapshot: &std::path::Path) -> SphResult<()> {
+    let world = sim.world_mut();
+    let fluid: Vec<Entity> = world
+        .query_filtered::<Entity, With<Fluid>>()
+        .iter(world)
+        .collect();
+    for e in fluid {
+        world.despawn(e);
+    }
+    sim.restart_from(snapshot)
+}
+
 /// One rank's run; rank 0 returns the RESULT line (and the check's verdict).
 fn run_rank<D: Dim>(
     args: &Args,
@@ -150,6 +173,10 @@ fn run_rank<D: Dim>(
         .halo_supports(args.halo_supports)
         .rebalance_above(args.rebalance_above);
     let mut sim = build(args, Some(decomposition))?;
+    if let Some(snapshot) = &args.restart_from {
+        restart(&mut sim, snapshot)?;
+    }
+    let start_step = sim.clock().step;
     if args.fail_on_rank == Some(me) {
         sim.add_systems(
             SphSystems::BodyForces,
@@ -219,7 +246,7 @@ fn run_rank<D: Dim>(
             .collect();
         merged.sort_unstable();
         let mut one = build(args, None)?;
-        one.run_steps(args.steps)?;
+        one.run_steps(start_step + args.steps)?;
         let reference = owned_state(&mut one);
         let differing = reference
             .iter()
