@@ -534,7 +534,7 @@ fn measure<D: Dim>(
             shares.join(" ")
         );
         println!(
-            "RESULT case=bench dim={} n={count} threads={threads} pair_loops={} neighbours={:.1} particle_steps_per_s={rate:.3e} best_particle_steps_per_s={:.3e} pairs_per_s={:.3e} bytes_per_particle={:.0} steady_bytes_per_particle={:.0} ecs_over_plain={ratio:.3} plain_particle_steps_per_s={:.3e} eos_dyn_over_static={eos_dyn_over_static:.3} {}",
+            "RESULT case=bench dim={} n={count} threads={threads} pair_loops={} neighbours={:.1} particle_steps_per_s={rate:.3e} best_particle_steps_per_s={:.3e} pairs_per_s={:.3e} bytes_per_particle={:.0} steady_bytes_per_particle={:.0} ecs_over_plain={ratio:.3} plain_particle_steps_per_s={:.3e} eos_dyn_over_static={eos_dyn_over_static:.3} {} {}",
             D::N,
             if separate { "separate" } else { "fused" },
             pairs as f64 / count as f64,
@@ -543,7 +543,8 @@ fn measure<D: Dim>(
             rss as f64 / count as f64,
             steady as f64 / count as f64,
             count as f64 / plain,
-            parts.iter().map(|(name, t)| format!("share_{name}={:.3}", t / total)).collect::<Vec<_>>().join(" ")
+            parts.iter().map(|(name, t)| format!("share_{name}={:.3}", t / total)).collect::<Vec<_>>().join(" "),
+            parts.iter().map(|(name, t)| format!("ns_{name}={:.1}", 1e9 * t / count as f64)).collect::<Vec<_>>().join(" ")
         );
         Ok(())
     })

@@ -28,7 +28,7 @@ mod common;
 use clap::Parser;
 use ecsph::output::table_files;
 use ecsph::prelude::*;
-use ecsph::systems::shifting::{ParticleShifting, ShiftingWork};
+use ecsph::systems::shifting::{ParticleShifting, ShiftingWork, TransportVelocity};
 use ecsph::validation::taylor_green::{TaylorGreen, log_slope};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::f64::consts::PI;
@@ -70,6 +70,13 @@ struct Args {
     /// Particle shifting coefficient A (D = A h |u|max dt); 0 turns shifting off.
     #[arg(long, default_value_t = 0.25)]
     shifting: f64,
+    /// The transport-velocity formulation (Adami, Hu & Adams 2013) with background pressure
+    /// p_b = F rho0 c0^2, in place of the particle shifting; 0 (the default) leaves it off.
+    #[arg(long, default_value_t = 0.0)]
+    transport_velocity: f64,
+    /// With --transport-velocity: leave out its extra stress A = rho u (u~ - u).
+    #[arg(long)]
+    no_extra_stress: bool,
     /// Start on the regular lattice (no perturbation, no packing).
     #[arg(long)]
     lattice: bool,
@@ -132,9 +139,22 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             );
         }
     };
-    if args.nx < 4 || !(args.t_end > 0.0) || !(args.re > 0.0) || !(args.shifting >= 0.0) {
-        return Err("need --nx >= 4, --t-end > 0, --re > 0 and --shifting >= 0".into());
+    if args.nx < 4
+        || !(args.t_end > 0.0)
+        || !(args.re > 0.0)
+        || !(args.shifting >= 0.0)
+        || !(args.transport_velocity >= 0.0)
+    {
+        return Err(
+            "need --nx >= 4, --t-end > 0, --re > 0, --shifting >= 0 and --transport-velocity >= 0"
+                .into(),
+        );
     }
+    // rho0 = 1 kg/m^2 in this scene.
+    let transport = (args.transport_velocity > 0.0).then_some(TransportVelocity {
+        background_pressure: args.transport_velocity * args.c0 * args.c0,
+        extra_stress: !args.no_extra_stress,
+    });
     let scene = TaylorGreen {
         nx: args.nx,
         re: args.re,
@@ -151,7 +171,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             debug_invariants: args.debug_invariants,
             ..Default::default()
         },
-        shifting: (args.shifting > 0.0).then(|| ParticleShifting {
+        transport,
+        shifting: (args.shifting > 0.0 && transport.is_none()).then(|| ParticleShifting {
             coefficient: args.shifting,
             correct_velocity: args.velocity_correction,
             ..Default::default()
@@ -196,8 +217,11 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     } else {
         "regular-lattice start".to_string()
     };
-    let configuration = match scene.shifting {
-        Some(s) => format!(
+    let configuration = match (scene.transport, scene.shifting) {
+        (Some(t), _) => {
+            format!("paper's model + transport velocity (Adami et al. 2013) {t:?}, {start}")
+        }
+        (None, Some(s)) => format!(
             "paper's model + shifting A = {}{}, {start}",
             s.coefficient,
             if s.correct_velocity {
@@ -206,7 +230,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                 ""
             }
         ),
-        None => format!("paper's model, {start}"),
+        (None, None) => format!("paper's model, {start}"),
     };
     println!(
         "# Taylor-Green 2D: nx = {}, N = {n}, Re = {}, c0 = {}, h/dx = {}, kernel = {kernel}, model = {}, entropy = {}",
@@ -220,12 +244,11 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     println!("# {configuration}");
     let short = format!(
         "{}, {} start",
-        scene
-            .shifting
-            .map_or("no shifting".to_string(), |s| format!(
-                "shifting A = {}",
-                s.coefficient
-            )),
+        match (scene.transport, scene.shifting) {
+            (Some(_), _) => format!("transport velocity F = {}", args.transport_velocity),
+            (None, Some(s)) => format!("shifting A = {}", s.coefficient),
+            (None, None) => "no shifting".to_string(),
+        },
         if scene.relax_iterations > 0 {
             "packed"
         } else {
@@ -334,7 +357,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         last.internal,
         last.total - 1.0
     );
-    if scene.shifting.is_some() {
+    if scene.shifting.is_some() || scene.transport.is_some() {
         println!(
             "# shifting is not conservative: it put {:+.4} E_k0 into the fluid; E - E0 - W_shift = {:+.2e} E_k0",
             shift_work / k0,
@@ -342,10 +365,11 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         );
     }
     println!(
-        "RESULT case=taylor_green nx={} t_end={} shifting={} l1={l1:.4} decay_fit={slope:.4} decay_ek={slope_ek:.4} decay_exact={b:.4} energy_drift={drift:.3e} wall_s={wall:.2} setup_s={setup:.2} particle_steps_per_s={rate:.3e}",
+        "RESULT case=taylor_green nx={} t_end={} shifting={} transport_velocity={} l1={l1:.4} decay_fit={slope:.4} decay_ek={slope_ek:.4} decay_exact={b:.4} energy_drift={drift:.3e} wall_s={wall:.2} setup_s={setup:.2} particle_steps_per_s={rate:.3e}",
         args.nx,
         args.t_end,
-        scene.shifting.map_or(0.0, |s| s.coefficient)
+        scene.shifting.map_or(0.0, |s| s.coefficient),
+        args.transport_velocity
     );
     Ok(())
 }

@@ -19,7 +19,7 @@ use crate::resources::{Domain, EntropyForm};
 use crate::simulation::Simulation;
 use crate::systems::checks::StabilityChecks;
 use crate::systems::dissipation::PaperDissipation;
-use crate::systems::shifting::ParticleShifting;
+use crate::systems::shifting::{ParticleShifting, TransportVelocity};
 use crate::testing::lattice;
 use glam::DVec2;
 use std::f64::consts::PI;
@@ -49,6 +49,9 @@ pub struct TaylorGreen {
     pub kernel_correction: bool,
     /// Particle shifting, if any.
     pub shifting: Option<ParticleShifting>,
+    /// The transport-velocity formulation (Adami et al. 2013), if any: another shifting
+    /// method, which takes the place of [`shifting`](Self::shifting).
+    pub transport: Option<TransportVelocity>,
     /// The entropy equation (II.12), if any: with it the kinetic energy the dissipation
     /// removes reappears as internal energy.
     pub entropy: Option<EntropyForm>,
@@ -80,6 +83,7 @@ impl Default for TaylorGreen {
                 coefficient: 0.25,
                 ..Default::default()
             }),
+            transport: None,
             entropy: Some(EntropyForm::PairwiseSplit),
             cv: 1.0,
             checks: StabilityChecks::default(),
@@ -170,6 +174,9 @@ impl TaylorGreen {
         }
         if let Some(s) = self.shifting {
             b = b.particle_shifting(s);
+        }
+        if let Some(t) = self.transport {
+            b = b.add_plugin(t);
         }
         if let Some(e) = self.entropy {
             b = b.entropy(e);

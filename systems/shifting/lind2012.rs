@@ -266,7 +266,7 @@ pub fn shift_particles<D: Dim>(
 }
 
 /// `sum_i values[i]` over the particles this rank owns, in index order.
-fn owned_sum<D: Dim>(list: &NeighbourList<D>, values: &[f64]) -> f64 {
+pub(crate) fn owned_sum<D: Dim>(list: &NeighbourList<D>, values: &[f64]) -> f64 {
     if list.ghost.is_empty() {
         values.iter().sum()
     } else {
@@ -280,7 +280,7 @@ fn owned_sum<D: Dim>(list: &NeighbourList<D>, values: &[f64]) -> f64 {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::components::Density;
     use crate::dim::D2;
@@ -289,7 +289,9 @@ mod tests {
     use bevy_ecs::system::RunSystemOnce;
     use glam::DVec2;
 
-    fn density_spread(world: &mut World) -> f64 {
+    /// The relative spread of summation density, after a neighbour search: how disordered
+    /// the particles are (0 on a periodic lattice).
+    pub(crate) fn density_spread(world: &mut World) -> f64 {
         world.run_system_once(find_neighbours::<D2>).unwrap();
         world.run_system_once(summation_density::<D2>).unwrap();
         let rho: Vec<f64> = world.query::<&Density>().iter(world).map(|r| r.0).collect();

@@ -2,9 +2,14 @@
 //!
 //! - [`lind2012`]: Fickian shifting (Lind et al. 2012) with the diffusion coefficient of
 //!   Skillen et al. (2013) and the anti-clumping term of Sun et al. (2017).
+//! - [`adami2013`]: the transport-velocity formulation (Adami, Hu & Adams 2013): a background
+//!   pressure drives the transport velocity, and the extra stress of the advection with it
+//!   enters the momentum equation.
 
+pub mod adami2013;
 pub mod lind2012;
 
+pub use adami2013::{TransportVelocity, transport_shift, transport_velocity};
 pub use lind2012::{ParticleShifting, ShiftingWork, shift_particles};
 
 use crate::dim::Dim;
