@@ -150,14 +150,7 @@ fn owned_state<D: Dim>(sim: &mut Simulation<D>) -> Vec<Vec<u64>> {
 
 /// Replaces the scene's particles by the snapshot's and continues from its step.
 fn restart<D: Dim>(sim: &mut Simulation<D>, snapshot: &std::path::Path) -> SphResult<()> {
-    let world = sim.world_mut();
-    let fluid: Vec<Entity> = world
-        .query_filtered::<Entity, With<Fluid>>()
-        .iter(world)
-        .collect();
-    for e in fluid {
-        world.despawn(e);
-    }
+    sim.despawn_fluid();
     sim.restart_from(snapshot)
 }
 

@@ -416,6 +416,35 @@ impl<D: Dim> Simulation<D> {
         entities
     }
 
+    /// Despawns every fluid particle (ghosts of a distributed run included) and returns how
+    /// many there were; walls and resources stay. What a scene does before
+    /// [`restart_from`](Self::restart_from) when its builder already spawned the initial state:
+    ///
+    /// ```
+    /// use ecsph::prelude::*;
+    ///
+    /// let mut sim = Simulation::<D2>::builder()
+    ///     .kernel(KernelKind::WendlandC2, 0.1)
+    ///     .eos(WeaklyCompressible::linear(1.0, 10.0))
+    ///     .build()?;
+    /// let dx = 0.05;
+    /// sim.spawn_fluid(&ecsph::scene::lattice::<D2>([4, 8, 1], dx), dx, |_| DVec2::ZERO);
+    /// assert_eq!(sim.despawn_fluid(), 32);
+    /// assert_eq!(sim.particle_count(), 0);
+    /// # Ok::<(), SphError>(())
+    /// ```
+    pub fn despawn_fluid(&mut self) -> usize {
+        let fluid: Vec<Entity> = self
+            .world
+            .query_filtered::<Entity, With<Fluid>>()
+            .iter(&self.world)
+            .collect();
+        for &e in &fluid {
+            self.world.despawn(e);
+        }
+        fluid.len()
+    }
+
     /// The next free particle id: one past the largest id of any particle (fluid or wall).
     fn next_id(&mut self) -> u64 {
         self.world
@@ -728,7 +757,8 @@ impl<D: Dim> Simulation<D> {
     }
 
     /// Loads a `particles/` snapshot (written by a run of the same dimension) into this
-    /// simulation, which must hold no particles yet, and continues from it: stepping on
+    /// simulation, which must hold no fluid particles yet ([`despawn_fluid`](Self::despawn_fluid)
+    /// clears a scene's initial state), and continues from it: stepping on
     /// reproduces the original run bit for bit. A snapshot of a run split over ranks is read
     /// whole (the same step's files of every rank, `step-<step>.r*.parquet`), so that a run
     /// on any number of ranks, one included, continues it.

@@ -341,7 +341,9 @@ impl Snapshot {
             .is_some()
         {
             return Err(restart(
-                "the simulation already holds fluid particles".into(),
+                "the simulation already holds fluid particles (Simulation::despawn_fluid \
+                 removes a scene's initial state)"
+                    .into(),
             ));
         }
         let axes = ["x", "y", "z"];

@@ -307,14 +307,7 @@ fn a_two_rank_snapshot_restarts_on_three_ranks_and_on_one() {
     );
     let restart = |sim: &mut Simulation<D2>| {
         // The scene's own particles out, the snapshot's in.
-        let world = sim.world_mut();
-        let fluid: Vec<Entity> = world
-            .query_filtered::<Entity, With<Fluid>>()
-            .iter(world)
-            .collect();
-        for e in fluid {
-            world.despawn(e);
-        }
+        assert!(sim.despawn_fluid() > 0);
         sim.restart_from(&snapshot).unwrap();
         assert_eq!(sim.clock().step, first);
     };
