@@ -89,7 +89,9 @@ struct Carrier {
     name: &'static str,
     values: usize,
     encode: fn(&World, Entity, &mut Vec<f64>),
-    insert: fn(&mut World, Entity, &[f64]),
+    /// Inserts the component into every entity whose wire row (of `rows`, `width` values
+    /// each) flags it present at `at`: one batch per component.
+    insert: fn(&mut World, &[Entity], &[f64], usize, usize),
 }
 
 /// Wire form of a carried component: a presence flag (1 or 0), then its values (`NaN` when
@@ -116,10 +118,20 @@ fn encode_carried<C: Carried>(world: &World, e: Entity, out: &mut Vec<f64>) {
     }
 }
 
-fn insert_carried<C: Carried>(world: &mut World, e: Entity, values: &[f64]) {
-    if values[0] == 1.0 {
-        world.entity_mut(e).insert(C::read(&values[1..]));
-    }
+fn insert_carried<C: Carried>(
+    world: &mut World,
+    entities: &[Entity],
+    rows: &[f64],
+    width: usize,
+    at: usize,
+) {
+    let batch: Vec<(Entity, C)> = entities
+        .iter()
+        .zip(rows.chunks_exact(width))
+        .filter(|(_, row)| row[at] == 1.0)
+        .map(|(&e, row)| (e, C::read(&row[at + 1..at + 1 + C::VALUES])))
+        .collect();
+    world.insert_batch(batch);
 }
 
 /// The slab decomposition plugin: the run's [`Ranks`], the [`Decomposition`] state and the
@@ -367,12 +379,10 @@ fn spawn_arrived<D: Dim>(
         return;
     }
     let width = wire_width(carried);
-    for (row, e) in extras.chunks_exact(width).zip(entities) {
-        let mut at = 0;
-        for c in carried {
-            (c.insert)(world, e, &row[at..at + 1 + c.values]);
-            at += 1 + c.values;
-        }
+    let mut at = 0;
+    for c in carried {
+        (c.insert)(world, &entities, extras, width, at);
+        at += 1 + c.values;
     }
 }
 
