@@ -31,13 +31,15 @@ struct Args {
     /// Steps per measurement.
     #[arg(long, default_value_t = 20)]
     steps: u64,
-    /// Run one configuration `DIM,N,THREADS` in this process (the driver starts one process
-    /// per configuration so that each peak-memory reading is its own).
+    /// Run one configuration `DIM,N,THREADS` in this process, `N` particles per side (`N^DIM`
+    /// in all); the driver starts one process per configuration so that each peak-memory
+    /// reading is its own.
     #[arg(long)]
     one: Option<String>,
     /// The roofline: this core's measured peak multiply-add rate and memory bandwidth, the
     /// full model's flops and bytes per particle-step counted from the code, and the fractions
-    /// of both limits that 2D 1e5 and 3D 32^3 reach on 1 thread.
+    /// of both limits that 2D 1e5 and 3D 32^3 reach on 1 thread; then both probes on two
+    /// threads at once (the machine's own two-thread ceiling) against the scenes' speed-up.
     #[arg(long)]
     roofline: bool,
     /// The neighbour build alone (`NeighbourList::rebuild`, best of 40 on 1 thread), 2D 1e5
@@ -154,10 +156,82 @@ fn probe_bandwidth() -> f64 {
     (24 * n) as f64 / best
 }
 
-/// Particle-steps/s, neighbours and candidates per particle of the bench scene, 1 thread.
-fn rate_of<D: Dim>(n: usize, h_over_dx: f64, steps: u64) -> SphResult<(f64, f64, f64)> {
+/// What this machine gives a second thread: the multiply-add probe (two lanes, 32 chains per
+/// thread) and the triad (the three arrays split in `threads` parts) run on `threads` threads at
+/// once, timed from a common start to the last thread's finish. Best of 5 each:
+/// `(flop/s, bytes/s)`. Their ratio to one thread bounds the speed-up of any code, ecsph's
+/// included, that is compute-bound or bandwidth-bound on this machine.
+fn probe_threads(threads: usize) -> (f64, f64) {
+    use std::hint::black_box;
+    use std::sync::Barrier;
+    use std::thread;
+    const ITERS: u64 = 20_000_000;
+    let mut best_flops = f64::INFINITY;
+    for _ in 0..5 {
+        let barrier = Barrier::new(threads + 1);
+        let start = thread::scope(|scope| {
+            for _ in 0..threads {
+                let barrier = &barrier;
+                scope.spawn(move || {
+                    let mut acc = [1.0f64; 32];
+                    let (m, a) = (black_box(0.999_999_9), black_box(1e-9));
+                    barrier.wait();
+                    for _ in 0..ITERS {
+                        for x in acc.iter_mut() {
+                            *x = *x * m + a;
+                        }
+                    }
+                    black_box(&acc);
+                });
+            }
+            barrier.wait();
+            Instant::now()
+        });
+        best_flops = best_flops.min(start.elapsed().as_secs_f64());
+    }
+    let n = 1 << 24;
+    let (mut a, b, c) = (vec![0.0f64; n], vec![1.0f64; n], vec![2.0f64; n]);
+    let chunk = n.div_ceil(threads);
+    let mut best_triad = f64::INFINITY;
+    for _ in 0..5 {
+        let barrier = Barrier::new(threads + 1);
+        let start = thread::scope(|scope| {
+            for ((x, y), z) in a
+                .chunks_mut(chunk)
+                .zip(b.chunks(chunk))
+                .zip(c.chunks(chunk))
+            {
+                let barrier = &barrier;
+                scope.spawn(move || {
+                    let s = black_box(3.0);
+                    barrier.wait();
+                    for ((x, y), z) in x.iter_mut().zip(y).zip(z) {
+                        *x = y + s * z;
+                    }
+                    black_box(&x);
+                });
+            }
+            barrier.wait();
+            Instant::now()
+        });
+        best_triad = best_triad.min(start.elapsed().as_secs_f64());
+    }
+    (
+        (threads as u64 * ITERS * 32 * 2) as f64 / best_flops,
+        (24 * n) as f64 / best_triad,
+    )
+}
+
+/// Particle-steps/s, neighbours and candidates per particle of the bench scene on `threads`
+/// threads.
+fn rate_of<D: Dim>(
+    n: usize,
+    h_over_dx: f64,
+    steps: u64,
+    threads: usize,
+) -> SphResult<(f64, f64, f64)> {
     let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
+        .num_threads(threads)
         .build()
         .expect("pool");
     pool.install(|| {
@@ -332,12 +406,31 @@ fn roofline(steps: u64) -> SphResult<()> {
         bandwidth / 1e9,
         flops / bandwidth
     );
+    // The machine's own two-thread ceiling, measured the same way for both thread counts.
+    let (flops_1, triad_1) = probe_threads(1);
+    let (flops_2, triad_2) = probe_threads(2);
+    println!(
+        "two threads at once: multiply-add {:.2} Gflop/s ({:.2}x one thread), triad {:.2} GB/s ({:.2}x one thread)",
+        flops_2 / 1e9,
+        flops_2 / flops_1,
+        triad_2 / 1e9,
+        triad_2 / triad_1
+    );
+    println!(
+        "RESULT case=machine_threads flops_1={flops_1:.3e} flops_2={flops_2:.3e} flops_speedup={:.3} triad_1={triad_1:.3e} triad_2={triad_2:.3e} triad_speedup={:.3}",
+        flops_2 / flops_1,
+        triad_2 / triad_1
+    );
     for (dim, n, h_over_dx) in [(2usize, 316usize, 1.3), (3, 32, 1.2)] {
-        let (rate, nb, cand) = if dim == 2 {
-            rate_of::<D2>(n, h_over_dx, steps)?
-        } else {
-            rate_of::<D3>(n, h_over_dx, steps.min(10))?
+        let rate_with = |threads| {
+            if dim == 2 {
+                rate_of::<D2>(n, h_over_dx, steps, threads)
+            } else {
+                rate_of::<D3>(n, h_over_dx, steps.min(10), threads)
+            }
         };
+        let (rate, nb, cand) = rate_with(1)?;
+        let (rate_2, _, _) = rate_with(2)?;
         let c = counts(dim);
         let per_step_flops =
             cand * c.candidate + nb * (c.density + c.pressure + c.dissipation) + c.particle;
@@ -353,10 +446,17 @@ fn roofline(steps: u64) -> SphResult<()> {
             100.0 * achieved_bytes / bandwidth
         );
         println!(
-            "RESULT case=roofline dim={dim} n={} neighbours={nb:.1} candidates={cand:.1} particle_steps_per_s={rate:.3e} flop_per_particle_step={per_step_flops:.0} bytes_per_particle_step={per_step_bytes:.0} peak_flops={flops:.3e} peak_flops_two_lanes={two_lanes:.3e} peak_bytes_per_s={bandwidth:.3e} flop_fraction={:.3} bandwidth_fraction={:.3}",
+            "{dim}D on two threads: {rate_2:.3e} particle-steps/s, {:.2}x one thread (the probes: {:.2}x compute, {:.2}x bandwidth)",
+            rate_2 / rate,
+            flops_2 / flops_1,
+            triad_2 / triad_1
+        );
+        println!(
+            "RESULT case=roofline dim={dim} n={} neighbours={nb:.1} candidates={cand:.1} particle_steps_per_s={rate:.3e} flop_per_particle_step={per_step_flops:.0} bytes_per_particle_step={per_step_bytes:.0} peak_flops={flops:.3e} peak_flops_two_lanes={two_lanes:.3e} peak_bytes_per_s={bandwidth:.3e} flop_fraction={:.3} bandwidth_fraction={:.3} particle_steps_per_s_2_threads={rate_2:.3e} speedup_2_threads={:.3}",
             n.pow(dim as u32),
             achieved_flops / flops,
-            achieved_bytes / bandwidth
+            achieved_bytes / bandwidth,
+            rate_2 / rate
         );
     }
     Ok(())
@@ -572,6 +672,23 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let [dim, n, threads] = v[..] else {
             return Err("--one DIM,N,THREADS".into());
         };
+        if !(dim == 2 || dim == 3) || n < 4 || threads == 0 {
+            return Err(format!(
+                "--one {one}: DIM is 2 or 3, N (particles per side) at least 4, THREADS at least 1"
+            )
+            .into());
+        }
+        // About 0.7 kB per particle at peak: refuse what would not fit in memory instead of
+        // aborting on the allocation.
+        const MAX_PARTICLES: f64 = 2.0e7;
+        let particles = (n as f64).powi(dim as i32);
+        if particles > MAX_PARTICLES {
+            return Err(format!(
+                "--one {one}: N is particles per side, {n}^{dim} = {particles:.2e} particles \
+                 is above this benchmark's {MAX_PARTICLES:.0e}"
+            )
+            .into());
+        }
         if dim == 2 {
             measure::<D2>(
                 n,
