@@ -28,7 +28,9 @@ mod common;
 use clap::Parser;
 use ecsph::output::table_files;
 use ecsph::prelude::*;
-use ecsph::systems::shifting::{ParticleShifting, ShiftingWork, TransportVelocity};
+use ecsph::systems::shifting::{
+    ConsistentShifting, ParticleShifting, ShiftingWork, TransportVelocity,
+};
 use ecsph::validation::taylor_green::{TaylorGreen, log_slope};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::f64::consts::PI;
@@ -77,6 +79,14 @@ struct Args {
     /// With --transport-velocity: leave out its extra stress A = rho u (u~ - u).
     #[arg(long)]
     no_extra_stress: bool,
+    /// Consistent shifting (Sun et al. 2019) with coefficient --shifting A, in place of the
+    /// particle shifting: the shift as a velocity A h |u|max sum_j [..], with the convective
+    /// terms of the extra motion in the momentum equation.
+    #[arg(long)]
+    consistent_shifting: bool,
+    /// With --consistent-shifting: leave out its momentum terms (the shift velocity alone).
+    #[arg(long)]
+    no_ale_terms: bool,
     /// Start on the regular lattice (no perturbation, no packing).
     #[arg(long)]
     lattice: bool,
@@ -155,6 +165,12 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         background_pressure: args.transport_velocity * args.c0 * args.c0,
         extra_stress: !args.no_extra_stress,
     });
+    let consistent = (args.consistent_shifting && args.shifting > 0.0 && transport.is_none())
+        .then_some(ConsistentShifting {
+            coefficient: args.shifting,
+            ale_terms: !args.no_ale_terms,
+            ..Default::default()
+        });
     let scene = TaylorGreen {
         nx: args.nx,
         re: args.re,
@@ -172,10 +188,13 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             ..Default::default()
         },
         transport,
-        shifting: (args.shifting > 0.0 && transport.is_none()).then(|| ParticleShifting {
-            coefficient: args.shifting,
-            correct_velocity: args.velocity_correction,
-            ..Default::default()
+        consistent,
+        shifting: (args.shifting > 0.0 && transport.is_none() && consistent.is_none()).then(|| {
+            ParticleShifting {
+                coefficient: args.shifting,
+                correct_velocity: args.velocity_correction,
+                ..Default::default()
+            }
         }),
         entropy,
         ..Default::default()
@@ -221,6 +240,10 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         (Some(t), _) => {
             format!("paper's model + transport velocity (Adami et al. 2013) {t:?}, {start}")
         }
+        (None, None) if scene.consistent.is_some() => format!(
+            "paper's model + consistent shifting (Sun et al. 2019) {:?}, {start}",
+            scene.consistent.unwrap()
+        ),
         (None, Some(s)) => format!(
             "paper's model + shifting A = {}{}, {start}",
             s.coefficient,
@@ -246,6 +269,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         "{}, {} start",
         match (scene.transport, scene.shifting) {
             (Some(_), _) => format!("transport velocity F = {}", args.transport_velocity),
+            (None, None) if scene.consistent.is_some() =>
+                format!("consistent shifting A = {}", args.shifting),
             (None, Some(s)) => format!("shifting A = {}", s.coefficient),
             (None, None) => "no shifting".to_string(),
         },
@@ -357,7 +382,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         last.internal,
         last.total - 1.0
     );
-    if scene.shifting.is_some() || scene.transport.is_some() {
+    if scene.shifting.is_some() || scene.transport.is_some() || scene.consistent.is_some() {
         println!(
             "# shifting is not conservative: it put {:+.4} E_k0 into the fluid; E - E0 - W_shift = {:+.2e} E_k0",
             shift_work / k0,
@@ -365,11 +390,12 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         );
     }
     println!(
-        "RESULT case=taylor_green nx={} t_end={} shifting={} transport_velocity={} l1={l1:.4} decay_fit={slope:.4} decay_ek={slope_ek:.4} decay_exact={b:.4} energy_drift={drift:.3e} wall_s={wall:.2} setup_s={setup:.2} particle_steps_per_s={rate:.3e}",
+        "RESULT case=taylor_green nx={} t_end={} shifting={} transport_velocity={} consistent_shifting={} l1={l1:.4} decay_fit={slope:.4} decay_ek={slope_ek:.4} decay_exact={b:.4} energy_drift={drift:.3e} wall_s={wall:.2} setup_s={setup:.2} particle_steps_per_s={rate:.3e}",
         args.nx,
         args.t_end,
         scene.shifting.map_or(0.0, |s| s.coefficient),
-        args.transport_velocity
+        args.transport_velocity,
+        scene.consistent.map_or(0.0, |c| c.coefficient)
     );
     Ok(())
 }

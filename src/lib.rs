@@ -67,7 +67,9 @@ pub mod prelude {
     pub use crate::systems::pressure::{
         BonetLok1999, PressureForce, clear_forces, corrected_pressure_force, pressure_force,
     };
-    pub use crate::systems::shifting::{ParticleShifting, ShiftingWork, TransportVelocity};
+    pub use crate::systems::shifting::{
+        ConsistentShifting, ParticleShifting, ShiftingWork, TransportVelocity,
+    };
     pub use crate::systems::timestep::time_step;
     pub use crate::systems::walls::motion::{
         HarmonicRotation, HarmonicTranslation, PrescribedMotion, RigidState, SteadyRotation,

@@ -19,7 +19,7 @@ use crate::resources::{Domain, EntropyForm};
 use crate::simulation::Simulation;
 use crate::systems::checks::StabilityChecks;
 use crate::systems::dissipation::PaperDissipation;
-use crate::systems::shifting::{ParticleShifting, TransportVelocity};
+use crate::systems::shifting::{ConsistentShifting, ParticleShifting, TransportVelocity};
 use crate::testing::lattice;
 use glam::DVec2;
 use std::f64::consts::PI;
@@ -52,6 +52,9 @@ pub struct TaylorGreen {
     /// The transport-velocity formulation (Adami et al. 2013), if any: another shifting
     /// method, which takes the place of [`shifting`](Self::shifting).
     pub transport: Option<TransportVelocity>,
+    /// Consistent shifting (Sun et al. 2019), if any: another shifting method, which takes
+    /// the place of [`shifting`](Self::shifting).
+    pub consistent: Option<ConsistentShifting>,
     /// The entropy equation (II.12), if any: with it the kinetic energy the dissipation
     /// removes reappears as internal energy.
     pub entropy: Option<EntropyForm>,
@@ -84,6 +87,7 @@ impl Default for TaylorGreen {
                 ..Default::default()
             }),
             transport: None,
+            consistent: None,
             entropy: Some(EntropyForm::PairwiseSplit),
             cv: 1.0,
             checks: StabilityChecks::default(),
@@ -177,6 +181,9 @@ impl TaylorGreen {
         }
         if let Some(t) = self.transport {
             b = b.add_plugin(t);
+        }
+        if let Some(c) = self.consistent {
+            b = b.add_plugin(c);
         }
         if let Some(e) = self.entropy {
             b = b.entropy(e);

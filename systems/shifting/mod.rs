@@ -5,12 +5,16 @@
 //! - [`adami2013`]: the transport-velocity formulation (Adami, Hu & Adams 2013): a background
 //!   pressure drives the transport velocity, and the extra stress of the advection with it
 //!   enters the momentum equation.
+//! - [`sun2019`]: consistent shifting (Sun et al. 2019): the delta-plus shift as a velocity,
+//!   with the convective terms of the extra motion in the momentum equation.
 
 pub mod adami2013;
 pub mod lind2012;
+pub mod sun2019;
 
 pub use adami2013::{TransportVelocity, transport_shift, transport_velocity};
 pub use lind2012::{ParticleShifting, ShiftingWork, shift_particles};
+pub use sun2019::{ConsistentShifting, consistent_shift_velocity};
 
 use crate::dim::Dim;
 use crate::error::SphResult;
