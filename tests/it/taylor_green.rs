@@ -112,6 +112,47 @@ fn packed_start_reaches_the_accuracy_target_where_the_lattice_start_fails() {
     );
 }
 
+/// Consistent shifting (Sun et al. 2019) in place of the default's displacement: the same
+/// delta-plus shift as a velocity, with the convective terms of that motion in the momentum
+/// equation. At nx 50 (measured, VALIDATION.md): L1 0.0088, kinetic-energy decay rate within
+/// 0.04% of exact (`2b`), and the energy budget closes once `ShiftingWork` counts the shift's
+/// compression work and the terms' power (1.1e-5 E_k0 left, as the default's 1.3e-5). The
+/// decay bound is the 1% target, which the paper-literal strength A = 2 misses (1.1%).
+#[test]
+fn consistent_shifting_keeps_the_decay_rate_and_the_energy_budget() {
+    use ecsph::systems::shifting::ConsistentShifting;
+    let scene = TaylorGreen {
+        shifting: None,
+        consistent: Some(ConsistentShifting {
+            coefficient: 0.25,
+            ..Default::default()
+        }),
+        ..TaylorGreen::default()
+    };
+    let mut sim = scene.build(None).unwrap();
+    let d0 = sim.diagnostics().clone();
+    let mut kinetic = Vec::new();
+    let mut budget: f64 = 0.0;
+    for k in 1..=10 {
+        sim.run_until(0.05 * k as f64).unwrap();
+        let d = sim.diagnostics().clone();
+        kinetic.push((sim.clock().time, d.kinetic));
+        let work = sim.world().resource::<ShiftingWork>().total();
+        budget = budget.max((d.total - d0.total - work).abs() / d0.kinetic);
+    }
+    let l1 = scene.l1_error(&mut sim);
+    let decay = log_slope(&kinetic) / (2.0 * scene.decay_rate());
+    eprintln!(
+        "nx = 50, consistent shifting: L1 {l1:.4}, decay E_k / exact {decay:.4}, budget {budget:.2e}"
+    );
+    assert!(l1 <= 0.012, "L1 {l1}");
+    assert!(
+        (decay - 1.0).abs() < 0.01,
+        "kinetic-energy decay / exact {decay}"
+    );
+    assert!(budget < 1e-4, "energy budget {budget}");
+}
+
 /// The smoother Wendland C4 kernel at a larger h/dx (2.5, ~80 neighbours) in the default
 /// configuration (packed start, shifting A = 0.25): as accurate as the default Wendland C2 at
 /// h/dx 2 at nx 50 (measured L1 0.0088 against 0.0090; at nx 100 0.0039 against 0.0049,
