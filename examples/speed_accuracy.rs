@@ -19,7 +19,7 @@ mod common;
 use clap::Parser;
 use common::{Column, write_table};
 use ecsph::prelude::*;
-use ecsph::systems::shifting::ParticleShifting;
+use ecsph::systems::shifting::{ConsistentShifting, ParticleShifting};
 use ecsph::validation::taylor_green::TaylorGreen;
 use std::time::Instant;
 
@@ -54,6 +54,9 @@ struct Point {
     shifting: f64,
     start: &'static str,
     fourth_moment: bool,
+    /// The shift as a velocity with its momentum terms (`ConsistentShifting`) instead of a
+    /// displacement.
+    consistent: bool,
     l1: f64,
     wall: f64,
     particle_steps: f64,
@@ -99,12 +102,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     for &nx in resolutions {
         for &(kernel, h_over_dx) in &kernels {
-            for (start, shifting, fourth_moment) in [
-                ("lattice", 0.0, false),
-                ("lattice", 12.0, false),
-                ("packed", 0.0, false),
-                ("packed", 0.25, false),
-                ("packed", 0.25, true),
+            for (start, shifting, fourth_moment, consistent) in [
+                ("lattice", 0.0, false, false),
+                ("lattice", 12.0, false, false),
+                ("packed", 0.0, false, false),
+                ("packed", 0.25, false, false),
+                ("packed", 0.25, true, false),
+                ("packed", 0.25, false, true),
             ] {
                 let base = if start == "packed" {
                     TaylorGreen::default()
@@ -115,7 +119,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     nx,
                     h_over_dx,
                     kernel,
-                    shifting: (shifting > 0.0).then(|| ParticleShifting {
+                    shifting: (shifting > 0.0 && !consistent).then(|| ParticleShifting {
+                        coefficient: shifting,
+                        ..Default::default()
+                    }),
+                    consistent: consistent.then(|| ConsistentShifting {
                         coefficient: shifting,
                         ..Default::default()
                     }),
@@ -137,13 +145,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 };
                 let particle_steps = (sim.particle_count() as u64 * sim.clock().step) as f64;
                 let m4 = if fourth_moment { "yes" } else { "no" };
+                let method = if consistent { " consistent" } else { "" };
                 println!(
-                    "{nx:>5} {kernel:>16} {h_over_dx:>6} {shifting:>6} {start:>8} {m4:>3} {l1:>9.4} {wall:>9.2} {:>12.3e}",
+                    "{nx:>5} {kernel:>16} {h_over_dx:>6} {shifting:>6} {start:>8} {m4:>3} {l1:>9.4} {wall:>9.2} {:>12.3e}{method}",
                     particle_steps / wall
                 );
                 points.push(Point {
                     label: format!(
-                        "nx={nx} {kernel} h/dx={h_over_dx} A={shifting} {start}{}",
+                        "nx={nx} {kernel} h/dx={h_over_dx} A={shifting} {start}{}{method}",
                         if fourth_moment { " fourth-moment" } else { "" }
                     ),
                     nx,
@@ -152,6 +161,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     shifting,
                     start,
                     fourth_moment,
+                    consistent,
                     l1,
                     wall,
                     particle_steps,
@@ -184,6 +194,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 points
                     .iter()
                     .map(|p| if p.fourth_moment { "yes" } else { "no" }.to_string())
+                    .collect(),
+            ),
+            Column::Str(
+                "consistent_shifting",
+                points
+                    .iter()
+                    .map(|p| if p.consistent { "yes" } else { "no" }.to_string())
                     .collect(),
             ),
             Column::F64("l1", points.iter().map(|p| p.l1).collect()),
@@ -223,13 +240,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     for (p, f) in points.iter().zip(&front) {
         println!(
-            "RESULT case=speed_accuracy nx={} kernel={} h_over_dx={} shifting={} start={} fourth_moment={} threads={} l1={:.4} wall_s={:.3} pareto={f}",
+            "RESULT case=speed_accuracy nx={} kernel={} h_over_dx={} shifting={} start={} fourth_moment={} consistent_shifting={} threads={} l1={:.4} wall_s={:.3} pareto={f}",
             p.nx,
             p.kernel,
             p.h_over_dx,
             p.shifting,
             p.start,
             p.fourth_moment,
+            p.consistent,
             rayon::current_num_threads(),
             p.l1,
             p.wall
@@ -284,8 +302,10 @@ fn plot(
         let packed = RGBColor(230, 150, 0);
         let packed_shifted = RGBColor(150, 40, 160);
         let corrected = RGBColor(0, 160, 160);
+        let consistent = RGBColor(40, 160, 40);
         c.draw_series(points.iter().map(|p| {
             let color = match (p.start, p.shifting > 0.0) {
+                _ if p.consistent => consistent,
                 _ if p.fourth_moment => corrected,
                 ("packed", true) => packed_shifted,
                 ("packed", false) => packed,
@@ -295,7 +315,7 @@ fn plot(
             Circle::new((p.wall, p.l1), 4, color.filled())
         }))?
         .label(
-            "ecsph (cyan: packed + A = 0.25 + fourth-moment correction; purple: packed + A = 0.25; orange: packed; red: lattice + A = 12; blue: lattice)",
+            "ecsph (green: packed + consistent shifting A = 0.25; cyan: packed + A = 0.25 + fourth-moment correction; purple: packed + A = 0.25; orange: packed; red: lattice + A = 12; blue: lattice)",
         )
         .legend(move |(x, y)| Circle::new((x + 10, y), 4, packed.filled()));
         let mut pf: Vec<(f64, f64)> = points
