@@ -20,7 +20,8 @@
 //!   field). Both are zero on walls.
 //! - The continuity equation's terms of the same formulation have nothing to act on with
 //!   summation density (II.13), which follows the shifted positions by construction; with the
-//!   continuity form ([`DensityForm::Continuity`]) they are not added.
+//!   continuity form ([`DensityForm::Continuity`](crate::resources::DensityForm::Continuity))
+//!   they are not added.
 //!
 //! Like [`TransportVelocity`](super::TransportVelocity), `du` is evaluated at the force
 //! evaluation's positions (the Pressure set) into [`TransportVelocityDifference`] and the
