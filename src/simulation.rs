@@ -811,7 +811,8 @@ impl<D: Dim> Simulation<D> {
         self.world.resource::<Clock>()
     }
 
-    /// The latest diagnostics.
+    /// The latest diagnostics: all zero until [`initialize`](Self::initialize) or the first
+    /// step has evaluated them.
     pub fn diagnostics(&self) -> &Diagnostics {
         self.world.resource::<Diagnostics>()
     }
