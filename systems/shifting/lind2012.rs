@@ -197,19 +197,17 @@ pub fn shift_particles<D: Dim>(
             .map(|(d, v, ..)| (d.0, v.0))
             .chain(walls.iter().map(|(d, v, _)| (d.0, v.0))),
     );
-    // Over the particles this rank owns, then over the ranks (exact: a maximum).
-    let mut u2_max = [particles
-        .iter()
-        .filter(|(d, ..)| !list.is_ghost(d.0 as usize))
-        .map(|(_, _, _, _, u, _)| u.0.length_squared())
-        .fold(0.0, f64::max)];
-    if let Some(ranks) = ranks_of(ranks.as_deref())
-        && let Err(e) = ranks.max(&mut u2_max)
-    {
-        status.fail(e);
-        return;
-    }
-    let u_max = u2_max[0].sqrt();
+    let u_max = match max_speed(
+        &list,
+        particles.iter().map(|(d, _, _, _, u, _)| (d.0, u.0)),
+        ranks.as_deref(),
+    ) {
+        Ok(u) => u,
+        Err(e) => {
+            status.fail(e);
+            return;
+        }
+    };
     let diffusion = shifting.coefficient * kernel.h * u_max * clock.dt;
     if diffusion == 0.0 {
         return;
@@ -263,6 +261,23 @@ pub fn shift_particles<D: Dim>(
         }
     }
     work_done.kinetic += owned_sum(&list, work);
+}
+
+/// `|u|max` (m/s) over the fluid particles this rank owns (`(dense index, velocity)`), then
+/// over the ranks (exact: a maximum), so that every rank shifts with the same strength.
+pub(crate) fn max_speed<D: Dim>(
+    list: &NeighbourList<D>,
+    fluid: impl Iterator<Item = (u32, D::Vector)>,
+    ranks: Option<&Ranks>,
+) -> crate::error::SphResult<f64> {
+    let mut u2_max = [fluid
+        .filter(|(d, _)| !list.is_ghost(*d as usize))
+        .map(|(_, u)| u.length_squared())
+        .fold(0.0, f64::max)];
+    if let Some(ranks) = ranks_of(ranks) {
+        ranks.max(&mut u2_max)?;
+    }
+    Ok(u2_max[0].sqrt())
 }
 
 /// `sum_i values[i]` over the particles this rank owns, in index order.

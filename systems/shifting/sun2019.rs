@@ -30,7 +30,7 @@
 
 use crate::components::{DenseIndex, Density, Fluid, Force, Velocity, Volume, Wall};
 use crate::dim::{Dim, Vector};
-use crate::distributed::{Ranks, ranks_of};
+use crate::distributed::Ranks;
 use crate::error::{SphError, SphResult};
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
@@ -42,7 +42,7 @@ use crate::simulation::Simulation;
 use crate::systems::gather;
 use crate::systems::shifting::ShiftingWork;
 use crate::systems::shifting::adami2013::{TransportVelocityDifference, transport_shift};
-use crate::systems::shifting::lind2012::{owned_sum, shift_sums};
+use crate::systems::shifting::lind2012::{max_speed, owned_sum, shift_sums};
 use crate::with_kernel;
 use bevy_ecs::prelude::*;
 
@@ -141,19 +141,18 @@ pub fn consistent_shift_velocity<D: Dim>(
     let values = &mut difference.values;
     values.clear();
     values.resize(n, D::Vector::ZERO);
-    // Over the particles this rank owns, then over the ranks (exact: a maximum).
-    let mut u2_max = [fluid
-        .iter()
-        .filter(|(d, ..)| !list.is_ghost(d.0 as usize))
-        .map(|(.., u, _)| u.0.length_squared())
-        .fold(0.0, f64::max)];
-    if let Some(ranks) = ranks_of(ranks.as_deref())
-        && let Err(e) = ranks.max(&mut u2_max)
-    {
-        status.fail(e);
-        return;
-    }
-    let strength = params.coefficient * kernel.h * u2_max[0].sqrt();
+    let u_max = match max_speed(
+        &list,
+        fluid.iter().map(|(d, .., u, _)| (d.0, u.0)),
+        ranks.as_deref(),
+    ) {
+        Ok(u) => u,
+        Err(e) => {
+            status.fail(e);
+            return;
+        }
+    };
+    let strength = params.coefficient * kernel.h * u_max;
     if strength == 0.0 {
         return;
     }
