@@ -55,6 +55,11 @@ struct Args {
     /// instead of the default fused pass.
     #[arg(long)]
     separate: bool,
+    /// Each pair once, `DIM,N,THREADS`: the plain-array step on the full list and on a half
+    /// list (`PlainStep::with_half_list`), alternated three times in this process; best step
+    /// of each and their ratio, and how far the two runs' states drift apart (round-off).
+    #[arg(long)]
+    half: Option<String>,
 }
 
 /// Floating-point operations (add, sub, mul, div, sqrt: one each) per ordered pair of each pair
@@ -352,8 +357,37 @@ fn neighbour_build<D: Dim>(n: usize, h_over_dx: f64) {
     ecsph::simd::set_portable(false);
     let (density, pressure, dissipation, correct, weighted, fused) = timed[0];
     let (density_p, pressure_p, dissipation_p, _, weighted_p, fused_p) = timed[1];
+    // Each pair once: the half list's build and its density and fused passes (widest lanes).
+    let mut half = NeighbourList::<D>::default();
+    let half_build = best_of(&mut || half.rebuild_half(&pts, &ids, &domain, radius));
+    let (half_density, half_fused) = {
+        use ecsph::systems::density::half_kernel_sums;
+        use ecsph::systems::dissipation::fused::half_pressure_dissipation_sums;
+        let mut sums = Vec::new();
+        let density = best_of(&mut || half_kernel_sums::<D, WendlandC2>(&half, h, &mut sums));
+        let pv2: Vec<f64> = sums.iter().map(|s| 1e3 / (s * s)).collect();
+        let (_, vel) = particles::<D>(n);
+        let vel: Vec<(D::Vector, f64)> = (0..half.len())
+            .map(|d| (vel[half.ids[d] as usize], 1.0 / sums[d]))
+            .collect();
+        let model = MonaghanClearyGingold::new(MU);
+        let mut both = Vec::new();
+        let fused = best_of(&mut || {
+            half_pressure_dissipation_sums::<D, WendlandC2, MonaghanClearyGingold>(
+                &half, h, model, &pv2, &vel, &mut both,
+            )
+        });
+        (density, fused)
+    };
     println!(
-        "RESULT case=neighbour_build dim={} n={} neighbours={:.1} candidates={:.1} ns_per_particle={:.1} density_ns={density:.1} pressure_ns={pressure:.1} dissipation_ns={dissipation:.1} pressure_dissipation_ns={fused:.1} fourth_moment_ns={correct:.1} weighted_dissipation_ns={weighted:.1} simd={} portable_density_ns={density_p:.1} portable_pressure_ns={pressure_p:.1} portable_dissipation_ns={dissipation_p:.1} portable_pressure_dissipation_ns={fused_p:.1} portable_weighted_dissipation_ns={weighted_p:.1}",
+        "{}: half list build {half_build:.1} ns ({:.1} candidates), density {half_density:.1} ns, pressure + dissipation {half_fused:.1} ns per particle ({} chunks); full list build {:.1} ns, density {density:.1} ns, pressure + dissipation {fused:.1} ns",
+        D::NAME,
+        half.candidates as f64 / count,
+        half.scatter_chunks(),
+        best * 1e9 / count,
+    );
+    println!(
+        "RESULT case=neighbour_build dim={} n={} neighbours={:.1} candidates={:.1} ns_per_particle={:.1} density_ns={density:.1} pressure_ns={pressure:.1} dissipation_ns={dissipation:.1} pressure_dissipation_ns={fused:.1} fourth_moment_ns={correct:.1} weighted_dissipation_ns={weighted:.1} simd={} portable_density_ns={density_p:.1} portable_pressure_ns={pressure_p:.1} portable_dissipation_ns={dissipation_p:.1} portable_pressure_dissipation_ns={fused_p:.1} portable_weighted_dissipation_ns={weighted_p:.1} half_build_ns={half_build:.1} half_candidates={:.1} half_density_ns={half_density:.1} half_pressure_dissipation_ns={half_fused:.1}",
         D::N,
         pts.len(),
         list.pair_count() as f64 / count,
@@ -363,7 +397,8 @@ fn neighbour_build<D: Dim>(n: usize, h_over_dx: f64) {
             "avx2"
         } else {
             "portable"
-        }
+        },
+        half.candidates as f64 / count,
     );
 }
 
@@ -502,10 +537,21 @@ fn scene<D: Dim>(n: usize, h_over_dx: f64, separate: bool) -> SphResult<Simulati
 
 /// Seconds per step of the plain-array version of the same scene, at the ECS run's dt.
 fn plain_per_step<D: Dim>(n: usize, h_over_dx: f64, steps: u64, dt: f64) -> f64 {
+    let mut plain = plain_scene::<D>(n, h_over_dx);
+    plain.step(dt); // the first evaluation, as the ECS scene's initialize
+    let start = Instant::now();
+    for _ in 0..steps {
+        plain.step(dt);
+    }
+    start.elapsed().as_secs_f64() / steps as f64
+}
+
+/// The bench scene over plain arrays.
+fn plain_scene<D: Dim>(n: usize, h_over_dx: f64) -> ecsph::plain::PlainStep<D> {
     let dx = 1.0 / n as f64;
     let (pts, vel) = particles::<D>(n);
     let mass = vec![ecsph::dim::pow_n::<D>(dx); pts.len()];
-    let mut plain = ecsph::plain::PlainStep::<D>::new(
+    ecsph::plain::PlainStep::<D>::new(
         pts,
         vel,
         mass,
@@ -513,13 +559,67 @@ fn plain_per_step<D: Dim>(n: usize, h_over_dx: f64, steps: u64, dt: f64) -> f64 
         SmoothingKernel::new(KernelKind::WendlandC2, h_over_dx * dx),
         Eos::new(WeaklyCompressible::linear(1.0, 10.0)),
         MU,
-    );
-    plain.step(dt); // the first evaluation, as the ECS scene's initialize
-    let start = Instant::now();
-    for _ in 0..steps {
-        plain.step(dt);
+    )
+}
+
+/// `--half`: the plain step on full and on half lists, alternated, at the time step of the
+/// scene's first step (fixed, so both runs take the same steps).
+fn half_list<D: Dim>(n: usize, h_over_dx: f64, steps: u64, threads: usize) {
+    let dt = {
+        let mut sim = scene::<D>(n, h_over_dx, false).expect("scene");
+        sim.run_steps(1).expect("step");
+        sim.clock().dt
+    };
+    let mut best = [f64::INFINITY; 2];
+    let mut runs: [Vec<ecsph::plain::PlainStep<D>>; 2] = [Vec::new(), Vec::new()];
+    for _ in 0..3 {
+        for (k, half) in [false, true].into_iter().enumerate() {
+            let mut plain = plain_scene::<D>(n, h_over_dx).with_half_list(half);
+            plain.step(dt);
+            for _ in 0..steps {
+                let t = Instant::now();
+                plain.step(dt);
+                best[k] = best[k].min(t.elapsed().as_secs_f64());
+            }
+            runs[k] = vec![plain];
+        }
     }
-    start.elapsed().as_secs_f64() / steps as f64
+    let (full, half) = (&runs[0][0], &runs[1][0]);
+    let count = full.len() as f64;
+    // The two runs in id order: how far the summation order moved them after `steps + 1`.
+    let by_id = |p: &ecsph::plain::PlainStep<D>| {
+        let mut v: Vec<(u64, D::Vector, D::Vector)> = (0..p.len())
+            .map(|i| (p.id[i], p.state.position[i], p.state.velocity[i]))
+            .collect();
+        v.sort_by_key(|x| x.0);
+        v
+    };
+    let (a, b) = (by_id(full), by_id(half));
+    let umax = a.iter().map(|x| x.2.length()).fold(0.0, f64::max);
+    let du = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x.2 - y.2).length())
+        .fold(0.0, f64::max)
+        / umax;
+    let dk = (full.kinetic - half.kinetic).abs() / full.kinetic;
+    println!(
+        "{} N={count:.0} threads={threads}: full list {:.3e}, half list {:.3e} particle-steps/s (best step of {steps}, three alternations): half/full {:.3}; after {} steps max |du|/|u|max {du:.1e}, kinetic energy {dk:.1e} apart; pairs stored {} / {}",
+        D::NAME,
+        count / best[0],
+        count / best[1],
+        best[0] / best[1],
+        steps + 1,
+        half.pair_count(),
+        full.pair_count(),
+    );
+    println!(
+        "RESULT case=half_list dim={} n={count:.0} threads={threads} full_particle_steps_per_s={:.3e} half_particle_steps_per_s={:.3e} half_over_full={:.3} velocity_difference={du:.2e} kinetic_difference={dk:.2e}",
+        D::N,
+        count / best[0],
+        count / best[1],
+        best[0] / best[1],
+    );
 }
 
 /// Peak resident memory of the process (bytes), from /proc.
@@ -650,6 +750,35 @@ fn measure<D: Dim>(
     })
 }
 
+/// `DIM,N,THREADS` of `--one` / `--half`, checked.
+fn configuration(flag: &str, value: &str) -> Result<[usize; 3], Box<dyn std::error::Error>> {
+    let v: Vec<usize> = value
+        .split(',')
+        .map(|x| x.parse())
+        .collect::<Result<_, _>>()?;
+    let [dim, n, threads] = v[..] else {
+        return Err(format!("{flag} DIM,N,THREADS").into());
+    };
+    if !(dim == 2 || dim == 3) || n < 4 || threads == 0 {
+        return Err(format!(
+            "{flag} {value}: DIM is 2 or 3, N (particles per side) at least 4, THREADS at least 1"
+        )
+        .into());
+    }
+    // About 0.7 kB per particle at peak: refuse what would not fit in memory instead of
+    // aborting on the allocation.
+    const MAX_PARTICLES: f64 = 2.0e7;
+    let particles = (n as f64).powi(dim as i32);
+    if particles > MAX_PARTICLES {
+        return Err(format!(
+            "{flag} {value}: N is particles per side, {n}^{dim} = {particles:.2e} particles \
+             is above this benchmark's {MAX_PARTICLES:.0e}"
+        )
+        .into());
+    }
+    Ok([dim, n, threads])
+}
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args = Args::parse();
     if args.roofline {
@@ -664,31 +793,27 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         });
         return Ok(());
     }
+    if let Some(half) = &args.half {
+        let [dim, n, threads] = configuration("--half", half)?;
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()?;
+        pool.install(|| {
+            if dim == 2 {
+                half_list::<D2>(n, args.h_over_dx.unwrap_or(1.3), args.steps, threads)
+            } else {
+                half_list::<D3>(
+                    n,
+                    args.h_over_dx.unwrap_or(1.2),
+                    args.steps.min(10),
+                    threads,
+                )
+            }
+        });
+        return Ok(());
+    }
     if let Some(one) = &args.one {
-        let v: Vec<usize> = one
-            .split(',')
-            .map(|x| x.parse())
-            .collect::<Result<_, _>>()?;
-        let [dim, n, threads] = v[..] else {
-            return Err("--one DIM,N,THREADS".into());
-        };
-        if !(dim == 2 || dim == 3) || n < 4 || threads == 0 {
-            return Err(format!(
-                "--one {one}: DIM is 2 or 3, N (particles per side) at least 4, THREADS at least 1"
-            )
-            .into());
-        }
-        // About 0.7 kB per particle at peak: refuse what would not fit in memory instead of
-        // aborting on the allocation.
-        const MAX_PARTICLES: f64 = 2.0e7;
-        let particles = (n as f64).powi(dim as i32);
-        if particles > MAX_PARTICLES {
-            return Err(format!(
-                "--one {one}: N is particles per side, {n}^{dim} = {particles:.2e} particles \
-                 is above this benchmark's {MAX_PARTICLES:.0e}"
-            )
-            .into());
-        }
+        let [dim, n, threads] = configuration("--one", one)?;
         if dim == 2 {
             measure::<D2>(
                 n,

@@ -18,6 +18,50 @@ use rayon::prelude::*;
 /// depend on the thread count.
 const BLOCK: usize = 512;
 
+/// The shortest chunk of [`NeighbourList::par_scatter_lanes`] (particles).
+const SCATTER_CHUNK: usize = 1024;
+
+/// The output of a scatter pass, shared by the chunks of one phase (which write disjoint
+/// windows of it).
+#[derive(Clone, Copy)]
+struct SyncPtr<T>(*mut T);
+// SAFETY: only `Scatter::update` dereferences it, inside the window of its chunk; the chunks
+// that run at the same time have disjoint windows (`par_scatter_lanes`).
+unsafe impl<T: Send> Send for SyncPtr<T> {}
+unsafe impl<T: Send> Sync for SyncPtr<T> {}
+
+/// Write access of one chunk of a scatter pass: the chunk's particles and those of the next
+/// chunk (mod `K`), where its half-list pairs land.
+pub struct Scatter<'a, T> {
+    ptr: SyncPtr<T>,
+    n: usize,
+    start: usize,
+    span: usize,
+    _out: std::marker::PhantomData<&'a mut [T]>,
+}
+
+impl<T> Scatter<'_, T> {
+    /// `f(&mut out[j])`.
+    ///
+    /// # Panics
+    /// If `j` lies outside this chunk's window (see [`NeighbourList::par_scatter_lanes`]).
+    #[inline(always)]
+    pub fn update(&mut self, j: usize, f: impl FnOnce(&mut T)) {
+        let off = if j >= self.start {
+            j - self.start
+        } else {
+            j + self.n - self.start
+        };
+        assert!(
+            j < self.n && off < self.span,
+            "scatter to {j} outside the chunk window"
+        );
+        // SAFETY: `j < n` is in bounds of the output, and inside this chunk's window, which no
+        // chunk running at the same time shares; `&mut self` keeps the reference unique.
+        f(unsafe { &mut *self.ptr.0.add(j) })
+    }
+}
+
 /// The cell-ordered particle arrays and the neighbour list of the current step.
 #[derive(Resource, Debug, Clone)]
 pub struct NeighbourList<D: Dim> {
@@ -56,6 +100,12 @@ pub struct NeighbourList<D: Dim> {
     /// Candidate pairs the last build tested (distance computations; the self pairs not
     /// counted): the build's work, against [`pair_count`](Self::pair_count) found.
     pub candidates: usize,
+    /// Whether the last build stored each unordered pair once ([`rebuild_half`](Self::rebuild_half))
+    /// instead of from both sides.
+    half: bool,
+    /// Of a half list: the largest `(j - i) mod N` over its pairs, which fixes the chunks of
+    /// [`par_scatter_lanes`](Self::par_scatter_lanes).
+    reach: usize,
     /// Per block of [`BLOCK`] particles: the CSR storage and the build's scratch.
     blocks: Vec<Block>,
     /// The positions by axis in cell order, for the candidate scan's lanes.
@@ -82,6 +132,8 @@ impl<D: Dim> Default for NeighbourList<D> {
             frame: None,
             ghost: Vec::new(),
             candidates: 0,
+            half: false,
+            reach: 0,
             blocks: Vec::new(),
             coords: Default::default(),
             cell_of: Vec::new(),
@@ -137,6 +189,8 @@ struct Block {
     tested: usize,
     /// The first coincident pair found.
     same: Option<(u32, u32)>,
+    /// Of a half build: the largest `(j - i) mod N` of the block's pairs.
+    reach: usize,
     /// Stencil of the current cell.
     stencil: Vec<(u32, u32, [f64; 3])>,
 }
@@ -388,6 +442,29 @@ struct BuildCtx<'a, D: Dim> {
     lengths: [f64; 3],
     r2: f64,
     n: usize,
+    half: bool,
+}
+
+/// The half list's window of `i` among `n` particles: `j` is stored with `i` when
+/// `0 < (j - i) mod n <= lim`, `lim = (n - 1) / 2`, plus `n / 2` for the first half of the
+/// indices when `n` is even (the pairs at exactly half the ring, taken once from the lower
+/// index). Every unordered pair is then stored exactly once, and with the cell order's
+/// locality `j` lies close after `i` (modulo `n` across a periodic face).
+#[inline(always)]
+fn half_window(i: usize, n: usize) -> usize {
+    (n - 1) / 2 + usize::from(n.is_multiple_of(2) && i < n / 2)
+}
+
+/// `(s, e)` cut to `i`'s half window `(i, i + lim]` (mod `n`): at most two ranges, the
+/// second wrapping to the start of the order.
+#[inline(always)]
+fn cut_to_window((s, e): (usize, usize), i: usize, n: usize) -> [(usize, usize); 2] {
+    let end = i + half_window(i, n) + 1;
+    let clip = |(a, b): (usize, usize)| {
+        let (a, b) = (a.max(s), b.min(e));
+        if a < b { (a, b) } else { (e, e) }
+    };
+    [clip((i + 1, end.min(n))), clip((0, end.saturating_sub(n)))]
 }
 
 /// [`build_block`] on the AVX2 lanes.
@@ -413,6 +490,7 @@ fn build_block<D: Dim, L: Lanes>(ctx: &BuildCtx<'_, D>, b: usize, block: &mut Bl
         lengths,
         r2,
         n,
+        half,
     } = *ctx;
     let Block {
         counts,
@@ -420,12 +498,14 @@ fn build_block<D: Dim, L: Lanes>(ctx: &BuildCtx<'_, D>, b: usize, block: &mut Bl
         used,
         tested,
         same,
+        reach,
         stencil,
     } = block;
     counts.clear();
     *used = 0;
     *tested = 0;
     *same = None;
+    *reach = 0;
     let mut last_cell = u32::MAX;
     for i in b * BLOCK..((b + 1) * BLOCK).min(n) {
         let pi = positions[i];
@@ -444,7 +524,10 @@ fn build_block<D: Dim, L: Lanes>(ctx: &BuildCtx<'_, D>, b: usize, block: &mut Bl
                 // The particle itself lies in its own cell's range (zero shift):
                 // scan around it rather than test `j != i` per candidate.
                 let (s, e) = (s as usize, e as usize);
-                let around = if shift == D::Vector::ZERO && (s..e).contains(&i) {
+                let around = if half {
+                    // The window starts after `i`: the particle itself is never in it.
+                    cut_to_window((s, e), i, n)
+                } else if shift == D::Vector::ZERO && (s..e).contains(&i) {
                     [(s, i), (i + 1, e)]
                 } else {
                     [(s, e), (e, e)]
@@ -472,8 +555,12 @@ fn build_block<D: Dim, L: Lanes>(ctx: &BuildCtx<'_, D>, b: usize, block: &mut Bl
                 // A periodic axis with < 3 cells: stencil cells repeat, so the
                 // shift is not unique; take the per-pair minimum image.
                 room(list, *used, (e - s) as usize);
-                *tested += (e - s) as usize;
+                let lim = half_window(i, n);
                 for j in s..e {
+                    if half && (j as usize + n - i) % n > lim {
+                        continue;
+                    }
+                    *tested += 1;
                     let d2 = domain
                         .separation(pi, positions[j as usize])
                         .length_squared();
@@ -485,6 +572,11 @@ fn build_block<D: Dim, L: Lanes>(ctx: &BuildCtx<'_, D>, b: usize, block: &mut Bl
                         }
                     }
                 }
+            }
+        }
+        if half {
+            for &j in &list[before..*used] {
+                *reach = (*reach).max((j as usize + n - i) % n);
             }
         }
         counts.push((*used - before) as u32);
@@ -508,7 +600,7 @@ impl<D: Dim> NeighbourList<D> {
         self.positions.is_empty()
     }
 
-    /// Number of stored pairs (each unordered pair counted twice).
+    /// Number of stored pairs (each unordered pair twice in a full list, once in a half list).
     pub fn pair_count(&self) -> usize {
         *self.offsets.last().unwrap_or(&0) as usize
     }
@@ -557,6 +649,83 @@ impl<D: Dim> NeighbourList<D> {
             let _ = wide;
             crate::simd::portable_block(p, b * 256, chunk);
         });
+    }
+
+    /// The fixed chunks of dense indices [`par_scatter_lanes`](Self::par_scatter_lanes) runs:
+    /// `K = N / max(reach, 1024)` (at least 1) of nearly equal length, each at least the
+    /// half list's reach long, so that a pair of a particle of chunk `k` lands in chunk `k`
+    /// or `k + 1` (mod `K`). They depend on the list alone, never on the thread count.
+    pub fn scatter_chunks(&self) -> usize {
+        let n = self.len();
+        (n / self.reach.max(SCATTER_CHUNK)).max(1)
+    }
+
+    /// Runs `p.particle(i, out)` for every particle `i` of a half list
+    /// ([`rebuild_half`](Self::rebuild_half)), where the call adds the terms of `i`'s stored
+    /// pairs to both particles through `out`; `out` starts at `T::default()` per particle.
+    ///
+    /// Each pair stored once, and yet the same result for any number of threads: the
+    /// particles are cut into the fixed [`scatter_chunks`](Self::scatter_chunks); chunk `k`
+    /// writes only to chunks `k` and `k + 1` (mod `K`), so the even chunks run in parallel,
+    /// then the odd ones (then the last, when `K` is odd), and every element receives its
+    /// terms in one order fixed by the list: by chunk phase, then by `i`. The sums differ
+    /// from a full list's in round-off only (another summation order).
+    ///
+    /// # Panics
+    /// If the list is not a half list, or `p` writes to a particle outside its chunk's
+    /// window (a particle that is neither `i` nor one of `i`'s stored neighbours can be).
+    pub fn par_scatter_lanes<P: crate::simd::ScatterLoop>(&self, out: &mut Vec<P::Out>, p: &P) {
+        assert!(
+            self.half || self.pair_count() == 0,
+            "par_scatter_lanes needs a half list (NeighbourList::rebuild_half)"
+        );
+        let n = self.len();
+        out.clear();
+        out.resize(n, P::Out::default());
+        let k = self.scatter_chunks();
+        let bound = |c: usize| c * n / k;
+        let base = SyncPtr(out.as_mut_ptr());
+        let wide = P::WIDE && crate::simd::avx2();
+        let run = |c: usize| {
+            let (start, end) = (bound(c), bound(c + 1));
+            let next = (c + 1) % k;
+            let span = if k == 1 {
+                n
+            } else {
+                (end - start) + (bound(next + 1) - bound(next))
+            };
+            let mut s = Scatter {
+                ptr: base,
+                n,
+                start,
+                span,
+                _out: std::marker::PhantomData,
+            };
+            #[cfg(target_arch = "x86_64")]
+            if wide {
+                // SAFETY: `avx2()` detected AVX2 on this CPU.
+                unsafe { crate::simd::avx2_scatter(p, start..end, &mut s) };
+                return;
+            }
+            let _ = wide;
+            crate::simd::portable_scatter(p, start..end, &mut s);
+        };
+        if k == 1 {
+            run(0);
+            return;
+        }
+        // Chunks of one phase have disjoint windows (`k` and `k + 1`).
+        let last_alone = !k.is_multiple_of(2);
+        let even = (0..k).step_by(2).filter(|&c| !(last_alone && c == k - 1));
+        even.collect::<Vec<_>>().into_par_iter().for_each(run);
+        (1..k)
+            .step_by(2)
+            .collect::<Vec<_>>()
+            .into_par_iter()
+            .for_each(run);
+        if last_alone {
+            run(k - 1);
+        }
     }
 
     /// Calls `f(acc, j, r_ij, r_ij^2)` for the neighbours of `i` four at a time, in list
@@ -713,7 +882,40 @@ impl<D: Dim> NeighbourList<D> {
         domain: &Domain<D>,
         radius: f64,
     ) {
+        self.build(points, ids, wall, domain, radius, false);
+    }
+
+    /// [`rebuild`](Self::rebuild), but each unordered pair stored once, with the particle
+    /// from which the other lies less than half the cell order ahead (modulo `N`): about
+    /// half the candidates tested and half the pairs stored. For pair passes that add each
+    /// pair's term to both particles with [`par_scatter_lanes`](Self::par_scatter_lanes);
+    /// the built-in systems read full lists.
+    pub fn rebuild_half(
+        &mut self,
+        points: &[D::Vector],
+        ids: &[u64],
+        domain: &Domain<D>,
+        radius: f64,
+    ) {
+        self.build(points, ids, &[], domain, radius, true);
+    }
+
+    /// Whether the last build was [`rebuild_half`](Self::rebuild_half).
+    pub fn is_half(&self) -> bool {
+        self.half
+    }
+
+    fn build(
+        &mut self,
+        points: &[D::Vector],
+        ids: &[u64],
+        wall: &[bool],
+        domain: &Domain<D>,
+        radius: f64,
+        half: bool,
+    ) {
         let n = points.len();
+        self.half = half;
         assert!(
             wall.is_empty() || wall.len() == n,
             "one wall flag per point"
@@ -808,6 +1010,7 @@ impl<D: Dim> NeighbourList<D> {
             lengths,
             r2,
             n,
+            half,
         };
         let wide = crate::simd::avx2();
         self.blocks
@@ -832,6 +1035,11 @@ impl<D: Dim> NeighbourList<D> {
             .find_map(|b| b.same)
             .map(|(i, j)| (i as usize, j as usize));
         self.candidates = self.blocks[..nblocks].iter().map(|b| b.tested).sum();
+        self.reach = self.blocks[..nblocks]
+            .iter()
+            .map(|b| b.reach)
+            .max()
+            .unwrap_or(0);
         for Block { counts, used, .. } in &self.blocks[..nblocks] {
             for &c in counts {
                 acc += c;
@@ -907,6 +1115,109 @@ mod tests {
         mixed.periodic = [true, false, true];
         check(&pts, &mixed, 0.2);
         check(&pts, &Domain::<D3>::unbounded(), 0.2);
+    }
+
+    /// A half list is the full list with each pair kept once, from the particle whose partner
+    /// lies less than half the cell order ahead: the same neighbours in the same order, for
+    /// exact stencils, repeated stencil cells (2 and 3 cells per periodic axis), open and mixed
+    /// domains, and even and odd particle counts.
+    #[test]
+    fn half_lists_are_full_lists_with_each_pair_once() {
+        fn check_half<D: Dim>(pts: &[D::Vector], domain: &Domain<D>, r: f64) {
+            let ids: Vec<u64> = (0..pts.len() as u64).collect();
+            let (mut full, mut half) =
+                (NeighbourList::<D>::default(), NeighbourList::<D>::default());
+            full.rebuild(pts, &ids, domain, r);
+            half.rebuild_half(pts, &ids, domain, r);
+            assert!(half.is_half() && !full.is_half());
+            assert_eq!(full.ids, half.ids);
+            let n = full.len();
+            let mut reach = 0;
+            for i in 0..n {
+                let want: Vec<u32> = full
+                    .of(i)
+                    .iter()
+                    .copied()
+                    .filter(|&j| (j as usize + n - i) % n <= half_window(i, n))
+                    .collect();
+                assert_eq!(half.of(i), &want[..], "particle {i} of {n}");
+                for &j in &want {
+                    reach = reach.max((j as usize + n - i) % n);
+                }
+            }
+            assert_eq!(2 * half.pair_count(), full.pair_count());
+            assert_eq!(half.reach, reach);
+            assert!(half.candidates < full.candidates);
+        }
+        let mut rng = SplitMix64::new(3);
+        for count in [600, 601] {
+            let pts: Vec<DVec2> = (0..count)
+                .map(|_| DVec2::new(rng.uniform(), 2.0 * rng.uniform()))
+                .collect();
+            let domain = Domain::<D2>::periodic(DVec2::ZERO, DVec2::new(1.0, 2.0));
+            for r in [0.11, 0.45, 0.3] {
+                check_half::<D2>(&pts, &domain, r);
+            }
+            check_half::<D2>(&pts, &Domain::<D2>::unbounded(), 0.1);
+        }
+        let pts: Vec<DVec3> = (0..500)
+            .map(|_| DVec3::new(rng.uniform(), rng.uniform(), rng.uniform()))
+            .collect();
+        check_half::<D3>(&pts, &Domain::<D3>::periodic(DVec3::ZERO, DVec3::ONE), 0.15);
+        let mut mixed = Domain::<D3>::bounded(DVec3::ZERO, DVec3::ONE);
+        mixed.periodic = [true, false, true];
+        check_half::<D3>(&pts, &mixed, 0.2);
+    }
+
+    /// Each pair once, scattered to both particles, gives the full list's kernel sums to
+    /// round-off, and the same bits on 1 and 3 threads and on either vector unit; a full list
+    /// is refused.
+    #[test]
+    fn half_list_scatter_gives_the_full_sums_for_any_thread_count() {
+        use crate::kernel::{Kernel, KernelEval, WendlandC2};
+        use crate::systems::density::half_kernel_sums;
+        let (nx, dx) = (150, 1.0 / 150.0);
+        let mut pts = crate::testing::lattice::<D2>([nx, nx, 1], dx);
+        crate::testing::perturb(&mut pts, 0.2 * dx, 9);
+        let ids: Vec<u64> = (0..pts.len() as u64).collect();
+        let domain = Domain::<D2>::periodic(DVec2::ZERO, DVec2::ONE);
+        let h = 1.3 * dx;
+        let r = h * WendlandC2::SUPPORT;
+        let kern = KernelEval::<D2, WendlandC2>::new(h);
+        let mut full = NeighbourList::<D2>::default();
+        full.rebuild(&pts, &ids, &domain, r);
+        let mut half = NeighbourList::<D2>::default();
+        half.rebuild_half(&pts, &ids, &domain, r);
+        assert!(half.scatter_chunks() >= 4, "{}", half.scatter_chunks());
+        let want: Vec<f64> = (0..full.len())
+            .map(|i| {
+                let mut s = kern.w0();
+                full.for_each_neighbour(i, |_, rij| s += kern.w(rij.length()));
+                s
+            })
+            .collect();
+        let run = |threads: usize, portable: bool| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            crate::simd::set_portable(portable);
+            let mut out = Vec::new();
+            pool.install(|| half_kernel_sums::<D2, WendlandC2>(&half, h, &mut out));
+            crate::simd::set_portable(false);
+            out
+        };
+        let one = run(1, false);
+        for (a, b) in one.iter().zip(&want) {
+            assert!((a - b).abs() <= 1e-14 * b, "{a} vs {b}");
+        }
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&one), bits(&run(3, false)));
+        assert_eq!(bits(&one), bits(&run(2, true)));
+        let refused = std::panic::catch_unwind(|| {
+            half_kernel_sums::<D2, WendlandC2>(&full, h, &mut Vec::new())
+        });
+        assert!(refused.is_err());
     }
 
     /// The candidate scan on the AVX2 lanes and on the portable ones finds the same lists in

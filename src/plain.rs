@@ -15,9 +15,11 @@ use crate::kernel::SmoothingKernel;
 use crate::neighbours::NeighbourList;
 use crate::resources::Domain;
 use crate::state::StateArrays;
-use crate::systems::density::kernel_sums;
+use crate::systems::density::{half_kernel_sums, kernel_sums};
 use crate::systems::dissipation::MonaghanClearyGingold;
-use crate::systems::dissipation::fused::pressure_dissipation_sums;
+use crate::systems::dissipation::fused::{
+    half_pressure_dissipation_sums, pressure_dissipation_sums,
+};
 use crate::systems::dissipation::{Unweighted, WallPairs};
 use crate::with_kernel;
 
@@ -62,6 +64,7 @@ pub struct PlainStep<D: Dim> {
     perm_f: Vec<f64>,
     perm_u: Vec<u64>,
     ready: bool,
+    half: bool,
 }
 
 impl<D: Dim> PlainStep<D> {
@@ -112,7 +115,18 @@ impl<D: Dim> PlainStep<D> {
             perm_f: Vec::new(),
             perm_u: Vec::new(),
             ready: false,
+            half: false,
         }
+    }
+
+    /// Each pair once: a half neighbour list
+    /// ([`NeighbourList::rebuild_half`]) and the density and force passes that add each
+    /// pair's terms to both particles (`half_kernel_sums`, `half_pressure_dissipation_sums`).
+    /// The same step to round-off (another summation order), for any thread count the same
+    /// bits.
+    pub fn with_half_list(mut self, half: bool) -> Self {
+        self.half = half;
+        self
     }
 
     /// Number of particles.
@@ -160,15 +174,19 @@ impl<D: Dim> PlainStep<D> {
 
     /// Neighbours, density, EOS, forces and entropy rates at the current state.
     fn evaluate(&mut self) {
-        self.list.rebuild(
-            &self.state.position,
-            &self.id,
-            &self.domain,
-            self.kernel.radius(),
-        );
+        let (points, ids, radius) = (&self.state.position, &self.id, self.kernel.radius());
+        if self.half {
+            self.list.rebuild_half(points, ids, &self.domain, radius);
+        } else {
+            self.list.rebuild(points, ids, &self.domain, radius);
+        }
         self.permute();
-        let (list, h) = (&self.list, self.kernel.h);
-        with_kernel!(self.kernel.kind, K => kernel_sums::<D, K>(list, h, &mut self.sums));
+        let (list, h, half) = (&self.list, self.kernel.h, self.half);
+        if half {
+            with_kernel!(self.kernel.kind, K => half_kernel_sums::<D, K>(list, h, &mut self.sums));
+        } else {
+            with_kernel!(self.kernel.kind, K => kernel_sums::<D, K>(list, h, &mut self.sums));
+        }
         for i in 0..self.len() {
             let s = self.sums[i];
             self.volume[i] = 1.0 / s;
@@ -194,8 +212,13 @@ impl<D: Dim> PlainStep<D> {
         );
         let model = self.model;
         // Pressure (II.19) and MCG (II.43) in one pass, as the systems run them by default.
-        with_kernel!(self.kernel.kind, K => pressure_dissipation_sums::<D, K, MonaghanClearyGingold, _>(
-            list, h, model, &Unweighted, &self.pv2, &self.vel, WallPairs::None, &[], &mut self.forces));
+        if half {
+            with_kernel!(self.kernel.kind, K => half_pressure_dissipation_sums::<D, K, MonaghanClearyGingold>(
+                list, h, model, &self.pv2, &self.vel, &mut self.forces));
+        } else {
+            with_kernel!(self.kernel.kind, K => pressure_dissipation_sums::<D, K, MonaghanClearyGingold, _>(
+                list, h, model, &Unweighted, &self.pv2, &self.vel, WallPairs::None, &[], &mut self.forces));
+        }
         for i in 0..self.len() {
             let (p, (q, heat)) = self.forces[i];
             self.state.force[i] = p + q;
@@ -291,6 +314,7 @@ mod tests {
             u.0 = v2[id.0 as usize];
         }
         let mass = vec![dx * dx; pts.len()];
+        let (pts0, vel0) = (pts.clone(), vel.clone());
         let mut plain = PlainStep::<D2>::new(pts, vel, mass, domain, kernel, Eos::new(eos), mu);
         for _ in 0..10 {
             sim.step().unwrap();
@@ -314,6 +338,45 @@ mod tests {
             .collect();
         lean.sort_by_key(|p| p.0);
         assert_eq!(ecs, lean);
+        // Each pair once: the same step to round-off, and the same bits on 1 and 2 threads.
+        let half = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let mass = vec![dx * dx; pts0.len()];
+            let mut p = PlainStep::<D2>::new(
+                pts0.clone(),
+                vel0.clone(),
+                mass,
+                Domain::<D2>::periodic(DVec2::ZERO, DVec2::ONE),
+                kernel,
+                Eos::new(eos),
+                mu,
+            )
+            .with_half_list(true);
+            pool.install(|| (0..10).for_each(|_| p.step(dt)));
+            let mut s: Vec<(u64, DVec2, DVec2)> = (0..p.len())
+                .map(|i| (p.id[i], p.state.position[i], p.state.velocity[i]))
+                .collect();
+            s.sort_by_key(|p| p.0);
+            (s, p.momentum)
+        };
+        let (one, momentum) = half(1);
+        assert_eq!(one, half(2).0);
+        let umax = lean.iter().map(|p| p.2.length()).fold(0.0, f64::max);
+        for (a, b) in one.iter().zip(&lean) {
+            assert!((a.1 - b.1).length() < 1e-12, "{:?} vs {:?}", a.1, b.1);
+            assert!(
+                (a.2 - b.2).length() < 1e-10 * umax,
+                "{:?} vs {:?}",
+                a.2,
+                b.2
+            );
+        }
+        // Pairwise antisymmetric forces: momentum stays at its initial value.
+        let p0 = vel0.iter().fold(DVec2::ZERO, |t, u| t + *u * (dx * dx));
+        assert!((momentum - p0).length() < 1e-14 * umax * dx * dx * n as f64);
         // The diagnostics use compensated sums in another order: equal to round-off.
         let k = sim.diagnostics().kinetic;
         assert!(

@@ -210,6 +210,48 @@ pub trait ParticleLoop: Sync {
     fn particle<L: Lanes>(&self, i: usize) -> Self::Out;
 }
 
+/// A pair pass over a half list ([`NeighbourList::rebuild_half`](crate::neighbours::NeighbourList::rebuild_half)),
+/// written once for any [`Lanes`]:
+/// [`NeighbourList::par_scatter_lanes`](crate::neighbours::NeighbourList::par_scatter_lanes)
+/// calls `particle::<L>(i, out)` for every particle, which adds each stored pair's term to
+/// `i` and to `j` through `out`. Mark the implementation `#[inline(always)]`.
+pub trait ScatterLoop: Sync {
+    /// The value per particle, summed over its pairs (starts at `Out::default()`).
+    type Out: Send + Copy + Default;
+    /// As [`ParticleLoop::WIDE`].
+    const WIDE: bool = true;
+    /// Adds the terms of `i`'s stored pairs to `i` and to its neighbours.
+    fn particle<L: Lanes>(&self, i: usize, out: &mut crate::neighbours::Scatter<'_, Self::Out>);
+}
+
+/// `p.particle(i, out)` for `i` in `range`, on the portable lanes.
+#[inline(never)]
+pub(crate) fn portable_scatter<P: ScatterLoop>(
+    p: &P,
+    range: std::ops::Range<usize>,
+    out: &mut crate::neighbours::Scatter<'_, P::Out>,
+) {
+    for i in range {
+        p.particle::<Portable>(i, out);
+    }
+}
+
+/// `p.particle(i, out)` for `i` in `range`, on the AVX2 lanes.
+///
+/// # Safety
+/// The CPU must support AVX2 ([`avx2`] returned `true`).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn avx2_scatter<P: ScatterLoop>(
+    p: &P,
+    range: std::ops::Range<usize>,
+    out: &mut crate::neighbours::Scatter<'_, P::Out>,
+) {
+    for i in range {
+        p.particle::<x86::Avx>(i, out);
+    }
+}
+
 const UNKNOWN: u8 = 0;
 const WIDE: u8 = 1;
 const NARROW: u8 = 2;

@@ -14,12 +14,12 @@ use crate::components::{DenseIndex, Density, Fluid, Mass, Volume};
 use crate::dim::Dim;
 use crate::error::SphResult;
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
-use crate::neighbours::NeighbourList;
+use crate::neighbours::{NeighbourList, Scatter};
 use crate::output::RunMetadata;
 use crate::plugin::SphPlugin;
 use crate::resources::DensityForm;
 use crate::schedule::SphSystems;
-use crate::simd::{Lanes, ParticleLoop};
+use crate::simd::{Lanes, ParticleLoop, ScatterLoop};
 use crate::simulation::Simulation;
 use crate::systems::integrate::CHUNK;
 use crate::with_kernel;
@@ -76,6 +76,46 @@ impl<D: Dim, K: Kernel> ParticleLoop for KernelSums<'_, D, K> {
                 *sum = *sum + kern.w4(r2.sqrt());
             });
         kern.w0() + sum.sum()
+    }
+}
+
+/// [`kernel_sums`] over a half list ([`NeighbourList::rebuild_half`]): each pair's `W_ij`
+/// computed once and added to both particles ([`NeighbourList::par_scatter_lanes`]). The
+/// same sums to round-off (another summation order), the same bits for any thread count.
+pub fn half_kernel_sums<D: Dim, K: Kernel>(list: &NeighbourList<D>, h: f64, out: &mut Vec<f64>) {
+    list.par_scatter_lanes(
+        out,
+        &HalfKernelSums::<D, K> {
+            list,
+            kern: KernelEval::new(h),
+        },
+    );
+}
+
+struct HalfKernelSums<'a, D: Dim, K: Kernel> {
+    list: &'a NeighbourList<D>,
+    kern: KernelEval<D, K>,
+}
+
+impl<D: Dim, K: Kernel> ScatterLoop for HalfKernelSums<'_, D, K> {
+    type Out = f64;
+    #[inline(always)]
+    fn particle<L: Lanes>(&self, i: usize, out: &mut Scatter<'_, f64>) {
+        let kern = self.kern;
+        let mut sum = L::splat(0.0);
+        self.list
+            .for_each_neighbour_x4(i, kern.radius_sq(), &mut sum, |sum, j, _, r2: L| {
+                let w = kern.w4(r2.sqrt());
+                *sum = *sum + w;
+                let w = w.to_array();
+                // Padded lanes carry `j = i` and `W = 0`.
+                for k in 0..4 {
+                    if j[k] != i {
+                        out.update(j[k], |o| *o += w[k]);
+                    }
+                }
+            });
+        out.update(i, |o| *o += kern.w0() + sum.sum());
     }
 }
 

@@ -26,12 +26,12 @@ use crate::components::{
 use crate::dim::{Dim, Vector};
 use crate::error::SphResult;
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
-use crate::neighbours::NeighbourList;
+use crate::neighbours::{NeighbourList, Scatter};
 use crate::output::RunMetadata;
 use crate::plugin::SphPlugin;
 use crate::resources::WallBoundary;
 use crate::schedule::Slot;
-use crate::simd::{Lanes, ParticleLoop, map4};
+use crate::simd::{Lanes, ParticleLoop, ScatterLoop, map4};
 use crate::simulation::Simulation;
 use crate::systems::gather;
 use crate::systems::integrate::CHUNK;
@@ -182,6 +182,110 @@ pub fn pressure_dissipation_sums<D: Dim, K: Kernel, M: DissipationModel, W: Pair
     }
 }
 
+/// [`pressure_dissipation_sums`] over a half list ([`NeighbourList::rebuild_half`]) for a
+/// scene without walls and with the paper's unweighted pairs: each pair's `|r_ij|`, `F(r_ij)`
+/// and model term computed once and added to both particles with the signs of the pair
+/// (`-` for the antisymmetric forces, `+` for the shared heating) by
+/// [`NeighbourList::par_scatter_lanes`]. The same sums to round-off (another summation
+/// order), the same bits for any thread count; the pair forces are antisymmetric to the
+/// last bit, so the total momentum they add is zero to the round-off of the sum alone.
+pub fn half_pressure_dissipation_sums<D: Dim, K: Kernel, M: DissipationModel>(
+    list: &NeighbourList<D>,
+    h: f64,
+    model: M,
+    pv2: &[f64],
+    vel: &[(D::Vector, f64)],
+    out: &mut Vec<(D::Vector, (D::Vector, f64))>,
+) {
+    list.par_scatter_lanes(
+        out,
+        &HalfPressureDissipation::<D, K, M> {
+            list,
+            kern: KernelEval::new(h),
+            model,
+            pv2,
+            vel,
+        },
+    );
+}
+
+struct HalfPressureDissipation<'a, D: Dim, K: Kernel, M> {
+    list: &'a NeighbourList<D>,
+    kern: KernelEval<D, K>,
+    model: M,
+    pv2: &'a [f64],
+    vel: &'a [(D::Vector, f64)],
+}
+
+impl<D: Dim, K: Kernel, M: DissipationModel> ScatterLoop for HalfPressureDissipation<'_, D, K, M> {
+    type Out = (D::Vector, (D::Vector, f64));
+    const WIDE: bool = D::N == 3;
+    #[inline(always)]
+    fn particle<L: Lanes>(&self, i: usize, out: &mut Scatter<'_, Self::Out>) {
+        let Self {
+            list,
+            kern,
+            model,
+            pv2,
+            vel,
+        } = *self;
+        let (ui, vi) = vel[i];
+        let (pi, vi_l) = (L::splat(pv2[i]), L::splat(vi));
+        let zero = L::splat(0.0);
+        // (pressure, Q^V) by axis and the heating, in lanes, for `i`'s side.
+        let mut acc = ([zero; 3], [zero; 3], zero);
+        let lanes = |v: [D::Vector; 4]| {
+            let c = |k: usize| L::from_array(map4(v, |v| if k < D::N { v.get(k) } else { 0.0 }));
+            [c(0), c(1), c(2)]
+        };
+        list.for_each_neighbour_x4(i, kern.radius_sq(), &mut acc, |acc, j, rij, r2: L| {
+            let f = kern.f4(r2.sqrt());
+            let s = (L::from_array(map4(j, |j| pv2[j])) + pi) * f;
+            let r = lanes(rij);
+            let uij = lanes(map4(j, |j| ui - vel[j].0));
+            let q = model.pair4::<D::Vector, L>(uij, r, r2);
+            let a = f * vi_l * L::from_array(map4(j, |j| vel[j].1));
+            let (mut p, mut qv, mut heat) = ([[0.0; 4]; 3], [[0.0; 4]; 3], zero);
+            for k in 0..D::N {
+                let pk = r[k] * s;
+                let qk = q[k] * a;
+                acc.0[k] = acc.0[k] + pk;
+                acc.1[k] = acc.1[k] + qk;
+                heat = heat + uij[k] * qk;
+                p[k] = pk.to_array();
+                qv[k] = qk.to_array();
+            }
+            // Each particle's share of the pair's dissipated power (II.12, split evenly).
+            let heat = L::splat(-0.5) * heat;
+            acc.2 = acc.2 + heat;
+            let heat = heat.to_array();
+            // Padded lanes carry `j = i` and `F = 0`.
+            for l in 0..4 {
+                if j[l] != i {
+                    out.update(j[l], |o| {
+                        for k in 0..D::N {
+                            o.0.set(k, o.0.get(k) - p[k][l]);
+                            o.1.0.set(k, o.1.0.get(k) - qv[k][l]);
+                        }
+                        o.1.1 += heat[l];
+                    });
+                }
+            }
+        });
+        let (mut p, mut q) = (D::Vector::ZERO, D::Vector::ZERO);
+        for k in 0..D::N {
+            p.set(k, acc.0[k].sum());
+            q.set(k, acc.1[k].sum());
+        }
+        let heat = acc.2.sum();
+        out.update(i, |o| {
+            o.0 += p;
+            o.1.0 += q;
+            o.1.1 += heat;
+        });
+    }
+}
+
 /// Scratch of the fused pass.
 #[derive(Default)]
 pub struct FusedScratch<D: Dim> {
@@ -303,5 +407,122 @@ pub fn pressure_and_dissipation<D: Dim, M: DissipationModel>(
                 one(d, &mut f, &mut q, &mut heat);
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dim::{D2, D3};
+    use crate::kernel::WendlandC2;
+    use crate::resources::Domain;
+    use crate::systems::dissipation::MonaghanClearyGingold;
+    use crate::testing::{SplitMix64, lattice, perturb};
+
+    type Sums<D> = Vec<(<D as Dim>::Vector, (<D as Dim>::Vector, f64))>;
+
+    /// The fused pass over a half list against the same pass over the full list, on a
+    /// perturbed periodic lattice with random velocities and pressures: every sum equal to
+    /// round-off of its terms, the same bits on 1 and 2 threads and on either vector unit,
+    /// and the pair forces antisymmetric (their total is zero to the round-off of the sum).
+    fn half_equals_full<D: Dim>(nx: usize, h_over_dx: f64) {
+        let dx = 1.0 / nx as f64;
+        let mut pts = lattice::<D>([nx; 3], dx);
+        perturb(&mut pts, 0.2 * dx, 5);
+        let ids: Vec<u64> = (0..pts.len() as u64).collect();
+        let domain = Domain::<D>::periodic(D::Vector::ZERO, D::Vector::splat(1.0));
+        let h = h_over_dx * dx;
+        let r = h * WendlandC2::SUPPORT;
+        let (mut full, mut half) = (NeighbourList::<D>::default(), NeighbourList::<D>::default());
+        full.rebuild(&pts, &ids, &domain, r);
+        half.rebuild_half(&pts, &ids, &domain, r);
+        let mut rng = SplitMix64::new(8);
+        let mut by_id = |_: u64| {
+            let u = rng.vector::<D::Vector>();
+            (
+                u,
+                dx.powi(D::N as i32) * (1.0 + 0.1 * rng.uniform()),
+                1e3 * rng.uniform(),
+            )
+        };
+        let fields: Vec<_> = ids.iter().map(|&k| by_id(k)).collect();
+        let order = |list: &NeighbourList<D>| -> (Vec<f64>, Vec<(D::Vector, f64)>) {
+            let f = |d: usize| fields[list.ids[d] as usize];
+            (
+                (0..list.len()).map(|d| f(d).2 * f(d).1 * f(d).1).collect(),
+                (0..list.len()).map(|d| (f(d).0, f(d).1)).collect(),
+            )
+        };
+        let model = MonaghanClearyGingold::new(1e-2);
+        let (pv2, vel) = order(&full);
+        let mut want: Sums<D> = Vec::new();
+        pressure_dissipation_sums::<D, WendlandC2, _, _>(
+            &full,
+            h,
+            model,
+            &Unweighted,
+            &pv2,
+            &vel,
+            WallPairs::None,
+            &[],
+            &mut want,
+        );
+        let (pv2h, velh) = order(&half);
+        let run = |threads: usize, portable: bool| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            crate::simd::set_portable(portable);
+            let mut out: Sums<D> = Vec::new();
+            pool.install(|| {
+                half_pressure_dissipation_sums::<D, WendlandC2, _>(
+                    &half, h, model, &pv2h, &velh, &mut out,
+                )
+            });
+            crate::simd::set_portable(false);
+            out
+        };
+        let got = run(1, false);
+        // Both lists have the same cell order.
+        assert_eq!(full.ids, half.ids);
+        let scale = |f: &dyn Fn(&(D::Vector, (D::Vector, f64))) -> f64| {
+            want.iter().map(f).fold(0.0, f64::max)
+        };
+        let (sp, sq, sh) = (
+            scale(&|w| w.0.length()),
+            scale(&|w| w.1.0.length()),
+            scale(&|w| w.1.1.abs()),
+        );
+        for (g, w) in got.iter().zip(&want) {
+            assert!((g.0 - w.0).length() <= 1e-12 * sp, "{:?} vs {:?}", g.0, w.0);
+            assert!(
+                (g.1.0 - w.1.0).length() <= 1e-12 * sq,
+                "{:?} vs {:?}",
+                g.1.0,
+                w.1.0
+            );
+            assert!(
+                (g.1.1 - w.1.1).abs() <= 1e-12 * sh,
+                "{} vs {}",
+                g.1.1,
+                w.1.1
+            );
+        }
+        let bits = |v: &Sums<D>| format!("{v:?}");
+        assert_eq!(bits(&got), bits(&run(2, false)));
+        assert_eq!(bits(&got), bits(&run(2, true)));
+        let total = got.iter().fold(D::Vector::ZERO, |t, g| t + g.0);
+        assert!(total.length() <= 1e-12 * sp * got.len() as f64, "{total:?}");
+    }
+
+    #[test]
+    fn half_list_pass_equals_the_full_pass_2d() {
+        half_equals_full::<D2>(80, 1.3);
+    }
+
+    #[test]
+    fn half_list_pass_equals_the_full_pass_3d() {
+        half_equals_full::<D3>(16, 1.2);
     }
 }
