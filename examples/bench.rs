@@ -55,6 +55,10 @@ struct Args {
     /// instead of the default fused pass.
     #[arg(long)]
     separate: bool,
+    /// `--one` with each pair stored once (`HalfPairLoops`): half neighbour lists and the
+    /// half-list density and force passes.
+    #[arg(long)]
+    half_pairs: bool,
     /// Each pair once, `DIM,N,THREADS`: the plain-array step on the full list and on a half
     /// list (`PlainStep::with_half_list`), alternated three times in this process; best step
     /// of each and their ratio, and how far the two runs' states drift apart (round-off).
@@ -240,7 +244,7 @@ fn rate_of<D: Dim>(
         .build()
         .expect("pool");
     pool.install(|| {
-        let mut sim = scene::<D>(n, h_over_dx, false)?;
+        let mut sim = scene::<D>(n, h_over_dx, false, false)?;
         let count = sim.particle_count() as f64;
         let mut best = f64::INFINITY;
         for _ in 0..3 {
@@ -509,11 +513,14 @@ fn particles<D: Dim>(n: usize) -> (Vec<D::Vector>, Vec<D::Vector>) {
 
 const MU: f64 = 1e-3;
 
-fn scene<D: Dim>(n: usize, h_over_dx: f64, separate: bool) -> SphResult<Simulation<D>> {
+fn scene<D: Dim>(n: usize, h_over_dx: f64, separate: bool, half: bool) -> SphResult<Simulation<D>> {
     let dx = 1.0 / n as f64;
     let mut builder = Simulation::<D>::builder();
     if separate {
         builder = builder.add_plugin(SeparatePairLoops);
+    }
+    if half {
+        builder = builder.add_plugin(HalfPairLoops);
     }
     let mut sim = builder
         .domain(Domain::periodic(D::Vector::ZERO, D::Vector::splat(1.0)))
@@ -566,7 +573,7 @@ fn plain_scene<D: Dim>(n: usize, h_over_dx: f64) -> ecsph::plain::PlainStep<D> {
 /// scene's first step (fixed, so both runs take the same steps).
 fn half_list<D: Dim>(n: usize, h_over_dx: f64, steps: u64, threads: usize) {
     let dt = {
-        let mut sim = scene::<D>(n, h_over_dx, false).expect("scene");
+        let mut sim = scene::<D>(n, h_over_dx, false, false).expect("scene");
         sim.run_steps(1).expect("step");
         sim.clock().dt
     };
@@ -656,6 +663,7 @@ fn measure<D: Dim>(
     steps: u64,
     threads: usize,
     separate: bool,
+    half: bool,
 ) -> SphResult<()> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
@@ -665,7 +673,7 @@ fn measure<D: Dim>(
         // The process holds nothing else: its peak is this scene's (less the binary's own).
         let rss_before = peak_rss().unwrap_or(0);
         let now_before = current_rss().unwrap_or(0);
-        let mut sim = scene::<D>(n, h_over_dx, separate)?;
+        let mut sim = scene::<D>(n, h_over_dx, separate, half)?;
         let count = sim.particle_count();
         let pairs = sim.world().resource::<NeighbourList<D>>().pair_count();
         // Each step timed on its own: the mean is the figure; the fastest step is the one
@@ -736,7 +744,7 @@ fn measure<D: Dim>(
         println!(
             "RESULT case=bench dim={} n={count} threads={threads} pair_loops={} neighbours={:.1} particle_steps_per_s={rate:.3e} best_particle_steps_per_s={:.3e} pairs_per_s={:.3e} bytes_per_particle={:.0} steady_bytes_per_particle={:.0} ecs_over_plain={ratio:.3} plain_particle_steps_per_s={:.3e} eos_dyn_over_static={eos_dyn_over_static:.3} {} {}",
             D::N,
-            if separate { "separate" } else { "fused" },
+            if half { "half" } else if separate { "separate" } else { "fused" },
             pairs as f64 / count as f64,
             count as f64 / best,
             pairs as f64 / per_step,
@@ -821,6 +829,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 args.steps,
                 threads,
                 args.separate,
+                args.half_pairs,
             )?;
         } else {
             measure::<D3>(
@@ -829,6 +838,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 args.steps.min(10),
                 threads,
                 args.separate,
+                args.half_pairs,
             )?;
         }
         return Ok(());

@@ -87,6 +87,10 @@ struct Args {
     /// With --consistent-shifting: leave out its momentum terms (the shift velocity alone).
     #[arg(long)]
     no_ale_terms: bool,
+    /// Each pair stored once (`HalfPairLoops`): the same run to round-off, faster; needs
+    /// --shifting 0 (its passes do not cover the shifting's).
+    #[arg(long)]
+    half_pairs: bool,
     /// Start on the regular lattice (no perturbation, no packing).
     #[arg(long)]
     lattice: bool,
@@ -220,7 +224,11 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         output = output.vtk(VtkFormat::Zlib);
     }
     let setup_started = Instant::now();
-    let mut sim = scene.build(Some(output))?;
+    let mut sim = if args.half_pairs {
+        scene.build_with(Some(output), |b| b.add_plugin(HalfPairLoops))?
+    } else {
+        scene.build(Some(output))?
+    };
     // Ctrl-C / SIGTERM: the step completes, the output is finished, the error names the
     // snapshot to restart from.
     sim.world_mut().insert_resource(StopRequest::on_signals()?);

@@ -7,6 +7,9 @@
 //! which keeps neighbours close in memory. The order of every list is fixed by the cell
 //! order and the stencil order, never by thread scheduling, so results do not depend on the
 //! number of threads.
+//!
+//! A half list ([`NeighbourList::rebuild_half`]) stores each unordered pair once, for pair
+//! passes that add each pair's terms to both particles ([`NeighbourList::par_scatter_lanes`]).
 
 use crate::dim::{Dim, Vector};
 use crate::resources::Domain;
@@ -19,7 +22,7 @@ use rayon::prelude::*;
 const BLOCK: usize = 512;
 
 /// The shortest chunk of [`NeighbourList::par_scatter_lanes`] (particles).
-const SCATTER_CHUNK: usize = 1024;
+const SCATTER_CHUNK: usize = 256;
 
 /// The output of a scatter pass, shared by the chunks of one phase (which write disjoint
 /// windows of it).
@@ -623,6 +626,7 @@ impl<D: Dim> NeighbourList<D> {
         out: &mut Vec<T>,
         f: impl Fn(usize) -> T + Sync,
     ) {
+        self.full_list_only();
         out.clear();
         out.resize(self.len(), T::default());
         out.par_iter_mut()
@@ -636,6 +640,7 @@ impl<D: Dim> NeighbourList<D> {
     /// the same values bit for bit). Fixed blocks of particles, each value depending on `i`
     /// alone: the result is the same for any number of threads.
     pub fn par_compute_lanes<P: crate::simd::ParticleLoop>(&self, out: &mut Vec<P::Out>, p: &P) {
+        self.full_list_only();
         out.clear();
         out.resize(self.len(), P::Out::default());
         let wide = P::WIDE && crate::simd::avx2();
@@ -651,8 +656,18 @@ impl<D: Dim> NeighbourList<D> {
         });
     }
 
+    /// A pass that gathers over each particle's neighbours needs them all.
+    #[inline]
+    fn full_list_only(&self) {
+        assert!(
+            !self.half,
+            "this pair pass reads full neighbour lists, and the list stores each pair once \
+             (HalfPairLoops): write it as a ScatterLoop (par_scatter_lanes) or leave HalfPairLoops out"
+        );
+    }
+
     /// The fixed chunks of dense indices [`par_scatter_lanes`](Self::par_scatter_lanes) runs:
-    /// `K = N / max(reach, 1024)` (at least 1) of nearly equal length, each at least the
+    /// `K = N / max(reach, 256)` (at least 1) of nearly equal length, each at least the
     /// half list's reach long, so that a pair of a particle of chunk `k` lands in chunk `k`
     /// or `k + 1` (mod `K`). They depend on the list alone, never on the thread count.
     pub fn scatter_chunks(&self) -> usize {
@@ -882,7 +897,7 @@ impl<D: Dim> NeighbourList<D> {
         domain: &Domain<D>,
         radius: f64,
     ) {
-        self.build(points, ids, wall, domain, radius, false);
+        self.build(points, ids, wall, domain, radius, self.half);
     }
 
     /// [`rebuild`](Self::rebuild), but each unordered pair stored once, with the particle
@@ -897,12 +912,21 @@ impl<D: Dim> NeighbourList<D> {
         domain: &Domain<D>,
         radius: f64,
     ) {
+        self.half = true;
         self.build(points, ids, &[], domain, radius, true);
     }
 
-    /// Whether the last build was [`rebuild_half`](Self::rebuild_half).
+    /// Whether the list stores each pair once ([`rebuild_half`](Self::rebuild_half), or
+    /// [`set_half`](Self::set_half) before a rebuild).
     pub fn is_half(&self) -> bool {
         self.half
+    }
+
+    /// Makes every later [`rebuild`](Self::rebuild) store each pair once (`true`) or from both
+    /// sides (`false`, the default); the
+    /// [`HalfPairLoops`](crate::systems::neighbours::HalfPairLoops) plugin sets it.
+    pub fn set_half(&mut self, half: bool) {
+        self.half = half;
     }
 
     fn build(
@@ -915,7 +939,6 @@ impl<D: Dim> NeighbourList<D> {
         half: bool,
     ) {
         let n = points.len();
-        self.half = half;
         assert!(
             wall.is_empty() || wall.len() == n,
             "one wall flag per point"

@@ -4,11 +4,94 @@
 use crate::components::{DenseIndex, Fluid, Ghost, ParticleId, Position, Wall};
 use crate::dim::{Dim, Vector};
 use crate::distributed::{Ranks, ranks_of};
-use crate::error::SphError;
+use crate::error::{SphError, SphResult};
 use crate::kernel::SmoothingKernel;
 use crate::neighbours::{GridFrame, NeighbourList};
+use crate::output::RunMetadata;
+use crate::plugin::{Scene, SphPlugin};
 use crate::resources::{Clock, Domain, RunStatus};
+use crate::simulation::Simulation;
 use bevy_ecs::prelude::*;
+
+/// The run-metadata key of the neighbour list's pair storage (`"half"` with [`HalfPairLoops`]).
+pub const PAIR_STORAGE_KEY: &str = "pair_storage";
+
+/// Each pair once: the neighbour list stores every unordered pair once
+/// ([`NeighbourList::rebuild_half`]) and the density and the fused pressure and dissipation
+/// pass add each pair's terms to both particles ([`NeighbourList::par_scatter_lanes`]), so
+/// that `|r_ij|`, `F(r_ij)` and the model term are computed once per pair instead of twice
+/// and the build tests half the candidates. The results differ from the full lists' in
+/// round-off only (another summation order) and are the same for any number of threads; the
+/// pair forces are antisymmetric to the last bit. Measured speed: `BENCHMARKS.md`, "Round
+/// five".
+///
+/// Opt-in, for the scenes those passes make up: summation density, the built-in pressure
+/// force and one dissipation model in the fused pass (the default), without walls, particle
+/// shifting, the fourth-moment correction or a domain decomposition; its
+/// [`validate`](SphPlugin::validate) refuses any other scene. A user's pair system that reads
+/// the list through [`NeighbourList::par_compute`] or
+/// [`par_compute_lanes`](NeighbourList::par_compute_lanes) panics on a half list, naming it.
+#[derive(Copy, Clone, Debug, Default)]
+pub struct HalfPairLoops;
+
+impl<D: Dim> SphPlugin<D> for HalfPairLoops {
+    fn name(&self) -> &'static str {
+        "half_pair_loops"
+    }
+    fn describe(&self, m: &mut RunMetadata) {
+        m.set(PAIR_STORAGE_KEY, "half");
+    }
+    fn validate(&self, scene: &Scene<'_, D>) -> SphResult<()> {
+        use crate::systems::density::SummationDensity;
+        use crate::systems::dissipation::fused::SeparatePairLoops;
+        use crate::systems::pressure::PressureForce;
+        let refuse = |what: String| {
+            Err(SphError::Schedule(format!(
+                "HalfPairLoops: {what}; its half-list passes are summation density and the \
+                 fused pressure and dissipation pass without walls"
+            )))
+        };
+        if scene.plugin::<SummationDensity>().is_none() {
+            return refuse("the scene's density is not summation density".into());
+        }
+        if scene.plugin::<PressureForce>().is_none() {
+            return refuse("the scene's pressure force is not the built-in one (II.19)".into());
+        }
+        if scene.plugin::<SeparatePairLoops>().is_some() {
+            return refuse("the scene asks for separate pair loops".into());
+        }
+        if scene.family("dissipation").is_none() {
+            return refuse("the scene has no dissipation model".into());
+        }
+        for family in ["walls", "shifting", "decomposition"] {
+            if let Some(p) = scene.family(family) {
+                return refuse(format!("the scene has {} ({family})", p.name()));
+            }
+        }
+        Ok(())
+    }
+    fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
+        sim.world_mut()
+            .resource_mut::<NeighbourList<D>>()
+            .set_half(true);
+        Ok(())
+    }
+    fn finish(&self, sim: &mut Simulation<D>) -> SphResult<()> {
+        // The fourth-moment correction shares the dissipation family's name with the plain
+        // model; its resource tells them apart.
+        if sim
+            .world()
+            .contains_resource::<crate::systems::dissipation::FourthMomentCorrection<D>>()
+        {
+            return Err(SphError::Schedule(
+                "HalfPairLoops: the scene has the fourth-moment correction, whose weighted pairs \
+                 have no half-list pass"
+                    .into(),
+            ));
+        }
+        Ok(())
+    }
+}
 
 /// Scratch of the neighbour system, kept between steps so no step allocates.
 #[derive(Default)]

@@ -126,7 +126,11 @@ pub fn summation_density<D: Dim>(
     mut particles: Query<(&DenseIndex, &Mass, &mut Volume, &mut Density), With<Fluid>>,
     mut sums: Local<Vec<f64>>,
 ) {
-    with_kernel!(kernel.kind, K => kernel_sums::<D, K>(&list, kernel.h, &mut sums));
+    if list.is_half() {
+        with_kernel!(kernel.kind, K => half_kernel_sums::<D, K>(&list, kernel.h, &mut sums));
+    } else {
+        with_kernel!(kernel.kind, K => kernel_sums::<D, K>(&list, kernel.h, &mut sums));
+    }
     let sums = &*sums;
     let one = |d: &DenseIndex, m: &Mass, v: &mut Volume, rho: &mut Density| {
         let s = sums[d.0 as usize];

@@ -353,6 +353,14 @@ pub fn pressure_and_dissipation<D: Dim, M: DissipationModel>(
     let correction = correction.filter(|c| c.len() == list.len());
     let h = kernel.h;
     match correction.as_deref() {
+        // Each pair once (`HalfPairLoops`, which refuses walls and the correction).
+        None if list.is_half() => {
+            assert!(
+                pairs == WallPairs::None,
+                "HalfPairLoops: the half-list pass has no wall pairs"
+            );
+            with_kernel!(kernel.kind, K => half_pressure_dissipation_sums::<D, K, M>(&list, h, model, pv2, vel, out));
+        }
         None => {
             with_kernel!(kernel.kind, K => pressure_dissipation_sums::<D, K, M, _>(&list, h, model, &Unweighted, pv2, vel, pairs, wall_u, out));
         }

@@ -604,3 +604,152 @@ fn fusion_is_an_implementation_a_scene_can_opt_out_of() {
     assert_eq!(meta(&sim), None);
     assert!(sim.has_system(dissipation::<D2, MonaghanClearyGingold>));
 }
+
+/// The heated box of `n`^2 with each pair stored once (`HalfPairLoops`) or not.
+fn pair_storage_box(n: usize, half: bool) -> Simulation<D2> {
+    let dx = 1.0 / n as f64;
+    let mut b = Simulation::<D2>::builder()
+        .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
+        .kernel(KernelKind::WendlandC2, 1.3 * dx)
+        .eos(liquid())
+        .paper_dissipation(PaperDissipation::MonaghanClearyGingold, 1e-2)
+        .entropy(EntropyForm::PairwiseSplit);
+    if half {
+        b = b.add_plugin(HalfPairLoops);
+    }
+    let mut sim = b.build().unwrap();
+    let mut pts = ecsph::testing::lattice::<D2>([n, n, 1], dx);
+    ecsph::testing::perturb(&mut pts, 0.1 * dx, 17);
+    sim.spawn_fluid(&pts, dx, |_| DVec2::ZERO);
+    set_velocities(&mut sim, 0.3, 9, |_| DVec2::ZERO);
+    sim
+}
+
+/// Each pair once gives the full lists' run to round-off: the same pairs, each sum in another
+/// order. Over 20 steps of the heated box (1.3e-3 s, about 0.4 of a sound crossing of the
+/// kernel support), positions agree to 1e-12 dx and velocities, entropies and energies to
+/// 1e-9 of their scale: round-off (1e-16 per operation) amplified by the step's sensitivity,
+/// far below any discretisation error. The half run is the same bit for bit on 1 and
+/// 2 threads, and the pair forces' antisymmetry keeps the momentum to round-off.
+#[test]
+fn half_pair_loops_give_the_full_lists_run_to_round_off() {
+    use ecsph::systems::neighbours::PAIR_STORAGE_KEY;
+    let n = 48;
+    let run = |half: bool, threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut sim = pair_storage_box(n, half);
+            let storage = sim
+                .world()
+                .resource::<RunMetadata>()
+                .get(PAIR_STORAGE_KEY)
+                .map(str::to_owned);
+            assert_eq!(storage.as_deref(), half.then_some("half"));
+            let p0 = sim
+                .initialize()
+                .map(|_| sim.diagnostics().momentum)
+                .unwrap();
+            sim.run_steps(20).unwrap();
+            (state(&mut sim), sim.diagnostics().clone(), p0)
+        })
+    };
+    let (full, df, _) = run(false, 2);
+    let (half, dh, p0) = run(true, 1);
+    let (half2, dh2, _) = run(true, 2);
+    assert_eq!(half, half2);
+    assert_eq!(dh, dh2);
+    let dx = 1.0 / n as f64;
+    let umax = full.iter().map(|p| p.2.length()).fold(0.0, f64::max);
+    let smax = full.iter().map(|p| p.3.abs()).fold(0.0, f64::max);
+    for (a, b) in full.iter().zip(&half) {
+        assert_eq!(a.0, b.0);
+        assert!((a.1 - b.1).length() < 1e-12 * dx, "{a:?} vs {b:?}");
+        assert!((a.2 - b.2).length() < 1e-9 * umax, "{a:?} vs {b:?}");
+        assert!((a.3 - b.3).abs() < 1e-9 * smax, "{a:?} vs {b:?}");
+    }
+    assert!((df.kinetic - dh.kinetic).abs() < 1e-9 * df.kinetic);
+    assert!((df.internal - dh.internal).abs() < 1e-9 * df.kinetic);
+    // Total momentum: sum of m u, of size m umax sqrt(N) at most for random velocities.
+    let scale = dx * dx * umax * n as f64;
+    assert!(
+        (dh.momentum - p0).length() < 1e-13 * scale,
+        "{:?}",
+        dh.momentum - p0
+    );
+}
+
+/// `HalfPairLoops` covers summation density and the fused pressure and dissipation pass: a
+/// scene with any other pair pass is refused when it is built, naming what is in the way,
+/// and a user's pair pass that reads full lists fails its step (the panic's message, printed
+/// where it happens, names `HalfPairLoops`) instead of summing half the pairs.
+#[test]
+fn half_pair_loops_refuse_the_scenes_they_do_not_cover() {
+    use ecsph::systems::dissipation::fused::SeparatePairLoops;
+    let dx = 0.05;
+    let base = || {
+        Simulation::<D2>::builder()
+            .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
+            .kernel(KernelKind::WendlandC2, 1.3 * dx)
+            .eos(liquid())
+            .add_plugin(HalfPairLoops)
+    };
+    let mcg = PaperDissipation::MonaghanClearyGingold;
+    let refused = |b: SimulationBuilder<D2>, needle: &str| {
+        let Err(err) = b.build() else {
+            panic!("not refused: {needle}")
+        };
+        let msg = err.to_string();
+        assert!(
+            matches!(err, SphError::Schedule(_))
+                && msg.contains("HalfPairLoops")
+                && msg.contains(needle),
+            "{msg}"
+        );
+    };
+    refused(base(), "no dissipation model");
+    refused(
+        base()
+            .paper_dissipation(mcg, 1e-2)
+            .particle_shifting(ParticleShifting::default()),
+        "shifting",
+    );
+    refused(
+        base()
+            .paper_dissipation(mcg, 1e-2)
+            .add_plugin(SeparatePairLoops),
+        "separate pair loops",
+    );
+    refused(
+        base()
+            .paper_dissipation(mcg, 1e-2)
+            .density(DensityForm::Continuity { delta: 0.1 }),
+        "summation density",
+    );
+    refused(
+        base().scheme(Colagrossi2017::new(liquid(), 1e-2)),
+        "fourth-moment",
+    );
+    refused(
+        base()
+            .paper_dissipation(mcg, 1e-2)
+            .walls(WallBoundary::default()),
+        "walls",
+    );
+
+    fn full_list_pass(list: Res<NeighbourList<D2>>) {
+        let mut out = Vec::new();
+        list.par_compute(&mut out, |i| list.of(i).len());
+    }
+    let mut sim = base().paper_dissipation(mcg, 1e-2).build().unwrap();
+    let pts = ecsph::testing::lattice::<D2>([20, 20, 1], dx);
+    sim.spawn_fluid(&pts, dx, |_| DVec2::ZERO);
+    sim.add_systems(SphSystems::Density, full_list_pass);
+    let err = sim.step().unwrap_err().to_string();
+    assert!(
+        err.contains("full_list_pass") && err.contains("panicked"),
+        "{err}"
+    );
+}
