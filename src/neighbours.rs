@@ -897,7 +897,7 @@ impl<D: Dim> NeighbourList<D> {
         domain: &Domain<D>,
         radius: f64,
     ) {
-        self.build(points, ids, wall, domain, radius, self.half);
+        self.build(points, ids, wall, domain, radius);
     }
 
     /// [`rebuild`](Self::rebuild), but each unordered pair stored once, with the particle
@@ -913,7 +913,7 @@ impl<D: Dim> NeighbourList<D> {
         radius: f64,
     ) {
         self.half = true;
-        self.build(points, ids, &[], domain, radius, true);
+        self.build(points, ids, &[], domain, radius);
     }
 
     /// Whether the list stores each pair once ([`rebuild_half`](Self::rebuild_half), or
@@ -936,9 +936,9 @@ impl<D: Dim> NeighbourList<D> {
         wall: &[bool],
         domain: &Domain<D>,
         radius: f64,
-        half: bool,
     ) {
         let n = points.len();
+        let half = self.half;
         assert!(
             wall.is_empty() || wall.len() == n,
             "one wall flag per point"
@@ -1220,15 +1220,11 @@ mod tests {
             })
             .collect();
         let run = |threads: usize, portable: bool| {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap();
-            crate::simd::set_portable(portable);
-            let mut out = Vec::new();
-            pool.install(|| half_kernel_sums::<D2, WendlandC2>(&half, h, &mut out));
-            crate::simd::set_portable(false);
-            out
+            crate::testing::on_threads(threads, portable, || {
+                let mut out = Vec::new();
+                half_kernel_sums::<D2, WendlandC2>(&half, h, &mut out);
+                out
+            })
         };
         let one = run(1, false);
         for (a, b) in one.iter().zip(&want) {

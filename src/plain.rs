@@ -340,10 +340,6 @@ mod tests {
         assert_eq!(ecs, lean);
         // Each pair once: the same step to round-off, and the same bits on 1 and 2 threads.
         let half = |threads: usize| {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap();
             let mass = vec![dx * dx; pts0.len()];
             let mut p = PlainStep::<D2>::new(
                 pts0.clone(),
@@ -355,7 +351,7 @@ mod tests {
                 mu,
             )
             .with_half_list(true);
-            pool.install(|| (0..10).for_each(|_| p.step(dt)));
+            crate::testing::on_threads(threads, false, || (0..10).for_each(|_| p.step(dt)));
             let mut s: Vec<(u64, DVec2, DVec2)> = (0..p.len())
                 .map(|i| (p.id[i], p.state.position[i], p.state.velocity[i]))
                 .collect();

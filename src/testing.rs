@@ -57,6 +57,20 @@ impl SplitMix64 {
 
 pub use crate::scene::{hex_lattice, lattice};
 
+/// `f()` on a rayon pool of `threads` threads, on the portable lanes if `portable`
+/// ([`crate::simd::set_portable`], restored after): how the tests check that a result does
+/// not depend on the thread count or the vector unit.
+pub fn on_threads<R: Send>(threads: usize, portable: bool, f: impl FnOnce() -> R + Send) -> R {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("a thread pool");
+    crate::simd::set_portable(portable);
+    let out = pool.install(f);
+    crate::simd::set_portable(false);
+    out
+}
+
 /// Moves every point by a uniform random offset of at most `amplitude` (m) per axis.
 pub fn perturb<V: Vector>(points: &mut [V], amplitude: f64, seed: u64) {
     let mut rng = SplitMix64::new(seed);

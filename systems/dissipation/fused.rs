@@ -477,19 +477,13 @@ mod tests {
         );
         let (pv2h, velh) = order(&half);
         let run = |threads: usize, portable: bool| {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap();
-            crate::simd::set_portable(portable);
-            let mut out: Sums<D> = Vec::new();
-            pool.install(|| {
+            crate::testing::on_threads(threads, portable, || {
+                let mut out: Sums<D> = Vec::new();
                 half_pressure_dissipation_sums::<D, WendlandC2, _>(
                     &half, h, model, &pv2h, &velh, &mut out,
-                )
-            });
-            crate::simd::set_portable(false);
-            out
+                );
+                out
+            })
         };
         let got = run(1, false);
         // Both lists have the same cell order.

@@ -636,11 +636,7 @@ fn half_pair_loops_give_the_full_lists_run_to_round_off() {
     use ecsph::systems::neighbours::PAIR_STORAGE_KEY;
     let n = 48;
     let run = |half: bool, threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        pool.install(|| {
+        ecsph::testing::on_threads(threads, false, || {
             let mut sim = pair_storage_box(n, half);
             let storage = sim
                 .world()
