@@ -881,30 +881,11 @@ impl<D: Dim> NeighbourList<D> {
         self.dense[k] as usize
     }
 
-    /// Rebuilds the list for `points` (in query order), `ids` alongside, support radius `R`.
-    /// Reuses its allocations.
-    pub fn rebuild(&mut self, points: &[D::Vector], ids: &[u64], domain: &Domain<D>, radius: f64) {
-        self.rebuild_with_walls(points, ids, &[], domain, radius);
-    }
-
-    /// [`rebuild`](Self::rebuild) for a scene with walls: `wall[k]` flags the `k`-th point
-    /// (empty: none is a wall).
-    pub fn rebuild_with_walls(
-        &mut self,
-        points: &[D::Vector],
-        ids: &[u64],
-        wall: &[bool],
-        domain: &Domain<D>,
-        radius: f64,
-    ) {
-        self.build(points, ids, wall, domain, radius);
-    }
-
     /// [`rebuild`](Self::rebuild), but each unordered pair stored once, with the particle
     /// from which the other lies less than half the cell order ahead (modulo `N`): about
     /// half the candidates tested and half the pairs stored. For pair passes that add each
-    /// pair's term to both particles with [`par_scatter_lanes`](Self::par_scatter_lanes);
-    /// the built-in systems read full lists.
+    /// pair's term to both particles with [`par_scatter_lanes`](Self::par_scatter_lanes)
+    /// (the density and the fused force pass have such forms); the full-list passes refuse it.
     pub fn rebuild_half(
         &mut self,
         points: &[D::Vector],
@@ -913,7 +894,7 @@ impl<D: Dim> NeighbourList<D> {
         radius: f64,
     ) {
         self.half = true;
-        self.build(points, ids, &[], domain, radius);
+        self.rebuild(points, ids, domain, radius);
     }
 
     /// Whether the list stores each pair once ([`rebuild_half`](Self::rebuild_half), or
@@ -929,7 +910,15 @@ impl<D: Dim> NeighbourList<D> {
         self.half = half;
     }
 
-    fn build(
+    /// Rebuilds the list for `points` (in query order), `ids` alongside, support radius `R`.
+    /// Reuses its allocations.
+    pub fn rebuild(&mut self, points: &[D::Vector], ids: &[u64], domain: &Domain<D>, radius: f64) {
+        self.rebuild_with_walls(points, ids, &[], domain, radius);
+    }
+
+    /// [`rebuild`](Self::rebuild) for a scene with walls: `wall[k]` flags the `k`-th point
+    /// (empty: none is a wall).
+    pub fn rebuild_with_walls(
         &mut self,
         points: &[D::Vector],
         ids: &[u64],
