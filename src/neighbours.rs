@@ -729,16 +729,12 @@ impl<D: Dim> NeighbourList<D> {
             run(0);
             return;
         }
-        // Chunks of one phase have disjoint windows (`k` and `k + 1`).
-        let last_alone = !k.is_multiple_of(2);
-        let even = (0..k).step_by(2).filter(|&c| !(last_alone && c == k - 1));
-        even.collect::<Vec<_>>().into_par_iter().for_each(run);
-        (1..k)
-            .step_by(2)
-            .collect::<Vec<_>>()
-            .into_par_iter()
-            .for_each(run);
-        if last_alone {
+        // Chunks of one phase have disjoint windows (`k` and `k + 1`): the even chunks
+        // (without the last when `K` is odd, whose window wraps to chunk 0), the odd ones,
+        // then that last one.
+        (0..k / 2).into_par_iter().for_each(|m| run(2 * m));
+        (0..k / 2).into_par_iter().for_each(|m| run(2 * m + 1));
+        if !k.is_multiple_of(2) {
             run(k - 1);
         }
     }
