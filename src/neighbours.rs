@@ -65,6 +65,20 @@ impl<T> Scatter<'_, T> {
     }
 }
 
+/// A closure as a scalar [`ScatterLoop`](crate::simd::ScatterLoop) ([`NeighbourList::par_scatter`]).
+struct ScalarScatter<F, T>(F, std::marker::PhantomData<fn() -> T>);
+
+impl<T: Send + Copy + Default, F: Fn(usize, &mut Scatter<'_, T>) + Sync> crate::simd::ScatterLoop
+    for ScalarScatter<F, T>
+{
+    type Out = T;
+    const WIDE: bool = false;
+    #[inline(always)]
+    fn particle<L: crate::simd::Lanes>(&self, i: usize, out: &mut Scatter<'_, T>) {
+        (self.0)(i, out)
+    }
+}
+
 /// The cell-ordered particle arrays and the neighbour list of the current step.
 #[derive(Resource, Debug, Clone)]
 pub struct NeighbourList<D: Dim> {
@@ -737,6 +751,21 @@ impl<D: Dim> NeighbourList<D> {
         if !k.is_multiple_of(2) {
             run(k - 1);
         }
+    }
+
+    /// [`par_scatter_lanes`](Self::par_scatter_lanes) for a scalar pair loop written as a
+    /// closure: `f(i, out)` adds the terms of `i`'s stored pairs to `i` and to each neighbour
+    /// `j` through `out` ([`Scatter::update`]). The same chunks and phases, so the same
+    /// result for any number of threads.
+    ///
+    /// # Panics
+    /// As [`par_scatter_lanes`](Self::par_scatter_lanes).
+    pub fn par_scatter<T: Send + Copy + Default>(
+        &self,
+        out: &mut Vec<T>,
+        f: impl Fn(usize, &mut Scatter<'_, T>) + Sync,
+    ) {
+        self.par_scatter_lanes(out, &ScalarScatter(f, std::marker::PhantomData));
     }
 
     /// Calls `f(acc, j, r_ij, r_ij^2)` for the neighbours of `i` four at a time, in list

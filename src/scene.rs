@@ -152,7 +152,8 @@ pub fn relax<D: Dim>(
     }
     let ids: Vec<u64> = (0..points.len() as u64).collect();
     let mut list = NeighbourList::<D>::default();
-    let (mut sums, mut vol, mut delta) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut sums, mut vol, mut w_ref, mut delta) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let h = kernel.h;
     let diffusion = 0.05 * h * h;
     let cap = 0.1 * dx;
@@ -168,7 +169,7 @@ pub fn relax<D: Dim>(
         }
         vol.clear();
         vol.extend(sums.iter().map(|s| 1.0 / s));
-        with_kernel!(kernel.kind, K => shift_sums::<D, K>(&list, h, 0.2, &vol, &mut delta));
+        with_kernel!(kernel.kind, K => shift_sums::<D, K>(&list, h, 0.2, &vol, &mut w_ref, &mut delta));
         for (k, p) in points.iter_mut().enumerate() {
             let mut dr = delta[list.dense_of(k)] * diffusion;
             let len = dr.length();

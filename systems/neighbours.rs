@@ -25,9 +25,11 @@ pub const PAIR_STORAGE_KEY: &str = "pair_storage";
 /// pair forces are antisymmetric to the last bit. Measured speed: `BENCHMARKS.md`, "Round
 /// five".
 ///
-/// Opt-in, for the scenes those passes make up: summation density, the built-in pressure
-/// force and one dissipation model in the fused pass (the default), without walls, particle
-/// shifting, the fourth-moment correction or a domain decomposition; its
+/// For the scenes those passes make up: summation density, the built-in pressure force and
+/// one dissipation model in the fused pass (the default), optionally the Fickian particle
+/// shifting ([`ParticleShifting`](crate::systems::shifting::ParticleShifting), whose three
+/// pair sums have half forms too), without walls, the other shifting methods, the
+/// fourth-moment correction or a domain decomposition; its
 /// [`validate`](SphPlugin::validate) refuses any other scene. A user's pair system that reads
 /// the list through [`NeighbourList::par_compute`] or
 /// [`par_compute_lanes`](NeighbourList::par_compute_lanes) panics on a half list, naming it.
@@ -45,10 +47,12 @@ impl<D: Dim> SphPlugin<D> for HalfPairLoops {
         use crate::systems::density::SummationDensity;
         use crate::systems::dissipation::fused::SeparatePairLoops;
         use crate::systems::pressure::PressureForce;
+        use crate::systems::shifting::ParticleShifting;
         let refuse = |what: String| {
             Err(SphError::Schedule(format!(
                 "HalfPairLoops: {what}; its half-list passes are summation density and the \
-                 fused pressure and dissipation pass without walls"
+                 fused pressure and dissipation pass without walls, and the Fickian shifting \
+                 (Lind et al. 2012)"
             )))
         };
         if scene.plugin::<SummationDensity>().is_none() {
@@ -65,6 +69,11 @@ impl<D: Dim> SphPlugin<D> for HalfPairLoops {
         }
         for family in ["walls", "shifting", "decomposition"] {
             if let Some(p) = scene.family(family) {
+                // The Fickian shifting's pair sums have half-list forms; the other shifting
+                // methods' do not.
+                if family == "shifting" && scene.plugin::<ParticleShifting>().is_some() {
+                    continue;
+                }
                 return refuse(format!("the scene has {} ({family})", p.name()));
             }
         }

@@ -21,6 +21,7 @@ use crate::resources::{Clock, Domain, RunStatus};
 use crate::systems::gather;
 use crate::with_kernel;
 use bevy_ecs::prelude::*;
+use rayon::prelude::*;
 
 /// Shifting parameters.
 #[derive(Resource, Copy, Clone, Debug, PartialEq)]
@@ -77,6 +78,7 @@ impl ShiftingWork {
 #[derive(Default)]
 pub struct ShiftScratch<D: Dim> {
     vol: Vec<f64>,
+    w_ref: Vec<f64>,
     delta: Vec<D::Vector>,
     vel: Vec<D::Vector>,
     du: Vec<D::Vector>,
@@ -84,23 +86,47 @@ pub struct ShiftScratch<D: Dim> {
     work: Vec<f64>,
 }
 
-/// `sum_j [1 + R (W_ij / W(dx_i))^4] F_ij r_ij V_j` per particle (m^-1... times D gives m).
+/// `sum_j [1 + R (W_ij / W(dx_i))^4] F_ij r_ij V_j` per particle (m^-1; times `D` in m^2
+/// it is the shift in m), with `dx_i = V_i^(1/n)`. `w_ref` is scratch: it receives
+/// `W(dx_i)` per particle. On a half list ([`NeighbourList::rebuild_half`]) each pair is
+/// visited once and its terms go to both particles.
 pub fn shift_sums<D: Dim, K: Kernel>(
     list: &NeighbourList<D>,
     h: f64,
     tensile: f64,
     vol: &[f64],
+    w_ref: &mut Vec<f64>,
     out: &mut Vec<D::Vector>,
 ) {
     let kern = KernelEval::<D, K>::new(h);
+    vol.par_iter()
+        .with_min_len(256)
+        .map(|v| kern.w(v.powf(1.0 / D::N as f64)))
+        .collect_into_vec(w_ref);
+    let w_ref = &**w_ref;
+    let weight = |w: f64, w_ref: f64| {
+        let ratio = w / w_ref;
+        let r2 = ratio * ratio;
+        1.0 + tensile * r2 * r2
+    };
+    if list.is_half() {
+        list.par_scatter(out, |i, out| {
+            let mut acc = D::Vector::ZERO;
+            list.for_each_neighbour(i, |j, rij| {
+                let r = rij.length();
+                let (w, f) = (kern.w(r), kern.f(r));
+                acc += rij * (weight(w, w_ref[i]) * f * vol[j]);
+                out.update(j, |o| *o -= rij * (weight(w, w_ref[j]) * f * vol[i]));
+            });
+            out.update(i, |o| *o += acc);
+        });
+        return;
+    }
     list.par_compute(out, |i| {
-        let w_ref = kern.w(vol[i].powf(1.0 / D::N as f64));
         let mut acc = D::Vector::ZERO;
         list.for_each_neighbour(i, |j, rij| {
             let r = rij.length();
-            let ratio = kern.w(r) / w_ref;
-            let r2 = ratio * ratio;
-            acc += rij * ((1.0 + tensile * r2 * r2) * kern.f(r) * vol[j]);
+            acc += rij * (weight(kern.w(r), w_ref[i]) * kern.f(r) * vol[j]);
         });
         acc
     });
@@ -108,7 +134,7 @@ pub fn shift_sums<D: Dim, K: Kernel>(
 
 /// `(delta r_i . grad) u_i = sum_j V_j (delta r_i . grad_i W_ij)(u_j - u_i)
 /// = sum_j V_j F_ij (delta r_i . r_ij)(u_i - u_j)` (m/s): the first-order change of the velocity
-/// field over the shift.
+/// field over the shift. Full or half list.
 pub fn velocity_corrections<D: Dim, K: Kernel>(
     list: &NeighbourList<D>,
     h: f64,
@@ -118,6 +144,21 @@ pub fn velocity_corrections<D: Dim, K: Kernel>(
     out: &mut Vec<D::Vector>,
 ) {
     let kern = KernelEval::<D, K>::new(h);
+    if list.is_half() {
+        // The pair's term for `j`, with `r_ji = -r_ij` and `u_j - u_i = -(u_i - u_j)`:
+        // `(u_i - u_j) F_ij V_i (delta r_j . r_ij)`.
+        list.par_scatter(out, |i, out| {
+            let (di, ui) = (delta[i], vel[i]);
+            let mut acc = D::Vector::ZERO;
+            list.for_each_neighbour(i, |j, rij| {
+                let (du, f) = (ui - vel[j], kern.f(rij.length()));
+                acc += du * (f * vol[j] * di.dot(rij));
+                out.update(j, |o| *o += du * (f * vol[i] * delta[j].dot(rij)));
+            });
+            out.update(i, |o| *o += acc);
+        });
+        return;
+    }
     list.par_compute(out, |i| {
         let (di, ui) = (delta[i], vel[i]);
         let mut acc = D::Vector::ZERO;
@@ -133,7 +174,8 @@ pub fn velocity_corrections<D: Dim, K: Kernel>(
 
 /// Per particle `p_i V_i^2 sum_j grad_i W_ij . (dr_i - dr_j)` (J), with
 /// `grad_i W_ij = -F_ij r_ij`: the first-order change of its compression energy when every
-/// particle moves by `dr` (summation density).
+/// particle moves by `dr` (summation density). Full or half list: the pair's sum
+/// `-F_ij r_ij . (dr_i - dr_j)` is the same from both sides.
 pub fn compression_work<D: Dim, K: Kernel>(
     list: &NeighbourList<D>,
     h: f64,
@@ -142,6 +184,22 @@ pub fn compression_work<D: Dim, K: Kernel>(
     out: &mut Vec<f64>,
 ) {
     let kern = KernelEval::<D, K>::new(h);
+    if list.is_half() {
+        list.par_scatter(out, |i, out| {
+            let mut acc = 0.0;
+            list.for_each_neighbour(i, |j, rij| {
+                let s = kern.f(rij.length()) * rij.dot(delta[i] - delta[j]);
+                acc -= s;
+                out.update(j, |o| *o -= s);
+            });
+            out.update(i, |o| *o += acc);
+        });
+        out.par_iter_mut()
+            .zip(pv2)
+            .with_min_len(256)
+            .for_each(|(o, &p)| *o = if p == 0.0 { 0.0 } else { p * *o });
+        return;
+    }
     list.par_compute(out, |i| {
         if pv2[i] == 0.0 {
             return 0.0;
@@ -182,6 +240,7 @@ pub fn shift_particles<D: Dim>(
 ) {
     let ShiftScratch {
         vol,
+        w_ref,
         delta,
         vel,
         du,
@@ -212,7 +271,7 @@ pub fn shift_particles<D: Dim>(
     if diffusion == 0.0 {
         return;
     }
-    with_kernel!(kernel.kind, K => shift_sums::<D, K>(&list, kernel.h, shifting.tensile, vol, delta));
+    with_kernel!(kernel.kind, K => shift_sums::<D, K>(&list, kernel.h, shifting.tensile, vol, w_ref, delta));
     let cap = shifting.max_fraction * kernel.h;
     for (i, dr) in delta.iter_mut().enumerate() {
         if list.is_wall(i) {
@@ -452,5 +511,84 @@ pub(crate) mod tests {
         eprintln!("max velocity error after the shift: {plain:.3e} -> {corrected:.3e}");
         assert!(plain > 0.0);
         assert!(corrected < 0.05 * plain, "{plain} -> {corrected}");
+    }
+
+    /// The half-list forms of the three pair sums give the full lists' values to round-off
+    /// (another summation order; 1e-13 of each sum's scale, about 1e-16 per term times the
+    /// neighbour count and the terms' cancellation), in 2D and 3D, periodic and open, and the
+    /// same bits on 1 and 3 threads.
+    #[test]
+    fn half_lists_give_the_full_sums() {
+        half_against_full::<D2>([23, 19, 1], true);
+        half_against_full::<D2>([16, 16, 1], false);
+        half_against_full::<crate::dim::D3>([9, 8, 7], true);
+    }
+
+    fn half_against_full<D: Dim>(n: [usize; 3], periodic: bool) {
+        use crate::dim::Vector as _;
+        use crate::kernel::WendlandC2;
+        use crate::testing::{SplitMix64, lattice, perturb};
+        let dx = 0.1;
+        let h = 1.4 * dx;
+        let mut pts = lattice::<D>(n, dx);
+        perturb(&mut pts, 0.3 * dx, 11);
+        let upper = D::Vector::from_slice(&n.map(|k| k as f64 * dx)[..D::N]);
+        let domain = if periodic {
+            Domain::periodic(D::Vector::ZERO, upper)
+        } else {
+            Domain::unbounded()
+        };
+        let ids: Vec<u64> = (0..pts.len() as u64).collect();
+        let radius = 2.0 * h;
+        let mut full = NeighbourList::<D>::default();
+        full.rebuild(&pts, &ids, &domain, radius);
+        let mut half = NeighbourList::<D>::default();
+        half.rebuild_half(&pts, &ids, &domain, radius);
+        let mut rng = SplitMix64::new(3);
+        let len = full.len();
+        let mut sums = Vec::new();
+        crate::systems::density::kernel_sums::<D, WendlandC2>(&full, h, &mut sums);
+        let vol: Vec<f64> = sums.iter().map(|s| 1.0 / s).collect();
+        let random = |rng: &mut SplitMix64, s: f64| rng.vector::<D::Vector>() * s;
+        let vel: Vec<D::Vector> = (0..len).map(|_| random(&mut rng, 1.0)).collect();
+        let delta: Vec<D::Vector> = (0..len).map(|_| random(&mut rng, 0.01 * dx)).collect();
+        let pv2: Vec<f64> = (0..len).map(|_| rng.uniform()).collect();
+        let sums_of = |list: &NeighbourList<D>| {
+            let (mut w_ref, mut shift, mut du, mut work) =
+                (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+            shift_sums::<D, WendlandC2>(list, h, 0.2, &vol, &mut w_ref, &mut shift);
+            velocity_corrections::<D, WendlandC2>(list, h, &vol, &vel, &delta, &mut du);
+            compression_work::<D, WendlandC2>(list, h, &pv2, &delta, &mut work);
+            (shift, du, work)
+        };
+        let (fs, fu, fw) = sums_of(&full);
+        let (hs, hu, hw) = crate::testing::on_threads(1, false, || sums_of(&half));
+        let threads3 = crate::testing::on_threads(3, false, || sums_of(&half));
+        assert_eq!((&hs, &hu, &hw), (&threads3.0, &threads3.1, &threads3.2));
+        // Scales: |F r| V ~ 1 / h per neighbour; |du| ~ F V |dr| r |u|; |work| ~ F r |dr|.
+        let max = |v: &[D::Vector]| v.iter().map(|x| x.length()).fold(0.0, f64::max);
+        let (s_scale, u_scale) = (max(&fs), max(&fu));
+        let w_scale = fw.iter().map(|x| x.abs()).fold(0.0, f64::max);
+        assert!(s_scale > 0.0 && u_scale > 0.0 && w_scale > 0.0);
+        for i in 0..len {
+            assert!(
+                (fs[i] - hs[i]).length() <= 1e-13 * s_scale,
+                "{i}: {:?} vs {:?}",
+                fs[i],
+                hs[i]
+            );
+            assert!(
+                (fu[i] - hu[i]).length() <= 1e-13 * u_scale,
+                "{i}: {:?} vs {:?}",
+                fu[i],
+                hu[i]
+            );
+            assert!(
+                (fw[i] - hw[i]).abs() <= 1e-13 * w_scale,
+                "{i}: {} vs {}",
+                fw[i],
+                hw[i]
+            );
+        }
     }
 }

@@ -78,6 +78,7 @@ impl Default for ConsistentShifting {
 #[derive(Default)]
 pub struct ConsistentScratch<D: Dim> {
     vol: Vec<f64>,
+    w_ref: Vec<f64>,
     momentum: Vec<D::Vector>,
     flux: Vec<D::Vector>,
     sums: Vec<(D::Vector, f64)>,
@@ -132,6 +133,7 @@ pub fn consistent_shift_velocity<D: Dim>(
 ) {
     let ConsistentScratch {
         vol,
+        w_ref,
         momentum,
         flux,
         sums,
@@ -164,7 +166,7 @@ pub fn consistent_shift_velocity<D: Dim>(
             .map(|(d, v, ..)| (d.0, v.0))
             .chain(walls.iter().map(|(d, v)| (d.0, v.0))),
     );
-    with_kernel!(kernel.kind, K => shift_sums::<D, K>(&list, kernel.h, params.tensile, vol, values));
+    with_kernel!(kernel.kind, K => shift_sums::<D, K>(&list, kernel.h, params.tensile, vol, w_ref, values));
     // The cap on the step's displacement, as a speed.
     let cap = if clock.dt > 0.0 {
         params.max_fraction * kernel.h / clock.dt

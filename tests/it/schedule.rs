@@ -605,8 +605,9 @@ fn fusion_is_an_implementation_a_scene_can_opt_out_of() {
     assert!(sim.has_system(dissipation::<D2, MonaghanClearyGingold>));
 }
 
-/// The heated box of `n`^2 with each pair stored once (`HalfPairLoops`) or not.
-fn pair_storage_box(n: usize, half: bool) -> Simulation<D2> {
+/// The heated box of `n`^2 with each pair stored once (`HalfPairLoops`) or not, with the
+/// Fickian shifting (velocity correction on, so that all three of its pair sums run) or not.
+fn pair_storage_box(n: usize, half: bool, shifting: bool) -> Simulation<D2> {
     let dx = 1.0 / n as f64;
     let mut b = Simulation::<D2>::builder()
         .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
@@ -616,6 +617,12 @@ fn pair_storage_box(n: usize, half: bool) -> Simulation<D2> {
         .entropy(EntropyForm::PairwiseSplit);
     if half {
         b = b.add_plugin(HalfPairLoops);
+    }
+    if shifting {
+        b = b.particle_shifting(ParticleShifting {
+            correct_velocity: true,
+            ..Default::default()
+        });
     }
     let mut sim = b.build().unwrap();
     let mut pts = ecsph::testing::lattice::<D2>([n, n, 1], dx);
@@ -630,14 +637,22 @@ fn pair_storage_box(n: usize, half: bool) -> Simulation<D2> {
 /// kernel support), positions agree to 1e-12 dx and velocities, entropies and energies to
 /// 1e-9 of their scale: round-off (1e-16 per operation) amplified by the step's sensitivity,
 /// far below any discretisation error. The half run is the same bit for bit on 1 and
-/// 2 threads, and the pair forces' antisymmetry keeps the momentum to round-off.
+/// 2 threads, and the pair forces' antisymmetry keeps the momentum to round-off. With the
+/// Fickian shifting (its three pair sums in half form) the same holds for the positions,
+/// velocities and energies, and the shift's recorded work agrees to 1e-9 of itself.
 #[test]
 fn half_pair_loops_give_the_full_lists_run_to_round_off() {
+    for shifting in [false, true] {
+        half_against_full(shifting);
+    }
+}
+
+fn half_against_full(shifting: bool) {
     use ecsph::systems::neighbours::PAIR_STORAGE_KEY;
     let n = 48;
     let run = |half: bool, threads: usize| {
         ecsph::testing::on_threads(threads, false, || {
-            let mut sim = pair_storage_box(n, half);
+            let mut sim = pair_storage_box(n, half, shifting);
             let storage = sim
                 .world()
                 .resource::<RunMetadata>()
@@ -649,14 +664,29 @@ fn half_pair_loops_give_the_full_lists_run_to_round_off() {
                 .map(|_| sim.diagnostics().momentum)
                 .unwrap();
             sim.run_steps(20).unwrap();
-            (state(&mut sim), sim.diagnostics().clone(), p0)
+            let work = sim.world().get_resource::<ShiftingWork>().copied();
+            (state(&mut sim), sim.diagnostics().clone(), p0, work)
         })
     };
-    let (full, df, _) = run(false, 2);
-    let (half, dh, p0) = run(true, 1);
-    let (half2, dh2, _) = run(true, 2);
+    let (full, df, _, wf) = run(false, 2);
+    let (half, dh, p0, wh) = run(true, 1);
+    let (half2, dh2, _, wh2) = run(true, 2);
     assert_eq!(half, half2);
     assert_eq!(dh, dh2);
+    assert_eq!(wh, wh2);
+    if let (Some(wf), Some(wh)) = (wf, wh) {
+        assert!(wf.kinetic != 0.0 && wf.mechanical != 0.0, "{wf:?}");
+        assert!(
+            (wf.kinetic - wh.kinetic).abs() < 1e-9 * wf.kinetic.abs(),
+            "{wf:?} {wh:?}"
+        );
+        assert!(
+            (wf.mechanical - wh.mechanical).abs() < 1e-9 * wf.mechanical.abs(),
+            "{wf:?} {wh:?}"
+        );
+    } else {
+        assert!(!shifting && wf.is_none() && wh.is_none());
+    }
     let dx = 1.0 / n as f64;
     let umax = full.iter().map(|p| p.2.length()).fold(0.0, f64::max);
     let smax = full.iter().map(|p| p.3.abs()).fold(0.0, f64::max);
@@ -668,10 +698,11 @@ fn half_pair_loops_give_the_full_lists_run_to_round_off() {
     }
     assert!((df.kinetic - dh.kinetic).abs() < 1e-9 * df.kinetic);
     assert!((df.internal - dh.internal).abs() < 1e-9 * df.kinetic);
-    // Total momentum: sum of m u, of size m umax sqrt(N) at most for random velocities.
+    // Total momentum: sum of m u, of size m umax sqrt(N) at most for random velocities. The
+    // shifting's velocity correction does not conserve it.
     let scale = dx * dx * umax * n as f64;
     assert!(
-        (dh.momentum - p0).length() < 1e-13 * scale,
+        shifting || (dh.momentum - p0).length() < 1e-13 * scale,
         "{:?}",
         dh.momentum - p0
     );
@@ -709,8 +740,8 @@ fn half_pair_loops_refuse_the_scenes_they_do_not_cover() {
     refused(
         base()
             .paper_dissipation(mcg, 1e-2)
-            .particle_shifting(ParticleShifting::default()),
-        "shifting",
+            .add_plugin(ConsistentShifting::default()),
+        "consistent_shifting_sun2019 (shifting)",
     );
     refused(
         base()
