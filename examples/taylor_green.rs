@@ -87,8 +87,8 @@ struct Args {
     /// With --consistent-shifting: leave out its momentum terms (the shift velocity alone).
     #[arg(long)]
     no_ale_terms: bool,
-    /// Each pair stored once (`HalfPairLoops`): the same run to round-off, faster; needs
-    /// --shifting 0 (its passes do not cover the shifting's).
+    /// Each pair stored once (`HalfPairLoops`): the same run to round-off, faster; covers the
+    /// default particle shifting, not --consistent-shifting or --transport-velocity.
     #[arg(long)]
     half_pairs: bool,
     /// Start on the regular lattice (no perturbation, no packing).

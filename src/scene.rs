@@ -10,7 +10,7 @@ use crate::dim::{Dim, Vector};
 use crate::kernel::SmoothingKernel;
 use crate::neighbours::NeighbourList;
 use crate::resources::Domain;
-use crate::systems::density::kernel_sums;
+use crate::systems::density::half_kernel_sums;
 use crate::systems::shifting::lind2012::shift_sums;
 use crate::with_kernel;
 
@@ -159,8 +159,9 @@ pub fn relax<D: Dim>(
     let cap = 0.1 * dx;
     let mut spread = 0.0;
     for it in 0..=iterations {
-        list.rebuild(points, &ids, domain, kernel.radius());
-        with_kernel!(kernel.kind, K => kernel_sums::<D, K>(&list, h, &mut sums));
+        // Each pair once: the packing is a setup step whose round-off order is free.
+        list.rebuild_half(points, &ids, domain, kernel.radius());
+        with_kernel!(kernel.kind, K => half_kernel_sums::<D, K>(&list, h, &mut sums));
         let n = sums.len() as f64;
         let mean = sums.iter().sum::<f64>() / n;
         spread = (sums.iter().map(|s| (s - mean).powi(2)).sum::<f64>() / n).sqrt() / mean;
