@@ -59,6 +59,11 @@ struct Args {
     /// half-list density and force passes.
     #[arg(long)]
     half_pairs: bool,
+    /// `--one` with a Verlet skin (`NeighbourSkin`, a fraction of the kernel support): the
+    /// list is built with radius `R (1 + skin)` and kept while the particles move less than
+    /// half the skin; `builds_per_step=` says how often it was rebuilt.
+    #[arg(long)]
+    skin: Option<f64>,
     /// Each pair once, `DIM,N,THREADS`: the plain-array step on the full list and on a half
     /// list (`PlainStep::with_half_list`), alternated three times in this process; best step
     /// of each and their ratio, and how far the two runs' states drift apart (round-off).
@@ -244,7 +249,7 @@ fn rate_of<D: Dim>(
         .build()
         .expect("pool");
     pool.install(|| {
-        let mut sim = scene::<D>(n, h_over_dx, false, false)?;
+        let mut sim = scene::<D>(n, h_over_dx, false, false, None)?;
         let count = sim.particle_count() as f64;
         let mut best = f64::INFINITY;
         for _ in 0..3 {
@@ -513,9 +518,18 @@ fn particles<D: Dim>(n: usize) -> (Vec<D::Vector>, Vec<D::Vector>) {
 
 const MU: f64 = 1e-3;
 
-fn scene<D: Dim>(n: usize, h_over_dx: f64, separate: bool, half: bool) -> SphResult<Simulation<D>> {
+fn scene<D: Dim>(
+    n: usize,
+    h_over_dx: f64,
+    separate: bool,
+    half: bool,
+    skin: Option<f64>,
+) -> SphResult<Simulation<D>> {
     let dx = 1.0 / n as f64;
     let mut builder = Simulation::<D>::builder();
+    if let Some(skin) = skin {
+        builder = builder.add_plugin(NeighbourSkin { skin });
+    }
     if separate {
         builder = builder.add_plugin(SeparatePairLoops);
     }
@@ -573,7 +587,7 @@ fn plain_scene<D: Dim>(n: usize, h_over_dx: f64) -> ecsph::plain::PlainStep<D> {
 /// scene's first step (fixed, so both runs take the same steps).
 fn half_list<D: Dim>(n: usize, h_over_dx: f64, steps: u64, threads: usize) {
     let dt = {
-        let mut sim = scene::<D>(n, h_over_dx, false, false).expect("scene");
+        let mut sim = scene::<D>(n, h_over_dx, false, false, None).expect("scene");
         sim.run_steps(1).expect("step");
         sim.clock().dt
     };
@@ -664,6 +678,7 @@ fn measure<D: Dim>(
     threads: usize,
     separate: bool,
     half: bool,
+    skin: Option<f64>,
 ) -> SphResult<()> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
@@ -673,9 +688,10 @@ fn measure<D: Dim>(
         // The process holds nothing else: its peak is this scene's (less the binary's own).
         let rss_before = peak_rss().unwrap_or(0);
         let now_before = current_rss().unwrap_or(0);
-        let mut sim = scene::<D>(n, h_over_dx, separate, half)?;
+        let mut sim = scene::<D>(n, h_over_dx, separate, half, skin)?;
         let count = sim.particle_count();
         let pairs = sim.world().resource::<NeighbourList<D>>().pair_count();
+        let builds_before = sim.world().resource::<NeighbourList<D>>().builds;
         // Each step timed on its own: the mean is the figure; the fastest step is the one
         // least disturbed on a shared machine (`best_particle_steps_per_s`).
         let mut best = f64::INFINITY;
@@ -686,6 +702,9 @@ fn measure<D: Dim>(
             best = best.min(t.elapsed().as_secs_f64());
         }
         let per_step = start.elapsed().as_secs_f64() / steps as f64;
+        let builds_per_step = (sim.world().resource::<NeighbourList<D>>().builds - builds_before)
+            as f64
+            / steps as f64;
         // Peak over set-up and stepping (set-up's temporaries included).
         let rss = peak_rss().unwrap_or(0).saturating_sub(rss_before);
         // What the running scene holds, set-up temporaries gone.
@@ -742,9 +761,10 @@ fn measure<D: Dim>(
             shares.join(" ")
         );
         println!(
-            "RESULT case=bench dim={} n={count} threads={threads} pair_loops={} neighbours={:.1} particle_steps_per_s={rate:.3e} best_particle_steps_per_s={:.3e} pairs_per_s={:.3e} bytes_per_particle={:.0} steady_bytes_per_particle={:.0} ecs_over_plain={ratio:.3} plain_particle_steps_per_s={:.3e} eos_dyn_over_static={eos_dyn_over_static:.3} {} {}",
+            "RESULT case=bench dim={} n={count} threads={threads} pair_loops={} skin={} builds_per_step={builds_per_step:.3} neighbours={:.1} particle_steps_per_s={rate:.3e} best_particle_steps_per_s={:.3e} pairs_per_s={:.3e} bytes_per_particle={:.0} steady_bytes_per_particle={:.0} ecs_over_plain={ratio:.3} plain_particle_steps_per_s={:.3e} eos_dyn_over_static={eos_dyn_over_static:.3} {} {}",
             D::N,
             if half { "half" } else if separate { "separate" } else { "fused" },
+            skin.unwrap_or(0.0),
             pairs as f64 / count as f64,
             count as f64 / best,
             pairs as f64 / per_step,
@@ -830,6 +850,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 threads,
                 args.separate,
                 args.half_pairs,
+                args.skin,
             )?;
         } else {
             measure::<D3>(
@@ -839,6 +860,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 threads,
                 args.separate,
                 args.half_pairs,
+                args.skin,
             )?;
         }
         return Ok(());

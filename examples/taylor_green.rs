@@ -91,6 +91,11 @@ struct Args {
     /// default particle shifting, not --consistent-shifting or --transport-velocity.
     #[arg(long)]
     half_pairs: bool,
+    /// A Verlet skin (`NeighbourSkin`, a fraction of the kernel support, e.g. 0.1): the
+    /// neighbour list is kept while the particles move less than half the skin; the same run
+    /// to round-off, fewer builds.
+    #[arg(long)]
+    skin: Option<f64>,
     /// Start on the regular lattice (no perturbation, no packing).
     #[arg(long)]
     lattice: bool,
@@ -224,11 +229,15 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         output = output.vtk(VtkFormat::Zlib);
     }
     let setup_started = Instant::now();
-    let mut sim = if args.half_pairs {
-        scene.build_with(Some(output), |b| b.add_plugin(HalfPairLoops))?
-    } else {
-        scene.build(Some(output))?
-    };
+    let mut sim = scene.build_with(Some(output), |mut b| {
+        if args.half_pairs {
+            b = b.add_plugin(HalfPairLoops);
+        }
+        if let Some(skin) = args.skin {
+            b = b.add_plugin(NeighbourSkin { skin });
+        }
+        b
+    })?;
     // Ctrl-C / SIGTERM: the step completes, the output is finished, the error names the
     // snapshot to restart from.
     sim.world_mut().insert_resource(StopRequest::on_signals()?);

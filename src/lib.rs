@@ -62,7 +62,7 @@ pub mod prelude {
     pub use crate::systems::entropy::entropy_rate;
     pub use crate::systems::eos::{EosPlugin, EosSummary, equation_of_state};
     pub use crate::systems::integrate::{kick, kick_drift};
-    pub use crate::systems::neighbours::{HalfPairLoops, find_neighbours};
+    pub use crate::systems::neighbours::{HalfPairLoops, NeighbourSkin, find_neighbours};
     pub use crate::systems::output::write_output;
     pub use crate::systems::pressure::{
         BonetLok1999, PressureForce, clear_forces, corrected_pressure_force, pressure_force,

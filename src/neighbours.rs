@@ -123,6 +123,12 @@ pub struct NeighbourList<D: Dim> {
     /// Of a half list: the largest `(j - i) mod N` over its pairs, which fixes the chunks of
     /// [`par_scatter_lanes`](Self::par_scatter_lanes).
     reach: usize,
+    /// Builds since the list was created (each [`rebuild`](Self::rebuild)); with a skin
+    /// ([`refresh`](Self::refresh)) fewer than the steps.
+    pub builds: u64,
+    /// The positions at the last build in dense order, kept by
+    /// [`keep_anchor`](Self::keep_anchor) for [`refresh`](Self::refresh) (empty otherwise).
+    anchor: Vec<D::Vector>,
     /// Per block of [`BLOCK`] particles: the CSR storage and the build's scratch.
     blocks: Vec<Block>,
     /// The positions by axis in cell order, for the candidate scan's lanes.
@@ -151,6 +157,8 @@ impl<D: Dim> Default for NeighbourList<D> {
             candidates: 0,
             half: false,
             reach: 0,
+            builds: 0,
+            anchor: Vec::new(),
             blocks: Vec::new(),
             coords: Default::default(),
             cell_of: Vec::new(),
@@ -935,6 +943,61 @@ impl<D: Dim> NeighbourList<D> {
         self.half = half;
     }
 
+    /// Keeps the positions of the last build (`true`) for [`refresh`](Self::refresh), or
+    /// drops them (`false`). Call after a build made with a radius above the kernel's.
+    pub fn keep_anchor(&mut self, keep: bool) {
+        self.anchor.clear();
+        if keep {
+            self.anchor.extend_from_slice(&self.positions);
+        }
+    }
+
+    /// Verlet's reuse of a list built with a skin (Verlet 1967, Phys. Rev. 159, 98): when
+    /// the list was built with radius `R + s` ([`keep_anchor`](Self::keep_anchor) after the
+    /// build), the same particles (`ids` in the same query order, no walls) are now at
+    /// `points` and every one has moved less than `s / 2` since (minimum image), then every
+    /// pair now closer than `support = R` is still in the list: `|r_ij| <= |r_ij^now| + 2
+    /// max |dr| < R + s`. Then the list's positions become `points` (the pairs and their order
+    /// stay; the pair loops' kernels vanish on the pairs now beyond `R`) and the call returns
+    /// `true`; otherwise it changes nothing and returns `false` (rebuild).
+    pub fn refresh(
+        &mut self,
+        points: &[D::Vector],
+        ids: &[u64],
+        domain: &Domain<D>,
+        radius: f64,
+        support: f64,
+    ) -> bool {
+        let n = points.len();
+        let skin = radius - support;
+        if !(skin > 0.0)
+            || self.radius != radius
+            || self.anchor.len() != n
+            || self.dense.len() != n
+            || ids.len() != n
+            || self.walls > 0
+            || self.domain != *domain
+        {
+            return false;
+        }
+        let same = (0..n).into_par_iter().with_min_len(4096).all(|k| {
+            let d = self.dense[k] as usize;
+            self.ids[d] == ids[k]
+                && 4.0
+                    * domain
+                        .separation(points[k], self.anchor[d])
+                        .length_squared()
+                    < skin * skin
+        });
+        if !same {
+            return false;
+        }
+        for (k, p) in points.iter().enumerate() {
+            self.positions[self.dense[k] as usize] = *p;
+        }
+        true
+    }
+
     /// Rebuilds the list for `points` (in query order), `ids` alongside, support radius `R`.
     /// Reuses its allocations.
     pub fn rebuild(&mut self, points: &[D::Vector], ids: &[u64], domain: &Domain<D>, radius: f64) {
@@ -959,6 +1022,8 @@ impl<D: Dim> NeighbourList<D> {
         );
         self.radius = radius;
         self.domain = domain.clone();
+        self.builds += 1;
+        self.anchor.clear();
         let grid = Grid::new::<D>(points, domain, radius, self.frame.as_ref());
 
         // Stable counting sort by cell.

@@ -1,5 +1,6 @@
 //! Neighbour search: rebuilds the cell-ordered [`NeighbourList`] and each particle's
-//! [`DenseIndex`] every step.
+//! [`DenseIndex`] every step, or, with a Verlet skin ([`NeighbourSkin`]), when the particles
+//! have moved far enough since the last build.
 
 use crate::components::{DenseIndex, Fluid, Ghost, ParticleId, Position, Wall};
 use crate::dim::{Dim, Vector};
@@ -102,6 +103,68 @@ impl<D: Dim> SphPlugin<D> for HalfPairLoops {
     }
 }
 
+/// A Verlet skin (Verlet 1967, Phys. Rev. 159, 98): the neighbour list is built with radius
+/// `R (1 + skin)` and kept while every particle has moved less than half the skin `R skin / 2`
+/// since its build ([`NeighbourList::refresh`]); the neighbour system then only copies the
+/// new positions in. Every pair closer than `R` stays in the list, so the sums are the same
+/// to round-off (the pairs come in the order of the last build; the extra pairs beyond `R`
+/// add exact zeros, the kernels vanish there); the builds are fewer, the pair loops test
+/// `(1 + skin)^d` as many pairs. The rebuild decision is a maximum over the particles, the same
+/// for any number of threads. [`NeighbourList::builds`] counts the builds.
+///
+/// For fluid-only scenes: its [`validate`](SphPlugin::validate) refuses walls and domain
+/// decompositions (their lists and exchanges are sized by `R`). A restarted run rebuilds at
+/// its first step, so it equals the uninterrupted one to round-off, not bit for bit. A user's
+/// pair system on such a list weights each pair by the kernel (or tests `|r_ij| < R`): the
+/// list holds pairs up to `R (1 + skin)` apart.
+#[derive(Resource, Copy, Clone, Debug, PartialEq)]
+pub struct NeighbourSkin {
+    /// The skin as a fraction of the kernel support `R` (dimensionless, in `(0, 1]`).
+    pub skin: f64,
+}
+
+impl Default for NeighbourSkin {
+    /// `skin = 0.1`: in 2D 21% more pairs tested in the pair loops, a build every few steps
+    /// at the CFL time step.
+    fn default() -> Self {
+        Self { skin: 0.1 }
+    }
+}
+
+/// The run-metadata key of the neighbour skin (fraction of `R`, [`NeighbourSkin`]).
+pub const NEIGHBOUR_SKIN_KEY: &str = "neighbour_skin";
+
+impl<D: Dim> SphPlugin<D> for NeighbourSkin {
+    fn name(&self) -> &'static str {
+        "neighbour_skin_verlet1967"
+    }
+    fn describe(&self, m: &mut RunMetadata) {
+        m.set(NEIGHBOUR_SKIN_KEY, self.skin.to_string());
+    }
+    fn validate(&self, scene: &Scene<'_, D>) -> SphResult<()> {
+        if !(self.skin > 0.0 && self.skin <= 1.0) {
+            return Err(SphError::InvalidParameter {
+                name: "NeighbourSkin::skin",
+                value: self.skin,
+                reason: "must be in (0, 1] (a fraction of the kernel support)",
+            });
+        }
+        for family in ["walls", "decomposition"] {
+            if let Some(p) = scene.family(family) {
+                return Err(SphError::Schedule(format!(
+                    "NeighbourSkin: the scene has {} ({family}), whose lists and exchanges are                      sized by the kernel support; the skin covers fluid-only scenes",
+                    p.name()
+                )));
+            }
+        }
+        Ok(())
+    }
+    fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
+        sim.world_mut().insert_resource(*self);
+        Ok(())
+    }
+}
+
 /// Scratch of the neighbour system, kept between steps so no step allocates.
 #[derive(Default)]
 pub struct NeighbourScratch<D: Dim> {
@@ -127,6 +190,7 @@ pub fn find_neighbours<D: Dim>(
     mut status: ResMut<RunStatus>,
     ranks: Option<Res<Ranks>>,
     decomposition: Option<Res<crate::systems::decomposition::Decomposition>>,
+    skin: Option<Res<NeighbourSkin>>,
     mut particles: Query<
         (
             &Position<D>,
@@ -182,9 +246,18 @@ pub fn find_neighbours<D: Dim>(
     if !wall.iter().any(|&w| w) {
         wall.clear();
     }
-    list.frame = None;
     // Before the first exchange every rank holds the whole scene: nothing to reduce.
     let partitioned = decomposition.is_some_and(|d| d.started());
+    let support = kernel.radius();
+    let skinned = skin.filter(|_| wall.is_empty() && !partitioned);
+    let radius = skinned
+        .as_ref()
+        .map_or(support, |s| support * (1.0 + s.skin));
+    if skinned.is_some() && list.refresh(points, ids, &domain, radius, support) {
+        // The same particles in the same order: the dense indices stand.
+        return;
+    }
+    list.frame = None;
     if let Some(ranks) = ranks_of(ranks.as_deref()).filter(|_| partitioned) {
         // Bounds over everything present (ghosts are other ranks' owned particles), count of
         // the owned fluid, and of the walls on rank 0 only (every rank holds them all).
@@ -209,7 +282,8 @@ pub fn find_neighbours<D: Dim>(
         frame.points = count[0] as usize;
         list.frame = Some(frame);
     }
-    list.rebuild_with_walls(points, ids, wall, &domain, kernel.radius());
+    list.rebuild_with_walls(points, ids, wall, &domain, radius);
+    list.keep_anchor(skinned.is_some());
     if let Some((a, b)) = list.coincident {
         status.fail(SphError::CoincidentParticles {
             step: clock.step,

@@ -608,6 +608,10 @@ fn fusion_is_an_implementation_a_scene_can_opt_out_of() {
 /// The heated box of `n`^2 with each pair stored once (`HalfPairLoops`) or not, with the
 /// Fickian shifting (velocity correction on, so that all three of its pair sums run) or not.
 fn pair_storage_box(n: usize, half: bool, shifting: bool) -> Simulation<D2> {
+    skinned_box(n, half, shifting, None)
+}
+
+fn skinned_box(n: usize, half: bool, shifting: bool, skin: Option<f64>) -> Simulation<D2> {
     let dx = 1.0 / n as f64;
     let mut b = Simulation::<D2>::builder()
         .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
@@ -617,6 +621,9 @@ fn pair_storage_box(n: usize, half: bool, shifting: bool) -> Simulation<D2> {
         .entropy(EntropyForm::PairwiseSplit);
     if half {
         b = b.add_plugin(HalfPairLoops);
+    }
+    if let Some(skin) = skin {
+        b = b.add_plugin(NeighbourSkin { skin });
     }
     if shifting {
         b = b.particle_shifting(ParticleShifting {
@@ -705,6 +712,79 @@ fn half_against_full(shifting: bool) {
         shifting || (dh.momentum - p0).length() < 1e-13 * scale,
         "{:?}",
         dh.momentum - p0
+    );
+}
+
+/// A Verlet skin keeps the rebuilt lists' run to round-off: the same pairs within the
+/// support, in the order of the last build. Over 40 steps of the heated box (full and half
+/// lists, with and without the Fickian shifting, which moves the particles once more per
+/// step) the list is rebuilt on some steps and reused on others, and positions agree to
+/// 1e-12 dx, velocities, entropies and energies to 1e-9 of their scale, as for the half
+/// lists above; the skinned run is the same bit for bit on 1 and 2 threads. A skin outside
+/// `(0, 1]` and a scene with walls are refused when built.
+#[test]
+fn neighbour_skin_gives_the_rebuilt_lists_run_to_round_off() {
+    let n = 48;
+    let steps = 40;
+    for (half, shifting) in [(false, false), (true, false), (true, true)] {
+        let run = |skin: Option<f64>, threads: usize| {
+            ecsph::testing::on_threads(threads, false, || {
+                let mut sim = skinned_box(n, half, shifting, skin);
+                sim.initialize().unwrap();
+                let before = sim.world().resource::<NeighbourList<D2>>().builds;
+                sim.run_steps(steps).unwrap();
+                let builds = sim.world().resource::<NeighbourList<D2>>().builds - before;
+                (state(&mut sim), sim.diagnostics().clone(), builds)
+            })
+        };
+        let (plain, dp, every) = run(None, 2);
+        let (skinned, ds, builds) = run(Some(0.1), 1);
+        let (skinned2, ds2, builds2) = run(Some(0.1), 2);
+        assert_eq!(every, steps);
+        assert!(
+            builds > 1 && builds < steps,
+            "{builds} builds in {steps} steps"
+        );
+        assert_eq!((&skinned, &ds, builds), (&skinned2, &ds2, builds2));
+        let dx = 1.0 / n as f64;
+        let umax = plain.iter().map(|p| p.2.length()).fold(0.0, f64::max);
+        let smax = plain.iter().map(|p| p.3.abs()).fold(0.0, f64::max);
+        for (a, b) in plain.iter().zip(&skinned) {
+            assert_eq!(a.0, b.0);
+            assert!((a.1 - b.1).length() < 1e-12 * dx, "{a:?} vs {b:?}");
+            assert!((a.2 - b.2).length() < 1e-9 * umax, "{a:?} vs {b:?}");
+            assert!((a.3 - b.3).abs() < 1e-9 * smax, "{a:?} vs {b:?}");
+        }
+        assert!((dp.kinetic - ds.kinetic).abs() < 1e-9 * dp.kinetic);
+        assert!((dp.internal - ds.internal).abs() < 1e-9 * dp.kinetic);
+        eprintln!("half {half} shifting {shifting}: {builds} builds in {steps} steps");
+    }
+    for skin in [0.0, -0.1, 1.5, f64::NAN] {
+        let err = Simulation::<D2>::builder()
+            .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
+            .kernel(KernelKind::WendlandC2, 0.065)
+            .eos(liquid())
+            .add_plugin(NeighbourSkin { skin })
+            .build()
+            .err();
+        assert!(
+            matches!(err, Some(SphError::InvalidParameter { .. })),
+            "{skin}: {err:?}"
+        );
+    }
+    let err = Simulation::<D2>::builder()
+        .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
+        .kernel(KernelKind::WendlandC2, 0.065)
+        .eos(liquid())
+        .walls(WallBoundary::default())
+        .add_plugin(NeighbourSkin::default())
+        .build()
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+    assert!(
+        err.contains("NeighbourSkin") && err.contains("walls"),
+        "{err}"
     );
 }
 
