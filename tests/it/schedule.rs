@@ -695,16 +695,7 @@ fn half_against_full(shifting: bool) {
         assert!(!shifting && wf.is_none() && wh.is_none());
     }
     let dx = 1.0 / n as f64;
-    let umax = full.iter().map(|p| p.2.length()).fold(0.0, f64::max);
-    let smax = full.iter().map(|p| p.3.abs()).fold(0.0, f64::max);
-    for (a, b) in full.iter().zip(&half) {
-        assert_eq!(a.0, b.0);
-        assert!((a.1 - b.1).length() < 1e-12 * dx, "{a:?} vs {b:?}");
-        assert!((a.2 - b.2).length() < 1e-9 * umax, "{a:?} vs {b:?}");
-        assert!((a.3 - b.3).abs() < 1e-9 * smax, "{a:?} vs {b:?}");
-    }
-    assert!((df.kinetic - dh.kinetic).abs() < 1e-9 * df.kinetic);
-    assert!((df.internal - dh.internal).abs() < 1e-9 * df.kinetic);
+    let umax = same_to_round_off(n, (&full, &df), (&half, &dh));
     // Total momentum: sum of m u, of size m umax sqrt(N) at most for random velocities. The
     // shifting's velocity correction does not conserve it.
     let scale = dx * dx * umax * n as f64;
@@ -713,6 +704,29 @@ fn half_against_full(shifting: bool) {
         "{:?}",
         dh.momentum - p0
     );
+}
+
+/// Two runs of the `n x n` box that differ in summation order only: positions within
+/// 1e-12 dx, velocities, entropies and energies within 1e-9 of their scale. Returns the
+/// largest speed of `a`.
+fn same_to_round_off(
+    n: usize,
+    (a, da): (&[(u64, DVec2, DVec2, f64)], &Diagnostics),
+    (b, db): (&[(u64, DVec2, DVec2, f64)], &Diagnostics),
+) -> f64 {
+    let dx = 1.0 / n as f64;
+    let umax = a.iter().map(|p| p.2.length()).fold(0.0, f64::max);
+    let smax = a.iter().map(|p| p.3.abs()).fold(0.0, f64::max);
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(b) {
+        assert_eq!(x.0, y.0);
+        assert!((x.1 - y.1).length() < 1e-12 * dx, "{x:?} vs {y:?}");
+        assert!((x.2 - y.2).length() < 1e-9 * umax, "{x:?} vs {y:?}");
+        assert!((x.3 - y.3).abs() < 1e-9 * smax, "{x:?} vs {y:?}");
+    }
+    assert!((da.kinetic - db.kinetic).abs() < 1e-9 * da.kinetic);
+    assert!((da.internal - db.internal).abs() < 1e-9 * da.kinetic);
+    umax
 }
 
 /// A Verlet skin keeps the rebuilt lists' run to round-off: the same pairs within the
@@ -746,17 +760,7 @@ fn neighbour_skin_gives_the_rebuilt_lists_run_to_round_off() {
             "{builds} builds in {steps} steps"
         );
         assert_eq!((&skinned, &ds, builds), (&skinned2, &ds2, builds2));
-        let dx = 1.0 / n as f64;
-        let umax = plain.iter().map(|p| p.2.length()).fold(0.0, f64::max);
-        let smax = plain.iter().map(|p| p.3.abs()).fold(0.0, f64::max);
-        for (a, b) in plain.iter().zip(&skinned) {
-            assert_eq!(a.0, b.0);
-            assert!((a.1 - b.1).length() < 1e-12 * dx, "{a:?} vs {b:?}");
-            assert!((a.2 - b.2).length() < 1e-9 * umax, "{a:?} vs {b:?}");
-            assert!((a.3 - b.3).abs() < 1e-9 * smax, "{a:?} vs {b:?}");
-        }
-        assert!((dp.kinetic - ds.kinetic).abs() < 1e-9 * dp.kinetic);
-        assert!((dp.internal - ds.internal).abs() < 1e-9 * dp.kinetic);
+        same_to_round_off(n, (&plain, &dp), (&skinned, &ds));
         eprintln!("half {half} shifting {shifting}: {builds} builds in {steps} steps");
     }
     for skin in [0.0, -0.1, 1.5, f64::NAN] {
