@@ -13,10 +13,10 @@
 //! Scene: periodic box, Wendland C2, h/dx = 1.3 (2D, ~20 neighbours) or 1.2 (3D), linear
 //! EOS, MCG, pairwise-split entropy heating, diagnostics; random velocities of 0.1 c0 on a
 //! perturbed lattice. The per-system shares come from running each system of the step alone
-//! on the same World (`run_system_once`), so they add up to about the step.
+//! on the same World (registered once, so that their scratch persists as in a step), so they
+//! add up to about the step.
 
 use bevy_ecs::prelude::*;
-use bevy_ecs::system::RunSystemOnce;
 use clap::Parser;
 use ecsph::dim::{D2, D3, Dim};
 use ecsph::prelude::*;
@@ -663,12 +663,23 @@ fn rss_field(field: &str) -> Option<u64> {
         .map(|kb| kb * 1024)
 }
 
-fn time_system<M>(world: &mut World, system: impl IntoSystem<(), (), M> + Copy, reps: u32) -> f64 {
+/// Seconds per run of `system` on `world`, as it runs inside a step: registered once, so that
+/// its `Local` scratch persists (a `run_system_once` per repetition would time the scratch's
+/// allocation too), and run once before the timing.
+fn time_system<M>(
+    world: &mut World,
+    system: impl IntoSystem<(), (), M> + 'static,
+    reps: u32,
+) -> f64 {
+    let id = world.register_system(system);
+    world.run_system(id).expect("system runs");
     let start = Instant::now();
     for _ in 0..reps {
-        world.run_system_once(system).expect("system runs");
+        world.run_system(id).expect("system runs");
     }
-    start.elapsed().as_secs_f64() / reps as f64
+    let t = start.elapsed().as_secs_f64() / reps as f64;
+    world.unregister_system(id).expect("registered above");
+    t
 }
 
 fn measure<D: Dim>(

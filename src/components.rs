@@ -21,7 +21,12 @@ pub struct Velocity<D: Dim>(pub D::Vector);
 #[derive(Component, Copy, Clone, Debug, Default, PartialEq)]
 pub struct Force<D: Dim>(pub D::Vector);
 
-/// The dissipative force `Q_i^V` alone (N), kept for the entropy equation (II.12).
+/// The dissipative force `Q_i^V` alone (N). Optional: the dissipation systems write it on
+/// the fluid particles that have it, which are those of a scene whose plugins ask for it
+/// (the paper's entropy form `h_i = -u_i . Q_i^V`, [`EntropyForm::Paper`](crate::resources::EntropyForm),
+/// or [`RecordViscousForce`](crate::systems::dissipation::RecordViscousForce) for analysis),
+/// so that the default model does not store it (16 B per particle in 2D, 24 B in 3D, plus
+/// the ECS's change ticks).
 #[derive(Component, Copy, Clone, Debug, Default, PartialEq)]
 pub struct ViscousForce<D: Dim>(pub D::Vector);
 
@@ -161,8 +166,6 @@ pub struct FluidParticle<D: Dim> {
     pub temperature: Temperature,
     /// Total force (N).
     pub force: Force<D>,
-    /// Dissipative force (N).
-    pub viscous_force: ViscousForce<D>,
     /// Share of the dissipation (W).
     pub heating: ViscousHeating,
     /// `ds/dt`.
@@ -189,7 +192,6 @@ impl<D: Dim> FluidParticle<D> {
             pressure: Pressure(0.0),
             temperature: Temperature(0.0),
             force: Force(D::Vector::ZERO),
-            viscous_force: ViscousForce(D::Vector::ZERO),
             heating: ViscousHeating(0.0),
             entropy_rate: EntropyRate(0.0),
             dense: DenseIndex(0),

@@ -57,7 +57,8 @@ pub mod prelude {
     pub use crate::systems::dissipation::fused::{SeparatePairLoops, pressure_and_dissipation};
     pub use crate::systems::dissipation::{
         DissipationModel, DissipationPlugin, EspanolRevenga2003, FourthMomentCorrected,
-        FourthMomentCorrection, MonaghanClearyGingold, Morris1997, PaperDissipation, dissipation,
+        FourthMomentCorrection, MonaghanClearyGingold, Morris1997, PaperDissipation,
+        RecordViscousForce, dissipation,
     };
     pub use crate::systems::entropy::entropy_rate;
     pub use crate::systems::eos::{EosPlugin, EosSummary, equation_of_state};

@@ -980,15 +980,22 @@ impl<D: Dim> NeighbourList<D> {
         {
             return false;
         }
-        let same = (0..n).into_par_iter().with_min_len(4096).all(|k| {
-            let d = self.dense[k] as usize;
-            self.ids[d] == ids[k]
-                && 4.0
-                    * domain
-                        .separation(points[k], self.anchor[d])
-                        .length_squared()
-                    < skin * skin
-        });
+        // In chunks, each checked to its end: a parallel `all` over single particles pays
+        // its short-circuit flag per particle (2-3x the check itself, measured).
+        const CHUNK: usize = 4096;
+        let (dense, own, anchor) = (&self.dense, &self.ids, &self.anchor);
+        let same = dense
+            .par_chunks(CHUNK)
+            .zip(points.par_chunks(CHUNK).zip(ids.par_chunks(CHUNK)))
+            .all(|(dense, (points, ids))| {
+                let mut ok = true;
+                for ((&d, &p), &id) in dense.iter().zip(points).zip(ids) {
+                    let d = d as usize;
+                    ok &= own[d] == id
+                        && 4.0 * domain.separation(p, anchor[d]).length_squared() < skin * skin;
+                }
+                ok
+            });
         if !same {
             return false;
         }

@@ -213,6 +213,9 @@ impl<D: Dim> LatticeWorld<D> {
         };
         let kernel = SmoothingKernel::new(self.kernel, self.h_over_dx * self.dx);
         insert_default_resources::<D>(&mut world, kernel, domain);
+        // The particles keep `Q_i^V`, so that a test can read it and run either entropy form.
+        crate::systems::dissipation::keep_viscous_force::<D>(&mut world)
+            .expect("a new World has no particles yet");
         let (points, mass) = match &self.points {
             Some((points, l)) => {
                 let volume: f64 = (0..D::N).map(|k| l.get(k)).product();

@@ -18,10 +18,11 @@
 
 use super::{
     DissipationAcc, DissipationModel, DissipationSums, FourthMomentCorrection, PairWeights,
-    Unweighted, WallPairs, WallQuery, dissipation, gather_velocities, record_friction, wall_pairs,
+    Unweighted, ViscousForceQuery, WallPairs, WallQuery, dissipation, gather_velocities,
+    record_friction, wall_pairs, write_viscous_force,
 };
 use crate::components::{
-    DenseIndex, Fluid, Force, Pressure, Velocity, ViscousForce, ViscousHeating, Volume, Wall,
+    DenseIndex, Fluid, Force, Pressure, Velocity, ViscousHeating, Volume, Wall,
 };
 use crate::dim::{Dim, Vector};
 use crate::error::SphResult;
@@ -103,8 +104,10 @@ impl<D: Dim, K: Kernel, M: DissipationModel, W: PairWeights<D>, const WALLS: u8>
 {
     /// (pressure force, (`Q_i^V`, heating share)).
     type Out = (D::Vector, (D::Vector, f64));
-    // As the dissipation pass alone (its division and square root dominate).
-    const WIDE: bool = D::N == 3;
+    // AVX2 lanes where the CPU has them, in 2D too: on the AMD EPYC of BENCHMARKS.md's
+    // round seven the 2D pass runs 1.2x faster on them (the division and square root per
+    // pair no longer cost four times as much on four lanes as on one).
+    const WIDE: bool = true;
     #[inline(always)]
     fn particle<L: Lanes>(&self, i: usize) -> Self::Out {
         let d = &self.dissipation;
@@ -219,7 +222,8 @@ struct HalfPressureDissipation<'a, D: Dim, K: Kernel, M> {
 
 impl<D: Dim, K: Kernel, M: DissipationModel> ScatterLoop for HalfPressureDissipation<'_, D, K, M> {
     type Out = (D::Vector, (D::Vector, f64));
-    const WIDE: bool = D::N == 3;
+    // As the full-list pass: 1.3x faster on AVX2 lanes in 2D (BENCHMARKS.md, round seven).
+    const WIDE: bool = true;
     #[inline(always)]
     fn particle<L: Lanes>(&self, i: usize, out: &mut Scatter<'_, Self::Out>) {
         let Self {
@@ -305,20 +309,21 @@ pub type FusedQuery<'w, 's, D> = Query<
         &'static Volume,
         &'static Pressure,
         &'static mut Force<D>,
-        &'static mut ViscousForce<D>,
         &'static mut ViscousHeating,
     ),
     With<Fluid>,
 >;
 
 /// II.19 and the dissipation of model `M` in one pair pass: adds the pressure force and then
-/// `Q_i^V` to [`Force`], writes [`ViscousForce`] and [`ViscousHeating`] (see the module doc).
+/// `Q_i^V` to [`Force`], writes [`ViscousHeating`] (and [`ViscousForce`](crate::components::ViscousForce) where kept; see the
+/// module doc).
 #[allow(clippy::too_many_arguments)]
 pub fn pressure_and_dissipation<D: Dim, M: DissipationModel>(
     list: Res<NeighbourList<D>>,
     kernel: Res<SmoothingKernel>,
     model: Res<M>,
     mut particles: FusedQuery<D>,
+    mut viscous: ViscousForceQuery<D>,
     walls: WallQuery<D>,
     wall_pressure: Query<(&DenseIndex, &Pressure, &Volume), (With<Wall>, Without<Fluid>)>,
     boundary: Option<Res<WallBoundary>>,
@@ -384,38 +389,36 @@ pub fn pressure_and_dissipation<D: Dim, M: DissipationModel>(
         wall_u,
     );
     let out = &*out;
-    let one =
-        |d: &DenseIndex, f: &mut Force<D>, q: &mut ViscousForce<D>, heat: &mut ViscousHeating| {
-            let (p, (qi, hi)) = out[d.0 as usize];
-            // In the separate passes' order: the pressure force, then Q.
-            f.0 += p;
-            f.0 += qi;
-            q.0 = qi;
-            heat.0 = hi;
-        };
+    let one = |d: &DenseIndex, f: &mut Force<D>, heat: &mut ViscousHeating| {
+        let (p, (qi, hi)) = out[d.0 as usize];
+        // In the separate passes' order: the pressure force, then Q.
+        f.0 += p;
+        f.0 += qi;
+        heat.0 = hi;
+    };
     match particles.contiguous_iter_mut() {
         Ok(tables) => {
-            for (d, _, _, _, mut f, mut q, mut heat) in tables {
+            for (d, _, _, _, mut f, mut heat) in tables {
                 (
                     d.par_chunks(CHUNK),
                     f.par_chunks_mut(CHUNK),
-                    q.par_chunks_mut(CHUNK),
                     heat.par_chunks_mut(CHUNK),
                 )
                     .into_par_iter()
-                    .for_each(|(d, f, q, heat)| {
+                    .for_each(|(d, f, heat)| {
                         for k in 0..d.len() {
-                            one(&d[k], &mut f[k], &mut q[k], &mut heat[k]);
+                            one(&d[k], &mut f[k], &mut heat[k]);
                         }
                     });
             }
         }
         Err(_) => {
-            for (d, _, _, _, mut f, mut q, mut heat) in particles.iter_mut() {
-                one(d, &mut f, &mut q, &mut heat);
+            for (d, _, _, _, mut f, mut heat) in particles.iter_mut() {
+                one(d, &mut f, &mut heat);
             }
         }
     }
+    write_viscous_force(&mut viscous, out, |o| o.1.0);
 }
 
 #[cfg(test)]

@@ -6,8 +6,9 @@
 //! - [`morris1997`]: II.46 with `C = 2 mu` (forces along `u_ij`; `lambda = -mu`);
 //! - [`espanol_revenga2003`]: III.55, the general Newtonian form with a free `lambda`.
 //!
-//! Every model is a pair force `Q_ij = -Q_ji` (N). The system writes the total
-//! [`ViscousForce`] `Q_i^V = sum_j Q_ij`, adds it to [`Force`], and writes the particle's
+//! Every model is a pair force `Q_ij = -Q_ji` (N). The system adds the total
+//! `Q_i^V = sum_j Q_ij` to [`Force`] (and writes it as [`ViscousForce`] on the particles that
+//! keep one: [`RecordViscousForce`], the paper's entropy form), and writes the particle's
 //! [`ViscousHeating`], half of `-u_ij . Q_ij` summed over its pairs (W), so that
 //! `sum_i ViscousHeating_i = -sum_i u_i . Q_i^V = Phi_D` (A.7) exactly.
 //!
@@ -498,12 +499,14 @@ impl<D: Dim, K: Kernel, M: DissipationModel, W: PairWeights<D>, const WALLS: u8>
 }
 
 /// The dissipation of model `M` (II.43 for MCG): gathers `u, V` (and the walls'), sums the
-/// pairs, adds `Q_i^V` to [`Force`] and writes [`ViscousForce`] and [`ViscousHeating`].
+/// pairs, adds `Q_i^V` to [`Force`] and writes [`ViscousHeating`] (and [`ViscousForce`] where
+/// kept).
 pub fn dissipation<D: Dim, M: DissipationModel>(
     list: Res<NeighbourList<D>>,
     kernel: Res<SmoothingKernel>,
     model: Res<M>,
     mut particles: DissipationQuery<D>,
+    mut viscous: ViscousForceQuery<D>,
     walls: WallQuery<D>,
     boundary: Option<Res<WallBoundary>>,
     work: Option<ResMut<WallWork>>,
@@ -547,35 +550,98 @@ pub fn dissipation<D: Dim, M: DissipationModel>(
         wall_u,
     );
     let out = &*out;
-    let one =
-        |d: &DenseIndex, f: &mut Force<D>, q: &mut ViscousForce<D>, heat: &mut ViscousHeating| {
-            let (qi, hi) = out[d.0 as usize];
-            f.0 += qi;
-            q.0 = qi;
-            heat.0 = hi;
-        };
+    let one = |d: &DenseIndex, f: &mut Force<D>, heat: &mut ViscousHeating| {
+        let (qi, hi) = out[d.0 as usize];
+        f.0 += qi;
+        heat.0 = hi;
+    };
     match particles.contiguous_iter_mut() {
         Ok(tables) => {
-            for (d, _, _, mut f, mut q, mut heat) in tables {
+            for (d, _, _, mut f, mut heat) in tables {
                 (
                     d.par_chunks(CHUNK),
                     f.par_chunks_mut(CHUNK),
-                    q.par_chunks_mut(CHUNK),
                     heat.par_chunks_mut(CHUNK),
                 )
                     .into_par_iter()
-                    .for_each(|(d, f, q, heat)| {
+                    .for_each(|(d, f, heat)| {
                         for k in 0..d.len() {
-                            one(&d[k], &mut f[k], &mut q[k], &mut heat[k]);
+                            one(&d[k], &mut f[k], &mut heat[k]);
                         }
                     });
             }
         }
         Err(_) => {
-            for (d, _, _, mut f, mut q, mut heat) in particles.iter_mut() {
-                one(d, &mut f, &mut q, &mut heat);
+            for (d, _, _, mut f, mut heat) in particles.iter_mut() {
+                one(d, &mut f, &mut heat);
             }
         }
+    }
+    write_viscous_force(&mut viscous, out, |o| o.0);
+}
+
+/// The fluid particles that keep `Q_i^V` as a [`ViscousForce`] (those that have the
+/// component: see [`RecordViscousForce`]); a dissipation system writes it for them with
+/// [`write_viscous_force`].
+pub type ViscousForceQuery<'w, 's, D> =
+    Query<'w, 's, (&'static DenseIndex, &'static mut ViscousForce<D>), With<Fluid>>;
+
+/// Writes `Q_i^V = q(&out[d])` (N) to every particle of `particles`, `d` its dense index:
+/// the last step of a dissipation system, a no-op in a scene that keeps no [`ViscousForce`].
+pub fn write_viscous_force<D: Dim, T: Sync>(
+    particles: &mut ViscousForceQuery<D>,
+    out: &[T],
+    q: impl Fn(&T) -> D::Vector + Sync,
+) {
+    match particles.contiguous_iter_mut() {
+        Ok(tables) => {
+            for (d, mut v) in tables {
+                (d.par_chunks(CHUNK), v.par_chunks_mut(CHUNK))
+                    .into_par_iter()
+                    .for_each(|(d, v)| {
+                        for (d, v) in d.iter().zip(v) {
+                            v.0 = q(&out[d.0 as usize]);
+                        }
+                    });
+            }
+        }
+        Err(_) => {
+            for (d, mut v) in particles.iter_mut() {
+                v.0 = q(&out[d.0 as usize]);
+            }
+        }
+    }
+}
+
+/// Keeps the dissipative force `Q_i^V` of every fluid particle as a [`ViscousForce`]
+/// component (N), for analysis or a user's system that reads it; the paper's entropy form
+/// ([`EntropyForm::Paper`](crate::resources::EntropyForm)) adds it itself. Without it the
+/// default model stores no `Q_i^V` (the pairwise heating needs none). Must be added before
+/// particles are spawned (the builder's plugins always are).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct RecordViscousForce;
+
+impl<D: Dim> SphPlugin<D> for RecordViscousForce {
+    fn name(&self) -> &'static str {
+        "record_viscous_force"
+    }
+    fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
+        keep_viscous_force::<D>(sim.world_mut())
+    }
+}
+
+/// Makes [`ViscousForce`] a required component of [`Fluid`] in `world`, so that every fluid
+/// particle spawned from now on has it (bevy's required components). Idempotent. Fails once
+/// fluid particles exist (bevy adds a requirement only before its component is used).
+pub fn keep_viscous_force<D: Dim>(world: &mut World) -> SphResult<()> {
+    use bevy_ecs::component::RequiredComponentsError;
+    match world.try_register_required_components::<Fluid, ViscousForce<D>>() {
+        Ok(()) | Err(RequiredComponentsError::DuplicateRegistration(..)) => Ok(()),
+        Err(_) => Err(SphError::InvalidParameter {
+            name: "ViscousForce",
+            value: f64::NAN,
+            reason: "the viscous force is kept only on particles spawned after the plugin that asks for it (EntropyForm::Paper, RecordViscousForce): add the plugin before spawning fluid particles",
+        }),
     }
 }
 
@@ -701,7 +767,6 @@ pub type DissipationQuery<'w, 's, D> = Query<
         &'static Velocity<D>,
         &'static Volume,
         &'static mut Force<D>,
-        &'static mut ViscousForce<D>,
         &'static mut ViscousHeating,
     ),
     With<Fluid>,

@@ -12,12 +12,13 @@ use crate::components::{
     EntropyRate, Fluid, Mass, Temperature, Velocity, ViscousForce, ViscousHeating,
 };
 use crate::dim::{Dim, Vector};
-use crate::error::SphResult;
+use crate::error::{SphError, SphResult};
 use crate::output::RunMetadata;
 use crate::plugin::SphPlugin;
-use crate::resources::EntropyForm;
+use crate::resources::{EntropyForm, RunStatus};
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
+use crate::systems::dissipation::keep_viscous_force;
 use crate::systems::integrate::CHUNK;
 use crate::systems::walls::work::WallWork;
 use bevy_ecs::prelude::*;
@@ -36,69 +37,116 @@ impl<D: Dim> SphPlugin<D> for EntropyForm {
         m.set("entropy", EntropyForm::name(*self));
     }
     fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
+        if *self == EntropyForm::Paper {
+            // `h_i = -u_i . Q_i^V` reads the dissipative force, which only this form needs.
+            keep_viscous_force::<D>(sim.world_mut())?;
+        }
         sim.world_mut().insert_resource(*self);
         sim.add_system(SphSystems::Entropy, entropy_rate::<D>);
         Ok(())
     }
 }
 
-/// II.12: writes [`EntropyRate`] `ds/dt = h_i / (m_i T_i)` (J/(kg K s)).
+/// II.12: writes [`EntropyRate`] `ds/dt = h_i / (m_i T_i)` (J/(kg K s)). The paper's form
+/// reads [`ViscousForce`] (its plugin makes every fluid particle keep one); a fluid particle
+/// without it under that form fails the step with [`SphError::InvalidParameter`].
+#[allow(clippy::type_complexity)]
 pub fn entropy_rate<D: Dim>(
     form: Res<EntropyForm>,
-    mut particles: Query<
-        (
-            &Mass,
-            &Temperature,
-            &Velocity<D>,
-            &ViscousForce<D>,
-            &ViscousHeating,
-            &mut EntropyRate,
-        ),
-        With<Fluid>,
-    >,
+    mut particles: ParamSet<(
+        Query<(&Mass, &Temperature, &ViscousHeating, &mut EntropyRate), With<Fluid>>,
+        Query<
+            (
+                &Mass,
+                &Temperature,
+                &Velocity<D>,
+                &ViscousForce<D>,
+                &mut EntropyRate,
+            ),
+            With<Fluid>,
+        >,
+    )>,
+    without_q: Query<(), (With<Fluid>, Without<ViscousForce<D>>)>,
     work: Option<ResMut<WallWork>>,
+    mut status: ResMut<RunStatus>,
 ) {
     let form = *form;
-    if let (EntropyForm::Paper, Some(mut work)) = (form, work) {
-        // The paper's heating -u_i . Q_i^V returns each wall pair's kinetic change as heat:
-        // the walls' friction does no net work on the fluid's energy in this form.
-        work.friction_power = 0.0;
-    }
-    let one = |m: &Mass,
-               t: &Temperature,
-               u: &Velocity<D>,
-               q: &ViscousForce<D>,
-               heat: &ViscousHeating,
-               sdot: &mut EntropyRate| {
-        let h = match form {
-            EntropyForm::PairwiseSplit => heat.0,
-            EntropyForm::Paper => -u.0.dot(q.0),
-        };
-        sdot.0 = h / (m.0 * t.0);
-    };
-    match particles.contiguous_iter_mut() {
-        // Each particle on its own: any split of the chunks gives the same result.
-        Ok(tables) => {
-            for (m, t, u, q, heat, mut sdot) in tables {
-                (
-                    m.par_chunks(CHUNK),
-                    t.par_chunks(CHUNK),
-                    u.par_chunks(CHUNK),
-                    q.par_chunks(CHUNK),
-                    heat.par_chunks(CHUNK),
-                    sdot.par_chunks_mut(CHUNK),
-                )
-                    .into_par_iter()
-                    .for_each(|(m, t, u, q, heat, sdot)| {
-                        for k in 0..m.len() {
-                            one(&m[k], &t[k], &u[k], &q[k], &heat[k], &mut sdot[k]);
-                        }
-                    });
+    match form {
+        EntropyForm::PairwiseSplit => {
+            let one = |m: &Mass, t: &Temperature, heat: &ViscousHeating, sdot: &mut EntropyRate| {
+                sdot.0 = heat.0 / (m.0 * t.0);
+            };
+            let mut particles = particles.p0();
+            match particles.contiguous_iter_mut() {
+                // Each particle on its own: any split of the chunks gives the same result.
+                Ok(tables) => {
+                    for (m, t, heat, mut sdot) in tables {
+                        (
+                            m.par_chunks(CHUNK),
+                            t.par_chunks(CHUNK),
+                            heat.par_chunks(CHUNK),
+                            sdot.par_chunks_mut(CHUNK),
+                        )
+                            .into_par_iter()
+                            .for_each(|(m, t, heat, sdot)| {
+                                for k in 0..m.len() {
+                                    one(&m[k], &t[k], &heat[k], &mut sdot[k]);
+                                }
+                            });
+                    }
+                }
+                Err(_) => {
+                    for (m, t, heat, mut sdot) in &mut particles {
+                        one(m, t, heat, &mut sdot);
+                    }
+                }
             }
         }
-        Err(_) => {
-            for (m, t, u, q, heat, mut sdot) in &mut particles {
-                one(m, t, u, q, heat, &mut sdot);
+        EntropyForm::Paper => {
+            if !without_q.is_empty() {
+                status.fail(SphError::InvalidParameter {
+                    name: "ViscousForce",
+                    value: without_q.iter().count() as f64,
+                    reason: "the paper's entropy form reads each fluid particle's ViscousForce, and this many have none: add the EntropyForm::Paper plugin (or RecordViscousForce) before spawning",
+                });
+                return;
+            }
+            if let Some(mut work) = work {
+                // The paper's heating -u_i . Q_i^V returns each wall pair's kinetic change as
+                // heat: the walls' friction does no net work on the fluid's energy in this form.
+                work.friction_power = 0.0;
+            }
+            let one = |m: &Mass,
+                       t: &Temperature,
+                       u: &Velocity<D>,
+                       q: &ViscousForce<D>,
+                       sdot: &mut EntropyRate| {
+                sdot.0 = -u.0.dot(q.0) / (m.0 * t.0);
+            };
+            let mut particles = particles.p1();
+            match particles.contiguous_iter_mut() {
+                Ok(tables) => {
+                    for (m, t, u, q, mut sdot) in tables {
+                        (
+                            m.par_chunks(CHUNK),
+                            t.par_chunks(CHUNK),
+                            u.par_chunks(CHUNK),
+                            q.par_chunks(CHUNK),
+                            sdot.par_chunks_mut(CHUNK),
+                        )
+                            .into_par_iter()
+                            .for_each(|(m, t, u, q, sdot)| {
+                                for k in 0..m.len() {
+                                    one(&m[k], &t[k], &u[k], &q[k], &mut sdot[k]);
+                                }
+                            });
+                    }
+                }
+                Err(_) => {
+                    for (m, t, u, q, mut sdot) in &mut particles {
+                        one(m, t, u, q, &mut sdot);
+                    }
+                }
             }
         }
     }

@@ -864,3 +864,97 @@ fn half_pair_loops_refuse_the_scenes_they_do_not_cover() {
         "{err}"
     );
 }
+
+/// `Q_i^V` is stored only where a plugin asks for it. The default (pairwise) heating needs
+/// none, and its particles carry no `ViscousForce`; `RecordViscousForce` keeps it without
+/// changing the run (the same bits); the paper's entropy form keeps it itself, and its
+/// heating `-u_i . Q_i^V` sums to the pairwise heating's total, `Phi_D` (A.7), to the
+/// round-off of the two sums. Asking for it once fluid particles exist, and the paper's form
+/// on particles without it, are typed errors.
+#[test]
+fn the_viscous_force_is_kept_only_where_a_plugin_asks() {
+    use bevy_ecs::system::RunSystemOnce;
+    use ecsph::systems::dissipation::keep_viscous_force;
+    use ecsph::systems::entropy::entropy_rate;
+    let n = 24;
+    let build = |record: bool, form: EntropyForm| {
+        let dx = 1.0 / n as f64;
+        let mut b = Simulation::<D2>::builder()
+            .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
+            .kernel(KernelKind::WendlandC2, 1.3 * dx)
+            .eos(liquid())
+            .paper_dissipation(PaperDissipation::MonaghanClearyGingold, 1e-2)
+            .entropy(form);
+        if record {
+            b = b.add_plugin(RecordViscousForce);
+        }
+        let mut sim = b.build().unwrap();
+        let mut pts = ecsph::testing::lattice::<D2>([n, n, 1], dx);
+        ecsph::testing::perturb(&mut pts, 0.1 * dx, 17);
+        sim.spawn_fluid(&pts, dx, |_| DVec2::ZERO);
+        set_velocities(&mut sim, 0.3, 9, |_| DVec2::ZERO);
+        sim
+    };
+    let kept = |sim: &mut Simulation<D2>| {
+        let world = sim.world_mut();
+        world.query::<&ViscousForce<D2>>().iter(world).count()
+    };
+    let mut plain = build(false, EntropyForm::PairwiseSplit);
+    let mut recorded = build(true, EntropyForm::PairwiseSplit);
+    plain.run_steps(5).unwrap();
+    recorded.run_steps(5).unwrap();
+    assert_eq!(kept(&mut plain), 0);
+    assert_eq!(kept(&mut recorded), n * n);
+    assert_eq!(state(&mut plain), state(&mut recorded));
+    assert_eq!(plain.diagnostics(), recorded.diagnostics());
+
+    // The first evaluation's forces at the current velocities: sum_i h_i = -sum_i u_i . Q_i^V.
+    let mut paper = build(false, EntropyForm::Paper);
+    paper.initialize().unwrap();
+    assert_eq!(kept(&mut paper), n * n);
+    let world = paper.world_mut();
+    let (mut split, mut minus_uq, mut scale) = (0.0, 0.0, 0.0);
+    for (u, q, h) in world
+        .query::<(&Velocity<D2>, &ViscousForce<D2>, &ViscousHeating)>()
+        .iter(world)
+    {
+        split += h.0;
+        minus_uq -= u.0.dot(q.0);
+        scale += u.0.dot(q.0).abs() + h.0.abs();
+    }
+    assert!(split > 0.0, "a sheared field dissipates: {split}");
+    assert!(
+        (split - minus_uq).abs() < 1e-12 * scale,
+        "{split} vs {minus_uq} (scale {scale})"
+    );
+    paper.run_steps(3).unwrap();
+
+    // Too late: particles without it exist. The paper's form on them fails the step.
+    let mut world = World::new();
+    ecsph::testing::insert_default_resources::<D2>(
+        &mut world,
+        SmoothingKernel::new(KernelKind::WendlandC2, 0.13),
+        Domain::periodic(DVec2::ZERO, DVec2::ONE),
+    );
+    world.spawn(FluidParticle::<D2>::new(
+        0,
+        DVec2::splat(0.5),
+        DVec2::X,
+        1e-2,
+        0.0,
+    ));
+    assert!(matches!(
+        keep_viscous_force::<D2>(&mut world),
+        Err(SphError::InvalidParameter {
+            name: "ViscousForce",
+            ..
+        })
+    ));
+    world.insert_resource(EntropyForm::Paper);
+    world.run_system_once(entropy_rate::<D2>).unwrap();
+    let error = world.resource::<RunStatus>().error.clone();
+    assert!(
+        matches!(error, Some(SphError::InvalidParameter { name: "ViscousForce", value, .. }) if value == 1.0),
+        "{error:?}"
+    );
+}
