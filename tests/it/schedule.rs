@@ -612,26 +612,38 @@ fn pair_storage_box(n: usize, half: bool, shifting: bool) -> Simulation<D2> {
 }
 
 fn skinned_box(n: usize, half: bool, shifting: bool, skin: Option<f64>) -> Simulation<D2> {
+    perturbed_box(n, EntropyForm::PairwiseSplit, |mut b| {
+        if half {
+            b = b.add_plugin(HalfPairLoops);
+        }
+        if let Some(skin) = skin {
+            b = b.add_plugin(NeighbourSkin { skin });
+        }
+        if shifting {
+            b = b.particle_shifting(ParticleShifting {
+                correct_velocity: true,
+                ..Default::default()
+            });
+        }
+        b
+    })
+}
+
+/// A perturbed periodic lattice of `n^2` particles with MCG, the entropy in `form` and random
+/// velocities; `configure` adds the plugins a test varies.
+fn perturbed_box(
+    n: usize,
+    form: EntropyForm,
+    configure: impl FnOnce(SimulationBuilder<D2>) -> SimulationBuilder<D2>,
+) -> Simulation<D2> {
     let dx = 1.0 / n as f64;
-    let mut b = Simulation::<D2>::builder()
+    let b = Simulation::<D2>::builder()
         .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
         .kernel(KernelKind::WendlandC2, 1.3 * dx)
         .eos(liquid())
         .paper_dissipation(PaperDissipation::MonaghanClearyGingold, 1e-2)
-        .entropy(EntropyForm::PairwiseSplit);
-    if half {
-        b = b.add_plugin(HalfPairLoops);
-    }
-    if let Some(skin) = skin {
-        b = b.add_plugin(NeighbourSkin { skin });
-    }
-    if shifting {
-        b = b.particle_shifting(ParticleShifting {
-            correct_velocity: true,
-            ..Default::default()
-        });
-    }
-    let mut sim = b.build().unwrap();
+        .entropy(form);
+    let mut sim = configure(b).build().unwrap();
     let mut pts = ecsph::testing::lattice::<D2>([n, n, 1], dx);
     ecsph::testing::perturb(&mut pts, 0.1 * dx, 17);
     sim.spawn_fluid(&pts, dx, |_| DVec2::ZERO);
@@ -878,22 +890,13 @@ fn the_viscous_force_is_kept_only_where_a_plugin_asks() {
     use ecsph::systems::entropy::entropy_rate;
     let n = 24;
     let build = |record: bool, form: EntropyForm| {
-        let dx = 1.0 / n as f64;
-        let mut b = Simulation::<D2>::builder()
-            .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
-            .kernel(KernelKind::WendlandC2, 1.3 * dx)
-            .eos(liquid())
-            .paper_dissipation(PaperDissipation::MonaghanClearyGingold, 1e-2)
-            .entropy(form);
-        if record {
-            b = b.add_plugin(RecordViscousForce);
-        }
-        let mut sim = b.build().unwrap();
-        let mut pts = ecsph::testing::lattice::<D2>([n, n, 1], dx);
-        ecsph::testing::perturb(&mut pts, 0.1 * dx, 17);
-        sim.spawn_fluid(&pts, dx, |_| DVec2::ZERO);
-        set_velocities(&mut sim, 0.3, 9, |_| DVec2::ZERO);
-        sim
+        perturbed_box(n, form, |b| {
+            if record {
+                b.add_plugin(RecordViscousForce)
+            } else {
+                b
+            }
+        })
     };
     let kept = |sim: &mut Simulation<D2>| {
         let world = sim.world_mut();
