@@ -105,8 +105,8 @@ impl<D: Dim, K: Kernel, M: DissipationModel, W: PairWeights<D>, const WALLS: u8>
     /// (pressure force, (`Q_i^V`, heating share)).
     type Out = (D::Vector, (D::Vector, f64));
     // AVX2 lanes where the CPU has them, in 2D too: on the AMD EPYC of BENCHMARKS.md's
-    // round seven the 2D pass runs 1.2x faster on them (the division and square root per
-    // pair no longer cost four times as much on four lanes as on one).
+    // round seven the 2D pass runs 1.2-1.4x faster on them (the division and square root
+    // per pair no longer cost four times as much on four lanes as on one).
     const WIDE: bool = true;
     #[inline(always)]
     fn particle<L: Lanes>(&self, i: usize) -> Self::Out {
@@ -222,7 +222,7 @@ struct HalfPressureDissipation<'a, D: Dim, K: Kernel, M> {
 
 impl<D: Dim, K: Kernel, M: DissipationModel> ScatterLoop for HalfPressureDissipation<'_, D, K, M> {
     type Out = (D::Vector, (D::Vector, f64));
-    // As the full-list pass: 1.3x faster on AVX2 lanes in 2D (BENCHMARKS.md, round seven).
+    // As the full-list pass: 1.2-1.4x faster on AVX2 lanes in 2D (BENCHMARKS.md, round seven).
     const WIDE: bool = true;
     #[inline(always)]
     fn particle<L: Lanes>(&self, i: usize, out: &mut Scatter<'_, Self::Out>) {
