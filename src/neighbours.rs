@@ -974,6 +974,8 @@ impl<D: Dim> NeighbourList<D> {
             || self.radius != radius
             || self.anchor.len() != n
             || self.dense.len() != n
+            || self.order.len() != n
+            || self.positions.len() != n
             || ids.len() != n
             || self.walls > 0
             || self.domain != *domain
@@ -999,9 +1001,17 @@ impl<D: Dim> NeighbourList<D> {
         if !same {
             return false;
         }
-        for (k, p) in points.iter().enumerate() {
-            self.positions[self.dense[k] as usize] = *p;
-        }
+        // The copy into cell order as a gather through `order` (dense -> query index), so
+        // that it runs in parallel chunks of the output.
+        let order = &self.order;
+        self.positions
+            .par_chunks_mut(CHUNK)
+            .zip(order.par_chunks(CHUNK))
+            .for_each(|(positions, order)| {
+                for (p, &k) in positions.iter_mut().zip(order) {
+                    *p = points[k as usize];
+                }
+            });
         true
     }
 

@@ -13,6 +13,7 @@ use crate::plugin::{Scene, SphPlugin};
 use crate::resources::{Clock, Domain, RunStatus};
 use crate::simulation::Simulation;
 use bevy_ecs::prelude::*;
+use rayon::prelude::*;
 
 /// The run-metadata key of the neighbour list's pair storage (`"half"` with [`HalfPairLoops`]).
 pub const PAIR_STORAGE_KEY: &str = "pair_storage";
@@ -170,9 +171,15 @@ impl<D: Dim> SphPlugin<D> for NeighbourSkin {
 pub struct NeighbourScratch<D: Dim> {
     points: Vec<D::Vector>,
     ids: Vec<u64>,
+    /// One flag per point, or empty where no point is a wall (ghost).
     wall: Vec<bool>,
     ghost: Vec<bool>,
+    /// The query's particles as runs `(length, wall, ghost)` in query order.
+    runs: Vec<(usize, bool, bool)>,
 }
+
+/// Particles per chunk of the neighbour system's parallel passes.
+const CHUNK: usize = 4096;
 
 /// Bins the fluid and wall particles, sorts them by cell and lists the pairs within the
 /// kernel support `R = support * h`. Fails (through [`RunStatus`]) on a non-finite position or
@@ -208,43 +215,80 @@ pub fn find_neighbours<D: Dim>(
         ids,
         wall,
         ghost,
+        runs,
     } = &mut *scratch;
     points.clear();
     ids.clear();
     wall.clear();
     ghost.clear();
-    for (r, id, _, is_wall, is_ghost) in &particles {
-        if !r.0.is_finite() || !domain.contains(r.0) {
-            let position: Vec<f64> = (0..D::N).map(|k| r.0.get(k)).collect();
-            status.fail(if r.0.is_finite() {
-                SphError::OutsideDomain {
-                    step: clock.step,
-                    time: clock.time,
-                    id: id.0,
-                    position,
-                    lower: (0..D::N).map(|k| domain.lower.get(k)).collect(),
-                    upper: (0..D::N).map(|k| domain.upper.get(k)).collect(),
-                }
-            } else {
-                SphError::NonFinite {
-                    step: clock.step,
-                    time: clock.time,
-                    id: id.0,
-                    position,
-                    quantity: "position",
-                    stage: "Neighbours",
-                    cause: "the position was already non-finite before the neighbour search (an earlier step or the initial state)".into(),
-                }
-            });
-            return;
+    runs.clear();
+    // The positions and ids in query order: table by table where the query is dense (a
+    // stream of slices), entity by entity otherwise. The wall and ghost flags are constant
+    // along a run of particles, so they are filled only for a scene that has such particles.
+    let mut run = |len: usize, is_wall: bool, is_ghost: bool| match runs.last_mut() {
+        Some(last) if (last.1, last.2) == (is_wall, is_ghost) => last.0 += len,
+        _ => runs.push((len, is_wall, is_ghost)),
+    };
+    match particles.contiguous_iter() {
+        Ok(tables) => {
+            for (r, id, _, is_wall, is_ghost) in tables {
+                points.extend(r.iter().map(|r| r.0));
+                ids.extend(id.iter().map(|id| id.0));
+                run(r.len(), is_wall, is_ghost);
+            }
         }
-        points.push(r.0);
-        ids.push(id.0);
-        wall.push(is_wall);
-        ghost.push(is_ghost);
+        Err(_) => {
+            for (r, id, _, is_wall, is_ghost) in &particles {
+                points.push(r.0);
+                ids.push(id.0);
+                run(1, is_wall, is_ghost);
+            }
+        }
     }
-    if !wall.iter().any(|&w| w) {
-        wall.clear();
+    if runs.iter().any(|r| r.1) {
+        wall.extend(
+            runs.iter()
+                .flat_map(|&(len, w, _)| std::iter::repeat_n(w, len)),
+        );
+    }
+    if runs.iter().any(|r| r.2) {
+        ghost.extend(
+            runs.iter()
+                .flat_map(|&(len, _, g)| std::iter::repeat_n(g, len)),
+        );
+    }
+    // The first particle (in query order) that is non-finite or outside the domain, found in
+    // parallel chunks.
+    let inside = &*domain;
+    let bad = |r: &D::Vector| !r.is_finite() || !inside.contains(*r);
+    if let Some(c) = points
+        .par_chunks(CHUNK)
+        .position_first(|c| c.iter().any(bad))
+    {
+        let k = c * CHUNK + points[c * CHUNK..].iter().position(bad).unwrap_or(0);
+        let (r, id) = (points[k], ids[k]);
+        let position: Vec<f64> = (0..D::N).map(|k| r.get(k)).collect();
+        status.fail(if r.is_finite() {
+            SphError::OutsideDomain {
+                step: clock.step,
+                time: clock.time,
+                id,
+                position,
+                lower: (0..D::N).map(|k| domain.lower.get(k)).collect(),
+                upper: (0..D::N).map(|k| domain.upper.get(k)).collect(),
+            }
+        } else {
+            SphError::NonFinite {
+                step: clock.step,
+                time: clock.time,
+                id,
+                position,
+                quantity: "position",
+                stage: "Neighbours",
+                cause: "the position was already non-finite before the neighbour search (an earlier step or the initial state)".into(),
+            }
+        });
+        return;
     }
     // Before the first exchange every rank holds the whole scene: nothing to reduce.
     let partitioned = decomposition.is_some_and(|d| d.started());
@@ -262,8 +306,9 @@ pub fn find_neighbours<D: Dim>(
         // Bounds over everything present (ghosts are other ranks' owned particles), count of
         // the owned fluid, and of the walls on rank 0 only (every rank holds them all).
         let mut frame = GridFrame::of::<D>(points);
+        let flag = |flags: &[bool], k: usize| flags.get(k) == Some(&true);
         let owned = (0..points.len())
-            .filter(|&k| !ghost[k] && (ranks.rank() == 0 || wall.is_empty() || !wall[k]))
+            .filter(|&k| !flag(ghost, k) && (ranks.rank() == 0 || !flag(wall, k)))
             .count();
         let mut extremes = [0.0; 6];
         for k in 0..3 {
@@ -293,8 +338,27 @@ pub fn find_neighbours<D: Dim>(
             position: (0..D::N).map(|k| list.positions[a].get(k)).collect(),
         });
     }
-    for ((_, _, mut dense, _, _), &d) in particles.iter_mut().zip(&list.dense) {
-        dense.0 = d;
+    match particles.contiguous_iter_mut() {
+        Ok(tables) => {
+            let mut start = 0;
+            for (_, _, mut dense, _, _) in tables {
+                let new = &list.dense[start..start + dense.len()];
+                start += dense.len();
+                dense
+                    .par_chunks_mut(CHUNK)
+                    .zip(new.par_chunks(CHUNK))
+                    .for_each(|(dense, new)| {
+                        for (d, &n) in dense.iter_mut().zip(new) {
+                            d.0 = n;
+                        }
+                    });
+            }
+        }
+        Err(_) => {
+            for ((_, _, mut dense, _, _), &d) in particles.iter_mut().zip(&list.dense) {
+                dense.0 = d;
+            }
+        }
     }
     list.ghost.clear();
     if ghost.iter().any(|&g| g) {
@@ -364,6 +428,42 @@ mod tests {
         let mut pair = [a, b];
         pair.sort();
         assert_eq!(pair, [ids[5].1.min(ids[9].1), ids[5].1.max(ids[9].1)]);
+    }
+
+    #[test]
+    fn the_first_bad_position_in_query_order_is_reported_for_any_thread_count() {
+        // 10 000 particles: three chunks of the parallel check, a bad position in the second
+        // and one in the third.
+        let mut world = LatticeWorld::<D2>::new([100, 100], 0.01, 1.3).build();
+        let ids: Vec<u64> = world
+            .query::<&ParticleId>()
+            .iter(&world)
+            .map(|id| id.0)
+            .collect();
+        let (first, second) = (ids[5000], ids[9000]);
+        for (id, mut r) in world
+            .query::<(&ParticleId, &mut Position<D2>)>()
+            .iter_mut(&mut world)
+        {
+            if id.0 == first {
+                r.0.y = f64::NAN;
+            } else if id.0 == second {
+                r.0.x = f64::INFINITY;
+            }
+        }
+        for threads in [1, 2] {
+            world.insert_resource(RunStatus::default());
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| world.run_system_once(find_neighbours::<D2>).unwrap());
+            let err = world.resource::<RunStatus>().error.clone().unwrap();
+            assert!(
+                matches!(err, SphError::NonFinite { id, quantity: "position", .. } if id == first),
+                "{threads} thread(s): {err}"
+            );
+        }
     }
 
     #[test]

@@ -10,8 +10,12 @@ in one run on one machine, and prints the ratio.
 break), then ecsph's full model (``examples/bench.rs``: periodic box, summation density, EOS,
 pressure, MCG, entropy) at the peer's fluid-particle count and neighbour count, alternated
 twice (peer, ecsph, peer, ecsph); one line ``RESULT case=peer peer=.. scene=.. n=..
-neighbours=.. peer_particle_steps_per_s=.. ecsph_particle_steps_per_s=.. ratio=..`` per peer
-(means of the two runs; ratio = ecsph / peer).
+neighbours=.. peer_particle_steps_per_s=.. ecsph_particle_steps_per_s=.. ratio=..
+ecsph_lists=..`` per peer and ecsph configuration (means of the two runs; ratio = ecsph /
+peer). ``--ecsph-lists`` picks ecsph's pair storage: ``full`` (the default scene's full
+neighbour lists), ``half-skin`` (``HalfPairLoops`` and a Verlet skin of 0.1: each pair once,
+the list kept between builds; the same physics to round-off) or ``both`` (the default: each
+peer run is followed by both, so the three alternate).
 
 Peers are optional: each is skipped with a notice when it is not installed. Nothing here is a
 test dependency.
@@ -116,19 +120,26 @@ def peer_scenes(d):
     ]
 
 
-def run_bench(n, h_over_dx):
-    """ecsph's bench scene with about n particles (a square lattice) at h/dx, 1 thread."""
+# ecsph's pair storage in the same-size runs: the bench's flags for each.
+LISTS = {"full": [], "half-skin": ["--half-pairs", "--skin", "0.1"]}
+
+
+def run_bench(n, h_over_dx, lists="full", steps=200):
+    """ecsph's bench scene with about n particles (a square lattice) at h/dx, 1 thread:
+    (particles, stored pairs per particle, particle-steps/s). On a full list the stored pairs
+    are the neighbours; a half list stores each pair once (and a skin adds the pairs out to
+    its radius)."""
     side = max(8, round(n ** 0.5))
     proc = subprocess.run(
         [str(ROOT / "target" / "release" / "examples" / "bench"), "--one", f"2,{side},1",
-         "--h-over-dx", f"{h_over_dx}", "--steps", "200"],
+         "--h-over-dx", f"{h_over_dx}", "--steps", str(steps), *LISTS[lists]],
         check=True, capture_output=True, text=True)
     line = next(l for l in proc.stdout.splitlines() if l.startswith("RESULT case=bench"))
     get = lambda k: float(re.search(rf"\b{k}=(\S+)", line).group(1))
     return int(get("n")), get("neighbours"), get("particle_steps_per_s")
 
 
-def same_size(d):
+def same_size(d, lists):
     import os
     subprocess.run(["cargo", "build", "--release", "--quiet", "--features", "studies",
                     "--example", "bench"], cwd=ROOT, check=True)
@@ -137,7 +148,7 @@ def same_size(d):
         if not Path(exe).exists():
             print(f"# {peer}: not installed in {d} (examples/peers/install.sh): skipped")
             continue
-        peer_rates, ours, n_peer, nb = [], [], 0, 0.0
+        peer_rates, ours, nbs, n_peer = [], {l: [] for l in lists}, {}, 0
         for _ in range(2):
             p = subprocess.run(cmd, capture_output=True, text=True, cwd=d,
                                env={**os.environ, **env})
@@ -147,16 +158,22 @@ def same_size(d):
                 print(f"# {peer} failed: {p.stdout[-500:]} {p.stderr[-500:]}")
                 break
             peer_rates.append(rate)
-            n, nb, r = run_bench(n_peer, h_over_dx)
-            ours.append(r)
-        if len(ours) < 2:
+            for l in lists:
+                n, nbs[l], r = run_bench(n_peer, h_over_dx, l)
+                ours[l].append(r)
+        if len(peer_rates) < 2:
             continue
-        pm, om = sum(peer_rates) / 2, sum(ours) / 2
-        print(f"# {peer} ({scene}, {n_peer} fluid particles): {peer_rates[0]:.3e}, {peer_rates[1]:.3e}"
-              f" particle-steps/s; ecsph n = {n}, {nb:.1f} neighbours: {ours[0]:.3e}, {ours[1]:.3e}")
-        print(f"RESULT case=peer peer={peer} scene={scene} n={n_peer} neighbours={nb:.1f} "
-              f"peer_particle_steps_per_s={pm:.3e} ecsph_particle_steps_per_s={om:.3e} "
-              f"ratio={om / pm:.2f}")
+        pm = sum(peer_rates) / 2
+        # The scene's neighbour count: a full list's stored pairs per particle.
+        nb = nbs["full"] if "full" in nbs else run_bench(n_peer, h_over_dx, "full", steps=2)[1]
+        for l in lists:
+            om = sum(ours[l]) / 2
+            print(f"# {peer} ({scene}, {n_peer} fluid particles): {peer_rates[0]:.3e}, "
+                  f"{peer_rates[1]:.3e} particle-steps/s; ecsph ({l} lists) n = {n}, {nb:.1f} "
+                  f"neighbours: {ours[l][0]:.3e}, {ours[l][1]:.3e}")
+            print(f"RESULT case=peer peer={peer} scene={scene} n={n_peer} neighbours={nb:.1f} "
+                  f"peer_particle_steps_per_s={pm:.3e} ecsph_particle_steps_per_s={om:.3e} "
+                  f"ratio={om / pm:.2f} ecsph_lists={l.replace('-', '_')}")
         made += 1
     if made == 0:
         print("# no peer ran")
@@ -170,9 +187,12 @@ def main():
     ap.add_argument("--same-size", type=Path, metavar="DIR",
                     help="peers installed in DIR by install.sh: each peer's own scene against "
                          "ecsph's at the same particle and neighbour count")
+    ap.add_argument("--ecsph-lists", choices=["full", "half-skin", "both"], default="both",
+                    help="ecsph's pair storage in --same-size runs (see above)")
     args = ap.parse_args()
     if args.same_size is not None:
-        same_size(args.same_size.resolve())
+        lists = list(LISTS) if args.ecsph_lists == "both" else [args.ecsph_lists]
+        same_size(args.same_size.resolve(), lists)
         return
     made = 0
     with tempfile.TemporaryDirectory() as tmp:
