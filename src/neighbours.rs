@@ -79,6 +79,10 @@ impl<T: Send + Copy + Default, F: Fn(usize, &mut Scatter<'_, T>) + Sync> crate::
     }
 }
 
+/// Particles per chunk of the per-particle parallel passes over the neighbour search's arrays
+/// (the refresh's check and copy, the neighbour system's position check and dense indices).
+pub(crate) const CHUNK: usize = 4096;
+
 /// The cell-ordered particle arrays and the neighbour list of the current step.
 #[derive(Resource, Debug, Clone)]
 pub struct NeighbourList<D: Dim> {
@@ -984,7 +988,6 @@ impl<D: Dim> NeighbourList<D> {
         }
         // In chunks, each checked to its end: a parallel `all` over single particles pays
         // its short-circuit flag per particle (2-3x the check itself, measured).
-        const CHUNK: usize = 4096;
         let (dense, own, anchor) = (&self.dense, &self.ids, &self.anchor);
         let same = dense
             .par_chunks(CHUNK)

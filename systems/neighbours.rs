@@ -7,7 +7,7 @@ use crate::dim::{Dim, Vector};
 use crate::distributed::{Ranks, ranks_of};
 use crate::error::{SphError, SphResult};
 use crate::kernel::SmoothingKernel;
-use crate::neighbours::{GridFrame, NeighbourList};
+use crate::neighbours::{CHUNK, GridFrame, NeighbourList};
 use crate::output::RunMetadata;
 use crate::plugin::{Scene, SphPlugin};
 use crate::resources::{Clock, Domain, RunStatus};
@@ -177,9 +177,6 @@ pub struct NeighbourScratch<D: Dim> {
     /// The query's particles as runs `(length, wall, ghost)` in query order.
     runs: Vec<(usize, bool, bool)>,
 }
-
-/// Particles per chunk of the neighbour system's parallel passes.
-const CHUNK: usize = 4096;
 
 /// Bins the fluid and wall particles, sorts them by cell and lists the pairs within the
 /// kernel support `R = support * h`. Fails (through [`RunStatus`]) on a non-finite position or
