@@ -6,6 +6,7 @@
 //! cargo run --release --features studies --example bench -- --large      # adds 2D 1e6, 3D 64^3, 100^3
 //! cargo run --release --features studies --example bench -- --roofline   # flops and bytes against this core's peaks
 //! cargo run --release --features studies --example bench -- --neighbours # the neighbour build alone
+//! cargo run --release --features studies --example bench -- --layout     # the density pass: gathers, scatter, arithmetic
 //! ```
 //! Each configuration also runs the same step over plain arrays (`ecsph::plain`, no ECS,
 //! same pair loops, bit-identical results) on the same particles: `ecs_over_plain` is the
@@ -47,6 +48,11 @@ struct Args {
     /// then each pair loop (density, pressure, MCG) alone on that list, ns per particle.
     #[arg(long)]
     neighbours: bool,
+    /// Where the density pass's time per pair goes (2D 316^2 at h/dx 1.3, 3D 32^3 and 64^3 at
+    /// 1.2, on 1 and 2 threads): the pass as it is against the same sums over `j`'s data packed in list order
+    /// and over the squared distances alone, with and without the half list's scatter.
+    #[arg(long)]
+    layout: bool,
     /// h/dx of `--one` (default 1.3 in 2D, ~20 neighbours; 1.2 in 3D, ~59): another value
     /// matches a peer's neighbour count (`examples/peers/peers.py`).
     #[arg(long)]
@@ -438,6 +444,229 @@ fn weighted_pass<D: Dim, const NQ: usize>(
     })
 }
 
+/// Where the density pass's time per pair goes, the smallest pair pass of the step
+/// (`--layout`, on `threads` threads, the machine's widest lanes, best of 40, ns per particle). On the
+/// full list: the pass as it is (`j`'s position loaded through the list's index, a gather),
+/// the same sums over `j`'s positions copied beforehand into one array in list order
+/// (contiguous loads: what a layout with `j`'s data packed per pair would give), and over the
+/// squared distances copied the same way (the square root, the kernel and the sum alone). On
+/// the half list the same three, each with and without the scatter of the pair's term to `j`.
+/// Also the copy itself (a gather of every stored pair's position), which a packed layout
+/// would pay once per step, since the positions change every step.
+fn pair_layout<D: Dim>(n: usize, h_over_dx: f64, threads: usize) {
+    use ecsph::kernel::WendlandC2;
+    use ecsph::simd::{Lanes, ParticleLoop, ScatterLoop};
+    use ecsph::systems::density::{half_kernel_sums, kernel_sums};
+    let (pts, _) = particles::<D>(n);
+    let ids: Vec<u64> = (0..pts.len() as u64).collect();
+    let domain = Domain::<D>::periodic(D::Vector::ZERO, D::Vector::splat(1.0));
+    let radius = 2.0 * h_over_dx / n as f64;
+    let h = h_over_dx / n as f64;
+    let count = pts.len() as f64;
+    let best_of = |f: &mut dyn FnMut()| {
+        (0..40)
+            .map(|_| {
+                let start = Instant::now();
+                f();
+                start.elapsed().as_secs_f64()
+            })
+            .fold(f64::INFINITY, f64::min)
+            * 1e9
+            / count
+    };
+    let kern = KernelEval::<D, WendlandC2>::new(h);
+
+    /// `j`'s position as `i` sees it (minimum image applied) and `r_ij^2`, per stored pair in
+    /// list order; `gathered`: `positions[j]` per stored pair (the copy a packed layout makes).
+    fn pack<D: Dim>(list: &NeighbourList<D>, pj: &mut Vec<D::Vector>, r2: &mut Vec<f64>) {
+        pj.clear();
+        r2.clear();
+        for i in 0..list.len() {
+            let pi = list.positions[i];
+            for &j in list.of(i) {
+                let rij = list.separation(i, j as usize);
+                pj.push(pi - rij);
+                r2.push(rij.length_squared());
+            }
+        }
+    }
+    fn gather<D: Dim>(list: &NeighbourList<D>, out: &mut Vec<D::Vector>) {
+        out.clear();
+        for i in 0..list.len() {
+            out.extend(list.of(i).iter().map(|&j| list.positions[j as usize]));
+        }
+    }
+
+    /// Sums over packed positions (`R2 = false`) or packed squared distances (`R2 = true`).
+    struct Packed<'a, D: Dim, const R2: bool> {
+        list: &'a NeighbourList<D>,
+        pj: &'a [D::Vector],
+        r2: &'a [f64],
+        kern: KernelEval<D, WendlandC2>,
+    }
+    impl<D: Dim, const R2: bool> Clone for Packed<'_, D, R2> {
+        fn clone(&self) -> Self {
+            *self
+        }
+    }
+    impl<D: Dim, const R2: bool> Copy for Packed<'_, D, R2> {}
+    impl<D: Dim, const R2: bool> Packed<'_, D, R2> {
+        /// `f(j, r_ij^2)` four pairs at a time over `i`'s stored pairs, read contiguously
+        /// (padded as `NeighbourList::for_each_neighbour_x4` pads).
+        #[inline(always)]
+        fn lanes<L: Lanes>(&self, i: usize, mut f: impl FnMut([usize; 4], L)) {
+            let s = self.list.offsets[i] as usize;
+            let pi = self.list.positions[i];
+            let r2_of = |p: usize| {
+                if R2 {
+                    self.r2[p]
+                } else {
+                    (pi - self.pj[p]).length_squared()
+                }
+            };
+            for (c, js) in self.list.of(i).chunks(4).enumerate() {
+                let p = s + 4 * c;
+                let mut j = [i; 4];
+                let mut r2 = [self.kern.radius_sq(); 4];
+                if let [a, b, c, d] = *js {
+                    j = [a as usize, b as usize, c as usize, d as usize];
+                    r2 = [r2_of(p), r2_of(p + 1), r2_of(p + 2), r2_of(p + 3)];
+                } else {
+                    for (k, &n) in js.iter().enumerate() {
+                        j[k] = n as usize;
+                        r2[k] = r2_of(p + k);
+                    }
+                }
+                f(j, L::from_array(r2));
+            }
+        }
+    }
+    impl<D: Dim, const R2: bool> ParticleLoop for Packed<'_, D, R2> {
+        type Out = f64;
+        #[inline(always)]
+        fn particle<L: Lanes>(&self, i: usize) -> f64 {
+            let mut sum = L::splat(0.0);
+            self.lanes::<L>(i, |_, r2| sum = sum + self.kern.w4(r2.sqrt()));
+            self.kern.w0() + sum.sum()
+        }
+    }
+    /// The half list's pass over packed data, `scatter`: with the term added to `j` too.
+    struct HalfPacked<'a, D: Dim, const R2: bool> {
+        packed: Packed<'a, D, R2>,
+        scatter: bool,
+    }
+    impl<D: Dim, const R2: bool> ScatterLoop for HalfPacked<'_, D, R2> {
+        type Out = f64;
+        #[inline(always)]
+        fn particle<L: Lanes>(&self, i: usize, out: &mut ecsph::neighbours::Scatter<'_, f64>) {
+            let kern = self.packed.kern;
+            let mut sum = L::splat(0.0);
+            self.packed.lanes::<L>(i, |j, r2| {
+                let w = kern.w4(r2.sqrt());
+                sum = sum + w;
+                if self.scatter {
+                    let w = w.to_array();
+                    for k in 0..4 {
+                        if j[k] != i {
+                            out.update(j[k], |o| *o += w[k]);
+                        }
+                    }
+                }
+            });
+            out.update(i, |o| *o += kern.w0() + sum.sum());
+        }
+    }
+    /// The half list's pass as it is, without the scatter to `j`.
+    struct HalfGather<'a, D: Dim> {
+        list: &'a NeighbourList<D>,
+        kern: KernelEval<D, WendlandC2>,
+    }
+    impl<D: Dim> ScatterLoop for HalfGather<'_, D> {
+        type Out = f64;
+        #[inline(always)]
+        fn particle<L: Lanes>(&self, i: usize, out: &mut ecsph::neighbours::Scatter<'_, f64>) {
+            let kern = self.kern;
+            let mut sum = L::splat(0.0);
+            self.list
+                .for_each_neighbour_x4(i, kern.radius_sq(), &mut sum, |sum, _, _, r2: L| {
+                    *sum = *sum + kern.w4(r2.sqrt());
+                });
+            out.update(i, |o| *o += kern.w0() + sum.sum());
+        }
+    }
+
+    let mut sums = Vec::new();
+    let (mut pj, mut r2, mut copy) = (Vec::new(), Vec::new(), Vec::new());
+    let mut full = NeighbourList::<D>::default();
+    full.rebuild(&pts, &ids, &domain, radius);
+    let mut half = NeighbourList::<D>::default();
+    half.rebuild_half(&pts, &ids, &domain, radius);
+    let mut rows = Vec::new();
+    for (name, list) in [("full", &full), ("half", &half)] {
+        let pairs = list.pair_count() as f64 / count;
+        pack(list, &mut pj, &mut r2);
+        let copy_ns = best_of(&mut || gather(list, &mut copy));
+        let positions = Packed::<D, false> {
+            list,
+            pj: &pj,
+            r2: &[],
+            kern,
+        };
+        let distances = Packed::<D, true> {
+            list,
+            pj: &[],
+            r2: &r2,
+            kern,
+        };
+        let (as_is, no_scatter, positions, positions_no_scatter, distances, distances_no_scatter) =
+            if list.is_half() {
+                let as_is = best_of(&mut || half_kernel_sums::<D, WendlandC2>(list, h, &mut sums));
+                let g = HalfGather { list, kern };
+                let no_scatter = best_of(&mut || list.par_scatter_lanes(&mut sums, &g));
+                let mut half_pass = |packed, scatter| {
+                    let p = HalfPacked { packed, scatter };
+                    best_of(&mut || list.par_scatter_lanes(&mut sums, &p))
+                };
+                let (a, b) = (half_pass(positions, true), half_pass(positions, false));
+                let mut half_pass = |packed, scatter| {
+                    let p = HalfPacked { packed, scatter };
+                    best_of(&mut || list.par_scatter_lanes(&mut sums, &p))
+                };
+                let (c, d) = (half_pass(distances, true), half_pass(distances, false));
+                (as_is, no_scatter, a, b, c, d)
+            } else {
+                let as_is = best_of(&mut || kernel_sums::<D, WendlandC2>(list, h, &mut sums));
+                let a = best_of(&mut || list.par_compute_lanes(&mut sums, &positions));
+                let c = best_of(&mut || list.par_compute_lanes(&mut sums, &distances));
+                (as_is, as_is, a, a, c, c)
+            };
+        let per_pair = |t: f64| t / pairs;
+        // Particles at least `R` from every periodic face (no minimum image for their pairs).
+        let interior = list.interior.iter().filter(|&&b| b).count() as f64 / count;
+        println!(
+            "{}D {} {name} list {threads} thread(s), {pairs:.1} stored pairs per particle, density pass ns per pair: as it is {:.2} (no scatter {:.2}); j's positions packed {:.2} (no scatter {:.2}); r^2 packed {:.2} (no scatter {:.2}); the packing copy {:.2}",
+            D::N,
+            pts.len(),
+            per_pair(as_is),
+            per_pair(no_scatter),
+            per_pair(positions),
+            per_pair(positions_no_scatter),
+            per_pair(distances),
+            per_pair(distances_no_scatter),
+            per_pair(copy_ns),
+        );
+        rows.push(format!(
+            "RESULT case=pair_layout dim={} n={} threads={threads} list={name} interior={interior:.3} pairs={pairs:.2} as_is_ns={as_is:.1} no_scatter_ns={no_scatter:.1} packed_positions_ns={positions:.1} packed_positions_no_scatter_ns={positions_no_scatter:.1} packed_r2_ns={distances:.1} packed_r2_no_scatter_ns={distances_no_scatter:.1} copy_ns={copy_ns:.1} simd={}",
+            D::N,
+            pts.len(),
+            if ecsph::simd::avx2() { "avx2" } else { "portable" },
+        ));
+    }
+    for r in rows {
+        println!("{r}");
+    }
+}
+
 fn roofline(steps: u64) -> SphResult<()> {
     let (two_lanes, four_lanes) = probe_flops();
     // The peak of the lanes the pair loops run on.
@@ -663,6 +892,61 @@ fn rss_field(field: &str) -> Option<u64> {
         .map(|kb| kb * 1024)
 }
 
+/// The gathers the fused pass (`pressure_and_dissipation`) makes before its pair loop, on
+/// one thread as there: `p V^2` and `(u, V)` of every fluid particle written at its dense
+/// index (`ecsph::systems::gather`), the walls' (none here) left out.
+fn fused_gathers<D: Dim>(
+    list: Res<NeighbourList<D>>,
+    particles: ecsph::systems::dissipation::fused::FusedQuery<D>,
+    mut pv2: Local<Vec<f64>>,
+    mut vel: Local<Vec<(D::Vector, f64)>>,
+) {
+    use ecsph::systems::gather;
+    gather(
+        &mut pv2,
+        list.len(),
+        particles
+            .iter()
+            .map(|(d, _, v, p, ..)| (d.0, p.0 * v.0 * v.0)),
+    );
+    gather(
+        &mut vel,
+        list.len(),
+        particles.iter().map(|(d, u, v, ..)| (d.0, (u.0, v.0))),
+    );
+}
+
+/// What bevy's tables hold per fluid particle: each table component's size plus the two
+/// change ticks bevy_ecs 0.20 keeps per component and entity (added and changed, 4 B each),
+/// averaged over the fluid particles; the tables' entity column and bevy's entity metadata
+/// are not counted. `(bytes per particle, components of the largest fluid archetype)`.
+fn table_bytes(world: &World) -> (f64, usize) {
+    use bevy_ecs::change_detection::Tick;
+    let Some(fluid) = world.components().component_id::<Fluid>() else {
+        return (0.0, 0);
+    };
+    let (mut bytes, mut particles, mut most) = (0usize, 0usize, 0usize);
+    for a in world.archetypes().iter() {
+        if a.is_empty() || !a.contains(fluid) {
+            continue;
+        }
+        let per: usize = a
+            .table_components()
+            .map(|id| {
+                world
+                    .components()
+                    .get_info(id)
+                    .map_or(0, |c| c.layout().size())
+                    + 2 * std::mem::size_of::<Tick>()
+            })
+            .sum();
+        bytes += per * a.len() as usize;
+        particles += a.len() as usize;
+        most = most.max(a.table_components().count());
+    }
+    (bytes as f64 / particles.max(1) as f64, most)
+}
+
 /// Seconds per run of `system` on `world`, as it runs inside a step: registered once, so that
 /// its `Local` scratch persists (a `run_system_once` per repetition would time the scratch's
 /// allocation too), and run once before the timing.
@@ -721,6 +1005,7 @@ fn measure<D: Dim>(
         // What the running scene holds, set-up temporaries gone.
         let steady = current_rss().unwrap_or(0).saturating_sub(now_before);
         let rate = count as f64 / per_step;
+        let (table, components) = table_bytes(sim.world());
         let dt = sim.clock().dt;
         // Each system alone on the same World.
         let world = sim.world_mut();
@@ -753,6 +1038,8 @@ fn measure<D: Dim>(
             ("diagnostics", time_system(world, diagnostics::<D>, reps)),
         ]);
         let total: f64 = parts.iter().map(|p| p.1).sum();
+        // The fused pass's serial part: its gathers of `p V^2` and `(u, V)` into cell order.
+        let gathers = time_system(world, fused_gathers::<D>, reps);
         // The same EOS pass through the boxed, dynamically dispatched equation of state.
         let eos_dyn_over_static =
             time_system(world, equation_of_state::<Eos>, reps) / parts[3].1; // parts[3]: eos
@@ -772,7 +1059,7 @@ fn measure<D: Dim>(
             shares.join(" ")
         );
         println!(
-            "RESULT case=bench dim={} n={count} threads={threads} pair_loops={} skin={} builds_per_step={builds_per_step:.3} neighbours={:.1} particle_steps_per_s={rate:.3e} best_particle_steps_per_s={:.3e} pairs_per_s={:.3e} bytes_per_particle={:.0} steady_bytes_per_particle={:.0} ecs_over_plain={ratio:.3} plain_particle_steps_per_s={:.3e} eos_dyn_over_static={eos_dyn_over_static:.3} {} {}",
+            "RESULT case=bench dim={} n={count} threads={threads} pair_loops={} skin={} builds_per_step={builds_per_step:.3} neighbours={:.1} particle_steps_per_s={rate:.3e} best_particle_steps_per_s={:.3e} pairs_per_s={:.3e} bytes_per_particle={:.0} steady_bytes_per_particle={:.0} table_bytes_per_particle={table:.0} table_components={components} ecs_over_plain={ratio:.3} plain_particle_steps_per_s={:.3e} eos_dyn_over_static={eos_dyn_over_static:.3} ns_fused_gathers={:.1} {} {}",
             D::N,
             if half { "half" } else if separate { "separate" } else { "fused" },
             skin.unwrap_or(0.0),
@@ -782,6 +1069,7 @@ fn measure<D: Dim>(
             rss as f64 / count as f64,
             steady as f64 / count as f64,
             count as f64 / plain,
+            1e9 * gathers / count as f64,
             parts.iter().map(|(name, t)| format!("share_{name}={:.3}", t / total)).collect::<Vec<_>>().join(" "),
             parts.iter().map(|(name, t)| format!("ns_{name}={:.1}", 1e9 * t / count as f64)).collect::<Vec<_>>().join(" ")
         );
@@ -830,6 +1118,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             neighbour_build::<D2>(316, 1.3);
             neighbour_build::<D3>(32, 1.2);
         });
+        return Ok(());
+    }
+    if args.layout {
+        for threads in [1, 2] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()?;
+            pool.install(|| {
+                pair_layout::<D2>(316, 1.3, threads);
+                pair_layout::<D3>(32, 1.2, threads);
+                pair_layout::<D3>(64, 1.2, threads);
+            });
+        }
         return Ok(());
     }
     if let Some(half) = &args.half {
