@@ -595,6 +595,77 @@ fn pair_layout<D: Dim>(n: usize, h_over_dx: f64, threads: usize) {
         }
     }
 
+    /// Four pairs' inputs to the fused pass, lane by lane as its vector registers take them:
+    /// `r_ij` and `u_ij` by axis, `r_ij^2`, `p_j V_j^2`, `V_j`.
+    #[derive(Clone, Copy, Default)]
+    struct PairQuad {
+        r: [[f64; 4]; 3],
+        u: [[f64; 4]; 3],
+        r2: [f64; 4],
+        pv2: [f64; 4],
+        v: [f64; 4],
+    }
+    /// Quads of pairs kept: 1024 x 4 pairs x 72 B = 288 KiB, in this core's L2 cache.
+    const QUADS: usize = 1024;
+    /// The fused pass's arithmetic alone (full list): every term of
+    /// `pressure_dissipation_sums` (the kernel gradient, II.19's pressure term, MCG's `Q_ij`,
+    /// the heating, the sums) over `i`'s pair count in groups of four as there, each group's
+    /// inputs loaded straight into lanes from [`PairQuad`]s cycled through the cache, so that
+    /// nothing is gathered or transposed.
+    struct FusedArithmetic<'a, D: Dim> {
+        list: &'a NeighbourList<D>,
+        kern: KernelEval<D, WendlandC2>,
+        model: MonaghanClearyGingold,
+        quads: &'a [PairQuad],
+        pv2: &'a [f64],
+        volume: &'a [f64],
+    }
+    impl<D: Dim> ParticleLoop for FusedArithmetic<'_, D> {
+        type Out = (D::Vector, (D::Vector, f64));
+        #[inline(always)]
+        fn particle<L: Lanes>(&self, i: usize) -> Self::Out {
+            let (s, e) = (
+                self.list.offsets[i] as usize,
+                self.list.offsets[i + 1] as usize,
+            );
+            let (kern, zero) = (self.kern, L::splat(0.0));
+            let (pi, vi) = (L::splat(self.pv2[i]), self.volume[i]);
+            let (mut acc_p, mut acc_q, mut heat) = ([zero; 3], [zero; 3], zero);
+            for (g, _) in (s..e).step_by(4).enumerate() {
+                let quad = &self.quads[(i + g) % QUADS];
+                let r = [
+                    L::load(&quad.r[0]),
+                    L::load(&quad.r[1]),
+                    L::load(&quad.r[2]),
+                ];
+                let u = [
+                    L::load(&quad.u[0]),
+                    L::load(&quad.u[1]),
+                    L::load(&quad.u[2]),
+                ];
+                let r2 = L::load(&quad.r2);
+                let f = kern.f4(r2.sqrt());
+                let sp = (L::load(&quad.pv2) + pi) * f;
+                let q = self.model.pair4::<D::Vector, L>(u, r, r2);
+                let sq = f * L::load(&quad.v);
+                let mut h = zero;
+                for k in 0..D::N {
+                    acc_p[k] = acc_p[k] + r[k] * sp;
+                    let qk = q[k] * sq;
+                    acc_q[k] = acc_q[k] + qk;
+                    h = h + u[k] * qk;
+                }
+                heat = heat - h;
+            }
+            let (mut p, mut q) = (D::Vector::ZERO, D::Vector::ZERO);
+            for k in 0..D::N {
+                p.set(k, acc_p[k].sum());
+                q.set(k, acc_q[k].sum());
+            }
+            (p, (q * vi, 0.5 * heat.sum() * vi))
+        }
+    }
+
     let mut sums = Vec::new();
     let (mut pj, mut r2, mut copy) = (Vec::new(), Vec::new(), Vec::new());
     let mut full = NeighbourList::<D>::default();
@@ -606,6 +677,8 @@ fn pair_layout<D: Dim>(n: usize, h_over_dx: f64, threads: usize) {
         let pairs = list.pair_count() as f64 / count;
         pack(list, &mut pj, &mut r2);
         let copy_ns = best_of(&mut || gather(list, &mut copy));
+        // The fused pass and its arithmetic alone (full list only).
+        let (mut fused, mut fused_arithmetic) = (f64::NAN, f64::NAN);
         let positions = Packed::<D, false> {
             list,
             pj: &pj,
@@ -638,6 +711,74 @@ fn pair_layout<D: Dim>(n: usize, h_over_dx: f64, threads: usize) {
                 let as_is = best_of(&mut || kernel_sums::<D, WendlandC2>(list, h, &mut sums));
                 let a = best_of(&mut || list.par_compute_lanes(&mut sums, &positions));
                 let c = best_of(&mut || list.par_compute_lanes(&mut sums, &distances));
+                // The fused pass as it is and its arithmetic alone, on this list.
+                let (_, vel) = particles::<D>(n);
+                let volume: Vec<f64> = sums.iter().map(|s| 1.0 / s).collect();
+                let pv2: Vec<f64> = sums.iter().map(|s| 1e3 / (s * s)).collect();
+                let vel: Vec<(D::Vector, f64)> = (0..list.len())
+                    .map(|d| (vel[list.ids[d] as usize], volume[d]))
+                    .collect();
+                let model = MonaghanClearyGingold::new(MU);
+                let mut both = Vec::new();
+                fused = best_of(&mut || {
+                    ecsph::systems::dissipation::fused::pressure_dissipation_sums::<
+                        D,
+                        WendlandC2,
+                        MonaghanClearyGingold,
+                        _,
+                    >(
+                        list,
+                        h,
+                        model,
+                        &ecsph::systems::dissipation::Unweighted,
+                        &pv2,
+                        &vel,
+                        ecsph::systems::dissipation::WallPairs::None,
+                        &[],
+                        &mut both,
+                    )
+                });
+                // The list's first pairs, four by four (the tail of each particle's
+                // neighbours padded with `r^2 = R^2`, where the kernel is zero, as there).
+                let mut quads = Vec::with_capacity(QUADS);
+                'fill: for i in 0..list.len() {
+                    let js = list.of(i);
+                    for group in js.chunks(4) {
+                        let mut quad = PairQuad {
+                            r2: [kern.radius_sq(); 4],
+                            ..PairQuad::default()
+                        };
+                        for (k, &j) in group.iter().enumerate() {
+                            let j = j as usize;
+                            let (rij, uij) = (list.separation(i, j), vel[i].0 - vel[j].0);
+                            quad.r2[k] = rij.length_squared();
+                            quad.pv2[k] = pv2[j];
+                            quad.v[k] = volume[j];
+                            for a in 0..D::N {
+                                quad.r[a][k] = rij.get(a);
+                                quad.u[a][k] = uij.get(a);
+                            }
+                        }
+                        quads.push(quad);
+                        if quads.len() == QUADS {
+                            break 'fill;
+                        }
+                    }
+                }
+                assert_eq!(
+                    quads.len(),
+                    QUADS,
+                    "a list of at least {QUADS} groups of pairs"
+                );
+                let arithmetic = FusedArithmetic {
+                    list,
+                    kern,
+                    model,
+                    quads: &quads,
+                    pv2: &pv2,
+                    volume: &volume,
+                };
+                fused_arithmetic = best_of(&mut || list.par_compute_lanes(&mut both, &arithmetic));
                 (as_is, as_is, a, a, c, c)
             };
         let per_pair = |t: f64| t / pairs;
@@ -655,8 +796,19 @@ fn pair_layout<D: Dim>(n: usize, h_over_dx: f64, threads: usize) {
             per_pair(distances_no_scatter),
             per_pair(copy_ns),
         );
+        if list.is_half() {
+            // (the fused pass's arithmetic alone is measured on the full list)
+        } else {
+            println!(
+                "{}D {} full list {threads} thread(s): the fused pressure + dissipation pass {:.2} ns per pair, its arithmetic alone {:.2}",
+                D::N,
+                pts.len(),
+                per_pair(fused),
+                per_pair(fused_arithmetic),
+            );
+        }
         rows.push(format!(
-            "RESULT case=pair_layout dim={} n={} threads={threads} list={name} interior={interior:.3} pairs={pairs:.2} as_is_ns={as_is:.1} no_scatter_ns={no_scatter:.1} packed_positions_ns={positions:.1} packed_positions_no_scatter_ns={positions_no_scatter:.1} packed_r2_ns={distances:.1} packed_r2_no_scatter_ns={distances_no_scatter:.1} copy_ns={copy_ns:.1} simd={}",
+            "RESULT case=pair_layout dim={} n={} threads={threads} list={name} interior={interior:.3} pairs={pairs:.2} as_is_ns={as_is:.1} no_scatter_ns={no_scatter:.1} packed_positions_ns={positions:.1} packed_positions_no_scatter_ns={positions_no_scatter:.1} packed_r2_ns={distances:.1} packed_r2_no_scatter_ns={distances_no_scatter:.1} copy_ns={copy_ns:.1} fused_ns={fused:.1} fused_arithmetic_ns={fused_arithmetic:.1} simd={}",
             D::N,
             pts.len(),
             if ecsph::simd::avx2() { "avx2" } else { "portable" },
@@ -725,11 +877,12 @@ fn roofline(steps: u64) -> SphResult<()> {
             triad_2 / triad_1
         );
         println!(
-            "RESULT case=roofline dim={dim} n={} neighbours={nb:.1} candidates={cand:.1} particle_steps_per_s={rate:.3e} flop_per_particle_step={per_step_flops:.0} bytes_per_particle_step={per_step_bytes:.0} peak_flops={flops:.3e} peak_flops_two_lanes={two_lanes:.3e} peak_bytes_per_s={bandwidth:.3e} flop_fraction={:.3} bandwidth_fraction={:.3} particle_steps_per_s_2_threads={rate_2:.3e} speedup_2_threads={:.3}",
+            "RESULT case=roofline dim={dim} n={} neighbours={nb:.1} candidates={cand:.1} particle_steps_per_s={rate:.3e} flop_per_particle_step={per_step_flops:.0} bytes_per_particle_step={per_step_bytes:.0} peak_flops={flops:.3e} peak_flops_two_lanes={two_lanes:.3e} peak_bytes_per_s={bandwidth:.3e} flop_fraction={:.3} bandwidth_fraction={:.3} particle_steps_per_s_2_threads={rate_2:.3e} speedup_2_threads={:.3} cpu={}",
             n.pow(dim as u32),
             achieved_flops / flops,
             achieved_bytes / bandwidth,
-            rate_2 / rate
+            rate_2 / rate,
+            cpu()
         );
     }
     Ok(())
@@ -873,6 +1026,27 @@ fn half_list<D: Dim>(n: usize, h_over_dx: f64, steps: u64, threads: usize) {
 }
 
 /// Peak resident memory of the process (bytes), from /proc.
+/// This machine's processor as one token for `RESULT` lines, `VENDOR-family-F-model-M` from
+/// `/proc/cpuinfo` (Linux; `unknown` elsewhere): the same code runs at different speeds on
+/// different processor generations, so figures are compared only within one `cpu=`.
+fn cpu() -> String {
+    let Ok(info) = std::fs::read_to_string("/proc/cpuinfo") else {
+        return "unknown".into();
+    };
+    let field = |name: &str| {
+        info.lines()
+            .find(|l| l.split(':').next().is_some_and(|k| k.trim() == name))
+            .and_then(|l| l.split(':').nth(1))
+            .map_or("?".to_string(), |v| v.trim().to_string())
+    };
+    format!(
+        "{}-family-{}-model-{}",
+        field("vendor_id"),
+        field("cpu family"),
+        field("model")
+    )
+}
+
 fn peak_rss() -> Option<u64> {
     rss_field("VmHWM:")
 }
@@ -1059,7 +1233,7 @@ fn measure<D: Dim>(
             shares.join(" ")
         );
         println!(
-            "RESULT case=bench dim={} n={count} threads={threads} pair_loops={} skin={} builds_per_step={builds_per_step:.3} neighbours={:.1} particle_steps_per_s={rate:.3e} best_particle_steps_per_s={:.3e} pairs_per_s={:.3e} bytes_per_particle={:.0} steady_bytes_per_particle={:.0} table_bytes_per_particle={table:.0} table_components={components} ecs_over_plain={ratio:.3} plain_particle_steps_per_s={:.3e} eos_dyn_over_static={eos_dyn_over_static:.3} ns_fused_gathers={:.1} {} {}",
+            "RESULT case=bench dim={} n={count} threads={threads} pair_loops={} skin={} builds_per_step={builds_per_step:.3} neighbours={:.1} particle_steps_per_s={rate:.3e} best_particle_steps_per_s={:.3e} pairs_per_s={:.3e} bytes_per_particle={:.0} steady_bytes_per_particle={:.0} table_bytes_per_particle={table:.0} table_components={components} ecs_over_plain={ratio:.3} plain_particle_steps_per_s={:.3e} eos_dyn_over_static={eos_dyn_over_static:.3} ns_fused_gathers={:.1} {} {} cpu={}",
             D::N,
             if half { "half" } else if separate { "separate" } else { "fused" },
             skin.unwrap_or(0.0),
@@ -1071,7 +1245,8 @@ fn measure<D: Dim>(
             count as f64 / plain,
             1e9 * gathers / count as f64,
             parts.iter().map(|(name, t)| format!("share_{name}={:.3}", t / total)).collect::<Vec<_>>().join(" "),
-            parts.iter().map(|(name, t)| format!("ns_{name}={:.1}", 1e9 * t / count as f64)).collect::<Vec<_>>().join(" ")
+            parts.iter().map(|(name, t)| format!("ns_{name}={:.1}", 1e9 * t / count as f64)).collect::<Vec<_>>().join(" "),
+            cpu()
         );
         Ok(())
     })

@@ -695,10 +695,14 @@ impl<D: Dim> NeighbourList<D> {
     /// The fixed chunks of dense indices [`par_scatter_lanes`](Self::par_scatter_lanes) runs:
     /// `K = N / max(reach, 256)` (at least 1) of nearly equal length, each at least the
     /// half list's reach long, so that a pair of a particle of chunk `k` lands in chunk `k`
-    /// or `k + 1` (mod `K`). They depend on the list alone, never on the thread count.
+    /// or `k + 1` (mod `K`); from 4 up, `K` is rounded down to a multiple of 4 (longer
+    /// chunks), so that each of the two phases has an even number of chunks (two threads
+    /// share them evenly: with 6 chunks, 3 per phase, one thread did two and the other one)
+    /// and no chunk is left to run alone after them. They depend on the list alone, never
+    /// on the thread count.
     pub fn scatter_chunks(&self) -> usize {
-        let n = self.len();
-        (n / self.reach.max(SCATTER_CHUNK)).max(1)
+        let k = self.len() / self.reach.max(SCATTER_CHUNK);
+        if k >= 4 { k - k % 4 } else { k.max(1) }
     }
 
     /// Runs `p.particle(i, out)` for every particle `i` of a half list
