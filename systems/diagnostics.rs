@@ -5,7 +5,7 @@
 use crate::components::{Density, Entropy, Fluid, Ghost, Mass, Position, Velocity, ViscousHeating};
 use crate::dim::{Dim, Vector};
 use crate::distributed::{Ranks, ranks_of};
-use crate::eos::Eos;
+use crate::eos::{Eos, EquationOfState};
 use crate::resources::{BodyForce, Clock, Diagnostics, DiagnosticsLog};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
@@ -137,6 +137,9 @@ impl Partial {
 /// number of threads.
 const CHUNK: usize = 4096;
 
+/// Particles per call of [`EquationOfState::energies`] (three stack arrays of 2 KiB).
+const ENERGY_BLOCK: usize = 256;
+
 /// Computes [`Diagnostics`] and appends them to the [`DiagnosticsLog`].
 pub fn diagnostics<D: Dim>(
     clock: Res<Clock>,
@@ -173,17 +176,17 @@ pub fn diagnostics<D: Dim>(
     // reference state, and compensated sums keep the total meaningful.
     let eos = &*eos;
     let e_ref = eos.reference_energy();
+    // `e` is the particle's specific internal energy, `eos.energy(rho, s)`.
     let add = |p: &mut Partial,
                m: &Mass,
                r: &Position<D>,
                u: &Velocity<D>,
                rho: &Density,
-               s: &Entropy,
+               e: f64,
                heat: &ViscousHeating| {
         let (m, r, u) = (m.0, r.0, u.0);
         let u2 = u.length_squared();
         p.kinetic += 0.5 * m * u2;
-        let e = eos.energy(rho.0, s.0);
         p.internal.add(m * (e - e_ref));
         p.magnitude += (m * e).abs();
         if let Some(g) = g {
@@ -212,8 +215,20 @@ pub fn diagnostics<D: Dim>(
                     .into_par_iter()
                     .map(|(m, r, u, rho, s, heat)| {
                         let mut p = Partial::default();
-                        for k in 0..m.len() {
-                            add(&mut p, &m[k], &r[k], &u[k], &rho[k], &s[k], &heat[k]);
+                        // The energies ENERGY_BLOCK at a time: one call into the boxed
+                        // EOS per block, not one per particle.
+                        let mut block = [[0.0; ENERGY_BLOCK]; 3];
+                        for start in (0..m.len()).step_by(ENERGY_BLOCK) {
+                            let len = ENERGY_BLOCK.min(m.len() - start);
+                            let [rb, sb, eb] = &mut block;
+                            for k in 0..len {
+                                (rb[k], sb[k]) = (rho[start + k].0, s[start + k].0);
+                            }
+                            eos.energies(&rb[..len], &sb[..len], &mut eb[..len]);
+                            for (k, &e) in eb[..len].iter().enumerate() {
+                                let i = start + k;
+                                add(&mut p, &m[i], &r[i], &u[i], &rho[i], e, &heat[i]);
+                            }
                         }
                         p
                     })
@@ -231,7 +246,7 @@ pub fn diagnostics<D: Dim>(
                     total.merge(&p);
                     p = Partial::default();
                 }
-                add(&mut p, m, r, u, rho, s, heat);
+                add(&mut p, m, r, u, rho, eos.energy(rho.0, s.0), heat);
             }
             total.merge(&p);
         }

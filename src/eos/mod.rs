@@ -33,6 +33,23 @@ pub struct ThermoState {
 pub trait EquationOfState: Send + Sync + std::fmt::Debug + 'static {
     /// `e(rho, s)` (J/kg).
     fn energy(&self, rho: f64, s: f64) -> f64;
+    /// `out[k] = e(rho[k], s[k])` (J/kg) for every `k`: [`energy`](Self::energy) over
+    /// slices, the same values bit for bit. A caller holding the boxed [`Eos`] pays one
+    /// dynamic call per slice instead of one per particle, and the loop below is compiled
+    /// for the concrete type (the diagnostics' internal energy, II.7, sums it over every
+    /// particle each step).
+    ///
+    /// # Panics
+    /// If the three slices differ in length.
+    fn energies(&self, rho: &[f64], s: &[f64], out: &mut [f64]) {
+        assert!(
+            rho.len() == s.len() && s.len() == out.len(),
+            "energies: one density and one entropy per output"
+        );
+        for ((e, &rho), &s) in out.iter_mut().zip(rho).zip(s) {
+            *e = self.energy(rho, s);
+        }
+    }
     /// `p, T, c` and `e` at `(rho, s)`, in one call (the EOS system's per-particle call).
     fn state(&self, rho: f64, s: f64) -> ThermoState;
     /// A reference density `rho_0` (kg/m^n): the rest density of a liquid.
@@ -73,6 +90,10 @@ impl EquationOfState for Eos {
     #[inline]
     fn energy(&self, rho: f64, s: f64) -> f64 {
         self.0.energy(rho, s)
+    }
+    #[inline]
+    fn energies(&self, rho: &[f64], s: &[f64], out: &mut [f64]) {
+        self.0.energies(rho, s, out)
     }
     #[inline]
     fn state(&self, rho: f64, s: f64) -> ThermoState {
@@ -157,6 +178,38 @@ mod tests {
                     check_derivatives(&*eos, f * rho0, s);
                 }
             }
+        }
+    }
+
+    /// The slice form is `energy` element by element, bit for bit, for every EOS and through
+    /// the boxed `Eos` (one dynamic call for the slice); mismatched lengths panic.
+    #[test]
+    fn energies_are_energy_over_slices_bit_for_bit() {
+        for eos in all() {
+            let rho0 = eos.reference_density();
+            let rho: Vec<f64> = (0..37).map(|k| rho0 * (0.95 + 0.003 * k as f64)).collect();
+            let s: Vec<f64> = (0..37).map(|k| -200.0 + 17.0 * k as f64).collect();
+            let want: Vec<u64> = rho
+                .iter()
+                .zip(&s)
+                .map(|(&r, &s)| eos.energy(r, s).to_bits())
+                .collect();
+            let mut out = vec![f64::NAN; rho.len()];
+            eos.energies(&rho, &s, &mut out);
+            assert_eq!(
+                out.iter().map(|e| e.to_bits()).collect::<Vec<_>>(),
+                want,
+                "{eos:?}"
+            );
+            let boxed = Eos(eos);
+            let mut out = vec![f64::NAN; rho.len()];
+            boxed.energies(&rho, &s, &mut out);
+            assert_eq!(out.iter().map(|e| e.to_bits()).collect::<Vec<_>>(), want);
+            boxed.energies(&[], &[], &mut []);
+            let mismatched = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                boxed.energies(&rho, &s[1..], &mut vec![0.0; rho.len()])
+            }));
+            assert!(mismatched.is_err(), "mismatched lengths are refused");
         }
     }
 
