@@ -796,9 +796,8 @@ fn pair_layout<D: Dim>(n: usize, h_over_dx: f64, threads: usize) {
             per_pair(distances_no_scatter),
             per_pair(copy_ns),
         );
-        if list.is_half() {
-            // (the fused pass's arithmetic alone is measured on the full list)
-        } else {
+        // The fused pass and its arithmetic alone are measured on the full list.
+        if !list.is_half() {
             println!(
                 "{}D {} full list {threads} thread(s): the fused pressure + dissipation pass {:.2} ns per pair, its arithmetic alone {:.2}",
                 D::N,
@@ -1025,7 +1024,6 @@ fn half_list<D: Dim>(n: usize, h_over_dx: f64, steps: u64, threads: usize) {
     );
 }
 
-/// Peak resident memory of the process (bytes), from /proc.
 /// This machine's processor as one token for `RESULT` lines, `VENDOR-family-F-model-M` from
 /// `/proc/cpuinfo` (Linux; `unknown` elsewhere): the same code runs at different speeds on
 /// different processor generations, so figures are compared only within one `cpu=`.
@@ -1047,6 +1045,7 @@ fn cpu() -> String {
     )
 }
 
+/// Peak resident memory of the process (bytes), from /proc.
 fn peak_rss() -> Option<u64> {
     rss_field("VmHWM:")
 }
