@@ -7,6 +7,7 @@ pub mod distributed;
 pub mod eos;
 pub mod error;
 pub mod kernel;
+pub mod math;
 pub mod neighbours;
 pub mod output;
 #[cfg(feature = "validation")]

@@ -1,4 +1,5 @@
 use super::{EquationOfState, ThermoState};
+use crate::math;
 
 /// The barotropic (mechanical) part of a weakly-compressible liquid.
 #[derive(Copy, Clone, Debug, PartialEq)]
@@ -73,13 +74,27 @@ impl WeaklyCompressible {
         self
     }
 
-    /// `e_mech(rho)`, `p(rho)` and `c^2(rho)`.
-    #[inline]
+    /// `e_mech(rho)` (J/kg), `p(rho)` (Pa) and `c^2(rho)` (m^2/s^2).
+    // Always inlined, as is `state`: the EOS system reads `p`, `T` and `c` only, and the
+    // energy's logarithm is then dead code the compiler removes.
+    #[inline(always)]
     fn mechanical(&self, rho: f64) -> (f64, f64, f64) {
+        let ln_ratio = match self.mechanical {
+            Mechanical::Linear => math::ln(rho / self.rho0),
+            Mechanical::Tait { .. } => 0.0,
+        };
+        self.mechanical_given_ln(rho, ln_ratio)
+    }
+
+    /// [`mechanical`](Self::mechanical) given `ln(rho/rho0)` (read by the linear liquid
+    /// only): one expression for the scalar and the slice forms, so both give the same bits.
+    #[inline(always)]
+    fn mechanical_given_ln(&self, rho: f64, ln_ratio: f64) -> (f64, f64, f64) {
         let (rho0, c2, pb) = (self.rho0, self.c0 * self.c0, self.background_pressure);
         match self.mechanical {
             Mechanical::Linear => {
-                let e = c2 * ((rho / rho0).ln() + rho0 / rho - 1.0) + pb * (1.0 / rho0 - 1.0 / rho);
+                // e_mech = c0^2 (ln(rho/rho0) + rho0/rho - 1) + p_b (1/rho0 - 1/rho).
+                let e = c2 * (ln_ratio + rho0 / rho - 1.0) + pb * (1.0 / rho0 - 1.0 / rho);
                 (e, c2 * (rho - rho0) + pb, c2)
             }
             Mechanical::Tait { gamma } => {
@@ -91,21 +106,71 @@ impl WeaklyCompressible {
             }
         }
     }
+
+    /// Calls `f(start, rho, ln(rho/rho0), exp((s - s0)/c_v))` for consecutive blocks of 64
+    /// (the last shorter), `start` the block's first index, the logarithm (linear liquid
+    /// only; 0 for Tait) and the exponential evaluated by [`math::ln_in_place`] and
+    /// [`math::exp_in_place`] (vector code): the slice forms' shared loop, the same values as
+    /// [`math::ln`] and [`math::exp`] one by one.
+    ///
+    /// # Panics
+    /// If `rho` and `s` differ in length.
+    #[inline(always)]
+    fn for_each_block(
+        &self,
+        rho: &[f64],
+        s: &[f64],
+        mut f: impl FnMut(usize, &[f64], &[f64], &[f64]),
+    ) {
+        assert_eq!(rho.len(), s.len(), "one density per entropy");
+        const BLOCK: usize = 64;
+        let (mut ln_ratio, mut thermal) = ([0.0; BLOCK], [0.0; BLOCK]);
+        let linear = self.mechanical == Mechanical::Linear;
+        for (b, (rho, s)) in rho.chunks(BLOCK).zip(s.chunks(BLOCK)).enumerate() {
+            let (l, t) = (&mut ln_ratio[..rho.len()], &mut thermal[..rho.len()]);
+            for (t, &s) in t.iter_mut().zip(s) {
+                *t = (s - self.s0) / self.cv;
+            }
+            math::exp_in_place(t);
+            if linear {
+                for (l, &r) in l.iter_mut().zip(rho) {
+                    *l = r / self.rho0;
+                }
+                math::ln_in_place(l);
+            }
+            f(b * BLOCK, rho, l, t);
+        }
+    }
 }
 
 impl EquationOfState for WeaklyCompressible {
     fn energy(&self, rho: f64, s: f64) -> f64 {
-        self.mechanical(rho).0 + self.cv * self.t0 * ((s - self.s0) / self.cv).exp()
+        self.mechanical(rho).0 + self.cv * self.t0 * math::exp((s - self.s0) / self.cv)
+    }
+    /// [`energy`](Self::energy) over slices, bit for bit, with the logarithm and the
+    /// exponential evaluated a block at a time in vector code.
+    fn energies(&self, rho: &[f64], s: &[f64], out: &mut [f64]) {
+        assert!(
+            rho.len() == s.len() && s.len() == out.len(),
+            "energies: one density and one entropy per output"
+        );
+        let heat = self.cv * self.t0;
+        self.for_each_block(rho, s, |start, rho, ln_ratio, thermal| {
+            let out = &mut out[start..start + rho.len()];
+            for (((o, &r), &l), &t) in out.iter_mut().zip(rho).zip(ln_ratio).zip(thermal) {
+                *o = self.mechanical_given_ln(r, l).0 + heat * t;
+            }
+        });
     }
     /// `e(rho0, s0) = c_v T0` (the mechanical part vanishes at `rho0`).
     fn reference_energy(&self) -> f64 {
         self.energy(self.rho0, self.s0)
     }
 
-    #[inline]
+    #[inline(always)]
     fn state(&self, rho: f64, s: f64) -> ThermoState {
         let (e_mech, p, c2) = self.mechanical(rho);
-        let t = self.t0 * ((s - self.s0) / self.cv).exp();
+        let t = self.t0 * math::exp((s - self.s0) / self.cv);
         ThermoState {
             energy: e_mech + self.cv * t,
             pressure: p,
@@ -123,7 +188,7 @@ impl EquationOfState for WeaklyCompressible {
     }
 
     fn entropy_for_temperature(&self, _rho: f64, t: f64) -> f64 {
-        self.s0 + self.cv * (t / self.t0).ln()
+        self.s0 + self.cv * math::ln(t / self.t0)
     }
 
     fn describe(&self) -> String {

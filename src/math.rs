@@ -1,0 +1,319 @@
+//! `exp` and `ln` from IEEE operations alone, over slices four at a time, the same bit for
+//! bit on every machine.
+//!
+//! The internal energy of a weakly-compressible liquid,
+//! `e = c0^2 (ln(rho/rho0) + rho0/rho - 1) + c_v T0 exp((s - s0)/c_v)` (Colagrossi et al.
+//! 2017, II.7 with the liquid's equation of state), is summed over every particle every step
+//! by the diagnostics, and `T = T0 exp((s - s0)/c_v)` is the EOS system's temperature. The
+//! system libm's `log` and `exp` are calls the compiler cannot vectorise, and which value they
+//! return to the last bit depends on the libm (and, in glibc, on whether the CPU has
+//! fused multiply-add). The functions here follow the algorithms of fdlibm's `e_exp.c` and
+//! `e_log.c` (Sun Microsystems, 1993): reduction of the argument by multiples of `ln 2`
+//! split into a 32-bit head and a tail, a minimax polynomial in the reduced argument, error
+//! below one ulp. They are written without branches, so that a loop over a slice compiles
+//! to 4-lane AVX2 code (selected at run time, as for the pair loops, see [`crate::simd`]),
+//! and from correctly rounded add, sub, mul, div and integer bit operations only, never a
+//! fused multiply-add, so that both paths and every machine give the same result.
+//!
+//! Arguments outside the fast path's domain (`exp`: `|x| > 708`, where the result leaves
+//! the normal range, and NaN; `ln`: zero, negative, subnormal, infinite or NaN) are passed
+//! to the standard library's functions, so every special value is libm's.
+
+// fdlibm's split of ln 2: the head has 32 significant bits, so `k * LN2_HI` is exact for
+// |k| < 2^21 and `x - k * LN2_HI` is exact (Sterbenz) in exp's reduction.
+const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000); // 6.93147180369123816490e-01
+const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76); // 1.90821492927058770002e-10
+const INV_LN2: f64 = 1.442_695_040_888_963_387; // 1 / ln 2
+/// `1.5 * 2^52`: adding it rounds a value of magnitude below 2^51 to an integer (to nearest,
+/// ties to even), which then sits in the low bits of the sum's bit pattern.
+const ROUND: f64 = 6_755_399_441_055_744.0;
+
+/// The reduced exp's minimax coefficients (fdlibm `e_exp.c`, `P1..P5`): on
+/// `|r| <= ln2 / 2`, `r (e^r + 1) / (e^r - 1) = 2 + P1 r^2 + ... + P5 r^10` to 2^-59.
+const EXP_P: [f64; 5] = [
+    1.666_666_666_666_660_190_37e-01,
+    -2.777_777_777_701_559_338_42e-03,
+    6.613_756_321_437_934_361_17e-05,
+    -1.653_390_220_546_525_153_90e-06,
+    4.138_136_797_057_238_460_39e-08,
+];
+
+/// The largest `|x|` on exp's fast path: `|round(x / ln 2)| <= 1021` keeps the scale factor
+/// `2^k` and the result normal.
+const EXP_RANGE: f64 = 708.0;
+
+/// ln's minimax coefficients (fdlibm `e_log.c`, `Lg1..Lg7`): with `s = f / (2 + f)`,
+/// `ln(1 + f) = 2 s + s R(s^2)`, `R(z) = Lg1 z + ... + Lg7 z^7` to 2^-58.45 on
+/// `sqrt(2)/2 <= 1 + f < sqrt(2)`.
+const LG: [f64; 7] = [
+    6.666_666_666_666_735_130e-01,
+    3.999_999_999_940_941_908e-01,
+    2.857_142_874_366_239_149e-01,
+    2.222_219_843_214_978_396e-01,
+    1.818_357_216_161_805_012e-01,
+    1.531_383_769_920_937_332e-01,
+    1.479_819_860_511_658_591e-01,
+];
+
+/// `e^x` for `|x| <= EXP_RANGE`, without a branch.
+#[inline(always)]
+fn exp_core(x: f64) -> f64 {
+    // x = k ln2 + r, |r| <= ln2/2 (to rounding of x / ln2).
+    let t = x * INV_LN2 + ROUND;
+    let kf = t - ROUND;
+    let k = t.to_bits().wrapping_sub(ROUND.to_bits()) as i64;
+    let hi = x - kf * LN2_HI;
+    let lo = kf * LN2_LO;
+    let r = hi - lo;
+    // e^r = 1 + r + r c / (2 - c), c = r - r^2 P(r^2): fdlibm's form, which keeps the
+    // leading terms exact.
+    let z = r * r;
+    let c = r - z * (EXP_P[0] + z * (EXP_P[1] + z * (EXP_P[2] + z * (EXP_P[3] + z * EXP_P[4]))));
+    let y = 1.0 - ((lo - (r * c) / (2.0 - c)) - hi);
+    y * f64::from_bits(((k + 1023) as u64) << 52)
+}
+
+/// Whether `x` is on exp's fast path.
+#[inline(always)]
+fn exp_fast(x: f64) -> bool {
+    x.abs() <= EXP_RANGE
+}
+
+/// `ln x` for a positive, normal, finite `x`, without a branch.
+#[inline(always)]
+fn ln_core(x: f64) -> f64 {
+    // x = 2^k (1 + f), sqrt(2)/2 <= 1 + f < sqrt(2).
+    let bits = x.to_bits();
+    let high = bits >> 32; // exponent and the top 20 bits of the mantissa
+    let m = high & 0x000f_ffff;
+    // 1 << 20 where the mantissa is >= sqrt(2): then 1 + f = mantissa / 2 and k is one more.
+    let i = (m + 0x95f64) & 0x0010_0000;
+    let k = (high >> 20) as i64 - 1023 + (i >> 20) as i64;
+    let f = f64::from_bits(((m | (i ^ 0x3ff0_0000)) << 32) | (bits & 0xffff_ffff)) - 1.0;
+    // k as f64 exactly, without a 64-bit integer conversion (AVX2 has none): 2^52 + k + 1100
+    // is exactly a double whose low bits are k + 1100 (|k| <= 1075).
+    let dk = f64::from_bits(0x4330_0000_0000_0000 | (k + 1100) as u64)
+        - (4_503_599_627_370_496.0 + 1100.0);
+    let s = f / (2.0 + f);
+    let z = s * s;
+    let w = z * z;
+    let t1 = w * (LG[1] + w * (LG[3] + w * LG[5]));
+    let t2 = z * (LG[0] + w * (LG[2] + w * (LG[4] + w * LG[6])));
+    let r = t2 + t1;
+    // Near |f| = sqrt(2) - 1 fdlibm subtracts f^2 / 2 first, for accuracy; elsewhere the
+    // shorter form. Both are evaluated and one selected, so the loop has no branch.
+    let hfsq = 0.5 * f * f;
+    let near = (0x6147a..=0x6b851).contains(&m);
+    let a = dk * LN2_HI - ((hfsq - (s * (hfsq + r) + dk * LN2_LO)) - f);
+    let b = dk * LN2_HI - ((s * (f - r) - dk * LN2_LO) - f);
+    if near { a } else { b }
+}
+
+/// Whether `x` is on ln's fast path: positive, normal and finite (false for NaN).
+#[inline(always)]
+fn ln_fast(x: f64) -> bool {
+    (f64::MIN_POSITIVE..f64::INFINITY).contains(&x)
+}
+
+/// `e^x`, within one ulp of the exact value (fdlibm's bound); the same bits on every
+/// machine for `|x| <= 708` (beyond, and for NaN, the standard library's `f64::exp`).
+#[inline]
+pub fn exp(x: f64) -> f64 {
+    if exp_fast(x) { exp_core(x) } else { x.exp() }
+}
+
+/// `ln x`, within one ulp of the exact value (fdlibm's bound); the same bits on every
+/// machine for positive, normal, finite `x` (otherwise the standard library's `f64::ln`:
+/// `-inf` at zero, NaN below it).
+#[inline]
+pub fn ln(x: f64) -> f64 {
+    if ln_fast(x) { ln_core(x) } else { x.ln() }
+}
+
+/// Applies `core` to every element when all are on its fast path (a loop without a branch,
+/// which the compiler vectorises), else `scalar` element by element.
+#[inline(always)]
+fn each(
+    x: &mut [f64],
+    fast: impl Fn(f64) -> bool,
+    core: impl Fn(f64) -> f64,
+    scalar: impl Fn(f64) -> f64,
+) {
+    if x.iter().fold(true, |all, &v| all & fast(v)) {
+        for v in x.iter_mut() {
+            *v = core(*v);
+        }
+    } else {
+        for v in x.iter_mut() {
+            *v = scalar(*v);
+        }
+    }
+}
+
+#[inline(never)]
+fn exp_portable(x: &mut [f64]) {
+    each(x, exp_fast, exp_core, exp);
+}
+
+#[inline(never)]
+fn ln_portable(x: &mut [f64]) {
+    each(x, ln_fast, ln_core, ln);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn exp_avx2(x: &mut [f64]) {
+    each(x, exp_fast, exp_core, exp);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn ln_avx2(x: &mut [f64]) {
+    each(x, ln_fast, ln_core, ln);
+}
+
+/// `x[k] = exp(x[k])` for every `k`: [`exp`] over a slice, the same values bit for bit,
+/// four lanes at a time where the CPU has AVX2.
+pub fn exp_in_place(x: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    if crate::simd::avx2() {
+        // SAFETY: the CPU supports AVX2 (`avx2()` detected it).
+        return unsafe { exp_avx2(x) };
+    }
+    exp_portable(x)
+}
+
+/// `x[k] = ln(x[k])` for every `k`: [`ln`] over a slice, the same values bit for bit, four
+/// lanes at a time where the CPU has AVX2.
+pub fn ln_in_place(x: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    if crate::simd::avx2() {
+        // SAFETY: the CPU supports AVX2 (`avx2()` detected it).
+        return unsafe { ln_avx2(x) };
+    }
+    ln_portable(x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testing::SplitMix64;
+
+    /// Distance in ulps between two finite doubles of the same sign.
+    fn ulps(a: f64, b: f64) -> u64 {
+        assert_eq!(a.is_sign_negative(), b.is_sign_negative(), "{a} {b}");
+        a.to_bits().abs_diff(b.to_bits())
+    }
+
+    /// Arguments over the fast paths' whole ranges, dense near the values the EOS sees.
+    fn samples(rng: &mut SplitMix64, lo: f64, hi: f64, n: usize) -> Vec<f64> {
+        (0..n).map(|_| lo + (hi - lo) * rng.uniform()).collect()
+    }
+
+    /// Both this exp and libm's are within one ulp of e^x (fdlibm's and glibc's documented
+    /// bounds), so each is one of the two doubles that bracket it: they differ by at most
+    /// one ulp. The same for ln.
+    #[test]
+    fn within_one_ulp_of_libm() {
+        let mut rng = SplitMix64::new(11);
+        let mut worst = [0u64; 2];
+        let mut exps = samples(&mut rng, -EXP_RANGE, EXP_RANGE, 200_000);
+        exps.extend(samples(&mut rng, -1e-3, 1e-3, 100_000));
+        exps.extend([
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            0.5 * std::f64::consts::LN_2,
+            EXP_RANGE,
+            -EXP_RANGE,
+        ]);
+        for &x in &exps {
+            worst[0] = worst[0].max(ulps(exp(x), x.exp()));
+        }
+        let mut lns: Vec<f64> = samples(&mut rng, -1020.0, 1020.0, 200_000)
+            .into_iter()
+            .map(f64::exp2)
+            .collect();
+        lns.extend(samples(&mut rng, 0.9, 1.1, 100_000));
+        lns.extend(samples(&mut rng, 0.69, 0.72, 20_000)); // both of ln's forms meet here
+        lns.extend(samples(&mut rng, 1.37, 1.43, 20_000));
+        lns.extend([
+            1.0,
+            2.0,
+            0.5,
+            f64::MIN_POSITIVE,
+            f64::MAX,
+            1.0 + f64::EPSILON,
+        ]);
+        for &x in &lns {
+            let (a, b) = (ln(x), x.ln());
+            if a != b {
+                worst[1] = worst[1].max(ulps(a, b));
+            }
+        }
+        assert!(
+            worst[0] <= 1 && worst[1] <= 1,
+            "worst ulps exp {} ln {}",
+            worst[0],
+            worst[1]
+        );
+        assert_eq!(ln(1.0).to_bits(), 0.0f64.to_bits(), "ln 1 = +0");
+        assert_eq!(exp(0.0), 1.0);
+    }
+
+    #[test]
+    fn special_values_are_libms() {
+        for x in [
+            709.7,
+            709.8,
+            -745.0,
+            -800.0,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ] {
+            assert_eq!(exp(x).to_bits(), x.exp().to_bits(), "exp {x}");
+        }
+        assert!(exp(f64::NAN).is_nan());
+        for x in [0.0, -0.0, -1.0, 1e-310, f64::INFINITY, f64::NEG_INFINITY] {
+            assert_eq!(ln(x).to_bits(), x.ln().to_bits(), "ln {x}");
+        }
+        assert!(ln(f64::NAN).is_nan());
+    }
+
+    /// The slice forms give the scalar functions' bits on both the AVX2 and the portable
+    /// path, including slices with an element off the fast path and lengths that are not a
+    /// multiple of four.
+    #[test]
+    fn slices_equal_the_scalar_functions_on_every_path() {
+        let mut rng = SplitMix64::new(3);
+        for len in [0, 1, 3, 4, 7, 64, 257] {
+            for special in [None, Some(f64::NAN), Some(-1.0), Some(800.0)] {
+                let mut x = samples(&mut rng, -5.0, 5.0, len);
+                if let (Some(v), Some(first)) = (special, x.first_mut()) {
+                    *first = v;
+                }
+                let want_exp: Vec<u64> = x.iter().map(|&v| exp(v).to_bits()).collect();
+                let want_ln: Vec<u64> = x.iter().map(|&v| ln(v).to_bits()).collect();
+                let paths: [(fn(&mut [f64]), fn(&mut [f64])); 2] =
+                    [(exp_in_place, ln_in_place), (exp_portable, ln_portable)];
+                for (e, l) in paths {
+                    let (mut a, mut b) = (x.clone(), x.clone());
+                    e(&mut a);
+                    l(&mut b);
+                    assert_eq!(a.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), want_exp);
+                    assert_eq!(b.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), want_ln);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn ln_inverts_exp() {
+        // exp(ln x) = x (1 + O(|ln x| eps)): within a few ulps where |ln x| is of order one.
+        let mut rng = SplitMix64::new(5);
+        for x in samples(&mut rng, 0.05, 20.0, 10_000) {
+            assert!(ulps(exp(ln(x)), x) <= 4, "{x}");
+        }
+    }
+}
