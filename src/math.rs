@@ -23,13 +23,14 @@
 // |k| < 2^21 and `x - k * LN2_HI` is exact (Sterbenz) in exp's reduction.
 const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000); // 6.93147180369123816490e-01
 const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76); // 1.90821492927058770002e-10
-const INV_LN2: f64 = 1.442_695_040_888_963_387; // 1 / ln 2
+const INV_LN2: f64 = std::f64::consts::LOG2_E; // 1 / ln 2
 /// `1.5 * 2^52`: adding it rounds a value of magnitude below 2^51 to an integer (to nearest,
 /// ties to even), which then sits in the low bits of the sum's bit pattern.
 const ROUND: f64 = 6_755_399_441_055_744.0;
 
 /// The reduced exp's minimax coefficients (fdlibm `e_exp.c`, `P1..P5`): on
 /// `|r| <= ln2 / 2`, `r (e^r + 1) / (e^r - 1) = 2 + P1 r^2 + ... + P5 r^10` to 2^-59.
+#[allow(clippy::excessive_precision)] // fdlibm's published digits
 const EXP_P: [f64; 5] = [
     1.666_666_666_666_660_190_37e-01,
     -2.777_777_777_701_559_338_42e-03,
@@ -45,6 +46,7 @@ const EXP_RANGE: f64 = 708.0;
 /// ln's minimax coefficients (fdlibm `e_log.c`, `Lg1..Lg7`): with `s = f / (2 + f)`,
 /// `ln(1 + f) = 2 s + s R(s^2)`, `R(z) = Lg1 z + ... + Lg7 z^7` to 2^-58.45 on
 /// `sqrt(2)/2 <= 1 + f < sqrt(2)`.
+#[allow(clippy::excessive_precision)] // fdlibm's published digits
 const LG: [f64; 7] = [
     6.666_666_666_666_735_130e-01,
     3.999_999_999_940_941_908e-01,
