@@ -1,5 +1,5 @@
-//! `exp` and `ln` from IEEE operations alone, over slices four at a time, the same bit for
-//! bit on every machine.
+//! `exp` and `ln` from IEEE operations alone, without a branch: the same bits on every
+//! machine, and vector code wherever they sit in a loop.
 //!
 //! The internal energy of a weakly-compressible liquid,
 //! `e = c0^2 (ln(rho/rho0) + rho0/rho - 1) + c_v T0 exp((s - s0)/c_v)` (Colagrossi et al.
@@ -10,14 +10,16 @@
 //! fused multiply-add). The functions here follow the algorithms of fdlibm's `e_exp.c` and
 //! `e_log.c` (Sun Microsystems, 1993): reduction of the argument by multiples of `ln 2`
 //! split into a 32-bit head and a tail, a minimax polynomial in the reduced argument, error
-//! below one ulp. They are written without branches, so that a loop over a slice compiles
-//! to 4-lane AVX2 code (selected at run time, as for the pair loops, see [`crate::simd`]),
-//! and from correctly rounded add, sub, mul, div and integer bit operations only, never a
-//! fused multiply-add, so that both paths and every machine give the same result.
+//! below one ulp. They are written from correctly rounded add, sub, mul, div and integer bit
+//! operations only, never a fused multiply-add, and without a branch (the special cases are
+//! selected, not jumped to): both paths of [`exp_in_place`] / [`ln_in_place`] (4-lane AVX2,
+//! detected at run time as for the pair loops, see [`crate::simd`], and the portable one) and
+//! every machine give the same result, and a loop that calls [`exp`] or [`ln`] can still be
+//! vectorised by the compiler.
 //!
-//! Arguments outside the fast path's domain (`exp`: `|x| > 708`, where the result leaves
-//! the normal range, and NaN; `ln`: zero, negative, subnormal, infinite or NaN) are passed
-//! to the standard library's functions, so every special value is libm's.
+//! Special values are IEEE's: `exp` overflows to `+inf` beyond 709.78, rounds into the
+//! subnormals and to zero below -708.4, `exp(-inf) = 0`; `ln(0) = -inf`, `ln(+inf) = +inf`,
+//! `ln` of a negative number is NaN, subnormal arguments are exact; NaN gives NaN.
 
 // fdlibm's split of ln 2: the head has 32 significant bits, so `k * LN2_HI` is exact for
 // |k| < 2^21 and `x - k * LN2_HI` is exact (Sterbenz) in exp's reduction.
@@ -39,9 +41,9 @@ const EXP_P: [f64; 5] = [
     4.138_136_797_057_238_460_39e-08,
 ];
 
-/// The largest `|x|` on exp's fast path: `|round(x / ln 2)| <= 1021` keeps the scale factor
-/// `2^k` and the result normal.
-const EXP_RANGE: f64 = 708.0;
+/// exp's argument is clamped to `[-746, 710]`: beyond, the result is 0 or `+inf` already,
+/// and `|round(x / ln 2)| <= 1077` keeps both halves of the scale factor normal.
+const EXP_CLAMP: (f64, f64) = (-746.0, 710.0);
 
 /// ln's minimax coefficients (fdlibm `e_log.c`, `Lg1..Lg7`): with `s = f / (2 + f)`,
 /// `ln(1 + f) = 2 s + s R(s^2)`, `R(z) = Lg1 z + ... + Lg7 z^7` to 2^-58.45 on
@@ -57,9 +59,18 @@ const LG: [f64; 7] = [
     1.479_819_860_511_658_591e-01,
 ];
 
-/// `e^x` for `|x| <= EXP_RANGE`, without a branch.
+/// `2^k` for `-1022 <= k <= 1023`.
 #[inline(always)]
-fn exp_core(x: f64) -> f64 {
+fn pow2(k: i64) -> f64 {
+    f64::from_bits((k.wrapping_add(1023) as u64) << 52)
+}
+
+/// `e^x`, within one ulp of the exact value (fdlibm's bound) where the result is normal;
+/// the same bits on every machine. No branch: a loop calling it vectorises.
+#[inline(always)]
+pub fn exp(x: f64) -> f64 {
+    // NaN passes through the clamp and every operation below.
+    let x = x.clamp(EXP_CLAMP.0, EXP_CLAMP.1);
     // x = k ln2 + r, |r| <= ln2/2 (to rounding of x / ln2).
     let t = x * INV_LN2 + ROUND;
     let kf = t - ROUND;
@@ -72,28 +83,34 @@ fn exp_core(x: f64) -> f64 {
     let z = r * r;
     let c = r - z * (EXP_P[0] + z * (EXP_P[1] + z * (EXP_P[2] + z * (EXP_P[3] + z * EXP_P[4]))));
     let y = 1.0 - ((lo - (r * c) / (2.0 - c)) - hi);
-    y * f64::from_bits(((k + 1023) as u64) << 52)
+    // 2^k in two normal halves: each product is exact while the result is normal, and
+    // the second rounds once into the subnormals or overflows to infinity.
+    let k1 = k >> 1;
+    y * pow2(k1) * pow2(k.wrapping_sub(k1))
 }
 
-/// Whether `x` is on exp's fast path.
+/// `ln x`, within one ulp of the exact value (fdlibm's bound); the same bits on every
+/// machine. No branch: a loop calling it vectorises.
 #[inline(always)]
-fn exp_fast(x: f64) -> bool {
-    x.abs() <= EXP_RANGE
-}
-
-/// `ln x` for a positive, normal, finite `x`, without a branch.
-#[inline(always)]
-fn ln_core(x: f64) -> f64 {
-    // x = 2^k (1 + f), sqrt(2)/2 <= 1 + f < sqrt(2).
-    let bits = x.to_bits();
-    let high = bits >> 32; // exponent and the top 20 bits of the mantissa
+pub fn ln(x: f64) -> f64 {
+    // A subnormal is scaled into the normal range by 2^54 (exactly).
+    let subnormal = x < f64::MIN_POSITIVE;
+    let xs = if subnormal {
+        x * 18_014_398_509_481_984.0
+    } else {
+        x
+    };
+    // xs = 2^k (1 + f), sqrt(2)/2 <= 1 + f < sqrt(2).
+    let bits = xs.to_bits();
+    let high = bits >> 32; // sign, exponent and the top 20 bits of the mantissa
     let m = high & 0x000f_ffff;
     // 1 << 20 where the mantissa is >= sqrt(2): then 1 + f = mantissa / 2 and k is one more.
     let i = (m + 0x95f64) & 0x0010_0000;
-    let k = (high >> 20) as i64 - 1023 + (i >> 20) as i64;
+    let k =
+        ((high >> 20) & 0x7ff) as i64 - 1023 + (i >> 20) as i64 - if subnormal { 54 } else { 0 };
     let f = f64::from_bits(((m | (i ^ 0x3ff0_0000)) << 32) | (bits & 0xffff_ffff)) - 1.0;
     // k as f64 exactly, without a 64-bit integer conversion (AVX2 has none): 2^52 + k + 1100
-    // is exactly a double whose low bits are k + 1100 (|k| <= 1075).
+    // is exactly a double whose low bits are k + 1100 (-1077 <= k <= 1024).
     let dk = f64::from_bits(0x4330_0000_0000_0000 | (k + 1100) as u64)
         - (4_503_599_627_370_496.0 + 1100.0);
     let s = f / (2.0 + f);
@@ -103,75 +120,39 @@ fn ln_core(x: f64) -> f64 {
     let t2 = z * (LG[0] + w * (LG[2] + w * (LG[4] + w * LG[6])));
     let r = t2 + t1;
     // Near |f| = sqrt(2) - 1 fdlibm subtracts f^2 / 2 first, for accuracy; elsewhere the
-    // shorter form. Both are evaluated and one selected, so the loop has no branch.
+    // shorter form. Both are evaluated and one selected.
     let hfsq = 0.5 * f * f;
     let near = (0x6147a..=0x6b851).contains(&m);
     let a = dk * LN2_HI - ((hfsq - (s * (hfsq + r) + dk * LN2_LO)) - f);
     let b = dk * LN2_HI - ((s * (f - r) - dk * LN2_LO) - f);
-    if near { a } else { b }
-}
-
-/// Whether `x` is on ln's fast path: positive, normal and finite (false for NaN).
-#[inline(always)]
-fn ln_fast(x: f64) -> bool {
-    (f64::MIN_POSITIVE..f64::INFINITY).contains(&x)
-}
-
-/// `e^x`, within one ulp of the exact value (fdlibm's bound); the same bits on every
-/// machine for `|x| <= 708` (beyond, and for NaN, the standard library's `f64::exp`).
-#[inline]
-pub fn exp(x: f64) -> f64 {
-    if exp_fast(x) { exp_core(x) } else { x.exp() }
-}
-
-/// `ln x`, within one ulp of the exact value (fdlibm's bound); the same bits on every
-/// machine for positive, normal, finite `x` (otherwise the standard library's `f64::ln`:
-/// `-inf` at zero, NaN below it).
-#[inline]
-pub fn ln(x: f64) -> f64 {
-    if ln_fast(x) { ln_core(x) } else { x.ln() }
-}
-
-/// Applies `core` to every element when all are on its fast path (a loop without a branch,
-/// which the compiler vectorises), else `scalar` element by element.
-#[inline(always)]
-fn each(
-    x: &mut [f64],
-    fast: impl Fn(f64) -> bool,
-    core: impl Fn(f64) -> f64,
-    scalar: impl Fn(f64) -> f64,
-) {
-    if x.iter().fold(true, |all, &v| all & fast(v)) {
-        for v in x.iter_mut() {
-            *v = core(*v);
-        }
-    } else {
-        for v in x.iter_mut() {
-            *v = scalar(*v);
-        }
-    }
+    let y = if near { a } else { b };
+    // The special values, selected: +inf, zero, negative (NaN), NaN (itself).
+    let y = if x == f64::INFINITY { x } else { y };
+    let y = if x == 0.0 { f64::NEG_INFINITY } else { y };
+    let y = if x < 0.0 { f64::NAN } else { y };
+    if x.is_nan() { x } else { y }
 }
 
 #[inline(never)]
 fn exp_portable(x: &mut [f64]) {
-    each(x, exp_fast, exp_core, exp);
+    x.iter_mut().for_each(|v| *v = exp(*v));
 }
 
 #[inline(never)]
 fn ln_portable(x: &mut [f64]) {
-    each(x, ln_fast, ln_core, ln);
+    x.iter_mut().for_each(|v| *v = ln(*v));
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn exp_avx2(x: &mut [f64]) {
-    each(x, exp_fast, exp_core, exp);
+    x.iter_mut().for_each(|v| *v = exp(*v));
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn ln_avx2(x: &mut [f64]) {
-    each(x, ln_fast, ln_core, ln);
+    x.iter_mut().for_each(|v| *v = ln(*v));
 }
 
 /// `x[k] = exp(x[k])` for every `k`: [`exp`] over a slice, the same values bit for bit,
@@ -214,21 +195,23 @@ mod tests {
 
     /// Both this exp and libm's are within one ulp of e^x (fdlibm's and glibc's documented
     /// bounds), so each is one of the two doubles that bracket it: they differ by at most
-    /// one ulp. The same for ln.
+    /// one ulp. The same for ln. In exp's subnormal range both round a result that is
+    /// accurate to far below the subnormals' spacing, so the same bound holds there.
     #[test]
     fn within_one_ulp_of_libm() {
         let mut rng = SplitMix64::new(11);
         let mut worst = [0u64; 2];
-        let mut exps = samples(&mut rng, -EXP_RANGE, EXP_RANGE, 200_000);
+        let mut exps = samples(&mut rng, -745.0, 709.78, 200_000);
         exps.extend(samples(&mut rng, -1e-3, 1e-3, 100_000));
+        exps.extend(samples(&mut rng, -745.1, -708.0, 20_000)); // subnormal results
         exps.extend([
             0.0,
             -0.0,
             1.0,
             -1.0,
             0.5 * std::f64::consts::LN_2,
-            EXP_RANGE,
-            -EXP_RANGE,
+            709.78,
+            -708.4,
         ]);
         for &x in &exps {
             worst[0] = worst[0].max(ulps(exp(x), x.exp()));
@@ -240,6 +223,7 @@ mod tests {
         lns.extend(samples(&mut rng, 0.9, 1.1, 100_000));
         lns.extend(samples(&mut rng, 0.69, 0.72, 20_000)); // both of ln's forms meet here
         lns.extend(samples(&mut rng, 1.37, 1.43, 20_000));
+        lns.extend(samples(&mut rng, 1e-320, 2e-308, 20_000)); // subnormal arguments
         lns.extend([
             1.0,
             2.0,
@@ -247,6 +231,7 @@ mod tests {
             f64::MIN_POSITIVE,
             f64::MAX,
             1.0 + f64::EPSILON,
+            5e-324,
         ]);
         for &x in &lns {
             let (a, b) = (ln(x), x.ln());
@@ -265,32 +250,37 @@ mod tests {
     }
 
     #[test]
-    fn special_values_are_libms() {
-        for x in [
-            709.7,
-            709.8,
-            -745.0,
-            -800.0,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
+    fn special_values_are_ieees() {
+        for (x, want) in [
+            (709.8, f64::INFINITY),
+            (1e6, f64::INFINITY),
+            (f64::INFINITY, f64::INFINITY),
+            (-745.2, 0.0),
+            (-1e6, 0.0),
+            (f64::NEG_INFINITY, 0.0),
         ] {
-            assert_eq!(exp(x).to_bits(), x.exp().to_bits(), "exp {x}");
+            assert_eq!(exp(x).to_bits(), want.to_bits(), "exp {x}");
         }
-        assert!(exp(f64::NAN).is_nan());
-        for x in [0.0, -0.0, -1.0, 1e-310, f64::INFINITY, f64::NEG_INFINITY] {
-            assert_eq!(ln(x).to_bits(), x.ln().to_bits(), "ln {x}");
+        for (x, want) in [
+            (0.0, f64::NEG_INFINITY),
+            (-0.0, f64::NEG_INFINITY),
+            (f64::INFINITY, f64::INFINITY),
+        ] {
+            assert_eq!(ln(x).to_bits(), want.to_bits(), "ln {x}");
         }
-        assert!(ln(f64::NAN).is_nan());
+        for x in [-1.0, -1e-310, f64::NEG_INFINITY, f64::NAN, -f64::NAN] {
+            assert!(ln(x).is_nan(), "ln {x}");
+        }
+        assert!(exp(f64::NAN).is_nan() && exp(-f64::NAN).is_nan());
     }
 
     /// The slice forms give the scalar functions' bits on both the AVX2 and the portable
-    /// path, including slices with an element off the fast path and lengths that are not a
-    /// multiple of four.
+    /// path, special values included, for lengths that are not a multiple of four.
     #[test]
     fn slices_equal_the_scalar_functions_on_every_path() {
         let mut rng = SplitMix64::new(3);
         for len in [0, 1, 3, 4, 7, 64, 257] {
-            for special in [None, Some(f64::NAN), Some(-1.0), Some(800.0)] {
+            for special in [None, Some(f64::NAN), Some(-1.0), Some(800.0), Some(1e-310)] {
                 let mut x = samples(&mut rng, -5.0, 5.0, len);
                 if let (Some(v), Some(first)) = (special, x.first_mut()) {
                     *first = v;

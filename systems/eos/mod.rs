@@ -99,9 +99,10 @@ pub fn equation_of_state<E: EquationOfState + Resource>(
                 )
                     .into_par_iter()
                     .map(|(rho, s, p, t)| {
+                        // Zipped, without an index: no bounds checks in the loop.
                         let mut c = 0.0f64;
-                        for k in 0..rho.len() {
-                            c = c.max(one(&rho[k], &s[k], &mut p[k], &mut t[k]));
+                        for (((rho, s), p), t) in rho.iter().zip(s).zip(p).zip(t) {
+                            c = c.max(one(rho, s, p, t));
                         }
                         c
                     })
