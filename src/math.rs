@@ -19,7 +19,8 @@
 //!
 //! Special values are IEEE's: `exp` overflows to `+inf` beyond 709.78, rounds into the
 //! subnormals and to zero below -708.4, `exp(-inf) = 0`; `ln(0) = -inf`, `ln(+inf) = +inf`,
-//! `ln` of a negative number is NaN, subnormal arguments are exact; NaN gives NaN.
+//! `ln` of a negative number is NaN, a subnormal argument is scaled exactly into the normal
+//! range first; NaN gives NaN.
 
 // fdlibm's split of ln 2: the head has 32 significant bits, so `k * LN2_HI` is exact for
 // |k| < 2^21 and `x - k * LN2_HI` is exact (Sterbenz) in exp's reduction.
