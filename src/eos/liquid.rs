@@ -75,8 +75,8 @@ impl WeaklyCompressible {
     }
 
     /// `e_mech(rho)` (J/kg), `p(rho)` (Pa) and `c^2(rho)` (m^2/s^2).
-    // Always inlined, as is `state`: the EOS system reads `p`, `T` and `c` only, and the
-    // energy's logarithm is then dead code the compiler removes.
+    // Always inlined, as is `state`: a caller with static dispatch that reads `p`, `T` and
+    // `c` only (`equation_of_state::<WeaklyCompressible>`) then drops the energy's logarithm.
     #[inline(always)]
     fn mechanical(&self, rho: f64) -> (f64, f64, f64) {
         let ln_ratio = match self.mechanical {
@@ -110,8 +110,8 @@ impl WeaklyCompressible {
     /// Calls `f(start, rho, ln(rho/rho0), exp((s - s0)/c_v))` for consecutive blocks of 64
     /// (the last shorter), `start` the block's first index, the logarithm (linear liquid
     /// only; 0 for Tait) and the exponential evaluated by [`math::ln_in_place`] and
-    /// [`math::exp_in_place`] (vector code): the slice forms' shared loop, the same values as
-    /// [`math::ln`] and [`math::exp`] one by one.
+    /// [`math::exp_in_place`] (vector code): the loop of [`energies`](EquationOfState::energies),
+    /// the same values as [`math::ln`] and [`math::exp`] one by one.
     ///
     /// # Panics
     /// If `rho` and `s` differ in length.
