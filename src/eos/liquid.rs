@@ -106,41 +106,6 @@ impl WeaklyCompressible {
             }
         }
     }
-
-    /// Calls `f(start, rho, ln(rho/rho0), exp((s - s0)/c_v))` for consecutive blocks of 64
-    /// (the last shorter), `start` the block's first index, the logarithm (linear liquid
-    /// only; 0 for Tait) and the exponential evaluated by [`math::ln_in_place`] and
-    /// [`math::exp_in_place`] (vector code): the loop of [`energies`](EquationOfState::energies),
-    /// the same values as [`math::ln`] and [`math::exp`] one by one.
-    ///
-    /// # Panics
-    /// If `rho` and `s` differ in length.
-    #[inline(always)]
-    fn for_each_block(
-        &self,
-        rho: &[f64],
-        s: &[f64],
-        mut f: impl FnMut(usize, &[f64], &[f64], &[f64]),
-    ) {
-        assert_eq!(rho.len(), s.len(), "one density per entropy");
-        const BLOCK: usize = 64;
-        let (mut ln_ratio, mut thermal) = ([0.0; BLOCK], [0.0; BLOCK]);
-        let linear = self.mechanical == Mechanical::Linear;
-        for (b, (rho, s)) in rho.chunks(BLOCK).zip(s.chunks(BLOCK)).enumerate() {
-            let (l, t) = (&mut ln_ratio[..rho.len()], &mut thermal[..rho.len()]);
-            for (t, &s) in t.iter_mut().zip(s) {
-                *t = (s - self.s0) / self.cv;
-            }
-            math::exp_in_place(t);
-            if linear {
-                for (l, &r) in l.iter_mut().zip(rho) {
-                    *l = r / self.rho0;
-                }
-                math::ln_in_place(l);
-            }
-            f(b * BLOCK, rho, l, t);
-        }
-    }
 }
 
 impl EquationOfState for WeaklyCompressible {
@@ -154,13 +119,32 @@ impl EquationOfState for WeaklyCompressible {
             rho.len() == s.len() && s.len() == out.len(),
             "energies: one density and one entropy per output"
         );
+        // Blocks of 64: the arguments of the exponential and (linear liquid) the logarithm
+        // into stack arrays, both evaluated there in vector code, then the sums.
+        const BLOCK: usize = 64;
+        let (mut ln_ratio, mut thermal) = ([0.0; BLOCK], [0.0; BLOCK]);
+        let linear = self.mechanical == Mechanical::Linear;
         let heat = self.cv * self.t0;
-        self.for_each_block(rho, s, |start, rho, ln_ratio, thermal| {
-            let out = &mut out[start..start + rho.len()];
-            for (((o, &r), &l), &t) in out.iter_mut().zip(rho).zip(ln_ratio).zip(thermal) {
+        for ((rho, s), out) in rho
+            .chunks(BLOCK)
+            .zip(s.chunks(BLOCK))
+            .zip(out.chunks_mut(BLOCK))
+        {
+            let (l, t) = (&mut ln_ratio[..rho.len()], &mut thermal[..rho.len()]);
+            for (t, &s) in t.iter_mut().zip(s) {
+                *t = (s - self.s0) / self.cv;
+            }
+            math::exp_in_place(t);
+            if linear {
+                for (l, &r) in l.iter_mut().zip(rho) {
+                    *l = r / self.rho0;
+                }
+                math::ln_in_place(l);
+            }
+            for (((o, &r), &l), &t) in out.iter_mut().zip(rho).zip(l.iter()).zip(t.iter()) {
                 *o = self.mechanical_given_ln(r, l).0 + heat * t;
             }
-        });
+        }
     }
     /// `e(rho0, s0) = c_v T0` (the mechanical part vanishes at `rho0`).
     fn reference_energy(&self) -> f64 {
