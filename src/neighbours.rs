@@ -406,6 +406,34 @@ impl Grid {
     }
 }
 
+/// For each 4-bit mask, its set bits' positions in increasing order, then the unset ones:
+/// the lane order of a left-packing store.
+const LEFT_PACK: [[u8; 4]; 16] = {
+    let mut t = [[0u8; 4]; 16];
+    let mut m = 0;
+    while m < 16 {
+        let mut at = 0;
+        let mut k = 0;
+        while k < 4 {
+            if m >> k & 1 == 1 {
+                t[m][at] = k as u8;
+                at += 1;
+            }
+            k += 1;
+        }
+        k = 0;
+        while k < 4 {
+            if m >> k & 1 == 0 {
+                t[m][at] = k as u8;
+                at += 1;
+            }
+            k += 1;
+        }
+        m += 1;
+    }
+    t
+};
+
 /// The candidates `s..e` (dense indices) within `sqrt(r2)` of `qi`, written to the front of
 /// `out` in order, four at a time in lanes over the axis arrays `coords`; returns their number
 /// and whether one of them may coincide with `qi` (a squared distance below the smallest
@@ -436,13 +464,15 @@ fn scan<L: Lanes>(
             let d = q[k] - L::load(&coords[k][j..]);
             d2 = d2 + d * d;
         }
-        let inside = d2.lt_mask(bound);
+        let inside = d2.lt_mask(bound) as usize;
         maybe_same |= d2.lt_mask(tiny);
-        // `cnt` never passes the candidate's own slot: the checks are never taken.
-        for k in 0..4 {
-            out[cnt] = (j + k) as u32;
-            cnt += ((inside >> k) & 1) as usize;
-        }
+        // Left-packed: the inside lanes' indices first, in order, written as one 4-wide
+        // store (`cnt <= j - s`, so the four slots lie within `out`); the count advances
+        // by the number inside.
+        let lanes = LEFT_PACK[inside];
+        let base = j as u32;
+        out[cnt..cnt + 4].copy_from_slice(&[0, 1, 2, 3].map(|k| base + lanes[k] as u32));
+        cnt += inside.count_ones() as usize;
         j += 4;
     }
     while j < e {
@@ -536,6 +566,8 @@ fn build_block<D: Dim, L: Lanes>(ctx: &BuildCtx<'_, D>, b: usize, block: &mut Bl
     *same = None;
     *reach = 0;
     let mut last_cell = u32::MAX;
+    // The block's largest `(j - i) mod n` (half build), kept in a register.
+    let mut far = 0usize;
     for i in b * BLOCK..((b + 1) * BLOCK).min(n) {
         let pi = positions[i];
         let c = grid.coords(pi, D::N);
@@ -572,6 +604,12 @@ fn build_block<D: Dim, L: Lanes>(ctx: &BuildCtx<'_, D>, b: usize, block: &mut Bl
                     let (cnt, maybe_same) =
                         scan::<L>(q, D::N, coords, (s, e), r2, &mut list[at..at + (e - s)]);
                     *used += cnt;
+                    if half && cnt > 0 {
+                        // Within a cut range `(j - i) mod n` grows with `j`: its last
+                        // neighbour reaches furthest.
+                        let j = list[*used - 1] as usize;
+                        far = far.max(if j > i { j - i } else { j + n - i });
+                    }
                     if maybe_same && same.is_none() {
                         let j = list[at..*used]
                             .iter()
@@ -596,6 +634,9 @@ fn build_block<D: Dim, L: Lanes>(ctx: &BuildCtx<'_, D>, b: usize, block: &mut Bl
                     if d2 < r2 && j as usize != i {
                         list[*used] = j;
                         *used += 1;
+                        if half {
+                            far = far.max((j as usize + n - i) % n);
+                        }
                         if d2 == 0.0 && same.is_none() {
                             *same = Some((i as u32, j));
                         }
@@ -603,13 +644,9 @@ fn build_block<D: Dim, L: Lanes>(ctx: &BuildCtx<'_, D>, b: usize, block: &mut Bl
                 }
             }
         }
-        if half {
-            for &j in &list[before..*used] {
-                *reach = (*reach).max((j as usize + n - i) % n);
-            }
-        }
         counts.push((*used - before) as u32);
     }
+    *reach = far;
     // Keep the room at most a quarter above this step's need (counts change
     // little per step), so that one dense step does not hold memory for good.
     if list.len() > *used + *used / 4 + 1024 {
