@@ -163,6 +163,40 @@ impl EquationOfState for WeaklyCompressible {
         }
     }
 
+    /// [`state`](Self::state)'s pressure and temperature over slices, bit for bit, with the
+    /// exponential of the temperature evaluated in vector code.
+    fn pressures_and_temperatures(
+        &self,
+        rho: &[f64],
+        s: &[f64],
+        pressure: &mut [f64],
+        temperature: &mut [f64],
+    ) -> f64 {
+        assert!(
+            rho.len() == s.len() && s.len() == pressure.len() && s.len() == temperature.len(),
+            "pressures_and_temperatures: one density and one entropy per output"
+        );
+        // T = T0 exp((s - s0) / c_v): the argument into `temperature`, the exponential in
+        // place, then the factor (the operations of `state`, in its order).
+        for (t, &s) in temperature.iter_mut().zip(s) {
+            *t = (s - self.s0) / self.cv;
+        }
+        math::exp_in_place(temperature);
+        for t in temperature.iter_mut() {
+            *t *= self.t0;
+        }
+        let mut c2_max = f64::NEG_INFINITY;
+        for (p, &rho) in pressure.iter_mut().zip(rho) {
+            // The linear liquid's `ln(rho/rho0)` feeds only the energy: not computed.
+            let (_, pk, c2) = self.mechanical_given_ln(rho, 0.0);
+            *p = pk;
+            c2_max = c2_max.max(c2);
+        }
+        // sqrt and max(0) are monotone: the largest `sqrt(max(c^2, 0))` is that of the
+        // largest `c^2` (0 for no particles).
+        c2_max.max(0.0).sqrt()
+    }
+
     fn reference_density(&self) -> f64 {
         self.rho0
     }

@@ -50,8 +50,36 @@ pub trait EquationOfState: Send + Sync + std::fmt::Debug + 'static {
             *e = self.energy(rho, s);
         }
     }
-    /// `p, T, c` and `e` at `(rho, s)`, in one call (the EOS system's per-particle call).
+    /// `p, T, c` and `e` at `(rho, s)`, in one call.
     fn state(&self, rho: f64, s: f64) -> ThermoState;
+    /// `pressure[k]` (Pa) and `temperature[k]` (K) of [`state`](Self::state)`(rho[k], s[k])`
+    /// for every `k`, the same values bit for bit; returns the largest sound speed (m/s; 0
+    /// for empty slices). What the EOS system reads, over slices: one dynamic call per
+    /// slice through the boxed [`Eos`], and room for an implementation to evaluate its
+    /// transcendental functions in vector code.
+    ///
+    /// # Panics
+    /// If the four slices differ in length.
+    fn pressures_and_temperatures(
+        &self,
+        rho: &[f64],
+        s: &[f64],
+        pressure: &mut [f64],
+        temperature: &mut [f64],
+    ) -> f64 {
+        assert!(
+            rho.len() == s.len() && s.len() == pressure.len() && s.len() == temperature.len(),
+            "pressures_and_temperatures: one density and one entropy per output"
+        );
+        let mut c_max = 0.0f64;
+        for (((&rho, &s), p), t) in rho.iter().zip(s).zip(pressure).zip(temperature) {
+            let st = self.state(rho, s);
+            *p = st.pressure;
+            *t = st.temperature;
+            c_max = c_max.max(st.sound_speed);
+        }
+        c_max
+    }
     /// A reference density `rho_0` (kg/m^n): the rest density of a liquid.
     fn reference_density(&self) -> f64;
     /// A reference sound speed `c_0` (m/s), for the acoustic time-step limit.
@@ -98,6 +126,17 @@ impl EquationOfState for Eos {
     #[inline]
     fn state(&self, rho: f64, s: f64) -> ThermoState {
         self.0.state(rho, s)
+    }
+    #[inline]
+    fn pressures_and_temperatures(
+        &self,
+        rho: &[f64],
+        s: &[f64],
+        pressure: &mut [f64],
+        temperature: &mut [f64],
+    ) -> f64 {
+        self.0
+            .pressures_and_temperatures(rho, s, pressure, temperature)
     }
     fn reference_density(&self) -> f64 {
         self.0.reference_density()
@@ -210,6 +249,41 @@ mod tests {
                 boxed.energies(&rho, &s[1..], &mut vec![0.0; rho.len()])
             }));
             assert!(mismatched.is_err(), "mismatched lengths are refused");
+        }
+    }
+
+    #[test]
+    fn pressures_and_temperatures_are_state_over_slices_bit_for_bit() {
+        for eos in all() {
+            let rho0 = eos.reference_density();
+            // 37: the vector code's remainder lanes too; the last entropies overflow the
+            // liquid's exponential to +inf (as `state` does).
+            let mut rho: Vec<f64> = (0..37).map(|k| rho0 * (0.95 + 0.003 * k as f64)).collect();
+            let mut s: Vec<f64> = (0..37).map(|k| -200.0 + 17.0 * k as f64).collect();
+            s[35] = 1e9;
+            rho[36] = f64::NAN;
+            let states: Vec<ThermoState> =
+                rho.iter().zip(&s).map(|(&r, &s)| eos.state(r, s)).collect();
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            let want_p: Vec<f64> = states.iter().map(|st| st.pressure).collect();
+            let want_t: Vec<f64> = states.iter().map(|st| st.temperature).collect();
+            let want_c = states.iter().fold(0.0f64, |c, st| c.max(st.sound_speed));
+            let boxed = Eos(eos);
+            for e in [&*boxed.0 as &dyn EquationOfState, &boxed] {
+                let (mut p, mut t) = (vec![0.0; rho.len()], vec![0.0; rho.len()]);
+                let c = e.pressures_and_temperatures(&rho, &s, &mut p, &mut t);
+                assert_eq!(bits(&p), bits(&want_p), "{e:?}");
+                assert_eq!(bits(&t), bits(&want_t), "{e:?}");
+                assert_eq!(c.to_bits(), want_c.to_bits(), "{e:?}");
+                assert_eq!(
+                    e.pressures_and_temperatures(&[], &[], &mut [], &mut []),
+                    0.0
+                );
+                let mismatched = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                    e.pressures_and_temperatures(&rho, &s[1..], &mut p, &mut t)
+                }));
+                assert!(mismatched.is_err(), "mismatched lengths are refused");
+            }
         }
     }
 

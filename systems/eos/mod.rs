@@ -81,6 +81,35 @@ pub fn equation_of_state<E: EquationOfState + Resource>(
     mut ghosts: Query<(&Density, &Entropy, &mut Pressure, &mut Temperature), With<Ghost>>,
 ) {
     let eos = &*eos;
+    // Through stack blocks: one call of `pressures_and_temperatures` per BLOCK particles (its
+    // exponentials in vector code; one dynamic call per block through the boxed `Eos`).
+    const BLOCK: usize = 64;
+    let blocks = |rho: &[Density], s: &[Entropy], p: &mut [Pressure], t: &mut [Temperature]| {
+        let mut c = 0.0f64;
+        let (mut rb, mut sb, mut pb, mut tb) =
+            ([0.0; BLOCK], [0.0; BLOCK], [0.0; BLOCK], [0.0; BLOCK]);
+        for (((rho, s), p), t) in rho
+            .chunks(BLOCK)
+            .zip(s.chunks(BLOCK))
+            .zip(p.chunks_mut(BLOCK))
+            .zip(t.chunks_mut(BLOCK))
+        {
+            let len = rho.len();
+            for ((r, s), (rho, sk)) in rb.iter_mut().zip(sb.iter_mut()).zip(rho.iter().zip(s)) {
+                (*r, *s) = (rho.0, sk.0);
+            }
+            c = c.max(eos.pressures_and_temperatures(
+                &rb[..len],
+                &sb[..len],
+                &mut pb[..len],
+                &mut tb[..len],
+            ));
+            for ((p, t), (&pk, &tk)) in p.iter_mut().zip(t.iter_mut()).zip(pb.iter().zip(&tb)) {
+                (p.0, t.0) = (pk, tk);
+            }
+        }
+        c
+    };
     let one = |rho: &Density, s: &Entropy, p: &mut Pressure, t: &mut Temperature| {
         let st = eos.state(rho.0, s.0);
         p.0 = st.pressure;
@@ -98,14 +127,7 @@ pub fn equation_of_state<E: EquationOfState + Resource>(
                     t.par_chunks_mut(CHUNK),
                 )
                     .into_par_iter()
-                    .map(|(rho, s, p, t)| {
-                        // Zipped, without an index: no bounds checks in the loop.
-                        let mut c = 0.0f64;
-                        for (((rho, s), p), t) in rho.iter().zip(s).zip(p).zip(t) {
-                            c = c.max(one(rho, s, p, t));
-                        }
-                        c
-                    })
+                    .map(|(rho, s, p, t)| blocks(rho, s, p, t))
                     .reduce(|| 0.0, f64::max)
             })
             .fold(0.0, f64::max),
@@ -127,7 +149,7 @@ pub fn equation_of_state<E: EquationOfState + Resource>(
 mod tests {
     use super::*;
     use crate::dim::D2;
-    use crate::eos::{EquationOfState, IdealGas};
+    use crate::eos::{EquationOfState, IdealGas, WeaklyCompressible};
     use crate::testing::LatticeWorld;
     use bevy_ecs::system::RunSystemOnce;
 
@@ -156,5 +178,55 @@ mod tests {
             c_max = c_max.max(st.sound_speed);
         }
         assert_eq!(world.resource::<EosSummary>().max_sound_speed, c_max);
+    }
+
+    #[test]
+    fn the_liquid_static_and_boxed_give_its_state_bit_for_bit() {
+        // 150 particles: two whole blocks of the system's staging and a partial one.
+        let tait = WeaklyCompressible::tait(1000.0, 20.0, 7.0).with_background_pressure(50.0);
+        for liquid in [WeaklyCompressible::linear(1000.0, 20.0), tait] {
+            let mut world = LatticeWorld::<D2>::new([15, 10], 0.1, 1.3).build();
+            world.insert_resource(Eos::new(liquid));
+            world.insert_resource(liquid);
+            for (k, (mut rho, mut s)) in world
+                .query::<(&mut Density, &mut Entropy)>()
+                .iter_mut(&mut world)
+                .enumerate()
+            {
+                rho.0 = 1000.0 * (0.98 + 3e-4 * k as f64);
+                s.0 = 0.7 * k as f64 - 40.0;
+            }
+            let read = |world: &mut World| -> (Vec<(u64, u64)>, f64) {
+                let pt = world
+                    .query::<(&Pressure, &Temperature)>()
+                    .iter(world)
+                    .map(|(p, t)| (p.0.to_bits(), t.0.to_bits()))
+                    .collect();
+                (pt, world.resource::<EosSummary>().max_sound_speed)
+            };
+            let want: Vec<(u64, u64)> = world
+                .query::<(&Density, &Entropy)>()
+                .iter(&world)
+                .map(|(rho, s)| liquid.state(rho.0, s.0))
+                .map(|st| (st.pressure.to_bits(), st.temperature.to_bits()))
+                .collect();
+            world
+                .run_system_once(equation_of_state::<WeaklyCompressible>)
+                .unwrap();
+            let fast = read(&mut world);
+            world.run_system_once(equation_of_state::<Eos>).unwrap();
+            assert_eq!(fast, read(&mut world));
+            assert_eq!(fast.0, want);
+            let c = match liquid.mechanical {
+                crate::eos::Mechanical::Linear => 20.0,
+                // c^2 = c0^2 (rho/rho0)^(gamma-1), largest at the largest density.
+                crate::eos::Mechanical::Tait { .. } => {
+                    liquid
+                        .state(1000.0 * (0.98 + 3e-4 * 149.0), 0.0)
+                        .sound_speed
+                }
+            };
+            assert_eq!(fast.1, c);
+        }
     }
 }
