@@ -12,6 +12,8 @@
 //! ```text
 //! cargo run --release --features studies --example speed_accuracy -- --threads 1
 //! cargo run --release --features studies --example speed_accuracy -- --nx 200 --kernels wendland_c2:2
+//! python3 examples/peers/peers.py --taylor-green-points pysph.csv   # PySPH on this machine
+//! cargo run --release --features studies --example speed_accuracy -- --pysph pysph.csv
 //! ```
 
 mod common;
@@ -44,6 +46,11 @@ struct Args {
     /// Output directory.
     #[arg(long, default_value = "out/speed_accuracy")]
     out: std::path::PathBuf,
+    /// PySPH's points from a run on this machine, a CSV `label,l1,wall_s` with a header
+    /// (`python3 examples/peers/peers.py --taylor-green-points FILE` writes one): they replace
+    /// the built-in points in the chart.
+    #[arg(long)]
+    pysph: Option<std::path::PathBuf>,
 }
 
 struct Point {
@@ -62,7 +69,9 @@ struct Point {
     particle_steps: f64,
 }
 
-/// PySPH 1.0b2 on this machine type, 1 thread, t = 0.5, measured on this machine type.
+/// PySPH 1.0b2, 1 thread, t = 0.5, `(label, L1, wall s)`: the chart's reference points when
+/// no `--pysph` file is given (measured on an earlier processor of this machine type, an
+/// Intel one; rerun with `--pysph` to compare on the same machine).
 const PYSPH: [(&str, f64, f64); 4] = [
     ("PySPH edac nx=25", 0.022, 6.6),
     ("PySPH edac nx=50", 0.061, 29.8),
@@ -70,10 +79,50 @@ const PYSPH: [(&str, f64, f64); 4] = [
     ("PySPH tvf nx=50", 0.43, 24.3),
 ];
 
+/// Reads `label,l1,wall_s` rows (after a header line) of PySPH's measured points.
+fn read_pysph(path: &std::path::Path) -> Result<Vec<(String, f64, f64)>, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut out = Vec::new();
+    for (k, line) in text.lines().enumerate().skip(1) {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+        let bad = || format!("{}:{}: expected `label,l1,wall_s`", path.display(), k + 1);
+        let [label, l1, wall] = fields[..] else {
+            return Err(bad());
+        };
+        let (l1, wall): (f64, f64) = (
+            l1.parse().map_err(|_| bad())?,
+            wall.parse().map_err(|_| bad())?,
+        );
+        if !(l1 > 0.0 && wall > 0.0 && l1.is_finite() && wall.is_finite()) {
+            return Err(format!(
+                "{}:{}: L1 and wall time must be positive",
+                path.display(),
+                k + 1
+            ));
+        }
+        out.push((label.to_string(), l1, wall));
+    }
+    if out.is_empty() {
+        return Err(format!("{}: no points", path.display()));
+    }
+    Ok(out)
+}
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     common::init_logging();
     let args = Args::parse();
     common::set_threads(args.threads)?;
+    // Read first: a bad file is refused before the sweep, not after it.
+    let pysph: Vec<(String, f64, f64)> = match &args.pysph {
+        Some(path) => read_pysph(path)?,
+        None => PYSPH
+            .iter()
+            .map(|&(l, e, t)| (l.to_string(), e, t))
+            .collect(),
+    };
     let resolutions = &args.nx;
     let kernels: Vec<(KernelKind, f64)> = args
         .kernels
@@ -219,23 +268,37 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ],
     )?;
     let png = args.out.join("pareto.png");
-    plot(&png, &points, &front)?;
+    plot(&png, &points, &front, &pysph)?;
     println!(
         "# wrote {} and points.parquet under {}",
         png.display(),
         args.out.display()
     );
     // The fastest run that reaches PySPH edac's nx = 50 accuracy.
-    let best = points
-        .iter()
-        .filter(|p| p.l1 <= 0.061)
-        .min_by(|a, b| a.wall.total_cmp(&b.wall));
-    if let Some(b) = best {
+    let reference = pysph.iter().find(|p| p.0.contains("edac nx=50"));
+    if let Some((label, l1, wall)) = reference {
+        let best = points
+            .iter()
+            .filter(|p| p.l1 <= *l1)
+            .min_by(|a, b| a.wall.total_cmp(&b.wall));
+        if let Some(b) = best {
+            println!(
+                "# fastest run with L1 <= {l1}: {} in {:.2} s (speed-up over {label}'s {wall} s: {:.1}x)",
+                b.label,
+                b.wall,
+                wall / b.wall
+            );
+        }
+    }
+    for (label, l1, wall) in &pysph {
         println!(
-            "# fastest run with L1 <= 0.061: {} in {:.2} s (speed-up over PySPH edac's 29.8 s: {:.1}x)",
-            b.label,
-            b.wall,
-            29.8 / b.wall
+            "RESULT case=pysph label={} measured={} l1={l1:.4} wall_s={wall:.3}",
+            label.replace(' ', "_"),
+            if args.pysph.is_some() {
+                "this_run"
+            } else {
+                "built_in"
+            }
         );
     }
     for (p, f) in points.iter().zip(&front) {
@@ -260,14 +323,15 @@ fn plot(
     path: &std::path::Path,
     points: &[Point],
     front: &[bool],
+    pysph: &[(String, f64, f64)],
 ) -> Result<(), Box<dyn std::error::Error>> {
     use plotters::prelude::*;
     common::register_font()?;
     let all_t = points
         .iter()
         .map(|p| p.wall)
-        .chain(PYSPH.iter().map(|p| p.2));
-    let all_e = points.iter().map(|p| p.l1).chain(PYSPH.iter().map(|p| p.1));
+        .chain(pysph.iter().map(|p| p.2));
+    let all_e = points.iter().map(|p| p.l1).chain(pysph.iter().map(|p| p.1));
     let (t0, t1) = all_t.fold((f64::INFINITY, 0.0f64), |(a, b), t| (a.min(t), b.max(t)));
     let (e0, e1) = all_e.fold((f64::INFINITY, 0.0f64), |(a, b), e| (a.min(e), b.max(e)));
     common::png_chart(path, (1000, 700), |root| {
@@ -329,7 +393,7 @@ fn plot(
             .label("ecsph Pareto front")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
         let green = RGBColor(20, 140, 40);
-        for (name, e, t) in PYSPH {
+        for &(ref name, e, t) in pysph {
             c.draw_series(std::iter::once(TriangleMarker::new(
                 (t, e),
                 7,

@@ -3,6 +3,7 @@
 in one run on one machine, and prints the ratio.
 
     python3 examples/peers/peers.py [--nx 50] [--t-end 0.5] [--threads 1]
+    python3 examples/peers/peers.py --taylor-green-points pysph.csv
     bash examples/peers/install.sh DIR && python3 examples/peers/peers.py --same-size DIR
 
 ``--same-size DIR`` (peers installed in DIR by ``install.sh``): each peer's own 2D scene on
@@ -27,6 +28,10 @@ test dependency.
 - SPlisHSPlasH (``pip install pysplishsplash``) and salva2d (crates.io) are not scripted
   here: neither ships a 2D periodic Taylor-Green scene, so a comparison would measure a
   different scene; their published speeds on this machine type are in BENCHMARKS.md.
+
+``--taylor-green-points FILE``: PySPH's Taylor-Green runs of the speed-accuracy chart (EDAC at
+nx 25, 50, 100 and TVF at nx 50, 1 thread) written as ``label,l1,wall_s`` for
+``speed_accuracy --pysph FILE``, so the chart compares both codes on one machine.
 
 Output: one ``RESULT case=peer ...`` line per comparison made.
 """
@@ -61,10 +66,10 @@ def run_ecsph(nx, t_end, threads, out):
     return wall, l1
 
 
-def run_pysph(nx, t_end, threads, out):
+def run_pysph(nx, t_end, threads, out, scheme="edac"):
     exe = shutil.which("pysph")
     cmd = [exe] if exe else [sys.executable, "-m", "pysph.tools.cli"]
-    cmd += ["run", "taylor_green", "--scheme", "edac", "--nx", str(nx), "--tf", str(t_end),
+    cmd += ["run", "taylor_green", "--scheme", scheme, "--nx", str(nx), "--tf", str(t_end),
             "--re", "100", "-d", str(out), "--disable-output"]
     if threads > 1:
         cmd += ["--openmp"]
@@ -179,6 +184,26 @@ def same_size(d, lists):
         print("# no peer ran")
 
 
+# The speed-accuracy chart's PySPH points (examples/speed_accuracy.rs): EDAC at three
+# resolutions and TVF at one, 1 thread, Re = 100, t = 0.5.
+TAYLOR_GREEN_POINTS = [("edac", 25), ("edac", 50), ("edac", 100), ("tvf", 50)]
+
+
+def taylor_green_points(path, t_end):
+    if importlib.util.find_spec("pysph") is None:
+        sys.exit("PySPH is not installed (pip install pysph; see install.sh)")
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for scheme, nx in TAYLOR_GREEN_POINTS:
+            wall, l1 = run_pysph(nx, t_end, 1, Path(tmp) / f"{scheme}_{nx}", scheme)
+            label = f"PySPH {scheme} nx={nx}"
+            print(f"RESULT case=pysph_taylor_green scheme={scheme} nx={nx} t_end={t_end} "
+                  f"threads=1 wall_s={wall:.3f} l1={l1:.4f}", flush=True)
+            rows.append(f"{label},{l1:.6g},{wall:.4g}")
+    path.write_text("label,l1,wall_s\n" + "\n".join(rows) + "\n")
+    print(f"# wrote {path} (speed_accuracy --pysph {path})")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--nx", type=int, default=50)
@@ -189,7 +214,13 @@ def main():
                          "ecsph's at the same particle and neighbour count")
     ap.add_argument("--ecsph-lists", choices=["full", "half-skin", "both"], default="both",
                     help="ecsph's pair storage in --same-size runs (see above)")
+    ap.add_argument("--taylor-green-points", type=Path, metavar="FILE",
+                    help="run PySPH's Taylor-Green (edac nx 25, 50, 100; tvf nx 50; 1 thread) "
+                         "and write the CSV that speed_accuracy --pysph reads")
     args = ap.parse_args()
+    if args.taylor_green_points is not None:
+        taylor_green_points(args.taylor_green_points, args.t_end)
+        return
     if args.same_size is not None:
         lists = list(LISTS) if args.ecsph_lists == "both" else [args.ecsph_lists]
         same_size(args.same_size.resolve(), lists)
