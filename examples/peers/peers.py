@@ -67,16 +67,26 @@ def run_ecsph(nx, t_end, threads, out):
 
 
 def run_pysph(nx, t_end, threads, out, scheme="edac"):
+    """PySPH's Taylor-Green: (seconds of its setup and run as it reports them, L1 at t_end).
+
+    Output every 100000 steps, i.e. the first and the last snapshot only: its post-processing
+    (run after the timed part, not counted) reads them to write ``results.npz`` with the L1
+    error history. The time excludes the interpreter's start and that post-processing (plots)."""
     exe = shutil.which("pysph")
     cmd = [exe] if exe else [sys.executable, "-m", "pysph.tools.cli"]
     cmd += ["run", "taylor_green", "--scheme", scheme, "--nx", str(nx), "--tf", str(t_end),
-            "--re", "100", "-d", str(out), "--disable-output"]
+            "--re", "100", "-d", str(out), "--pfreq", "100000"]
     if threads > 1:
         cmd += ["--openmp"]
     start = time.perf_counter()
     proc = subprocess.run(cmd, check=True, capture_output=True, text=True)
     wall = time.perf_counter() - start
-    # PySPH's post-processing writes results.npz with the L1 error history.
+    took = re.findall(r"(?:Setup|Run) took: (\S+) secs", proc.stdout)
+    if len(took) == 2:
+        wall = sum(float(t) for t in took)
+    else:
+        print("# PySPH's timings not found in its output: wall clock of the whole command",
+              file=sys.stderr)
     l1 = float("nan")
     try:
         import numpy as np
