@@ -2,9 +2,10 @@
 //! the scene's equation of state ([`crate::eos`]).
 //!
 //! [`EosPlugin`] puts the equation of state `E` into the World twice: as itself, read by
-//! [`equation_of_state::<E>`](equation_of_state), whose per-particle call is static (inlined),
-//! and boxed as [`Eos`], for the per-step uses that need no speed (reference density, sound
-//! speed, the energy diagnostics). A new equation of state is a type implementing
+//! [`equation_of_state::<E>`](equation_of_state), which calls
+//! [`EquationOfState::pressures_and_temperatures`] statically, 64 particles at a time, and
+//! boxed as [`Eos`], for the per-step uses that dispatch dynamically once per call or per
+//! block (reference density, sound speed, the energy diagnostics). A new equation of state is a type implementing
 //! [`EquationOfState`] and `Resource`, in any crate.
 
 use crate::components::{Density, Entropy, Fluid, Ghost, Pressure, Temperature};
