@@ -367,21 +367,33 @@ fn plot(
         let packed_shifted = RGBColor(150, 40, 160);
         let corrected = RGBColor(0, 160, 160);
         let consistent = RGBColor(40, 160, 40);
-        c.draw_series(points.iter().map(|p| {
-            let color = match (p.start, p.shifting > 0.0) {
-                _ if p.consistent => consistent,
-                _ if p.fourth_moment => corrected,
-                ("packed", true) => packed_shifted,
-                ("packed", false) => packed,
-                (_, true) => shifted,
-                _ => plain,
-            };
-            Circle::new((p.wall, p.l1), 4, color.filled())
-        }))?
-        .label(
-            "ecsph (green: packed + consistent shifting A = 0.25; cyan: packed + A = 0.25 + fourth-moment correction; purple: packed + A = 0.25; orange: packed; red: lattice + A = 12; blue: lattice)",
-        )
-        .legend(move |(x, y)| Circle::new((x + 10, y), 4, packed.filled()));
+        // One legend entry per configuration, so that the legend fits the chart.
+        let group = |p: &Point| match (p.start, p.shifting > 0.0) {
+            _ if p.consistent => 0,
+            _ if p.fourth_moment => 1,
+            ("packed", true) => 2,
+            ("packed", false) => 3,
+            (_, true) => 4,
+            _ => 5,
+        };
+        let groups = [
+            (consistent, "packed + consistent shifting A = 0.25"),
+            (corrected, "packed + A = 0.25 + fourth-moment correction"),
+            (packed_shifted, "packed + A = 0.25"),
+            (packed, "packed"),
+            (shifted, "lattice + A = 12"),
+            (plain, "lattice"),
+        ];
+        for (k, &(color, name)) in groups.iter().enumerate() {
+            c.draw_series(
+                points
+                    .iter()
+                    .filter(|p| group(p) == k)
+                    .map(|p| Circle::new((p.wall, p.l1), 4, color.filled())),
+            )?
+            .label(format!("ecsph: {name}"))
+            .legend(move |(x, y)| Circle::new((x + 10, y), 4, color.filled()));
+        }
         let mut pf: Vec<(f64, f64)> = points
             .iter()
             .zip(front)
