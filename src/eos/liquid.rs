@@ -1,4 +1,4 @@
-use super::{EquationOfState, ThermoState};
+use super::{EquationOfState, ThermoState, check_state_slices};
 use crate::math;
 
 /// The barotropic (mechanical) part of a weakly-compressible liquid.
@@ -172,10 +172,7 @@ impl EquationOfState for WeaklyCompressible {
         pressure: &mut [f64],
         temperature: &mut [f64],
     ) -> f64 {
-        assert!(
-            rho.len() == s.len() && s.len() == pressure.len() && s.len() == temperature.len(),
-            "pressures_and_temperatures: one density and one entropy per output"
-        );
+        check_state_slices(rho, s, pressure, temperature);
         // T = T0 exp((s - s0) / c_v): the argument into `temperature`, the exponential in
         // place, then the factor (the operations of `state`, in its order).
         for (t, &s) in temperature.iter_mut().zip(s) {

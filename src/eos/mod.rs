@@ -67,10 +67,7 @@ pub trait EquationOfState: Send + Sync + std::fmt::Debug + 'static {
         pressure: &mut [f64],
         temperature: &mut [f64],
     ) -> f64 {
-        assert!(
-            rho.len() == s.len() && s.len() == pressure.len() && s.len() == temperature.len(),
-            "pressures_and_temperatures: one density and one entropy per output"
-        );
+        check_state_slices(rho, s, pressure, temperature);
         let mut c_max = 0.0f64;
         for (((&rho, &s), p), t) in rho.iter().zip(s).zip(pressure).zip(temperature) {
             let st = self.state(rho, s);
@@ -98,6 +95,18 @@ pub trait EquationOfState: Send + Sync + std::fmt::Debug + 'static {
     fn reference_energy(&self) -> f64 {
         0.0
     }
+}
+
+/// The length check of [`EquationOfState::pressures_and_temperatures`], shared by its
+/// default and the overrides.
+///
+/// # Panics
+/// If the four slices differ in length.
+pub(crate) fn check_state_slices(rho: &[f64], s: &[f64], pressure: &[f64], temperature: &[f64]) {
+    assert!(
+        rho.len() == s.len() && s.len() == pressure.len() && s.len() == temperature.len(),
+        "pressures_and_temperatures: one density and one entropy per output"
+    );
 }
 
 /// The scene's equation of state, as a resource.
