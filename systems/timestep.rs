@@ -15,6 +15,7 @@ use crate::eos::Eos;
 use crate::error::SphError;
 use crate::kernel::SmoothingKernel;
 use crate::resources::{Clock, DtLimit, RunStatus, TimeStepping, Viscosity};
+use crate::simd::Lanes;
 use crate::systems::checks::StabilityChecks;
 use crate::systems::eos::EosSummary;
 use crate::systems::integrate::CHUNK;
@@ -141,6 +142,156 @@ impl<D: Dim> Extremes<D> {
     }
 }
 
+/// One particle's contribution to the extremes (`band`: the allowed `rho/rho0`), or it is the
+/// first offender: a non-finite velocity or acceleration, or a density outside the band.
+#[inline(always)]
+fn check_one<D: Dim>(
+    e: &mut Extremes<D>,
+    band: (f64, f64),
+    rho0: f64,
+    (id, r, u, f, m, rho, p): (
+        &ParticleId,
+        &Position<D>,
+        &Velocity<D>,
+        &Force<D>,
+        &Mass,
+        &Density,
+        &Pressure,
+    ),
+) {
+    let (u2, a2) = (u.0.length_squared(), (f.0 / m.0).length_squared());
+    let ratio = rho.0 / rho0;
+    let quantity = if !u2.is_finite() {
+        Some(("velocity", u2.sqrt()))
+    } else if !a2.is_finite() {
+        Some(("force", a2.sqrt()))
+    } else if !ratio.is_finite() || ratio < band.0 || ratio > band.1 {
+        Some(("rho/rho0", ratio))
+    } else {
+        None
+    };
+    match quantity {
+        // Offenders are left out of the limits, which then describe the rest.
+        Some((q, v)) => {
+            if e.bad.is_none() {
+                e.bad = Some((id.0, r.0, q, v, ratio, p.0));
+            }
+        }
+        None => {
+            e.u2_max = e.u2_max.max(u2);
+            e.a2_max = e.a2_max.max(a2);
+            e.rho_min = e.rho_min.min(rho.0);
+        }
+    }
+}
+
+/// `[v(k), v(k + 1), v(k + 2), v(k + 3)]` as lanes.
+#[inline(always)]
+fn lanes<L: Lanes>(k: usize, v: impl Fn(usize) -> f64) -> L {
+    L::from_array(crate::simd::map4([0, 1, 2, 3], |l| v(k + l)))
+}
+
+/// One chunk of the particles' columns.
+struct Chunk<'a, D: Dim> {
+    id: &'a [ParticleId],
+    r: &'a [Position<D>],
+    u: &'a [Velocity<D>],
+    f: &'a [Force<D>],
+    m: &'a [Mass],
+    rho: &'a [Density],
+    p: &'a [Pressure],
+}
+
+impl<D: Dim> Chunk<'_, D> {
+    /// [`check_one`] over the chunk in order, four particles at a time on the widest lanes
+    /// the machine has: the same operations per particle (so the same `|u|^2`, `|a|^2` and
+    /// `rho/rho0`), and maxima and minima, which are exact in any order; a group of four
+    /// with an offender goes through [`check_one`] particle by particle, so the first
+    /// offender is the same.
+    fn extremes(&self, e: &mut Extremes<D>, band: (f64, f64), rho0: f64) {
+        #[cfg(target_arch = "x86_64")]
+        if crate::simd::avx2() {
+            // SAFETY: the CPU supports AVX2 (`avx2()` detected it).
+            return unsafe { self.extremes_avx2(e, band, rho0) };
+        }
+        self.extremes_portable(e, band, rho0)
+    }
+
+    #[inline(never)]
+    fn extremes_portable(&self, e: &mut Extremes<D>, band: (f64, f64), rho0: f64) {
+        self.extremes_lanes::<crate::simd::Portable>(e, band, rho0)
+    }
+
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn extremes_avx2(&self, e: &mut Extremes<D>, band: (f64, f64), rho0: f64) {
+        self.extremes_lanes::<crate::simd::x86::Avx>(e, band, rho0)
+    }
+
+    #[inline(always)]
+    fn extremes_lanes<L: Lanes>(&self, e: &mut Extremes<D>, band: (f64, f64), rho0: f64) {
+        let n = self.id.len();
+        let groups = n / 4 * 4;
+        let (inf, neg_inf) = (L::splat(f64::INFINITY), L::splat(f64::NEG_INFINITY));
+        let (lo, hi, rho0_l) = (L::splat(band.0), L::splat(band.1), L::splat(rho0));
+        let (mut u2_max, mut a2_max) = (L::splat(e.u2_max), L::splat(e.a2_max));
+        let mut rho_min = L::splat(e.rho_min);
+        let one = |k: usize, e: &mut Extremes<D>| {
+            let s = self;
+            let at = (
+                &s.id[k], &s.r[k], &s.u[k], &s.f[k], &s.m[k], &s.rho[k], &s.p[k],
+            );
+            check_one(e, band, rho0, at);
+        };
+        for k in (0..groups).step_by(4) {
+            let m = lanes::<L>(k, |i| self.m[i].0);
+            let (u, f) = (
+                |i: usize| self.u[i].0.to_3d(),
+                |i: usize| self.f[i].0.to_3d(),
+            );
+            let (ux, uy) = (lanes::<L>(k, |i| u(i).x), lanes::<L>(k, |i| u(i).y));
+            let ax = lanes::<L>(k, |i| f(i).x) / m;
+            let ay = lanes::<L>(k, |i| f(i).y) / m;
+            let (mut u2, mut a2) = (ux * ux + uy * uy, ax * ax + ay * ay);
+            if D::N == 3 {
+                let (uz, az) = (lanes::<L>(k, |i| u(i).z), lanes::<L>(k, |i| f(i).z) / m);
+                (u2, a2) = (u2 + uz * uz, a2 + az * az);
+            }
+            let rho = lanes::<L>(k, |i| self.rho[i].0);
+            let ratio = rho / rho0_l;
+            // Finite, inside the band (NaN compares false, so it fails every test).
+            let good = u2.lt_mask(inf)
+                & a2.lt_mask(inf)
+                & ratio.lt_mask(inf)
+                & neg_inf.lt_mask(ratio)
+                & !ratio.lt_mask(lo)
+                & !hi.lt_mask(ratio);
+            if good & 0b1111 == 0b1111 {
+                u2_max = u2_max.lt_select(u2, u2, u2_max);
+                a2_max = a2_max.lt_select(a2, a2, a2_max);
+                rho_min = rho.lt_select(rho_min, rho, rho_min);
+            } else {
+                let max = |l: L| l.to_array().into_iter().fold(f64::NEG_INFINITY, f64::max);
+                let min = |l: L| l.to_array().into_iter().fold(f64::INFINITY, f64::min);
+                (e.u2_max, e.a2_max, e.rho_min) = (max(u2_max), max(a2_max), min(rho_min));
+                for i in k..k + 4 {
+                    one(i, e);
+                }
+                (u2_max, a2_max, rho_min) =
+                    (L::splat(e.u2_max), L::splat(e.a2_max), L::splat(e.rho_min));
+            }
+        }
+        let max = |l: L| l.to_array().into_iter().fold(f64::NEG_INFINITY, f64::max);
+        let min = |l: L| l.to_array().into_iter().fold(f64::INFINITY, f64::min);
+        (e.u2_max, e.a2_max, e.rho_min) = (max(u2_max), max(a2_max), min(rho_min));
+        for i in groups..n {
+            one(i, e);
+        }
+    }
+}
+
 /// Computes the next `dt` into the [`Clock`] and marks it ready; reports non-finite state,
 /// densities outside the band and a `dt` below the floor ([`StabilityChecks`]).
 pub fn time_step<D: Dim>(
@@ -173,39 +324,6 @@ pub fn time_step<D: Dim>(
     let rho0 = eos.reference_density();
     // The maxima are the same in any order, and the first offender is the first in query
     // order of the chunks' first offenders: the parallel chunks give the serial result.
-    let one = |e: &mut Extremes<D>,
-               id: &ParticleId,
-               r: &Position<D>,
-               u: &Velocity<D>,
-               f: &Force<D>,
-               m: &Mass,
-               rho: &Density,
-               p: &Pressure| {
-        let (u2, a2) = (u.0.length_squared(), (f.0 / m.0).length_squared());
-        let ratio = rho.0 / rho0;
-        let quantity = if !u2.is_finite() {
-            Some(("velocity", u2.sqrt()))
-        } else if !a2.is_finite() {
-            Some(("force", a2.sqrt()))
-        } else if !ratio.is_finite() || ratio < band.0 || ratio > band.1 {
-            Some(("rho/rho0", ratio))
-        } else {
-            None
-        };
-        match quantity {
-            // Offenders are left out of the limits, which then describe the rest.
-            Some((q, v)) => {
-                if e.bad.is_none() {
-                    e.bad = Some((id.0, r.0, q, v, ratio, p.0));
-                }
-            }
-            None => {
-                e.u2_max = e.u2_max.max(u2);
-                e.a2_max = e.a2_max.max(a2);
-                e.rho_min = e.rho_min.min(rho.0);
-            }
-        }
-    };
     let mut all = Extremes::<D>::default();
     match particles.contiguous_iter() {
         Ok(tables) => {
@@ -222,9 +340,16 @@ pub fn time_step<D: Dim>(
                     .into_par_iter()
                     .map(|(id, r, u, f, m, rho, p)| {
                         let mut e = Extremes::default();
-                        for k in 0..id.len() {
-                            one(&mut e, &id[k], &r[k], &u[k], &f[k], &m[k], &rho[k], &p[k]);
-                        }
+                        let chunk = Chunk {
+                            id,
+                            r,
+                            u,
+                            f,
+                            m,
+                            rho,
+                            p,
+                        };
+                        chunk.extremes(&mut e, band, rho0);
                         e
                     })
                     .reduce(Extremes::default, Extremes::then);
@@ -233,7 +358,7 @@ pub fn time_step<D: Dim>(
         }
         Err(_) => {
             for (id, r, u, f, m, rho, p) in &particles {
-                one(&mut all, id, r, u, f, m, rho, p);
+                check_one(&mut all, band, rho0, (id, r, u, f, m, rho, p));
             }
         }
     }
@@ -419,5 +544,82 @@ mod tests {
             ),
             "{err}"
         );
+    }
+
+    /// The chunk's extremes on the lanes (AVX2 and portable) against [`check_one`] particle
+    /// by particle: the same maxima and minimum bit for bit and the same first offender,
+    /// whether the offenders sit in a group of four or in the tail, for 2D and 3D.
+    fn lanes_match_one_by_one<D: Dim>() {
+        let n = 103; // 25 groups of four and a tail of three
+        let mut rng = crate::testing::SplitMix64::new(11);
+        let id: Vec<ParticleId> = (0..n as u64).map(ParticleId).collect();
+        let r: Vec<Position<D>> = (0..n).map(|_| Position(rng.vector())).collect();
+        let u: Vec<Velocity<D>> = (0..n).map(|_| Velocity(rng.vector())).collect();
+        let f: Vec<Force<D>> = (0..n)
+            .map(|_| Force(rng.vector::<D::Vector>() * 1e3))
+            .collect();
+        let m: Vec<Mass> = (0..n).map(|_| Mass(0.5 + rng.uniform())).collect();
+        let rho: Vec<Density> = (0..n)
+            .map(|_| Density(980.0 + 40.0 * rng.uniform()))
+            .collect();
+        let p: Vec<Pressure> = (0..n).map(|_| Pressure(rng.uniform())).collect();
+        let (band, rho0) = ((0.99, 1.01), 1000.0);
+        // (index, what breaks there): nothing; a NaN velocity inside a group; a density
+        // outside the band before an infinite force in the same group; a NaN density and
+        // an infinite velocity in the tail; a density below the band at the start.
+        let cases: [&[(usize, u8)]; 5] = [
+            &[],
+            &[(41, 0)],
+            &[(22, 2), (23, 1)],
+            &[(101, 3), (102, 0)],
+            &[(0, 4)],
+        ];
+        for case in cases {
+            let (mut u, mut f, mut rho) = (u.clone(), f.clone(), rho.clone());
+            for &(i, what) in case {
+                match what {
+                    0 => u[i].0 = D::Vector::splat(f64::NAN),
+                    1 => f[i].0 = D::Vector::splat(f64::INFINITY),
+                    2 => rho[i].0 = 1020.0,
+                    3 => rho[i].0 = f64::NAN,
+                    _ => rho[i].0 = 900.0,
+                }
+            }
+            let chunk = Chunk {
+                id: &id,
+                r: &r,
+                u: &u,
+                f: &f,
+                m: &m,
+                rho: &rho,
+                p: &p,
+            };
+            let mut want = Extremes::<D>::default();
+            for k in 0..n {
+                let at = (&id[k], &r[k], &u[k], &f[k], &m[k], &rho[k], &p[k]);
+                check_one(&mut want, band, rho0, at);
+            }
+            let show = |e: &Extremes<D>| {
+                format!(
+                    "{:?} {:?} {:?} {:?}",
+                    e.u2_max.to_bits(),
+                    e.a2_max.to_bits(),
+                    e.rho_min.to_bits(),
+                    e.bad
+                )
+            };
+            let mut portable = Extremes::<D>::default();
+            chunk.extremes_portable(&mut portable, band, rho0);
+            assert_eq!(show(&portable), show(&want), "case {case:?}");
+            let mut wide = Extremes::<D>::default();
+            chunk.extremes(&mut wide, band, rho0);
+            assert_eq!(show(&wide), show(&want), "case {case:?}");
+        }
+    }
+
+    #[test]
+    fn lane_extremes_are_the_particle_by_particle_ones() {
+        lanes_match_one_by_one::<D2>();
+        lanes_match_one_by_one::<crate::dim::D3>();
     }
 }
