@@ -108,17 +108,10 @@ impl WeaklyCompressible {
     }
 }
 
-impl EquationOfState for WeaklyCompressible {
-    fn energy(&self, rho: f64, s: f64) -> f64 {
-        self.mechanical(rho).0 + self.cv * self.t0 * math::exp((s - self.s0) / self.cv)
-    }
-    /// [`energy`](Self::energy) over slices, bit for bit, with the logarithm and the
-    /// exponential evaluated a block at a time in vector code.
-    fn energies(&self, rho: &[f64], s: &[f64], out: &mut [f64]) {
-        assert!(
-            rho.len() == s.len() && s.len() == out.len(),
-            "energies: one density and one entropy per output"
-        );
+impl WeaklyCompressible {
+    /// [`EquationOfState::energies`]'s loops (slices of one length).
+    #[inline(always)]
+    fn energies_in(&self, rho: &[f64], s: &[f64], out: &mut [f64]) {
         // Blocks of 64: the arguments of the exponential and (linear liquid) the logarithm
         // into stack arrays, both evaluated there in vector code, then the sums.
         const BLOCK: usize = 64;
@@ -145,6 +138,38 @@ impl EquationOfState for WeaklyCompressible {
                 *o = self.mechanical_given_ln(r, l).0 + heat * t;
             }
         }
+    }
+
+    /// [`energies_in`](Self::energies_in) compiled for AVX2.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn energies_avx2(&self, rho: &[f64], s: &[f64], out: &mut [f64]) {
+        self.energies_in(rho, s, out)
+    }
+}
+
+impl EquationOfState for WeaklyCompressible {
+    fn energy(&self, rho: f64, s: f64) -> f64 {
+        self.mechanical(rho).0 + self.cv * self.t0 * math::exp((s - self.s0) / self.cv)
+    }
+    /// [`energy`](Self::energy) over slices, bit for bit, with the logarithm and the
+    /// exponential evaluated a block at a time in vector code, and the rest (the quotients
+    /// of the exponent, the ratio and the mechanical energy) compiled for AVX2 where the
+    /// CPU has it (the same IEEE operations, so the same bits).
+    fn energies(&self, rho: &[f64], s: &[f64], out: &mut [f64]) {
+        assert!(
+            rho.len() == s.len() && s.len() == out.len(),
+            "energies: one density and one entropy per output"
+        );
+        #[cfg(target_arch = "x86_64")]
+        if crate::simd::avx2() {
+            // SAFETY: the CPU supports AVX2 (`avx2()` detected it).
+            return unsafe { self.energies_avx2(rho, s, out) };
+        }
+        self.energies_in(rho, s, out)
     }
     /// `e(rho0, s0) = c_v T0` (the mechanical part vanishes at `rho0`).
     fn reference_energy(&self) -> f64 {

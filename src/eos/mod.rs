@@ -229,8 +229,9 @@ mod tests {
         }
     }
 
-    /// The slice form is `energy` element by element, bit for bit, for every EOS and through
-    /// the boxed `Eos` (one dynamic call for the slice); mismatched lengths panic.
+    /// The slice form is `energy` element by element, bit for bit, for every EOS, on either
+    /// vector path and through the boxed `Eos` (one dynamic call for the slice); mismatched
+    /// lengths panic.
     #[test]
     fn energies_are_energy_over_slices_bit_for_bit() {
         for eos in all() {
@@ -242,13 +243,19 @@ mod tests {
                 .zip(&s)
                 .map(|(&r, &s)| eos.energy(r, s).to_bits())
                 .collect();
-            let mut out = vec![f64::NAN; rho.len()];
-            eos.energies(&rho, &s, &mut out);
-            assert_eq!(
-                out.iter().map(|e| e.to_bits()).collect::<Vec<_>>(),
-                want,
-                "{eos:?}"
-            );
+            // On the AVX2 and the portable paths.
+            for portable in [false, true] {
+                let out = crate::testing::on_threads(1, portable, || {
+                    let mut out = vec![f64::NAN; rho.len()];
+                    eos.energies(&rho, &s, &mut out);
+                    out
+                });
+                assert_eq!(
+                    out.iter().map(|e| e.to_bits()).collect::<Vec<_>>(),
+                    want,
+                    "{eos:?}, portable: {portable}"
+                );
+            }
             let boxed = Eos(eos);
             let mut out = vec![f64::NAN; rho.len()];
             boxed.energies(&rho, &s, &mut out);
