@@ -48,6 +48,12 @@ struct Args {
     /// then each pair loop (density, pressure, MCG) alone on that list, ns per particle.
     #[arg(long)]
     neighbours: bool,
+    /// The equation of state's slice forms alone (the scenes' linear liquid, 99856 particles
+    /// within 1% of rho0, best of 50 on 1 thread, ns per particle): `energies` in blocks of
+    /// 128 (what the diagnostics call), `pressures_and_temperatures` in blocks of 64 (the EOS
+    /// system), and `math::exp_in_place` / `math::ln_in_place` over the whole slice.
+    #[arg(long)]
+    eos: bool,
     /// Where the density pass's time per pair goes (2D 316^2 at h/dx 1.3, 3D 32^3 and 64^3 at
     /// 1.2, on 1 and 2 threads): the pass as it is against the same sums over `j`'s data packed in list order
     /// and over the squared distances alone, with and without the half list's scatter.
@@ -1280,6 +1286,58 @@ fn configuration(flag: &str, value: &str) -> Result<[usize; 3], Box<dyn std::err
     Ok([dim, n, threads])
 }
 
+/// `bench --eos`: the slice forms of the equation of state alone.
+fn eos_slices() {
+    let n = 99_856;
+    let eos = WeaklyCompressible::linear(1000.0, 20.0);
+    let mut rng = SplitMix64::new(3);
+    let rho: Vec<f64> = (0..n)
+        .map(|_| 1000.0 * (0.99 + 0.02 * rng.uniform()))
+        .collect();
+    let s: Vec<f64> = (0..n).map(|_| 1e-3 * (2.0 * rng.uniform() - 1.0)).collect();
+    let ratio: Vec<f64> = rho.iter().map(|r| r / 1000.0).collect();
+    let best = |f: &mut dyn FnMut()| {
+        let mut best = f64::INFINITY;
+        for _ in 0..50 {
+            let t = Instant::now();
+            f();
+            best = best.min(t.elapsed().as_secs_f64());
+        }
+        best * 1e9 / n as f64
+    };
+    let (mut e, mut p, mut t, mut x) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let energies = best(&mut || {
+        for ((r, s), e) in rho.chunks(128).zip(s.chunks(128)).zip(e.chunks_mut(128)) {
+            eos.energies(r, s, e);
+        }
+    });
+    let mut c = 0.0;
+    let states = best(&mut || {
+        let blocks = rho.chunks(64).zip(s.chunks(64));
+        for ((r, s), (p, t)) in blocks.zip(p.chunks_mut(64).zip(t.chunks_mut(64))) {
+            c = eos.pressures_and_temperatures(r, s, p, t);
+        }
+    });
+    let copy = best(&mut || x.copy_from_slice(&s));
+    let exp = best(&mut || {
+        x.copy_from_slice(&s);
+        ecsph::math::exp_in_place(&mut x);
+    }) - copy;
+    let ln = best(&mut || {
+        x.copy_from_slice(&ratio);
+        ecsph::math::ln_in_place(&mut x);
+    }) - copy;
+    // Read the outputs, so that none of the passes is optimised away.
+    let check = e.iter().chain(&p).chain(&t).chain(&x).sum::<f64>() + c;
+    assert!(check.is_finite());
+    println!(
+        "eos slices, {n} particles, 1 thread: energies {energies:.2} ns, pressures_and_temperatures {states:.2} ns, exp {exp:.2} ns, ln {ln:.2} ns per particle"
+    );
+    println!(
+        "RESULT case=eos n={n} energies_ns={energies:.2} pressures_and_temperatures_ns={states:.2} exp_ns={exp:.2} ln_ns={ln:.2}"
+    );
+}
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args = Args::parse();
     if args.roofline {
@@ -1292,6 +1350,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             neighbour_build::<D2>(316, 1.3);
             neighbour_build::<D3>(32, 1.2);
         });
+        return Ok(());
+    }
+    if args.eos {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
+        pool.install(eos_slices);
         return Ok(());
     }
     if args.layout {
