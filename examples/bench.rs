@@ -939,6 +939,9 @@ fn scene<D: Dim>(
     {
         u.0 = vel[id.0 as usize];
     }
+    // The scene's input arrays are the caller's, not the simulation's: freed before the
+    // first evaluation so that the peak memory is the simulation's own.
+    drop((pts, vel));
     sim.initialize()?;
     Ok(sim)
 }
@@ -1185,6 +1188,10 @@ fn measure<D: Dim>(
         let steady = current_rss().unwrap_or(0).saturating_sub(now_before);
         let rate = count as f64 / per_step;
         let (table, components) = table_bytes(sim.world());
+        // Of the tables' bytes, bevy's two change ticks per component and particle.
+        let ticks = components * 2 * std::mem::size_of::<bevy_ecs::change_detection::Tick>();
+        let list_bytes = sim.world().resource::<NeighbourList<D>>().memory().total() as f64
+            / count as f64;
         let dt = sim.clock().dt;
         // Each system alone on the same World.
         let world = sim.world_mut();
@@ -1238,7 +1245,7 @@ fn measure<D: Dim>(
             shares.join(" ")
         );
         println!(
-            "RESULT case=bench dim={} n={count} threads={threads} pair_loops={} skin={} builds_per_step={builds_per_step:.3} neighbours={:.1} particle_steps_per_s={rate:.3e} best_particle_steps_per_s={:.3e} pairs_per_s={:.3e} bytes_per_particle={:.0} steady_bytes_per_particle={:.0} table_bytes_per_particle={table:.0} table_components={components} ecs_over_plain={ratio:.3} plain_particle_steps_per_s={:.3e} eos_dyn_over_static={eos_dyn_over_static:.3} ns_fused_gathers={:.1} {} {} cpu={}",
+            "RESULT case=bench dim={} n={count} threads={threads} pair_loops={} skin={} builds_per_step={builds_per_step:.3} neighbours={:.1} particle_steps_per_s={rate:.3e} best_particle_steps_per_s={:.3e} pairs_per_s={:.3e} bytes_per_particle={:.0} steady_bytes_per_particle={:.0} table_bytes_per_particle={table:.0} table_tick_bytes_per_particle={ticks} table_components={components} list_bytes_per_particle={list_bytes:.0} ecs_over_plain={ratio:.3} plain_particle_steps_per_s={:.3e} eos_dyn_over_static={eos_dyn_over_static:.3} ns_fused_gathers={:.1} {} {} cpu={}",
             D::N,
             if half { "half" } else if separate { "separate" } else { "fused" },
             skin.unwrap_or(0.0),

@@ -130,14 +130,14 @@ pub struct NeighbourList<D: Dim> {
     /// Builds since the list was created (each [`rebuild`](Self::rebuild)); with a skin
     /// ([`refresh`](Self::refresh)) fewer than the steps.
     pub builds: u64,
-    /// The positions at the last build in dense order, kept by
-    /// [`keep_anchor`](Self::keep_anchor) for [`refresh`](Self::refresh) (empty otherwise).
-    anchor: Vec<D::Vector>,
+    /// Whether [`keep_anchor`](Self::keep_anchor) kept the last build's positions for
+    /// [`refresh`](Self::refresh): they are `coords`, which only a build writes.
+    anchored: bool,
     /// Per block of [`BLOCK`] particles: the CSR storage and the build's scratch.
     blocks: Vec<Block>,
-    /// The positions by axis in cell order, for the candidate scan's lanes.
+    /// The positions by axis in cell order at the last build, for the candidate scan's lanes
+    /// (and the anchors of [`refresh`](Self::refresh)).
     coords: [Vec<f64>; 3],
-    cell_of: Vec<u32>,
     cell_start: Vec<u32>,
     fill: Vec<u32>,
     order: Vec<u32>,
@@ -162,10 +162,9 @@ impl<D: Dim> Default for NeighbourList<D> {
             half: false,
             reach: 0,
             builds: 0,
-            anchor: Vec::new(),
+            anchored: false,
             blocks: Vec::new(),
             coords: Default::default(),
-            cell_of: Vec::new(),
             cell_start: Vec::new(),
             fill: Vec::new(),
             order: Vec::new(),
@@ -203,6 +202,30 @@ impl GridFrame {
     }
 }
 
+/// The heap memory of a [`NeighbourList`] by part ([`NeighbourList::memory`]), in bytes of
+/// allocated capacity.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ListMemory {
+    /// The stored pairs (one `u32` neighbour index each), their CSR offsets and per-block
+    /// counts.
+    pub pairs: usize,
+    /// The room after the stored pairs that the branch-free candidate scan writes into (kept
+    /// within a sixteenth of the pairs plus 1024 entries per block of 512 particles).
+    pub room: usize,
+    /// The cell-ordered particle arrays: positions (current), positions by axis (at the last
+    /// build), ids and flags.
+    pub particles: usize,
+    /// The permutations and the grid: dense indices, the cell order, cell starts.
+    pub ordering: usize,
+}
+
+impl ListMemory {
+    /// All parts (bytes).
+    pub fn total(&self) -> usize {
+        self.pairs + self.room + self.particles + self.ordering
+    }
+}
+
 /// One block of the parallel neighbour build, kept between steps so no step allocates.
 #[derive(Debug, Clone, Default)]
 struct Block {
@@ -224,11 +247,15 @@ struct Block {
     stencil: Vec<(u32, u32, [f64; 3])>,
 }
 
-/// Makes `list[used..used + more]` writable.
+/// Makes `list[used..used + more]` writable, growing `list` by at least a sixteenth and its
+/// capacity exactly to its length (no amortised doubling: the lists are most of the memory a
+/// step holds).
 #[inline]
 fn room(list: &mut Vec<u32>, used: usize, more: usize) {
     if list.len() < used + more {
-        list.resize((used + more).max(list.len() + list.len() / 8), 0);
+        let len = (used + more).max(list.len() + list.len() / 16);
+        list.reserve_exact(len - list.len());
+        list.resize(len, 0);
     }
 }
 
@@ -647,15 +674,45 @@ fn build_block<D: Dim, L: Lanes>(ctx: &BuildCtx<'_, D>, b: usize, block: &mut Bl
         counts.push((*used - before) as u32);
     }
     *reach = far;
-    // Keep the room at most a quarter above this step's need (counts change
-    // little per step), so that one dense step does not hold memory for good.
-    if list.len() > *used + *used / 4 + 1024 {
-        list.truncate(*used + *used / 10 + 1024);
+    // Keep the room within a sixteenth (plus one particle's candidates) of this build's need:
+    // counts change little between builds, and one dense build does not hold memory for good.
+    if list.len() > *used + *used / 16 + 1024 {
+        list.truncate(*used + *used / 32 + 512);
         list.shrink_to_fit();
     }
 }
 
 impl<D: Dim> NeighbourList<D> {
+    /// The heap memory the list holds, by part (allocated bytes).
+    pub fn memory(&self) -> ListMemory {
+        fn bytes<T>(v: &Vec<T>) -> usize {
+            v.capacity() * std::mem::size_of::<T>()
+        }
+        let lists: usize = self.blocks.iter().map(|b| bytes(&b.list)).sum();
+        let used: usize = self.blocks.iter().map(|b| b.used * 4).sum();
+        ListMemory {
+            pairs: used
+                + bytes(&self.offsets)
+                + self
+                    .blocks
+                    .iter()
+                    .map(|b| bytes(&b.counts) + bytes(&b.stencil))
+                    .sum::<usize>()
+                + self.blocks.capacity() * std::mem::size_of::<Block>(),
+            room: lists - used,
+            particles: bytes(&self.positions)
+                + self.coords.iter().map(bytes).sum::<usize>()
+                + bytes(&self.ids)
+                + bytes(&self.wall)
+                + bytes(&self.interior)
+                + bytes(&self.ghost),
+            ordering: bytes(&self.dense)
+                + bytes(&self.order)
+                + bytes(&self.cell_start)
+                + bytes(&self.fill),
+        }
+    }
+
     /// Number of particles.
     pub fn len(&self) -> usize {
         self.positions.len()
@@ -991,10 +1048,7 @@ impl<D: Dim> NeighbourList<D> {
     /// Keeps the positions of the last build (`true`) for [`refresh`](Self::refresh), or
     /// drops them (`false`). Call after a build made with a radius above the kernel's.
     pub fn keep_anchor(&mut self, keep: bool) {
-        self.anchor.clear();
-        if keep {
-            self.anchor.extend_from_slice(&self.positions);
-        }
+        self.anchored = keep;
     }
 
     /// Verlet's reuse of a list built with a skin (Verlet 1967, Phys. Rev. 159, 98): when
@@ -1017,7 +1071,8 @@ impl<D: Dim> NeighbourList<D> {
         let skin = radius - support;
         if !(skin > 0.0)
             || self.radius != radius
-            || self.anchor.len() != n
+            || !self.anchored
+            || self.coords[..D::N].iter().any(|c| c.len() != n)
             || self.dense.len() != n
             || self.order.len() != n
             || self.positions.len() != n
@@ -1029,7 +1084,14 @@ impl<D: Dim> NeighbourList<D> {
         }
         // In chunks, each checked to its end: a parallel `all` over single particles pays
         // its short-circuit flag per particle (2-3x the check itself, measured).
-        let (dense, own, anchor) = (&self.dense, &self.ids, &self.anchor);
+        let (dense, own, coords) = (&self.dense, &self.ids, &self.coords);
+        let anchor = |d: usize| {
+            let mut a = [0.0; 3];
+            for (k, c) in a.iter_mut().zip(coords).take(D::N) {
+                *k = c[d];
+            }
+            D::Vector::from_slice(&a[..D::N])
+        };
         let same = dense
             .par_chunks(CHUNK)
             .zip(points.par_chunks(CHUNK).zip(ids.par_chunks(CHUNK)))
@@ -1038,7 +1100,7 @@ impl<D: Dim> NeighbourList<D> {
                 for ((&d, &p), &id) in dense.iter().zip(points).zip(ids) {
                     let d = d as usize;
                     ok &= own[d] == id
-                        && 4.0 * domain.separation(p, anchor[d]).length_squared() < skin * skin;
+                        && 4.0 * domain.separation(p, anchor(d)).length_squared() < skin * skin;
                 }
                 ok
             });
@@ -1084,19 +1146,20 @@ impl<D: Dim> NeighbourList<D> {
         self.radius = radius;
         self.domain = domain.clone();
         self.builds += 1;
-        self.anchor.clear();
+        self.anchored = false;
         let grid = Grid::new::<D>(points, domain, radius, self.frame.as_ref());
 
-        // Stable counting sort by cell.
-        self.cell_of.clear();
-        self.cell_of.extend(
+        // Stable counting sort by cell. `dense` holds each point's cell until it is overwritten
+        // with the dense indices (one buffer of `n` less at the build's peak).
+        self.dense.clear();
+        self.dense.extend(
             points
                 .iter()
                 .map(|p| grid.linear(grid.coords(*p, D::N)) as u32),
         );
         self.cell_start.clear();
         self.cell_start.resize(grid.total() + 1, 0);
-        for &c in &self.cell_of {
+        for &c in &self.dense {
             self.cell_start[c as usize + 1] += 1;
         }
         for c in 0..grid.total() {
@@ -1110,7 +1173,7 @@ impl<D: Dim> NeighbourList<D> {
         self.fill.clear();
         self.fill.extend_from_slice(&self.cell_start);
         for k in 0..n {
-            let c = self.cell_of[k] as usize;
+            let c = self.dense[k] as usize;
             self.order[self.fill[c] as usize] = k as u32;
             self.fill[c] += 1;
         }
@@ -1120,8 +1183,6 @@ impl<D: Dim> NeighbourList<D> {
                 self.order[s..e].sort_unstable_by_key(|&k| ids[k as usize]);
             }
         }
-        self.dense.clear();
-        self.dense.resize(n, 0);
         self.positions.clear();
         self.positions
             .extend(self.order.iter().map(|&k| points[k as usize]));
@@ -1488,6 +1549,90 @@ mod tests {
                 }
             }
             assert!(odd > 50 && even > 50, "{odd} odd and {even} even counts");
+        }
+    }
+
+    /// Verlet's criterion (Verlet 1967): a list built with `R + s` is kept while every
+    /// particle moved less than `s / 2` since the build, and then holds every pair now closer
+    /// than `R`; one particle beyond `s / 2`, or no anchor kept, means a rebuild.
+    #[test]
+    fn refresh_keeps_the_list_while_every_particle_moved_less_than_half_the_skin() {
+        let nx = 24;
+        let dx = 1.0 / nx as f64;
+        let mut pts = crate::testing::lattice::<D2>([nx, nx, 1], dx);
+        crate::testing::perturb(&mut pts, 0.2 * dx, 11);
+        let ids: Vec<u64> = (0..pts.len() as u64).collect();
+        let domain = Domain::<D2>::periodic(DVec2::ZERO, DVec2::ONE);
+        let (support, skin) = (2.6 * dx, 0.3 * dx);
+        let mut list = NeighbourList::<D2>::default();
+        list.rebuild(&pts, &ids, &domain, support + skin);
+        assert!(
+            !list.refresh(&pts, &ids, &domain, support + skin, support),
+            "no anchor kept: rebuild"
+        );
+        list.keep_anchor(true);
+        let mut rng = SplitMix64::new(12);
+        let moved: Vec<DVec2> = pts
+            .iter()
+            .map(|&p| {
+                let a = std::f64::consts::TAU * rng.uniform();
+                p + 0.49 * skin * DVec2::new(a.cos(), a.sin())
+            })
+            .collect();
+        assert!(list.refresh(&moved, &ids, &domain, support + skin, support));
+        for (k, &p) in moved.iter().enumerate() {
+            assert_eq!(list.positions[list.dense[k] as usize], p, "positions now");
+        }
+        let want = brute(&moved, &domain, support);
+        for (k, want) in want.iter().enumerate() {
+            let got: std::collections::HashSet<usize> = list
+                .of(list.dense[k] as usize)
+                .iter()
+                .map(|&j| list.ids[j as usize] as usize)
+                .collect();
+            assert!(
+                want.iter().all(|j| got.contains(j)),
+                "pairs within R of {k}"
+            );
+        }
+        // Checked against the build's positions, not the refreshed ones: the same moves
+        // again add up to more than s / 2 for some particle.
+        let twice: Vec<DVec2> = moved.iter().zip(&pts).map(|(&m, &p)| m + (m - p)).collect();
+        assert!(!list.refresh(&twice, &ids, &domain, support + skin, support));
+        let mut one = pts.clone();
+        one[7] += DVec2::new(0.51 * skin, 0.0);
+        assert!(!list.refresh(&one, &ids, &domain, support + skin, support));
+        let mut swapped = ids.clone();
+        swapped.swap(3, 4);
+        assert!(!list.refresh(&pts, &swapped, &domain, support + skin, support));
+    }
+
+    /// The list's capacity follows its pairs: the scan's room stays within a sixteenth of the
+    /// stored pairs plus 1024 entries per block, also after a build with fewer pairs.
+    #[test]
+    fn list_memory_follows_the_pairs() {
+        let nx = 64;
+        let dx = 1.0 / nx as f64;
+        let mut pts = crate::testing::lattice::<D2>([nx, nx, 1], dx);
+        crate::testing::perturb(&mut pts, 0.1 * dx, 13);
+        let ids: Vec<u64> = (0..pts.len() as u64).collect();
+        let domain = Domain::<D2>::periodic(DVec2::ZERO, DVec2::ONE);
+        let blocks = pts.len().div_ceil(BLOCK);
+        let mut list = NeighbourList::<D2>::default();
+        let mut last = usize::MAX;
+        for r in [4.0 * dx, 2.6 * dx, 1.5 * dx] {
+            list.rebuild(&pts, &ids, &domain, r);
+            let m = list.memory();
+            let pairs = 4 * list.pair_count();
+            assert!(m.pairs >= pairs + 4 * pts.len(), "pairs and offsets");
+            assert!(
+                m.room <= pairs / 16 + 4 * 1024 * blocks,
+                "room {} for {pairs} B of pairs",
+                m.room
+            );
+            assert!(m.particles >= (2 * 16 + 8) * pts.len());
+            assert!(m.total() < last, "fewer pairs, less memory");
+            last = m.total();
         }
     }
 

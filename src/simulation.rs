@@ -20,9 +20,6 @@ use bevy_ecs::system::{RunSystemOnce, ScheduleSystem};
 use std::collections::HashMap;
 use std::marker::PhantomData;
 
-/// Particles per spawn batch (see [`Simulation::spawn_fluid`]).
-const SPAWN_CHUNK: usize = 1 << 15;
-
 /// A scene: the [`World`] of particles and resources plus the [`SphStep`](crate::schedule::SphStep) schedule.
 pub struct Simulation<D: Dim> {
     world: World,
@@ -390,30 +387,22 @@ impl<D: Dim> Simulation<D> {
         self.world
             .resource_mut::<RunMetadata>()
             .set("particle_spacing", dx);
-        self.spawn_chunked(positions, first, |id, r| {
+        self.spawn_each(positions, first, |id, r| {
             FluidParticle::<D>::new(id, r, velocity(r), mass, 0.0)
         })
     }
 
-    /// Spawns `make(id, r)` for every position, ids counting from `first`, in chunks: a
-    /// whole-scene batch of bundles would double the peak memory of set-up.
-    fn spawn_chunked<B: Bundle<Effect: bevy_ecs::bundle::NoBundleEffect>>(
+    /// Spawns `make(id, r)` for every position, ids counting from `first`, in one batch over
+    /// a lazy iterator: its exact length reserves the archetype's table once at its final
+    /// size (no amortised doubling of every column) and no bundle is held beyond its row.
+    fn spawn_each<B: Bundle<Effect: bevy_ecs::bundle::NoBundleEffect>>(
         &mut self,
         positions: &[D::Vector],
         first: u64,
         make: impl Fn(u64, D::Vector) -> B,
     ) -> Vec<Entity> {
-        let mut entities = Vec::with_capacity(positions.len());
-        for (c, chunk) in positions.chunks(SPAWN_CHUNK).enumerate() {
-            let base = first + (c * SPAWN_CHUNK) as u64;
-            let batch: Vec<B> = chunk
-                .iter()
-                .enumerate()
-                .map(|(k, &r)| make(base + k as u64, r))
-                .collect();
-            entities.extend(self.world.spawn_batch(batch));
-        }
-        entities
+        let batch = (first..).zip(positions).map(|(id, &r)| make(id, r));
+        self.world.spawn_batch(batch).collect()
     }
 
     /// Despawns every fluid particle (ghosts of a distributed run included) and returns how
@@ -468,7 +457,7 @@ impl<D: Dim> Simulation<D> {
         let first = self.next_id();
         let rho0 = self.world.resource::<Eos>().reference_density();
         let volume = pow_n::<D>(dx);
-        self.spawn_chunked(positions, first, |id, r| {
+        self.spawn_each(positions, first, |id, r| {
             WallParticle::<D>::new(id, r, velocity(r), volume, rho0)
         })
     }
@@ -480,7 +469,7 @@ impl<D: Dim> Simulation<D> {
         let first = self.next_id();
         let rho0 = self.world.resource::<Eos>().reference_density();
         let volume = pow_n::<D>(dx);
-        self.spawn_chunked(positions, first, |id, r| {
+        self.spawn_each(positions, first, |id, r| {
             (
                 WallParticle::<D>::new(
                     id,
