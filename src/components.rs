@@ -9,7 +9,18 @@ use bevy_ecs::prelude::*;
 
 /// Position `r_i` (m).
 #[derive(Component, Copy, Clone, Debug, Default, PartialEq)]
+#[repr(transparent)]
 pub struct Position<D: Dim>(pub D::Vector);
+
+impl<D: Dim> Position<D> {
+    /// A column of positions (e.g. a table's, from `Query::contiguous_iter`) as the vectors
+    /// it holds, without a copy.
+    pub fn as_vectors(column: &[Self]) -> &[D::Vector] {
+        // SAFETY: `Position<D>` is `repr(transparent)` over `D::Vector`: the same size,
+        // alignment and layout, so the slice of one is a valid slice of the other.
+        unsafe { std::slice::from_raw_parts(column.as_ptr().cast(), column.len()) }
+    }
+}
 
 /// Velocity `u_i` (m/s). Between the drift and the closing kick of a step it holds the
 /// predicted end-of-step velocity that the dissipative force is evaluated with.
@@ -66,7 +77,16 @@ pub struct Temperature(pub f64);
 
 /// A stable particle id, global across a run (and, later, across processes).
 #[derive(Component, Copy, Clone, Debug, Default, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[repr(transparent)]
 pub struct ParticleId(pub u64);
+
+impl ParticleId {
+    /// A column of ids as the `u64`s it holds, without a copy.
+    pub fn as_u64s(column: &[Self]) -> &[u64] {
+        // SAFETY: `ParticleId` is `repr(transparent)` over `u64`.
+        unsafe { std::slice::from_raw_parts(column.as_ptr().cast(), column.len()) }
+    }
+}
 
 /// Marks a fluid particle: the systems of this crate act on entities with this marker.
 #[derive(Component, Copy, Clone, Debug, Default, PartialEq, Eq)]

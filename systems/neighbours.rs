@@ -214,34 +214,53 @@ pub fn find_neighbours<D: Dim>(
         ghost,
         runs,
     } = &mut *scratch;
-    points.clear();
-    ids.clear();
     wall.clear();
     ghost.clear();
     runs.clear();
-    // The positions and ids in query order: table by table where the query is dense (a
-    // stream of slices), entity by entity otherwise. The wall and ghost flags are constant
-    // along a run of particles, so they are filled only for a scene that has such particles.
-    let mut run = |len: usize, is_wall: bool, is_ghost: bool| match runs.last_mut() {
-        Some(last) if (last.1, last.2) == (is_wall, is_ghost) => last.0 += len,
-        _ => runs.push((len, is_wall, is_ghost)),
+    // Every particle in one table of fluid (no walls, no ghosts: the common scene): the
+    // list reads the table's own position and id columns, in query order, without a copy.
+    let one_table = particles.contiguous_iter().ok().and_then(|mut tables| {
+        match (tables.next(), tables.next()) {
+            (Some((r, id, _, false, false)), None) => {
+                Some((Position::<D>::as_vectors(r), ParticleId::as_u64s(id)))
+            }
+            _ => None,
+        }
+    });
+    let (points, ids): (&[D::Vector], &[u64]) = if let Some(columns) = one_table {
+        // The copies of another kind of scene are not kept for this one.
+        *points = Vec::new();
+        *ids = Vec::new();
+        columns
+    } else {
+        points.clear();
+        ids.clear();
+        // The positions and ids in query order: table by table where the query is dense (a
+        // stream of slices), entity by entity otherwise. The wall and ghost flags are
+        // constant along a run of particles, so they are filled only for a scene that has
+        // such particles.
+        let mut run = |len: usize, is_wall: bool, is_ghost: bool| match runs.last_mut() {
+            Some(last) if (last.1, last.2) == (is_wall, is_ghost) => last.0 += len,
+            _ => runs.push((len, is_wall, is_ghost)),
+        };
+        match particles.contiguous_iter() {
+            Ok(tables) => {
+                for (r, id, _, is_wall, is_ghost) in tables {
+                    points.extend(r.iter().map(|r| r.0));
+                    ids.extend(id.iter().map(|id| id.0));
+                    run(r.len(), is_wall, is_ghost);
+                }
+            }
+            Err(_) => {
+                for (r, id, _, is_wall, is_ghost) in &particles {
+                    points.push(r.0);
+                    ids.push(id.0);
+                    run(1, is_wall, is_ghost);
+                }
+            }
+        }
+        (&points[..], &ids[..])
     };
-    match particles.contiguous_iter() {
-        Ok(tables) => {
-            for (r, id, _, is_wall, is_ghost) in tables {
-                points.extend(r.iter().map(|r| r.0));
-                ids.extend(id.iter().map(|id| id.0));
-                run(r.len(), is_wall, is_ghost);
-            }
-        }
-        Err(_) => {
-            for (r, id, _, is_wall, is_ghost) in &particles {
-                points.push(r.0);
-                ids.push(id.0);
-                run(1, is_wall, is_ghost);
-            }
-        }
-    }
     if runs.iter().any(|r| r.1) {
         wall.extend(
             runs.iter()
@@ -405,6 +424,62 @@ mod tests {
         // ~ pi (1.3 * 2)^2 = 21 neighbours on average at h/dx = 1.3.
         let mean = list.pair_count() as f64 / list.len() as f64;
         assert!((18.0..24.0).contains(&mean), "mean neighbour count {mean}");
+    }
+
+    /// The list read straight from one table's columns is the one gathered from several
+    /// tables: the same cell order, positions, ids and pairs (only the dense indices' query
+    /// order differs).
+    #[test]
+    fn the_list_does_not_depend_on_how_the_particles_are_stored() {
+        #[derive(Component)]
+        struct Tagged;
+        let build = || {
+            LatticeWorld::<D2>::new([17, 11], 0.1, 1.3)
+                .perturbed(0.2, 9)
+                .build()
+        };
+        let mut one = build();
+        one.run_system_once(find_neighbours::<D2>).unwrap();
+        let mut two = build();
+        let every_third: Vec<Entity> = two
+            .query_filtered::<(Entity, &ParticleId), With<Fluid>>()
+            .iter(&two)
+            .filter(|(_, id)| id.0 % 3 == 0)
+            .map(|(e, _)| e)
+            .collect();
+        for e in every_third {
+            two.entity_mut(e).insert(Tagged);
+        }
+        two.run_system_once(find_neighbours::<D2>).unwrap();
+        let tables = |w: &World| {
+            let fluid = w.components().component_id::<Fluid>().unwrap();
+            w.archetypes()
+                .iter()
+                .filter(|a| !a.is_empty() && a.contains(fluid))
+                .count()
+        };
+        assert_eq!((tables(&one), tables(&two)), (1, 2), "one table, then two");
+        let (a, b) = (
+            one.resource::<NeighbourList<D2>>(),
+            two.resource::<NeighbourList<D2>>(),
+        );
+        assert_eq!(a.ids, b.ids);
+        assert_eq!(a.positions, b.positions);
+        assert_eq!(a.pair_count(), b.pair_count());
+        for i in 0..a.len() {
+            assert_eq!(a.of(i), b.of(i), "neighbours of {i}");
+        }
+        for w in [&mut one, &mut two] {
+            let pairs: Vec<(u64, u32)> = w
+                .query::<(&ParticleId, &DenseIndex)>()
+                .iter(w)
+                .map(|(id, d)| (id.0, d.0))
+                .collect();
+            let list = w.resource::<NeighbourList<D2>>();
+            for (id, d) in pairs {
+                assert_eq!(list.ids[d as usize], id, "dense index of particle {id}");
+            }
+        }
     }
 
     #[test]
