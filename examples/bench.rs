@@ -18,6 +18,7 @@
 //! add up to about the step.
 
 use bevy_ecs::prelude::*;
+use bevy_ecs::system::SystemId;
 use clap::Parser;
 use ecsph::dim::{D2, D3, Dim};
 use ecsph::prelude::*;
@@ -1148,6 +1149,32 @@ fn time_system<M>(
     t
 }
 
+/// Seconds per run of each of `systems` when they run once each per pass, in the given order
+/// (a step's), `reps` passes after one untimed pass: each finds the caches as the systems
+/// before it left them (against [`time_system`]'s runs of one system in a row).
+fn time_in_sequence(
+    world: &mut World,
+    systems: &[(&'static str, SystemId)],
+    reps: u32,
+) -> Vec<(&'static str, f64)> {
+    for &(_, id) in systems {
+        world.run_system(id).expect("system runs");
+    }
+    let mut seconds = vec![0.0; systems.len()];
+    for _ in 0..reps {
+        for (t, &(_, id)) in seconds.iter_mut().zip(systems) {
+            let start = Instant::now();
+            world.run_system(id).expect("system runs");
+            *t += start.elapsed().as_secs_f64();
+        }
+    }
+    systems
+        .iter()
+        .zip(seconds)
+        .map(|(&(name, _), t)| (name, t / reps as f64))
+        .collect()
+}
+
 fn measure<D: Dim>(
     n: usize,
     h_over_dx: f64,
@@ -1224,6 +1251,36 @@ fn measure<D: Dim>(
             ("diagnostics", time_system(world, diagnostics::<D>, reps)),
         ]);
         let total: f64 = parts.iter().map(|p| p.1).sum();
+        // The same systems once each per pass in the step's order: each then finds the caches
+        // as the systems before it left them, not warm from its own previous run.
+        let mut order = vec![
+            ("kick_drift", world.register_system(kick_drift::<D>)),
+            ("neighbours", world.register_system(find_neighbours::<D>)),
+            ("density", world.register_system(summation_density::<D>)),
+            ("eos", world.register_system(equation_of_state::<WeaklyCompressible>)),
+        ];
+        if separate {
+            order.push(("pressure", world.register_system(pressure_force::<D>)));
+            order.push((
+                "dissipation",
+                world.register_system(dissipation::<D, MonaghanClearyGingold>),
+            ));
+        } else {
+            order.push((
+                "pressure_dissipation",
+                world.register_system(pressure_and_dissipation::<D, MonaghanClearyGingold>),
+            ));
+        }
+        order.extend([
+            ("entropy", world.register_system(entropy_rate::<D>)),
+            ("kick", world.register_system(kick::<D>)),
+            ("timestep", world.register_system(time_step::<D>)),
+            ("diagnostics", world.register_system(diagnostics::<D>)),
+        ]);
+        let in_sequence = time_in_sequence(world, &order, reps);
+        for (_, id) in order {
+            world.unregister_system(id).expect("registered above");
+        }
         // The fused pass's serial part: its gathers of `p V^2` and `(u, V)` into cell order.
         let gathers = time_system(world, fused_gathers::<D>, reps);
         // The same EOS pass through the boxed, dynamically dispatched equation of state.
@@ -1245,7 +1302,7 @@ fn measure<D: Dim>(
             shares.join(" ")
         );
         println!(
-            "RESULT case=bench dim={} n={count} threads={threads} pair_loops={} skin={} builds_per_step={builds_per_step:.3} neighbours={:.1} particle_steps_per_s={rate:.3e} best_particle_steps_per_s={:.3e} pairs_per_s={:.3e} bytes_per_particle={:.0} steady_bytes_per_particle={:.0} table_bytes_per_particle={table:.0} table_tick_bytes_per_particle={ticks} table_components={components} list_bytes_per_particle={list_bytes:.0} ecs_over_plain={ratio:.3} plain_particle_steps_per_s={:.3e} eos_dyn_over_static={eos_dyn_over_static:.3} ns_fused_gathers={:.1} {} {} cpu={}",
+            "RESULT case=bench dim={} n={count} threads={threads} pair_loops={} skin={} builds_per_step={builds_per_step:.3} neighbours={:.1} particle_steps_per_s={rate:.3e} best_particle_steps_per_s={:.3e} pairs_per_s={:.3e} bytes_per_particle={:.0} steady_bytes_per_particle={:.0} table_bytes_per_particle={table:.0} table_tick_bytes_per_particle={ticks} table_components={components} list_bytes_per_particle={list_bytes:.0} ecs_over_plain={ratio:.3} plain_particle_steps_per_s={:.3e} eos_dyn_over_static={eos_dyn_over_static:.3} ns_fused_gathers={:.1} {} {} {} cpu={}",
             D::N,
             if half { "half" } else if separate { "separate" } else { "fused" },
             skin.unwrap_or(0.0),
@@ -1258,6 +1315,7 @@ fn measure<D: Dim>(
             1e9 * gathers / count as f64,
             parts.iter().map(|(name, t)| format!("share_{name}={:.3}", t / total)).collect::<Vec<_>>().join(" "),
             parts.iter().map(|(name, t)| format!("ns_{name}={:.1}", 1e9 * t / count as f64)).collect::<Vec<_>>().join(" "),
+            in_sequence.iter().map(|(name, t)| format!("seq_ns_{name}={:.1}", 1e9 * t / count as f64)).collect::<Vec<_>>().join(" "),
             cpu()
         );
         Ok(())
