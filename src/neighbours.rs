@@ -1552,17 +1552,31 @@ mod tests {
         }
     }
 
+    /// An `nx x nx` lattice in the periodic unit box, perturbed by `amplitude * dx`: points,
+    /// ids, domain and spacing.
+    fn perturbed_box(
+        nx: usize,
+        amplitude: f64,
+        seed: u64,
+    ) -> (Vec<DVec2>, Vec<u64>, Domain<D2>, f64) {
+        let dx = 1.0 / nx as f64;
+        let mut pts = crate::testing::lattice::<D2>([nx, nx, 1], dx);
+        crate::testing::perturb(&mut pts, amplitude * dx, seed);
+        let ids = (0..pts.len() as u64).collect();
+        (
+            pts,
+            ids,
+            Domain::<D2>::periodic(DVec2::ZERO, DVec2::ONE),
+            dx,
+        )
+    }
+
     /// Verlet's criterion (Verlet 1967): a list built with `R + s` is kept while every
     /// particle moved less than `s / 2` since the build, and then holds every pair now closer
     /// than `R`; one particle beyond `s / 2`, or no anchor kept, means a rebuild.
     #[test]
     fn refresh_keeps_the_list_while_every_particle_moved_less_than_half_the_skin() {
-        let nx = 24;
-        let dx = 1.0 / nx as f64;
-        let mut pts = crate::testing::lattice::<D2>([nx, nx, 1], dx);
-        crate::testing::perturb(&mut pts, 0.2 * dx, 11);
-        let ids: Vec<u64> = (0..pts.len() as u64).collect();
-        let domain = Domain::<D2>::periodic(DVec2::ZERO, DVec2::ONE);
+        let (pts, ids, domain, dx) = perturbed_box(24, 0.2, 11);
         let (support, skin) = (2.6 * dx, 0.3 * dx);
         let mut list = NeighbourList::<D2>::default();
         list.rebuild(&pts, &ids, &domain, support + skin);
@@ -1611,12 +1625,7 @@ mod tests {
     /// stored pairs plus 1024 entries per block, also after a build with fewer pairs.
     #[test]
     fn list_memory_follows_the_pairs() {
-        let nx = 64;
-        let dx = 1.0 / nx as f64;
-        let mut pts = crate::testing::lattice::<D2>([nx, nx, 1], dx);
-        crate::testing::perturb(&mut pts, 0.1 * dx, 13);
-        let ids: Vec<u64> = (0..pts.len() as u64).collect();
-        let domain = Domain::<D2>::periodic(DVec2::ZERO, DVec2::ONE);
+        let (pts, ids, domain, dx) = perturbed_box(64, 0.1, 13);
         let blocks = pts.len().div_ceil(BLOCK);
         let mut list = NeighbourList::<D2>::default();
         let mut last = usize::MAX;
