@@ -47,6 +47,9 @@ struct Args {
     /// The neighbour build alone (`NeighbourList::rebuild`, best of 40 on 1 thread), 2D 1e5
     /// at h/dx 1.3 and 3D 32^3 at 1.2: ns per particle and candidates tested per particle;
     /// then each pair loop (density, pressure, MCG) alone on that list, ns per particle.
+    /// Then the half-list build of the `--one --half-pairs --skin 0.1` scenes (2D 316^2, 3D
+    /// 64^3, radius `1.1 R`) on 1 and 2 threads, alternated, best of 30 each: the build's own
+    /// two-thread speed-up.
     #[arg(long)]
     neighbours: bool,
     /// The equation of state's slice forms alone (the scenes' linear liquid, 99856 particles
@@ -277,6 +280,53 @@ fn rate_of<D: Dim>(
             list.candidates as f64 / count,
         ))
     })
+}
+
+/// The half-list build of the `--one --half-pairs --skin 0.1` scene, `n` particles per side,
+/// on 1 and 2 threads (alternated, best of 30 each), and the two lists compared.
+fn build_on_threads<D: Dim>(n: usize, h_over_dx: f64) -> Result<(), Box<dyn std::error::Error>> {
+    let (pts, _) = particles::<D>(n);
+    let ids: Vec<u64> = (0..pts.len() as u64).collect();
+    let domain = Domain::<D>::periodic(D::Vector::ZERO, D::Vector::splat(1.0));
+    let radius = 1.1 * 2.0 * h_over_dx / n as f64;
+    let pools = [1, 2].map(|t| rayon::ThreadPoolBuilder::new().num_threads(t).build());
+    let [Ok(one), Ok(two)] = pools else {
+        return Err("cannot start the thread pools".into());
+    };
+    let mut lists = [NeighbourList::<D>::default(), NeighbourList::<D>::default()];
+    let mut best = [f64::INFINITY; 2];
+    for _ in 0..30 {
+        for (k, pool) in [&one, &two].into_iter().enumerate() {
+            let list = &mut lists[k];
+            let took = pool.install(|| {
+                let start = Instant::now();
+                list.rebuild_half(&pts, &ids, &domain, radius);
+                start.elapsed().as_secs_f64()
+            });
+            best[k] = best[k].min(took);
+        }
+    }
+    let same = lists[0].offsets == lists[1].offsets
+        && lists[0].dense == lists[1].dense
+        && (0..lists[0].len()).all(|i| lists[0].of(i) == lists[1].of(i));
+    if !same {
+        return Err("the half lists built on 1 and 2 threads differ".into());
+    }
+    let count = pts.len() as f64;
+    let [ns_1, ns_2] = best.map(|b| b * 1e9 / count);
+    println!(
+        "{}: half list build ({} particles, radius 1.1 R) {ns_1:.1} ns per particle on 1 thread, {ns_2:.1} on 2: {:.2}x",
+        D::NAME,
+        pts.len(),
+        ns_1 / ns_2
+    );
+    println!(
+        "RESULT case=neighbour_build_threads dim={} n={} half_build_ns_1_thread={ns_1:.1} half_build_ns_2_threads={ns_2:.1} speedup_2_threads={:.3}",
+        D::N,
+        pts.len(),
+        ns_1 / ns_2
+    );
+    Ok(())
 }
 
 fn neighbour_build<D: Dim>(n: usize, h_over_dx: f64) {
@@ -1415,6 +1465,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             neighbour_build::<D2>(316, 1.3);
             neighbour_build::<D3>(32, 1.2);
         });
+        build_on_threads::<D2>(316, 1.3)?;
+        build_on_threads::<D3>(64, 1.2)?;
         return Ok(());
     }
     if args.eos {

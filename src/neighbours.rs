@@ -24,14 +24,28 @@ const BLOCK: usize = 512;
 /// The shortest chunk of [`NeighbourList::par_scatter_lanes`] (particles).
 const SCATTER_CHUNK: usize = 256;
 
-/// The output of a scatter pass, shared by the chunks of one phase (which write disjoint
-/// windows of it).
+/// The shortest run of the query order that the build's counting sort gives its own
+/// histogram (particles): below it a second run costs more than it saves.
+const SORT_RUN: usize = 16384;
+
+/// An output shared by parallel tasks that write disjoint elements of it: a scatter pass's
+/// chunks (disjoint windows) or the build's permutations (each element once).
 #[derive(Clone, Copy)]
 struct SyncPtr<T>(*mut T);
-// SAFETY: only `Scatter::update` dereferences it, inside the window of its chunk; the chunks
-// that run at the same time have disjoint windows (`par_scatter_lanes`).
+// SAFETY: it is dereferenced only where the writers' elements are disjoint: inside the window
+// of a chunk (`Scatter::update`, `par_scatter_lanes`), or at the distinct slots of a
+// permutation (`rebuild_with_walls`).
 unsafe impl<T: Send> Send for SyncPtr<T> {}
 unsafe impl<T: Send> Sync for SyncPtr<T> {}
+
+impl<T> SyncPtr<T> {
+    /// The pointer to element `i` (taking `self` whole, so that closures capture the
+    /// `Sync` wrapper and not the raw pointer).
+    #[inline(always)]
+    fn at(self, i: usize) -> *mut T {
+        self.0.wrapping_add(i)
+    }
+}
 
 /// Write access of one chunk of a scatter pass: the chunk's particles and those of the next
 /// chunk (mod `K`), where its half-list pairs land.
@@ -187,18 +201,36 @@ pub struct GridFrame {
 impl GridFrame {
     /// The bounds and count of `points`.
     pub fn of<D: Dim>(points: &[D::Vector]) -> Self {
-        let mut f = GridFrame {
+        let none = || GridFrame {
             lower: [f64::INFINITY; 3],
             upper: [f64::NEG_INFINITY; 3],
-            points: points.len(),
+            points: 0,
         };
-        for p in points {
+        // `min` and `max` are exact, so the chunks' bounds merge to the same for any split.
+        let merge = |mut f: GridFrame, g: GridFrame| {
             for k in 0..D::N {
-                f.lower[k] = f.lower[k].min(p.get(k));
-                f.upper[k] = f.upper[k].max(p.get(k));
+                f.lower[k] = f.lower[k].min(g.lower[k]);
+                f.upper[k] = f.upper[k].max(g.upper[k]);
             }
+            f
+        };
+        let f = points
+            .par_chunks(CHUNK)
+            .map(|points| {
+                let mut f = none();
+                for p in points {
+                    for k in 0..D::N {
+                        f.lower[k] = f.lower[k].min(p.get(k));
+                        f.upper[k] = f.upper[k].max(p.get(k));
+                    }
+                }
+                f
+            })
+            .reduce(none, merge);
+        GridFrame {
+            points: points.len(),
+            ..f
         }
-        f
     }
 }
 
@@ -1149,62 +1181,142 @@ impl<D: Dim> NeighbourList<D> {
         self.anchored = false;
         let grid = Grid::new::<D>(points, domain, radius, self.frame.as_ref());
 
-        // Stable counting sort by cell. `dense` holds each point's cell until it is overwritten
-        // with the dense indices (one buffer of `n` less at the build's peak).
-        self.dense.clear();
-        self.dense.extend(
-            points
-                .iter()
-                .map(|p| grid.linear(grid.coords(*p, D::N)) as u32),
-        );
-        self.cell_start.clear();
-        self.cell_start.resize(grid.total() + 1, 0);
-        for &c in &self.dense {
-            self.cell_start[c as usize + 1] += 1;
-        }
-        for c in 0..grid.total() {
-            self.cell_start[c + 1] += self.cell_start[c];
-        }
-        // order[d] = query index of the particle at dense index d: by cell, then by id
-        // within a cell, so the order (and every pair sum) does not depend on the order in
-        // which the particles happen to be stored, e.g. after a restart.
-        self.order.clear();
-        self.order.resize(n, 0);
+        // Stable counting sort by cell, in `parts` contiguous runs of the query order: one
+        // histogram per run, each run scattered from its own offsets within every cell, so
+        // the result is that of one stable sort for any number of runs (threads). `dense`
+        // holds each point's cell until it is overwritten with the dense indices (one buffer
+        // of `n` less at the build's peak). The `resize`s below write only when `n` changed.
+        let cells = grid.total();
+        self.dense.resize(n, 0);
+        self.dense
+            .par_chunks_mut(CHUNK)
+            .zip(points.par_chunks(CHUNK))
+            .for_each(|(dense, points)| {
+                for (c, p) in dense.iter_mut().zip(points) {
+                    *c = grid.linear(grid.coords(*p, D::N)) as u32;
+                }
+            });
+        let part = n.div_ceil(rayon::current_num_threads().min(n / SORT_RUN).max(1));
+        let parts = n.div_ceil(part.max(1));
         self.fill.clear();
-        self.fill.extend_from_slice(&self.cell_start);
-        for k in 0..n {
-            let c = self.dense[k] as usize;
-            self.order[self.fill[c] as usize] = k as u32;
-            self.fill[c] += 1;
-        }
-        for c in 0..grid.total() {
-            let (s, e) = (self.cell_start[c] as usize, self.cell_start[c + 1] as usize);
-            if e - s > 1 {
-                self.order[s..e].sort_unstable_by_key(|&k| ids[k as usize]);
+        self.fill.resize(parts * cells, 0);
+        self.fill
+            .par_chunks_mut(cells.max(1))
+            .zip(self.dense.par_chunks(part.max(1)))
+            .for_each(|(counts, dense)| {
+                for &c in dense {
+                    counts[c as usize] += 1;
+                }
+            });
+        // Cell starts, and each run's first slot in every cell (runs in query order).
+        self.cell_start.clear();
+        self.cell_start.resize(cells + 1, 0);
+        let mut acc = 0u32;
+        for c in 0..cells {
+            self.cell_start[c] = acc;
+            for r in 0..parts {
+                let slot = &mut self.fill[r * cells + c];
+                (*slot, acc) = (acc, acc + *slot);
             }
         }
-        self.positions.clear();
-        self.positions
-            .extend(self.order.iter().map(|&k| points[k as usize]));
-        self.ids.clear();
-        self.ids.extend(self.order.iter().map(|&k| ids[k as usize]));
-        for (d, &k) in self.order.iter().enumerate() {
-            self.dense[k as usize] = d as u32;
-        }
-        self.interior.clear();
-        self.interior.extend(self.positions.iter().map(|p| {
-            (0..D::N).all(|k| {
-                !domain.is_periodic(k) || {
-                    let (lo, hi) = (domain.lower.get(k), domain.upper.get(k));
-                    p.get(k) >= lo + radius && p.get(k) < hi - radius
+        self.cell_start[cells] = acc;
+        // order[d] = query index of the particle at dense index d.
+        self.order.resize(n, 0);
+        let to = SyncPtr(self.order.as_mut_ptr());
+        self.fill
+            .par_chunks_mut(cells.max(1))
+            .zip(self.dense.par_chunks(part.max(1)))
+            .enumerate()
+            .for_each(|(r, (slots, dense))| {
+                for (k, &c) in dense.iter().enumerate() {
+                    let d = &mut slots[c as usize];
+                    // SAFETY: `d < n`; the slots of all runs and cells tile `0..n`, each run
+                    // writes only its own slots, so no two writes meet.
+                    unsafe { to.at(*d as usize).write((r * part + k) as u32) };
+                    *d += 1;
                 }
-            })
-        }));
+            });
+        // By id within a cell, so that the order (and every pair sum) does not depend on the
+        // order in which the particles happen to be stored, e.g. after a restart. In pieces
+        // of whole cells of about `CHUNK` particles.
+        let cell_start = &self.cell_start;
+        let mut pieces = Vec::with_capacity(n / CHUNK + 1);
+        let (mut rest, mut c0) = (&mut self.order[..], 0);
+        while c0 < cells {
+            let base = cell_start[c0] as usize;
+            let c1 = c0
+                + cell_start[c0 + 1..=cells].partition_point(|&s| (s as usize) < base + CHUNK)
+                + 1;
+            let c1 = c1.min(cells);
+            let (piece, tail) = rest.split_at_mut(cell_start[c1] as usize - base);
+            pieces.push((c0..c1, piece));
+            (rest, c0) = (tail, c1);
+        }
+        pieces.into_par_iter().for_each(|(cs, piece)| {
+            let base = cell_start[cs.start] as usize;
+            for c in cs {
+                let (s, e) = (
+                    cell_start[c] as usize - base,
+                    cell_start[c + 1] as usize - base,
+                );
+                if e - s > 1 {
+                    piece[s..e].sort_unstable_by_key(|&k| ids[k as usize]);
+                }
+            }
+        });
+        // Gathers into cell order, and the inverse permutation.
+        let order = &self.order;
+        self.positions.resize(n, D::Vector::ZERO);
+        self.positions
+            .par_chunks_mut(CHUNK)
+            .zip(order.par_chunks(CHUNK))
+            .for_each(|(positions, order)| {
+                for (p, &k) in positions.iter_mut().zip(order) {
+                    *p = points[k as usize];
+                }
+            });
+        self.ids.resize(n, 0);
+        self.ids
+            .par_chunks_mut(CHUNK)
+            .zip(order.par_chunks(CHUNK))
+            .for_each(|(own, order)| {
+                for (id, &k) in own.iter_mut().zip(order) {
+                    *id = ids[k as usize];
+                }
+            });
+        let to = SyncPtr(self.dense.as_mut_ptr());
+        order.par_chunks(CHUNK).enumerate().for_each(|(b, order)| {
+            for (d, &k) in order.iter().enumerate() {
+                // SAFETY: `order` is a permutation of `0..n`: each `k < n` is written once.
+                unsafe { to.at(k as usize).write((b * CHUNK + d) as u32) };
+            }
+        });
+        self.interior.resize(n, false);
+        self.interior
+            .par_chunks_mut(CHUNK)
+            .zip(self.positions.par_chunks(CHUNK))
+            .for_each(|(interior, positions)| {
+                for (inside, p) in interior.iter_mut().zip(positions) {
+                    *inside = (0..D::N).all(|k| {
+                        !domain.is_periodic(k) || {
+                            let (lo, hi) = (domain.lower.get(k), domain.upper.get(k));
+                            p.get(k) >= lo + radius && p.get(k) < hi - radius
+                        }
+                    });
+                }
+            });
         self.wall.clear();
-        self.walls = wall.iter().filter(|&&w| w).count();
+        self.walls = wall.par_iter().filter(|&&w| w).count();
         if self.walls > 0 {
+            self.wall.resize(n, false);
             self.wall
-                .extend(self.order.iter().map(|&k| wall[k as usize]));
+                .par_chunks_mut(CHUNK)
+                .zip(order.par_chunks(CHUNK))
+                .for_each(|(own, order)| {
+                    for (w, &k) in own.iter_mut().zip(order) {
+                        *w = wall[k as usize];
+                    }
+                });
         }
 
         // Neighbours per block of dense indices, in parallel; blocks are fixed-size so the
@@ -1221,8 +1333,14 @@ impl<D: Dim> NeighbourList<D> {
             }
         });
         for (k, c) in self.coords.iter_mut().enumerate().take(D::N) {
-            c.clear();
-            c.extend(self.positions.iter().map(|p| p.get(k)));
+            c.resize(n, 0.0);
+            c.par_chunks_mut(CHUNK)
+                .zip(self.positions.par_chunks(CHUNK))
+                .for_each(|(c, positions)| {
+                    for (x, p) in c.iter_mut().zip(positions) {
+                        *x = p.get(k);
+                    }
+                });
         }
         let ctx = BuildCtx::<D> {
             positions: &self.positions,
@@ -1250,10 +1368,6 @@ impl<D: Dim> NeighbourList<D> {
                 let _ = wide;
                 build_block::<D, crate::simd::Portable>(&ctx, b, block);
             });
-        self.offsets.clear();
-        self.offsets.reserve(n + 1);
-        self.offsets.push(0);
-        let mut acc = 0u32;
         self.coincident = self.blocks[..nblocks]
             .iter()
             .find_map(|b| b.same)
@@ -1264,13 +1378,28 @@ impl<D: Dim> NeighbourList<D> {
             .map(|b| b.reach)
             .max()
             .unwrap_or(0);
-        for Block { counts, used, .. } in &self.blocks[..nblocks] {
-            for &c in counts {
-                acc += c;
-                self.offsets.push(acc);
-            }
-            debug_assert_eq!(*used, counts.iter().map(|&c| c as usize).sum::<usize>());
-        }
+        // CSR offsets: each block's first offset from the blocks before it, then the blocks
+        // in parallel.
+        let mut acc = 0u32;
+        let firsts: Vec<u32> = self.blocks[..nblocks]
+            .iter()
+            .map(|b| {
+                debug_assert_eq!(b.used, b.counts.iter().map(|&c| c as usize).sum::<usize>());
+                let first = acc;
+                acc += b.used as u32;
+                first
+            })
+            .collect();
+        self.offsets.resize(n + 1, 0);
+        self.offsets[1..]
+            .par_chunks_mut(BLOCK)
+            .zip(self.blocks[..nblocks].par_iter().zip(firsts))
+            .for_each(|(offsets, (b, mut acc))| {
+                for (o, &c) in offsets.iter_mut().zip(&b.counts) {
+                    acc += c;
+                    *o = acc;
+                }
+            });
     }
 }
 
@@ -1656,6 +1785,80 @@ mod tests {
             2 * 49 + 2 * 48,
             "ordered pairs at distance 0.01 and 0.02"
         );
+    }
+
+    /// Everything a build writes, for comparing two builds.
+    fn build_state<D: Dim>(l: &NeighbourList<D>) -> impl PartialEq + std::fmt::Debug + use<D> {
+        let pairs: Vec<u32> = (0..l.len()).flat_map(|i| l.of(i).to_vec()).collect();
+        (
+            (
+                l.positions.clone(),
+                l.ids.clone(),
+                l.dense.clone(),
+                l.order.clone(),
+            ),
+            (
+                l.interior.clone(),
+                l.wall.clone(),
+                l.walls,
+                l.cell_start.clone(),
+            ),
+            (
+                l.offsets.clone(),
+                pairs,
+                l.coincident,
+                l.candidates,
+                l.reach,
+            ),
+            l.coords.clone(),
+        )
+    }
+
+    #[test]
+    fn the_build_is_the_same_for_any_thread_count() {
+        // Enough points for several runs of the parallel counting sort (`SORT_RUN`), and a
+        // list rebuilt from more points than it now gets, against fresh builds.
+        fn check<D: Dim>(pts: &[D::Vector], wall: &[bool], domain: &Domain<D>, r: f64) {
+            let ids: Vec<u64> = (0..pts.len() as u64).map(|k| k * 7 % 1_000_003).collect();
+            let build = |threads: usize, reuse: bool| {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap();
+                let mut l = NeighbourList::<D>::default();
+                l.set_half(true);
+                pool.install(|| {
+                    if reuse {
+                        let more: Vec<D::Vector> = pts.iter().chain(pts).copied().collect();
+                        let more_ids: Vec<u64> = (0..more.len() as u64).collect();
+                        l.rebuild(&more, &more_ids, domain, r);
+                    }
+                    l.rebuild_with_walls(pts, &ids, wall, domain, r)
+                });
+                build_state(&l)
+            };
+            let one = build(1, false);
+            for threads in [2, 3, 5] {
+                assert_eq!(build(threads, false), one, "{threads} threads");
+                assert_eq!(build(threads, true), one, "{threads} threads, reused list");
+            }
+            assert_eq!(build(1, true), one, "1 thread, reused list");
+        }
+        let mut rng = SplitMix64::new(11);
+        let n2 = 4 * SORT_RUN + 123;
+        let pts: Vec<DVec2> = (0..n2)
+            .map(|_| DVec2::new(rng.uniform(), rng.uniform()))
+            .collect();
+        let domain = Domain::<D2>::periodic(DVec2::ZERO, DVec2::ONE);
+        check::<D2>(&pts, &[], &domain, 0.012);
+        let n3 = 3 * SORT_RUN + 45;
+        let pts: Vec<DVec3> = (0..n3)
+            .map(|_| DVec3::new(rng.uniform(), rng.uniform(), 0.5 * rng.uniform()))
+            .collect();
+        let wall: Vec<bool> = pts.iter().map(|p| p.z < 0.05).collect();
+        let mut domain = Domain::<D3>::periodic(DVec3::ZERO, DVec3::ONE);
+        domain.periodic = [true, false, false];
+        check::<D3>(&pts, &wall, &domain, 0.04);
     }
 
     #[test]
