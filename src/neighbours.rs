@@ -291,6 +291,18 @@ fn room(list: &mut Vec<u32>, used: usize, more: usize) {
     }
 }
 
+/// `out[d] = from[order[d]]` for every `d`, in parallel chunks of the output: the copy of a
+/// query-order array into cell order.
+fn gather<T: Copy + Send + Sync>(out: &mut [T], order: &[u32], from: &[T]) {
+    out.par_chunks_mut(CHUNK)
+        .zip(order.par_chunks(CHUNK))
+        .for_each(|(out, order)| {
+            for (o, &k) in out.iter_mut().zip(order) {
+                *o = from[k as usize];
+            }
+        });
+}
+
 /// Cell grid geometry.
 #[derive(Clone, Copy, Debug)]
 struct Grid {
@@ -1141,15 +1153,7 @@ impl<D: Dim> NeighbourList<D> {
         }
         // The copy into cell order as a gather through `order` (dense -> query index), so
         // that it runs in parallel chunks of the output.
-        let order = &self.order;
-        self.positions
-            .par_chunks_mut(CHUNK)
-            .zip(order.par_chunks(CHUNK))
-            .for_each(|(positions, order)| {
-                for (p, &k) in positions.iter_mut().zip(order) {
-                    *p = points[k as usize];
-                }
-            });
+        gather(&mut self.positions, &self.order, points);
         true
     }
 
@@ -1267,23 +1271,9 @@ impl<D: Dim> NeighbourList<D> {
         // Gathers into cell order, and the inverse permutation.
         let order = &self.order;
         self.positions.resize(n, D::Vector::ZERO);
-        self.positions
-            .par_chunks_mut(CHUNK)
-            .zip(order.par_chunks(CHUNK))
-            .for_each(|(positions, order)| {
-                for (p, &k) in positions.iter_mut().zip(order) {
-                    *p = points[k as usize];
-                }
-            });
+        gather(&mut self.positions, order, points);
         self.ids.resize(n, 0);
-        self.ids
-            .par_chunks_mut(CHUNK)
-            .zip(order.par_chunks(CHUNK))
-            .for_each(|(own, order)| {
-                for (id, &k) in own.iter_mut().zip(order) {
-                    *id = ids[k as usize];
-                }
-            });
+        gather(&mut self.ids, order, ids);
         let to = SyncPtr(self.dense.as_mut_ptr());
         order.par_chunks(CHUNK).enumerate().for_each(|(b, order)| {
             for (d, &k) in order.iter().enumerate() {
@@ -1309,14 +1299,7 @@ impl<D: Dim> NeighbourList<D> {
         self.walls = wall.par_iter().filter(|&&w| w).count();
         if self.walls > 0 {
             self.wall.resize(n, false);
-            self.wall
-                .par_chunks_mut(CHUNK)
-                .zip(order.par_chunks(CHUNK))
-                .for_each(|(own, order)| {
-                    for (w, &k) in own.iter_mut().zip(order) {
-                        *w = wall[k as usize];
-                    }
-                });
+            gather(&mut self.wall, order, wall);
         }
 
         // Neighbours per block of dense indices, in parallel; blocks are fixed-size so the
