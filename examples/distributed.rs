@@ -1,11 +1,15 @@
 //! A distributed run, either over MPI processes (build with `--features mpi,studies`, start
 //! with `mpirun -n N`) or over `--thread-ranks N` ranks inside one process: the Taylor-Green
-//! vortex (periodic, slabs across the periodic face) or the dam break (walls, gravity,
-//! re-balancing as the column collapses), slab-decomposed with a halo exchange each step.
+//! vortex (periodic, cut across the periodic faces), its 3D version, or the dam break (walls,
+//! gravity, re-balancing as the column collapses), decomposed by recursive coordinate
+//! bisection (or `--partition slabs`) with a halo exchange each step and the halo refreshes
+//! between its stages.
 //!
 //! Prints, on rank 0, `RESULT case=distributed scene=.. ranks=.. threads=.. particles=..
-//! steps=.. particle_steps_per_s=.. exchange_share=.. bytes_per_rank_step=.. ghosts_per_rank=..
-//! imbalance_max=.. rebalances=..`, and with `--check` also runs the same scene on one rank
+//! steps=.. partition=.. particle_steps_per_s=.. exchange_share=.. bytes_per_rank_step=..
+//! refresh_bytes_per_rank_step=.. refreshes_per_step=.. ghosts_per_rank=.. ghost_fraction_max=..
+//! imbalance_max=.. rebalances=.. peak_rss_max_bytes=.. peak_rss_mean_bytes=..` (the largest
+//! and mean peak resident memory of the ranks' processes), and with `--check` also runs the same scene on one rank
 //! (rank 0, after the distributed run) and compares every particle's state bit for bit
 //! (`bit_identical=true`, or exits with status 1). `--fail-on-rank R` makes rank R fail in the
 //! third step (a user system that reports an error), to show every rank stopping with it.
@@ -24,7 +28,7 @@
 use clap::{Parser, ValueEnum};
 use ecsph::distributed::Communicator;
 use ecsph::prelude::*;
-use ecsph::systems::decomposition::{Decomposition, SlabDecomposition};
+use ecsph::systems::decomposition::{Decomposition, DomainDecomposition, Partitioning};
 use ecsph::validation::dam_break::DamBreak;
 use ecsph::validation::taylor_green::TaylorGreen;
 use ecsph::validation::taylor_green_3d::TaylorGreen3d;
@@ -40,6 +44,14 @@ enum SceneKind {
     DamBreak,
     /// The 3D Taylor-Green vortex, Re 1600 (`n` particles per side of the 2 pi box).
     TaylorGreen3d,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
+enum PartitionKind {
+    /// Recursive coordinate bisection.
+    Bisection,
+    /// Slabs along one axis.
+    Slabs,
 }
 
 #[derive(Parser, Debug, Clone)]
@@ -63,9 +75,15 @@ struct Args {
     /// rayon threads per rank (0: rayon's default).
     #[arg(long, default_value_t = 1)]
     threads: usize,
-    /// Halo depth in kernel supports.
-    #[arg(long, default_value_t = 4.0)]
+    /// The least halo depth in kernel supports (the scene may need more: walls need 2).
+    #[arg(long, default_value_t = 1.0)]
     halo_supports: f64,
+    /// How the ranks divide space.
+    #[arg(long, value_enum, default_value = "bisection")]
+    partition: PartitionKind,
+    /// Slabs along this axis (with `--partition slabs`; default: the longest extent).
+    #[arg(long)]
+    axis: Option<usize>,
     /// Re-balance above this imbalance (max / mean - 1).
     #[arg(long, default_value_t = 0.1)]
     rebalance_above: f64,
@@ -90,7 +108,7 @@ struct Args {
 }
 
 /// The distributed run writes the output; the one-rank reference of `--check` does not.
-fn output(args: &Args, decomposition: &Option<SlabDecomposition>) -> Option<OutputConfig> {
+fn output(args: &Args, decomposition: &Option<DomainDecomposition>) -> Option<OutputConfig> {
     decomposition.as_ref().and(args.out.as_ref()).map(|dir| {
         OutputConfig::new(dir)
             .every_steps(args.every)
@@ -99,7 +117,7 @@ fn output(args: &Args, decomposition: &Option<SlabDecomposition>) -> Option<Outp
 }
 
 fn add<D: Dim>(
-    d: Option<SlabDecomposition>,
+    d: Option<DomainDecomposition>,
 ) -> impl FnOnce(SimulationBuilder<D>) -> SimulationBuilder<D> {
     move |b| match d {
         Some(d) => b.add_plugin(d),
@@ -107,7 +125,7 @@ fn add<D: Dim>(
     }
 }
 
-fn build_2d(args: &Args, d: Option<SlabDecomposition>) -> SphResult<Simulation<D2>> {
+fn build_2d(args: &Args, d: Option<DomainDecomposition>) -> SphResult<Simulation<D2>> {
     let out = output(args, &d);
     match args.scene {
         SceneKind::DamBreak => DamBreak::wall_impact(0.6, args.n).build_with(out, add(d)),
@@ -120,7 +138,7 @@ fn build_2d(args: &Args, d: Option<SlabDecomposition>) -> SphResult<Simulation<D
     }
 }
 
-fn build_3d(args: &Args, d: Option<SlabDecomposition>) -> SphResult<Simulation<D3>> {
+fn build_3d(args: &Args, d: Option<DomainDecomposition>) -> SphResult<Simulation<D3>> {
     let out = output(args, &d);
     TaylorGreen3d {
         n: args.n,
@@ -158,11 +176,15 @@ fn restart<D: Dim>(sim: &mut Simulation<D>, snapshot: &std::path::Path) -> SphRe
 fn run_rank<D: Dim>(
     args: &Args,
     comm: Arc<dyn Communicator>,
-    build: fn(&Args, Option<SlabDecomposition>) -> SphResult<Simulation<D>>,
+    build: fn(&Args, Option<DomainDecomposition>) -> SphResult<Simulation<D>>,
 ) -> SphResult<Option<(String, bool)>> {
     let ranks = Ranks::from_arc(comm);
     let (me, size) = (ranks.rank(), ranks.size());
-    let decomposition = SlabDecomposition::new(ranks.clone())
+    let decomposition = DomainDecomposition::new(ranks.clone())
+        .partitioning(match args.partition {
+            PartitionKind::Bisection => Partitioning::Bisection,
+            PartitionKind::Slabs => Partitioning::Slabs(args.axis),
+        })
         .halo_supports(args.halo_supports)
         .rebalance_above(args.rebalance_above);
     let mut sim = build(args, Some(decomposition))?;
@@ -183,21 +205,43 @@ fn run_rank<D: Dim>(
     let particles = sim.diagnostics().particles;
     let (seconds_before, _) = exchange_stats(&sim);
     let t0 = Instant::now();
-    let (mut bytes, mut ghosts, mut imbalance) = (0usize, 0usize, 0.0f64);
+    let (mut bytes, mut refresh_bytes, mut ghosts, mut owned, mut imbalance) =
+        (0usize, 0usize, 0usize, 0usize, 0.0f64);
+    let mut refreshes = 0;
     for _ in 0..args.steps {
         sim.step()?;
         let d = sim.world().resource::<Decomposition>();
         bytes += d.bytes_sent;
         ghosts += d.ghosts;
+        owned += d.owned;
         imbalance = imbalance.max(d.imbalance);
+        // The refreshes of the step just done (the exchange reports the step before it).
+        let (b, n) = sim
+            .world()
+            .resource::<ecsph::systems::decomposition::Halo>()
+            .refreshed();
+        refresh_bytes += b;
+        refreshes = n;
     }
     let wall = t0.elapsed().as_secs_f64();
     let (seconds_after, rebalances) = exchange_stats(&sim);
     // Per-rank figures reduced over the ranks: the largest share, the mean bytes and ghosts.
     let steps = args.steps.max(1) as f64;
-    let mut maxima = [(seconds_after - seconds_before) / wall.max(1e-12), wall];
+    let rss = peak_rss_bytes() as f64;
+    let fraction = ghosts as f64 / (owned as f64).max(1.0);
+    let mut maxima = [
+        (seconds_after - seconds_before) / wall.max(1e-12),
+        wall,
+        rss,
+        fraction,
+    ];
     ranks.max(&mut maxima)?;
-    let mut sums = [bytes as f64 / steps, ghosts as f64 / steps];
+    let mut sums = [
+        bytes as f64 / steps,
+        ghosts as f64 / steps,
+        refresh_bytes as f64 / steps,
+        rss,
+    ];
     ranks.sum(&mut sums)?;
     sim.finish()?;
     let state = owned_state(&mut sim);
@@ -212,16 +256,23 @@ fn run_rank<D: Dim>(
     }
     let mut line = format!(
         "RESULT case=distributed scene={:?} ranks={size} threads={} particles={particles} steps={} \
-         particle_steps_per_s={:.4e} exchange_share={:.4} bytes_per_rank_step={:.0} \
-         ghosts_per_rank={:.0} imbalance_max={:.4} rebalances={rebalances}",
+         partition={:?} particle_steps_per_s={:.4e} exchange_share={:.4} \
+         bytes_per_rank_step={:.0} refresh_bytes_per_rank_step={:.0} refreshes_per_step={refreshes} \
+         ghosts_per_rank={:.0} ghost_fraction_max={:.4} imbalance_max={:.4} rebalances={rebalances} \
+         peak_rss_max_bytes={:.0} peak_rss_mean_bytes={:.0}",
         args.scene,
         rayon::current_num_threads(),
         args.steps,
+        args.partition,
         particles as f64 * args.steps as f64 / maxima[1],
         maxima[0],
         sums[0] / size as f64,
+        sums[2] / size as f64,
         sums[1] / size as f64,
+        maxima[3],
         imbalance,
+        maxima[2],
+        sums[3] / size as f64,
     );
     let mut identical = true;
     if args.check {
@@ -268,6 +319,20 @@ fn dispatch(args: &Args, comm: Arc<dyn Communicator>) -> SphResult<Option<(Strin
         SceneKind::TaylorGreen3d => run_rank::<D3>(args, comm, build_3d),
         _ => run_rank::<D2>(args, comm, build_2d),
     }
+}
+
+/// This process's peak resident memory (bytes; `VmHWM` of /proc/self/status, 0 where there
+/// is none). Ranks that are threads of one process share it.
+fn peak_rss_bytes() -> u64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1))
+                .and_then(|kb| kb.parse::<u64>().ok())
+        })
+        .map_or(0, |kb| kb * 1024)
 }
 
 fn exchange_stats<D: Dim>(sim: &Simulation<D>) -> (f64, u64) {

@@ -130,7 +130,8 @@ pub struct NeighbourList<D: Dim> {
     /// `None`: the grid is fitted to the points given.
     pub frame: Option<GridFrame>,
     /// `ghost[d]`: whether the particle at dense index `d` is a [`Ghost`](crate::components::Ghost)
-    /// (another rank's particle; empty when there are none). Written by the neighbour system.
+    /// (another rank's particle; empty when there are none), which has no list of its own
+    /// ([`rebuild_with_ghosts`](Self::rebuild_with_ghosts)).
     pub ghost: Vec<bool>,
     /// Candidate pairs the last build tested (distance computations; the self pairs not
     /// counted): the build's work, against [`pair_count`](Self::pair_count) found.
@@ -573,6 +574,8 @@ struct BuildCtx<'a, D: Dim> {
     r2: f64,
     n: usize,
     half: bool,
+    /// Per dense index: a ghost, which gets no list of its own (empty: none is).
+    ghost: &'a [bool],
 }
 
 /// The half list's window of `i` among `n` particles: `j` is stored with `i` when
@@ -621,6 +624,7 @@ fn build_block<D: Dim, L: Lanes>(ctx: &BuildCtx<'_, D>, b: usize, block: &mut Bl
         r2,
         n,
         half,
+        ghost,
     } = *ctx;
     let Block {
         counts,
@@ -640,6 +644,10 @@ fn build_block<D: Dim, L: Lanes>(ctx: &BuildCtx<'_, D>, b: usize, block: &mut Bl
     // The block's largest `(j - i) mod n` (half build), kept in a register.
     let mut far = 0usize;
     for i in b * BLOCK..((b + 1) * BLOCK).min(n) {
+        if !ghost.is_empty() && ghost[i] {
+            counts.push(0);
+            continue;
+        }
         let pi = positions[i];
         let c = grid.coords(pi, D::N);
         let lc = grid.linear(c) as u32;
@@ -1173,11 +1181,37 @@ impl<D: Dim> NeighbourList<D> {
         domain: &Domain<D>,
         radius: f64,
     ) {
+        self.rebuild_with_ghosts(points, ids, wall, &[], domain, radius);
+    }
+
+    /// [`rebuild_with_walls`](Self::rebuild_with_walls) for a rank of a distributed run:
+    /// `ghost[k]` flags the `k`-th point as a ghost (another rank's particle; empty: none is).
+    /// A ghost appears in the lists of the other points within `R` but gets no list of its
+    /// own: every value it carries is its owner's (the halo refreshes of
+    /// [`crate::systems::decomposition`]), so a pair sum over its neighbourhood, which the
+    /// halo cuts short, would be work thrown away. Full lists only.
+    pub fn rebuild_with_ghosts(
+        &mut self,
+        points: &[D::Vector],
+        ids: &[u64],
+        wall: &[bool],
+        ghost: &[bool],
+        domain: &Domain<D>,
+        radius: f64,
+    ) {
         let n = points.len();
         let half = self.half;
         assert!(
             wall.is_empty() || wall.len() == n,
             "one wall flag per point"
+        );
+        assert!(
+            ghost.is_empty() || ghost.len() == n,
+            "one ghost flag per point"
+        );
+        assert!(
+            !half || !ghost.iter().any(|&g| g),
+            "a half list stores each pair once and cannot leave a ghost without a list"
         );
         self.radius = radius;
         self.domain = domain.clone();
@@ -1301,6 +1335,11 @@ impl<D: Dim> NeighbourList<D> {
             self.wall.resize(n, false);
             gather(&mut self.wall, order, wall);
         }
+        self.ghost.clear();
+        if ghost.iter().any(|&g| g) {
+            self.ghost.resize(n, false);
+            gather(&mut self.ghost, order, ghost);
+        }
 
         // Neighbours per block of dense indices, in parallel; blocks are fixed-size so the
         // concatenation is the same for any number of threads.
@@ -1336,6 +1375,7 @@ impl<D: Dim> NeighbourList<D> {
             r2,
             n,
             half,
+            ghost: &self.ghost,
         };
         let wide = crate::simd::avx2();
         self.blocks

@@ -343,7 +343,7 @@ pub fn find_neighbours<D: Dim>(
         frame.points = count[0] as usize;
         list.frame = Some(frame);
     }
-    list.rebuild_with_walls(points, ids, wall, &domain, radius);
+    list.rebuild_with_ghosts(points, ids, wall, ghost, &domain, radius);
     list.keep_anchor(skinned.is_some());
     if let Some((a, b)) = list.coincident {
         status.fail(SphError::CoincidentParticles {
@@ -375,15 +375,6 @@ pub fn find_neighbours<D: Dim>(
                 dense.0 = d;
             }
         }
-    }
-    list.ghost.clear();
-    if ghost.iter().any(|&g| g) {
-        let mut flags = std::mem::take(&mut list.ghost);
-        flags.resize(ghost.len(), false);
-        for (k, &g) in ghost.iter().enumerate() {
-            flags[list.dense[k] as usize] = g;
-        }
-        list.ghost = flags;
     }
 }
 

@@ -3,22 +3,25 @@
 //!
 //! A distributed run is an ordinary [`Simulation`](crate::simulation::Simulation) on every
 //! rank with two additions: a [`Ranks`] resource (who this rank is and the collective
-//! operations the systems call for global quantities) and the slab decomposition plugin
-//! ([`SlabDecomposition`](crate::systems::decomposition::SlabDecomposition)), whose exchange
-//! system opens every step: particles that crossed a slab face move to their new owner, and
-//! copies of the particles within the halo of each neighbouring slab arrive as
-//! [`Ghost`](crate::components::Ghost) entities. Every other system runs unchanged on owned
-//! and ghost particles alike; the few that reduce over the whole system (the time step, the
-//! neighbour grid's frame, the shifting coefficient, the diagnostics, the output) skip ghosts
-//! and reduce over ranks through [`Ranks`].
+//! operations the systems call for global quantities) and the domain decomposition plugin
+//! ([`DomainDecomposition`](crate::systems::decomposition::DomainDecomposition)), whose
+//! exchange system opens every step: particles that left this rank's part of space move to
+//! their new owner, and copies of the particles within one kernel support of each other
+//! rank's particles arrive as [`Ghost`](crate::components::Ghost) entities, whose fields the
+//! halo refreshes keep equal to their owners' through the step. Every other system runs
+//! unchanged; ghosts have no neighbour list of their own, and the few systems that reduce
+//! over the whole system (the time step, the neighbour grid's frame, the shifting coefficient,
+//! the diagnostics, the output) skip ghosts and reduce over ranks through [`Ranks`].
 //!
 //! What makes a run bit-identical to one rank:
 //! - the neighbour list of a particle is ordered by (cell, particle id) on a cell grid whose
 //!   origin, cell size and cell count are those of the whole system (reduced across ranks),
 //!   so a particle whose neighbours are all present sums them in the same order;
-//! - the halo is deep enough ([`SlabDecomposition::halo_supports`](crate::systems::decomposition::SlabDecomposition::halo_supports) kernel supports) that every
-//!   quantity an owned particle reads in a step (density, pressure, wall values, correction
-//!   coefficients, forces, shifting) was computed from complete neighbourhoods;
+//! - every neighbour of an owned particle is present (the halo is one support deep, more where
+//!   the scene declares it: [`HaloDepth`](crate::systems::decomposition::HaloDepth)), and
+//!   every value a pair sum reads of a ghost is its owner's, computed from the complete
+//!   neighbourhood and copied bit for bit
+//!   ([`decomposition::halo`](crate::systems::decomposition::halo));
 //! - the global quantities that enter the state are maxima and minima, exact in any order.
 //!
 //! Sums that only report (the [`Diagnostics`](crate::resources::Diagnostics)) are reduced in

@@ -31,9 +31,10 @@ use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
 use crate::output::RunMetadata;
 use crate::plugin::{Scene, SphPlugin};
-use crate::resources::{Clock, DensityForm};
+use crate::resources::{Clock, DensityForm, RunStatus};
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
+use crate::systems::decomposition::Halo;
 use crate::systems::gather;
 use crate::systems::shifting::ParticleShifting;
 use crate::with_kernel;
@@ -164,6 +165,8 @@ pub fn continuity_predict<D: Dim>(
     renormalised: Option<Res<RenormalisedDiffusion>>,
     mut fluid: Query<FluidState<D>, (With<Fluid>, Without<Wall>)>,
     walls: Query<(&DenseIndex, &Velocity<D>), (With<Wall>, Without<Fluid>)>,
+    halo: Option<Res<Halo>>,
+    mut status: ResMut<RunStatus>,
     mut scratch: Local<ContinuityScratch<D>>,
 ) {
     let DensityForm::Continuity { delta } = *form else {
@@ -175,6 +178,13 @@ pub fn continuity_predict<D: Dim>(
     grads.clear();
     if diffusion && renormalised.is_some() {
         with_kernel!(kernel.kind, K => renormalised_gradients::<D, K>(&list, kernel.h, state, grads));
+        // The diffusion reads the neighbours' gradients: the ghosts' come from their owners.
+        if let Some(halo) = halo.as_ref().filter(|_| status.error.is_none())
+            && let Err(e) = halo.refresh_vectors(grads)
+        {
+            status.fail(e);
+            return;
+        }
     }
     with_kernel!(kernel.kind, K => continuity_sums::<D, K>(&list, kernel.h, state, diffusion, grads, out));
     let half = 0.5 * clock.dt;

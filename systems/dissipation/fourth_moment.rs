@@ -52,9 +52,10 @@ use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
 use crate::output::{ParticleColumns, RunMetadata};
 use crate::plugin::{Scene, SphPlugin};
-use crate::resources::{WallBoundary, WallSlip};
+use crate::resources::{RunStatus, WallBoundary, WallSlip};
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
+use crate::systems::decomposition::Halo;
 use crate::systems::gather;
 use crate::with_kernel;
 use bevy_ecs::prelude::*;
@@ -349,7 +350,8 @@ fn coefficients<D: Dim, K: Kernel, const NQ: usize, const N8: usize>(
     out.clear();
     out.resize(list.len() * NQ, 0.0);
     let row = |i: usize| -> Option<[f64; NQ]> {
-        if list.is_wall(i) {
+        // A ghost's row is its owner's (the halo refresh that follows).
+        if list.is_wall(i) || list.is_ghost(i) {
             return Some([0.0; NQ]);
         }
         // (Gamma_i, the degree-8 moments, m) summed in list order, two neighbours at a time
@@ -433,6 +435,8 @@ pub fn fourth_moment_correction<D: Dim>(
     boundary: Option<Res<WallBoundary>>,
     particles: Query<(&DenseIndex, &Volume)>,
     mut correction: ResMut<FourthMomentCorrection<D>>,
+    halo: Option<Res<Halo>>,
+    mut status: ResMut<RunStatus>,
     mut volume: Local<Vec<f64>>,
 ) {
     gather(
@@ -444,6 +448,12 @@ pub fn fourth_moment_correction<D: Dim>(
     let correction = &mut *correction;
     correction.singular = with_kernel!(kernel.kind, K => fourth_moment_coefficients::<D, K>(
         &list, kernel.h, &volume, walls_count, &mut correction.coefficients));
+    // The dissipation reads the neighbours' rows: the ghosts' come from their owners.
+    if let Some(halo) = halo.filter(|_| status.error.is_none())
+        && let Err(e) = halo.refresh_rows(&mut correction.coefficients, quartic_count(D::N))
+    {
+        status.fail(e);
+    }
 }
 
 /// Dissipation model `M` with the fourth-moment correction: `M`'s plugin, the

@@ -167,6 +167,8 @@ pub fn corrected_pressure_force<D: Dim>(
     kernel: Res<SmoothingKernel>,
     mut particles: PressureParticles<D>,
     walls: Query<(&DenseIndex, &Pressure, &Volume), (With<Wall>, Without<Fluid>)>,
+    halo: Option<Res<crate::systems::decomposition::Halo>>,
+    mut status: ResMut<crate::resources::RunStatus>,
     mut scratch: Local<CorrectedPressureScratch<D>>,
 ) {
     let CorrectedPressureScratch {
@@ -183,10 +185,15 @@ pub fn corrected_pressure_force<D: Dim>(
             .chain(walls.iter().map(|(d, p, v)| (d.0, (p.0 * v.0 * v.0, v.0)))),
     );
     let pv = &*pv;
-    with_kernel!(kernel.kind, K => {
-        correction_matrices::<D, K>(&list, kernel.h, |j| pv[j].1, correction);
-        corrected_pressure_sums::<D, K>(&list, kernel.h, |j| pv[j].0, correction, force);
-    });
+    with_kernel!(kernel.kind, K => correction_matrices::<D, K>(&list, kernel.h, |j| pv[j].1, correction));
+    // The force reads the neighbours' matrices: the ghosts' come from their owners.
+    if let Some(halo) = halo.filter(|_| status.error.is_none())
+        && let Err(e) = halo.refresh(correction)
+    {
+        status.fail(e);
+        return;
+    }
+    with_kernel!(kernel.kind, K => corrected_pressure_sums::<D, K>(&list, kernel.h, |j| pv[j].0, correction, force));
     add_to_forces(&mut particles, force);
 }
 

@@ -73,6 +73,14 @@ impl<D: Dim> SphPlugin<D> for WallBoundary {
         sim.world_mut()
             .insert_resource(penetration::WallPenetrationCount::default());
         sim.world_mut().init_resource::<work::WallWork>();
+        // Every rank holds every wall particle and extrapolates it from the fluid within one
+        // support of it, which for a wall particle beside the halo lies one support further.
+        crate::systems::decomposition::require_halo_supports(
+            sim.world_mut(),
+            2.0,
+            "walls: a wall particle within one support of an owned particle is extrapolated \
+             from the fluid within one support of it",
+        );
         sim.add_system(SphSystems::Drift, adami2012::move_walls::<D>)
             .add_system(SphSystems::Neighbours, penetration::wall_penetration::<D>)
             .add_system(SphSystems::Walls, adami2012::extrapolate_walls::<D>)

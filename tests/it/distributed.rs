@@ -6,7 +6,7 @@
 //! The same tests over MPI processes: `examples/distributed.rs` under `mpirun` (CI).
 
 use ecsph::prelude::*;
-use ecsph::systems::decomposition::{Carried, Decomposition, SlabDecomposition};
+use ecsph::systems::decomposition::{Carried, Decomposition, DomainDecomposition, HaloDepth};
 use ecsph::validation::dam_break::DamBreak;
 use ecsph::validation::taylor_green::TaylorGreen;
 use std::collections::BTreeMap;
@@ -52,8 +52,8 @@ struct Outcome {
 fn run(
     ranks: usize,
     steps: u64,
-    build: impl Fn(Option<SlabDecomposition>) -> Simulation<D2> + Sync,
-    configure: impl Fn(SlabDecomposition) -> SlabDecomposition + Sync,
+    build: impl Fn(Option<DomainDecomposition>) -> Simulation<D2> + Sync,
+    configure: impl Fn(DomainDecomposition) -> DomainDecomposition + Sync,
 ) -> Outcome {
     if ranks == 0 {
         let mut sim = build(None);
@@ -72,7 +72,7 @@ fn run(
         };
     }
     let parts = ThreadRanks::run(ranks, |comm| {
-        let mut sim = build(Some(configure(SlabDecomposition::new(Ranks::new(comm)))));
+        let mut sim = build(Some(configure(DomainDecomposition::new(Ranks::new(comm)))));
         sim.run_steps(steps).unwrap();
         let d = sim.diagnostics().clone();
         let dec = sim.world().resource::<Decomposition>().clone();
@@ -115,7 +115,7 @@ fn taylor_green() -> TaylorGreen {
     }
 }
 
-fn build_tg(d: Option<SlabDecomposition>) -> Simulation<D2> {
+fn build_tg(d: Option<DomainDecomposition>) -> Simulation<D2> {
     taylor_green()
         .build_with(None, |b| match d {
             Some(d) => b.add_plugin(d),
@@ -128,7 +128,7 @@ fn dam_break() -> DamBreak {
     DamBreak::wall_impact(0.6, 20)
 }
 
-fn build_db(d: Option<SlabDecomposition>) -> Simulation<D2> {
+fn build_db(d: Option<DomainDecomposition>) -> Simulation<D2> {
     dam_break()
         .build_with(None, |b| match d {
             Some(d) => b.add_plugin(d),
@@ -185,7 +185,7 @@ fn taylor_green_on_two_and_three_ranks_is_bit_identical() {
 /// inside the default halo): bit-identical on 2 ranks.
 #[test]
 fn the_kernel_gradient_correction_on_two_ranks_is_bit_identical() {
-    let build = |d: Option<SlabDecomposition>| {
+    let build = |d: Option<DomainDecomposition>| {
         TaylorGreen {
             kernel_correction: true,
             ..taylor_green()
@@ -222,13 +222,13 @@ fn dam_break_on_three_ranks_rebalanced_every_step_is_bit_identical() {
     assert_same(&one, &two, "2 ranks");
 }
 
-/// The test can fail: a halo of one support radius leaves the owned particles near a slab
-/// face with incomplete second- and third-order neighbourhoods, and their state differs.
+/// The test can fail: a halo of half a support leaves owned particles near a cut with some
+/// of their neighbours missing, and their state differs.
 #[test]
-fn a_halo_shallower_than_the_step_is_caught() {
+fn a_halo_shallower_than_one_support_is_caught() {
     let steps = 5;
     let one = run(0, steps, build_tg, |d| d);
-    let shallow = run(2, steps, build_tg, |d| d.halo_supports(1.0));
+    let shallow = run(2, steps, build_half_halo, |d| d.halo_supports(0.5));
     let differing = one
         .state
         .iter()
@@ -236,8 +236,15 @@ fn a_halo_shallower_than_the_step_is_caught() {
         .count();
     assert!(
         differing > 0,
-        "a one-support halo should not reproduce the one-rank run"
+        "a half-support halo should not reproduce the one-rank run"
     );
+}
+
+/// The Taylor-Green scene with the declared halo depth lowered to half a support.
+fn build_half_halo(d: Option<DomainDecomposition>) -> Simulation<D2> {
+    let mut sim = build_tg(d);
+    sim.world_mut().resource_mut::<HaloDepth>().supports = 0.5;
+    sim
 }
 
 /// An error on one rank (a user system that fails on rank 1 only, in the fourth step's
@@ -248,7 +255,7 @@ fn a_failure_on_one_rank_stops_every_rank() {
     let results = ThreadRanks::run(3, |comm| {
         let ranks = Ranks::new(comm);
         let me = ranks.rank();
-        let mut sim = build_db(Some(SlabDecomposition::new(ranks).axis(0)));
+        let mut sim = build_db(Some(DomainDecomposition::new(ranks).axis(0)));
         sim.run_steps(3).unwrap();
         if me == 1 {
             sim.add_systems(SphSystems::Density, |mut status: ResMut<RunStatus>| {
@@ -293,7 +300,7 @@ fn a_two_rank_snapshot_restarts_on_three_ranks_and_on_one() {
     };
     std::fs::create_dir_all(&dir).unwrap();
     ThreadRanks::run(2, |comm| {
-        let d = SlabDecomposition::new(Ranks::new(comm));
+        let d = DomainDecomposition::new(Ranks::new(comm));
         let mut sim = taylor_green()
             .build_with(Some(out()), |b| b.add_plugin(d))
             .unwrap();
@@ -413,7 +420,7 @@ fn carried_components_travel_with_their_particles() {
     );
     assert_same(&one, &many, "3 ranks, carried components");
     let counts = ThreadRanks::run(3, |comm| {
-        let d = SlabDecomposition::new(Ranks::new(comm))
+        let d = DomainDecomposition::new(Ranks::new(comm))
             .axis(0)
             .rebalance_above(0.0)
             .carry::<Tracer>()
@@ -449,7 +456,7 @@ fn carried_components_travel_with_their_particles() {
     );
     // Not named: every particle that arrived on another rank, and every ghost, lacks it.
     let missing = ThreadRanks::run(2, |comm| {
-        let d = SlabDecomposition::new(Ranks::new(comm))
+        let d = DomainDecomposition::new(Ranks::new(comm))
             .axis(0)
             .rebalance_above(0.0);
         let mut sim = label(build_db(Some(d)));
@@ -473,7 +480,7 @@ fn a_stop_asked_of_one_rank_stops_every_rank_after_the_same_step() {
         let stop = StopRequest::new();
         let mut sim = dam_break()
             .build_with(None, |b| {
-                b.add_plugin(SlabDecomposition::new(ranks).axis(0))
+                b.add_plugin(DomainDecomposition::new(ranks).axis(0))
                     .stop_on(stop.clone())
             })
             .unwrap();
