@@ -506,3 +506,132 @@ fn a_stop_asked_of_one_rank_stops_every_rank_after_the_same_step() {
         }
     }
 }
+
+/// Recursive coordinate bisection on 4 ranks cuts the periodic square along both axes; the
+/// state is the one-rank state bit for bit, each rank's halo is one support deep (its ghosts
+/// fill the band of width `R` around its 48 x 48 part, within the density fluctuations of the
+/// packed start), and the ghost entities are kept from step to step (only the change in
+/// their number is spawned or despawned).
+#[test]
+fn bisection_on_four_ranks_is_bit_identical_with_a_one_support_halo() {
+    let steps = 20;
+    let one = run(0, steps, build_tg, |d| d);
+    let parts = ThreadRanks::run(4, |comm| {
+        let mut sim = build_tg(Some(DomainDecomposition::new(Ranks::new(comm))));
+        let mut churn = 0;
+        for _ in 0..steps {
+            sim.step().unwrap();
+            let d = sim.world().resource::<Decomposition>();
+            churn = churn.max(d.ghosts_spawned + d.ghosts_despawned);
+        }
+        let d = sim.world().resource::<Decomposition>().clone();
+        (owned_state(&mut sim), d, churn)
+    });
+    let mut state = State::new();
+    for (part, ..) in &parts {
+        state.extend(part.iter().map(|(k, v)| (*k, *v)));
+    }
+    assert_eq!(state, one.state, "4 ranks by bisection");
+    let axes: std::collections::BTreeSet<usize> =
+        parts[0].1.partition.cuts.iter().map(|c| c.axis).collect();
+    assert_eq!(
+        axes.len(),
+        2,
+        "cuts along both axes: {:?}",
+        parts[0].1.partition
+    );
+    // In units of dx: the part's side L = 48, the support R = 2 h = 4 dx.
+    let (side, r) = (48.0, 4.0);
+    let band = |w: f64| 4.0 * side * w + std::f64::consts::PI * w * w;
+    for (rank, (_, d, churn)) in parts.iter().enumerate() {
+        let ghosts = d.ghosts as f64;
+        assert!(
+            ghosts >= 0.9 * band(r - 1.0) && ghosts <= 1.1 * band(r),
+            "rank {rank}: {ghosts} ghosts, a band of one support holds {:.0}",
+            band(r)
+        );
+        assert!(
+            *churn * 10 <= d.ghosts,
+            "rank {rank}: {churn} ghosts spawned or despawned of {}",
+            d.ghosts
+        );
+    }
+}
+
+/// Per particle id: the bits of r, u, s, rho (3D).
+fn owned_state_3d(sim: &mut Simulation<D3>) -> BTreeMap<u64, [u64; 8]> {
+    let world = sim.world_mut();
+    world
+        .query_filtered::<(
+            &ParticleId,
+            &Position<D3>,
+            &Velocity<D3>,
+            &Entropy,
+            &Density,
+        ), (With<Fluid>, Without<Ghost>)>()
+        .iter(world)
+        .map(|(id, r, u, s, rho)| {
+            (
+                id.0,
+                [r.0.x, r.0.y, r.0.z, u.0.x, u.0.y, u.0.z, s.0, rho.0].map(f64::to_bits),
+            )
+        })
+        .collect()
+}
+
+/// The 3D Taylor-Green vortex with shifting and the entropy equation on 2, 3 and 4 ranks by
+/// bisection and on 2 ranks in slabs: the one-rank state bit for bit.
+#[test]
+fn taylor_green_3d_by_bisection_and_in_slabs_is_bit_identical() {
+    use ecsph::systems::decomposition::Partitioning;
+    use ecsph::validation::taylor_green_3d::TaylorGreen3d;
+    let scene = TaylorGreen3d {
+        n: 16,
+        relax_iterations: 10,
+        shifting: Some(ParticleShifting::default()),
+        ..TaylorGreen3d::default()
+    };
+    let build = |d: Option<DomainDecomposition>| {
+        scene
+            .build_with(None, |b| match d {
+                Some(d) => b.add_plugin(d),
+                None => b,
+            })
+            .unwrap()
+    };
+    let steps = 10;
+    let mut one = build(None);
+    one.run_steps(steps).unwrap();
+    let one = owned_state_3d(&mut one);
+    for (ranks, how) in [
+        (2, Partitioning::Bisection),
+        (3, Partitioning::Bisection),
+        (4, Partitioning::Bisection),
+        (2, Partitioning::Slabs(Some(2))),
+    ] {
+        let parts = ThreadRanks::run(ranks, |comm| {
+            let mut sim = build(Some(
+                DomainDecomposition::new(Ranks::new(comm)).partitioning(how),
+            ));
+            sim.run_steps(steps).unwrap();
+            (
+                owned_state_3d(&mut sim),
+                sim.world().resource::<Decomposition>().ghosts,
+            )
+        });
+        assert!(parts.iter().all(|p| p.1 > 0));
+        let mut many = BTreeMap::new();
+        for (part, _) in parts {
+            many.extend(part);
+        }
+        assert_eq!(many.len(), one.len(), "{ranks} ranks, {how:?}");
+        let differing = one
+            .iter()
+            .filter(|(id, s)| many.get(*id) != Some(*s))
+            .count();
+        assert_eq!(
+            differing, 0,
+            "{ranks} ranks, {how:?}: particles that differ"
+        );
+    }
+}
