@@ -7,7 +7,7 @@
 //!
 //! Prints, on rank 0, `RESULT case=distributed scene=.. ranks=.. threads=.. particles=..
 //! steps=.. partition=.. particle_steps_per_s=.. exchange_share=.. bytes_per_rank_step=..
-//! refresh_bytes_per_rank_step=.. refreshes_per_step=.. ghosts_per_rank=.. ghost_fraction_max=..
+//! refresh_bytes_per_rank_step=.. refreshes_per_step=.. collectives_per_step=.. ghosts_per_rank=.. ghost_fraction_max=..
 //! imbalance_max=.. rebalances=.. peak_rss_max_bytes=.. peak_rss_mean_bytes=..` (the largest
 //! and mean peak resident memory of the ranks' processes), and with `--check` also runs the same scene on one rank
 //! (rank 0, after the distributed run) and compares every particle's state bit for bit
@@ -204,6 +204,7 @@ fn run_rank<D: Dim>(
     }
     let particles = sim.diagnostics().particles;
     let (seconds_before, _) = exchange_stats(&sim);
+    let calls_before = ranks.collectives();
     let t0 = Instant::now();
     let (mut bytes, mut refresh_bytes, mut ghosts, mut owned, mut imbalance) =
         (0usize, 0usize, 0usize, 0usize, 0.0f64);
@@ -224,6 +225,7 @@ fn run_rank<D: Dim>(
         refreshes = n;
     }
     let wall = t0.elapsed().as_secs_f64();
+    let collectives = (ranks.collectives() - calls_before) as f64 / args.steps.max(1) as f64;
     let (seconds_after, rebalances) = exchange_stats(&sim);
     // Per-rank figures reduced over the ranks: the largest share, the mean bytes and ghosts.
     let steps = args.steps.max(1) as f64;
@@ -258,6 +260,7 @@ fn run_rank<D: Dim>(
         "RESULT case=distributed scene={:?} ranks={size} threads={} particles={particles} steps={} \
          partition={:?} particle_steps_per_s={:.4e} exchange_share={:.4} \
          bytes_per_rank_step={:.0} refresh_bytes_per_rank_step={:.0} refreshes_per_step={refreshes} \
+         collectives_per_step={collectives:.1} \
          ghosts_per_rank={:.0} ghost_fraction_max={:.4} imbalance_max={:.4} rebalances={rebalances} \
          peak_rss_max_bytes={:.0} peak_rss_mean_bytes={:.0}",
         args.scene,

@@ -51,7 +51,7 @@ use crate::error::{SphError, SphResult};
 use crate::stop::StopReason;
 use bevy_ecs::prelude::Resource;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 /// The transport under [`Ranks`]: point-to-all exchanges of bytes between the ranks of one
 /// run. Every call is collective: all ranks make the same calls in the same order.
@@ -133,6 +133,8 @@ pub struct Ranks {
     /// Set when an agreement of this step found a failure, so that the step's closing
     /// agreement is not made twice.
     agreed_failure: Arc<AtomicBool>,
+    /// Collective calls of the communicator so far (agreements included).
+    calls: Arc<AtomicU64>,
 }
 
 impl std::fmt::Debug for Ranks {
@@ -155,7 +157,18 @@ impl Ranks {
         Self {
             comm,
             agreed_failure: Arc::new(AtomicBool::new(false)),
+            calls: Arc::new(AtomicU64::new(0)),
         }
+    }
+
+    /// The collective calls this rank has made of its communicator (each failure agreement
+    /// and each operation one; the latency term of a scaling model).
+    pub fn collectives(&self) -> u64 {
+        self.calls.load(Ordering::Relaxed)
+    }
+
+    fn count(&self, calls: u64) {
+        self.calls.fetch_add(calls, Ordering::Relaxed);
     }
 
     /// This rank.
@@ -173,9 +186,11 @@ impl Ranks {
     fn agree(&self, local: Option<&SphError>) -> SphResult<()> {
         let mut flag = [if local.is_some() { 1.0 } else { 0.0 }];
         self.comm.all_max(&mut flag);
+        self.count(1);
         if flag[0] == 0.0 {
             return Ok(());
         }
+        self.count(1);
         self.agreed_failure.store(true, Ordering::SeqCst);
         let message = local.map(|e| e.to_string()).unwrap_or_default();
         let all = self.comm.all_gather(message.as_bytes());
@@ -196,6 +211,7 @@ impl Ranks {
     pub fn max(&self, values: &mut [f64]) -> SphResult<()> {
         self.agree(None)?;
         self.comm.all_max(values);
+        self.count(1);
         Ok(())
     }
 
@@ -203,18 +219,21 @@ impl Ranks {
     pub fn sum(&self, values: &mut [f64]) -> SphResult<()> {
         self.agree(None)?;
         self.comm.all_sum(values);
+        self.count(1);
         Ok(())
     }
 
     /// Sends `send[q]` to rank `q`; returns what each rank sent here, by source.
     pub fn all_to_all(&self, send: Vec<Vec<u8>>) -> SphResult<Vec<Vec<u8>>> {
         self.agree(None)?;
+        self.count(1);
         Ok(self.comm.all_to_all(send))
     }
 
     /// Every rank's `data`, by rank.
     pub fn all_gather(&self, data: &[u8]) -> SphResult<Vec<Vec<u8>>> {
         self.agree(None)?;
+        self.count(1);
         Ok(self.comm.all_gather(data))
     }
 
@@ -244,6 +263,7 @@ impl Ranks {
     /// was asked. The same answer on every rank.
     pub fn agree_stop(&self, local: Option<StopReason>) -> Option<(usize, StopReason)> {
         // 0: none; 1: a request; 2 + n: signal n.
+        self.count(1);
         let code = match local {
             None => 0.0,
             Some(StopReason::Requested) => 1.0,

@@ -340,6 +340,37 @@ fn a_two_rank_snapshot_restarts_on_three_ranks_and_on_one() {
         |d| d,
     );
     assert_same(&reference, &one, "restarted on 1 rank");
+    // A set with a rank's file missing, or with a file of another step under a rank's name,
+    // is refused with the file named: nothing is silently lost.
+    let second = dir.join(format!("particles/step-{first:012}.r0001.parquet"));
+    let kept = dir.join("kept.parquet");
+    std::fs::rename(&second, &kept).unwrap();
+    let refused = |what: &str, file: &std::path::Path| {
+        let mut sim = build_tg(None);
+        sim.despawn_fluid();
+        match sim.restart_from(&snapshot) {
+            Err(SphError::Restart { path, reason }) => {
+                assert!(
+                    path.ends_with(file.file_name().unwrap().to_str().unwrap()),
+                    "{what}: {path}"
+                );
+                reason
+            }
+            other => panic!("{what}: {other:?}"),
+        }
+    };
+    let reason = refused("a missing rank", &second);
+    assert!(
+        reason.contains("rank 1") && reason.contains("missing"),
+        "{reason}"
+    );
+    let other_step = dir.join(format!("particles/step-{:012}.r0001.parquet", 0));
+    std::fs::copy(&other_step, &second).unwrap();
+    let reason = refused("another step's file", &second);
+    assert!(
+        reason.contains("step") && reason.contains("differs"),
+        "{reason}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -634,4 +665,51 @@ fn taylor_green_3d_by_bisection_and_in_slabs_is_bit_identical() {
             "{ranks} ranks, {how:?}: particles that differ"
         );
     }
+}
+
+/// More ranks than useful: a 6 x 6 lattice filling a periodic box, cut among 40 ranks,
+/// leaves ranks without a particle; they take part in every collective with nothing to send,
+/// and the run is the one-rank run bit for bit.
+#[test]
+fn ranks_without_particles_run_along() {
+    let n = 6;
+    let dx = 1.0 / n as f64;
+    let build = |d: Option<DomainDecomposition>| {
+        let mut b = Simulation::<D2>::builder()
+            .domain(Domain::periodic(DVec2::ZERO, DVec2::splat(1.0)))
+            .kernel(KernelKind::WendlandC2, 1.3 * dx)
+            .scheme(Colagrossi2017::new(
+                WeaklyCompressible::linear(1.0, 10.0),
+                0.01,
+            ));
+        if let Some(d) = d {
+            b = b.add_plugin(d);
+        }
+        let mut sim = b.build().unwrap();
+        let lattice = ecsph::scene::lattice::<D2>([n, n, 1], dx);
+        let tau = 2.0 * std::f64::consts::PI;
+        sim.spawn_fluid(&lattice, dx, |r| DVec2::new(0.01 * (tau * r.y).sin(), 0.0));
+        sim.initialize().unwrap();
+        sim
+    };
+    let steps = 10;
+    let one = run(0, steps, build, |d| d);
+    let parts = ThreadRanks::run(40, |comm| {
+        let mut sim = build(Some(DomainDecomposition::new(Ranks::new(comm))));
+        sim.run_steps(steps).unwrap();
+        (
+            owned_state(&mut sim),
+            sim.world().resource::<Decomposition>().owned,
+        )
+    });
+    assert!(
+        parts.iter().any(|p| p.1 == 0),
+        "some rank should hold nothing"
+    );
+    let mut many = State::new();
+    for (part, _) in parts {
+        many.extend(part);
+    }
+    assert_eq!(many.len(), n * n);
+    assert_eq!(many, one.state);
 }

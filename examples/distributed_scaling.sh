@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# The scaling table of BENCHMARKS.md ("Distributed runs"): ranks x rayon threads on the 2D and
+# 3D Taylor-Green vortex, each configuration a separate `mpirun`, the configurations
+# alternated `REPS` times so that a shared host's drift hits them alike; then the ghost
+# fractions on 8 oversubscribed ranks. Prints the example's `RESULT` lines.
+#
+#   cargo build --release --features mpi,studies --example distributed
+#   examples/distributed_scaling.sh [REPS]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+reps="${1:-3}"
+bin=target/release/examples/distributed
+run() { mpirun -n "$1" "$bin" --threads "$2" "${@:3}" | grep '^RESULT'; }
+for rep in $(seq "$reps"); do
+    for cfg in "1 1" "2 1" "1 2"; do
+        set -- $cfg
+        run "$1" "$2" --scene taylor-green3d --n 64 --relax 20 --steps 30
+        run "$1" "$2" --scene taylor-green --n 1000 --relax 20 --steps 30
+    done
+done
+# Ghosts per owned particle on 8 ranks (oversubscribed: the rates mean nothing here).
+run 8 1 --scene taylor-green3d --n 64 --relax 20 --steps 2
+run 8 1 --scene taylor-green3d --n 64 --relax 20 --steps 2 --partition slabs
