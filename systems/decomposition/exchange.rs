@@ -403,8 +403,8 @@ impl Bounds {
     /// periodic ones): which ranks can share a halo at all.
     fn gap(&self, other: &Bounds, periods: &[Option<f64>; 3], n: usize) -> f64 {
         let mut d2: f64 = 0.0;
-        for k in 0..n {
-            if periods[k].is_none() {
+        for (k, period) in periods.iter().enumerate().take(n) {
+            if period.is_none() {
                 let g = (other.lower[k] - self.upper[k])
                     .max(self.lower[k] - other.upper[k])
                     .max(0.0);
