@@ -19,6 +19,8 @@
 
 use bevy_ecs::prelude::*;
 use bevy_ecs::system::SystemId;
+mod common;
+
 use clap::Parser;
 use ecsph::dim::{D2, D3, Dim};
 use ecsph::prelude::*;
@@ -1116,13 +1118,7 @@ fn current_rss() -> Option<u64> {
 }
 
 fn rss_field(field: &str) -> Option<u64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with(field))?;
-    line.split_whitespace()
-        .nth(1)?
-        .parse::<u64>()
-        .ok()
-        .map(|kb| kb * 1024)
+    common::proc_status_bytes(field)
 }
 
 /// The gathers the fused pass (`pressure_and_dissipation`) makes before its pair loop, on

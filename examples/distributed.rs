@@ -7,12 +7,14 @@
 //!
 //! Prints, on rank 0, `RESULT case=distributed scene=.. ranks=.. threads=.. particles=..
 //! steps=.. partition=.. particle_steps_per_s=.. exchange_share=.. bytes_per_rank_step=..
-//! refresh_bytes_per_rank_step=.. refreshes_per_step=.. collectives_per_step=.. ghosts_per_rank=.. ghost_fraction_max=..
-//! imbalance_max=.. rebalances=.. peak_rss_max_bytes=.. peak_rss_mean_bytes=..` (the largest
-//! and mean peak resident memory of the ranks' processes), and with `--check` also runs the same scene on one rank
-//! (rank 0, after the distributed run) and compares every particle's state bit for bit
-//! (`bit_identical=true`, or exits with status 1). `--fail-on-rank R` makes rank R fail in the
-//! third step (a user system that reports an error), to show every rank stopping with it.
+//! refresh_bytes_per_rank_step=.. refreshes_per_step=.. collectives_per_step=..
+//! ghosts_per_rank=.. ghost_fraction_max=.. imbalance_max=.. rebalances=..
+//! peak_rss_max_bytes=.. peak_rss_mean_bytes=..` (the largest and mean peak resident memory
+//! of the ranks' processes), and with `--check` also runs the same scene on one rank (rank 0,
+//! after the distributed run) and compares every particle's state and the clock bit for bit
+//! (`bit_identical=true time_identical=true`, or exits with status 1). `--fail-on-rank R`
+//! makes rank R fail in the third step (a user system that reports an error), to show every
+//! rank stopping with it.
 //! `--restart-from SNAPSHOT` continues a snapshot written by a run on any number of ranks;
 //! with `--check` the one-rank reference runs uninterrupted from the start to the same step.
 //!
@@ -24,6 +26,8 @@
 //! mpirun -n 3 target/release/examples/distributed --steps 20 --check \
 //!     --restart-from out/tg/particles/step-000000000030.r0000.parquet
 //! ```
+
+mod common;
 
 use clap::{Parser, ValueEnum};
 use ecsph::distributed::Communicator;
@@ -229,7 +233,8 @@ fn run_rank<D: Dim>(
     let (seconds_after, rebalances) = exchange_stats(&sim);
     // Per-rank figures reduced over the ranks: the largest share, the mean bytes and ghosts.
     let steps = args.steps.max(1) as f64;
-    let rss = peak_rss_bytes() as f64;
+    // Ranks that are threads of one process share its peak.
+    let rss = common::proc_status_bytes("VmHWM:").unwrap_or(0) as f64;
     let fraction = ghosts as f64 / (owned as f64).max(1.0);
     let mut maxima = [
         (seconds_after - seconds_before) / wall.max(1e-12),
@@ -308,10 +313,12 @@ fn run_rank<D: Dim>(
                 merged.len()
             );
         }
-        identical = differing == 0;
+        let same_time = one.clock().time.to_bits() == sim.clock().time.to_bits();
+        // The check fails on a differing particle or a differing clock.
+        identical = differing == 0 && same_time;
         line.push_str(&format!(
-            " bit_identical={identical} differing={differing} time_identical={}",
-            one.clock().time.to_bits() == sim.clock().time.to_bits()
+            " bit_identical={} differing={differing} time_identical={same_time}",
+            differing == 0
         ));
     }
     Ok(Some((line, identical)))
@@ -322,20 +329,6 @@ fn dispatch(args: &Args, comm: Arc<dyn Communicator>) -> SphResult<Option<(Strin
         SceneKind::TaylorGreen3d => run_rank::<D3>(args, comm, build_3d),
         _ => run_rank::<D2>(args, comm, build_2d),
     }
-}
-
-/// This process's peak resident memory (bytes; `VmHWM` of /proc/self/status, 0 where there
-/// is none). Ranks that are threads of one process share it.
-fn peak_rss_bytes() -> u64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("VmHWM:"))
-                .and_then(|l| l.split_whitespace().nth(1))
-                .and_then(|kb| kb.parse::<u64>().ok())
-        })
-        .map_or(0, |kb| kb * 1024)
 }
 
 fn exchange_stats<D: Dim>(sim: &Simulation<D>) -> (f64, u64) {

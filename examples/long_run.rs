@@ -9,6 +9,8 @@
 //! ```
 //! Reads `VmRSS` from `/proc/self/status` (Linux).
 
+mod common;
+
 use clap::Parser;
 use ecsph::prelude::*;
 
@@ -30,14 +32,7 @@ struct Args {
 
 /// Resident set size (bytes), from `/proc/self/status`.
 fn rss() -> u64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("VmRSS:"))
-                .and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
-        })
-        .map_or(0, |kb| kb * 1024)
+    common::proc_status_bytes("VmRSS:").unwrap_or(0)
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {

@@ -6,7 +6,7 @@
 //! |---|---|---|---|
 //! | `Drift` | [`integrate::kick_drift`]; [`walls::adami2012::move_walls`], [`density::molteni_colagrossi2009::continuity_predict`] | [`core::Core`]; walls, continuity | first half kick, drift, velocity/entropy prediction |
 //! | `Kinematics` | [`walls::motion::prescribe_wall_motion`] | [`walls::motion::PrescribedMotion`] | rigid wall motion, `a_w` of Adami et al. 2012 eq. 27 |
-//! | `Exchange` | [`decomposition::exchange`] | [`decomposition::DomainDecomposition`] | distributed runs: migration and halo |
+//! | `Exchange` | [`decomposition::exchange`] (and the halo refreshes between the sets, [`decomposition::HaloRefresh`]) | [`decomposition::DomainDecomposition`] | distributed runs: migration and halo |
 //! | `Neighbours` | [`neighbours::find_neighbours`] | [`core::Core`] (each pair once: [`neighbours::HalfPairLoops`]; a Verlet skin: [`neighbours::NeighbourSkin`]) | cell list, CSR pairs |
 //! | `Density` | [`density::summation_density`] or [`density::molteni_colagrossi2009::continuity_density`] | [`density::SummationDensity`] (default), [`density::molteni_colagrossi2009::ContinuityDensity`] | II.13, II.16; d/dt of II.13 |
 //! | `Eos` | [`eos::equation_of_state`] | [`eos::EosPlugin`] | II.3, II.4 |

@@ -233,3 +233,15 @@ pub fn exit(result: Result<(), Box<dyn std::error::Error>>) -> std::process::Exi
         }
     }
 }
+
+/// A memory figure of this process from `/proc/self/status` (bytes): `field` is `"VmHWM:"`
+/// (the peak resident set) or `"VmRSS:"` (the current one); `None` where there is no such file.
+pub fn proc_status_bytes(field: &str) -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with(field))?;
+    line.split_whitespace()
+        .nth(1)?
+        .parse::<u64>()
+        .ok()
+        .map(|kb| kb * 1024)
+}

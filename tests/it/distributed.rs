@@ -11,25 +11,26 @@ use ecsph::validation::dam_break::DamBreak;
 use ecsph::validation::taylor_green::TaylorGreen;
 use std::collections::BTreeMap;
 
-/// Per particle id: the bits of x, y, vx, vy, s, rho.
-type State = BTreeMap<u64, [u64; 6]>;
+/// Per particle id: the bits of r, u, s, rho.
+type State = BTreeMap<u64, Vec<u64>>;
 
-fn owned_state(sim: &mut Simulation<D2>) -> State {
+fn owned_state<D: Dim>(sim: &mut Simulation<D>) -> State {
+    use ecsph::dim::Vector;
     let world = sim.world_mut();
     world
         .query_filtered::<(
             &ParticleId,
-            &Position<D2>,
-            &Velocity<D2>,
+            &Position<D>,
+            &Velocity<D>,
             &Entropy,
             &Density,
         ), (With<Fluid>, Without<Ghost>)>()
         .iter(world)
         .map(|(id, r, u, s, rho)| {
-            (
-                id.0,
-                [r.0.x, r.0.y, u.0.x, u.0.y, s.0, rho.0].map(f64::to_bits),
-            )
+            let mut bits: Vec<u64> = (0..D::N).map(|k| r.0.get(k).to_bits()).collect();
+            bits.extend((0..D::N).map(|k| u.0.get(k).to_bits()));
+            bits.extend([s.0.to_bits(), rho.0.to_bits()]);
+            (id.0, bits)
         })
         .collect()
 }
@@ -81,7 +82,10 @@ fn run(
     let mut state = State::new();
     for (part, ..) in &parts {
         for (id, s) in part {
-            assert!(state.insert(*id, *s).is_none(), "particle {id} owned twice");
+            assert!(
+                state.insert(*id, s.clone()).is_none(),
+                "particle {id} owned twice"
+            );
         }
     }
     let (_, time, d, _) = &parts[0];
@@ -560,7 +564,7 @@ fn bisection_on_four_ranks_is_bit_identical_with_a_one_support_halo() {
     });
     let mut state = State::new();
     for (part, ..) in &parts {
-        state.extend(part.iter().map(|(k, v)| (*k, *v)));
+        state.extend(part.iter().map(|(k, v)| (*k, v.clone())));
     }
     assert_eq!(state, one.state, "4 ranks by bisection");
     let axes: std::collections::BTreeSet<usize> =
@@ -589,27 +593,6 @@ fn bisection_on_four_ranks_is_bit_identical_with_a_one_support_halo() {
     }
 }
 
-/// Per particle id: the bits of r, u, s, rho (3D).
-fn owned_state_3d(sim: &mut Simulation<D3>) -> BTreeMap<u64, [u64; 8]> {
-    let world = sim.world_mut();
-    world
-        .query_filtered::<(
-            &ParticleId,
-            &Position<D3>,
-            &Velocity<D3>,
-            &Entropy,
-            &Density,
-        ), (With<Fluid>, Without<Ghost>)>()
-        .iter(world)
-        .map(|(id, r, u, s, rho)| {
-            (
-                id.0,
-                [r.0.x, r.0.y, r.0.z, u.0.x, u.0.y, u.0.z, s.0, rho.0].map(f64::to_bits),
-            )
-        })
-        .collect()
-}
-
 /// The 3D Taylor-Green vortex with shifting and the entropy equation on 2, 3 and 4 ranks by
 /// bisection and on 2 ranks in slabs: the one-rank state bit for bit.
 #[test]
@@ -633,7 +616,7 @@ fn taylor_green_3d_by_bisection_and_in_slabs_is_bit_identical() {
     let steps = 10;
     let mut one = build(None);
     one.run_steps(steps).unwrap();
-    let one = owned_state_3d(&mut one);
+    let one = owned_state(&mut one);
     for (ranks, how) in [
         (2, Partitioning::Bisection),
         (3, Partitioning::Bisection),
@@ -646,7 +629,7 @@ fn taylor_green_3d_by_bisection_and_in_slabs_is_bit_identical() {
             ));
             sim.run_steps(steps).unwrap();
             (
-                owned_state_3d(&mut sim),
+                owned_state(&mut sim),
                 sim.world().resource::<Decomposition>().ghosts,
             )
         });
