@@ -51,6 +51,7 @@ pub mod prelude {
     pub use crate::stop::{StopOnSignals, StopReason, StopRequest};
     pub use crate::systems::body_force::body_force;
     pub use crate::systems::checks::StabilityChecks;
+    pub use crate::systems::decomposition::{DomainDecomposition, Partitioning};
     pub use crate::systems::density::antuono2010::Antuono2010;
     pub use crate::systems::density::molteni_colagrossi2009::ContinuityDensity;
     pub use crate::systems::density::summation_density;

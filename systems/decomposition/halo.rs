@@ -8,10 +8,12 @@
 //! the complete neighbourhood. The exchange sends the integrator state; after that, a system
 //! that computes a per-particle value from neighbour sums, which a later pair sum reads of its
 //! neighbours, refreshes it on the ghosts before that sum:
-//! - a component: [`refresh_ghosts::<C>`](refresh_ghosts) in a [`HaloRefresh`] set (the
-//!   decomposition plugin places the refreshes of the built-in stages: density and volume
-//!   after the density, force and entropy rate before the kick, position and velocity after
-//!   the shifting);
+//! - a component: [`refresh_ghosts::<C>`](refresh_ghosts), added right after the system that
+//!   computes it, in the same set (`sim.add_system(SphSystems::Density, my_value)
+//!   .add_system(SphSystems::Density, refresh_ghosts::<MyValue>)`; the density plugins do so
+//!   for the density and volume), or in a [`HaloRefresh`] set, which follows a whole set (the
+//!   decomposition plugin's: force and entropy rate before the kick, position and velocity
+//!   after the shifting);
 //! - a per-particle array in dense order, from inside the system that computed it:
 //!   [`Halo::refresh`] or [`Halo::refresh_rows`] (the fourth-moment coefficients, the
 //!   kernel-gradient correction matrices).

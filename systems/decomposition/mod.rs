@@ -23,12 +23,13 @@
 //! # One support deep
 //! A ghost gets no neighbour list of its own, so a halo one support `R` deep holds every
 //! neighbour of every owned particle, and nothing else is computed on it: the values a later
-//! pair sum reads of a neighbour are refreshed on the ghosts from their owners between the
-//! stages ([`HaloRefresh`]): the density and volume after the density, the force and entropy
+//! pair sum reads of a neighbour are refreshed on the ghosts from their owners: the density
+//! and volume right after the density system (by the density plugins), the force and entropy
 //! rate before the kick (so that the ghosts' kick and next drift are their owners'), and the
-//! position and velocity after the shifting; per-particle arrays of a method (the
-//! fourth-moment coefficients, the kernel-gradient correction) are refreshed by the system
-//! that computes them ([`Halo::refresh`]). A scene whose step chains pair sums without a
+//! position and velocity after the shifting (these two [`HaloRefresh`] sets, by this plugin);
+//! per-particle arrays of a method (the fourth-moment coefficients, the kernel-gradient
+//! correction, the density diffusion's gradients) are refreshed by the system that computes
+//! them ([`Halo::refresh`]). A scene whose step chains pair sums without a
 //! refresh between them declares a deeper halo ([`require_halo_supports`]): the walls,
 //! which every rank holds and extrapolates from the fluid around each wall particle, need
 //! two.
@@ -53,7 +54,7 @@ pub use halo::{
 };
 pub use partition::{Partition, Partitioning};
 
-use crate::components::{Density, EntropyRate, Force, Position, Velocity, Volume};
+use crate::components::{EntropyRate, Force, Position, Velocity};
 use crate::dim::Dim;
 use crate::distributed::Ranks;
 use crate::error::{SphError, SphResult};
@@ -232,9 +233,8 @@ impl DomainDecomposition {
 
 /// The sets of a step after which the plugin refreshes ghosts, each with the set that
 /// follows it.
-const REFRESH_POINTS: [(SphSystems, SphSystems); 4] = [
+const REFRESH_POINTS: [(SphSystems, SphSystems); 3] = [
     (SphSystems::Neighbours, SphSystems::Density),
-    (SphSystems::Density, SphSystems::Eos),
     (SphSystems::Entropy, SphSystems::Kick),
     (SphSystems::Shifting, SphSystems::Timestep),
 ];
@@ -315,11 +315,6 @@ impl<D: Dim> SphPlugin<D> for DomainDecomposition {
             schedule.configure_sets(HaloRefresh(set).after(set).before(next).run_if(healthy));
         }
         schedule.add_systems(index_halo.in_set(HaloRefresh(SphSystems::Neighbours)));
-        schedule.add_systems(
-            (refresh_ghosts::<Density>, refresh_ghosts::<Volume>)
-                .chain()
-                .in_set(HaloRefresh(SphSystems::Density)),
-        );
         schedule.add_systems(
             (refresh_ghosts::<Force<D>>, refresh_ghosts::<EntropyRate>)
                 .chain()
