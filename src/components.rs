@@ -93,12 +93,13 @@ impl ParticleId {
 pub struct Fluid;
 
 /// Marks a fluid particle of a distributed run that another rank owns: a copy of its state,
-/// made at the start of the step by the halo exchange
+/// written by the halo exchange at the start of the step
 /// ([`systems::decomposition`](crate::systems::decomposition)) so that the owned particles
-/// near the slab faces see complete neighbourhoods. Ghosts take part in every pair sum and are
-/// advanced like owned particles within the step, and are dropped at the start of the next;
-/// whole-system reductions (time step, diagnostics, output) skip them
-/// (`Without<Ghost>`), and so should a user system that sums over the particles.
+/// near the cuts see complete neighbourhoods, and kept equal to its owner through the step by
+/// the halo refreshes. A ghost appears in its neighbours' pair sums but has no neighbour list
+/// of its own; the entity is kept for the next step's ghosts. Whole-system reductions (time
+/// step, diagnostics, output) skip ghosts (`Without<Ghost>`), and so should a user system
+/// that sums over the particles.
 #[derive(Component, Copy, Clone, Debug, Default, PartialEq, Eq)]
 pub struct Ghost;
 
