@@ -10,8 +10,8 @@
 //! neighbours, refreshes it on the ghosts before that sum:
 //! - a component: [`refresh_ghosts::<C>`](refresh_ghosts), added right after the system that
 //!   computes it, in the same set (`sim.add_system(SphSystems::Density, my_value)
-//!   .add_system(SphSystems::Density, refresh_ghosts::<MyValue>)`; the density plugins do so
-//!   for the density and volume), or in a [`HaloRefresh`] set, which follows a whole set (the
+//!   .add_system(SphSystems::Density, refresh_ghosts::<MyValue>)`; the decomposition plugin
+//!   does so for the density and volume), or in a [`HaloRefresh`] set, which follows a whole set (the
 //!   decomposition plugin's: force and entropy rate before the kick, position and velocity
 //!   after the shifting);
 //! - a per-particle array in dense order, from inside the system that computed it:

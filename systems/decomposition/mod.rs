@@ -24,7 +24,7 @@
 //! A ghost gets no neighbour list of its own, so a halo one support `R` deep holds every
 //! neighbour of every owned particle, and nothing else is computed on it: the values a later
 //! pair sum reads of a neighbour are refreshed on the ghosts from their owners: the density
-//! and volume right after the density system (by the density plugins), the force and entropy
+//! and volume right after the density system (in the Density set), the force and entropy
 //! rate before the kick (so that the ghosts' kick and next drift are their owners'), and the
 //! position and velocity after the shifting (these two [`HaloRefresh`] sets, by this plugin);
 //! per-particle arrays of a method (the fourth-moment coefficients, the kernel-gradient
@@ -54,7 +54,7 @@ pub use halo::{
 };
 pub use partition::{Partition, Partitioning};
 
-use crate::components::{EntropyRate, Force, Position, Velocity};
+use crate::components::{Density, EntropyRate, Force, Position, Velocity, Volume};
 use crate::dim::Dim;
 use crate::distributed::Ranks;
 use crate::error::{SphError, SphResult};
@@ -324,6 +324,16 @@ impl<D: Dim> SphPlugin<D> for DomainDecomposition {
             (refresh_ghosts::<Position<D>>, refresh_ghosts::<Velocity<D>>)
                 .chain()
                 .in_set(HaloRefresh(SphSystems::Shifting)),
+        );
+        Ok(())
+    }
+    /// After every plugin's build: the density and volume refreshed on the ghosts in a slot
+    /// of the Density set after the density plugin's system, so that every later system of
+    /// the step, a user's in the Density set too, reads its neighbours' complete values.
+    fn finish(&self, sim: &mut Simulation<D>) -> SphResult<()> {
+        sim.add_systems(
+            SphSystems::Density,
+            (refresh_ghosts::<Density>, refresh_ghosts::<Volume>),
         );
         Ok(())
     }

@@ -43,20 +43,9 @@ impl<D: Dim> SphPlugin<D> for SummationDensity {
     }
     fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
         sim.world_mut().insert_resource(DensityForm::Summation);
-        sim.add_system(SphSystems::Density, summation_density::<D>)
-            .add_systems(SphSystems::Density, refresh_density_on_ghosts());
+        sim.add_system(SphSystems::Density, summation_density::<D>);
         Ok(())
     }
-}
-
-/// A distributed run's ghosts get their owners' density and volume right after the density
-/// system, so that every later system of the step, in the Density set too, reads complete
-/// values of its neighbours ([`crate::systems::decomposition::halo`]); nothing without one.
-pub fn refresh_density_on_ghosts()
--> bevy_ecs::schedule::ScheduleConfigs<bevy_ecs::system::ScheduleSystem> {
-    use crate::components::{Density, Volume};
-    use crate::systems::decomposition::refresh_ghosts;
-    (refresh_ghosts::<Density>, refresh_ghosts::<Volume>).chain()
 }
 
 /// `sum_j W_ij` over the neighbour list, the self term `W(0)` included (m^-n): the self term

@@ -82,8 +82,7 @@ impl<D: Dim> SphPlugin<D> for ContinuityDensity {
         sim.world_mut()
             .insert_resource(DensityForm::Continuity { delta: self.delta });
         sim.add_system(SphSystems::Drift, continuity_predict::<D>)
-            .add_system(SphSystems::Density, continuity_density::<D>)
-            .add_systems(SphSystems::Density, super::refresh_density_on_ghosts());
+            .add_system(SphSystems::Density, continuity_density::<D>);
         Ok(())
     }
 }
