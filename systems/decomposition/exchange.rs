@@ -181,6 +181,8 @@ fn exchange_in<D: Dim>(
     let (me, size) = (ranks.rank(), ranks.size());
     let mut bytes_sent = 0;
     let mut migrated = 0;
+    // The owned particles after the re-cut and the migration: what the halo scans.
+    let particles: Vec<(Entity, [f64; 3])>;
     if !dec.started {
         // Every rank holds the whole scene: the same cuts everywhere, no message needed. Any
         // ghosts are stale (a restart replaced the particles).
@@ -191,20 +193,20 @@ fn exchange_in<D: Dim>(
         for e in stale {
             world.despawn(e);
         }
-        let particles = owned::<D>(world);
-        let mut x: Vec<[f64; 3]> = particles.iter().map(|p| p.1).collect();
+        let all = owned::<D>(world);
+        let mut x: Vec<[f64; 3]> = all.iter().map(|p| p.1).collect();
         dec.partition = Partition::new(&mut x, D::N, size, config.partitioning);
         dec.started = true;
-        for &(e, x) in &particles {
-            if dec.owner(x) != me {
-                world.despawn(e);
-            }
+        let (mine, others): (Vec<_>, Vec<_>) = all.into_iter().partition(|p| dec.owner(p.1) == me);
+        for (e, _) in others {
+            world.despawn(e);
         }
+        particles = mine;
     } else {
-        let particles = owned::<D>(world);
+        let before = owned::<D>(world);
         // Re-cut on the counts of the step's start.
         let mut counts = vec![0.0; size];
-        counts[me] = particles.len() as f64;
+        counts[me] = before.len() as f64;
         ranks.sum(&mut counts)?;
         let total: f64 = counts.iter().sum();
         let max = counts.iter().cloned().fold(0.0, f64::max);
@@ -214,7 +216,7 @@ fn exchange_in<D: Dim>(
             0.0
         };
         if dec.imbalance > config.rebalance_above {
-            let local: Vec<f64> = particles
+            let local: Vec<f64> = before
                 .iter()
                 .flat_map(|p| p.1.into_iter().take(D::N))
                 .collect();
@@ -231,10 +233,13 @@ fn exchange_in<D: Dim>(
             dec.rebalances += 1;
         }
         let mut leaving = vec![Vec::<Entity>::new(); size];
-        for &(e, x) in &particles {
+        let mut staying = Vec::with_capacity(before.len());
+        for &(e, x) in &before {
             let q = dec.owner(x);
             if q != me {
                 leaving[q].push(e);
+            } else {
+                staying.push((e, x));
             }
         }
         let mut send = vec![Vec::<f64>::new(); size];
@@ -254,11 +259,18 @@ fn exchange_in<D: Dim>(
             .spawn_batch(arrived.iter().map(Wire::bundle).collect::<Vec<_>>())
             .collect();
         place_carried(world, &entities, &extras, &config.carried);
+        staying.extend(entities.iter().zip(&arrived).map(|(&e, w)| {
+            let mut x = [0.0; 3];
+            for (k, x) in x.iter_mut().enumerate().take(D::N) {
+                *x = w.state.position.get(k);
+            }
+            (e, x)
+        }));
+        particles = staying;
     }
 
     // The halo: every owned particle within `dec.halo` of the box around another rank's
     // particles goes to that rank.
-    let particles = owned::<D>(world);
     let boxes = boxes::<D>(ranks, &particles)?;
     let periods: [Option<f64>; 3] =
         std::array::from_fn(|k| (k < D::N && domain.is_periodic(k)).then(|| domain.length(k)));
