@@ -88,6 +88,11 @@ struct Args {
     /// Slabs along this axis (with `--partition slabs`; default: the longest extent).
     #[arg(long)]
     axis: Option<usize>,
+    /// Refuse the scene before spawning it when a rank would need more than this many bytes
+    /// (the estimate of `DomainDecomposition::memory_budget`; the error names the ranks it
+    /// needs).
+    #[arg(long)]
+    memory_budget: Option<u64>,
     /// Re-balance above this imbalance (max / mean - 1).
     #[arg(long, default_value_t = 0.1)]
     rebalance_above: f64,
@@ -191,6 +196,10 @@ fn run_rank<D: Dim>(
         })
         .halo_supports(args.halo_supports)
         .rebalance_above(args.rebalance_above);
+    let decomposition = match args.memory_budget {
+        Some(bytes) => decomposition.memory_budget(bytes),
+        None => decomposition,
+    };
     let mut sim = build(args, Some(decomposition))?;
     if let Some(snapshot) = &args.restart_from {
         restart(&mut sim, snapshot)?;

@@ -236,6 +236,31 @@ pub enum SphError {
         /// Its error.
         message: String,
     },
+    /// A scene needs more memory per rank than the run's budget allows
+    /// ([`DomainDecomposition::memory_budget`](crate::systems::decomposition::DomainDecomposition::memory_budget)),
+    /// found before its particles are allocated.
+    #[error(
+        "the scene's {particles} particles need about {needed} bytes per rank on {ranks} \
+         rank(s) (owned and halo, {bytes_per_particle} B per particle), above the budget of \
+         {budget} bytes: {advice}"
+    )]
+    MemoryBudget {
+        /// Particles of the whole scene.
+        particles: usize,
+        /// Ranks of the run.
+        ranks: usize,
+        /// The estimate for the largest rank (bytes).
+        needed: u64,
+        /// The budget per rank (bytes).
+        budget: u64,
+        /// The estimate's bytes per particle.
+        bytes_per_particle: f64,
+        /// Fewest ranks on which the estimate fits (`None`: the halo of a part alone exceeds
+        /// the budget at any rank count).
+        ranks_needed: Option<usize>,
+        /// What to do, in words.
+        advice: String,
+    },
     /// A snapshot does not fit the simulation it is loaded into.
     #[error("cannot restart from {path}: {reason}")]
     Restart {

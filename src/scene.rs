@@ -13,6 +13,7 @@ use crate::resources::Domain;
 use crate::systems::density::half_kernel_sums;
 use crate::systems::shifting::lind2012::shift_sums;
 use crate::with_kernel;
+use std::ops::Range;
 
 /// The cell centres of the box `[lower, upper]` (m) on a lattice of spacing `dx`, in x-fastest
 /// order. Each extent is rounded to a whole number of cells.
@@ -100,21 +101,64 @@ fn lattice_cells<D: Dim>(
 /// Cell-centred points of a regular lattice: `counts[k]` points along axis `k`, spacing `dx`
 /// (m), starting at `dx/2` (so the lattice tiles the periodic box `[0, counts * dx)`).
 pub fn lattice<D: Dim>(counts: [usize; 3], dx: f64) -> Vec<D::Vector> {
-    let nz = if D::N == 3 { counts[2] } else { 1 };
-    let mut out = Vec::with_capacity(counts[0] * counts[1] * nz);
-    for k in 0..nz {
-        for j in 0..counts[1] {
-            for i in 0..counts[0] {
-                let c = [
-                    (i as f64 + 0.5) * dx,
-                    (j as f64 + 0.5) * dx,
-                    (k as f64 + 0.5) * dx,
-                ];
-                out.push(D::Vector::from_slice(&c[..D::N]));
-            }
+    lattice_range::<D>(counts, dx, 0..lattice_len::<D>(counts))
+}
+
+/// The number of points of [`lattice`]`(counts, ..)`.
+pub fn lattice_len<D: Dim>(counts: [usize; 3]) -> usize {
+    counts[..D::N].iter().product()
+}
+
+/// The points of [`lattice`]`(counts, dx)` whose indices (x fastest) lie in `range`: a rank's
+/// share of a scene built per rank ([`Share`]), without the rest of the lattice.
+pub fn lattice_range<D: Dim>(counts: [usize; 3], dx: f64, range: Range<usize>) -> Vec<D::Vector> {
+    let end = range.end.min(lattice_len::<D>(counts));
+    let (nx, ny) = (counts[0].max(1), counts[1].max(1));
+    (range.start.min(end)..end)
+        .map(|index| {
+            let (i, j, k) = (index % nx, index / nx % ny, index / (nx * ny));
+            let c = [
+                (i as f64 + 0.5) * dx,
+                (j as f64 + 0.5) * dx,
+                (k as f64 + 0.5) * dx,
+            ];
+            D::Vector::from_slice(&c[..D::N])
+        })
+        .collect()
+}
+
+/// A rank's share of a scene that every rank of a distributed run builds for itself
+/// ([`Simulation::share`](crate::simulation::Simulation::share)): the contiguous range of a
+/// generator's point indices `rank * total / ranks .. (rank + 1) * total / ranks`. The
+/// domain decomposition's first exchange then sends each particle to the rank that owns its
+/// part of space, so that no rank ever holds the whole scene; ids are the indices, as when
+/// one rank builds it all.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Share {
+    /// This rank.
+    pub rank: usize,
+    /// Number of ranks.
+    pub ranks: usize,
+}
+
+impl Share {
+    /// The whole scene (one rank).
+    pub const WHOLE: Share = Share { rank: 0, ranks: 1 };
+
+    /// The share of `rank` of `ranks` (a `rank` past the last is clamped to it).
+    pub fn new(rank: usize, ranks: usize) -> Self {
+        let ranks = ranks.max(1);
+        Self {
+            rank: rank.min(ranks - 1),
+            ranks,
         }
     }
-    out
+
+    /// This rank's indices of `total` points.
+    pub fn range(&self, total: usize) -> Range<usize> {
+        let at = |r: usize| (total as u128 * r as u128 / self.ranks as u128) as usize;
+        at(self.rank)..at(self.rank + 1)
+    }
 }
 
 /// A 2D hexagonal lattice of spacing `dx` (m) with `nx` points per row and `ny` rows (even

@@ -392,6 +392,68 @@ impl<D: Dim> Simulation<D> {
         })
     }
 
+    /// [`spawn_fluid`](Self::spawn_fluid) with ids counting from `first_id`: a rank's share
+    /// of a scene built per rank ([`share`](Self::share)), whose ids are the indices of the
+    /// whole scene's points.
+    pub fn spawn_fluid_from(
+        &mut self,
+        first_id: u64,
+        positions: &[D::Vector],
+        dx: f64,
+        velocity: impl Fn(D::Vector) -> D::Vector,
+    ) -> Vec<Entity> {
+        let rho0 = self.world.resource::<Eos>().reference_density();
+        let mass = rho0 * pow_n::<D>(dx);
+        self.world
+            .resource_mut::<RunMetadata>()
+            .set("particle_spacing", dx);
+        self.spawn_each(positions, first_id, |id, r| {
+            FluidParticle::<D>::new(id, r, velocity(r), mass, 0.0)
+        })
+    }
+
+    /// This rank's share of a scene that each rank builds for itself: the whole scene
+    /// without [`Ranks`](crate::distributed::Ranks). A scene helper spawns only
+    /// [`Share::range`](crate::scene::Share::range) of its points; the first exchange of the
+    /// domain decomposition sends each to its owner.
+    ///
+    /// ```
+    /// use ecsph::prelude::*;
+    /// use ecsph::scene::{Share, lattice_len, lattice_range};
+    /// use ecsph::systems::decomposition::DomainDecomposition;
+    ///
+    /// // Each of 3 ranks spawns a third of a 12 x 12 lattice; after the first step each holds
+    /// // its part of space, the 144 particles in all.
+    /// let counts = ThreadRanks::run(3, |comm| {
+    ///     let dx = 1.0 / 12.0;
+    ///     let mut sim = Simulation::<D2>::builder()
+    ///         .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
+    ///         .kernel(KernelKind::WendlandC2, 2.0 * dx)
+    ///         .eos(WeaklyCompressible::linear(1.0, 10.0))
+    ///         .add_plugin(DomainDecomposition::new(Ranks::new(comm)))
+    ///         .build()?;
+    ///     let share = sim.share();
+    ///     let range = share.range(lattice_len::<D2>([12, 12, 1]));
+    ///     let points = lattice_range::<D2>([12, 12, 1], dx, range.clone());
+    ///     assert_eq!(points.len(), 48);
+    ///     sim.spawn_fluid_from(range.start as u64, &points, dx, |_| DVec2::ZERO);
+    ///     sim.step()?;
+    ///     let world = sim.world_mut();
+    ///     let mut owned = world.query_filtered::<(), (With<Fluid>, Without<Ghost>)>();
+    ///     Ok::<_, SphError>(owned.iter(world).count())
+    /// });
+    /// let counts: Vec<usize> = counts.into_iter().collect::<SphResult<_>>()?;
+    /// assert_eq!(counts.iter().sum::<usize>(), 144);
+    /// # Ok::<(), SphError>(())
+    /// ```
+    pub fn share(&self) -> crate::scene::Share {
+        self.world
+            .get_resource::<crate::distributed::Ranks>()
+            .map_or(crate::scene::Share::WHOLE, |r| {
+                crate::scene::Share::new(r.rank(), r.size())
+            })
+    }
+
     /// Spawns `make(id, r)` for every position, ids counting from `first`, in one batch over
     /// a lazy iterator: its exact length reserves the archetype's table once at its final
     /// size (no amortised doubling of every column) and no bundle is held beyond its row.
@@ -487,6 +549,15 @@ impl<D: Dim> Simulation<D> {
     /// summation density starts at `rho0` exactly; removes the lattice offset of
     /// summation density at small `h/dx`.
     pub fn calibrate_masses(&mut self, rho0: f64) -> SphResult<()> {
+        // A distributed run: each rank's own particles with the other ranks' around them
+        // (the decomposition's first exchange; also what a scene built per rank needs).
+        if self
+            .world
+            .get_resource::<crate::distributed::Ranks>()
+            .is_some_and(|r| r.size() > 1)
+        {
+            self.run_once(systems::decomposition::exchange::<D>)?;
+        }
         self.run_once(systems::neighbours::find_neighbours::<D>)?;
         self.run_once(systems::density::summation_density::<D>)?;
         for (mut m, v) in self
@@ -516,8 +587,27 @@ impl<D: Dim> Simulation<D> {
         }
     }
 
+    /// Checks the particles ([`systems::checks::validate_particles`]). In a distributed run
+    /// every rank gets the same verdict (a rank's share of a scene built per rank may hold a
+    /// bad particle, or none at all: only an empty system is an empty scene).
     fn validate_particles(&mut self) -> SphResult<()> {
-        systems::checks::validate_particles::<D>(&mut self.world)
+        let local = systems::checks::validate_particles::<D>(&mut self.world);
+        let Some(ranks) = self
+            .world
+            .get_resource::<crate::distributed::Ranks>()
+            .filter(|r| r.size() > 1)
+            .cloned()
+        else {
+            return local;
+        };
+        let empty = matches!(local, Err(SphError::EmptyScene));
+        self.agree_across_ranks(if empty { Ok(()) } else { local })?;
+        let mut held = [if empty { 0.0 } else { 1.0 }];
+        ranks.sum(&mut held)?;
+        if held[0] == 0.0 {
+            return Err(SphError::EmptyScene);
+        }
+        Ok(())
     }
 
     /// Builds the schedule (reporting ambiguities), checks the particles, wraps those placed
@@ -748,15 +838,22 @@ impl<D: Dim> Simulation<D> {
     /// Loads a `particles/` snapshot (written by a run of the same dimension) into this
     /// simulation, which must hold no fluid particles yet ([`despawn_fluid`](Self::despawn_fluid)
     /// clears a scene's initial state), and continues from it: stepping on
-    /// reproduces the original run bit for bit. A snapshot of a run split over ranks is read
-    /// whole (the same step's files of every rank, `step-<step>.r*.parquet`), so that a run
-    /// on any number of ranks, one included, continues it.
+    /// reproduces the original run bit for bit. A snapshot of a run split over ranks is
+    /// the same step's files of every rank (`step-<step>.r*.parquet`), all of whose footers
+    /// are checked; a run on one rank reads them whole, a rank of a distributed run reads
+    /// the files that fall to it and the wall rows of the others
+    /// ([`read_snapshot_share`](crate::output::restart::read_snapshot_share)), so that a run
+    /// on any number of ranks continues it and none holds the whole fluid.
     pub fn restart_from(&mut self, path: impl AsRef<std::path::Path>) -> SphResult<()> {
         let path = path.as_ref();
-        let snapshot = crate::output::restart::read_snapshot_parts(path)?;
-        snapshot.restore::<D>(&mut self.world, path)?;
-        // Every rank now holds the whole snapshot: the decomposition starts afresh, on
-        // whatever number of ranks this run has.
+        // Each rank of a distributed run reads its share (its files' rows and every wall),
+        // and every rank agrees on the outcome (a damaged file is read by one rank only).
+        let share = self.share();
+        let read = crate::output::restart::read_snapshot_share(path, share)
+            .and_then(|snapshot| snapshot.restore::<D>(&mut self.world, path));
+        self.agree_across_ranks(read)?;
+        // The decomposition starts afresh, on whatever number of ranks this run has: its
+        // first exchange sends each particle to its owner.
         if let Some(mut d) = self
             .world
             .get_resource_mut::<crate::systems::decomposition::Decomposition>()

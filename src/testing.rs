@@ -28,6 +28,16 @@ use bevy_ecs::prelude::*;
 #[derive(Clone, Debug)]
 pub struct SplitMix64(u64);
 
+const GOLDEN_GAMMA: u64 = 0x9E37_79B9_7F4A_7C15;
+
+/// The SplitMix64 finaliser (Stafford's mix 13): a bijection of `u64` whose output bits each
+/// depend on every input bit; a hash of an id.
+pub fn mix64(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
 impl SplitMix64 {
     /// A generator with seed `seed`.
     pub fn new(seed: u64) -> Self {
@@ -35,11 +45,14 @@ impl SplitMix64 {
     }
     /// The next 64 random bits.
     pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        self.0 = self.0.wrapping_add(GOLDEN_GAMMA);
+        mix64(self.0)
+    }
+    /// Skips `n` draws of [`next_u64`](Self::next_u64) at once (the generator is a counter):
+    /// what a rank that builds only its share of a seeded scene does to draw the same values
+    /// for its points as one rank drawing them all.
+    pub fn skip(&mut self, n: u64) {
+        self.0 = self.0.wrapping_add(GOLDEN_GAMMA.wrapping_mul(n));
     }
     /// Uniform in `[0, 1)`.
     pub fn uniform(&mut self) -> f64 {
@@ -73,7 +86,14 @@ pub fn on_threads<R: Send>(threads: usize, portable: bool, f: impl FnOnce() -> R
 
 /// Moves every point by a uniform random offset of at most `amplitude` (m) per axis.
 pub fn perturb<V: Vector>(points: &mut [V], amplitude: f64, seed: u64) {
+    perturb_from(points, amplitude, seed, 0);
+}
+
+/// [`perturb`] for the points `first..` of a sequence (a rank's share of a scene built per
+/// rank): each point gets the displacement it gets when the whole sequence is perturbed.
+pub fn perturb_from<V: Vector>(points: &mut [V], amplitude: f64, seed: u64, first: usize) {
     let mut rng = SplitMix64::new(seed);
+    rng.skip(first as u64 * V::DIM as u64);
     for p in points {
         *p += rng.vector::<V>() * amplitude;
     }

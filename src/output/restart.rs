@@ -33,24 +33,36 @@ pub fn read_snapshot_from<R: parquet::file::reader::ChunkReader + 'static>(
     reader: R,
     path: &Path,
 ) -> SphResult<Snapshot> {
-    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| decode(reader, path))).unwrap_or_else(
-        |panic| {
-            let what = panic
-                .downcast_ref::<&str>()
-                .map(|s| s.to_string())
-                .or_else(|| panic.downcast_ref::<String>().cloned())
-                .unwrap_or_default();
-            Err(SphError::parquet(
-                path,
-                format!("the file is corrupt (the Parquet decoder stopped: {what})"),
-            ))
-        },
-    )
+    read_rows_from(reader, path, false)
+}
+
+/// [`read_snapshot_from`], all rows or (`walls_only`) only the wall rows: a filter on the
+/// `kind` column decodes the other columns of the wall rows alone.
+fn read_rows_from<R: parquet::file::reader::ChunkReader + 'static>(
+    reader: R,
+    path: &Path,
+    walls_only: bool,
+) -> SphResult<Snapshot> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        decode(reader, path, walls_only)
+    }))
+    .unwrap_or_else(|panic| {
+        let what = panic
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| panic.downcast_ref::<String>().cloned())
+            .unwrap_or_default();
+        Err(SphError::parquet(
+            path,
+            format!("the file is corrupt (the Parquet decoder stopped: {what})"),
+        ))
+    })
 }
 
 fn decode<R: parquet::file::reader::ChunkReader + 'static>(
     reader: R,
     path: &Path,
+    walls_only: bool,
 ) -> SphResult<Snapshot> {
     let length = reader.len();
     let builder =
@@ -94,16 +106,41 @@ fn decode<R: parquet::file::reader::ChunkReader + 'static>(
         .unwrap_or_default();
     let declared = builder.metadata().file_metadata().num_rows();
     let schema = builder.schema().clone();
-    let reader = builder
-        .with_batch_size(8192)
-        .build()
-        .map_err(|e| SphError::parquet(path, e))?;
+    let kind = schema.index_of("kind").ok();
+    if walls_only && kind.is_none() {
+        // A table without the column has no wall rows.
+        return Ok(Snapshot {
+            batch: RecordBatch::new_empty(schema),
+            metadata,
+        });
+    }
+    let mut builder = builder.with_batch_size(8192);
+    if walls_only {
+        let mask = parquet::arrow::ProjectionMask::columns(
+            builder.metadata().file_metadata().schema_descr(),
+            ["kind"],
+        );
+        let walls =
+            parquet::arrow::arrow_reader::ArrowPredicateFn::new(mask, |batch: RecordBatch| {
+                let kind = batch.column(0);
+                let kind = kind.as_any().downcast_ref::<StringArray>();
+                Ok((0..batch.num_rows())
+                    .map(|row| {
+                        Some(kind.is_some_and(|k| k.is_valid(row) && k.value(row) == "wall"))
+                    })
+                    .collect::<arrow_array::BooleanArray>())
+            });
+        builder = builder.with_row_filter(parquet::arrow::arrow_reader::RowFilter::new(vec![
+            Box::new(walls),
+        ]));
+    }
+    let reader = builder.build().map_err(|e| SphError::parquet(path, e))?;
     let batches: Vec<RecordBatch> = reader
         .collect::<Result<_, _>>()
         .map_err(|e| SphError::parquet(path, e))?;
     let batch = arrow_select::concat::concat_batches(&schema, &batches)
         .map_err(|e| SphError::parquet(path, e))?;
-    if i64::try_from(batch.num_rows()) != Ok(declared) {
+    if !walls_only && i64::try_from(batch.num_rows()) != Ok(declared) {
         return Err(SphError::parquet(
             path,
             format!(
@@ -180,11 +217,44 @@ pub fn read_snapshot_parts(path: &Path) -> SphResult<Snapshot> {
         .map(|p| read_snapshot(p))
         .collect::<SphResult<_>>()?;
     check_parts(&parts, &snapshots)?;
+    join(path, &parts, snapshots)
+}
+
+/// A rank's share of a snapshot for a run on `share.ranks` ranks: the whole of the files of
+/// the step that fall to it (file `i` of the set to rank `i % ranks`) and only the wall rows
+/// of the others (every rank holds every wall), so that no rank reads the whole fluid. Every
+/// file's footer is read and the set checked as by [`read_snapshot_parts`]. With
+/// [`Share::WHOLE`](crate::scene::Share::WHOLE), [`read_snapshot_parts`].
+pub fn read_snapshot_share(path: &Path, share: crate::scene::Share) -> SphResult<Snapshot> {
+    if share.ranks < 2 {
+        return read_snapshot_parts(path);
+    }
+    let parts = snapshot_parts(path)?;
+    let snapshots: Vec<Snapshot> = parts
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let file = std::fs::File::open(p).map_err(|e| SphError::io("opening", p, e))?;
+            read_rows_from(file, p, i % share.ranks != share.rank)
+        })
+        .collect::<SphResult<_>>()?;
+    if parts.len() > 1 || rank_of(&parts[0]).is_some() {
+        check_parts(&parts, &snapshots)?;
+    }
+    join(path, &parts, snapshots)
+}
+
+/// The parts' rows as one snapshot (their columns must agree).
+fn join(
+    path: &Path,
+    parts: &[std::path::PathBuf],
+    snapshots: Vec<Snapshot>,
+) -> SphResult<Snapshot> {
     if snapshots.len() == 1 {
         return Ok(snapshots.into_iter().next().expect("one part"));
     }
     let schema = snapshots[0].batch.schema();
-    for (s, p) in snapshots.iter().zip(&parts) {
+    for (s, p) in snapshots.iter().zip(parts) {
         if s.batch.schema().fields() != schema.fields() {
             return Err(SphError::Restart {
                 path: p.display().to_string(),

@@ -194,6 +194,18 @@ impl Channel {
 
     /// The scene's physics without particles (what a restart loads into).
     pub fn empty(&self, output: Option<OutputConfig>) -> SphResult<Simulation<D2>> {
+        self.empty_with(output, |b| b)
+    }
+
+    /// [`empty`](Self::empty) with `extra` applied to the builder before the output is
+    /// added (a distributed run's decomposition plugin).
+    pub fn empty_with(
+        &self,
+        output: Option<OutputConfig>,
+        extra: impl FnOnce(
+            crate::builder::SimulationBuilder<D2>,
+        ) -> crate::builder::SimulationBuilder<D2>,
+    ) -> SphResult<Simulation<D2>> {
         let dx = self.dx();
         let h = self.h_over_dx * dx;
         let layers = self.layers();
@@ -212,6 +224,7 @@ impl Channel {
         if self.flow == ChannelFlow::Poiseuille {
             b = b.body_force(DVec2::new(self.force, 0.0));
         }
+        b = extra(b);
         if let Some(o) = output {
             b = b.output(o);
         }
@@ -225,8 +238,19 @@ impl Channel {
 
     /// Builds the scene, optionally with Parquet output.
     pub fn build(&self, output: Option<OutputConfig>) -> SphResult<Simulation<D2>> {
+        self.build_with(output, |b| b)
+    }
+
+    /// [`build`](Self::build) with `extra` applied to the builder before the output.
+    pub fn build_with(
+        &self,
+        output: Option<OutputConfig>,
+        extra: impl FnOnce(
+            crate::builder::SimulationBuilder<D2>,
+        ) -> crate::builder::SimulationBuilder<D2>,
+    ) -> SphResult<Simulation<D2>> {
         let (fluid, walls, volume, _) = self.particles(self.layers());
-        let mut sim = self.empty(output)?;
+        let mut sim = self.empty_with(output, extra)?;
         sim.spawn_fluid(&fluid, volume.sqrt(), |_| DVec2::ZERO);
         let (top, speed) = (self.width, self.wall_speed);
         let couette = self.flow == ChannelFlow::Couette;

@@ -240,6 +240,9 @@ pub(crate) struct PackedStart {
     pub relax_iterations: usize,
 }
 
+/// The seed of the start's perturbation.
+const SEED: u64 = 12345;
+
 impl PackedStart {
     pub fn spawn<D: Dim>(
         &self,
@@ -250,16 +253,30 @@ impl PackedStart {
         pressure: impl Fn(D::Vector) -> f64,
     ) -> SphResult<()> {
         let dx = self.dx;
-        let mut points = lattice::<D>(self.counts, dx);
-        crate::testing::perturb(&mut points, self.perturbation * dx, 12345);
-        if self.relax_iterations > 0 {
+        let total = crate::scene::lattice_len::<D>(self.counts);
+        sim.check_memory_budget(total, dx)?;
+        let (first, points) = if self.relax_iterations > 0 {
+            // The packing moves every point by its neighbours: it runs on the whole lattice
+            // (on every rank of a distributed run), which then spawns its share.
+            let mut points = lattice::<D>(self.counts, dx);
+            crate::testing::perturb(&mut points, self.perturbation * dx, SEED);
             for p in &mut points {
                 *p = domain.wrap(*p);
             }
             let kernel = crate::kernel::SmoothingKernel::new(self.kernel, self.h_over_dx * dx);
             crate::scene::relax::<D>(&mut points, domain, &kernel, dx, self.relax_iterations);
-        }
-        sim.spawn_fluid(&points, dx, velocity);
+            let range = sim.share().range(total);
+            (range.start, points[range].to_vec())
+        } else {
+            // Only this rank's share of the lattice, with the displacements the whole
+            // lattice's points get.
+            let range = sim.share().range(total);
+            let mut points = crate::scene::lattice_range::<D>(self.counts, dx, range.clone());
+            crate::testing::perturb_from(&mut points, self.perturbation * dx, SEED, range.start);
+            (range.start, points)
+        };
+        sim.spawn_fluid_from(first as u64, &points, dx, velocity);
+        drop(points);
         sim.calibrate_masses(1.0)?;
         let c2 = c0 * c0;
         let world = sim.world_mut();

@@ -219,9 +219,6 @@ pub fn validate_particles<D: Dim>(world: &mut World) -> SphResult<()> {
             return Err(bad("entropy", s.0, "must be finite"));
         }
     }
-    if n == 0 {
-        return Err(SphError::EmptyScene);
-    }
     let with_walls = world.contains_resource::<WallBoundary>();
     for (id, r, u, v, fluid) in world
         .query_filtered::<(&ParticleId, &Position<D>, &Velocity<D>, &Volume, Has<Fluid>), With<Wall>>()
@@ -258,6 +255,11 @@ pub fn validate_particles<D: Dim>(world: &mut World) -> SphResult<()> {
                 reason: "no PrescribedMotion plugin moves this wall body (add one with its number)",
             });
         }
+    }
+    // Last, so that a rank of a distributed run holding no fluid particles (its share of
+    // the scene is empty) has had its other particles checked.
+    if n == 0 {
+        return Err(SphError::EmptyScene);
     }
     Ok(())
 }

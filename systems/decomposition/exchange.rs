@@ -5,7 +5,7 @@ use super::{Carrier, Decomposition, DomainDecomposition, Halo, HaloDepth, Partit
 use crate::components::{Fluid, FluidParticle, Ghost, HalfStep, Mass, ParticleId, Position};
 use crate::dim::{Dim, Vector};
 use crate::distributed::{Ranks, from_bytes, to_bytes};
-use crate::error::SphResult;
+use crate::error::{SphError, SphResult};
 use crate::kernel::SmoothingKernel;
 use crate::resources::{Domain, RunStatus};
 use crate::state::{ParticleState, StateQuery};
@@ -184,8 +184,7 @@ fn exchange_in<D: Dim>(
     // The owned particles after the re-cut and the migration: what the halo scans.
     let particles: Vec<(Entity, [f64; 3])>;
     if !dec.started {
-        // Every rank holds the whole scene: the same cuts everywhere, no message needed. Any
-        // ghosts are stale (a restart replaced the particles).
+        // Any ghosts are stale (a restart replaced the particles).
         let stale: Vec<Entity> = world
             .query_filtered::<Entity, With<Ghost>>()
             .iter(world)
@@ -194,14 +193,30 @@ fn exchange_in<D: Dim>(
             world.despawn(e);
         }
         let all = owned::<D>(world);
-        let mut x: Vec<[f64; 3]> = all.iter().map(|p| p.1).collect();
-        dec.partition = Partition::new(&mut x, D::N, size, config.partitioning);
         dec.started = true;
-        let (mine, others): (Vec<_>, Vec<_>) = all.into_iter().partition(|p| dec.owner(p.1) == me);
-        for (e, _) in others {
-            world.despawn(e);
+        if replicated::<D>(world, ranks, &all)? {
+            // Every rank built the whole scene: the same cuts everywhere, no message needed.
+            let mut x: Vec<[f64; 3]> = all.iter().map(|p| p.1).collect();
+            dec.partition = Partition::new(&mut x, D::N, size, config.partitioning);
+            let (mine, others): (Vec<_>, Vec<_>) =
+                all.into_iter().partition(|p| dec.owner(p.1) == me);
+            for (e, _) in others {
+                world.despawn(e);
+            }
+            particles = mine;
+        } else {
+            // Each rank holds its share of the scene (built or read per rank): cut at the
+            // quantiles of all of them, found collectively, and send every particle to its
+            // owner.
+            unique_ids::<D>(world, ranks)?;
+            let x: Vec<[f64; 3]> = all.iter().map(|p| p.1).collect();
+            dec.partition = Partition::distributed(ranks, &x, D::N, config.partitioning)?;
+            drop(x);
+            let (kept, sent, bytes) = migrate::<D>(world, config, dec, all)?;
+            particles = kept;
+            migrated = sent;
+            bytes_sent += bytes;
         }
-        particles = mine;
     } else {
         let before = owned::<D>(world);
         // Re-cut on the counts of the step's start.
@@ -216,57 +231,14 @@ fn exchange_in<D: Dim>(
             0.0
         };
         if dec.imbalance > config.rebalance_above {
-            let local: Vec<f64> = before
-                .iter()
-                .flat_map(|p| p.1.into_iter().take(D::N))
-                .collect();
-            let mut x: Vec<[f64; 3]> = Vec::with_capacity(total as usize);
-            for bytes in ranks.all_gather(&to_bytes(&local))? {
-                let values: Vec<f64> = from_bytes(&bytes).collect();
-                x.extend(values.chunks_exact(D::N).map(|c| {
-                    let mut p = [0.0; 3];
-                    p[..D::N].copy_from_slice(c);
-                    p
-                }));
-            }
-            dec.partition = Partition::new(&mut x, D::N, size, config.partitioning);
+            let x: Vec<[f64; 3]> = before.iter().map(|p| p.1).collect();
+            dec.partition = Partition::distributed(ranks, &x, D::N, config.partitioning)?;
             dec.rebalances += 1;
         }
-        let mut leaving = vec![Vec::<Entity>::new(); size];
-        let mut staying = Vec::with_capacity(before.len());
-        for &(e, x) in &before {
-            let q = dec.owner(x);
-            if q != me {
-                leaving[q].push(e);
-            } else {
-                staying.push((e, x));
-            }
-        }
-        let mut send = vec![Vec::<f64>::new(); size];
-        for (q, entities) in leaving.iter().enumerate() {
-            encode_all::<D>(world, entities, &config.carried, &mut send[q]);
-            migrated += entities.len();
-        }
-        for e in leaving.into_iter().flatten() {
-            world.despawn(e);
-        }
-        let send: Vec<Vec<u8>> = send.iter().map(|v| to_bytes(v)).collect();
-        bytes_sent += send.iter().map(Vec::len).sum::<usize>();
-        let got = ranks.all_to_all(send)?;
-        let width = wire_width(&config.carried);
-        let (arrived, extras, _) = decode_all::<D>(&got, width);
-        let entities: Vec<Entity> = world
-            .spawn_batch(arrived.iter().map(Wire::bundle).collect::<Vec<_>>())
-            .collect();
-        place_carried(world, &entities, &extras, &config.carried);
-        staying.extend(entities.iter().zip(&arrived).map(|(&e, w)| {
-            let mut x = [0.0; 3];
-            for (k, x) in x.iter_mut().enumerate().take(D::N) {
-                *x = w.state.position.get(k);
-            }
-            (e, x)
-        }));
-        particles = staying;
+        let (kept, sent, bytes) = migrate::<D>(world, config, dec, before)?;
+        particles = kept;
+        migrated = sent;
+        bytes_sent += bytes;
     }
 
     // The halo: every owned particle within `dec.halo` of the box around another rank's
@@ -311,6 +283,116 @@ fn exchange_in<D: Dim>(
     dec.migrated = migrated;
     dec.migrated_total += migrated;
     dec.bytes_sent = bytes_sent;
+    Ok(())
+}
+
+/// Sends every particle of `before` (this rank's owned ones) that lies outside its part to
+/// its owner, and spawns those that arrive. Returns the owned particles after it, how many
+/// left and the bytes sent.
+fn migrate<D: Dim>(
+    world: &mut World,
+    config: &DomainDecomposition,
+    dec: &Decomposition,
+    before: Vec<(Entity, [f64; 3])>,
+) -> SphResult<(Vec<(Entity, [f64; 3])>, usize, usize)> {
+    let ranks = &config.ranks;
+    let (me, size) = (ranks.rank(), ranks.size());
+    let mut leaving = vec![Vec::<Entity>::new(); size];
+    let mut staying = Vec::with_capacity(before.len());
+    for (e, x) in before {
+        let q = dec.owner(x);
+        if q != me {
+            leaving[q].push(e);
+        } else {
+            staying.push((e, x));
+        }
+    }
+    let mut migrated = 0;
+    let mut send = Vec::with_capacity(size);
+    for entities in &leaving {
+        let mut values = Vec::new();
+        encode_all::<D>(world, entities, &config.carried, &mut values);
+        send.push(to_bytes(&values));
+        migrated += entities.len();
+    }
+    for e in leaving.into_iter().flatten() {
+        world.despawn(e);
+    }
+    let bytes = send.iter().map(Vec::len).sum::<usize>();
+    let got = ranks.all_to_all(send)?;
+    let width = wire_width(&config.carried);
+    let (arrived, extras, _) = decode_all::<D>(&got, width);
+    drop(got);
+    let entities: Vec<Entity> = world
+        .spawn_batch(arrived.iter().map(Wire::bundle).collect::<Vec<_>>())
+        .collect();
+    place_carried(world, &entities, &extras, &config.carried);
+    staying.extend(entities.iter().zip(&arrived).map(|(&e, w)| {
+        let mut x = [0.0; 3];
+        for (k, x) in x.iter_mut().enumerate().take(D::N) {
+            *x = w.state.position.get(k);
+        }
+        (e, x)
+    }));
+    Ok((staying, migrated, bytes))
+}
+
+/// Whether every rank holds the same particles (each built the whole scene), rather than
+/// a share of them: every rank's count and the sum of a hash of its ids are equal, and not
+/// zero. One collective. (Disjoint shares with equal counts and equal id hash sums would
+/// need a 64-bit hash collision.)
+fn replicated<D: Dim>(
+    world: &mut World,
+    ranks: &Ranks,
+    all: &[(Entity, [f64; 3])],
+) -> SphResult<bool> {
+    let mut q = world.query_filtered::<&ParticleId, (With<Fluid>, Without<Ghost>)>();
+    let hash = q
+        .iter(world)
+        .fold(0u64, |h, id| h.wrapping_add(crate::testing::mix64(id.0)));
+    let mine = [f64::from_bits(all.len() as u64), f64::from_bits(hash)];
+    let every = ranks.all_gather(&to_bytes(&mine))?;
+    let first: Vec<f64> = from_bytes(&every[0]).collect();
+    Ok(!all.is_empty()
+        && every.iter().all(|b| {
+            from_bytes(b)
+                .zip(&first)
+                .all(|(a, b)| a.to_bits() == b.to_bits())
+        }))
+}
+
+/// Checks that no particle id is held by two ranks at the start (shares built per rank
+/// must not overlap): each id is sent to the rank its hash names, which looks for
+/// repeats; every rank returns the same verdict. One exchange of 8 bytes per particle and
+/// one agreement.
+fn unique_ids<D: Dim>(world: &mut World, ranks: &Ranks) -> SphResult<()> {
+    let size = ranks.size();
+    let mut send = vec![Vec::<u8>::new(); size];
+    let mut q = world.query_filtered::<&ParticleId, (With<Fluid>, Without<Ghost>)>();
+    for id in q.iter(world) {
+        send[(crate::testing::mix64(id.0) % size as u64) as usize].extend(id.0.to_le_bytes());
+    }
+    let got = ranks.all_to_all(send)?;
+    let mut ids: Vec<u64> = got
+        .iter()
+        .flat_map(|b| b.chunks_exact(8))
+        .map(|c| u64::from_le_bytes(c.try_into().expect("8 bytes")))
+        .collect();
+    ids.sort_unstable();
+    let repeat = ids.windows(2).find(|w| w[0] == w[1]).map(|w| w[0]);
+    // The smallest repeated id over the ranks (as `-id` under a maximum; ids below 2^53
+    // are exact in an f64, and a larger one is reported as the nearest).
+    let mut worst = [repeat.map_or(f64::NEG_INFINITY, |id| -(id as f64))];
+    ranks.max(&mut worst)?;
+    if worst[0].is_finite() {
+        return Err(SphError::InvalidParticle {
+            id: (-worst[0]) as u64,
+            quantity: "id",
+            value: -worst[0],
+            reason: "held by more than one rank at the start of a distributed run: the \
+                     shares a scene builds or reads per rank must not overlap",
+        });
+    }
     Ok(())
 }
 

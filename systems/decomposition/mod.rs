@@ -3,9 +3,22 @@
 //! default, or slabs), and holds ghost copies of the other ranks' particles within one kernel
 //! support of its own ([`halo`]).
 //!
+//! # Each rank holds only its part
+//! A scene is built either whole on every rank, or per rank: each rank spawns only its
+//! [`Share`](crate::scene::Share) of the scene's points
+//! ([`Simulation::share`](crate::simulation::Simulation::share), the Taylor-Green starts),
+//! and a restart reads only its share of the snapshot's files
+//! ([`read_snapshot_share`](crate::output::restart::read_snapshot_share)). The first
+//! exchange tells the two apart (every rank holding the same ids, or shares, which must not
+//! overlap), cuts space at the quantiles of all particles, found collectively without
+//! gathering them ([`Partition::distributed`]), and sends every particle to its owner. A
+//! [`DomainDecomposition::memory_budget`] refuses, before the particles are spawned, a
+//! scene that would not fit a rank ([`budget`]).
+//!
 //! Each step, after the drift and before the neighbour search, [`exchange`]:
 //! 1. re-cuts the parts when the particle counts differ by more than
-//!    [`DomainDecomposition::rebalance_above`] (at the count quantiles of all positions);
+//!    [`DomainDecomposition::rebalance_above`] (at the count quantiles of all positions, by
+//!    histograms summed over the ranks);
 //! 2. moves every owned particle that has left its part to its new owner (its integrator
 //!    state, [`ParticleState`](crate::state::ParticleState), its half-step state
 //!    [`HalfStep`](crate::components::HalfStep), id, mass and the [`Carried`] components the
@@ -43,10 +56,12 @@
 //! implements [`Carried`] and the plugin names it ([`DomainDecomposition::carry`]); any other
 //! component stays behind with the old entity, which is despawned.
 
+pub mod budget;
 mod exchange;
 pub mod halo;
 pub mod partition;
 
+pub use budget::MemoryBudget;
 pub use exchange::exchange;
 pub use halo::{
     Carried, Halo, HaloDepth, HaloRefresh, HaloValue, index_halo, refresh_ghosts,
@@ -142,8 +157,9 @@ fn wire_width(carried: &[Carrier]) -> usize {
 /// state, the [`exchange`] system in [`SphSystems::Exchange`] and the built-in stages' halo
 /// refreshes. With one rank it adds nothing that acts.
 ///
-/// Every rank builds the same scene (the same particles, ids and walls); the first exchange
-/// keeps on each rank the particles of its part.
+/// Every rank builds the same scene (the same particles, ids and walls), or its share of
+/// the fluid and all the walls; the first exchange leaves on each rank the particles of its
+/// part.
 ///
 /// ```
 /// use ecsph::prelude::*;
@@ -169,6 +185,9 @@ pub struct DomainDecomposition {
     /// Re-cut when the largest rank holds more than `1 + rebalance_above` times the mean
     /// count. Default 0.1.
     pub rebalance_above: f64,
+    /// The most memory a rank may hold (`None`: no limit), checked by
+    /// [`Simulation::check_memory_budget`] before a scene spawns its particles.
+    pub budget: Option<MemoryBudget>,
     /// The user components that travel with their particles ([`carry`](Self::carry)).
     carried: Vec<Carrier>,
 }
@@ -181,6 +200,7 @@ impl DomainDecomposition {
             partitioning: Partitioning::default(),
             halo_supports: 1.0,
             rebalance_above: 0.1,
+            budget: None,
             carried: Vec::new(),
         }
     }
@@ -221,6 +241,24 @@ impl DomainDecomposition {
     /// A halo at least `supports` kernel support radii deep.
     pub fn halo_supports(mut self, supports: f64) -> Self {
         self.halo_supports = supports;
+        self
+    }
+
+    /// At most `bytes` (resident memory) per rank: a scene whose estimate exceeds it is
+    /// refused before its particles are allocated ([`SphError::MemoryBudget`], naming the
+    /// fewest ranks it needs). The estimate's bytes per particle are
+    /// [`MemoryBudget::DEFAULT_BYTES_PER_PARTICLE`] unless [`MemoryBudget`] is set whole.
+    pub fn memory_budget(mut self, bytes: u64) -> Self {
+        self.budget = Some(MemoryBudget {
+            bytes_per_rank: bytes,
+            bytes_per_particle: None,
+        });
+        self
+    }
+
+    /// The budget with its own bytes per particle.
+    pub fn with_budget(mut self, budget: MemoryBudget) -> Self {
+        self.budget = Some(budget);
         self
     }
 
@@ -286,6 +324,9 @@ impl<D: Dim> SphPlugin<D> for DomainDecomposition {
                 self.halo_supports, self.rebalance_above
             ),
         );
+        if let Some(b) = self.budget {
+            m.set("memory_budget_bytes_per_rank", b.bytes_per_rank);
+        }
         if !self.carried.is_empty() {
             m.set(
                 "decomposition_carried",

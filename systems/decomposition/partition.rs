@@ -20,6 +20,9 @@
 //! 128 x 32 x 64 with about 63 000 ghosts each (24% of owned), cutting the longest extent
 //! gives 64^3 cubes with 24 576 (9.4%).
 
+use crate::distributed::{Ranks, from_bytes, to_bytes};
+use crate::error::SphResult;
+
 /// How the ranks divide space.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum Partitioning {
@@ -119,6 +122,78 @@ impl Partition {
         Some(node)
     }
 
+    /// The partition that [`new`](Self::new) gives for the union of every rank's `points`,
+    /// computed without gathering them: each cut's count quantile is found by histograms of
+    /// the node's coordinates summed over the ranks ([`BINS`] bins, refined in the bin that
+    /// holds the quantile until at most [`GATHERED`] candidates are left, which are then
+    /// gathered and selected exactly). Collective: every rank calls it with its own points;
+    /// each rank holds `O(points + BINS)` memory, never the whole system. The cuts equal
+    /// those of [`new`](Self::new) bit for bit (the quantile is the same point of the union).
+    pub fn distributed(
+        ranks: &Ranks,
+        points: &[[f64; 3]],
+        n: usize,
+        how: Partitioning,
+    ) -> SphResult<Self> {
+        let mut p = Partition {
+            cuts: Vec::new(),
+            ranks: ranks.size().max(1),
+        };
+        let fixed = match how {
+            Partitioning::Bisection => None,
+            Partitioning::Slabs(Some(a)) => Some(a.min(n - 1)),
+            Partitioning::Slabs(None) => {
+                let (_, lo, hi) = extents(ranks, points, n)?;
+                Some(longest_of(&lo, &hi, n))
+            }
+        };
+        p.split_distributed(ranks, points.to_vec(), n, (0, p.ranks), fixed)?;
+        Ok(p)
+    }
+
+    /// [`split`](Self::split) with the quantile found collectively (see
+    /// [`distributed`](Self::distributed)); `points` are this rank's of the node. Every rank
+    /// walks the same tree (it depends only on the rank counts), so the collectives match.
+    fn split_distributed(
+        &mut self,
+        ranks: &Ranks,
+        points: Vec<[f64; 3]>,
+        n: usize,
+        r: (usize, usize),
+        fixed: Option<usize>,
+    ) -> SphResult<Option<usize>> {
+        let k = r.1 - r.0;
+        if k < 2 {
+            return Ok(None);
+        }
+        let low = k / 2;
+        let (total, lo, hi) = extents(ranks, &points, n)?;
+        let axis = fixed.unwrap_or_else(|| longest_of(&lo, &hi, n));
+        let m = total * low / k;
+        let at = if total == 0 {
+            0.0
+        } else {
+            let values: Vec<f64> = points.iter().map(|p| p[axis]).collect();
+            select(ranks, values, m, lo[axis], hi[axis])?
+        };
+        let (below, above): (Vec<[f64; 3]>, Vec<[f64; 3]>) =
+            points.into_iter().partition(|p| p[axis] < at);
+        let node = self.cuts.len();
+        self.cuts.push(Cut {
+            axis,
+            at,
+            ranks: r,
+            mid: r.0 + low,
+            below: None,
+            above: None,
+        });
+        let b = self.split_distributed(ranks, below, n, (r.0, r.0 + low), fixed)?;
+        let a = self.split_distributed(ranks, above, n, (r.0 + low, r.1), fixed)?;
+        self.cuts[node].below = b;
+        self.cuts[node].above = a;
+        Ok(Some(node))
+    }
+
     /// The rank that owns the point `x` (m).
     pub fn owner(&self, x: [f64; 3]) -> usize {
         let Some(mut node) = (!self.cuts.is_empty()).then_some(0) else {
@@ -141,6 +216,11 @@ impl Partition {
 
 /// The axis of the longest extent of `points` (the lowest axis on a tie; 0 when empty).
 fn longest(points: &[[f64; 3]], n: usize) -> usize {
+    let (lo, hi) = bounds(points, n);
+    longest_of(&lo, &hi, n)
+}
+
+fn bounds(points: &[[f64; 3]], n: usize) -> ([f64; 3], [f64; 3]) {
     let mut lo = [f64::INFINITY; 3];
     let mut hi = [f64::NEG_INFINITY; 3];
     for p in points {
@@ -149,10 +229,82 @@ fn longest(points: &[[f64; 3]], n: usize) -> usize {
             hi[k] = hi[k].max(p[k]);
         }
     }
+    (lo, hi)
+}
+
+/// The axis of the longest extent of the box `lo..hi` (the lowest on a tie; 0 when empty).
+fn longest_of(lo: &[f64; 3], hi: &[f64; 3], n: usize) -> usize {
     (0..n)
         .max_by(|&a, &b| (hi[a] - lo[a]).total_cmp(&(hi[b] - lo[b])).then(b.cmp(&a)))
-        .filter(|_| !points.is_empty())
+        .filter(|_| lo[0] <= hi[0])
         .unwrap_or(0)
+}
+
+/// Histogram bins per refinement of a distributed quantile.
+pub const BINS: usize = 1024;
+/// Candidates (over all ranks) below which a distributed quantile gathers them and selects
+/// exactly.
+pub const GATHERED: usize = 4096;
+
+/// The count and bounds of the union of every rank's `points` (two collectives).
+fn extents(ranks: &Ranks, points: &[[f64; 3]], n: usize) -> SphResult<(usize, [f64; 3], [f64; 3])> {
+    let (lo, hi) = bounds(points, n);
+    let mut count = [points.len() as f64];
+    ranks.sum(&mut count)?;
+    let mut m = [-lo[0], -lo[1], -lo[2], hi[0], hi[1], hi[2]];
+    ranks.max(&mut m)?;
+    Ok((count[0] as usize, [-m[0], -m[1], -m[2]], [m[3], m[4], m[5]]))
+}
+
+/// The `m`-th smallest (from 0) of the union of every rank's `values`, which lie in
+/// `lo..=hi`: the bin of a [`BINS`]-bin histogram (summed over the ranks) that holds it is
+/// kept and binned again over its own bounds, until its candidates are few enough to gather
+/// or all equal. The bin of `x` is monotone in `x`, so the bins are ordered and the count
+/// below a bin is the rank of its first value.
+fn select(ranks: &Ranks, mut values: Vec<f64>, mut m: usize, lo: f64, hi: f64) -> SphResult<f64> {
+    let (mut lo, mut hi) = (lo, hi);
+    let mut count = usize::MAX;
+    loop {
+        if lo == hi {
+            return Ok(lo);
+        }
+        if count <= GATHERED {
+            let mut all: Vec<f64> = ranks
+                .all_gather(&to_bytes(&values))?
+                .iter()
+                .flat_map(|b| from_bytes(b).collect::<Vec<_>>())
+                .collect();
+            all.sort_unstable_by(f64::total_cmp);
+            return Ok(all.get(m).copied().unwrap_or(hi));
+        }
+        let scale = BINS as f64 / (hi - lo);
+        let bin = |x: f64| (((x - lo) * scale) as usize).min(BINS - 1);
+        let mut histogram = vec![0.0; BINS];
+        for &x in &values {
+            histogram[bin(x)] += 1.0;
+        }
+        ranks.sum(&mut histogram)?;
+        let mut below = 0usize;
+        let mut chosen = BINS - 1;
+        for (b, &c) in histogram.iter().enumerate() {
+            if below + c as usize > m {
+                chosen = b;
+                break;
+            }
+            below += c as usize;
+        }
+        m -= below;
+        count = histogram[chosen] as usize;
+        values.retain(|&x| bin(x) == chosen);
+        let (l, h) = values
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &x| {
+                (l.min(x), h.max(x))
+            });
+        let mut e = [-l, h];
+        ranks.max(&mut e)?;
+        (lo, hi) = (-e[0], e[1]);
+    }
 }
 
 #[cfg(test)]
@@ -222,6 +374,64 @@ mod tests {
             last = o;
         }
         assert_eq!(last, 3);
+    }
+
+    /// Every rank's share of `points`: a strided subset (the worst case for the histograms:
+    /// every rank's points span the whole box).
+    fn distributed_cuts(
+        points: &[[f64; 3]],
+        n: usize,
+        size: usize,
+        how: Partitioning,
+    ) -> Vec<Partition> {
+        let points = points.to_vec();
+        crate::distributed::ThreadRanks::run(size, move |comm| {
+            let ranks = Ranks::new(comm);
+            let mine: Vec<[f64; 3]> = points
+                .iter()
+                .skip(ranks.rank())
+                .step_by(size)
+                .copied()
+                .collect();
+            Partition::distributed(&ranks, &mine, n, how).expect("collectives")
+        })
+    }
+
+    #[test]
+    fn distributed_cuts_equal_those_of_the_gathered_points() {
+        // A random cloud (distinct values: the refinement goes down to GATHERED candidates),
+        // a lattice (planes of equal coordinates: the refinement ends on a single value),
+        // few points (gathered at once) and none.
+        let mut lattice = Vec::new();
+        for k in 0..24 {
+            for j in 0..20 {
+                for i in 0..30 {
+                    lattice.push([i as f64 * 0.1, j as f64 * 0.1, k as f64 * 0.1]);
+                }
+            }
+        }
+        let clouds = [
+            (3, cloud(3, 60_000, [1.0, 3.0, 2.0], 11)),
+            (2, cloud(2, 50_000, [2.0, 1.0, 0.0], 5)),
+            (3, lattice),
+            (2, cloud(2, 7, [1.0, 1.0, 0.0], 2)),
+            (3, Vec::new()),
+        ];
+        for (n, points) in &clouds {
+            for size in [2, 3, 5] {
+                for how in [Partitioning::Bisection, Partitioning::Slabs(None)] {
+                    let want = Partition::new(&mut points.clone(), *n, size, how);
+                    for got in distributed_cuts(points, *n, size, how) {
+                        assert_eq!(
+                            got,
+                            want,
+                            "{n}D, {} points, {size} ranks, {how:?}",
+                            points.len()
+                        );
+                    }
+                }
+            }
+        }
     }
 
     #[test]

@@ -696,3 +696,209 @@ fn ranks_without_particles_run_along() {
     assert_eq!(many.len(), n * n);
     assert_eq!(many, one.state);
 }
+
+/// A scene built per rank: each of 3 ranks spawns only its share of a perturbed lattice
+/// (`Simulation::share`, `scene::lattice_range`, `testing::perturb_from`), never the whole
+/// lattice; the first exchange cuts space at the quantiles of all shares (found
+/// collectively) and sends every particle to its owner. The run equals one rank building
+/// the whole lattice, bit for bit; so does the Taylor-Green start built per rank.
+#[test]
+fn a_scene_built_per_rank_holds_only_its_share_and_runs_bit_identical() {
+    use ecsph::scene::{lattice_len, lattice_range};
+    let counts = [24, 18, 1];
+    let dx = 1.0 / 24.0;
+    let build = |d: Option<DomainDecomposition>| {
+        let mut b = Simulation::<D2>::builder()
+            .domain(Domain::periodic(DVec2::ZERO, DVec2::new(1.0, 0.75)))
+            .kernel(KernelKind::WendlandC2, 1.5 * dx)
+            .scheme(Colagrossi2017::new(
+                WeaklyCompressible::linear(1.0, 10.0),
+                0.01,
+            ));
+        if let Some(d) = d {
+            b = b.add_plugin(d);
+        }
+        let mut sim = b.build().unwrap();
+        let range = sim.share().range(lattice_len::<D2>(counts));
+        let mut points = lattice_range::<D2>(counts, dx, range.clone());
+        ecsph::testing::perturb_from(&mut points, 0.2 * dx, 7, range.start);
+        let tau = 2.0 * std::f64::consts::PI;
+        sim.spawn_fluid_from(range.start as u64, &points, dx, |r| {
+            DVec2::new(0.01 * (tau * r.y / 0.75).sin(), 0.0)
+        });
+        let held = sim.particle_count();
+        sim.initialize().unwrap();
+        (sim, held)
+    };
+    let steps = 10;
+    let (mut one, all) = build(None);
+    assert_eq!(all, 24 * 18);
+    one.run_steps(steps).unwrap();
+    let one = owned_state(&mut one);
+    let parts = ThreadRanks::run(3, |comm| {
+        let (mut sim, held) = build(Some(DomainDecomposition::new(Ranks::new(comm))));
+        sim.run_steps(steps).unwrap();
+        (owned_state(&mut sim), held)
+    });
+    let mut many = State::new();
+    for (part, held) in parts {
+        assert_eq!(held, 24 * 18 / 3, "a rank spawned more than its share");
+        many.extend(part);
+    }
+    assert_eq!(many, one);
+
+    let scene = TaylorGreen {
+        nx: 48,
+        relax_iterations: 0,
+        ..TaylorGreen::default()
+    };
+    let build = |d: Option<DomainDecomposition>| {
+        scene
+            .build_with(None, |b| match d {
+                Some(d) => b.add_plugin(d),
+                None => b,
+            })
+            .unwrap()
+    };
+    let one = run(0, steps, build, |d| d);
+    let many = run(3, steps, build, |d| d);
+    assert!(
+        many.migrated > 0,
+        "the shares should have moved to their owners"
+    );
+    assert_same(&one, &many, "Taylor-Green built per rank on 3 ranks");
+}
+
+/// Shares that overlap (two ranks spawning a particle of the same id) are refused on every
+/// rank with the smallest repeated id, before any step.
+#[test]
+fn overlapping_shares_are_a_typed_error_on_every_rank() {
+    let dx = 0.05;
+    let errors = ThreadRanks::run(2, |comm| {
+        let ranks = Ranks::new(comm);
+        let me = ranks.rank();
+        let mut sim = Simulation::<D2>::builder()
+            .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
+            .kernel(KernelKind::WendlandC2, 1.5 * dx)
+            .eos(WeaklyCompressible::linear(1.0, 10.0))
+            .add_plugin(DomainDecomposition::new(ranks))
+            .build()
+            .unwrap();
+        let points = ecsph::scene::lattice::<D2>([20, 20, 1], dx);
+        // Rank 0 spawns indices 0..250, rank 1 indices 150..400: 150..250 twice.
+        let range = if me == 0 { 0..250 } else { 150..400 };
+        sim.spawn_fluid_from(range.start as u64, &points[range], dx, |_| DVec2::ZERO);
+        sim.initialize().err()
+    });
+    for e in errors {
+        match e {
+            Some(SphError::InvalidParticle { id, quantity, .. }) => {
+                assert_eq!((id, quantity), (150, "id"));
+            }
+            other => panic!("expected the repeated id, got {other:?}"),
+        }
+    }
+}
+
+/// A per-rank memory budget that the scene's estimate exceeds on one rank is a typed error
+/// before any particle is spawned, naming the ranks it needs; on 4 ranks the same scene runs
+/// under the same budget, bit-identical to one rank without it.
+#[test]
+fn the_memory_budget_refuses_one_rank_and_the_scene_runs_on_four() {
+    use ecsph::systems::decomposition::budget::rank_particles;
+    let scene = TaylorGreen {
+        nx: 40,
+        relax_iterations: 0,
+        ..TaylorGreen::default()
+    };
+    let dx = 1.0 / 40.0;
+    let radius = SmoothingKernel::new(scene.kernel, scene.h_over_dx * dx).radius();
+    let per = ecsph::systems::decomposition::MemoryBudget::DEFAULT_BYTES_PER_PARTICLE[0];
+    // Between the estimates of 4 ranks and of 2: refused on 1 (and 2), admitted on 4.
+    let four = rank_particles(1600, 4, 2, dx, radius) * per;
+    let two = rank_particles(1600, 2, 2, dx, radius) * per;
+    assert!(four < two);
+    let budget = ((four + two) / 2.0) as u64;
+    let build = |d: Option<DomainDecomposition>| {
+        scene.build_with(None, |b| match d {
+            Some(d) => b.add_plugin(d),
+            None => b,
+        })
+    };
+    let refused = ThreadRanks::run(1, |comm| {
+        build(Some(
+            DomainDecomposition::new(Ranks::new(comm)).memory_budget(budget),
+        ))
+        .err()
+    });
+    match &refused[0] {
+        Some(SphError::MemoryBudget {
+            ranks: 1,
+            ranks_needed: Some(r),
+            particles: 1600,
+            ..
+        }) => {
+            let fewest = (1..=4)
+                .find(|&r| rank_particles(1600, r, 2, dx, radius) * per <= budget as f64)
+                .unwrap();
+            assert_eq!(*r, fewest);
+        }
+        other => panic!("expected the budget's refusal, got {other:?}"),
+    }
+    let message = refused[0].as_ref().unwrap().to_string();
+    assert!(message.contains("at least"), "{message}");
+    let steps = 5;
+    let one = run(0, steps, |d| build(d).unwrap(), |d| d);
+    let many = run(4, steps, |d| build(d).unwrap(), |d| d.memory_budget(budget));
+    assert_same(&one, &many, "4 ranks under the budget");
+}
+
+/// Restarts read per rank: a Couette channel (walls, written by rank 0 only) run on 3 ranks
+/// to a snapshot continues on 2 ranks (one rank reads two files) and on 4 (one reads only
+/// the walls of the others), each the uninterrupted one-rank run bit for bit.
+#[test]
+fn a_wall_scene_restarts_on_fewer_and_more_ranks_reading_shares() {
+    use ecsph::validation::channel::{Channel, ChannelFlow};
+    let dir = std::env::temp_dir().join(format!("ecsph-dist-walls-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let scene = Channel::morris1997(ChannelFlow::Couette, 10);
+    let (first, more) = (10, 10);
+    let with = |d: Option<DomainDecomposition>| {
+        move |b: SimulationBuilder<D2>| match d {
+            Some(d) => b.add_plugin(d),
+            None => b,
+        }
+    };
+    let reference = run(
+        0,
+        first + more,
+        |d| scene.build_with(None, with(d)).unwrap(),
+        |d| d,
+    );
+    ThreadRanks::run(3, |comm| {
+        let d = DomainDecomposition::new(Ranks::new(comm));
+        let out = OutputConfig::new(&dir).every_steps(first);
+        let mut sim = scene.build_with(Some(out), with(Some(d))).unwrap();
+        sim.run_steps(first).unwrap();
+        sim.finish().unwrap();
+    });
+    let snapshot = dir.join(format!("particles/step-{first:012}.r0000.parquet"));
+    for ranks in [2, 4] {
+        let restarted = run(
+            ranks,
+            more,
+            |d| {
+                let mut sim = scene.empty_with(None, with(d)).unwrap();
+                sim.restart_from(&snapshot).unwrap();
+                sim
+            },
+            |d| d,
+        );
+        assert_same(
+            &reference,
+            &restarted,
+            &format!("restarted on {ranks} ranks"),
+        );
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
