@@ -93,6 +93,11 @@ struct Args {
     /// needs).
     #[arg(long)]
     memory_budget: Option<u64>,
+    /// Keep glibc's default heap policy (a dynamic mmap threshold: freed blocks of the
+    /// exchange's messages stay resident), instead of returning blocks above 128 KiB to the
+    /// system when freed.
+    #[arg(long)]
+    malloc_defaults: bool,
     /// Re-balance above this imbalance (max / mean - 1).
     #[arg(long, default_value_t = 0.1)]
     rebalance_above: f64,
@@ -361,6 +366,9 @@ fn report(rank: usize, result: SphResult<Option<(String, bool)>>) -> i32 {
 
 fn main() {
     let args = Args::parse();
+    if !args.malloc_defaults {
+        common::return_freed_memory();
+    }
     if args.threads > 0 {
         rayon::ThreadPoolBuilder::new()
             .num_threads(args.threads)

@@ -2,7 +2,8 @@
 # The scaling table of BENCHMARKS.md ("Distributed runs"): ranks x rayon threads on the 2D and
 # 3D Taylor-Green vortex, each configuration a separate `mpirun`, the configurations
 # alternated `REPS` times so that a shared host's drift hits them alike; then the ghost
-# fractions on 8 oversubscribed ranks. Prints the example's `RESULT` lines.
+# fractions on 8 oversubscribed ranks and the peak memory per rank. Prints the example's
+# `RESULT` lines.
 #
 #   cargo build --release --features mpi,studies --example distributed
 #   examples/distributed_scaling.sh [REPS]
@@ -21,3 +22,10 @@ done
 # Ghosts per owned particle on 8 ranks (oversubscribed: the rates mean nothing here).
 run 8 1 --scene taylor-green3d --n 64 --relax 20 --steps 2
 run 8 1 --scene taylor-green3d --n 64 --relax 20 --steps 2 --partition slabs
+# Peak resident memory per rank, 3D 96^3 built per rank (the lattice without packing: the
+# packing runs on the whole lattice), 1, 2, 4 and 8 ranks; then 4 ranks under glibc's default
+# heap policy.
+for ranks in 1 2 4 8; do
+    run "$ranks" 1 --scene taylor-green3d --n 96 --relax 0 --steps 3
+done
+run 4 1 --scene taylor-green3d --n 96 --relax 0 --steps 3 --malloc-defaults

@@ -31,6 +31,31 @@ pub fn init_logging() {
         .try_init();
 }
 
+/// Makes glibc's allocator return every freed block above 128 KiB to the system (a fixed
+/// mmap threshold, what `MALLOC_MMAP_THRESHOLD_=131072` sets), for a process whose peak
+/// resident memory matters: a rank of a distributed run allocates and frees its exchange
+/// messages (megabytes, a slightly different size each step) every step, and under glibc's
+/// default dynamic threshold the freed blocks stay in the heap, fragmented, so that the
+/// rank's resident memory grows by several times the messages' size (BENCHMARKS.md
+/// "Distributed runs"). Does nothing on other C libraries.
+pub fn return_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        unsafe extern "C" {
+            fn mallopt(
+                param: std::os::raw::c_int,
+                value: std::os::raw::c_int,
+            ) -> std::os::raw::c_int;
+        }
+        // M_MMAP_THRESHOLD (glibc's malloc.h); setting it also stops its dynamic growth.
+        const M_MMAP_THRESHOLD: std::os::raw::c_int = -3;
+        // SAFETY: mallopt only sets an allocator parameter; called before any thread starts.
+        unsafe {
+            mallopt(M_MMAP_THRESHOLD, 128 * 1024);
+        }
+    }
+}
+
 /// Draws a `size` (pixels) chart with `draw` and saves it as a PNG at `path`: plotters
 /// renders into memory and the `png` crate encodes it (no `image` crate to build).
 pub fn png_chart(

@@ -67,7 +67,10 @@ impl Communicator for MpiRanks {
         let mut recv_counts = vec![0 as Count; counts.len()];
         self.world
             .all_to_all_into(&counts[..], &mut recv_counts[..]);
+        // Each buffer is freed as soon as the next holds its bytes: at most two copies of
+        // the messages at a time (the halo's are a rank's largest transient).
         let flat: Vec<u8> = send.concat();
+        drop(send);
         let (sd, rd) = (displacements(&counts), displacements(&recv_counts));
         let total: usize = recv_counts.iter().map(|&c| c as usize).sum();
         let mut recv = vec![0u8; total];
@@ -76,6 +79,7 @@ impl Communicator for MpiRanks {
             let mut recvp = PartitionMut::new(&mut recv[..], &recv_counts[..], &rd[..]);
             self.world.all_to_all_varcount_into(&sendp, &mut recvp);
         }
+        drop(flat);
         rd.iter()
             .zip(&recv_counts)
             .map(|(&d, &c)| recv[d as usize..(d + c) as usize].to_vec())

@@ -18,10 +18,11 @@ pub struct MemoryBudget {
 }
 
 impl MemoryBudget {
-    /// Peak resident bytes per particle of the distributed Taylor-Green scenes on one rank
-    /// (2D, 3D; the `distributed` example's `peak_rss_max_bytes` over its particles at 1e6
-    /// and 96^3, rounded up): the estimate's default.
-    pub const DEFAULT_BYTES_PER_PARTICLE: [f64; 2] = [900.0, 1300.0];
+    /// Peak resident bytes per particle of the Taylor-Green scenes on one rank, 2D and 3D
+    /// (the `distributed` example's `peak_rss_max_bytes` over its particles: 738 B at 1e6
+    /// in 2D, 1031 B at 96^3 in 3D, rounded up): the estimate's default. The fixed part of
+    /// a process (code, the MPI library, thread stacks: about 27 MB) is not in it.
+    pub const DEFAULT_BYTES_PER_PARTICLE: [f64; 2] = [800.0, 1100.0];
 
     /// The budget's bytes per particle in dimension `n`.
     pub fn bytes_per_particle(&self, n: usize) -> f64 {

@@ -71,16 +71,25 @@ impl<D: Dim> Wire<D> {
 }
 
 /// The particles of every message in `got`, in source order, and their carried components'
-/// wire values (`width` per particle) alongside; also the count from each source.
+/// wire values (`width` per particle) alongside; also the count from each source. Read
+/// straight from the bytes (no copy of a message as `f64`s).
 fn decode_all<D: Dim>(got: &[Vec<u8>], width: usize) -> (Vec<Wire<D>>, Vec<f64>, Vec<usize>) {
     let base = Wire::<D>::width();
-    let (mut wires, mut extras, mut counts) = (Vec::new(), Vec::new(), Vec::new());
+    let row = 8 * (base + width);
+    let total: usize = got.iter().map(|b| b.len() / row).sum();
+    let (mut wires, mut extras, mut counts) = (
+        Vec::with_capacity(total),
+        Vec::with_capacity(total * width),
+        Vec::with_capacity(got.len()),
+    );
+    let mut values = Vec::with_capacity(base + width);
     for bytes in got {
-        let values: Vec<f64> = from_bytes(bytes).collect();
         let before = wires.len();
-        for chunk in values.chunks_exact(base + width) {
-            wires.push(Wire::decode(&chunk[..base]));
-            extras.extend_from_slice(&chunk[base..]);
+        for chunk in bytes.chunks_exact(row) {
+            values.clear();
+            values.extend(from_bytes(chunk));
+            wires.push(Wire::decode(&values[..base]));
+            extras.extend_from_slice(&values[base..]);
         }
         counts.push(wires.len() - before);
     }
@@ -111,32 +120,33 @@ fn owned<D: Dim>(world: &mut World) -> Vec<(Entity, [f64; 3])> {
         .collect()
 }
 
-/// Encodes the owned particles `entities` into `out`.
-fn encode_all<D: Dim>(
-    world: &mut World,
-    entities: &[Entity],
-    carried: &[Carrier],
-    out: &mut Vec<f64>,
-) {
+/// Encodes the owned particles `entities` into the message `out` (little-endian `f64`s,
+/// written straight as bytes: the message is the only copy).
+fn encode_all<D: Dim>(world: &mut World, entities: &[Entity], carried: &[Carrier]) -> Vec<u8> {
     let mut q = world.query_filtered::<
         (&ParticleId, &Mass, &HalfStep<D>, StateQuery<D>),
         (With<Fluid>, Without<Ghost>),
     >();
-    out.reserve(entities.len() * (Wire::<D>::width() + wire_width(carried)));
+    let width = Wire::<D>::width() + wire_width(carried);
+    let mut out = Vec::with_capacity(8 * width * entities.len());
+    let mut row = Vec::with_capacity(width);
     for &e in entities {
         if let Ok((id, m, half, s)) = q.get(world, e) {
+            row.clear();
             Wire {
                 id: id.0,
                 mass: m.0,
                 state: ParticleState::read(&s),
                 half: *half,
             }
-            .encode(out);
+            .encode(&mut row);
             for c in carried {
-                (c.encode)(world, e, out);
+                (c.encode)(world, e, &mut row);
             }
+            out.extend(row.iter().flat_map(|v| v.to_le_bytes()));
         }
     }
+    out
 }
 
 /// The exchange that opens every step of a distributed run (see the [module docs](super)).
@@ -259,14 +269,14 @@ fn exchange_in<D: Dim>(
             }
         }
     }
-    let mut out = vec![Vec::<f64>::new(); size];
-    for (q, entities) in send.iter().enumerate() {
-        encode_all::<D>(world, entities, &config.carried, &mut out[q]);
-    }
-    let out: Vec<Vec<u8>> = out.iter().map(|v| to_bytes(v)).collect();
+    let out: Vec<Vec<u8>> = send
+        .iter()
+        .map(|entities| encode_all::<D>(world, entities, &config.carried))
+        .collect();
     bytes_sent += out.iter().map(Vec::len).sum::<usize>();
     let got = ranks.all_to_all(out)?;
     let (arrived, extras, counts) = decode_all::<D>(&got, wire_width(&config.carried));
+    drop(got);
     let (entities, spawned, despawned) = place_ghosts::<D>(world, &arrived, &config.carried);
     place_carried(world, &entities, &extras, &config.carried);
     let mut recv = Vec::with_capacity(size);
@@ -307,14 +317,11 @@ fn migrate<D: Dim>(
             staying.push((e, x));
         }
     }
-    let mut migrated = 0;
-    let mut send = Vec::with_capacity(size);
-    for entities in &leaving {
-        let mut values = Vec::new();
-        encode_all::<D>(world, entities, &config.carried, &mut values);
-        send.push(to_bytes(&values));
-        migrated += entities.len();
-    }
+    let migrated = leaving.iter().map(Vec::len).sum();
+    let send: Vec<Vec<u8>> = leaving
+        .iter()
+        .map(|entities| encode_all::<D>(world, entities, &config.carried))
+        .collect();
     for e in leaving.into_iter().flatten() {
         world.despawn(e);
     }
