@@ -93,11 +93,12 @@ struct Args {
     /// needs).
     #[arg(long)]
     memory_budget: Option<u64>,
-    /// Keep glibc's default heap policy (a dynamic mmap threshold: freed blocks of the
-    /// exchange's messages stay resident), instead of returning blocks above 128 KiB to the
-    /// system when freed.
+    /// Return every freed block above 128 KiB to the system (glibc's mmap threshold fixed):
+    /// a rank's peak memory without the exchange messages' freed blocks kept in the heap, at
+    /// the price of fresh pages for those messages every step (BENCHMARKS.md "Distributed
+    /// runs": 3D 64^3 on 2 ranks about 20% slower).
     #[arg(long)]
-    malloc_defaults: bool,
+    return_freed_memory: bool,
     /// Re-balance above this imbalance (max / mean - 1).
     #[arg(long, default_value_t = 0.1)]
     rebalance_above: f64,
@@ -366,7 +367,7 @@ fn report(rank: usize, result: SphResult<Option<(String, bool)>>) -> i32 {
 
 fn main() {
     let args = Args::parse();
-    if !args.malloc_defaults {
+    if args.return_freed_memory {
         common::return_freed_memory();
     }
     if args.threads > 0 {

@@ -23,9 +23,13 @@ done
 run 8 1 --scene taylor-green3d --n 64 --relax 20 --steps 2
 run 8 1 --scene taylor-green3d --n 64 --relax 20 --steps 2 --partition slabs
 # Peak resident memory per rank, 3D 96^3 built per rank (the lattice without packing: the
-# packing runs on the whole lattice), 1, 2, 4 and 8 ranks; then 4 ranks under glibc's default
-# heap policy.
+# packing runs on the whole lattice), 1, 2, 4 and 8 ranks, with freed blocks returned to the
+# system and under glibc's default heap policy; then the speed each costs on 2 ranks at 64^3.
 for ranks in 1 2 4 8; do
+    run "$ranks" 1 --scene taylor-green3d --n 96 --relax 0 --steps 3 --return-freed-memory
     run "$ranks" 1 --scene taylor-green3d --n 96 --relax 0 --steps 3
 done
-run 4 1 --scene taylor-green3d --n 96 --relax 0 --steps 3 --malloc-defaults
+for rep in $(seq "$reps"); do
+    run 2 1 --scene taylor-green3d --n 64 --relax 20 --steps 30 --return-freed-memory
+    run 2 1 --scene taylor-green3d --n 64 --relax 20 --steps 30
+done

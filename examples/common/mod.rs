@@ -37,7 +37,8 @@ pub fn init_logging() {
 /// messages (megabytes, a slightly different size each step) every step, and under glibc's
 /// default dynamic threshold the freed blocks stay in the heap, fragmented, so that the
 /// rank's resident memory grows by several times the messages' size (BENCHMARKS.md
-/// "Distributed runs"). Does nothing on other C libraries.
+/// "Distributed runs"). The price: those messages get fresh pages every step (page faults),
+/// which costs speed. Does nothing on other C libraries.
 pub fn return_freed_memory() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     {

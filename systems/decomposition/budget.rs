@@ -52,8 +52,8 @@ impl<D: Dim> Simulation<D> {
     /// Refuses, before a scene allocates them, `particles` on a lattice of spacing `dx` (m)
     /// when the largest rank's estimate ([`rank_particles`] times the bytes per particle)
     /// exceeds the [`DomainDecomposition::memory_budget`]; the error names the fewest ranks
-    /// on which the scene fits. `Ok` without a budget. The scene helpers
-    /// ([`crate::validation`]'s starts) call it; a scene of one's own calls it before
+    /// on which the scene fits. `Ok` without a budget. The scene helpers (the Taylor-Green
+    /// starts of the `validation` module) call it; a scene of one's own calls it before
     /// spawning.
     pub fn check_memory_budget(&self, particles: usize, dx: f64) -> SphResult<()> {
         let world = self.world();

@@ -204,7 +204,7 @@ fn exchange_in<D: Dim>(
         }
         let all = owned::<D>(world);
         dec.started = true;
-        if replicated::<D>(world, ranks, &all)? {
+        if replicated(world, ranks, &all)? {
             // Every rank built the whole scene: the same cuts everywhere, no message needed.
             let mut x: Vec<[f64; 3]> = all.iter().map(|p| p.1).collect();
             dec.partition = Partition::new(&mut x, D::N, size, config.partitioning);
@@ -218,7 +218,7 @@ fn exchange_in<D: Dim>(
             // Each rank holds its share of the scene (built or read per rank): cut at the
             // quantiles of all of them, found collectively, and send every particle to its
             // owner.
-            unique_ids::<D>(world, ranks)?;
+            unique_ids(world, ranks)?;
             let x: Vec<[f64; 3]> = all.iter().map(|p| p.1).collect();
             dec.partition = Partition::distributed(ranks, &x, D::N, config.partitioning)?;
             drop(x);
@@ -348,11 +348,7 @@ fn migrate<D: Dim>(
 /// a share of them: every rank's count and the sum of a hash of its ids are equal, and not
 /// zero. One collective. (Disjoint shares with equal counts and equal id hash sums would
 /// need a 64-bit hash collision.)
-fn replicated<D: Dim>(
-    world: &mut World,
-    ranks: &Ranks,
-    all: &[(Entity, [f64; 3])],
-) -> SphResult<bool> {
+fn replicated(world: &mut World, ranks: &Ranks, all: &[(Entity, [f64; 3])]) -> SphResult<bool> {
     let mut q = world.query_filtered::<&ParticleId, (With<Fluid>, Without<Ghost>)>();
     let hash = q
         .iter(world)
@@ -372,7 +368,7 @@ fn replicated<D: Dim>(
 /// must not overlap): each id is sent to the rank its hash names, which looks for
 /// repeats; every rank returns the same verdict. One exchange of 8 bytes per particle and
 /// one agreement.
-fn unique_ids<D: Dim>(world: &mut World, ranks: &Ranks) -> SphResult<()> {
+fn unique_ids(world: &mut World, ranks: &Ranks) -> SphResult<()> {
     let size = ranks.size();
     let mut send = vec![Vec::<u8>::new(); size];
     let mut q = world.query_filtered::<&ParticleId, (With<Fluid>, Without<Ghost>)>();
