@@ -382,14 +382,7 @@ impl<D: Dim> Simulation<D> {
         velocity: impl Fn(D::Vector) -> D::Vector,
     ) -> Vec<Entity> {
         let first = self.next_id();
-        let rho0 = self.world.resource::<Eos>().reference_density();
-        let mass = rho0 * pow_n::<D>(dx);
-        self.world
-            .resource_mut::<RunMetadata>()
-            .set("particle_spacing", dx);
-        self.spawn_each(positions, first, |id, r| {
-            FluidParticle::<D>::new(id, r, velocity(r), mass, 0.0)
-        })
+        self.spawn_fluid_from(first, positions, dx, velocity)
     }
 
     /// [`spawn_fluid`](Self::spawn_fluid) with ids counting from `first_id`: a rank's share
