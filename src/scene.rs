@@ -7,10 +7,13 @@
 //! `ceil(R / dx)`.
 
 use crate::dim::{Dim, Vector};
+use crate::distributed::Ranks;
+use crate::error::SphResult;
 use crate::kernel::SmoothingKernel;
-use crate::neighbours::NeighbourList;
+use crate::neighbours::{GridFrame, NeighbourList};
 use crate::resources::Domain;
-use crate::systems::density::half_kernel_sums;
+use crate::systems::decomposition::points::SpreadPoints;
+use crate::systems::density::kernel_sums;
 use crate::systems::shifting::lind2012::shift_sums;
 use crate::with_kernel;
 use std::ops::Range;
@@ -184,6 +187,9 @@ pub fn hex_lattice(nx: usize, ny: usize, dx: f64) -> Vec<glam::DVec2> {
 /// `domain`, and a free surface is not treated (its points drift outwards, down the
 /// concentration gradient). Returns the relative spread (standard deviation over mean) of
 /// `sum_j W_ij` after the last step (0 for no points).
+///
+/// The points' ids are their indices; [`relax_share`] is the same packing with the points
+/// spread over the ranks of a distributed run, and gives the same positions bit for bit.
 pub fn relax<D: Dim>(
     points: &mut [D::Vector],
     domain: &Domain<D>,
@@ -191,31 +197,97 @@ pub fn relax<D: Dim>(
     dx: f64,
     iterations: usize,
 ) -> f64 {
-    if points.is_empty() {
-        return 0.0;
+    relax_share(points, 0, domain, kernel, dx, iterations, None)
+        .expect("a packing on one process exchanges nothing and cannot fail")
+}
+
+/// [`relax`] of a point set spread over the ranks of a distributed run, each rank holding
+/// only its share: `points` are this rank's, with ids `first_id..first_id + points.len()`
+/// (the indices of the whole set, disjoint between ranks, as from
+/// [`Share::range`]). Collective: every rank calls it with the same `domain`, `kernel`, `dx`
+/// and `iterations`. The ranks first trade the points so that each holds a part of a
+/// bisection of them all, and then, per iteration, the others' points within one kernel
+/// support as ghosts (their positions, then their volumes `V_j`); at the end each point goes
+/// back to the rank and the slot it came from. No rank holds more than its part and its halo.
+///
+/// Every point's neighbour sums run over the same neighbours in the same order on any
+/// number of ranks and threads (full lists, cells of the whole set, ids in a cell in
+/// ascending order), so the packed positions are those of one rank bit for bit; the returned
+/// spread is reduced over the ranks and equal to round-off. `ranks: None` (or one rank) is
+/// [`relax`] with ids from `first_id`.
+pub fn relax_share<D: Dim>(
+    points: &mut [D::Vector],
+    first_id: u64,
+    domain: &Domain<D>,
+    kernel: &SmoothingKernel,
+    dx: f64,
+    iterations: usize,
+    ranks: Option<&Ranks>,
+) -> SphResult<f64> {
+    let ranks = ranks.filter(|r| r.size() > 1);
+    let ids: Vec<u64> = (first_id..).take(points.len()).collect();
+    let mut set = match ranks {
+        Some(r) => SpreadPoints::<D>::scatter(r, points, &ids)?,
+        None => SpreadPoints::local(points.to_vec(), ids),
+    };
+    let packed = pack(&mut set, domain, kernel, dx, iterations, ranks);
+    let packed = packed.and_then(|spread| set.gather_into(first_id, points).map(|_| spread));
+    match ranks {
+        // Every rank returns the same verdict.
+        Some(r) => r.end_step(packed.as_ref().err()).and(packed),
+        None => packed,
     }
-    let ids: Vec<u64> = (0..points.len() as u64).collect();
+}
+
+/// The iterations of [`relax_share`] on a rank's points; returns the spread.
+fn pack<D: Dim>(
+    set: &mut SpreadPoints<D>,
+    domain: &Domain<D>,
+    kernel: &SmoothingKernel,
+    dx: f64,
+    iterations: usize,
+    ranks: Option<&Ranks>,
+) -> SphResult<f64> {
+    let mut total = [set.owned as f64];
+    if let Some(r) = ranks {
+        r.sum(&mut total)?;
+    }
+    if total[0] == 0.0 {
+        return Ok(0.0);
+    }
     let mut list = NeighbourList::<D>::default();
-    let (mut sums, mut vol, mut w_ref, mut delta) =
-        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    let h = kernel.h;
+    let (mut sums, mut vol, mut by_query, mut w_ref, mut delta) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (h, radius) = (kernel.h, kernel.radius());
     let diffusion = 0.05 * h * h;
     let cap = 0.1 * dx;
-    let mut spread = 0.0;
     for it in 0..=iterations {
-        // Each pair once: the packing is a setup step whose round-off order is free.
-        list.rebuild_half(points, &ids, domain, kernel.radius());
-        with_kernel!(kernel.kind, K => half_kernel_sums::<D, K>(&list, h, &mut sums));
-        let n = sums.len() as f64;
-        let mean = sums.iter().sum::<f64>() / n;
-        spread = (sums.iter().map(|s| (s - mean).powi(2)).sum::<f64>() / n).sqrt() / mean;
+        set.halo(domain, radius)?;
+        // The cells of the whole set: its bounds (min and max are exact) and count.
+        let mut frame = GridFrame::of::<D>(set.own());
+        if let Some(r) = ranks {
+            let mut b: Vec<f64> = (0..3).map(|k| -frame.lower[k]).chain(frame.upper).collect();
+            r.max(&mut b)?;
+            frame.lower = std::array::from_fn(|k| -b[k]);
+            frame.upper = std::array::from_fn(|k| b[3 + k]);
+        }
+        frame.points = total[0] as usize;
+        list.frame = Some(frame);
+        list.rebuild_with_ghosts(&set.points, &set.ids, &[], &set.ghost, domain, radius);
+        with_kernel!(kernel.kind, K => kernel_sums::<D, K>(&list, h, &mut sums));
         if it == iterations {
             break;
         }
-        vol.clear();
-        vol.extend(sums.iter().map(|s| 1.0 / s));
+        // `V_j` of the ghosts from their owners, whose sums saw their whole neighbourhood.
+        by_query.clear();
+        by_query.extend((0..set.points.len()).map(|k| 1.0 / sums[list.dense_of(k)]));
+        set.refresh(&mut by_query)?;
+        vol.resize(by_query.len(), 0.0);
+        for (k, &v) in by_query.iter().enumerate() {
+            vol[list.dense_of(k)] = v;
+        }
         with_kernel!(kernel.kind, K => shift_sums::<D, K>(&list, h, 0.2, &vol, &mut w_ref, &mut delta));
-        for (k, p) in points.iter_mut().enumerate() {
+        for (k, p) in set.own_mut().iter_mut().enumerate() {
             let mut dr = delta[list.dense_of(k)] * diffusion;
             let len = dr.length();
             if len > cap {
@@ -224,7 +296,18 @@ pub fn relax<D: Dim>(
             *p = domain.wrap(*p + dr);
         }
     }
-    spread
+    // The spread of the owned points' sums, reduced over the ranks.
+    let own = |k: usize| sums[list.dense_of(k)];
+    let mut acc = [(0..set.owned).map(own).sum::<f64>()];
+    if let Some(r) = ranks {
+        r.sum(&mut acc)?;
+    }
+    let mean = acc[0] / total[0];
+    let mut var = [(0..set.owned).map(|k| (own(k) - mean).powi(2)).sum::<f64>()];
+    if let Some(r) = ranks {
+        r.sum(&mut var)?;
+    }
+    Ok((var[0] / total[0]).sqrt() / mean)
 }
 
 #[cfg(test)]
@@ -274,6 +357,78 @@ mod tests {
             .unwrap();
         pool.install(|| relax::<D2>(&mut again, &domain, &kernel, dx, 500));
         assert_eq!(again, points);
+    }
+
+    /// The packing spread over 2, 3 and 4 ranks (each rank given a contiguous share of the
+    /// points, as a scene built per rank has) moves every point exactly as one rank does, in
+    /// 2D and 3D; a rank with no points takes part.
+    #[test]
+    fn relax_share_packs_the_same_points_on_any_rank_count() {
+        use crate::distributed::{Ranks, ThreadRanks};
+        fn case<D: Dim>(counts: [usize; 3], iterations: usize) {
+            let dx = 1.0 / counts[0] as f64;
+            let upper = D::Vector::from_slice(&[1.0, 1.0, counts[2] as f64 * dx][..D::N]);
+            let domain = Domain::<D>::periodic(D::Vector::ZERO, upper);
+            let kernel = SmoothingKernel::new(KernelKind::WendlandC2, 2.0 * dx);
+            let mut whole = lattice::<D>(counts, dx);
+            crate::testing::perturb(&mut whole, 0.4 * dx, 7);
+            for p in &mut whole {
+                *p = domain.wrap(*p);
+            }
+            let mut one = whole.clone();
+            let spread = relax::<D>(&mut one, &domain, &kernel, dx, iterations);
+            assert!(spread > 0.0);
+            for size in [2, 3, 4, 5] {
+                let got = ThreadRanks::run(size, |comm| {
+                    let ranks = Ranks::new(comm);
+                    // The last rank gives no points when there are five.
+                    let share = Share::new(ranks.rank(), size.min(4));
+                    let range = if ranks.rank() < 4 {
+                        share.range(whole.len())
+                    } else {
+                        0..0
+                    };
+                    let mut points = whole[range.clone()].to_vec();
+                    let spread = relax_share::<D>(
+                        &mut points,
+                        range.start as u64,
+                        &domain,
+                        &kernel,
+                        dx,
+                        iterations,
+                        Some(&ranks),
+                    )
+                    .unwrap();
+                    (points, spread)
+                });
+                let packed: Vec<D::Vector> = got.iter().flat_map(|g| g.0.clone()).collect();
+                assert!(packed == one, "{size} ranks moved the points differently");
+                for (_, s) in &got {
+                    assert!((s - spread).abs() <= 1e-12 * spread, "{s} against {spread}");
+                }
+            }
+        }
+        case::<D2>([20, 20, 1], 20);
+        case::<D3>([9, 9, 9], 5);
+    }
+
+    /// Ranks that give overlapping id ranges get the same typed error on every rank.
+    #[test]
+    fn relax_share_refuses_overlapping_ids() {
+        use crate::distributed::{Ranks, ThreadRanks};
+        let dx = 0.1;
+        let domain = Domain::<D2>::periodic(DVec2::ZERO, DVec2::ONE);
+        let kernel = SmoothingKernel::new(KernelKind::WendlandC2, 2.0 * dx);
+        let got = ThreadRanks::run(2, |comm| {
+            let ranks = Ranks::new(comm);
+            let mut points = lattice::<D2>([10, 10, 1], dx);
+            // Both ranks claim ids 0..100.
+            relax_share::<D2>(&mut points, 0, &domain, &kernel, dx, 2, Some(&ranks))
+        });
+        for g in got {
+            let e = g.expect_err("overlapping ids");
+            assert!(e.to_string().contains("id"), "{e}");
+        }
     }
 
     #[test]

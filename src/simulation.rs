@@ -440,11 +440,17 @@ impl<D: Dim> Simulation<D> {
     /// # Ok::<(), SphError>(())
     /// ```
     pub fn share(&self) -> crate::scene::Share {
+        self.ranks().map_or(crate::scene::Share::WHOLE, |r| {
+            crate::scene::Share::new(r.rank(), r.size())
+        })
+    }
+
+    /// The ranks of a distributed run (more than one), for a scene helper's collectives
+    /// ([`crate::scene::relax_share`]); `None` on one process.
+    pub fn ranks(&self) -> Option<&crate::distributed::Ranks> {
         self.world
             .get_resource::<crate::distributed::Ranks>()
-            .map_or(crate::scene::Share::WHOLE, |r| {
-                crate::scene::Share::new(r.rank(), r.size())
-            })
+            .filter(|r| r.size() > 1)
     }
 
     /// Spawns `make(id, r)` for every position, ids counting from `first`, in one batch over
@@ -544,11 +550,7 @@ impl<D: Dim> Simulation<D> {
     pub fn calibrate_masses(&mut self, rho0: f64) -> SphResult<()> {
         // A distributed run: each rank's own particles with the other ranks' around them
         // (the decomposition's first exchange; also what a scene built per rank needs).
-        if self
-            .world
-            .get_resource::<crate::distributed::Ranks>()
-            .is_some_and(|r| r.size() > 1)
-        {
+        if self.ranks().is_some() {
             self.run_once(systems::decomposition::exchange::<D>)?;
         }
         self.run_once(systems::neighbours::find_neighbours::<D>)?;
@@ -585,12 +587,7 @@ impl<D: Dim> Simulation<D> {
     /// bad particle, or none at all: only an empty system is an empty scene).
     fn validate_particles(&mut self) -> SphResult<()> {
         let local = systems::checks::validate_particles::<D>(&mut self.world);
-        let Some(ranks) = self
-            .world
-            .get_resource::<crate::distributed::Ranks>()
-            .filter(|r| r.size() > 1)
-            .cloned()
-        else {
+        let Some(ranks) = self.ranks().cloned() else {
             return local;
         };
         let empty = matches!(local, Err(SphError::EmptyScene));
@@ -625,12 +622,7 @@ impl<D: Dim> Simulation<D> {
     ///
     /// [`Ranks::end_step`]: crate::distributed::Ranks::end_step
     fn agree_across_ranks(&mut self, result: SphResult<()>) -> SphResult<()> {
-        let Some(ranks) = self
-            .world
-            .get_resource::<crate::distributed::Ranks>()
-            .filter(|r| r.size() > 1)
-            .cloned()
-        else {
+        let Some(ranks) = self.ranks().cloned() else {
             return result;
         };
         ranks.end_step(result.as_ref().err())?;
@@ -725,11 +717,7 @@ impl<D: Dim> Simulation<D> {
             .get_resource::<crate::stop::StopRequest>()
             .and_then(|s| s.pending());
         // A distributed run stops after the same step on every rank, whichever was asked.
-        let ranks = self
-            .world
-            .get_resource::<crate::distributed::Ranks>()
-            .filter(|r| r.size() > 1)
-            .cloned();
+        let ranks = self.ranks().cloned();
         let (reason, on_rank) = match ranks {
             Some(ranks) => match ranks.agree_stop(local) {
                 Some((rank, reason)) => (reason, Some((rank, ranks.size()))),
@@ -774,10 +762,7 @@ impl<D: Dim> Simulation<D> {
         let _ = out.write_failure::<D>(&mut self.world, error);
         // A distributed run's step changed the particles a rank holds, and the refresh below
         // would wait for the other ranks: the failing state is all this rank leaves.
-        let distributed = self
-            .world
-            .get_resource::<crate::distributed::Ranks>()
-            .is_some_and(|r| r.size() > 1);
+        let distributed = self.ranks().is_some();
         if !distributed && self.last_good.restore(&mut self.world) {
             // The continuity form's density is state (restored above); summation's is not.
             let summation = !matches!(

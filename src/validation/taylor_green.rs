@@ -20,7 +20,6 @@ use crate::simulation::Simulation;
 use crate::systems::checks::StabilityChecks;
 use crate::systems::dissipation::PaperDissipation;
 use crate::systems::shifting::{ConsistentShifting, ParticleShifting, TransportVelocity};
-use crate::testing::lattice;
 use glam::DVec2;
 use std::f64::consts::PI;
 
@@ -255,26 +254,27 @@ impl PackedStart {
         let dx = self.dx;
         let total = crate::scene::lattice_len::<D>(self.counts);
         sim.check_memory_budget(total, dx)?;
-        let (first, points) = if self.relax_iterations > 0 {
-            // The packing moves every point by its neighbours: it runs on the whole lattice
-            // (on every rank of a distributed run), which then spawns its share.
-            let mut points = lattice::<D>(self.counts, dx);
-            crate::testing::perturb(&mut points, self.perturbation * dx, SEED);
-            for p in &mut points {
-                *p = domain.wrap(*p);
-            }
+        // Only this rank's share of the lattice, with the displacements the whole lattice's
+        // points get, packed with the other ranks' (each rank holds its part and a halo).
+        let range = sim.share().range(total);
+        let mut points = crate::scene::lattice_range::<D>(self.counts, dx, range.clone());
+        crate::testing::perturb_from(&mut points, self.perturbation * dx, SEED, range.start);
+        for p in &mut points {
+            *p = domain.wrap(*p);
+        }
+        if self.relax_iterations > 0 {
             let kernel = crate::kernel::SmoothingKernel::new(self.kernel, self.h_over_dx * dx);
-            crate::scene::relax::<D>(&mut points, domain, &kernel, dx, self.relax_iterations);
-            let range = sim.share().range(total);
-            (range.start, points[range].to_vec())
-        } else {
-            // Only this rank's share of the lattice, with the displacements the whole
-            // lattice's points get.
-            let range = sim.share().range(total);
-            let mut points = crate::scene::lattice_range::<D>(self.counts, dx, range.clone());
-            crate::testing::perturb_from(&mut points, self.perturbation * dx, SEED, range.start);
-            (range.start, points)
-        };
+            crate::scene::relax_share::<D>(
+                &mut points,
+                range.start as u64,
+                domain,
+                &kernel,
+                dx,
+                self.relax_iterations,
+                sim.ranks(),
+            )?;
+        }
+        let first = range.start;
         sim.spawn_fluid_from(first as u64, &points, dx, velocity);
         drop(points);
         sim.calibrate_masses(1.0)?;

@@ -253,22 +253,10 @@ fn exchange_in<D: Dim>(
 
     // The halo: every owned particle within `dec.halo` of the box around another rank's
     // particles goes to that rank.
-    let boxes = boxes::<D>(ranks, &particles)?;
-    let periods: [Option<f64>; 3] =
-        std::array::from_fn(|k| (k < D::N && domain.is_periodic(k)).then(|| domain.length(k)));
-    let width = dec.halo;
-    let near: Vec<usize> = (0..size)
-        .filter(|&q| q != me && !boxes[q].is_empty())
-        .filter(|&q| boxes[me].gap(&boxes[q], &periods, D::N) < width)
+    let send: Vec<Vec<Entity>> = halo_lists::<D, _>(ranks, domain, dec.halo, &particles, |p| p.1)?
+        .into_iter()
+        .map(|list| list.into_iter().map(|i| particles[i as usize].0).collect())
         .collect();
-    let mut send = vec![Vec::<Entity>::new(); size];
-    for &(e, x) in &particles {
-        for &q in &near {
-            if boxes[q].distance(x, &periods, D::N) < width {
-                send[q].push(e);
-            }
-        }
-    }
     let out: Vec<Vec<u8>> = send
         .iter()
         .map(|entities| encode_all::<D>(world, entities, &config.carried))
@@ -512,8 +500,46 @@ impl Bounds {
     }
 }
 
+/// Which of this rank's `items` (at `at(item)`) each rank holds as ghosts: those within
+/// `width` (m) of the box around that rank's own (the distance through the periodic faces),
+/// by rank, as indices into `items` in their order. One collective (the boxes).
+pub(super) fn halo_lists<D: Dim, T>(
+    ranks: &Ranks,
+    domain: &Domain<D>,
+    width: f64,
+    items: &[T],
+    at: impl Fn(&T) -> [f64; 3],
+) -> SphResult<Vec<Vec<u32>>> {
+    let (me, size) = (ranks.rank(), ranks.size());
+    let boxes = boxes::<D>(ranks, items.iter().map(&at))?;
+    let periods = periods(domain);
+    let near: Vec<usize> = (0..size)
+        .filter(|&q| q != me && !boxes[q].is_empty())
+        .filter(|&q| boxes[me].gap(&boxes[q], &periods, D::N) < width)
+        .collect();
+    let mut send = vec![Vec::<u32>::new(); size];
+    for (i, item) in items.iter().enumerate() {
+        let x = at(item);
+        for &q in &near {
+            if boxes[q].distance(x, &periods, D::N) < width {
+                send[q].push(i as u32);
+            }
+        }
+    }
+    Ok(send)
+}
+
+/// The period of each axis of `domain` (`None`: not periodic).
+fn periods<D: Dim>(domain: &Domain<D>) -> [Option<f64>; 3] {
+    std::array::from_fn(|k| (k < D::N && domain.is_periodic(k)).then(|| domain.length(k)))
+}
+
 /// Every rank's box around its owned particles (empty where a rank owns none).
-fn boxes<D: Dim>(ranks: &Ranks, particles: &[(Entity, [f64; 3])]) -> SphResult<Vec<Bounds>> {
+fn boxes<D: Dim>(
+    ranks: &Ranks,
+    particles: impl Iterator<Item = [f64; 3]>,
+) -> SphResult<Vec<Bounds>> {
+    let mut held = false;
     let mut mine = [
         f64::INFINITY,
         f64::INFINITY,
@@ -522,13 +548,14 @@ fn boxes<D: Dim>(ranks: &Ranks, particles: &[(Entity, [f64; 3])]) -> SphResult<V
         f64::NEG_INFINITY,
         f64::NEG_INFINITY,
     ];
-    for (_, x) in particles {
+    for x in particles {
+        held = true;
         for k in 0..D::N {
             mine[k] = mine[k].min(x[k]);
             mine[3 + k] = mine[3 + k].max(x[k]);
         }
     }
-    if particles.is_empty() {
+    if !held {
         mine = [f64::INFINITY, 0.0, 0.0, f64::NEG_INFINITY, 0.0, 0.0];
     }
     Ok(ranks

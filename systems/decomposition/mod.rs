@@ -6,14 +6,18 @@
 //! # Each rank holds only its part
 //! A scene is built either whole on every rank, or per rank: each rank spawns only its
 //! [`Share`](crate::scene::Share) of the scene's points
-//! ([`Simulation::share`](crate::simulation::Simulation::share), the Taylor-Green starts),
+//! ([`Simulation::share`](crate::simulation::Simulation::share), the Taylor-Green starts,
+//! whose packing runs spread over the ranks too: [`relax_share`](crate::scene::relax_share)),
 //! and a restart reads only its share of the snapshot's files
 //! ([`read_snapshot_share`](crate::output::restart::read_snapshot_share)). The first
 //! exchange tells the two apart (every rank holding the same ids, or shares, which must not
 //! overlap), cuts space at the quantiles of all particles, found collectively without
 //! gathering them ([`Partition::distributed`]), and sends every particle to its owner. A
 //! [`DomainDecomposition::memory_budget`] refuses, before the particles are spawned, a
-//! scene that would not fit a rank ([`budget`]).
+//! scene that would not fit a rank ([`budget`]). A rank's neighbour search stores only the
+//! cells around its particles and ghosts, in the whole system's cell lattice
+//! ([`NeighbourList::cells`](crate::neighbours::NeighbourList::cells)); the walls are the
+//! part every rank still holds whole (below).
 //!
 //! Each step, after the drift and before the neighbour search, [`exchange`]:
 //! 1. re-cuts the parts when the particle counts differ by more than
@@ -60,6 +64,7 @@ pub mod budget;
 mod exchange;
 pub mod halo;
 pub mod partition;
+pub(crate) mod points;
 
 pub use budget::MemoryBudget;
 pub use exchange::exchange;

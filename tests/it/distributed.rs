@@ -747,26 +747,36 @@ fn a_scene_built_per_rank_holds_only_its_share_and_runs_bit_identical() {
     }
     assert_eq!(many, one);
 
-    let scene = TaylorGreen {
-        nx: 48,
-        relax_iterations: 0,
-        ..TaylorGreen::default()
-    };
-    let build = |d: Option<DomainDecomposition>| {
-        scene
-            .build_with(None, |b| match d {
-                Some(d) => b.add_plugin(d),
-                None => b,
-            })
-            .unwrap()
-    };
-    let one = run(0, steps, build, |d| d);
-    let many = run(3, steps, build, |d| d);
-    assert!(
-        many.migrated > 0,
-        "the shares should have moved to their owners"
-    );
-    assert_same(&one, &many, "Taylor-Green built per rank on 3 ranks");
+    // The Taylor-Green starts, on the lattice and packed (each rank packs its share with
+    // the others' around it, `scene::relax_share`).
+    for relax_iterations in [0, 20] {
+        let scene = TaylorGreen {
+            nx: 48,
+            relax_iterations,
+            ..TaylorGreen::default()
+        };
+        let build = |d: Option<DomainDecomposition>| {
+            scene
+                .build_with(None, |b| match d {
+                    Some(d) => b.add_plugin(d),
+                    None => b,
+                })
+                .unwrap()
+        };
+        let one = run(0, steps, build, |d| d);
+        let many = run(3, steps, build, |d| d);
+        assert!(
+            many.migrated > 0,
+            "the shares should have moved to their owners"
+        );
+        assert_same(
+            &one,
+            &many,
+            &format!(
+                "Taylor-Green built per rank on 3 ranks, {relax_iterations} packing iterations"
+            ),
+        );
+    }
 }
 
 /// Shares that overlap (two ranks spawning a particle of the same id) are refused on every
