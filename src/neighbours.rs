@@ -125,8 +125,9 @@ pub struct NeighbourList<D: Dim> {
     /// found one: their pair direction `e_ij` is undefined.
     pub coincident: Option<(usize, usize)>,
     /// The bounds and point count of the whole system when this list holds only part of it
-    /// (a rank of a distributed run): the cell grid is then the one the whole system would
-    /// get, so that every particle's neighbours come in the same order as on one rank.
+    /// (a rank of a distributed run): the cells are then those the whole system would get, so
+    /// that every particle's neighbours come in the same order as on one rank, and the list
+    /// stores only the window of them that holds its points ([`cells`](Self::cells)).
     /// `None`: the grid is fitted to the points given.
     pub frame: Option<GridFrame>,
     /// `ghost[d]`: whether the particle at dense index `d` is a [`Ghost`](crate::components::Ghost)
@@ -304,13 +305,19 @@ fn gather<T: Copy + Send + Sync>(out: &mut [T], order: &[u32], from: &[T]) {
         });
 }
 
-/// Cell grid geometry.
+/// Cell grid geometry: the cells of the whole system (`count` per axis), of which the grid
+/// stores the window `lo[k] .. lo[k] + span[k]` (cyclic along a periodic axis) that holds the
+/// points. One process stores them all; a rank of a distributed run, whose list holds its
+/// part of the system and a halo, only the cells around them, in the same global lattice so
+/// that every neighbour comes in the one-rank order.
 #[derive(Clone, Copy, Debug)]
 struct Grid {
     origin: [f64; 3],
     inv_size: [f64; 3],
     count: [usize; 3],
     periodic: [bool; 3],
+    lo: [usize; 3],
+    span: [usize; 3],
 }
 
 impl Grid {
@@ -333,6 +340,8 @@ impl Grid {
             inv_size: [0.0; 3],
             count: [1; 3],
             periodic: [false; 3],
+            lo: [0; 3],
+            span: [1; 3],
         };
         // Cells of R and the 3^n stencil. Cells of R / 2 with the 5^n stencil test fewer
         // candidates (3D: 230 instead of 390 for 59 neighbours) but in shorter, more numerous
@@ -380,7 +389,91 @@ impl Grid {
                 1.0 / size[k]
             };
         }
+        g.span = g.count;
+        if frame.points > points.len() {
+            g.fit_window::<D>(points);
+        }
         g
+    }
+
+    /// Shrinks the stored window to the cells that hold `points`: along an open axis from
+    /// the first occupied cell to the last, along a periodic one the complement of the
+    /// longest cyclic run of empty cells.
+    fn fit_window<D: Dim>(&mut self, points: &[D::Vector]) {
+        let n = D::N;
+        let count = self.count;
+        let grid = *self;
+        let empty = || -> [Vec<bool>; 3] { std::array::from_fn(|k| vec![false; count[k]]) };
+        let occupied = points
+            .par_chunks(CHUNK)
+            .fold(empty, |mut occ, points| {
+                for p in points {
+                    let c = grid.coords(*p, n);
+                    for k in 0..n {
+                        occ[k][c[k]] = true;
+                    }
+                }
+                occ
+            })
+            .reduce(empty, |mut a, b| {
+                for (a, b) in a.iter_mut().zip(b) {
+                    for (a, b) in a.iter_mut().zip(b) {
+                        *a |= b;
+                    }
+                }
+                a
+            });
+        for k in 0..n {
+            let occ = &occupied[k];
+            let m = count[k];
+            let (lo, span) = if !self.periodic[k] {
+                match (occ.iter().position(|&o| o), occ.iter().rposition(|&o| o)) {
+                    (Some(a), Some(b)) => (a, b - a + 1),
+                    _ => (0, m),
+                }
+            } else {
+                // The longest cyclic run of empty cells: its end starts the window.
+                let (mut best, mut best_end, mut run) = (0, 0, 0);
+                for i in 0..2 * m {
+                    if occ[i % m] {
+                        run = 0;
+                    } else {
+                        run += 1;
+                        if run > best {
+                            (best, best_end) = (run.min(m), i % m);
+                        }
+                    }
+                }
+                if best == 0 || best >= m {
+                    (0, m)
+                } else {
+                    ((best_end + 1) % m, m - best)
+                }
+            };
+            self.lo[k] = lo;
+            self.span[k] = span;
+        }
+    }
+
+    /// The window coordinate along axis `k` of the global cell coordinate `x`, when the
+    /// window holds it.
+    #[inline]
+    fn local_on(&self, k: usize, x: usize) -> Option<usize> {
+        let mut d = x.wrapping_sub(self.lo[k]);
+        if self.periodic[k] && x < self.lo[k] {
+            d = x + self.count[k] - self.lo[k];
+        }
+        (d < self.span[k]).then_some(d)
+    }
+
+    /// The window coordinates of the global cell `c`, when the window holds it.
+    #[inline]
+    fn local(&self, c: [usize; 3], n: usize) -> Option<[usize; 3]> {
+        let mut l = [0usize; 3];
+        for k in 0..n {
+            l[k] = self.local_on(k, c[k])?;
+        }
+        Some(l)
     }
 
     #[inline]
@@ -395,13 +488,17 @@ impl Grid {
         c
     }
 
+    /// The index in the stored window of the global cell `c`, which the window holds (every
+    /// point's cell does).
     #[inline]
     fn linear(&self, c: [usize; 3]) -> usize {
-        c[0] + self.count[0] * (c[1] + self.count[1] * c[2])
+        let l = self.local(c, 3).unwrap_or_default();
+        l[0] + self.span[0] * (l[1] + self.span[1] * l[2])
     }
 
+    /// Cells stored.
     fn total(&self) -> usize {
-        self.count[0] * self.count[1] * self.count[2]
+        self.span[0] * self.span[1] * self.span[2]
     }
 
     /// Whether every periodic axis has at least 3 cells: then the stencil cells are distinct
@@ -445,6 +542,10 @@ impl Grid {
                 } else {
                     (x as usize, 0.0)
                 };
+                // A cell outside the stored window holds none of the points.
+                if self.local_on(k, entry.0).is_none() {
+                    continue;
+                }
                 if !axes[k][..used].iter().any(|e| e.0 == entry.0) {
                     axes[k][used] = entry;
                     used += 1;
@@ -735,6 +836,13 @@ fn build_block<D: Dim, L: Lanes>(ctx: &BuildCtx<'_, D>, b: usize, block: &mut Bl
 }
 
 impl<D: Dim> NeighbourList<D> {
+    /// Cells the last build stored: the whole system's grid on one process, the window
+    /// around a rank's points (its part and halo) when [`frame`](Self::frame) names a
+    /// larger system.
+    pub fn cells(&self) -> usize {
+        self.cell_start.len().saturating_sub(1)
+    }
+
     /// The heap memory the list holds, by part (allocated bytes).
     pub fn memory(&self) -> ListMemory {
         fn bytes<T>(v: &Vec<T>) -> usize {
@@ -1795,6 +1903,70 @@ mod tests {
             assert!(m.total() < last, "fewer pairs, less memory");
             last = m.total();
         }
+    }
+
+    /// A list of part of a system, framed by the whole (a rank's part and halo), stores only
+    /// the cells around its points, also when the part lies across a periodic face (the
+    /// window wraps), and gives every point the neighbours, in the same order, that the
+    /// whole system's list gives it.
+    #[test]
+    fn a_part_framed_by_the_whole_stores_its_window_and_keeps_the_order() {
+        fn case<D: Dim>(domain: Domain<D>, r: f64, part: impl Fn(D::Vector) -> bool) {
+            let mut rng = SplitMix64::new(11);
+            let points: Vec<D::Vector> = (0..6000)
+                .map(|_| {
+                    let a: Vec<f64> = (0..D::N)
+                        .map(|k| domain.lower.get(k) + rng.uniform() * domain.length(k))
+                        .collect();
+                    D::Vector::from_slice(&a)
+                })
+                .collect();
+            let ids: Vec<u64> = (0..points.len() as u64).collect();
+            let mut whole = NeighbourList::<D>::default();
+            whole.rebuild(&points, &ids, &domain, r);
+            let (mut mine, mut my_ids) = (Vec::new(), Vec::new());
+            for (&p, &id) in points.iter().zip(&ids) {
+                if part(p) {
+                    mine.push(p);
+                    my_ids.push(id);
+                }
+            }
+            let mut list = NeighbourList::<D>::default();
+            list.frame = Some(GridFrame::of::<D>(&points));
+            list.rebuild(&mine, &my_ids, &domain, r);
+            assert!(
+                2 * list.cells() < whole.cells(),
+                "{} cells of {}",
+                list.cells(),
+                whole.cells()
+            );
+            let by_id = |l: &NeighbourList<D>, d: usize| -> Vec<u64> {
+                l.of(d).iter().map(|&j| l.ids[j as usize]).collect()
+            };
+            let mut interior = 0;
+            for d in 0..list.len() {
+                let id = list.ids[d];
+                let w = whole.dense[id as usize] as usize;
+                let (got, want) = (by_id(&list, d), by_id(&whole, w));
+                // A point within `r` of the part's edge misses the neighbours beyond it.
+                if want.iter().all(|j| part(points[*j as usize])) {
+                    assert_eq!(got, want, "point {id}");
+                    interior += 1;
+                }
+            }
+            assert!(interior > list.len() / 2, "{interior} of {}", list.len());
+        }
+        let periodic = Domain::<D2>::periodic(DVec2::ZERO, DVec2::ONE);
+        // A band across the periodic face x = 0 = 1.
+        case::<D2>(periodic.clone(), 0.03, |p| p.x < 0.15 || p.x > 0.85);
+        case::<D2>(periodic, 0.03, |p| p.y > 0.3 && p.y < 0.6);
+        let open = Domain::<D3>::bounded(DVec3::ZERO, DVec3::ONE);
+        case::<D3>(open, 0.1, |p| p.z < 0.3 && p.x > 0.5);
+        let mixed = Domain::<D3> {
+            periodic: [true, false, true],
+            ..Domain::bounded(DVec3::ZERO, DVec3::ONE)
+        };
+        case::<D3>(mixed, 0.1, |p| p.x > 0.7 || p.x < 0.1);
     }
 
     #[test]

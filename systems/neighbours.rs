@@ -185,7 +185,7 @@ pub struct NeighbourScratch<D: Dim> {
 /// In a distributed run ([`Ranks`]) the grid is the whole system's: its bounds and point
 /// count (owned fluid particles and the walls, which every rank holds) are reduced over the
 /// ranks, so that the cells, and with them the order of every neighbour list, are those of
-/// the one-rank run.
+/// the one-rank run; the rank stores only the window of cells that holds its particles.
 pub fn find_neighbours<D: Dim>(
     mut list: ResMut<NeighbourList<D>>,
     kernel: Res<SmoothingKernel>,

@@ -12,7 +12,8 @@ use crate::distributed::{Ranks, from_bytes, to_bytes};
 use crate::error::{SphError, SphResult};
 use crate::resources::Domain;
 
-/// A rank's points of a set spread over the ranks: its own, then its ghosts (query order).
+/// A rank's points of a set spread over the ranks: its own (those in its part of space), then
+/// its ghosts (query order).
 #[derive(Debug, Clone)]
 pub(crate) struct SpreadPoints<D: Dim> {
     /// Owned points, then the ghosts (m).
@@ -28,6 +29,8 @@ pub(crate) struct SpreadPoints<D: Dim> {
     /// The ghosts from each rank, in the order received.
     recv: Vec<usize>,
     ranks: Option<Ranks>,
+    /// Which rank owns which part of space.
+    partition: Partition,
 }
 
 /// `id` then the coordinates, as `f64`s.
@@ -65,6 +68,7 @@ impl<D: Dim> SpreadPoints<D> {
             send: Vec::new(),
             recv: Vec::new(),
             ranks: None,
+            partition: Partition::default(),
         }
     }
 
@@ -84,8 +88,37 @@ impl<D: Dim> SpreadPoints<D> {
         decode::<D>(&got, &mut ids, &mut points);
         Ok(Self {
             ranks: Some(ranks.clone()),
+            partition,
             ..Self::local(points, ids)
         })
+    }
+
+    /// Sends every owned point that has left this rank's part to the rank whose part holds
+    /// it (a point that moved across a periodic face would otherwise stretch the box around
+    /// this rank's points, and the halo with it, across the domain). Collective.
+    fn migrate(&mut self) -> SphResult<()> {
+        let Some(ranks) = &self.ranks else {
+            return Ok(());
+        };
+        let me = ranks.rank();
+        self.points.truncate(self.owned);
+        self.ids.truncate(self.owned);
+        let mut out = vec![Vec::new(); ranks.size()];
+        let mut k = 0;
+        while k < self.points.len() {
+            let q = self.partition.owner(coords::<D>(self.points[k]));
+            if q == me {
+                k += 1;
+            } else {
+                encode::<D>(&mut out[q], self.ids[k], self.points[k]);
+                self.points.swap_remove(k);
+                self.ids.swap_remove(k);
+            }
+        }
+        let got = ranks.all_to_all(out.iter().map(|v| to_bytes(v)).collect())?;
+        decode::<D>(&got, &mut self.ids, &mut self.points);
+        self.owned = self.points.len();
+        Ok(())
     }
 
     /// The owned points (m).
@@ -98,14 +131,14 @@ impl<D: Dim> SpreadPoints<D> {
         &mut self.points[..self.owned]
     }
 
-    /// Replaces the ghosts by the other ranks' points within `width` (m) of the box around
-    /// this rank's owned points, at their current positions. Collective.
+    /// Moves the owned points that left this rank's part to their owners, then replaces the
+    /// ghosts by the other ranks' points within `width` (m) of the box around this rank's
+    /// owned points, at their current positions. Collective.
     pub fn halo(&mut self, domain: &Domain<D>, width: f64) -> SphResult<()> {
+        self.migrate()?;
         let Some(ranks) = &self.ranks else {
             return Ok(());
         };
-        self.points.truncate(self.owned);
-        self.ids.truncate(self.owned);
         self.send =
             halo_lists::<D, D::Vector>(ranks, domain, width, &self.points, |&p| coords::<D>(p))?;
         let mut out = Vec::new();
