@@ -9,8 +9,8 @@
 //! steps=.. partition=.. particle_steps_per_s=.. exchange_share=.. bytes_per_rank_step=..
 //! refresh_bytes_per_rank_step=.. refreshes_per_step=.. collectives_per_step=..
 //! ghosts_per_rank=.. ghost_fraction_max=.. imbalance_max=.. rebalances=..
-//! peak_rss_max_bytes=.. peak_rss_mean_bytes=..` (the largest and mean peak resident memory
-//! of the ranks' processes), and with `--check` also runs the same scene on one rank (rank 0,
+//! peak_rss_max_bytes=.. peak_rss_mean_bytes=.. cells_max=..` (the largest and mean peak
+//! resident memory of the ranks' processes, the most cells a rank's neighbour search stores), and with `--check` also runs the same scene on one rank (rank 0,
 //! after the distributed run) and compares every particle's state and the clock bit for bit
 //! (`bit_identical=true time_identical=true`, or exits with status 1). `--fail-on-rank R`
 //! makes rank R fail in the third step (a user system that reports an error), to show every
@@ -120,6 +120,10 @@ struct Args {
     /// reference runs from the scene's start through the snapshot's step and on, uninterrupted.
     #[arg(long)]
     restart_from: Option<std::path::PathBuf>,
+    /// Rows per Parquet row group of the output (a restart on several ranks divides the
+    /// snapshot's row groups among them).
+    #[arg(long, default_value_t = ecsph::output::ROW_GROUP_ROWS)]
+    row_group_rows: usize,
 }
 
 /// The distributed run writes the output; the one-rank reference of `--check` does not.
@@ -128,6 +132,7 @@ fn output(args: &Args, decomposition: &Option<DomainDecomposition>) -> Option<Ou
         OutputConfig::new(dir)
             .every_steps(args.every)
             .on_existing(OnExisting::Overwrite)
+            .row_group_rows(args.row_group_rows)
     })
 }
 
@@ -251,11 +256,17 @@ fn run_rank<D: Dim>(
     // Ranks that are threads of one process share its peak.
     let rss = common::proc_status_bytes("VmHWM:").unwrap_or(0) as f64;
     let fraction = ghosts as f64 / (owned as f64).max(1.0);
+    // The cells this rank's neighbour search stores (the window around its part and halo).
+    let cells = sim
+        .world()
+        .resource::<ecsph::neighbours::NeighbourList<D>>()
+        .cells() as f64;
     let mut maxima = [
         (seconds_after - seconds_before) / wall.max(1e-12),
         wall,
         rss,
         fraction,
+        cells,
     ];
     ranks.max(&mut maxima)?;
     let mut sums = [
@@ -282,7 +293,7 @@ fn run_rank<D: Dim>(
          bytes_per_rank_step={:.0} refresh_bytes_per_rank_step={:.0} refreshes_per_step={refreshes} \
          collectives_per_step={collectives:.1} \
          ghosts_per_rank={:.0} ghost_fraction_max={:.4} imbalance_max={:.4} rebalances={rebalances} \
-         peak_rss_max_bytes={:.0} peak_rss_mean_bytes={:.0}",
+         peak_rss_max_bytes={:.0} peak_rss_mean_bytes={:.0} cells_max={:.0}",
         args.scene,
         rayon::current_num_threads(),
         args.steps,
@@ -296,6 +307,7 @@ fn run_rank<D: Dim>(
         imbalance,
         maxima[2],
         sums[3] / size as f64,
+        maxima[4],
     );
     let mut identical = true;
     if args.check {

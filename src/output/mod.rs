@@ -164,7 +164,15 @@ pub struct OutputConfig {
     /// Each snapshot also as VTK for ParaView (`vtk/*.vtu` and `particles.pvd`, see
     /// [`vtk`]); `None` (the default) for Parquet only.
     pub vtk: Option<VtkFormat>,
+    /// Rows per Parquet row group ([`ROW_GROUP_ROWS`] by default). Each row group carries
+    /// the minimum and maximum of every column (x, y, z included), so that a reader skips
+    /// the groups a query's filter excludes, and a restart on several ranks divides a
+    /// snapshot by row groups, not by files.
+    pub row_group_rows: usize,
 }
+
+/// The default rows per row group: 65 536 (512 KiB per `f64` column before compression).
+pub const ROW_GROUP_ROWS: usize = 1 << 16;
 
 impl OutputConfig {
     /// Output into `dir`, a snapshot every 100 steps, diagnostics every step, zstd-1.
@@ -177,6 +185,7 @@ impl OutputConfig {
             on_existing: OnExisting::Error,
             rank: 0,
             vtk: None,
+            row_group_rows: ROW_GROUP_ROWS,
         }
     }
     /// A snapshot every `n` steps.
@@ -211,7 +220,20 @@ impl OutputConfig {
         self
     }
 
+    /// Rows per Parquet row group (see [`row_group_rows`](Self::row_group_rows)).
+    pub fn row_group_rows(mut self, rows: usize) -> Self {
+        self.row_group_rows = rows;
+        self
+    }
+
     fn validate(&self) -> SphResult<()> {
+        if self.row_group_rows == 0 {
+            return Err(SphError::InvalidParameter {
+                name: "row_group_rows",
+                value: 0.0,
+                reason: "must be >= 1",
+            });
+        }
         match self.every {
             Every::Steps(0) => Err(SphError::InvalidParameter {
                 name: "output every steps",
@@ -367,8 +389,7 @@ impl ParquetOutput {
         };
         let props = WriterProperties::builder()
             .set_compression(config.codec.compression()?)
-            // One row group per snapshot: readers skip whole snapshots by `step` statistics.
-            .set_max_row_group_row_count(None)
+            .set_max_row_group_row_count(Some(config.row_group_rows))
             .build();
         Ok(Self {
             config,

@@ -8,7 +8,7 @@
 //! [`Share`](crate::scene::Share) of the scene's points
 //! ([`Simulation::share`](crate::simulation::Simulation::share), the Taylor-Green starts,
 //! whose packing runs spread over the ranks too: [`relax_share`](crate::scene::relax_share)),
-//! and a restart reads only its share of the snapshot's files
+//! and a restart reads only its share of the snapshot's row groups
 //! ([`read_snapshot_share`](crate::output::restart::read_snapshot_share)). The first
 //! exchange tells the two apart (every rank holding the same ids, or shares, which must not
 //! overlap), cuts space at the quantiles of all particles, found collectively without

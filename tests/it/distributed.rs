@@ -863,9 +863,70 @@ fn the_memory_budget_refuses_one_rank_and_the_scene_runs_on_four() {
     assert_same(&one, &many, "4 ranks under the budget");
 }
 
+/// A restart on several ranks divides a snapshot by row groups, not by files: a 3-rank
+/// snapshot of 1600 particles in row groups of 64 rows read on 2 and 4 ranks gives each rank
+/// at most its share of the row groups (whole files would give one rank two thirds of the
+/// rows on 2 ranks and a third on 4), every row once.
+#[test]
+fn a_restart_divides_the_snapshot_by_row_groups() {
+    use ecsph::output::restart::{read_snapshot, read_snapshot_share};
+    let dir = std::env::temp_dir().join(format!("ecsph-dist-groups-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let scene = TaylorGreen {
+        nx: 40,
+        relax_iterations: 0,
+        ..TaylorGreen::default()
+    };
+    let rows = 64;
+    ThreadRanks::run(3, |comm| {
+        let out = OutputConfig::new(&dir).every_steps(1).row_group_rows(rows);
+        let d = DomainDecomposition::new(Ranks::new(comm));
+        let mut sim = scene.build_with(Some(out), |b| b.add_plugin(d)).unwrap();
+        sim.run_steps(1).unwrap();
+        sim.finish().unwrap();
+    });
+    let file = |r: usize| dir.join(format!("particles/step-000000000001.r{r:04}.parquet"));
+    let groups: usize = (0..3)
+        .map(|r| {
+            read_snapshot(&file(r))
+                .unwrap()
+                .batch
+                .num_rows()
+                .div_ceil(rows)
+        })
+        .sum();
+    assert!(groups >= 24, "{groups} row groups");
+    for ranks in [2, 4] {
+        let mut ids: Vec<u64> = Vec::new();
+        for r in 0..ranks {
+            let share = ecsph::scene::Share::new(r, ranks);
+            let s = read_snapshot_share(&file(0), share).unwrap();
+            let n = s.batch.num_rows();
+            assert!(
+                n <= rows * groups.div_ceil(ranks),
+                "rank {r} of {ranks} read {n} rows"
+            );
+            let id = s.batch.column_by_name("id").unwrap();
+            let id = id
+                .as_any()
+                .downcast_ref::<arrow_array::UInt64Array>()
+                .unwrap();
+            ids.extend(id.values().iter());
+        }
+        ids.sort_unstable();
+        assert_eq!(
+            ids,
+            (0..1600).collect::<Vec<u64>>(),
+            "every row once on {ranks} ranks"
+        );
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// Restarts read per rank: a Couette channel (walls, written by rank 0 only) run on 3 ranks
-/// to a snapshot continues on 2 ranks (one rank reads two files) and on 4 (one reads only
-/// the walls of the others), each the uninterrupted one-rank run bit for bit.
+/// to a snapshot of row groups of 8 rows (rank 0's walls and fluid across them) continues on
+/// 2 ranks and on 4, each rank reading its share of the row groups and every wall, each the
+/// uninterrupted one-rank run bit for bit.
 #[test]
 fn a_wall_scene_restarts_on_fewer_and_more_ranks_reading_shares() {
     use ecsph::validation::channel::{Channel, ChannelFlow};
@@ -887,7 +948,7 @@ fn a_wall_scene_restarts_on_fewer_and_more_ranks_reading_shares() {
     );
     ThreadRanks::run(3, |comm| {
         let d = DomainDecomposition::new(Ranks::new(comm));
-        let out = OutputConfig::new(&dir).every_steps(first);
+        let out = OutputConfig::new(&dir).every_steps(first).row_group_rows(8);
         let mut sim = scene.build_with(Some(out), with(Some(d))).unwrap();
         sim.run_steps(first).unwrap();
         sim.finish().unwrap();

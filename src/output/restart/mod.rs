@@ -36,20 +36,35 @@ pub fn read_snapshot_from<R: parquet::file::reader::ChunkReader + 'static>(
     reader: R,
     path: &Path,
 ) -> SphResult<Snapshot> {
-    read_rows_from(reader, path, false)
+    read_rows_from(reader, path, None, false)
 }
 
-/// [`read_snapshot_from`], all rows or (`walls_only`) only the wall rows: a filter on the
-/// `kind` column decodes the other columns of the wall rows alone.
+/// [`read_snapshot_from`] of the row groups `groups` (`None`: all), all their rows or
+/// (`walls_only`) only the wall rows: a filter on the `kind` column decodes the other
+/// columns of the wall rows alone.
 fn read_rows_from<R: parquet::file::reader::ChunkReader + 'static>(
     reader: R,
     path: &Path,
+    groups: Option<Vec<usize>>,
     walls_only: bool,
 ) -> SphResult<Snapshot> {
-    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        decode(reader, path, walls_only)
-    }))
-    .unwrap_or_else(|panic| {
+    guarded(path, || decode(reader, path, groups, walls_only))
+}
+
+/// The number of row groups of the Parquet file at `path` (its footer only).
+fn row_group_count(path: &Path) -> SphResult<usize> {
+    let file = std::fs::File::open(path).map_err(|e| SphError::io("opening", path, e))?;
+    guarded(path, || {
+        ParquetRecordBatchReaderBuilder::try_new(file)
+            .map(|b| b.metadata().num_row_groups())
+            .map_err(|e| SphError::parquet(path, e))
+    })
+}
+
+/// `read`, with a panic of the Parquet decoder on data it does not expect reported as the
+/// corruption it is.
+fn guarded<T>(path: &Path, read: impl FnOnce() -> SphResult<T>) -> SphResult<T> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(read)).unwrap_or_else(|panic| {
         let what = panic
             .downcast_ref::<&str>()
             .map(|s| s.to_string())
@@ -65,6 +80,7 @@ fn read_rows_from<R: parquet::file::reader::ChunkReader + 'static>(
 fn decode<R: parquet::file::reader::ChunkReader + 'static>(
     reader: R,
     path: &Path,
+    groups: Option<Vec<usize>>,
     walls_only: bool,
 ) -> SphResult<Snapshot> {
     let length = reader.len();
@@ -107,7 +123,19 @@ fn decode<R: parquet::file::reader::ChunkReader + 'static>(
                 .collect()
         })
         .unwrap_or_default();
-    let declared = builder.metadata().file_metadata().num_rows();
+    let declared = match &groups {
+        None => builder.metadata().file_metadata().num_rows(),
+        Some(groups) => {
+            let all = builder.metadata().row_groups();
+            if let Some(g) = groups.iter().find(|&&g| g >= all.len()) {
+                return Err(SphError::parquet(
+                    path,
+                    format!("row group {g} asked of a file of {}", all.len()),
+                ));
+            }
+            groups.iter().map(|&g| all[g].num_rows()).sum()
+        }
+    };
     let schema = builder.schema().clone();
     let kind = schema.index_of("kind").ok();
     if walls_only && kind.is_none() {
@@ -118,6 +146,9 @@ fn decode<R: parquet::file::reader::ChunkReader + 'static>(
         });
     }
     let mut builder = builder.with_batch_size(8192);
+    if let Some(groups) = groups {
+        builder = builder.with_row_groups(groups);
+    }
     if walls_only {
         let mask = parquet::arrow::ProjectionMask::columns(
             builder.metadata().file_metadata().schema_descr(),

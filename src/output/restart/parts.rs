@@ -1,7 +1,7 @@
 //! The files of one step of a distributed run's snapshot: finding them, checking that they
 //! are one run's complete set, and reading them whole or a rank's share.
 
-use super::{Snapshot, read_rows_from, read_snapshot};
+use super::{Snapshot, read_rows_from, read_snapshot, row_group_count};
 use crate::error::{SphError, SphResult};
 use std::path::Path;
 
@@ -58,24 +58,44 @@ pub fn read_snapshot_parts(path: &Path) -> SphResult<Snapshot> {
     join(path, &parts, snapshots)
 }
 
-/// A rank's share of a snapshot for a run on `share.ranks` ranks: the whole of the files of
-/// the step that fall to it (file `i` of the set to rank `i % ranks`) and only the wall rows
-/// of the others (every rank holds every wall), so that no rank reads the whole fluid. Every
-/// file's footer is read and the set checked as by [`read_snapshot_parts`]. With
+/// A rank's share of a snapshot for a run on `share.ranks` ranks: its
+/// [`Share::range`](crate::scene::Share::range) of the row groups of the step's files
+/// (numbered across the files in rank order; [`OutputConfig::row_group_rows`] rows each)
+/// whole, and only the wall rows of the others (every rank holds every wall), so that no
+/// rank reads more than its share of the fluid, whatever the number of files. Every file's
+/// footer is read and the set checked as by [`read_snapshot_parts`]. With
 /// [`Share::WHOLE`](crate::scene::Share::WHOLE), [`read_snapshot_parts`].
+///
+/// [`OutputConfig::row_group_rows`]: crate::output::OutputConfig::row_group_rows
 pub fn read_snapshot_share(path: &Path, share: crate::scene::Share) -> SphResult<Snapshot> {
     if share.ranks < 2 {
         return read_snapshot_parts(path);
     }
     let parts = snapshot_parts(path)?;
-    let snapshots: Vec<Snapshot> = parts
+    let groups: Vec<usize> = parts
         .iter()
-        .enumerate()
-        .map(|(i, p)| {
-            let file = std::fs::File::open(p).map_err(|e| SphError::io("opening", p, e))?;
-            read_rows_from(file, p, i % share.ranks != share.rank)
-        })
+        .map(|p| row_group_count(p))
         .collect::<SphResult<_>>()?;
+    let mine = share.range(groups.iter().sum());
+    let mut first = 0;
+    let mut snapshots = Vec::with_capacity(parts.len());
+    for (p, &n) in parts.iter().zip(&groups) {
+        let (own, rest): (Vec<usize>, Vec<usize>) =
+            (0..n).partition(|g| mine.contains(&(first + g)));
+        first += n;
+        let open = || std::fs::File::open(p).map_err(|e| SphError::io("opening", p, e));
+        // A file with no row group (no rows) still has a footer to check.
+        let read = if own.is_empty() && !rest.is_empty() {
+            read_rows_from(open()?, p, Some(rest), true)?
+        } else if rest.is_empty() {
+            read_rows_from(open()?, p, Some(own), false)?
+        } else {
+            let whole = read_rows_from(open()?, p, Some(own), false)?;
+            let walls = read_rows_from(open()?, p, Some(rest), true)?;
+            join(p, &[p.clone(), p.clone()], vec![whole, walls])?
+        };
+        snapshots.push(read);
+    }
     if parts.len() > 1 || rank_of(&parts[0]).is_some() {
         check_parts(&parts, &snapshots)?;
     }
