@@ -1931,8 +1931,10 @@ mod tests {
                     my_ids.push(id);
                 }
             }
-            let mut list = NeighbourList::<D>::default();
-            list.frame = Some(GridFrame::of::<D>(&points));
+            let mut list = NeighbourList::<D> {
+                frame: Some(GridFrame::of::<D>(&points)),
+                ..Default::default()
+            };
             list.rebuild(&mine, &my_ids, &domain, r);
             assert!(
                 2 * list.cells() < whole.cells(),
