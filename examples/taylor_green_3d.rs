@@ -4,7 +4,7 @@
 //!
 //! For each `--n` (particles per side): the kinetic energy per unit mass `E(t)`, its
 //! dissipation rate `-dE/dt` (central differences over the output times), the model's own
-//! viscous dissipation `Phi_D / M` (A.7), the internal energy gained (the entropy equation,
+//! viscous dissipation `Phi_D / M` (A.2), the internal energy gained (the entropy equation,
 //! II.12) and the total. Prints `RESULT case=tgv3d n=.. t=.. E=.. eps=.. eps_model=..
 //! internal=.. total=..` per output time and `RESULT case=tgv3d_peak n=.. t_peak=.. eps_peak=..
 //! ..` per run; writes `energy.parquet`, `dissipation.png` and `energy.png` into `--out`

@@ -42,7 +42,7 @@ pub struct Force<D: Dim>(pub D::Vector);
 pub struct ViscousForce<D: Dim>(pub D::Vector);
 
 /// This particle's share of the dissipation rate (W): half of `-u_ij . Q_ij` summed over its
-/// pairs, so that `sum_i ViscousHeating_i = Phi_D = -sum_i u_i . Q_i^V` (A.7). It is the
+/// pairs, so that `sum_i ViscousHeating_i = Phi_D = -sum_i u_i . Q_i^V` (A.2). It is the
 /// frame-independent heating of the pairwise entropy form.
 #[derive(Component, Copy, Clone, Debug, Default, PartialEq)]
 pub struct ViscousHeating(pub f64);

@@ -337,7 +337,7 @@ pub struct Diagnostics {
     pub momentum: DVec3,
     /// Angular momentum about the origin `sum m r x u` (kg m^2/s).
     pub angular_momentum: DVec3,
-    /// Dissipation rate `Phi_D = -sum u_i . Q_i^V` (W), A.7.
+    /// Dissipation rate `Phi_D = -sum u_i . Q_i^V` (W), A.2.
     pub dissipation: f64,
     /// Largest speed (m/s).
     pub max_speed: f64,

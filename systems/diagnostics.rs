@@ -1,4 +1,4 @@
-//! Whole-system diagnostics each step: energies (II.7), momenta, dissipation rate (A.7),
+//! Whole-system diagnostics each step: energies (II.7), momenta, dissipation rate (A.2),
 //! extremes. Sums run over fixed chunks of particles in query order (in parallel); inside a
 //! chunk, particle `k` goes to lane `k % 4` of four independent sums (one vector register,
 //! the same on every vector unit), the lanes are added in lane order and the chunks in chunk

@@ -18,7 +18,7 @@
 //! | `Kick` | [`integrate::kick`]; [`walls::work::accumulate_wall_work`] | [`core::Core`]; walls | closing half kick |
 //! | `Shifting` | [`shifting::shift_particles`] (or [`shifting::transport_shift`]) | [`shifting::ParticleShifting`] (or [`shifting::TransportVelocity`], [`shifting::ConsistentShifting`]) | Lind et al. 2012 (Adami et al. 2013, Sun et al. 2019) |
 //! | `Timestep` | [`timestep::time_step`] | [`core::Core`] | CFL, viscous and force limits |
-//! | `Diagnostics` | [`diagnostics::diagnostics`], [`checks::energy_check`] | [`core::Core`], [`checks::StabilityChecks`] | II.7, A.7, momenta |
+//! | `Diagnostics` | [`diagnostics::diagnostics`], [`checks::energy_check`] | [`core::Core`], [`checks::StabilityChecks`] | II.7, A.2, momenta |
 //! | `Output` | [`output::write_output`] | [`OutputConfig`](crate::output::OutputConfig) | Parquet tables |
 
 pub mod body_force;

@@ -10,7 +10,7 @@
 //! `Q_i^V = sum_j Q_ij` to [`Force`] (and writes it as [`ViscousForce`] on the particles that
 //! keep one: [`RecordViscousForce`], the paper's entropy form), and writes the particle's
 //! [`ViscousHeating`], half of `-u_ij . Q_ij` summed over its pairs (W), so that
-//! `sum_i ViscousHeating_i = -sum_i u_i . Q_i^V = Phi_D` (A.7) exactly.
+//! `sum_i ViscousHeating_i = -sum_i u_i . Q_i^V = Phi_D` (A.2) exactly.
 //!
 //! [`fourth_moment`] wraps any model with pair weights that make its lattice quadrature of
 //! the fourth moment exact ([`FourthMomentCorrected`]): the shear viscosity as set on any

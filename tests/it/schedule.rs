@@ -880,7 +880,7 @@ fn half_pair_loops_refuse_the_scenes_they_do_not_cover() {
 /// `Q_i^V` is stored only where a plugin asks for it. The default (pairwise) heating needs
 /// none, and its particles carry no `ViscousForce`; `RecordViscousForce` keeps it without
 /// changing the run (the same bits); the paper's entropy form keeps it itself, and its
-/// heating `-u_i . Q_i^V` sums to the pairwise heating's total, `Phi_D` (A.7), to the
+/// heating `-u_i . Q_i^V` sums to the pairwise heating's total, `Phi_D` (A.2), to the
 /// round-off of the two sums. Asking for it once fluid particles exist, and the paper's form
 /// on particles without it, are typed errors.
 #[test]
