@@ -183,8 +183,7 @@ pub struct NeighbourScratch<D: Dim> {
 /// a particle outside a bounded domain.
 ///
 /// In a distributed run ([`Ranks`]) the grid is the whole system's: its bounds and point
-/// count (owned fluid particles and the walls, which every rank holds) are reduced over the
-/// ranks, so that the cells, and with them the order of every neighbour list, are those of
+/// count (owned fluid and wall particles) are reduced over the ranks, so that the cells, and with them the order of every neighbour list, are those of
 /// the one-rank run; the rank stores only the window of cells that holds its particles.
 pub fn find_neighbours<D: Dim>(
     mut list: ResMut<NeighbourList<D>>,
@@ -320,12 +319,9 @@ pub fn find_neighbours<D: Dim>(
     list.frame = None;
     if let Some(ranks) = ranks_of(ranks.as_deref()).filter(|_| partitioned) {
         // Bounds over everything present (ghosts are other ranks' owned particles), count of
-        // the owned fluid, and of the walls on rank 0 only (every rank holds them all).
+        // the owned fluid and walls.
         let mut frame = GridFrame::of::<D>(points);
-        let flag = |flags: &[bool], k: usize| flags.get(k) == Some(&true);
-        let owned = (0..points.len())
-            .filter(|&k| !flag(ghost, k) && (ranks.rank() == 0 || !flag(wall, k)))
-            .count();
+        let owned = points.len() - ghost.iter().filter(|&&g| g).count();
         let mut extremes = [0.0; 6];
         for k in 0..3 {
             extremes[k] = -frame.lower[k];

@@ -565,17 +565,14 @@ impl ParquetOutput {
         };
         let path = self.config.dir.join(table);
         let batch = batch.map_err(|e| SphError::parquet(&path, e))?;
-        // A distributed run: this rank's own fluid particles, and the walls (which every rank
-        // holds) on rank 0 only.
+        // A distributed run: this rank's own fluid and wall particles, not its ghosts.
         let batch = {
             let list = world.resource::<NeighbourList<D>>();
-            let walls_here = self.config.rank == 0 || list.walls == 0;
-            if list.ghost.is_empty() && walls_here {
+            if list.ghost.is_empty() {
                 batch
             } else {
-                let keep: arrow_array::BooleanArray = (0..ids.len())
-                    .map(|d| Some(!list.is_ghost(d) && (walls_here || !list.is_wall(d))))
-                    .collect();
+                let keep: arrow_array::BooleanArray =
+                    (0..ids.len()).map(|d| Some(!list.is_ghost(d))).collect();
                 arrow_select::filter::filter_record_batch(&batch, &keep)
                     .map_err(|e| SphError::parquet(&path, e))?
             }

@@ -181,6 +181,18 @@ impl SloshingTank {
 
     /// Builds the scene at rest in its hydrostatic state, optionally with Parquet output.
     pub fn build(&self, output: Option<OutputConfig>) -> SphResult<Simulation<D2>> {
+        self.build_with(output, |b| b)
+    }
+
+    /// Builds the scene with `extra` applied to the builder before the output is added (a
+    /// distributed run's decomposition plugin, a user's probe).
+    pub fn build_with(
+        &self,
+        output: Option<OutputConfig>,
+        extra: impl FnOnce(
+            crate::builder::SimulationBuilder<D2>,
+        ) -> crate::builder::SimulationBuilder<D2>,
+    ) -> SphResult<Simulation<D2>> {
         let dx = self.dx();
         let h = self.h_over_dx * dx;
         let layers = wall_layers_for(&SmoothingKernel::new(KernelKind::WendlandC2, h), dx);
@@ -203,6 +215,7 @@ impl SloshingTank {
             })
             .add_plugin(PrescribedMotion::<D2>::new(0, self.motion()))
             .add_plugin(Antuono2010 { delta: self.delta });
+        b = extra(b);
         if let Some(o) = output {
             b = b.output(o);
         }

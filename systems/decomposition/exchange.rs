@@ -1,20 +1,55 @@
 //! The exchange that opens every step of a distributed run: re-cut, migration, and the
 //! halo's ghosts overwritten in place (see the [module docs](super)).
 
-use super::{Carrier, Decomposition, DomainDecomposition, Halo, HaloDepth, Partition, wire_width};
-use crate::components::{Fluid, FluidParticle, Ghost, HalfStep, Mass, ParticleId, Position};
+use super::{
+    Carrier, Decomposition, DomainDecomposition, Halo, HaloDepth, Partition, carrier, wire_width,
+};
+use crate::components::{
+    Density, Fluid, FluidParticle, Ghost, HalfStep, Mass, ParticleId, Position, Pressure,
+    SurfaceVelocity, Velocity, Volume, Wall, WallAcceleration, WallBody, WallParticle,
+    WallSlipVelocity,
+};
 use crate::dim::{Dim, Vector};
 use crate::distributed::{Ranks, from_bytes, to_bytes};
 use crate::error::{SphError, SphResult};
 use crate::kernel::SmoothingKernel;
-use crate::resources::{Domain, RunStatus};
+use crate::resources::{Domain, RunStatus, WallBoundary};
 use crate::state::{ParticleState, StateQuery};
 use bevy_ecs::archetype::ArchetypeId;
 use bevy_ecs::component::ComponentId;
 use bevy_ecs::prelude::*;
 use std::time::Instant;
 
-/// What travels of a particle.
+/// A class of particles the exchange moves and copies as ghosts: the fluid ([`FluidClass`])
+/// or the walls ([`WallClass`]), each with what travels of one particle.
+trait Class<D: Dim> {
+    /// The class's marker, and the filter of its owned particles.
+    type Marker: Component;
+    /// What travels of one particle, before the carried components.
+    type Wire;
+    /// Values per particle on the wire, before the carried components.
+    fn width() -> usize;
+    fn decode(values: &[f64]) -> Self::Wire;
+    fn position(w: &Self::Wire) -> D::Vector;
+    /// The owned particles `entities`' wire rows, with their carried components, as one
+    /// message (little-endian `f64`s, written straight as bytes: the message is the only
+    /// copy).
+    fn encode(world: &mut World, entities: &[Entity], carried: &[Carrier]) -> Vec<u8>;
+    /// Spawns owned particles from their wire rows.
+    fn spawn(world: &mut World, arrived: &[Self::Wire]) -> Vec<Entity>;
+    /// The ghost entities' components (for which ghosts may be reused).
+    fn ghost_components(world: &mut World) -> Vec<ComponentId>;
+    /// Overwrites the ghosts `pool` with the first `pool.len()` arrivals.
+    fn overwrite(world: &mut World, pool: &[Entity], arrived: &[Self::Wire]);
+    /// Spawns ghosts of `arrived`.
+    fn spawn_ghosts(world: &mut World, arrived: &[Self::Wire]) -> Vec<Entity>;
+}
+
+/// Fluid particles: id (its bits), mass, the [`ParticleState`] values, then the half-step
+/// velocity and entropy.
+struct FluidClass;
+
+/// What travels of a fluid particle.
 struct Wire<D: Dim> {
     id: u64,
     mass: f64,
@@ -23,39 +58,6 @@ struct Wire<D: Dim> {
 }
 
 impl<D: Dim> Wire<D> {
-    /// Values per particle on the wire, before the carried components.
-    fn width() -> usize {
-        2 + ParticleState::<D>::value_count() + D::N + 1
-    }
-
-    /// One particle on the wire: id (its bits), mass, the [`ParticleState`] values, then the
-    /// half-step velocity and entropy.
-    fn encode(&self, out: &mut Vec<f64>) {
-        out.push(f64::from_bits(self.id));
-        out.push(self.mass);
-        self.state.push_values(out);
-        out.extend((0..D::N).map(|k| self.half.velocity.get(k)));
-        out.push(self.half.entropy);
-    }
-
-    fn decode(values: &[f64]) -> Self {
-        let mut it = values.iter().copied();
-        let id = it.next().unwrap_or_default().to_bits();
-        let mass = it.next().unwrap_or_default();
-        let state = ParticleState::<D>::from_values(&mut it);
-        let mut velocity = D::Vector::ZERO;
-        for k in 0..D::N {
-            velocity.set(k, it.next().unwrap_or(f64::NAN));
-        }
-        let entropy = it.next().unwrap_or(f64::NAN);
-        Self {
-            id,
-            mass,
-            state,
-            half: HalfStep { velocity, entropy },
-        }
-    }
-
     fn bundle(&self) -> FluidParticle<D> {
         let mut p = FluidParticle::<D>::new(
             self.id,
@@ -70,11 +72,233 @@ impl<D: Dim> Wire<D> {
     }
 }
 
+impl<D: Dim> Class<D> for FluidClass {
+    type Marker = Fluid;
+    type Wire = Wire<D>;
+
+    fn width() -> usize {
+        2 + ParticleState::<D>::value_count() + D::N + 1
+    }
+
+    fn decode(values: &[f64]) -> Wire<D> {
+        let mut it = values.iter().copied();
+        let id = it.next().unwrap_or_default().to_bits();
+        let mass = it.next().unwrap_or_default();
+        let state = ParticleState::<D>::from_values(&mut it);
+        let velocity = vector::<D>(&mut it);
+        let entropy = it.next().unwrap_or(f64::NAN);
+        Wire {
+            id,
+            mass,
+            state,
+            half: HalfStep { velocity, entropy },
+        }
+    }
+
+    fn position(w: &Wire<D>) -> D::Vector {
+        w.state.position
+    }
+
+    fn encode(world: &mut World, entities: &[Entity], carried: &[Carrier]) -> Vec<u8> {
+        let mut q = world.query_filtered::<
+            (&ParticleId, &Mass, &HalfStep<D>, StateQuery<D>),
+            (With<Fluid>, Without<Ghost>),
+        >();
+        let width = <Self as Class<D>>::width() + wire_width(carried);
+        let mut out = Vec::with_capacity(8 * width * entities.len());
+        let mut row = Vec::with_capacity(width);
+        for &e in entities {
+            if let Ok((id, m, half, s)) = q.get(world, e) {
+                row.clear();
+                row.push(f64::from_bits(id.0));
+                row.push(m.0);
+                ParticleState::read(&s).push_values(&mut row);
+                push_vector::<D>(&mut row, half.velocity);
+                row.push(half.entropy);
+                for c in carried {
+                    (c.encode)(world, e, &mut row);
+                }
+                out.extend(row.iter().flat_map(|v| v.to_le_bytes()));
+            }
+        }
+        out
+    }
+
+    fn spawn(world: &mut World, arrived: &[Wire<D>]) -> Vec<Entity> {
+        world
+            .spawn_batch(arrived.iter().map(Wire::bundle).collect::<Vec<_>>())
+            .collect()
+    }
+
+    fn ghost_components(world: &mut World) -> Vec<ComponentId> {
+        world
+            .register_bundle::<(FluidParticle<D>, Ghost)>()
+            .contributed_components()
+            .to_vec()
+    }
+
+    fn overwrite(world: &mut World, pool: &[Entity], arrived: &[Wire<D>]) {
+        let mut q = world.query_filtered::<
+            (&mut ParticleId, &mut Mass, &mut HalfStep<D>, StateQuery<D>),
+            (With<Fluid>, With<Ghost>),
+        >();
+        for (&e, w) in pool.iter().zip(arrived) {
+            if let Ok((mut id, mut m, mut half, mut s)) = q.get_mut(world, e) {
+                id.0 = w.id;
+                m.0 = w.mass;
+                *half = w.half;
+                w.state.write(&mut s);
+            }
+        }
+    }
+
+    fn spawn_ghosts(world: &mut World, arrived: &[Wire<D>]) -> Vec<Entity> {
+        world
+            .spawn_batch(
+                arrived
+                    .iter()
+                    .map(|w| (w.bundle(), Ghost))
+                    .collect::<Vec<_>>(),
+            )
+            .collect()
+    }
+}
+
+/// Wall particles: id, mass, volume, density, the extrapolated pressure, position, velocity
+/// and no-slip velocity; their optional components ([`SurfaceVelocity`], [`WallBody`],
+/// [`WallAcceleration`]) travel as carried ones ([`wall_carriers`]).
+struct WallClass;
+
+impl<D: Dim> Class<D> for WallClass {
+    type Marker = Wall;
+    type Wire = WallParticle<D>;
+
+    fn width() -> usize {
+        5 + 3 * D::N
+    }
+
+    fn decode(values: &[f64]) -> WallParticle<D> {
+        let mut it = values.iter().copied();
+        let mut next = || it.next().unwrap_or(f64::NAN);
+        let (id, mass, volume, density, pressure) = (next().to_bits(), next(), next(), next(), next());
+        let position = vector::<D>(&mut it);
+        let velocity = vector::<D>(&mut it);
+        let slip = vector::<D>(&mut it);
+        let mut w = WallParticle::<D>::new(id, position, velocity, volume, density);
+        w.mass = Mass(mass);
+        w.pressure = Pressure(pressure);
+        w.slip = WallSlipVelocity(slip);
+        w
+    }
+
+    fn position(w: &WallParticle<D>) -> D::Vector {
+        w.position.0
+    }
+
+    fn encode(world: &mut World, entities: &[Entity], carried: &[Carrier]) -> Vec<u8> {
+        let mut q = world.query_filtered::<WallRow<D>, (With<Wall>, Without<Ghost>)>();
+        let width = <Self as Class<D>>::width() + wire_width(carried);
+        let mut out = Vec::with_capacity(8 * width * entities.len());
+        let mut row = Vec::with_capacity(width);
+        for &e in entities {
+            if let Ok((id, m, v, rho, p, r, u, slip)) = q.get(world, e) {
+                row.clear();
+                row.extend([f64::from_bits(id.0), m.0, v.0, rho.0, p.0]);
+                push_vector::<D>(&mut row, r.0);
+                push_vector::<D>(&mut row, u.0);
+                push_vector::<D>(&mut row, slip.0);
+                for c in carried {
+                    (c.encode)(world, e, &mut row);
+                }
+                out.extend(row.iter().flat_map(|v| v.to_le_bytes()));
+            }
+        }
+        out
+    }
+
+    fn spawn(world: &mut World, arrived: &[WallParticle<D>]) -> Vec<Entity> {
+        world.spawn_batch(arrived.to_vec()).collect()
+    }
+
+    fn ghost_components(world: &mut World) -> Vec<ComponentId> {
+        world
+            .register_bundle::<(WallParticle<D>, Ghost)>()
+            .contributed_components()
+            .to_vec()
+    }
+
+    fn overwrite(world: &mut World, pool: &[Entity], arrived: &[WallParticle<D>]) {
+        let mut q = world.query_filtered::<
+            (
+                &mut ParticleId,
+                &mut Mass,
+                &mut Volume,
+                &mut Density,
+                &mut Pressure,
+                &mut Position<D>,
+                &mut Velocity<D>,
+                &mut WallSlipVelocity<D>,
+            ),
+            (With<Wall>, With<Ghost>),
+        >();
+        for (&e, w) in pool.iter().zip(arrived) {
+            if let Ok((mut id, mut m, mut v, mut rho, mut p, mut r, mut u, mut slip)) =
+                q.get_mut(world, e)
+            {
+                (*id, *m, *v, *rho, *p) = (w.id, w.mass, w.volume, w.density, w.pressure);
+                (*r, *u, *slip) = (w.position, w.velocity, w.slip);
+            }
+        }
+    }
+
+    fn spawn_ghosts(world: &mut World, arrived: &[WallParticle<D>]) -> Vec<Entity> {
+        world
+            .spawn_batch(arrived.iter().map(|w| (w.clone(), Ghost)).collect::<Vec<_>>())
+            .collect()
+    }
+}
+
+/// What [`WallClass::encode`] reads of an owned wall particle.
+type WallRow<D> = (
+    &'static ParticleId,
+    &'static Mass,
+    &'static Volume,
+    &'static Density,
+    &'static Pressure,
+    &'static Position<D>,
+    &'static Velocity<D>,
+    &'static WallSlipVelocity<D>,
+);
+
+/// The next `D::N` values as a vector (`NaN` past the end).
+fn vector<D: Dim>(it: &mut impl Iterator<Item = f64>) -> D::Vector {
+    let mut v = D::Vector::ZERO;
+    for k in 0..D::N {
+        v.set(k, it.next().unwrap_or(f64::NAN));
+    }
+    v
+}
+
+fn push_vector<D: Dim>(out: &mut Vec<f64>, v: D::Vector) {
+    out.extend((0..D::N).map(|k| v.get(k)));
+}
+
+fn coords<D: Dim>(r: D::Vector) -> [f64; 3] {
+    let mut x = [0.0; 3];
+    for (k, x) in x.iter_mut().enumerate().take(D::N) {
+        *x = r.get(k);
+    }
+    x
+}
+
 /// The particles of every message in `got`, in source order, and their carried components'
 /// wire values (`width` per particle) alongside; also the count from each source. Read
 /// straight from the bytes (no copy of a message as `f64`s).
-fn decode_all<D: Dim>(got: &[Vec<u8>], width: usize) -> (Vec<Wire<D>>, Vec<f64>, Vec<usize>) {
-    let base = Wire::<D>::width();
+fn decode_all<D: Dim, C: Class<D>>(
+    got: &[Vec<u8>],
+    width: usize,
+) -> (Vec<C::Wire>, Vec<f64>, Vec<usize>) {
+    let base = C::width();
     let row = 8 * (base + width);
     let total: usize = got.iter().map(|b| b.len() / row).sum();
     let (mut wires, mut extras, mut counts) = (
@@ -88,7 +312,7 @@ fn decode_all<D: Dim>(got: &[Vec<u8>], width: usize) -> (Vec<Wire<D>>, Vec<f64>,
         for chunk in bytes.chunks_exact(row) {
             values.clear();
             values.extend(from_bytes(chunk));
-            wires.push(Wire::decode(&values[..base]));
+            wires.push(C::decode(&values[..base]));
             extras.extend_from_slice(&values[base..]);
         }
         counts.push(wires.len() - before);
@@ -106,47 +330,11 @@ fn place_carried(world: &mut World, entities: &[Entity], extras: &[f64], carried
     }
 }
 
-/// The owned fluid particles' entities and coordinates (the first `n` count).
-fn owned<D: Dim>(world: &mut World) -> Vec<(Entity, [f64; 3])> {
-    let mut q = world.query_filtered::<(Entity, &Position<D>), (With<Fluid>, Without<Ghost>)>();
-    q.iter(world)
-        .map(|(e, r)| {
-            let mut x = [0.0; 3];
-            for (k, x) in x.iter_mut().enumerate().take(D::N) {
-                *x = r.0.get(k);
-            }
-            (e, x)
-        })
-        .collect()
-}
-
-/// Encodes the owned particles `entities` into the message `out` (little-endian `f64`s,
-/// written straight as bytes: the message is the only copy).
-fn encode_all<D: Dim>(world: &mut World, entities: &[Entity], carried: &[Carrier]) -> Vec<u8> {
-    let mut q = world.query_filtered::<
-        (&ParticleId, &Mass, &HalfStep<D>, StateQuery<D>),
-        (With<Fluid>, Without<Ghost>),
-    >();
-    let width = Wire::<D>::width() + wire_width(carried);
-    let mut out = Vec::with_capacity(8 * width * entities.len());
-    let mut row = Vec::with_capacity(width);
-    for &e in entities {
-        if let Ok((id, m, half, s)) = q.get(world, e) {
-            row.clear();
-            Wire {
-                id: id.0,
-                mass: m.0,
-                state: ParticleState::read(&s),
-                half: *half,
-            }
-            .encode(&mut row);
-            for c in carried {
-                (c.encode)(world, e, &mut row);
-            }
-            out.extend(row.iter().flat_map(|v| v.to_le_bytes()));
-        }
-    }
-    out
+/// The owned particles of class `M` (`Fluid` or `Wall`): entities and coordinates (the
+/// first `n` count).
+fn owned<D: Dim, M: Component>(world: &mut World) -> Vec<(Entity, [f64; 3])> {
+    let mut q = world.query_filtered::<(Entity, &Position<D>), (With<M>, Without<Ghost>)>();
+    q.iter(world).map(|(e, r)| (e, coords::<D>(r.0))).collect()
 }
 
 /// The exchange that opens every step of a distributed run (see the [module docs](super)).
@@ -180,6 +368,19 @@ pub fn exchange<D: Dim>(world: &mut World) {
     }
 }
 
+/// The built-in wall components that travel with a wall particle (and onto its ghosts),
+/// then the plugin's carried ones: [`WallBody`] before [`WallAcceleration`], which it
+/// requires, so that a body's particle arrives with its own acceleration.
+fn wall_carriers<D: Dim>(config: &DomainDecomposition) -> Vec<Carrier> {
+    let mut carriers = vec![
+        carrier::<SurfaceVelocity<D>>(),
+        carrier::<WallBody<D>>(),
+        carrier::<WallAcceleration<D>>(),
+    ];
+    carriers.extend(config.carried.iter().copied());
+    carriers
+}
+
 fn exchange_in<D: Dim>(
     world: &mut World,
     config: &DomainDecomposition,
@@ -189,10 +390,31 @@ fn exchange_in<D: Dim>(
 ) -> SphResult<()> {
     let ranks = &config.ranks;
     let (me, size) = (ranks.rank(), ranks.size());
+    // Every rank runs the same plugins: the walls' collectives happen everywhere or nowhere.
+    let walled = world.contains_resource::<WallBoundary>();
+    let wall_carried = wall_carriers::<D>(config);
     let mut bytes_sent = 0;
-    let mut migrated = 0;
+    let (mut migrated, mut walls_migrated) = (0, 0);
     // The owned particles after the re-cut and the migration: what the halo scans.
     let particles: Vec<(Entity, [f64; 3])>;
+    let mut walls: Vec<(Entity, [f64; 3])> = Vec::new();
+    let mut moves = |world: &mut World,
+                     dec: &Decomposition,
+                     before: Vec<(Entity, [f64; 3])>,
+                     wall: bool|
+     -> SphResult<Vec<(Entity, [f64; 3])>> {
+        let (kept, sent, bytes) = if wall {
+            migrate::<D, WallClass>(world, ranks, dec, before, &wall_carried)?
+        } else {
+            migrate::<D, FluidClass>(world, ranks, dec, before, &config.carried)?
+        };
+        migrated += sent;
+        if wall {
+            walls_migrated += sent;
+        }
+        bytes_sent += bytes;
+        Ok(kept)
+    };
     if !dec.started {
         // Any ghosts are stale (a restart replaced the particles).
         let stale: Vec<Entity> = world
@@ -202,33 +424,36 @@ fn exchange_in<D: Dim>(
         for e in stale {
             world.despawn(e);
         }
-        let all = owned::<D>(world);
+        let all = owned::<D, Fluid>(world);
         dec.started = true;
-        if replicated(world, ranks, &all)? {
+        if replicated::<Fluid>(world, ranks, all.len())? {
             // Every rank built the whole scene: the same cuts everywhere, no message needed.
             let mut x: Vec<[f64; 3]> = all.iter().map(|p| p.1).collect();
             dec.partition = Partition::new(&mut x, D::N, size, config.partitioning);
-            let (mine, others): (Vec<_>, Vec<_>) =
-                all.into_iter().partition(|p| dec.owner(p.1) == me);
-            for (e, _) in others {
-                world.despawn(e);
-            }
-            particles = mine;
+            particles = keep_own(world, me, dec, all);
         } else {
             // Each rank holds its share of the scene (built or read per rank): cut at the
             // quantiles of all of them, found collectively, and send every particle to its
             // owner.
-            unique_ids(world, ranks)?;
+            unique_ids::<Fluid>(world, ranks)?;
             let x: Vec<[f64; 3]> = all.iter().map(|p| p.1).collect();
             dec.partition = Partition::distributed(ranks, &x, D::N, config.partitioning)?;
             drop(x);
-            let (kept, sent, bytes) = migrate::<D>(world, config, dec, all)?;
-            particles = kept;
-            migrated = sent;
-            bytes_sent += bytes;
+            particles = moves(world, dec, all, false)?;
+        }
+        if walled {
+            // The walls, whole on every rank or a share of them, go to the owners of their
+            // parts of space like the fluid.
+            let all = owned::<D, Wall>(world);
+            walls = if replicated::<Wall>(world, ranks, all.len())? {
+                keep_own(world, me, dec, all)
+            } else {
+                unique_ids::<Wall>(world, ranks)?;
+                moves(world, dec, all, true)?
+            };
         }
     } else {
-        let before = owned::<D>(world);
+        let before = owned::<D, Fluid>(world);
         // Re-cut on the counts of the step's start.
         let mut counts = vec![0.0; size];
         counts[me] = before.len() as f64;
@@ -245,55 +470,105 @@ fn exchange_in<D: Dim>(
             dec.partition = Partition::distributed(ranks, &x, D::N, config.partitioning)?;
             dec.rebalances += 1;
         }
-        let (kept, sent, bytes) = migrate::<D>(world, config, dec, before)?;
-        particles = kept;
-        migrated = sent;
-        bytes_sent += bytes;
+        particles = moves(world, dec, before, false)?;
+        if walled {
+            // Moving walls cross the cuts, and a re-cut moves the cuts over fixed ones.
+            let before = owned::<D, Wall>(world);
+            walls = moves(world, dec, before, true)?;
+        }
     }
 
-    // The halo: every owned particle within `dec.halo` of the box around another rank's
-    // particles goes to that rank.
-    let send: Vec<Vec<Entity>> = halo_lists::<D, _>(ranks, domain, dec.halo, &particles, |p| p.1)?
+    // The halo: every owned fluid particle within `dec.halo` of the box around another
+    // rank's fluid and walls (the walls are extrapolated from the fluid around them), and
+    // every owned wall particle within `dec.halo` of the box around its fluid.
+    let fluid_box = Bounds::around(particles.iter().map(|p| p.1), D::N);
+    let all_box = fluid_box.union(&Bounds::around(walls.iter().map(|p| p.1), D::N));
+    let boxes = gather_boxes(ranks, &[all_box, fluid_box])?;
+    let fluid_send = send_lists::<D, _>(me, &boxes[0], domain, dec.halo, &particles, |p| p.1);
+    let fluid = ghost_exchange::<D, FluidClass>(world, ranks, &particles, fluid_send, &config.carried)?;
+    bytes_sent += fluid.2;
+    let wall_halo = if walled {
+        let send = send_lists::<D, _>(me, &boxes[1], domain, dec.halo, &walls, |p| p.1);
+        let w = ghost_exchange::<D, WallClass>(world, ranks, &walls, send, &wall_carried)?;
+        bytes_sent += w.2;
+        (w.0, w.1)
+    } else {
+        (vec![Vec::new(); size], vec![Vec::new(); size])
+    };
+    dec.ghosts = fluid.1.iter().map(Vec::len).sum();
+    dec.wall_ghosts = wall_halo.1.iter().map(Vec::len).sum();
+    dec.ghosts_spawned = fluid.3;
+    dec.ghosts_despawned = fluid.4;
+    halo.reset((fluid.0, fluid.1), wall_halo);
+    dec.owned = particles.len();
+    dec.walls = walls.len();
+    dec.migrated = migrated;
+    dec.migrated_total += migrated;
+    dec.walls_migrated_total += walls_migrated;
+    dec.bytes_sent = bytes_sent;
+    Ok(())
+}
+
+/// Despawns the particles of `all` (held by every rank) that another rank owns; returns
+/// this rank's.
+fn keep_own(
+    world: &mut World,
+    me: usize,
+    dec: &Decomposition,
+    all: Vec<(Entity, [f64; 3])>,
+) -> Vec<(Entity, [f64; 3])> {
+    let (mine, others): (Vec<_>, Vec<_>) = all.into_iter().partition(|p| dec.owner(p.1) == me);
+    for (e, _) in others {
+        world.despawn(e);
+    }
+    mine
+}
+
+/// Sends the owned particles `send[q]` (indices into `owned`) of class `C` to rank `q` as
+/// ghosts, and writes those that arrive into this rank's ghost entities of the class.
+/// Returns the halo's lists (sent and arrived entities, by rank), the bytes sent and the
+/// ghost entities spawned and despawned.
+#[allow(clippy::type_complexity)]
+fn ghost_exchange<D: Dim, C: Class<D>>(
+    world: &mut World,
+    ranks: &Ranks,
+    owned: &[(Entity, [f64; 3])],
+    send: Vec<Vec<u32>>,
+    carried: &[Carrier],
+) -> SphResult<(Vec<Vec<Entity>>, Vec<Vec<Entity>>, usize, usize, usize)> {
+    let send: Vec<Vec<Entity>> = send
         .into_iter()
-        .map(|list| list.into_iter().map(|i| particles[i as usize].0).collect())
+        .map(|list| list.into_iter().map(|i| owned[i as usize].0).collect())
         .collect();
     let out: Vec<Vec<u8>> = send
         .iter()
-        .map(|entities| encode_all::<D>(world, entities, &config.carried))
+        .map(|entities| C::encode(world, entities, carried))
         .collect();
-    bytes_sent += out.iter().map(Vec::len).sum::<usize>();
+    let bytes = out.iter().map(Vec::len).sum::<usize>();
     let got = ranks.all_to_all(out)?;
-    let (arrived, extras, counts) = decode_all::<D>(&got, wire_width(&config.carried));
+    let (arrived, extras, counts) = decode_all::<D, C>(&got, wire_width(carried));
     drop(got);
-    let (entities, spawned, despawned) = place_ghosts::<D>(world, &arrived, &config.carried);
-    place_carried(world, &entities, &extras, &config.carried);
-    let mut recv = Vec::with_capacity(size);
+    let (entities, spawned, despawned) = place_ghosts::<D, C>(world, &arrived, carried);
+    place_carried(world, &entities, &extras, carried);
+    let mut recv = Vec::with_capacity(counts.len());
     let mut at = 0;
     for c in counts {
         recv.push(entities[at..at + c].to_vec());
         at += c;
     }
-    halo.reset(send, recv);
-    dec.ghosts = arrived.len();
-    dec.ghosts_spawned = spawned;
-    dec.ghosts_despawned = despawned;
-    dec.owned = particles.len();
-    dec.migrated = migrated;
-    dec.migrated_total += migrated;
-    dec.bytes_sent = bytes_sent;
-    Ok(())
+    Ok((send, recv, bytes, spawned, despawned))
 }
 
-/// Sends every particle of `before` (this rank's owned ones) that lies outside its part to
-/// its owner, and spawns those that arrive. Returns the owned particles after it, how many
-/// left and the bytes sent.
-fn migrate<D: Dim>(
+/// Sends every particle of `before` (this rank's owned ones of class `C`) that lies outside
+/// its part to its owner, and spawns those that arrive. Returns the owned particles after
+/// it, how many left and the bytes sent.
+fn migrate<D: Dim, C: Class<D>>(
     world: &mut World,
-    config: &DomainDecomposition,
+    ranks: &Ranks,
     dec: &Decomposition,
     before: Vec<(Entity, [f64; 3])>,
+    carried: &[Carrier],
 ) -> SphResult<(Vec<(Entity, [f64; 3])>, usize, usize)> {
-    let ranks = &config.ranks;
     let (me, size) = (ranks.rank(), ranks.size());
     let mut leaving = vec![Vec::<Entity>::new(); size];
     let mut staying = Vec::with_capacity(before.len());
@@ -308,43 +583,39 @@ fn migrate<D: Dim>(
     let migrated = leaving.iter().map(Vec::len).sum();
     let send: Vec<Vec<u8>> = leaving
         .iter()
-        .map(|entities| encode_all::<D>(world, entities, &config.carried))
+        .map(|entities| C::encode(world, entities, carried))
         .collect();
     for e in leaving.into_iter().flatten() {
         world.despawn(e);
     }
     let bytes = send.iter().map(Vec::len).sum::<usize>();
     let got = ranks.all_to_all(send)?;
-    let width = wire_width(&config.carried);
-    let (arrived, extras, _) = decode_all::<D>(&got, width);
+    let (arrived, extras, _) = decode_all::<D, C>(&got, wire_width(carried));
     drop(got);
-    let entities: Vec<Entity> = world
-        .spawn_batch(arrived.iter().map(Wire::bundle).collect::<Vec<_>>())
-        .collect();
-    place_carried(world, &entities, &extras, &config.carried);
-    staying.extend(entities.iter().zip(&arrived).map(|(&e, w)| {
-        let mut x = [0.0; 3];
-        for (k, x) in x.iter_mut().enumerate().take(D::N) {
-            *x = w.state.position.get(k);
-        }
-        (e, x)
-    }));
+    let entities = C::spawn(world, &arrived);
+    place_carried(world, &entities, &extras, carried);
+    staying.extend(
+        entities
+            .iter()
+            .zip(&arrived)
+            .map(|(&e, w)| (e, coords::<D>(C::position(w)))),
+    );
     Ok((staying, migrated, bytes))
 }
 
-/// Whether every rank holds the same particles (each built the whole scene), rather than
-/// a share of them: every rank's count and the sum of a hash of its ids are equal, and not
-/// zero. One collective. (Disjoint shares with equal counts and equal id hash sums would
-/// need a 64-bit hash collision.)
-fn replicated(world: &mut World, ranks: &Ranks, all: &[(Entity, [f64; 3])]) -> SphResult<bool> {
-    let mut q = world.query_filtered::<&ParticleId, (With<Fluid>, Without<Ghost>)>();
+/// Whether every rank holds the same `count` owned particles of class `M` (each built the
+/// whole scene), rather than a share of them: every rank's count and the sum of a hash of
+/// its ids are equal, and not zero. One collective. (Disjoint shares with equal counts and
+/// equal id hash sums would need a 64-bit hash collision.)
+fn replicated<M: Component>(world: &mut World, ranks: &Ranks, count: usize) -> SphResult<bool> {
+    let mut q = world.query_filtered::<&ParticleId, (With<M>, Without<Ghost>)>();
     let hash = q
         .iter(world)
         .fold(0u64, |h, id| h.wrapping_add(crate::testing::mix64(id.0)));
-    let mine = [f64::from_bits(all.len() as u64), f64::from_bits(hash)];
+    let mine = [f64::from_bits(count as u64), f64::from_bits(hash)];
     let every = ranks.all_gather(&to_bytes(&mine))?;
     let first: Vec<f64> = from_bytes(&every[0]).collect();
-    Ok(!all.is_empty()
+    Ok(count > 0
         && every.iter().all(|b| {
             from_bytes(b)
                 .zip(&first)
@@ -352,14 +623,14 @@ fn replicated(world: &mut World, ranks: &Ranks, all: &[(Entity, [f64; 3])]) -> S
         }))
 }
 
-/// Checks that no particle id is held by two ranks at the start (shares built per rank
-/// must not overlap): each id is sent to the rank its hash names, which looks for
+/// Checks that no particle id of class `M` is held by two ranks at the start (shares built
+/// per rank must not overlap): each id is sent to the rank its hash names, which looks for
 /// repeats; every rank returns the same verdict. One exchange of 8 bytes per particle and
 /// one agreement.
-fn unique_ids(world: &mut World, ranks: &Ranks) -> SphResult<()> {
+fn unique_ids<M: Component>(world: &mut World, ranks: &Ranks) -> SphResult<()> {
     let size = ranks.size();
     let mut send = vec![Vec::<u8>::new(); size];
-    let mut q = world.query_filtered::<&ParticleId, (With<Fluid>, Without<Ghost>)>();
+    let mut q = world.query_filtered::<&ParticleId, (With<M>, Without<Ghost>)>();
     for id in q.iter(world) {
         send[(crate::testing::mix64(id.0) % size as u64) as usize].extend(id.0.to_le_bytes());
     }
@@ -387,25 +658,22 @@ fn unique_ids(world: &mut World, ranks: &Ranks) -> SphResult<()> {
     Ok(())
 }
 
-/// Writes the arrived ghosts into the ghost entities this rank already holds, spawning or
-/// despawning only the difference in number. Returns the ghost entities in arrival order and
-/// how many were spawned and despawned.
+/// Writes the arrived ghosts of class `C` into the ghost entities of the class this rank
+/// already holds, spawning or despawning only the difference in number. Returns the ghost
+/// entities in arrival order and how many were spawned and despawned.
 ///
-/// Only a ghost that holds nothing but the ghost bundle and the carried components is
-/// reused: one to which a system added a component of its own would carry that value over to
-/// the particle it now stands for.
-fn place_ghosts<D: Dim>(
+/// Only a ghost that holds nothing but the class's ghost bundle and the carried components
+/// is reused: one to which a system added a component of its own would carry that value
+/// over to the particle it now stands for.
+fn place_ghosts<D: Dim, C: Class<D>>(
     world: &mut World,
-    arrived: &[Wire<D>],
+    arrived: &[C::Wire],
     carried: &[Carrier],
 ) -> (Vec<Entity>, usize, usize) {
-    let mut allowed: Vec<ComponentId> = world
-        .register_bundle::<(FluidParticle<D>, Ghost)>()
-        .contributed_components()
-        .to_vec();
+    let mut allowed = C::ghost_components(world);
     allowed.extend(carried.iter().map(|c| (c.id)(world)));
     let ghosts: Vec<Entity> = world
-        .query_filtered::<Entity, (With<Fluid>, With<Ghost>)>()
+        .query_filtered::<Entity, (With<C::Marker>, With<Ghost>)>()
         .iter(world)
         .collect();
     let mut pure: Vec<(ArchetypeId, bool)> = Vec::new();
@@ -430,27 +698,9 @@ fn place_ghosts<D: Dim>(
     for e in stale {
         world.despawn(e);
     }
-    let mut q = world.query_filtered::<
-        (&mut ParticleId, &mut Mass, &mut HalfStep<D>, StateQuery<D>),
-        With<Ghost>,
-    >();
-    for (&e, w) in pool.iter().zip(arrived) {
-        if let Ok((mut id, mut m, mut half, mut s)) = q.get_mut(world, e) {
-            id.0 = w.id;
-            m.0 = w.mass;
-            *half = w.half;
-            w.state.write(&mut s);
-        }
-    }
+    C::overwrite(world, &pool, arrived);
     let spawned = arrived.len() - reuse;
-    pool.extend(
-        world.spawn_batch(
-            arrived[reuse..]
-                .iter()
-                .map(|w| (w.bundle(), Ghost))
-                .collect::<Vec<_>>(),
-        ),
-    );
+    pool.extend(C::spawn_ghosts(world, &arrived[reuse..]));
     (pool, spawned, despawned)
 }
 
@@ -500,6 +750,70 @@ impl Bounds {
     }
 }
 
+impl Bounds {
+    /// The box around `points` (empty for none).
+    fn around(points: impl Iterator<Item = [f64; 3]>, n: usize) -> Self {
+        let mut b = Bounds {
+            lower: [f64::INFINITY, 0.0, 0.0],
+            upper: [f64::NEG_INFINITY, 0.0, 0.0],
+        };
+        let mut held = false;
+        for x in points {
+            if !held {
+                (b.lower, b.upper, held) = (x, x, true);
+            }
+            for k in 0..n {
+                b.lower[k] = b.lower[k].min(x[k]);
+                b.upper[k] = b.upper[k].max(x[k]);
+            }
+        }
+        for k in n..3 {
+            (b.lower[k], b.upper[k]) = (0.0, 0.0);
+        }
+        if !held {
+            b.lower[0] = f64::INFINITY;
+            b.upper[0] = f64::NEG_INFINITY;
+        }
+        b
+    }
+
+    /// The box around both.
+    fn union(&self, other: &Bounds) -> Self {
+        if self.is_empty() {
+            return *other;
+        }
+        if other.is_empty() {
+            return *self;
+        }
+        Bounds {
+            lower: std::array::from_fn(|k| self.lower[k].min(other.lower[k])),
+            upper: std::array::from_fn(|k| self.upper[k].max(other.upper[k])),
+        }
+    }
+}
+
+/// Every rank's boxes `mine` (the same number on every rank): `result[k][q]` is rank `q`'s
+/// `k`-th box. One collective.
+fn gather_boxes(ranks: &Ranks, mine: &[Bounds]) -> SphResult<Vec<Vec<Bounds>>> {
+    let values: Vec<f64> = mine
+        .iter()
+        .flat_map(|b| b.lower.into_iter().chain(b.upper))
+        .collect();
+    let every = ranks.all_gather(&to_bytes(&values))?;
+    let mut out = vec![Vec::with_capacity(every.len()); mine.len()];
+    for bytes in &every {
+        let v: Vec<f64> = from_bytes(bytes).collect();
+        for (k, out) in out.iter_mut().enumerate() {
+            let at = &v[6 * k..6 * k + 6];
+            out.push(Bounds {
+                lower: [at[0], at[1], at[2]],
+                upper: [at[3], at[4], at[5]],
+            });
+        }
+    }
+    Ok(out)
+}
+
 /// Which of this rank's `items` (at `at(item)`) each rank holds as ghosts: those within
 /// `width` (m) of the box around that rank's own (the distance through the periodic faces),
 /// by rank, as indices into `items` in their order. One collective (the boxes).
@@ -510,14 +824,28 @@ pub(super) fn halo_lists<D: Dim, T>(
     items: &[T],
     at: impl Fn(&T) -> [f64; 3],
 ) -> SphResult<Vec<Vec<u32>>> {
-    let (me, size) = (ranks.rank(), ranks.size());
-    let boxes = boxes::<D>(ranks, items.iter().map(&at))?;
+    let mine = Bounds::around(items.iter().map(&at), D::N);
+    let boxes = gather_boxes(ranks, &[mine])?;
+    Ok(send_lists::<D, T>(ranks.rank(), &boxes[0], domain, width, items, at))
+}
+
+/// Which of this rank's (`me`) `items` each rank `q` holds as ghosts: those within `width`
+/// (m) of `boxes[q]` (through the periodic faces), as indices into `items` in their order.
+fn send_lists<D: Dim, T>(
+    me: usize,
+    boxes: &[Bounds],
+    domain: &Domain<D>,
+    width: f64,
+    items: &[T],
+    at: impl Fn(&T) -> [f64; 3],
+) -> Vec<Vec<u32>> {
+    let mine = Bounds::around(items.iter().map(&at), D::N);
     let periods = periods(domain);
-    let near: Vec<usize> = (0..size)
-        .filter(|&q| q != me && !boxes[q].is_empty())
-        .filter(|&q| boxes[me].gap(&boxes[q], &periods, D::N) < width)
+    let near: Vec<usize> = (0..boxes.len())
+        .filter(|&q| q != me && !boxes[q].is_empty() && !mine.is_empty())
+        .filter(|&q| mine.gap(&boxes[q], &periods, D::N) < width)
         .collect();
-    let mut send = vec![Vec::<u32>::new(); size];
+    let mut send = vec![Vec::<u32>::new(); boxes.len()];
     for (i, item) in items.iter().enumerate() {
         let x = at(item);
         for &q in &near {
@@ -526,49 +854,12 @@ pub(super) fn halo_lists<D: Dim, T>(
             }
         }
     }
-    Ok(send)
+    send
 }
 
 /// The period of each axis of `domain` (`None`: not periodic).
 fn periods<D: Dim>(domain: &Domain<D>) -> [Option<f64>; 3] {
     std::array::from_fn(|k| (k < D::N && domain.is_periodic(k)).then(|| domain.length(k)))
-}
-
-/// Every rank's box around its owned particles (empty where a rank owns none).
-fn boxes<D: Dim>(
-    ranks: &Ranks,
-    particles: impl Iterator<Item = [f64; 3]>,
-) -> SphResult<Vec<Bounds>> {
-    let mut held = false;
-    let mut mine = [
-        f64::INFINITY,
-        f64::INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::NEG_INFINITY,
-        f64::NEG_INFINITY,
-    ];
-    for x in particles {
-        held = true;
-        for k in 0..D::N {
-            mine[k] = mine[k].min(x[k]);
-            mine[3 + k] = mine[3 + k].max(x[k]);
-        }
-    }
-    if !held {
-        mine = [f64::INFINITY, 0.0, 0.0, f64::NEG_INFINITY, 0.0, 0.0];
-    }
-    Ok(ranks
-        .all_gather(&to_bytes(&mine))?
-        .iter()
-        .map(|b| {
-            let v: Vec<f64> = from_bytes(b).collect();
-            Bounds {
-                lower: [v[0], v[1], v[2]],
-                upper: [v[3], v[4], v[5]],
-            }
-        })
-        .collect())
 }
 
 #[cfg(test)]

@@ -24,7 +24,7 @@
 
 use crate::components::{
     DenseIndex, Density, Entropy, EntropyRate, Fluid, Force, Ghost, HalfStep, Position, Pressure,
-    Velocity, Volume,
+    SurfaceVelocity, Velocity, Volume, Wall, WallAcceleration, WallBody, WallSlipVelocity,
 };
 use crate::dim::{Dim, Vector};
 use crate::distributed::{Ranks, from_bytes, to_bytes};
@@ -100,7 +100,33 @@ macro_rules! carried_vector {
         }
     )*};
 }
-carried_vector!(Position, Velocity, Force);
+carried_vector!(
+    Position,
+    Velocity,
+    Force,
+    WallSlipVelocity,
+    SurfaceVelocity,
+    WallAcceleration
+);
+
+/// The body's number (as an `f64`, exact below 2^53), then the reference position.
+impl<D: Dim> Carried for WallBody<D> {
+    const VALUES: usize = 1 + D::N;
+    fn write(&self, out: &mut Vec<f64>) {
+        out.push(self.body as f64);
+        out.extend((0..D::N).map(|k| self.reference.get(k)));
+    }
+    fn read(values: &[f64]) -> Self {
+        let mut reference = D::Vector::ZERO;
+        for (k, &x) in values[1..].iter().enumerate().take(D::N) {
+            reference.set(k, x);
+        }
+        WallBody {
+            body: values[0] as u32,
+            reference,
+        }
+    }
+}
 
 impl<D: Dim> Carried for HalfStep<D> {
     const VALUES: usize = D::N + 1;
@@ -191,6 +217,11 @@ pub struct Halo {
     pub(super) send: Vec<Vec<Entity>>,
     /// `recv[q]`: the ghosts of rank `q`'s particles, in the order `q` sent them.
     pub(super) recv: Vec<Vec<Entity>>,
+    /// The same two lists for wall particles: this rank's walls that rank `q` holds as
+    /// ghosts, and the ghosts of rank `q`'s walls.
+    pub(super) wall_send: Vec<Vec<Entity>>,
+    /// See [`wall_send`](Self::wall_send).
+    pub(super) wall_recv: Vec<Vec<Entity>>,
     send_dense: Vec<Vec<u32>>,
     recv_dense: Vec<Vec<u32>>,
     /// Whether the dense indices are this step's (set by [`index_halo`]).
@@ -212,9 +243,14 @@ impl Halo {
         self.ranks.as_ref().filter(|r| r.size() > 1)
     }
 
-    /// Ghosts this rank holds.
+    /// Fluid ghosts this rank holds.
     pub fn ghosts(&self) -> usize {
         self.recv.iter().map(Vec::len).sum()
+    }
+
+    /// Wall ghosts this rank holds.
+    pub fn wall_ghosts(&self) -> usize {
+        self.wall_recv.iter().map(Vec::len).sum()
     }
 
     /// Copies of this rank's particles that other ranks hold.
@@ -231,9 +267,15 @@ impl Halo {
         )
     }
 
-    pub(super) fn reset(&mut self, send: Vec<Vec<Entity>>, recv: Vec<Vec<Entity>>) {
+    pub(super) fn reset(
+        &mut self,
+        (send, recv): (Vec<Vec<Entity>>, Vec<Vec<Entity>>),
+        (wall_send, wall_recv): (Vec<Vec<Entity>>, Vec<Vec<Entity>>),
+    ) {
         self.send = send;
         self.recv = recv;
+        self.wall_send = wall_send;
+        self.wall_recv = wall_recv;
         self.indexed = false;
         self.bytes.store(0, Ordering::Relaxed);
         self.count.store(0, Ordering::Relaxed);
@@ -423,47 +465,91 @@ fn stale(e: Entity) -> SphError {
     ))
 }
 
-/// Overwrites component `C` of every ghost with its owner's value (a collective; see the
-/// [module docs](self)). Does nothing without a decomposition.
+/// Overwrites component `C` of every fluid ghost with its owner's value (a collective; see
+/// the [module docs](self)). Does nothing without a decomposition.
 pub fn refresh_ghosts<C: Carried + Component<Mutability = bevy_ecs::component::Mutable>>(
     halo: Option<Res<Halo>>,
     mut status: ResMut<RunStatus>,
     owned: Query<&C, (With<Fluid>, Without<Ghost>)>,
     mut ghosts: Query<&mut C, (With<Fluid>, With<Ghost>)>,
 ) {
+    let Some(halo) = halo else { return };
+    let result = refresh_lists::<C>(
+        &halo,
+        &status,
+        (&halo.send, &halo.recv),
+        |e, out| owned.get(e).map(|c| c.write(out)).is_ok(),
+        |e, c| ghosts.get_mut(e).map(|mut g| *g = c).is_ok(),
+    );
+    if let Err(e) = result {
+        status.fail(e);
+    }
+}
+
+/// [`refresh_ghosts`] for wall particles: overwrites component `C` of every wall ghost with
+/// its owner's value (the walls plugin refreshes the extrapolated pressure and no-slip
+/// velocity this way, after computing them on the walls each rank owns).
+pub fn refresh_wall_ghosts<C: Carried + Component<Mutability = bevy_ecs::component::Mutable>>(
+    halo: Option<Res<Halo>>,
+    mut status: ResMut<RunStatus>,
+    owned: Query<&C, (With<Wall>, Without<Ghost>)>,
+    mut ghosts: Query<&mut C, (With<Wall>, With<Ghost>)>,
+) {
+    let Some(halo) = halo else { return };
+    let result = refresh_lists::<C>(
+        &halo,
+        &status,
+        (&halo.wall_send, &halo.wall_recv),
+        |e, out| owned.get(e).map(|c| c.write(out)).is_ok(),
+        |e, c| ghosts.get_mut(e).map(|mut g| *g = c).is_ok(),
+    );
+    if let Err(e) = result {
+        status.fail(e);
+    }
+}
+
+/// One refresh of `C` over the lists `(send, recv)`: this rank's particles by the rank that
+/// holds them as ghosts, and its ghosts by owner. `write(e, out)` pushes the owned `e`'s
+/// values, `set(e, c)` overwrites the ghost `e`; each is false for an entity without `C`.
+fn refresh_lists<C: Carried>(
+    halo: &Halo,
+    status: &RunStatus,
+    (send, recv): (&[Vec<Entity>], &[Vec<Entity>]),
+    write: impl Fn(Entity, &mut Vec<f64>) -> bool,
+    mut set: impl FnMut(Entity, C) -> bool,
+) -> SphResult<()> {
     // A failed rank makes no more collectives this step (see `crate::distributed`); the
     // refreshes chained after a failure in this set would otherwise meet nobody.
     if status.error.is_some() {
-        return;
+        return Ok(());
     }
-    let Some(halo) = halo else { return };
-    let Some(ranks) = halo.active() else { return };
+    let Some(ranks) = halo.active() else {
+        return Ok(());
+    };
     let missing = |e: Entity| {
         SphError::System(format!(
             "a halo refresh of {} met particle {e} without it",
             std::any::type_name::<C>()
         ))
     };
-    let result = halo
-        .swap(ranks, |q, out| {
-            out.reserve(halo.send[q].len() * C::VALUES);
-            for &e in &halo.send[q] {
-                owned.get(e).map_err(|_| missing(e))?.write(out);
+    let got = halo.swap(ranks, |q, out| {
+        out.reserve(send[q].len() * C::VALUES);
+        for &e in &send[q] {
+            if !write(e, out) {
+                return Err(missing(e));
             }
-            Ok(())
-        })
-        .and_then(|got| {
-            for (q, got) in got.iter().enumerate() {
-                check_count(q, got.len(), halo.recv[q].len(), C::VALUES)?;
-                for (&e, v) in halo.recv[q].iter().zip(got.chunks_exact(C::VALUES)) {
-                    *ghosts.get_mut(e).map_err(|_| missing(e))? = C::read(v);
-                }
+        }
+        Ok(())
+    })?;
+    for (q, got) in got.iter().enumerate() {
+        check_count(q, got.len(), recv[q].len(), C::VALUES)?;
+        for (&e, v) in recv[q].iter().zip(got.chunks_exact(C::VALUES.max(1))) {
+            if !set(e, C::read(v)) {
+                return Err(missing(e));
             }
-            Ok(())
-        });
-    if let Err(e) = result {
-        status.fail(e);
+        }
     }
+    Ok(())
 }
 
 /// The halo depth the scene's systems need, in kernel support radii (a resource; at least

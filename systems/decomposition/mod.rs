@@ -11,26 +11,30 @@
 //! and a restart reads only its share of the snapshot's row groups
 //! ([`read_snapshot_share`](crate::output::restart::read_snapshot_share)). The first
 //! exchange tells the two apart (every rank holding the same ids, or shares, which must not
-//! overlap), cuts space at the quantiles of all particles, found collectively without
-//! gathering them ([`Partition::distributed`]), and sends every particle to its owner. A
+//! overlap), for the fluid and for the walls separately, cuts space at the quantiles of the
+//! fluid particles, found collectively without gathering them ([`Partition::distributed`]),
+//! and sends every particle, fluid or wall, to the owner of its part. A
 //! [`DomainDecomposition::memory_budget`] refuses, before the particles are spawned, a
 //! scene that would not fit a rank ([`budget`]). A rank's neighbour search stores only the
 //! cells around its particles and ghosts, in the whole system's cell lattice
-//! ([`NeighbourList::cells`](crate::neighbours::NeighbourList::cells)); the walls are the
-//! part every rank still holds whole (below).
+//! ([`NeighbourList::cells`](crate::neighbours::NeighbourList::cells)).
 //!
 //! Each step, after the drift and before the neighbour search, [`exchange`]:
 //! 1. re-cuts the parts when the particle counts differ by more than
 //!    [`DomainDecomposition::rebalance_above`] (at the count quantiles of all positions, by
 //!    histograms summed over the ranks);
-//! 2. moves every owned particle that has left its part to its new owner (its integrator
-//!    state, [`ParticleState`](crate::state::ParticleState), its half-step state
-//!    [`HalfStep`](crate::components::HalfStep), id, mass and the [`Carried`] components the
-//!    plugin names);
-//! 3. sends the integrator state of every owned particle within the halo width of another
-//!    rank's particles (the distance to the box around them, through the periodic faces) to
-//!    that rank, where it overwrites the fields of a ghost entity kept from the last step
-//!    (ghosts are spawned or despawned only when their number changes).
+//! 2. moves every owned particle that has left its part to its new owner: a fluid particle
+//!    with its integrator state, [`ParticleState`](crate::state::ParticleState), its
+//!    half-step state [`HalfStep`](crate::components::HalfStep), id, mass and the
+//!    [`Carried`] components the plugin names; a wall particle (one of a moving wall, or of
+//!    a part re-cut) with its [`WallParticle`](crate::components::WallParticle) fields, its
+//!    surface velocity, wall body and acceleration where it has them, and the same carried
+//!    components;
+//! 3. sends every owned fluid particle within the halo width of another rank's particles
+//!    (the distance to the box around its fluid and walls, through the periodic faces) to
+//!    that rank, and every owned wall particle within the halo width of another rank's fluid,
+//!    where each overwrites the fields of a ghost entity kept from the last step (ghosts are
+//!    spawned or despawned only when their number changes).
 //!
 //! The exchange sits after the drift because the drift's own pair sums (the continuity
 //! form's prediction) use the previous step's neighbour list, whose ghosts the previous step's
@@ -44,18 +48,16 @@
 //! and volume right after the density system (in the Density set), the force and entropy
 //! rate before the kick (so that the ghosts' kick and next drift are their owners'), and the
 //! position and velocity after the shifting (these two [`HaloRefresh`] sets, by this plugin);
-//! per-particle arrays of a method (the fourth-moment coefficients, the kernel-gradient
-//! correction, the density diffusion's gradients) are refreshed by the system that computes
-//! them ([`Halo::refresh`]). A scene whose step chains pair sums without a
-//! refresh between them declares a deeper halo ([`require_halo_supports`]): the walls,
-//! which every rank holds and extrapolates from the fluid around each wall particle, need
-//! two.
+//! the walls' extrapolated pressure and no-slip velocity after the walls plugin computes
+//! them on the walls each rank owns ([`refresh_wall_ghosts`]; the fluid within one support
+//! of an owned wall is in the halo, since the halo is measured from the box around the
+//! rank's walls too); per-particle arrays of a method (the fourth-moment coefficients, the
+//! kernel-gradient correction, the density diffusion's gradients) are refreshed by the
+//! system that computes them ([`Halo::refresh`]). A scene whose step chains pair sums
+//! without a refresh between them declares a deeper halo ([`require_halo_supports`]).
 //!
-//! Wall particles are not decomposed: every rank holds all of them (a scene builds the same
-//! walls on every rank), and computes their extrapolated values itself.
-//!
-//! A migrating particle is respawned on its new rank with the built-in fluid bundle, and a
-//! ghost carries that bundle plus [`Ghost`](crate::components::Ghost). A component a user
+//! A migrating particle is respawned on its new rank with the built-in fluid or wall bundle,
+//! and a ghost carries that bundle plus [`Ghost`](crate::components::Ghost). A component a user
 //! added to particles (a tracer, a tag) travels with them, onto ghosts too, when it
 //! implements [`Carried`] and the plugin names it ([`DomainDecomposition::carry`]); any other
 //! component stays behind with the old entity, which is despawned.
@@ -70,7 +72,7 @@ pub use budget::MemoryBudget;
 pub use exchange::exchange;
 pub use halo::{
     Carried, Halo, HaloDepth, HaloRefresh, HaloValue, index_halo, refresh_ghosts,
-    require_halo_supports,
+    refresh_wall_ghosts, require_halo_supports,
 };
 pub use partition::{Partition, Partitioning};
 
@@ -153,6 +155,17 @@ fn place_carried<C: Carried>(
     }
 }
 
+/// The [`Carrier`] of `C`.
+fn carrier<C: Carried>() -> Carrier {
+    Carrier {
+        name: type_name::<C>(),
+        values: C::VALUES,
+        encode: encode_carried::<C>,
+        place: place_carried::<C>,
+        id: |w| w.register_component::<C>(),
+    }
+}
+
 /// Wire values per particle of the carried components.
 fn wire_width(carried: &[Carrier]) -> usize {
     carried.iter().map(|c| 1 + c.values).sum()
@@ -163,7 +176,7 @@ fn wire_width(carried: &[Carrier]) -> usize {
 /// refreshes. With one rank it adds nothing that acts.
 ///
 /// Every rank builds the same scene (the same particles, ids and walls), or its share of
-/// the fluid and all the walls; the first exchange leaves on each rank the particles of its
+/// the fluid and of the walls; the first exchange leaves on each rank the particles of its
 /// part.
 ///
 /// ```
@@ -216,13 +229,7 @@ impl DomainDecomposition {
     pub fn carry<C: Carried>(mut self) -> Self {
         let name = type_name::<C>();
         if !self.carried.iter().any(|c| c.name == name) {
-            self.carried.push(Carrier {
-                name,
-                values: C::VALUES,
-                encode: encode_carried::<C>,
-                place: place_carried::<C>,
-                id: |w| w.register_component::<C>(),
-            });
+            self.carried.push(carrier::<C>());
         }
         self
     }
@@ -394,16 +401,23 @@ pub struct Decomposition {
     pub halo: f64,
     /// Fluid particles this rank owns after the last exchange.
     pub owned: usize,
-    /// Ghosts it holds.
+    /// Wall particles it owns.
+    pub walls: usize,
+    /// Fluid ghosts it holds.
     pub ghosts: usize,
-    /// Ghost entities it spawned in the last exchange (their number grew), and despawned.
+    /// Wall ghosts it holds.
+    pub wall_ghosts: usize,
+    /// Fluid ghost entities it spawned in the last exchange (their number grew), and
+    /// despawned.
     pub ghosts_spawned: usize,
     /// See [`ghosts_spawned`](Self::ghosts_spawned).
     pub ghosts_despawned: usize,
-    /// Particles it sent to a new owner in the last exchange.
+    /// Particles (fluid and walls) it sent to a new owner in the last exchange.
     pub migrated: usize,
-    /// Particles it sent to a new owner so far.
+    /// Particles (fluid and walls) it sent to a new owner so far.
     pub migrated_total: usize,
+    /// Of those, wall particles.
+    pub walls_migrated_total: usize,
     /// Bytes it sent in the last exchange (migration and halo).
     pub bytes_sent: usize,
     /// Bytes it sent in the halo refreshes of the step before the last exchange, and how many

@@ -729,8 +729,9 @@ pub fn friction_power<D: Dim, K: Kernel, M: DissipationModel, W: PairWeights<D>>
         }
         let (slip, vw) = vel[w];
         list.for_each_neighbour(w, |f, rwf| {
-            // A ghost's pairs are its owner's to count (distributed runs).
-            if list.is_wall(f) || list.is_ghost(f) {
+            // Each pair once over the ranks: on the rank owning the wall (a wall ghost has no
+            // list), whose owned wall sees every fluid neighbour, ghosts included.
+            if list.is_wall(f) {
                 return;
             }
             let (uf, vf) = vel[f];

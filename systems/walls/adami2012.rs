@@ -13,7 +13,7 @@
 //! A wall particle with no fluid neighbour keeps `p_w = 0` and shows its own velocity.
 
 use crate::components::{
-    DenseIndex, Density, Fluid, Position, Pressure, SurfaceVelocity, Velocity, Wall,
+    DenseIndex, Density, Fluid, Ghost, Position, Pressure, SurfaceVelocity, Velocity, Wall,
     WallAcceleration, WallBody, WallSlipVelocity,
 };
 use crate::dim::{Dim, Vector};
@@ -93,7 +93,8 @@ pub fn extrapolate_walls<D: Dim>(
             &mut Pressure,
             &mut WallSlipVelocity<D>,
         ),
-        (With<Wall>, Without<Fluid>),
+        // A wall ghost (distributed runs) takes its owner's values from the halo refresh.
+        (With<Wall>, Without<Fluid>, Without<Ghost>),
     >,
     mut scratch: Local<WallScratch<D>>,
 ) {

@@ -26,7 +26,9 @@ pub mod motion;
 pub mod penetration;
 pub mod work;
 
+use crate::components::{Pressure, WallSlipVelocity};
 use crate::dim::Dim;
+use crate::systems::decomposition::refresh_wall_ghosts;
 use crate::error::SphResult;
 use crate::output::RunMetadata;
 use crate::plugin::SphPlugin;
@@ -73,17 +75,13 @@ impl<D: Dim> SphPlugin<D> for WallBoundary {
         sim.world_mut()
             .insert_resource(penetration::WallPenetrationCount::default());
         sim.world_mut().init_resource::<work::WallWork>();
-        // Every rank holds every wall particle and extrapolates it from the fluid within one
-        // support of it, which for a wall particle beside the halo lies one support further.
-        crate::systems::decomposition::require_halo_supports(
-            sim.world_mut(),
-            2.0,
-            "walls: a wall particle within one support of an owned particle is extrapolated \
-             from the fluid within one support of it",
-        );
         sim.add_system(SphSystems::Drift, adami2012::move_walls::<D>)
             .add_system(SphSystems::Neighbours, penetration::wall_penetration::<D>)
             .add_system(SphSystems::Walls, adami2012::extrapolate_walls::<D>)
+            // A distributed run: each rank extrapolates the walls it owns, and its wall
+            // ghosts take their owners' values (nothing without a decomposition).
+            .add_system(SphSystems::Walls, refresh_wall_ghosts::<Pressure>)
+            .add_system(SphSystems::Walls, refresh_wall_ghosts::<WallSlipVelocity<D>>)
             .add_system(SphSystems::Walls, work::wall_pressure_power::<D>)
             .add_system(SphSystems::BodyForces, work::reduce_wall_power)
             .add_system(SphSystems::Kick, work::accumulate_wall_work);

@@ -90,8 +90,9 @@ pub fn wall_pressure_powers<D: Dim, K: Kernel>(
         let (pw, uw) = state[w];
         let mut power = 0.0;
         list.for_each_neighbour(w, |f, rwf| {
-            // A ghost's pairs are its owner's to count (distributed runs).
-            if list.is_wall(f) || list.is_ghost(f) {
+            // Each pair once over the ranks: on the rank owning the wall (a wall ghost has no
+            // list), whose owned wall sees every fluid neighbour, ghosts included.
+            if list.is_wall(f) {
                 return;
             }
             let (pf, uf) = state[f];

@@ -11,13 +11,15 @@ use ecsph::validation::dam_break::DamBreak;
 use ecsph::validation::taylor_green::TaylorGreen;
 use std::collections::BTreeMap;
 
-/// Per particle id: the bits of r, u, s, rho.
+/// Per particle id: the bits of r, u, s, rho of a fluid particle, and of r, u, p and the
+/// no-slip velocity of a wall particle.
 type State = BTreeMap<u64, Vec<u64>>;
 
 fn owned_state<D: Dim>(sim: &mut Simulation<D>) -> State {
     use ecsph::dim::Vector;
+    let bits = |v: D::Vector| (0..D::N).map(move |k| v.get(k).to_bits());
     let world = sim.world_mut();
-    world
+    let mut state: State = world
         .query_filtered::<(
             &ParticleId,
             &Position<D>,
@@ -27,12 +29,26 @@ fn owned_state<D: Dim>(sim: &mut Simulation<D>) -> State {
         ), (With<Fluid>, Without<Ghost>)>()
         .iter(world)
         .map(|(id, r, u, s, rho)| {
-            let mut bits: Vec<u64> = (0..D::N).map(|k| r.0.get(k).to_bits()).collect();
-            bits.extend((0..D::N).map(|k| u.0.get(k).to_bits()));
-            bits.extend([s.0.to_bits(), rho.0.to_bits()]);
-            (id.0, bits)
+            let mut b: Vec<u64> = bits(r.0).chain(bits(u.0)).collect();
+            b.extend([s.0.to_bits(), rho.0.to_bits()]);
+            (id.0, b)
         })
-        .collect()
+        .collect();
+    for (id, r, u, p, slip) in world
+        .query_filtered::<(
+            &ParticleId,
+            &Position<D>,
+            &Velocity<D>,
+            &Pressure,
+            &WallSlipVelocity<D>,
+        ), (With<Wall>, Without<Ghost>)>()
+        .iter(world)
+    {
+        let mut b: Vec<u64> = bits(r.0).chain(bits(u.0)).chain(bits(slip.0)).collect();
+        b.push(p.0.to_bits());
+        assert!(state.insert(id.0, b).is_none(), "id {} twice", id.0);
+    }
+    state
 }
 
 struct Outcome {
@@ -43,8 +59,13 @@ struct Outcome {
     wall_work: f64,
     particles: u64,
     ghosts: usize,
-    /// Particles moved to another rank and re-balances, over all steps and ranks.
+    /// Wall ghosts over the ranks, and the most wall particles a rank owns.
+    wall_ghosts: usize,
+    walls_max: usize,
+    /// Particles (and of them walls) moved to another rank and re-balances, over all steps
+    /// and ranks.
     migrated: usize,
+    walls_migrated: usize,
     rebalances: u64,
 }
 
@@ -68,7 +89,10 @@ fn run(
             wall_work: d.wall_work,
             particles: d.particles,
             ghosts: 0,
+            wall_ghosts: 0,
+            walls_max: 0,
             migrated: 0,
+            walls_migrated: 0,
             rebalances: 0,
         };
     }
@@ -105,7 +129,10 @@ fn run(
         wall_work: d.wall_work,
         particles: d.particles,
         ghosts: parts.iter().map(|p| p.3.ghosts).sum(),
+        wall_ghosts: parts.iter().map(|p| p.3.wall_ghosts).sum(),
+        walls_max: parts.iter().map(|p| p.3.walls).max().unwrap_or(0),
         migrated: parts.iter().map(|p| p.3.migrated_total).sum(),
+        walls_migrated: parts.iter().map(|p| p.3.walls_migrated_total).sum(),
         rebalances: parts[0].3.rebalances,
     }
 }
@@ -161,7 +188,7 @@ fn assert_same(one: &Outcome, many: &Outcome, what: &str) {
         (one.total - many.total).abs() <= tol,
         "{what}: total energy"
     );
-    // The walls' work: each rank counts its own fluid's pairs, summed over the ranks.
+    // The walls' work: each rank counts the pairs of the walls it owns, summed over the ranks.
     assert!(
         (one.wall_work - many.wall_work).abs() <= 1e-9 * one.wall_work.abs() + 1e-12 * one.kinetic,
         "{what}: wall work {} against {}",
@@ -207,23 +234,61 @@ fn the_kernel_gradient_correction_on_two_ranks_is_bit_identical() {
     assert_same(&one, &two, "2 ranks, corrected pressure");
 }
 
-/// The dam break (walls every rank holds, gravity, Antuono et al.'s density diffusion,
-/// free-slip walls) on 3 ranks, re-cut at every step (every exchange
-/// migrates particles between uneven slabs): bit-identical to one rank.
+/// The dam break (walls, gravity, Antuono et al.'s density diffusion, free-slip walls) on 3
+/// ranks, re-cut at every step (every exchange migrates fluid and wall particles between
+/// uneven slabs): bit-identical to one rank, the walls' extrapolated pressure and no-slip
+/// velocity too, with each rank holding only its part of the walls and ghosts of the others'
+/// near its fluid.
 #[test]
 fn dam_break_on_three_ranks_rebalanced_every_step_is_bit_identical() {
     let steps = 60;
     let one = run(0, steps, build_db, |d| d);
+    let walls = one.state.len() as u64 - one.particles;
     let many = run(3, steps, build_db, |d| d.axis(0).rebalance_above(0.0));
     assert_same(&one, &many, "3 ranks, rebalanced");
     assert!(
-        many.rebalances > 0 && many.migrated > 0,
-        "{} re-balances, {} moved",
+        many.rebalances > 0 && many.migrated > many.walls_migrated && many.walls_migrated > 0,
+        "{} re-balances, {} moved, {} of them walls",
         many.rebalances,
-        many.migrated
+        many.migrated,
+        many.walls_migrated
+    );
+    assert!(
+        (many.walls_max as u64) < walls && many.wall_ghosts > 0,
+        "{} of {walls} walls on one rank, {} wall ghosts",
+        many.walls_max,
+        many.wall_ghosts
     );
     let two = run(2, steps, build_db, |d| d.axis(0));
     assert_same(&one, &two, "2 ranks");
+}
+
+/// A tank shaken sideways (a wall body in prescribed motion, its particles placed by the
+/// motion every step) on 3 ranks by bisection: the tank moves by more than a particle
+/// spacing (`A (1 - cos omega t)` up to `2A = 1.2 dx`), so its walls cross the cuts and
+/// travel to their new owners with their body and acceleration, and the state, walls
+/// included, is the one-rank run's bit for bit.
+#[test]
+fn a_shaken_tank_s_walls_cross_the_cuts_bit_identically() {
+    use ecsph::validation::sloshing::SloshingTank;
+    let tank = SloshingTank {
+        n: 24,
+        amplitude: 0.025,
+        frequency_ratio: 10.0,
+        ..Default::default()
+    };
+    let build = |d: Option<DomainDecomposition>| {
+        tank.build_with(None, |b| match d {
+            Some(d) => b.add_plugin(d),
+            None => b,
+        })
+        .unwrap()
+    };
+    let steps = 80;
+    let one = run(0, steps, build, |d| d);
+    let many = run(3, steps, build, |d| d);
+    assert_same(&one, &many, "3 ranks, shaken");
+    assert!(many.walls_migrated > 0, "no wall crossed a cut");
 }
 
 /// The test can fail: a halo of half a support leaves owned particles near a cut with some

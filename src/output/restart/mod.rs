@@ -36,19 +36,16 @@ pub fn read_snapshot_from<R: parquet::file::reader::ChunkReader + 'static>(
     reader: R,
     path: &Path,
 ) -> SphResult<Snapshot> {
-    read_rows_from(reader, path, None, false)
+    read_rows_from(reader, path, None)
 }
 
-/// [`read_snapshot_from`] of the row groups `groups` (`None`: all), all their rows or
-/// (`walls_only`) only the wall rows: a filter on the `kind` column decodes the other
-/// columns of the wall rows alone.
+/// [`read_snapshot_from`] of the row groups `groups` (`None`: all).
 fn read_rows_from<R: parquet::file::reader::ChunkReader + 'static>(
     reader: R,
     path: &Path,
     groups: Option<Vec<usize>>,
-    walls_only: bool,
 ) -> SphResult<Snapshot> {
-    guarded(path, || decode(reader, path, groups, walls_only))
+    guarded(path, || decode(reader, path, groups))
 }
 
 /// The number of row groups of the Parquet file at `path` (its footer only).
@@ -81,7 +78,6 @@ fn decode<R: parquet::file::reader::ChunkReader + 'static>(
     reader: R,
     path: &Path,
     groups: Option<Vec<usize>>,
-    walls_only: bool,
 ) -> SphResult<Snapshot> {
     let length = reader.len();
     let builder =
@@ -137,36 +133,9 @@ fn decode<R: parquet::file::reader::ChunkReader + 'static>(
         }
     };
     let schema = builder.schema().clone();
-    let kind = schema.index_of("kind").ok();
-    if walls_only && kind.is_none() {
-        // A table without the column has no wall rows.
-        return Ok(Snapshot {
-            batch: RecordBatch::new_empty(schema),
-            metadata,
-        });
-    }
     let mut builder = builder.with_batch_size(8192);
     if let Some(groups) = groups {
         builder = builder.with_row_groups(groups);
-    }
-    if walls_only {
-        let mask = parquet::arrow::ProjectionMask::columns(
-            builder.metadata().file_metadata().schema_descr(),
-            ["kind"],
-        );
-        let walls =
-            parquet::arrow::arrow_reader::ArrowPredicateFn::new(mask, |batch: RecordBatch| {
-                let kind = batch.column(0);
-                let kind = kind.as_any().downcast_ref::<StringArray>();
-                Ok((0..batch.num_rows())
-                    .map(|row| {
-                        Some(kind.is_some_and(|k| k.is_valid(row) && k.value(row) == "wall"))
-                    })
-                    .collect::<arrow_array::BooleanArray>())
-            });
-        builder = builder.with_row_filter(parquet::arrow::arrow_reader::RowFilter::new(vec![
-            Box::new(walls),
-        ]));
     }
     let reader = builder.build().map_err(|e| SphError::parquet(path, e))?;
     let batches: Vec<RecordBatch> = reader
@@ -174,7 +143,7 @@ fn decode<R: parquet::file::reader::ChunkReader + 'static>(
         .map_err(|e| SphError::parquet(path, e))?;
     let batch = arrow_select::concat::concat_batches(&schema, &batches)
         .map_err(|e| SphError::parquet(path, e))?;
-    if !walls_only && i64::try_from(batch.num_rows()) != Ok(declared) {
+    if i64::try_from(batch.num_rows()) != Ok(declared) {
         return Err(SphError::parquet(
             path,
             format!(

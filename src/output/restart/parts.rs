@@ -60,10 +60,10 @@ pub fn read_snapshot_parts(path: &Path) -> SphResult<Snapshot> {
 
 /// A rank's share of a snapshot for a run on `share.ranks` ranks: its
 /// [`Share::range`](crate::scene::Share::range) of the row groups of the step's files
-/// (numbered across the files in rank order; [`OutputConfig::row_group_rows`] rows each)
-/// whole, and only the wall rows of the others (every rank holds every wall), so that no
-/// rank reads more than its share of the fluid, whatever the number of files. Every file's
-/// footer is read and the set checked as by [`read_snapshot_parts`]. With
+/// (numbered across the files in rank order; [`OutputConfig::row_group_rows`] rows each),
+/// fluid and wall rows alike, so that no rank reads more than its share, whatever the number
+/// of files; the decomposition's first exchange sends each particle to its owner. Every
+/// file's footer is read and the set checked as by [`read_snapshot_parts`]. With
 /// [`Share::WHOLE`](crate::scene::Share::WHOLE), [`read_snapshot_parts`].
 ///
 /// [`OutputConfig::row_group_rows`]: crate::output::OutputConfig::row_group_rows
@@ -80,21 +80,11 @@ pub fn read_snapshot_share(path: &Path, share: crate::scene::Share) -> SphResult
     let mut first = 0;
     let mut snapshots = Vec::with_capacity(parts.len());
     for (p, &n) in parts.iter().zip(&groups) {
-        let (own, rest): (Vec<usize>, Vec<usize>) =
-            (0..n).partition(|g| mine.contains(&(first + g)));
+        let own: Vec<usize> = (0..n).filter(|g| mine.contains(&(first + g))).collect();
         first += n;
-        let open = || std::fs::File::open(p).map_err(|e| SphError::io("opening", p, e));
-        // A file with no row group (no rows) still has a footer to check.
-        let read = if own.is_empty() && !rest.is_empty() {
-            read_rows_from(open()?, p, Some(rest), true)?
-        } else if rest.is_empty() {
-            read_rows_from(open()?, p, Some(own), false)?
-        } else {
-            let whole = read_rows_from(open()?, p, Some(own), false)?;
-            let walls = read_rows_from(open()?, p, Some(rest), true)?;
-            join(p, &[p.clone(), p.clone()], vec![whole, walls])?
-        };
-        snapshots.push(read);
+        // A file none of whose row groups is this rank's still has a footer to check.
+        let file = std::fs::File::open(p).map_err(|e| SphError::io("opening", p, e))?;
+        snapshots.push(read_rows_from(file, p, Some(own))?);
     }
     if parts.len() > 1 || rank_of(&parts[0]).is_some() {
         check_parts(&parts, &snapshots)?;
