@@ -21,7 +21,25 @@ use std::ops::Range;
 /// The cell centres of the box `[lower, upper]` (m) on a lattice of spacing `dx`, in x-fastest
 /// order. Each extent is rounded to a whole number of cells.
 pub fn fluid_block<D: Dim>(lower: D::Vector, upper: D::Vector, dx: f64) -> Vec<D::Vector> {
-    lattice_cells::<D>(lower, upper, dx, [[0; 2]; 3], |_| true)
+    fluid_block_range::<D>(lower, upper, dx, 0..usize::MAX)
+}
+
+/// The points of [`fluid_block`] whose indices lie in `range`: a rank's share of a scene
+/// built per rank ([`Share`]), without the rest of the block.
+pub fn fluid_block_range<D: Dim>(
+    lower: D::Vector,
+    upper: D::Vector,
+    dx: f64,
+    range: Range<usize>,
+) -> Vec<D::Vector> {
+    let n = cell_counts::<D>(lower, upper, dx);
+    let lattice = lattice_range::<D>(n, dx, range);
+    lattice.into_iter().map(|p| lower + p).collect()
+}
+
+/// The number of points of [`fluid_block`].
+pub fn fluid_block_len<D: Dim>(lower: D::Vector, upper: D::Vector, dx: f64) -> usize {
+    lattice_len::<D>(cell_counts::<D>(lower, upper, dx))
 }
 
 /// The number of wall layers that covers the kernel support: `ceil(R / dx)`.
@@ -45,6 +63,55 @@ pub fn wall_layers<D: Dim>(
     layers: usize,
     walled: Faces,
 ) -> Vec<D::Vector> {
+    wall_layers_range::<D>(lower, upper, dx, layers, walled, 0..usize::MAX)
+}
+
+/// The points of [`wall_layers`] whose indices lie in `range` (a rank's [`Share`]), found
+/// by walking the lattice without holding the others.
+pub fn wall_layers_range<D: Dim>(
+    lower: D::Vector,
+    upper: D::Vector,
+    dx: f64,
+    layers: usize,
+    walled: Faces,
+    range: Range<usize>,
+) -> Vec<D::Vector> {
+    let (extend, keep) = wall_cells::<D>(lower, upper, dx, layers, walled);
+    let mut out = Vec::new();
+    lattice_cells::<D>(lower, upper, dx, extend, keep, |index, p| {
+        if range.contains(&index) {
+            out.push(p);
+        }
+        index + 1 < range.end
+    });
+    out
+}
+
+/// The number of points of [`wall_layers`].
+pub fn wall_layers_len<D: Dim>(
+    lower: D::Vector,
+    upper: D::Vector,
+    dx: f64,
+    layers: usize,
+    walled: Faces,
+) -> usize {
+    let (extend, keep) = wall_cells::<D>(lower, upper, dx, layers, walled);
+    let mut count = 0;
+    lattice_cells::<D>(lower, upper, dx, extend, keep, |_, _| {
+        count += 1;
+        true
+    });
+    count
+}
+
+/// The lattice extension behind each face of [`wall_layers`], and which cells it keeps.
+fn wall_cells<D: Dim>(
+    lower: D::Vector,
+    upper: D::Vector,
+    dx: f64,
+    layers: usize,
+    walled: Faces,
+) -> ([[usize; 2]; 3], impl Fn([isize; 3]) -> bool) {
     let mut extend = [[0usize; 2]; 3];
     for k in 0..D::N {
         for side in 0..2 {
@@ -54,9 +121,8 @@ pub fn wall_layers<D: Dim>(
         }
     }
     let n = cell_counts::<D>(lower, upper, dx);
-    lattice_cells::<D>(lower, upper, dx, extend, |c| {
-        (0..D::N).any(|k| c[k] < 0 || c[k] >= n[k] as isize)
-    })
+    let keep = move |c: [isize; 3]| (0..D::N).any(|k| c[k] < 0 || c[k] >= n[k] as isize);
+    (extend, keep)
 }
 
 fn cell_counts<D: Dim>(lower: D::Vector, upper: D::Vector, dx: f64) -> [usize; 3] {
@@ -67,13 +133,17 @@ fn cell_counts<D: Dim>(lower: D::Vector, upper: D::Vector, dx: f64) -> [usize; 3
     n
 }
 
+/// Walks the cell centres of the box `[lower, upper]` extended by `extend[k]` cells below
+/// and above along each axis, x fastest, and hands each kept one to `visit(index, point)`
+/// (`index` counting the kept cells), until `visit` returns false.
 fn lattice_cells<D: Dim>(
     lower: D::Vector,
     upper: D::Vector,
     dx: f64,
     extend: [[usize; 2]; 3],
     keep: impl Fn([isize; 3]) -> bool,
-) -> Vec<D::Vector> {
+    mut visit: impl FnMut(usize, D::Vector) -> bool,
+) {
     let n = cell_counts::<D>(lower, upper, dx);
     let range = |k: usize| -> std::ops::Range<isize> {
         if k < D::N {
@@ -82,7 +152,7 @@ fn lattice_cells<D: Dim>(
             0..1
         }
     };
-    let mut out = Vec::new();
+    let mut index = 0;
     for z in range(2) {
         for y in range(1) {
             for x in range(0) {
@@ -94,11 +164,14 @@ fn lattice_cells<D: Dim>(
                 for (k, &ck) in c.iter().enumerate().take(D::N) {
                     p.set(k, lower.get(k) + (ck as f64 + 0.5) * dx);
                 }
-                out.push(p);
+                let more = visit(index, p);
+                index += 1;
+                if !more {
+                    return;
+                }
             }
         }
     }
-    out
 }
 
 /// Cell-centred points of a regular lattice: `counts[k]` points along axis `k`, spacing `dx`
@@ -316,6 +389,34 @@ mod tests {
     use crate::dim::{D2, D3};
     use crate::kernel::KernelKind;
     use glam::{DVec2, DVec3};
+
+    /// A scene's shares of its fluid block and walls, built per rank, are the whole
+    /// generator's points in order, cut where `Share::range` says, for 1 to 5 ranks; the
+    /// counts are the whole lists' lengths, and the wall count is the shell's volume.
+    #[test]
+    fn shares_of_a_block_and_its_walls_tile_the_whole() {
+        let (lo, hi, dx) = (DVec3::new(0.1, 0.0, -0.2), DVec3::new(0.7, 0.5, 0.2), 0.1);
+        let faces = [[true, true], [true, false], [false, true]];
+        let walls = wall_layers::<D3>(lo, hi, dx, 2, faces);
+        let block = fluid_block::<D3>(lo, hi, dx);
+        assert_eq!(block.len(), 6 * 5 * 4);
+        assert_eq!(fluid_block_len::<D3>(lo, hi, dx), block.len());
+        // (6 + 4) x (5 + 2) x (4 + 2) cells less the block's.
+        assert_eq!(walls.len(), 10 * 7 * 6 - 120);
+        assert_eq!(wall_layers_len::<D3>(lo, hi, dx, 2, faces), walls.len());
+        for ranks in 1..=5 {
+            let (mut w, mut b) = (Vec::new(), Vec::new());
+            for rank in 0..ranks {
+                let share = Share::new(rank, ranks);
+                w.extend(wall_layers_range::<D3>(lo, hi, dx, 2, faces, share.range(walls.len())));
+                b.extend(fluid_block_range::<D3>(lo, hi, dx, share.range(block.len())));
+            }
+            assert_eq!(w, walls, "{ranks} ranks' walls");
+            assert_eq!(b, block, "{ranks} ranks' blocks");
+        }
+        let flat = wall_layers::<D2>(DVec2::ZERO, DVec2::new(1.0, 0.5), 0.25, 1, CLOSED);
+        assert_eq!(flat.len(), 6 * 4 - 8);
+    }
 
     /// Packing: a regular lattice is a fixed point, and a lattice perturbed by half a spacing
     /// relaxes to a spread of `sum_j W_ij` an order of magnitude below its start, the same

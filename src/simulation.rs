@@ -516,9 +516,21 @@ impl<D: Dim> Simulation<D> {
         velocity: impl Fn(D::Vector) -> D::Vector,
     ) -> Vec<Entity> {
         let first = self.next_id();
+        self.spawn_walls_from(first, positions, dx, velocity)
+    }
+
+    /// [`spawn_walls`](Self::spawn_walls) with ids counting from `first_id`: a rank's share
+    /// of the walls of a scene built per rank ([`share`](Self::share)).
+    pub fn spawn_walls_from(
+        &mut self,
+        first_id: u64,
+        positions: &[D::Vector],
+        dx: f64,
+        velocity: impl Fn(D::Vector) -> D::Vector,
+    ) -> Vec<Entity> {
         let rho0 = self.world.resource::<Eos>().reference_density();
         let volume = pow_n::<D>(dx);
-        self.spawn_each(positions, first, |id, r| {
+        self.spawn_each(positions, first_id, |id, r| {
             WallParticle::<D>::new(id, r, velocity(r), volume, rho0)
         })
     }
@@ -819,13 +831,13 @@ impl<D: Dim> Simulation<D> {
     /// reproduces the original run bit for bit. A snapshot of a run split over ranks is
     /// the same step's files of every rank (`step-<step>.r*.parquet`), all of whose footers
     /// are checked; a run on one rank reads them whole, a rank of a distributed run reads
-    /// the files that fall to it and the wall rows of the others
+    /// the row groups that fall to it
     /// ([`read_snapshot_share`](crate::output::restart::read_snapshot_share)), so that a run
-    /// on any number of ranks continues it and none holds the whole fluid.
+    /// on any number of ranks continues it and none holds the whole scene.
     pub fn restart_from(&mut self, path: impl AsRef<std::path::Path>) -> SphResult<()> {
         let path = path.as_ref();
-        // Each rank of a distributed run reads its share (its files' rows and every wall),
-        // and every rank agrees on the outcome (a damaged file is read by one rank only).
+        // Each rank of a distributed run reads its share of the row groups, and every rank
+        // agrees on the outcome (a damaged file is read by one rank only).
         let share = self.share();
         let read = crate::output::restart::read_snapshot_share(path, share)
             .and_then(|snapshot| snapshot.restore::<D>(&mut self.world, path));
