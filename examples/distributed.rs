@@ -79,7 +79,7 @@ struct Args {
     /// rayon threads per rank (0: rayon's default).
     #[arg(long, default_value_t = 1)]
     threads: usize,
-    /// The least halo depth in kernel supports (the scene may need more: walls need 2).
+    /// The least halo depth in kernel supports (the scene's systems may declare more).
     #[arg(long, default_value_t = 1.0)]
     halo_supports: f64,
     /// How the ranks divide space.
@@ -168,27 +168,54 @@ fn build_3d(args: &Args, d: Option<DomainDecomposition>) -> SphResult<Simulation
     .build_with(out, add(d))
 }
 
-/// Per owned particle, sorted: id, then the bits of r, u, s, rho.
+/// Values per row of [`owned_state`].
+fn state_width<D: Dim>() -> usize {
+    3 + 3 * D::N
+}
+
+/// Per owned particle, sorted: id, then the bits of r, u and of s, rho (fluid, then
+/// zeros) or of p, 0 and the no-slip velocity (walls).
 fn owned_state<D: Dim>(sim: &mut Simulation<D>) -> Vec<Vec<u64>> {
+    let bits = |v: D::Vector| (0..D::N).map(move |k| v.get(k).to_bits());
     let world = sim.world_mut();
     let mut v: Vec<Vec<u64>> = world
         .query_filtered::<(&ParticleId, &Position<D>, &Velocity<D>, &Entropy, &Density), (With<Fluid>, Without<Ghost>)>()
         .iter(world)
         .map(|(id, r, u, s, rho)| {
             let mut row = vec![id.0];
-            row.extend((0..D::N).map(|k| r.0.get(k).to_bits()));
-            row.extend((0..D::N).map(|k| u.0.get(k).to_bits()));
+            row.extend(bits(r.0).chain(bits(u.0)));
             row.extend([s.0.to_bits(), rho.0.to_bits()]);
+            row.extend(std::iter::repeat_n(0, D::N));
             row
         })
         .collect();
+    v.extend(
+        world
+            .query_filtered::<(
+                &ParticleId,
+                &Position<D>,
+                &Velocity<D>,
+                &Pressure,
+                &WallSlipVelocity<D>,
+            ), (With<Wall>, Without<Ghost>)>()
+            .iter(world)
+            .map(|(id, r, u, p, slip)| {
+                let mut row = vec![id.0];
+                row.extend(bits(r.0).chain(bits(u.0)));
+                row.extend([p.0.to_bits(), 0]);
+                row.extend(bits(slip.0));
+                row
+            }),
+    );
     v.sort_unstable();
     v
 }
 
-/// Replaces the scene's particles by the snapshot's and continues from its step.
+/// Replaces the scene's particles, fluid and walls, by the snapshot's and continues from its
+/// step.
 fn restart<D: Dim>(sim: &mut Simulation<D>, snapshot: &std::path::Path) -> SphResult<()> {
     sim.despawn_fluid();
+    sim.despawn_walls();
     sim.restart_from(snapshot)
 }
 
@@ -232,6 +259,7 @@ fn run_rank<D: Dim>(
     let t0 = Instant::now();
     let (mut bytes, mut refresh_bytes, mut ghosts, mut owned, mut imbalance) =
         (0usize, 0usize, 0usize, 0usize, 0.0f64);
+    let (mut walls, mut wall_ghosts) = (0usize, 0usize);
     let mut refreshes = 0;
     for _ in 0..args.steps {
         sim.step()?;
@@ -239,6 +267,8 @@ fn run_rank<D: Dim>(
         bytes += d.bytes_sent;
         ghosts += d.ghosts;
         owned += d.owned;
+        walls = walls.max(d.walls);
+        wall_ghosts = wall_ghosts.max(d.wall_ghosts);
         imbalance = imbalance.max(d.imbalance);
         // The refreshes of the step just done (the exchange reports the step before it).
         let (b, n) = sim
@@ -267,6 +297,8 @@ fn run_rank<D: Dim>(
         rss,
         fraction,
         cells,
+        walls as f64,
+        wall_ghosts as f64,
     ];
     ranks.max(&mut maxima)?;
     let mut sums = [
@@ -293,7 +325,8 @@ fn run_rank<D: Dim>(
          bytes_per_rank_step={:.0} refresh_bytes_per_rank_step={:.0} refreshes_per_step={refreshes} \
          collectives_per_step={collectives:.1} \
          ghosts_per_rank={:.0} ghost_fraction_max={:.4} imbalance_max={:.4} rebalances={rebalances} \
-         peak_rss_max_bytes={:.0} peak_rss_mean_bytes={:.0} cells_max={:.0}",
+         peak_rss_max_bytes={:.0} peak_rss_mean_bytes={:.0} cells_max={:.0} walls_max={:.0} \
+         wall_ghosts_max={:.0}",
         args.scene,
         rayon::current_num_threads(),
         args.steps,
@@ -308,13 +341,15 @@ fn run_rank<D: Dim>(
         maxima[2],
         sums[3] / size as f64,
         maxima[4],
+        maxima[5],
+        maxima[6],
     );
     let mut identical = true;
     if args.check {
         let mut merged: Vec<Vec<u64>> = all
             .iter()
             .flat_map(|b| {
-                b.chunks_exact(8 * (3 + 2 * D::N))
+                b.chunks_exact(8 * state_width::<D>())
                     .map(|c| {
                         c.chunks_exact(8)
                             .map(|w| u64::from_le_bytes(w.try_into().expect("8 bytes")))

@@ -408,8 +408,20 @@ mod tests {
             let (mut w, mut b) = (Vec::new(), Vec::new());
             for rank in 0..ranks {
                 let share = Share::new(rank, ranks);
-                w.extend(wall_layers_range::<D3>(lo, hi, dx, 2, faces, share.range(walls.len())));
-                b.extend(fluid_block_range::<D3>(lo, hi, dx, share.range(block.len())));
+                w.extend(wall_layers_range::<D3>(
+                    lo,
+                    hi,
+                    dx,
+                    2,
+                    faces,
+                    share.range(walls.len()),
+                ));
+                b.extend(fluid_block_range::<D3>(
+                    lo,
+                    hi,
+                    dx,
+                    share.range(block.len()),
+                ));
             }
             assert_eq!(w, walls, "{ranks} ranks' walls");
             assert_eq!(b, block, "{ranks} ranks' blocks");

@@ -495,6 +495,21 @@ impl<D: Dim> Simulation<D> {
         fluid.len()
     }
 
+    /// Despawns every wall particle (ghosts of a distributed run included) and returns how
+    /// many there were: with [`despawn_fluid`](Self::despawn_fluid), what a scene with walls
+    /// does before [`restart_from`](Self::restart_from) brings the snapshot's walls.
+    pub fn despawn_walls(&mut self) -> usize {
+        let walls: Vec<Entity> = self
+            .world
+            .query_filtered::<Entity, With<Wall>>()
+            .iter(&self.world)
+            .collect();
+        for &e in &walls {
+            self.world.despawn(e);
+        }
+        walls.len()
+    }
+
     /// The next free particle id: one past the largest id of any particle (fluid or wall).
     fn next_id(&mut self) -> u64 {
         self.world
@@ -833,7 +848,10 @@ impl<D: Dim> Simulation<D> {
     /// are checked; a run on one rank reads them whole, a rank of a distributed run reads
     /// the row groups that fall to it
     /// ([`read_snapshot_share`](crate::output::restart::read_snapshot_share)), so that a run
-    /// on any number of ranks continues it and none holds the whole scene.
+    /// on any number of ranks continues it and none holds the whole scene. A scene with the
+    /// continuity form of the density continues bit for bit too, unless particles moved after
+    /// the last neighbour search of the step written (shifting, a push-out from a wall): its
+    /// first step's drift sums over a list rebuilt at the restored positions.
     pub fn restart_from(&mut self, path: impl AsRef<std::path::Path>) -> SphResult<()> {
         let path = path.as_ref();
         // Each rank of a distributed run reads its share of the row groups, and every rank
@@ -855,7 +873,29 @@ impl<D: Dim> Simulation<D> {
         self.schedule
             .initialize(&mut self.world)
             .map_err(|e| SphError::Schedule(e.to_string(self.schedule.graph(), &self.world)))?;
-        self.validate_particles()
+        self.validate_particles()?;
+        // The continuity form's prediction sums, in the drift of the first step, over the
+        // neighbour list of the restored positions, which the uninterrupted run had built
+        // in the step before: build it here (after the decomposition's first exchange in a
+        // distributed run), or the first step would sum over the scene's initial list.
+        if matches!(
+            self.world.get_resource::<crate::resources::DensityForm>(),
+            Some(crate::resources::DensityForm::Continuity { .. })
+        ) {
+            crate::systems::decomposition::exchange::<D>(&mut self.world);
+            let exchanged = self.take_error();
+            self.agree_across_ranks(exchanged)?;
+            let mut listed = self.run_once(crate::systems::neighbours::find_neighbours::<D>);
+            if listed.is_ok()
+                && self
+                    .world
+                    .contains_resource::<crate::systems::decomposition::Halo>()
+            {
+                listed = self.run_once(crate::systems::decomposition::index_halo);
+            }
+            self.agree_across_ranks(listed)?;
+        }
+        Ok(())
     }
 
     /// Advances `n` steps.

@@ -45,14 +45,17 @@ trait Class<D: Dim> {
     fn spawn_ghosts(world: &mut World, arrived: &[Self::Wire]) -> Vec<Entity>;
 }
 
-/// Fluid particles: id (its bits), mass, the [`ParticleState`] values, then the half-step
-/// velocity and entropy.
+/// Fluid particles: id (its bits), mass, volume, the [`ParticleState`] values, then the
+/// half-step velocity and entropy. The volume travels because the continuity form's
+/// prediction reads it in the drift, before the step's density sets it (after a restart,
+/// whose first exchange moves every particle).
 struct FluidClass;
 
 /// What travels of a fluid particle.
 struct Wire<D: Dim> {
     id: u64,
     mass: f64,
+    volume: f64,
     state: ParticleState<D>,
     half: HalfStep<D>,
 }
@@ -68,6 +71,7 @@ impl<D: Dim> Wire<D> {
         );
         self.state.write_bundle(&mut p);
         p.half_step = self.half;
+        p.volume = Volume(self.volume);
         p
     }
 }
@@ -77,19 +81,21 @@ impl<D: Dim> Class<D> for FluidClass {
     type Wire = Wire<D>;
 
     fn width() -> usize {
-        2 + ParticleState::<D>::value_count() + D::N + 1
+        3 + ParticleState::<D>::value_count() + D::N + 1
     }
 
     fn decode(values: &[f64]) -> Wire<D> {
         let mut it = values.iter().copied();
         let id = it.next().unwrap_or_default().to_bits();
         let mass = it.next().unwrap_or_default();
+        let volume = it.next().unwrap_or_default();
         let state = ParticleState::<D>::from_values(&mut it);
         let velocity = vector::<D>(&mut it);
         let entropy = it.next().unwrap_or(f64::NAN);
         Wire {
             id,
             mass,
+            volume,
             state,
             half: HalfStep { velocity, entropy },
         }
@@ -101,17 +107,16 @@ impl<D: Dim> Class<D> for FluidClass {
 
     fn encode(world: &mut World, entities: &[Entity], carried: &[Carrier]) -> Vec<u8> {
         let mut q = world.query_filtered::<
-            (&ParticleId, &Mass, &HalfStep<D>, StateQuery<D>),
+            (&ParticleId, &Mass, &Volume, &HalfStep<D>, StateQuery<D>),
             (With<Fluid>, Without<Ghost>),
         >();
         let width = <Self as Class<D>>::width() + wire_width(carried);
         let mut out = Vec::with_capacity(8 * width * entities.len());
         let mut row = Vec::with_capacity(width);
         for &e in entities {
-            if let Ok((id, m, half, s)) = q.get(world, e) {
+            if let Ok((id, m, v, half, s)) = q.get(world, e) {
                 row.clear();
-                row.push(f64::from_bits(id.0));
-                row.push(m.0);
+                row.extend([f64::from_bits(id.0), m.0, v.0]);
                 ParticleState::read(&s).push_values(&mut row);
                 push_vector::<D>(&mut row, half.velocity);
                 row.push(half.entropy);
@@ -138,14 +143,18 @@ impl<D: Dim> Class<D> for FluidClass {
     }
 
     fn overwrite(world: &mut World, pool: &[Entity], arrived: &[Wire<D>]) {
-        let mut q = world.query_filtered::<
-            (&mut ParticleId, &mut Mass, &mut HalfStep<D>, StateQuery<D>),
-            (With<Fluid>, With<Ghost>),
-        >();
+        let mut q = world.query_filtered::<(
+            &mut ParticleId,
+            &mut Mass,
+            &mut Volume,
+            &mut HalfStep<D>,
+            StateQuery<D>,
+        ), (With<Fluid>, With<Ghost>)>();
         for (&e, w) in pool.iter().zip(arrived) {
-            if let Ok((mut id, mut m, mut half, mut s)) = q.get_mut(world, e) {
+            if let Ok((mut id, mut m, mut v, mut half, mut s)) = q.get_mut(world, e) {
                 id.0 = w.id;
                 m.0 = w.mass;
+                v.0 = w.volume;
                 *half = w.half;
                 w.state.write(&mut s);
             }
@@ -180,7 +189,8 @@ impl<D: Dim> Class<D> for WallClass {
     fn decode(values: &[f64]) -> WallParticle<D> {
         let mut it = values.iter().copied();
         let mut next = || it.next().unwrap_or(f64::NAN);
-        let (id, mass, volume, density, pressure) = (next().to_bits(), next(), next(), next(), next());
+        let (id, mass, volume, density, pressure) =
+            (next().to_bits(), next(), next(), next(), next());
         let position = vector::<D>(&mut it);
         let velocity = vector::<D>(&mut it);
         let slip = vector::<D>(&mut it);
@@ -228,19 +238,16 @@ impl<D: Dim> Class<D> for WallClass {
     }
 
     fn overwrite(world: &mut World, pool: &[Entity], arrived: &[WallParticle<D>]) {
-        let mut q = world.query_filtered::<
-            (
-                &mut ParticleId,
-                &mut Mass,
-                &mut Volume,
-                &mut Density,
-                &mut Pressure,
-                &mut Position<D>,
-                &mut Velocity<D>,
-                &mut WallSlipVelocity<D>,
-            ),
-            (With<Wall>, With<Ghost>),
-        >();
+        let mut q = world.query_filtered::<(
+            &mut ParticleId,
+            &mut Mass,
+            &mut Volume,
+            &mut Density,
+            &mut Pressure,
+            &mut Position<D>,
+            &mut Velocity<D>,
+            &mut WallSlipVelocity<D>,
+        ), (With<Wall>, With<Ghost>)>();
         for (&e, w) in pool.iter().zip(arrived) {
             if let Ok((mut id, mut m, mut v, mut rho, mut p, mut r, mut u, mut slip)) =
                 q.get_mut(world, e)
@@ -253,7 +260,12 @@ impl<D: Dim> Class<D> for WallClass {
 
     fn spawn_ghosts(world: &mut World, arrived: &[WallParticle<D>]) -> Vec<Entity> {
         world
-            .spawn_batch(arrived.iter().map(|w| (w.clone(), Ghost)).collect::<Vec<_>>())
+            .spawn_batch(
+                arrived
+                    .iter()
+                    .map(|w| (w.clone(), Ghost))
+                    .collect::<Vec<_>>(),
+            )
             .collect()
     }
 }
@@ -485,7 +497,8 @@ fn exchange_in<D: Dim>(
     let all_box = fluid_box.union(&Bounds::around(walls.iter().map(|p| p.1), D::N));
     let boxes = gather_boxes(ranks, &[all_box, fluid_box])?;
     let fluid_send = send_lists::<D, _>(me, &boxes[0], domain, dec.halo, &particles, |p| p.1);
-    let fluid = ghost_exchange::<D, FluidClass>(world, ranks, &particles, fluid_send, &config.carried)?;
+    let fluid =
+        ghost_exchange::<D, FluidClass>(world, ranks, &particles, fluid_send, &config.carried)?;
     bytes_sent += fluid.2;
     let wall_halo = if walled {
         let send = send_lists::<D, _>(me, &boxes[1], domain, dec.halo, &walls, |p| p.1);
@@ -826,7 +839,14 @@ pub(super) fn halo_lists<D: Dim, T>(
 ) -> SphResult<Vec<Vec<u32>>> {
     let mine = Bounds::around(items.iter().map(&at), D::N);
     let boxes = gather_boxes(ranks, &[mine])?;
-    Ok(send_lists::<D, T>(ranks.rank(), &boxes[0], domain, width, items, at))
+    Ok(send_lists::<D, T>(
+        ranks.rank(),
+        &boxes[0],
+        domain,
+        width,
+        items,
+        at,
+    ))
 }
 
 /// Which of this rank's (`me`) `items` each rank `q` holds as ghosts: those within `width`

@@ -25,7 +25,7 @@
 //!    histograms summed over the ranks);
 //! 2. moves every owned particle that has left its part to its new owner: a fluid particle
 //!    with its integrator state, [`ParticleState`](crate::state::ParticleState), its
-//!    half-step state [`HalfStep`](crate::components::HalfStep), id, mass and the
+//!    half-step state [`HalfStep`](crate::components::HalfStep), id, mass, volume and the
 //!    [`Carried`] components the plugin names; a wall particle (one of a moving wall, or of
 //!    a part re-cut) with its [`WallParticle`](crate::components::WallParticle) fields, its
 //!    surface velocity, wall body and acceleration where it has them, and the same carried

@@ -28,13 +28,13 @@ pub mod work;
 
 use crate::components::{Pressure, WallSlipVelocity};
 use crate::dim::Dim;
-use crate::systems::decomposition::refresh_wall_ghosts;
 use crate::error::SphResult;
 use crate::output::RunMetadata;
 use crate::plugin::SphPlugin;
 use crate::resources::WallBoundary;
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
+use crate::systems::decomposition::refresh_wall_ghosts;
 
 /// The wall treatment of Adami, Hu & Adams (2012): the boundary as a resource,
 /// [`adami2012::move_walls`] in the Drift set (after the fluid's drift),
@@ -81,7 +81,10 @@ impl<D: Dim> SphPlugin<D> for WallBoundary {
             // A distributed run: each rank extrapolates the walls it owns, and its wall
             // ghosts take their owners' values (nothing without a decomposition).
             .add_system(SphSystems::Walls, refresh_wall_ghosts::<Pressure>)
-            .add_system(SphSystems::Walls, refresh_wall_ghosts::<WallSlipVelocity<D>>)
+            .add_system(
+                SphSystems::Walls,
+                refresh_wall_ghosts::<WallSlipVelocity<D>>,
+            )
             .add_system(SphSystems::Walls, work::wall_pressure_power::<D>)
             .add_system(SphSystems::BodyForces, work::reduce_wall_power)
             .add_system(SphSystems::Kick, work::accumulate_wall_work);

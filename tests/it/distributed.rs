@@ -291,6 +291,46 @@ fn a_shaken_tank_s_walls_cross_the_cuts_bit_identically() {
     assert!(many.walls_migrated > 0, "no wall crossed a cut");
 }
 
+/// The dam break (the continuity form of the density, whose first drift after a restart
+/// sums over the neighbour list of the restored positions) written on 3 ranks, fluid and
+/// walls in row groups of 64 rows, continues on 2 ranks and on 1 as the uninterrupted
+/// one-rank run, bit for bit, walls included.
+#[test]
+fn the_dam_break_restarts_bit_for_bit_on_other_rank_counts() {
+    let dir = std::env::temp_dir().join(format!("ecsph-dist-db-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (first, more) = (10, 10);
+    let reference = run(0, first + more, build_db, |d| d);
+    ThreadRanks::run(3, |comm| {
+        let d = DomainDecomposition::new(Ranks::new(comm));
+        let out = OutputConfig::new(&dir)
+            .every_steps(first)
+            .row_group_rows(64);
+        let mut sim = dam_break()
+            .build_with(Some(out), |b| b.add_plugin(d))
+            .unwrap();
+        sim.run_steps(first).unwrap();
+        sim.finish().unwrap();
+    });
+    let snapshot = dir.join(format!("particles/step-{first:012}.r0000.parquet"));
+    let restart = |d: Option<DomainDecomposition>| {
+        let mut sim = build_db(d);
+        sim.despawn_fluid();
+        sim.despawn_walls();
+        sim.restart_from(&snapshot).unwrap();
+        sim
+    };
+    for ranks in [0, 2] {
+        let restarted = run(ranks, more, restart, |d| d);
+        assert_same(
+            &reference,
+            &restarted,
+            &format!("restarted on {} ranks", ranks.max(1)),
+        );
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// The test can fail: a halo of half a support leaves owned particles near a cut with some
 /// of their neighbours missing, and their state differs.
 #[test]

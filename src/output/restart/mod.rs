@@ -504,6 +504,8 @@ impl Snapshot {
                 state.entropy,
             );
             state.write_bundle(&mut p);
+            // The volume as the step left it: the continuity form's first drift reads it.
+            p.volume = crate::components::Volume(volume.value(row));
             fluid.push(p);
         }
         if !(walls.is_empty() && bodies.is_empty() && sliders.is_empty())
