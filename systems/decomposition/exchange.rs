@@ -775,14 +775,13 @@ impl Bounds {
             if !held {
                 (b.lower, b.upper, held) = (x, x, true);
             }
-            for k in 0..n {
-                b.lower[k] = b.lower[k].min(x[k]);
-                b.upper[k] = b.upper[k].max(x[k]);
+            for (k, &xk) in x.iter().enumerate().take(n) {
+                b.lower[k] = b.lower[k].min(xk);
+                b.upper[k] = b.upper[k].max(xk);
             }
         }
-        for k in n..3 {
-            (b.lower[k], b.upper[k]) = (0.0, 0.0);
-        }
+        b.lower[n..].fill(0.0);
+        b.upper[n..].fill(0.0);
         if !held {
             b.lower[0] = f64::INFINITY;
             b.upper[0] = f64::NEG_INFINITY;
