@@ -16,7 +16,7 @@
 //!   why a wall needs as many layers as the kernel support is wide;
 //! - pressure (II.19): `(p_w V_w^2 + p_i V_i^2) F(r_iw) r_iw`, with the wall's constant
 //!   volume `V_w` and extrapolated `p_w`; the wall itself is not pushed;
-//! - dissipation: the pair force with the wall's [`WallSlipVelocity`](crate::components::WallSlipVelocity)
+//! - dissipation: the pair force with the wall's [`WallSlipVelocity`]
 //!   (no-slip), or no wall pairs at all (free-slip). The fluid particle gets the whole pair's
 //!   heating measured in the wall's frame, `-(u_i - u_w) . Q_iw`, so a fixed wall's friction
 //!   turns kinetic energy into heat without loss.
