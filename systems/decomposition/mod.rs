@@ -67,6 +67,7 @@ mod exchange;
 pub mod halo;
 pub mod partition;
 pub(crate) mod points;
+mod wire;
 
 pub use budget::MemoryBudget;
 pub use exchange::exchange;
