@@ -9,8 +9,14 @@
 //! steps=.. partition=.. particle_steps_per_s=.. exchange_share=.. bytes_per_rank_step=..
 //! refresh_bytes_per_rank_step=.. refreshes_per_step=.. collectives_per_step=..
 //! ghosts_per_rank=.. ghost_fraction_max=.. imbalance_max=.. rebalances=..
-//! peak_rss_max_bytes=.. peak_rss_mean_bytes=.. cells_max=..` (the largest and mean peak
-//! resident memory of the ranks' processes, the most cells a rank's neighbour search stores), and with `--check` also runs the same scene on one rank (rank 0,
+//! peak_rss_max_bytes=.. peak_rss_mean_bytes=.. cells_max=.. walls_max=.. wall_ghosts_max=..
+//! restart_rows_read_max=.. restart_groups_read_max=.. restart_groups=..
+//! peak_private_max_bytes=..` (the largest and mean peak resident memory of the ranks'
+//! processes, and the largest less the pages shared with the node's other processes: code,
+//! libraries, MPI's shared memory; the most cells a rank's neighbour
+//! search stores, the most walls and wall ghosts a rank holds, and after `--restart-from` the
+//! most rows and row groups of the snapshot a rank read, of its row groups), and with
+//! `--check` also runs the same scene on one rank (rank 0,
 //! after the distributed run) and compares every particle's state and the clock bit for bit
 //! (`bit_identical=true time_identical=true`, or exits with status 1). `--fail-on-rank R`
 //! makes rank R fail in the third step (a user system that reports an error), to show every
@@ -239,8 +245,13 @@ fn run_rank<D: Dim>(
         None => decomposition,
     };
     let mut sim = build(args, Some(decomposition))?;
+    // What this rank read of the snapshot: rows read by region, row groups read, of all.
+    let mut read = [0.0; 3];
     if let Some(snapshot) = &args.restart_from {
         restart(&mut sim, snapshot)?;
+        if let Some(r) = sim.world().resource::<Decomposition>().restart {
+            read = [r.rows_read as f64, r.groups_read as f64, r.groups as f64];
+        }
     }
     let start_step = sim.clock().step;
     if args.fail_on_rank == Some(me) {
@@ -285,6 +296,13 @@ fn run_rank<D: Dim>(
     let steps = args.steps.max(1) as f64;
     // Ranks that are threads of one process share its peak.
     let rss = common::proc_status_bytes("VmHWM:").unwrap_or(0) as f64;
+    // Of it, the pages a rank shares with the other processes of its node (the code of the
+    // binary and of the libraries, MPI's shared-memory segments) do not grow with its part:
+    // the peak less those is its private memory.
+    let shared = ["RssFile:", "RssShmem:"]
+        .map(|f| common::proc_status_bytes(f).unwrap_or(0) as f64)
+        .iter()
+        .sum::<f64>();
     let fraction = ghosts as f64 / (owned as f64).max(1.0);
     // The cells this rank's neighbour search stores (the window around its part and halo).
     let cells = sim
@@ -299,6 +317,10 @@ fn run_rank<D: Dim>(
         cells,
         walls as f64,
         wall_ghosts as f64,
+        read[0],
+        read[1],
+        read[2],
+        rss - shared,
     ];
     ranks.max(&mut maxima)?;
     let mut sums = [
@@ -326,7 +348,8 @@ fn run_rank<D: Dim>(
          collectives_per_step={collectives:.1} \
          ghosts_per_rank={:.0} ghost_fraction_max={:.4} imbalance_max={:.4} rebalances={rebalances} \
          peak_rss_max_bytes={:.0} peak_rss_mean_bytes={:.0} cells_max={:.0} walls_max={:.0} \
-         wall_ghosts_max={:.0}",
+         wall_ghosts_max={:.0} restart_rows_read_max={:.0} restart_groups_read_max={:.0} \
+         restart_groups={:.0} peak_private_max_bytes={:.0}",
         args.scene,
         rayon::current_num_threads(),
         args.steps,
@@ -343,6 +366,10 @@ fn run_rank<D: Dim>(
         maxima[4],
         maxima[5],
         maxima[6],
+        maxima[7],
+        maxima[8],
+        maxima[9],
+        maxima[10],
     );
     let mut identical = true;
     if args.check {

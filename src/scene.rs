@@ -237,6 +237,46 @@ impl Share {
     }
 }
 
+/// A fluid block at rest in a tank (the box of the tank's fluid side): where a tank scene's
+/// particles go, for [`spawn_tank`].
+#[derive(Clone, Copy, Debug)]
+pub struct Tank<D: Dim> {
+    /// The fluid block `[lower, upper]` (m), a whole number of cells of `dx`.
+    pub fluid: (D::Vector, D::Vector),
+    /// The box whose faces carry the walls (m), and which faces do.
+    pub walls: (D::Vector, D::Vector, Faces),
+    /// Lattice spacing (m) and wall layers.
+    pub dx: f64,
+    /// See [`dx`](Self::dx).
+    pub layers: usize,
+    /// The wall body the walls belong to (`None`: fixed walls).
+    pub body: Option<u32>,
+}
+
+/// Spawns this rank's share ([`Simulation::share`](crate::simulation::Simulation::share)) of
+/// a tank's fluid at rest and of its walls, each generated alone, with the ids one rank gives
+/// them (the fluid's indices, then the walls' after them); the first exchange of a
+/// distributed run sends each particle to its owner. Returns the whole scene's particle
+/// count.
+pub fn spawn_tank<D: Dim>(sim: &mut crate::simulation::Simulation<D>, tank: &Tank<D>) -> usize {
+    let share = sim.share();
+    let (dx, (lower, upper)) = (tank.dx, tank.fluid);
+    let fluid = fluid_block_len::<D>(lower, upper, dx);
+    let range = share.range(fluid);
+    let points = fluid_block_range::<D>(lower, upper, dx, range.clone());
+    sim.spawn_fluid_from(range.start as u64, &points, dx, |_| D::Vector::ZERO);
+    let (lower, upper, faces) = tank.walls;
+    let walls = wall_layers_len::<D>(lower, upper, dx, tank.layers, faces);
+    let range = share.range(walls);
+    let points = wall_layers_range::<D>(lower, upper, dx, tank.layers, faces, range.clone());
+    let first = (fluid + range.start) as u64;
+    match tank.body {
+        Some(body) => sim.spawn_wall_body_from(first, &points, dx, body),
+        None => sim.spawn_walls_from(first, &points, dx, |_| D::Vector::ZERO),
+    };
+    fluid + walls
+}
+
 /// A 2D hexagonal lattice of spacing `dx` (m) with `nx` points per row and `ny` rows (even
 /// for periodicity), rows `dx sqrt(3)/2` apart, odd rows shifted by `dx/2`.
 pub fn hex_lattice(nx: usize, ny: usize, dx: f64) -> Vec<glam::DVec2> {

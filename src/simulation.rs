@@ -543,10 +543,25 @@ impl<D: Dim> Simulation<D> {
         dx: f64,
         velocity: impl Fn(D::Vector) -> D::Vector,
     ) -> Vec<Entity> {
+        self.spawn_walls_with(first_id, positions, dx, velocity, |_| ())
+    }
+
+    /// Wall particles of volume `dx^n` and the rest density, each with `extra(r)`.
+    fn spawn_walls_with<B: Bundle<Effect: bevy_ecs::bundle::NoBundleEffect>>(
+        &mut self,
+        first_id: u64,
+        positions: &[D::Vector],
+        dx: f64,
+        velocity: impl Fn(D::Vector) -> D::Vector,
+        extra: impl Fn(D::Vector) -> B,
+    ) -> Vec<Entity> {
         let rho0 = self.world.resource::<Eos>().reference_density();
         let volume = pow_n::<D>(dx);
         self.spawn_each(positions, first_id, |id, r| {
-            WallParticle::<D>::new(id, r, velocity(r), volume, rho0)
+            (
+                WallParticle::<D>::new(id, r, velocity(r), volume, rho0),
+                extra(r),
+            )
         })
     }
 
@@ -555,19 +570,21 @@ impl<D: Dim> Simulation<D> {
     /// [`PrescribedMotion`](crate::systems::walls::motion::PrescribedMotion) plugin of that body.
     pub fn spawn_wall_body(&mut self, positions: &[D::Vector], dx: f64, body: u32) -> Vec<Entity> {
         let first = self.next_id();
-        let rho0 = self.world.resource::<Eos>().reference_density();
-        let volume = pow_n::<D>(dx);
-        self.spawn_each(positions, first, |id, r| {
-            (
-                WallParticle::<D>::new(
-                    id,
-                    r,
-                    <D::Vector as crate::dim::Vector>::ZERO,
-                    volume,
-                    rho0,
-                ),
-                crate::components::WallBody::<D> { body, reference: r },
-            )
+        self.spawn_wall_body_from(first, positions, dx, body)
+    }
+
+    /// [`spawn_wall_body`](Self::spawn_wall_body) with ids counting from `first_id`: a rank's
+    /// share of a wall body of a scene built per rank ([`share`](Self::share)).
+    pub fn spawn_wall_body_from(
+        &mut self,
+        first: u64,
+        positions: &[D::Vector],
+        dx: f64,
+        body: u32,
+    ) -> Vec<Entity> {
+        let rest = |_| <D::Vector as crate::dim::Vector>::ZERO;
+        self.spawn_walls_with(first, positions, dx, rest, |r| {
+            crate::components::WallBody::<D> { body, reference: r }
         })
     }
 
@@ -846,27 +863,39 @@ impl<D: Dim> Simulation<D> {
     /// reproduces the original run bit for bit. A snapshot of a run split over ranks is
     /// the same step's files of every rank (`step-<step>.r*.parquet`), all of whose footers
     /// are checked; a run on one rank reads them whole, a rank of a distributed run reads
-    /// the row groups that fall to it
-    /// ([`read_snapshot_share`](crate::output::restart::read_snapshot_share)), so that a run
+    /// the row groups that meet its part of space and keeps the rows in it
+    /// ([`read_own_part`](crate::systems::decomposition::read_own_part)), so that a run
     /// on any number of ranks continues it and none holds the whole scene. A scene with the
     /// continuity form of the density continues bit for bit too, unless particles moved after
     /// the last neighbour search of the step written (shifting, a push-out from a wall): its
     /// first step's drift sums over a list rebuilt at the restored positions.
     pub fn restart_from(&mut self, path: impl AsRef<std::path::Path>) -> SphResult<()> {
+        use crate::systems::decomposition::{Decomposition, DomainDecomposition, read_own_part};
         let path = path.as_ref();
-        // Each rank of a distributed run reads its share of the row groups, and every rank
+        // Each rank of a distributed run reads the rows in its part of space, and every rank
         // agrees on the outcome (a damaged file is read by one rank only).
-        let share = self.share();
-        let read = crate::output::restart::read_snapshot_share(path, share)
-            .and_then(|snapshot| snapshot.restore::<D>(&mut self.world, path));
+        let config = self
+            .world
+            .get_resource::<DomainDecomposition>()
+            .filter(|c| c.ranks.size() > 1)
+            .cloned();
+        let (read, info) = match config {
+            Some(config) => match read_own_part(&config, D::N, path) {
+                Ok((snapshot, info)) => (Ok(snapshot), Some(info)),
+                Err(e) => (Err(e), None),
+            },
+            None => (
+                crate::output::restart::read_snapshot_share(path, self.share()),
+                None,
+            ),
+        };
+        let read = read.and_then(|snapshot| snapshot.restore::<D>(&mut self.world, path));
         self.agree_across_ranks(read)?;
         // The decomposition starts afresh, on whatever number of ranks this run has: its
-        // first exchange sends each particle to its owner.
-        if let Some(mut d) = self
-            .world
-            .get_resource_mut::<crate::systems::decomposition::Decomposition>()
-        {
-            *d = Default::default();
+        // first exchange cuts space as the read did and finds each particle on its owner.
+        if let Some(mut d) = self.world.get_resource_mut::<Decomposition>() {
+            *d = Decomposition::default();
+            d.restart = info;
         }
         let c = self.world.resource::<Clock>();
         tracing::info!(path = %path.display(), step = c.step, time = c.time, "restarted from a snapshot");

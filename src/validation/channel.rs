@@ -17,7 +17,7 @@ use crate::error::SphResult;
 use crate::kernel::KernelKind;
 use crate::output::OutputConfig;
 use crate::resources::{Domain, WallBoundary};
-use crate::scene::{fluid_block, wall_layers, wall_layers_for};
+use crate::scene::{Share, fluid_block_range, wall_layers_for, wall_layers_range};
 use crate::simulation::Simulation;
 use crate::systems::dissipation::PaperDissipation;
 use bevy_ecs::prelude::With;
@@ -162,32 +162,69 @@ impl Channel {
         }
     }
 
-    /// Fluid and wall positions (m) and the particle volume (m^2) for `layers` wall rows.
-    fn particles(&self, layers: usize) -> (Vec<DVec2>, Vec<DVec2>, f64, f64) {
-        let dy = self.dx();
+    /// The spacing along a row (m): `dy` on the square lattice, `2 dy / sqrt 3` on the
+    /// hexagonal one.
+    fn row_spacing(&self) -> f64 {
+        match self.lattice {
+            Lattice::Square => self.dx(),
+            Lattice::Hexagonal => 2.0 * self.dx() / 3f64.sqrt(),
+        }
+    }
+
+    /// The rank's share ([`Share`]) of the fluid and of the wall positions (m) for `layers`
+    /// wall rows, each with the index of its first point in the whole scene's (fluid first,
+    /// then walls, row by row from the bottom, x fastest). Each share is generated alone.
+    #[allow(clippy::type_complexity)]
+    fn particles(&self, layers: usize, share: Share) -> ((usize, Vec<DVec2>), (usize, Vec<DVec2>)) {
+        let (dy, nx) = (self.dx(), self.nx);
+        let fluid = share.range(nx * self.ny);
+        let walls = share.range(nx * 2 * layers);
         match self.lattice {
             Lattice::Square => {
-                let (lo, hi) = (DVec2::ZERO, DVec2::new(self.nx as f64 * dy, self.width));
-                let walls =
-                    wall_layers::<D2>(lo, hi, dy, layers, [[false; 2], [true, true], [false; 2]]);
-                (fluid_block::<D2>(lo, hi, dy), walls, dy * dy, hi.x)
+                let (lo, hi) = (DVec2::ZERO, DVec2::new(nx as f64 * dy, self.width));
+                let faces = [[false; 2], [true, true], [false; 2]];
+                (
+                    (
+                        fluid.start,
+                        fluid_block_range::<D2>(lo, hi, dy, fluid.clone()),
+                    ),
+                    (
+                        walls.start,
+                        wall_layers_range::<D2>(lo, hi, dy, layers, faces, walls.clone()),
+                    ),
+                )
             }
             Lattice::Hexagonal => {
-                let dx = 2.0 * dy / 3f64.sqrt();
-                let (mut fluid, mut walls) = (Vec::new(), Vec::new());
-                let rows = self.ny as isize;
-                for j in -(layers as isize)..rows + layers as isize {
+                let dx = self.row_spacing();
+                let point = |i: usize, j: isize| {
                     let shift = if j.rem_euclid(2) == 1 { 0.5 } else { 0.0 };
-                    for i in 0..self.nx {
-                        let r = DVec2::new((i as f64 + 0.25 + shift) * dx, (j as f64 + 0.5) * dy);
-                        if (0..rows).contains(&j) {
-                            fluid.push(r);
-                        } else {
-                            walls.push(r);
-                        }
+                    DVec2::new((i as f64 + 0.25 + shift) * dx, (j as f64 + 0.5) * dy)
+                };
+                let (layers, rows) = (layers as isize, self.ny as isize);
+                // Wall row w: the `layers` rows below the fluid, then those above it.
+                let wall_row = |w: isize| {
+                    if w < layers {
+                        w - layers
+                    } else {
+                        rows + w - layers
                     }
-                }
-                (fluid, walls, dx * dy, self.nx as f64 * dx)
+                };
+                (
+                    (
+                        fluid.start,
+                        fluid
+                            .clone()
+                            .map(|k| point(k % nx, (k / nx) as isize))
+                            .collect(),
+                    ),
+                    (
+                        walls.start,
+                        walls
+                            .clone()
+                            .map(|k| point(k % nx, wall_row((k / nx) as isize)))
+                            .collect(),
+                    ),
+                )
             }
         }
     }
@@ -209,7 +246,7 @@ impl Channel {
         let dx = self.dx();
         let h = self.h_over_dx * dx;
         let layers = self.layers();
-        let (_, _, _, length) = self.particles(layers);
+        let length = self.nx as f64 * self.row_spacing();
         let pad = (layers as f64 + 1.0) * dx;
         let mut domain =
             Domain::<D2>::bounded(DVec2::new(0.0, -pad), DVec2::new(length, self.width + pad));
@@ -249,14 +286,18 @@ impl Channel {
             crate::builder::SimulationBuilder<D2>,
         ) -> crate::builder::SimulationBuilder<D2>,
     ) -> SphResult<Simulation<D2>> {
-        let (fluid, walls, volume, _) = self.particles(self.layers());
         let mut sim = self.empty_with(output, extra)?;
-        sim.spawn_fluid(&fluid, volume.sqrt(), |_| DVec2::ZERO);
+        // Each rank of a distributed run spawns only its share of the fluid and of the walls
+        // (ids as on one rank); the first exchange sends each particle to its owner.
+        let ((first, fluid), (first_wall, walls)) = self.particles(self.layers(), sim.share());
+        let volume = self.dx() * self.row_spacing();
+        sim.spawn_fluid_from(first as u64, &fluid, volume.sqrt(), |_| DVec2::ZERO);
+        let first_wall = (self.nx * self.ny + first_wall) as u64;
         let (top, speed) = (self.width, self.wall_speed);
         let couette = self.flow == ChannelFlow::Couette;
         let lid = |r: DVec2| couette && r.y > top;
         let moving = !self.sliding_lid;
-        let entities = sim.spawn_walls(&walls, volume.sqrt(), |r| {
+        let entities = sim.spawn_walls_from(first_wall, &walls, volume.sqrt(), |r| {
             if moving && lid(r) {
                 DVec2::new(speed, 0.0)
             } else {
@@ -309,5 +350,35 @@ mod tests {
         assert!((c.exact(2.5e-4, 1e3) - 0.25 * c.peak()).abs() < 1e-12);
         assert!(c.exact(5e-4, 1e-5).abs() < 1e-3 * c.peak());
         assert!((c.exact(1e-3 - 1e-9, 0.01) - c.peak()).abs() < 1e-3 * c.peak());
+    }
+
+    /// The shares of 3 ranks, generated each alone, are the whole scene's points in order, on
+    /// both lattices; the walls are `layers` full rows below and above the fluid.
+    #[test]
+    fn shares_of_the_particles_join_into_the_whole_scene() {
+        for lattice in [Lattice::Square, Lattice::Hexagonal] {
+            let c = Channel {
+                lattice,
+                ..Channel::morris1997(ChannelFlow::Couette, 10)
+            };
+            let layers = c.layers();
+            let ((_, fluid), (_, walls)) = c.particles(layers, Share::WHOLE);
+            assert_eq!(fluid.len(), c.nx * c.ny);
+            assert_eq!(walls.len(), c.nx * 2 * layers);
+            let (dy, top) = (c.dx(), c.width);
+            assert!(fluid.iter().all(|r| r.y > 0.0 && r.y < top));
+            let below = walls
+                .iter()
+                .filter(|r| r.y < 0.0 && r.y > -(layers as f64) * dy);
+            assert_eq!(below.count(), c.nx * layers, "{lattice:?}");
+            let (mut f, mut w) = (Vec::new(), Vec::new());
+            for rank in 0..3 {
+                let ((a, part), (b, part_w)) = c.particles(layers, Share::new(rank, 3));
+                assert_eq!((a, b), (f.len(), w.len()), "{lattice:?}: first indices");
+                f.extend(part);
+                w.extend(part_w);
+            }
+            assert_eq!((f, w), (fluid, walls), "{lattice:?}");
+        }
     }
 }

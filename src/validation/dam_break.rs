@@ -32,9 +32,7 @@ use crate::error::SphResult;
 use crate::kernel::{KernelEval, KernelKind, SmoothingKernel, WendlandC2};
 use crate::output::OutputConfig;
 use crate::resources::{Domain, WallBoundary, WallSlip};
-use crate::scene::{
-    fluid_block_len, fluid_block_range, wall_layers_for, wall_layers_len, wall_layers_range,
-};
+use crate::scene::{Tank, spawn_tank, wall_layers_for};
 use crate::simulation::Simulation;
 use crate::systems::density::antuono2010::Antuono2010;
 use crate::systems::density::molteni_colagrossi2009::ContinuityDensity;
@@ -328,17 +326,17 @@ impl DamBreak {
         }
         let mut sim = b.build()?;
         // Each rank of a distributed run spawns only its share of the fluid and of the
-        // walls (ids as on one rank: the fluid's, then the walls'); the first exchange sends
-        // each particle to its owner.
-        let share = sim.share();
-        let fluid = fluid_block_len::<D2>(DVec2::ZERO, column, dx);
-        let range = share.range(fluid);
-        let points = fluid_block_range::<D2>(DVec2::ZERO, column, dx, range.clone());
-        sim.spawn_fluid_from(range.start as u64, &points, dx, |_| DVec2::ZERO);
-        let faces = [[true, true], [true, true], [false; 2]];
-        let range = share.range(wall_layers_len::<D2>(DVec2::ZERO, tank, dx, layers, faces));
-        let walls = wall_layers_range::<D2>(DVec2::ZERO, tank, dx, layers, faces, range.clone());
-        sim.spawn_walls_from((fluid + range.start) as u64, &walls, dx, |_| DVec2::ZERO);
+        // walls; the first exchange sends each particle to its owner.
+        spawn_tank(
+            &mut sim,
+            &Tank {
+                fluid: (DVec2::ZERO, column),
+                walls: (DVec2::ZERO, tank, [[true, true], [true, true], [false; 2]]),
+                dx,
+                layers,
+                body: None,
+            },
+        );
         // Hydrostatic start, p = rho0 g (column height - y).
         let (rho0, c2, g) = (self.rho0, self.c0() * self.c0(), self.g);
         let world = sim.world_mut();

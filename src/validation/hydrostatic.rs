@@ -23,7 +23,7 @@ use crate::error::SphResult;
 use crate::kernel::{KernelKind, SmoothingKernel};
 use crate::output::OutputConfig;
 use crate::resources::{Domain, WallBoundary, WallSlip};
-use crate::scene::{fluid_block, wall_layers, wall_layers_for};
+use crate::scene::{Tank, spawn_tank, wall_layers_for};
 use crate::simulation::Simulation;
 use crate::systems::density::antuono2010::Antuono2010;
 use crate::systems::density::molteni_colagrossi2009::ContinuityDensity;
@@ -166,19 +166,17 @@ impl HydrostaticTank {
             b = b.output(o);
         }
         let mut sim = b.build()?;
-        sim.spawn_fluid(
-            &fluid_block::<D2>(DVec2::ZERO, DVec2::new(self.width, depth), dx),
-            dx,
-            |_| DVec2::ZERO,
+        // Each rank's share of the fluid and of the walls (the tank open at the top).
+        spawn_tank(
+            &mut sim,
+            &Tank {
+                fluid: (DVec2::ZERO, DVec2::new(self.width, depth)),
+                walls: (DVec2::ZERO, tank, [[true, true], [true, false], [false; 2]]),
+                dx,
+                layers,
+                body: None,
+            },
         );
-        let walls = wall_layers::<D2>(
-            DVec2::ZERO,
-            tank,
-            dx,
-            layers,
-            [[true, true], [true, false], [false; 2]],
-        );
-        sim.spawn_walls(&walls, dx, |_| DVec2::ZERO);
         hydrostatic_start(&mut sim, self.rho0, self.c0(), self.g, depth, dx);
         sim.initialize()?;
         Ok(sim)

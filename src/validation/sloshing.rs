@@ -27,7 +27,7 @@ use crate::error::SphResult;
 use crate::kernel::{KernelKind, SmoothingKernel};
 use crate::output::OutputConfig;
 use crate::resources::{Domain, WallBoundary, WallSlip};
-use crate::scene::{CLOSED, fluid_block, wall_layers, wall_layers_for};
+use crate::scene::{CLOSED, Tank, spawn_tank, wall_layers_for};
 use crate::simulation::Simulation;
 use crate::systems::density::antuono2010::Antuono2010;
 use crate::systems::dissipation::MonaghanClearyGingold;
@@ -220,19 +220,18 @@ impl SloshingTank {
             b = b.output(o);
         }
         let mut sim = b.build()?;
-        sim.spawn_fluid(
-            &fluid_block::<D2>(DVec2::ZERO, DVec2::new(self.width, self.depth), dx),
-            dx,
-            |_| DVec2::ZERO,
+        // Each rank of a distributed run spawns only its share of the fluid and of the tank
+        // (one wall body); the first exchange sends each particle to its owner.
+        spawn_tank(
+            &mut sim,
+            &Tank {
+                fluid: (DVec2::ZERO, DVec2::new(self.width, self.depth)),
+                walls: (DVec2::ZERO, DVec2::new(self.width, self.height), CLOSED),
+                dx,
+                layers,
+                body: Some(0),
+            },
         );
-        let walls = wall_layers::<D2>(
-            DVec2::ZERO,
-            DVec2::new(self.width, self.height),
-            dx,
-            layers,
-            CLOSED,
-        );
-        sim.spawn_wall_body(&walls, dx, 0);
         hydrostatic_start(&mut sim, self.rho0, self.c0(), self.g, self.depth, dx);
         sim.initialize()?;
         Ok(sim)

@@ -14,7 +14,7 @@ use crate::eos::WeaklyCompressible;
 use crate::error::SphResult;
 use crate::kernel::{KernelKind, SmoothingKernel};
 use crate::resources::*;
-use crate::scene::{fluid_block, wall_layers_for};
+use crate::scene::{fluid_block_len, fluid_block_range, wall_layers_for};
 use crate::simulation::Simulation;
 use crate::systems::dissipation::MonaghanClearyGingold;
 use crate::systems::walls::penetration::WallPenetration;
@@ -81,18 +81,21 @@ impl WallJet {
             })
             .build()?;
         let gap = 2.0 * dx;
-        sim.spawn_fluid(
-            &fluid_block::<D2>(
-                DVec2::new(-0.5 * Self::WIDTH, gap),
-                DVec2::new(0.5 * Self::WIDTH, gap + Self::HEIGHT),
-                dx,
-            ),
-            dx,
-            |_| DVec2::new(0.0, -u),
+        // A rank's share of the jet and of the plate, as in the dam break.
+        let share = sim.share();
+        let jet = (
+            DVec2::new(-0.5 * Self::WIDTH, gap),
+            DVec2::new(0.5 * Self::WIDTH, gap + Self::HEIGHT),
         );
+        let count = fluid_block_len::<D2>(jet.0, jet.1, dx);
+        let range = share.range(count);
+        let points = fluid_block_range::<D2>(jet.0, jet.1, dx, range.clone());
+        sim.spawn_fluid_from(range.start as u64, &points, dx, |_| DVec2::new(0.0, -u));
         let half = self.plate_half_width();
-        let plate = fluid_block::<D2>(DVec2::new(-half, -0.3), DVec2::new(half, 0.0), dx);
-        sim.spawn_walls(&plate, dx, |_| DVec2::ZERO);
+        let plate = (DVec2::new(-half, -0.3), DVec2::new(half, 0.0));
+        let range = share.range(fluid_block_len::<D2>(plate.0, plate.1, dx));
+        let walls = fluid_block_range::<D2>(plate.0, plate.1, dx, range.clone());
+        sim.spawn_walls_from((count + range.start) as u64, &walls, dx, |_| DVec2::ZERO);
         sim.initialize()?;
         Ok(sim)
     }

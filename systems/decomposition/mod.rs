@@ -8,8 +8,8 @@
 //! [`Share`](crate::scene::Share) of the scene's points
 //! ([`Simulation::share`](crate::simulation::Simulation::share), the Taylor-Green starts,
 //! whose packing runs spread over the ranks too: [`relax_share`](crate::scene::relax_share)),
-//! and a restart reads only its share of the snapshot's row groups
-//! ([`read_snapshot_share`](crate::output::restart::read_snapshot_share)). The first
+//! and a restart reads only the row groups that meet its part of space and keeps their rows
+//! in it ([`read_own_part`]). The first
 //! exchange tells the two apart (every rank holding the same ids, or shares, which must not
 //! overlap), for the fluid and for the walls separately, cuts space at the quantiles of the
 //! fluid particles, found collectively without gathering them ([`Partition::distributed`]),
@@ -67,6 +67,7 @@ mod exchange;
 pub mod halo;
 pub mod partition;
 pub(crate) mod points;
+pub mod restart;
 mod wire;
 
 pub use budget::MemoryBudget;
@@ -76,6 +77,7 @@ pub use halo::{
     refresh_wall_ghosts, require_halo_supports,
 };
 pub use partition::{Partition, Partitioning};
+pub use restart::{RestartRead, read_own_part};
 
 use crate::components::{Density, EntropyRate, Force, Position, Velocity, Volume};
 use crate::dim::Dim;
@@ -434,6 +436,8 @@ pub struct Decomposition {
     pub exchanges: u64,
     /// Wall time spent in the exchange so far (s).
     pub seconds: f64,
+    /// What this rank read of the snapshot the run restarted from (`None`: it did not).
+    pub restart: Option<RestartRead>,
     started: bool,
 }
 

@@ -194,6 +194,29 @@ impl Partition {
         Ok(Some(node))
     }
 
+    /// The part of space rank `rank` owns: the box of the points with `lower[k] <= x[k] <
+    /// upper[k]` on every axis (m; infinite where no cut bounds it), which are the points
+    /// [`owner`](Self::owner) gives to `rank`. A rank the partition does not know owns an
+    /// empty box.
+    pub fn part(&self, rank: usize) -> ([f64; 3], [f64; 3]) {
+        let (mut lower, mut upper) = ([f64::NEG_INFINITY; 3], [f64::INFINITY; 3]);
+        if rank >= self.ranks.max(1) {
+            return ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+        }
+        let mut node = (!self.cuts.is_empty()).then_some(0);
+        while let Some(n) = node {
+            let c = &self.cuts[n];
+            if rank < c.mid {
+                upper[c.axis] = upper[c.axis].min(c.at);
+                node = c.below;
+            } else {
+                lower[c.axis] = lower[c.axis].max(c.at);
+                node = c.above;
+            }
+        }
+        (lower, upper)
+    }
+
     /// The rank that owns the point `x` (m).
     pub fn owner(&self, x: [f64; 3]) -> usize {
         let Some(mut node) = (!self.cuts.is_empty()).then_some(0) else {
@@ -331,6 +354,35 @@ mod tests {
             c[p.owner(*x)] += 1;
         }
         c
+    }
+
+    /// A rank's part is exactly the set of points `owner` gives it: each of a cloud's points
+    /// (and the cuts' own coordinates, which lie in the part above) falls in the box of its
+    /// owner and of no other rank.
+    #[test]
+    fn each_part_is_the_box_of_its_owners_points() {
+        let points = cloud(3, 4_001, [3.0, 1.0, 2.0], 11);
+        for ranks in [1, 2, 3, 5, 8] {
+            for how in [Partitioning::Bisection, Partitioning::Slabs(None)] {
+                let p = Partition::new(&mut points.clone(), 3, ranks, how);
+                let cuts = p.cuts.iter().map(|c| {
+                    let mut x = [0.5; 3];
+                    x[c.axis] = c.at;
+                    x
+                });
+                for x in points.iter().copied().chain(cuts) {
+                    let inside: Vec<usize> = (0..ranks)
+                        .filter(|&r| {
+                            let (lo, hi) = p.part(r);
+                            (0..3).all(|k| lo[k] <= x[k] && x[k] < hi[k])
+                        })
+                        .collect();
+                    assert_eq!(inside, [p.owner(x)], "{ranks} ranks, {how:?}, {x:?}");
+                }
+            }
+        }
+        let (lo, hi) = Partition::default().part(3);
+        assert!(lo[0] > hi[0], "a rank outside the partition owns nothing");
     }
 
     #[test]

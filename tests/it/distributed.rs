@@ -291,6 +291,28 @@ fn a_shaken_tank_s_walls_cross_the_cuts_bit_identically() {
     assert!(many.walls_migrated > 0, "no wall crossed a cut");
 }
 
+/// Runs the dam break on `ranks` thread ranks for `steps` steps with a snapshot at the last,
+/// in row groups of `rows` rows; returns rank 0's file of it.
+fn write_dam_break(
+    dir: &std::path::Path,
+    ranks: usize,
+    steps: u64,
+    rows: usize,
+) -> std::path::PathBuf {
+    ThreadRanks::run(ranks, |comm| {
+        let d = DomainDecomposition::new(Ranks::new(comm));
+        let out = OutputConfig::new(dir)
+            .every_steps(steps)
+            .row_group_rows(rows);
+        let mut sim = dam_break()
+            .build_with(Some(out), |b| b.add_plugin(d))
+            .unwrap();
+        sim.run_steps(steps).unwrap();
+        sim.finish().unwrap();
+    });
+    dir.join(format!("particles/step-{steps:012}.r0000.parquet"))
+}
+
 /// The dam break (the continuity form of the density, whose first drift after a restart
 /// sums over the neighbour list of the restored positions) written on 3 ranks, fluid and
 /// walls in row groups of 64 rows, continues on 2 ranks and on 1 as the uninterrupted
@@ -301,18 +323,7 @@ fn the_dam_break_restarts_bit_for_bit_on_other_rank_counts() {
     let _ = std::fs::remove_dir_all(&dir);
     let (first, more) = (10, 10);
     let reference = run(0, first + more, build_db, |d| d);
-    ThreadRanks::run(3, |comm| {
-        let d = DomainDecomposition::new(Ranks::new(comm));
-        let out = OutputConfig::new(&dir)
-            .every_steps(first)
-            .row_group_rows(64);
-        let mut sim = dam_break()
-            .build_with(Some(out), |b| b.add_plugin(d))
-            .unwrap();
-        sim.run_steps(first).unwrap();
-        sim.finish().unwrap();
-    });
-    let snapshot = dir.join(format!("particles/step-{first:012}.r0000.parquet"));
+    let snapshot = write_dam_break(&dir, 3, first, 64);
     let restart = |d: Option<DomainDecomposition>| {
         let mut sim = build_db(d);
         sim.despawn_fluid();
@@ -1024,6 +1035,51 @@ fn a_restart_divides_the_snapshot_by_row_groups() {
             (0..1600).collect::<Vec<u64>>(),
             "every row once on {ranks} ranks"
         );
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A restart on several ranks reads its part of space: the dam break written on 3 ranks in
+/// row groups of 64 rows (fluid and walls), restarted on 2 and on 4 ranks. Each rank reads
+/// only the row groups whose box meets its part (by the footers' statistics), keeps the rows
+/// in it, every row once over the ranks, and the first exchange (which the continuity form
+/// runs inside the restart) finds every particle, fluid or wall, on its owner: nothing
+/// migrates. A read by count (the fallback) would move most of them.
+#[test]
+fn a_restart_reads_each_ranks_part_of_space() {
+    use ecsph::output::restart::snapshot_row_groups;
+    let dir = std::env::temp_dir().join(format!("ecsph-dist-region-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let snapshot = write_dam_break(&dir, 3, 10, 64);
+    let groups = snapshot_row_groups(&snapshot).unwrap();
+    let total: usize = groups.iter().map(|g| g.rows).sum();
+    assert_eq!(total, 800 + 1038, "fluid and walls");
+    for ranks in [2, 4] {
+        let reads = ThreadRanks::run(ranks, |comm| {
+            let mut sim = build_db(Some(DomainDecomposition::new(Ranks::new(comm))));
+            sim.despawn_fluid();
+            sim.despawn_walls();
+            sim.restart_from(&snapshot).unwrap();
+            let dec = sim.world().resource::<Decomposition>().clone();
+            (
+                dec.restart.expect("a restart read"),
+                dec.migrated,
+                dec.exchanges,
+            )
+        });
+        let kept: usize = reads.iter().map(|r| r.0.rows_kept).sum();
+        assert_eq!(kept, total, "every row once on {ranks} ranks");
+        for (r, (read, migrated, exchanges)) in reads.iter().enumerate() {
+            let what = format!("rank {r} of {ranks}: {read:?}");
+            assert!(!read.fell_back, "{what}");
+            assert_eq!((*exchanges, *migrated), (1, 0), "{what}");
+            assert_eq!(read.groups, groups.len(), "{what}");
+            assert!(read.groups_read < read.groups, "{what}");
+            assert!(
+                read.rows_read < total && read.rows_kept <= read.rows_read,
+                "{what}"
+            );
+        }
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -14,7 +14,10 @@ use std::collections::HashMap;
 use std::path::Path;
 
 mod parts;
-pub use parts::{read_snapshot_parts, read_snapshot_share, snapshot_parts};
+pub use parts::{
+    RegionRead, RowGroup, read_snapshot_parts, read_snapshot_positions, read_snapshot_region,
+    read_snapshot_share, snapshot_parts, snapshot_row_groups,
+};
 
 /// A snapshot read into memory: its rows and its `ecsph.` metadata (prefix removed).
 #[derive(Debug, Clone)]
@@ -36,16 +39,18 @@ pub fn read_snapshot_from<R: parquet::file::reader::ChunkReader + 'static>(
     reader: R,
     path: &Path,
 ) -> SphResult<Snapshot> {
-    read_rows_from(reader, path, None)
+    read_rows_from(reader, path, None, None)
 }
 
-/// [`read_snapshot_from`] of the row groups `groups` (`None`: all).
+/// [`read_snapshot_from`] of the row groups `groups` (`None`: all) and of the columns
+/// `columns` (`None`: all; a name the file lacks is left out).
 fn read_rows_from<R: parquet::file::reader::ChunkReader + 'static>(
     reader: R,
     path: &Path,
     groups: Option<Vec<usize>>,
+    columns: Option<&[&str]>,
 ) -> SphResult<Snapshot> {
-    guarded(path, || decode(reader, path, groups))
+    guarded(path, || decode(reader, path, groups, columns))
 }
 
 /// The number of row groups of the Parquet file at `path` (its footer only).
@@ -78,6 +83,7 @@ fn decode<R: parquet::file::reader::ChunkReader + 'static>(
     reader: R,
     path: &Path,
     groups: Option<Vec<usize>>,
+    columns: Option<&[&str]>,
 ) -> SphResult<Snapshot> {
     let length = reader.len();
     let builder =
@@ -132,12 +138,19 @@ fn decode<R: parquet::file::reader::ChunkReader + 'static>(
             groups.iter().map(|&g| all[g].num_rows()).sum()
         }
     };
-    let schema = builder.schema().clone();
     let mut builder = builder.with_batch_size(8192);
     if let Some(groups) = groups {
         builder = builder.with_row_groups(groups);
     }
+    if let Some(columns) = columns {
+        let mask = parquet::arrow::ProjectionMask::columns(
+            builder.parquet_schema(),
+            columns.iter().copied(),
+        );
+        builder = builder.with_projection(mask);
+    }
     let reader = builder.build().map_err(|e| SphError::parquet(path, e))?;
+    let schema = arrow_array::RecordBatchReader::schema(&reader);
     let batches: Vec<RecordBatch> = reader
         .collect::<Result<_, _>>()
         .map_err(|e| SphError::parquet(path, e))?;
