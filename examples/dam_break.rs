@@ -165,7 +165,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             let mut run_traces: Vec<Trace> = scene
                 .probes
                 .iter()
-                .zip(scene.pressures(&mut sim))
+                .zip(scene.pressures(&mut sim)?)
                 .map(|(&y, p)| Trace {
                     a,
                     n,
@@ -190,11 +190,11 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                     }
                     sim.step()?;
                     let t = sim.clock().time / unit;
-                    for (tr, p) in run_traces.iter_mut().zip(scene.pressures(&mut sim)) {
+                    for (tr, p) in run_traces.iter_mut().zip(scene.pressures(&mut sim)?) {
                         tr.points.push((t, p));
                     }
                 }
-                let (f, p) = (scene.front(&mut sim), scene.probe(&mut sim));
+                let (f, p) = (scene.front(&mut sim)?, scene.probe(&mut sim)?);
                 progress.set_position(row as u64);
                 progress.set_message(format!("{big_t:.2}"));
                 println!("{big_t:>8.3} {f:>10.4} {p:>10.4} {:>8}", sim.clock().step);

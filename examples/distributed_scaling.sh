@@ -6,14 +6,18 @@
 # `RESULT` lines.
 #
 #   cargo build --release --features mpi,studies --example distributed
-#   examples/distributed_scaling.sh [REPS]
+#   examples/distributed_scaling.sh [REPS]     (BENCHMARKS.md's table: REPS = 6)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 reps="${1:-3}"
 bin=target/release/examples/distributed
 run() { mpirun -n "$1" "$bin" --threads "$2" "${@:3}" | grep '^RESULT'; }
+# Each repetition runs the three configurations in the order after the last one's (1 x 1
+# first, then 2 x 1 first, then 1 x 2 first), so that no configuration always runs first.
+orders=("1 1,2 1,1 2" "2 1,1 2,1 1" "1 2,1 1,2 1")
 for rep in $(seq "$reps"); do
-    for cfg in "1 1" "2 1" "1 2"; do
+    IFS=, read -ra cfgs <<< "${orders[$(( (rep - 1) % 3 ))]}"
+    for cfg in "${cfgs[@]}"; do
         set -- $cfg
         run "$1" "$2" --scene taylor-green3d --n 64 --relax 20 --steps 30
         run "$1" "$2" --scene taylor-green --n 1000 --relax 20 --steps 30
@@ -33,3 +37,7 @@ for rep in $(seq "$reps"); do
     run 2 1 --scene taylor-green3d --n 64 --relax 20 --steps 30 --return-freed-memory
     run 2 1 --scene taylor-green3d --n 64 --relax 20 --steps 30
 done
+# The weak-scaling model's measured inputs: ghosts, bytes and collectives per rank and step on
+# 8 and 27 oversubscribed ranks.
+run 8 1 --scene taylor-green3d --n 48 --relax 20 --steps 3
+run 27 1 --scene taylor-green3d --n 48 --relax 20 --steps 3

@@ -11,7 +11,8 @@ use std::collections::HashMap;
 use std::sync::Arc;
 
 /// Fills one column for the rows of a snapshot. `ids[row]` is the particle id the row must
-/// hold (rows are in the cell order of the step's neighbour list); the extractor returns an
+/// hold (in the cell order of the step's neighbour list; the table's rows are put in Z order
+/// after extraction); the extractor returns an
 /// array of `ids.len()` values, null where a particle lacks the component.
 pub type Extract = Box<dyn FnMut(&mut World, &[u64]) -> ArrayRef + Send + Sync>;
 

@@ -4,9 +4,10 @@
 //! one dataset (`pl.scan_parquet("out/run/particles/")`,
 //! `duckdb.read_parquet('out/run/particles/*.parquet')`):
 //!
-//! - `particles/`: one row per particle per snapshot, one file and one row group per
-//!   snapshot (`step-<step>.r<rank>.parquet`), columns `step, time, id` and then every
-//!   registered column ([`ParticleColumns`]). Rows are in cell order (spatially sorted).
+//! - `particles/`: one row per particle per snapshot, one file per snapshot and rank, row
+//!   groups of `OutputConfig::row_group_rows` rows (`step-<step>.r<rank>.parquet`), columns `step, time, id` and then every
+//!   registered column ([`ParticleColumns`]). Rows are in Z order of the positions (each
+//!   row group a compact box of space, which a reader filtering on `x`, `y`, `z` prunes by).
 //! - `diagnostics/`: one row per step (or every M steps), written at each snapshot and at the
 //!   end (`steps-<first>-<last>.r<rank>.parquet`).
 //!
@@ -59,6 +60,7 @@
 //! ```
 
 mod columns;
+mod order;
 pub mod restart;
 pub mod vtk;
 
@@ -578,6 +580,7 @@ impl ParquetOutput {
             }
         };
         world.resource_mut::<NeighbourList<D>>().ids = ids;
+        let batch = order::z_ordered(batch).map_err(|e| SphError::parquet(&path, e))?;
         let metadata = world
             .get_resource::<RunMetadata>()
             .cloned()

@@ -85,7 +85,7 @@ fn particle_table_round_trips_in_memory() {
         .get("unit")
         .cloned();
     assert_eq!(unit.as_deref(), Some("kg/m^2"));
-    // Rows follow the cell order; the values are those of the entities with those ids.
+    // Rows are in Z order; the values are those of the entities with those ids.
     let rho = back
         .batch
         .column_by_name("rho")

@@ -25,7 +25,7 @@
 //! Fluids Struct. 48, 407; `H = 0.3 m`, sensors at 3, 30 and 80 mm, [`LOBOVSKY_2014`]), as
 //! digitised in PySPH's `examples/db_exp_data.py`.
 
-use crate::components::{Density, Fluid, Position, Pressure};
+use crate::components::{Density, Fluid, Ghost, Position, Pressure};
 use crate::dim::D2;
 use crate::eos::WeaklyCompressible;
 use crate::error::SphResult;
@@ -39,7 +39,7 @@ use crate::systems::density::molteni_colagrossi2009::ContinuityDensity;
 use crate::systems::dissipation::MonaghanClearyGingold;
 use crate::systems::walls::penetration::{WallPenetration, WallPenetrationCount};
 pub use crate::validation::hydrostatic::Diffusion;
-use bevy_ecs::prelude::With;
+use bevy_ecs::prelude::{With, Without};
 use glam::DVec2;
 
 /// `(T, front / a)` of Martin & Moyce (1952), Fig. 3, `n^2 = 2`, `a = 2.25 in` (digitised).
@@ -360,25 +360,34 @@ impl DamBreak {
             })
     }
 
-    /// The surge front over `a`: the largest fluid `x` plus half a spacing.
-    pub fn front(&self, sim: &mut Simulation<D2>) -> f64 {
+    /// The surge front over `a`: the largest fluid `x` plus half a spacing. In a distributed
+    /// run, over every rank's particles (collective: every rank calls it); the same value on
+    /// every rank count.
+    pub fn front(&self, sim: &mut Simulation<D2>) -> SphResult<f64> {
+        let ranks = sim.ranks().cloned();
         let world = sim.world_mut();
-        let x = world
-            .query_filtered::<&Position<D2>, With<Fluid>>()
+        let mut x = [world
+            .query_filtered::<&Position<D2>, (With<Fluid>, Without<Ghost>)>()
             .iter(world)
             .map(|r| r.0.x)
-            .fold(f64::NEG_INFINITY, f64::max);
-        (x + 0.5 * self.dx()) / self.a
+            .fold(f64::NEG_INFINITY, f64::max)];
+        if let Some(ranks) = ranks {
+            ranks.max(&mut x)?;
+        }
+        Ok((x[0] + 0.5 * self.dx()) / self.a)
     }
 
     /// The pressure at the first right-wall probe over `rho0 g a` (see [`DamBreak::probes`]).
-    pub fn probe(&self, sim: &mut Simulation<D2>) -> f64 {
-        self.pressures(sim).first().copied().unwrap_or(0.0)
+    pub fn probe(&self, sim: &mut Simulation<D2>) -> SphResult<f64> {
+        Ok(self.pressures(sim)?.first().copied().unwrap_or(0.0))
     }
 
     /// The pressure at each right-wall probe over `rho0 g a`: the Shepard (kernel-weighted)
-    /// average of the fluid pressure within the support around the probe; 0 when dry.
-    pub fn pressures(&self, sim: &mut Simulation<D2>) -> Vec<f64> {
+    /// average of the fluid pressure within the support around the probe; 0 when dry. In a
+    /// distributed run, each rank's owned particles' sums added over the ranks (collective);
+    /// equal to one rank's to round-off (the order of the additions differs).
+    pub fn pressures(&self, sim: &mut Simulation<D2>) -> SphResult<Vec<f64>> {
+        let ranks = sim.ranks().cloned();
         let h = self.h_over_dx * self.dx();
         let kern = KernelEval::<D2, WendlandC2>::new(h);
         let at: Vec<DVec2> = self
@@ -386,21 +395,26 @@ impl DamBreak {
             .iter()
             .map(|y| DVec2::new(self.tank.x * self.a, y * self.a))
             .collect();
-        let mut sums = vec![(0.0, 0.0); at.len()];
+        // Per probe: the kernel weights' sum, then the weighted pressures'.
+        let mut sums = vec![0.0; 2 * at.len()];
         let world = sim.world_mut();
         for (r, p) in world
-            .query_filtered::<(&Position<D2>, &Pressure), With<Fluid>>()
+            .query_filtered::<(&Position<D2>, &Pressure), (With<Fluid>, Without<Ghost>)>()
             .iter(world)
         {
-            for (s, q) in sums.iter_mut().zip(&at) {
+            for (s, q) in sums.chunks_exact_mut(2).zip(&at) {
                 let w = kern.w((r.0 - *q).length());
-                s.0 += w;
-                s.1 += w * p.0;
+                s[0] += w;
+                s[1] += w * p.0;
             }
         }
+        if let Some(ranks) = ranks {
+            ranks.sum(&mut sums)?;
+        }
         let scale = self.rho0 * self.g * self.a;
-        sums.iter()
-            .map(|&(sw, sp)| if sw > 0.0 { sp / sw / scale } else { 0.0 })
-            .collect()
+        Ok(sums
+            .chunks_exact(2)
+            .map(|s| if s[0] > 0.0 { s[1] / s[0] / scale } else { 0.0 })
+            .collect())
     }
 }

@@ -291,6 +291,58 @@ fn a_shaken_tank_s_walls_cross_the_cuts_bit_identically() {
     assert!(many.walls_migrated > 0, "no wall crossed a cut");
 }
 
+/// The dam break's probes see the whole fluid in a distributed run: in a tank as wide as the
+/// column (the right-wall probes wet from the start), the surge front on 3 ranks equals one
+/// rank's bit for bit (a maximum) and the wall-probe pressures equal it to round-off (sums
+/// added over the ranks in another order), while each rank holds part of the fluid only;
+/// counted over its local particles, as before, a rank far from the wall read a dry probe.
+#[test]
+fn the_dam_break_probes_reduce_over_the_ranks() {
+    let scene = {
+        let d = dam_break();
+        DamBreak {
+            tank: glam::DVec2::new(d.column.x, d.tank.y),
+            ..d
+        }
+    };
+    let build = |d: Option<DomainDecomposition>| {
+        scene
+            .build_with(None, |b| match d {
+                Some(d) => b.add_plugin(d),
+                None => b,
+            })
+            .unwrap()
+    };
+    let steps = 20;
+    let mut one = build(None);
+    one.run_steps(steps).unwrap();
+    let (front, pressures) = (
+        scene.front(&mut one).unwrap(),
+        scene.pressures(&mut one).unwrap(),
+    );
+    assert!(
+        pressures.iter().all(|&p| p > 0.0),
+        "wet probes: {pressures:?}"
+    );
+    let many = ThreadRanks::run(3, |comm| {
+        let mut sim = build(Some(DomainDecomposition::new(Ranks::new(comm))));
+        sim.run_steps(steps).unwrap();
+        let local = sim.particle_count();
+        (
+            scene.front(&mut sim).unwrap(),
+            scene.pressures(&mut sim).unwrap(),
+            local,
+        )
+    });
+    for (rank, (f, p, local)) in many.iter().enumerate() {
+        assert!(*local < 800, "rank {rank} holds {local} of 800");
+        assert_eq!(f.to_bits(), front.to_bits(), "rank {rank}: front");
+        for (a, b) in p.iter().zip(&pressures) {
+            assert!((a - b).abs() <= 1e-12 * b.abs(), "rank {rank}: {a} {b}");
+        }
+    }
+}
+
 /// Runs the dam break on `ranks` thread ranks for `steps` steps with a snapshot at the last,
 /// in row groups of `rows` rows; returns rank 0's file of it.
 fn write_dam_break(

@@ -113,7 +113,7 @@ fn dam_break_is_self_similar_and_between_experiment_and_ritter() {
             .iter()
             .map(|&big_t| {
                 sim.run_until(scene.time_of(big_t)).unwrap();
-                scene.front(&mut sim)
+                scene.front(&mut sim).unwrap()
             })
             .collect();
         assert_eq!(sim.particle_count(), n0);
@@ -147,7 +147,7 @@ fn wall_impact_reaches_lobovskys_sensor_on_time_and_is_self_similar() {
         let mut trace: Vec<(f64, Vec<f64>)> = vec![];
         while sim.clock().time < scene.time_of(4.0) {
             sim.step().unwrap();
-            trace.push((sim.clock().time / unit, scene.pressures(&mut sim)));
+            trace.push((sim.clock().time / unit, scene.pressures(&mut sim).unwrap()));
         }
         (scene.probes.clone(), trace)
     };

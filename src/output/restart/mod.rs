@@ -50,7 +50,23 @@ fn read_rows_from<R: parquet::file::reader::ChunkReader + 'static>(
     groups: Option<Vec<usize>>,
     columns: Option<&[&str]>,
 ) -> SphResult<Snapshot> {
-    guarded(path, || decode(reader, path, groups, columns))
+    guarded(path, || decode(reader, path, groups, columns, None)).map(|(s, _)| s)
+}
+
+/// Which rows of a decoded batch to keep.
+type RowFilter<'a> = &'a dyn Fn(&RecordBatch) -> SphResult<arrow_array::BooleanArray>;
+
+/// [`read_rows_from`] of every column, keeping of each decoded batch the rows `keep` selects,
+/// so that the rows dropped never accumulate; also returns the rows decoded.
+fn read_rows_kept<R: parquet::file::reader::ChunkReader + 'static>(
+    reader: R,
+    path: &Path,
+    groups: Vec<usize>,
+    keep: RowFilter,
+) -> SphResult<(Snapshot, usize)> {
+    guarded(path, || {
+        decode(reader, path, Some(groups), None, Some(keep))
+    })
 }
 
 /// The number of row groups of the Parquet file at `path` (its footer only).
@@ -84,7 +100,8 @@ fn decode<R: parquet::file::reader::ChunkReader + 'static>(
     path: &Path,
     groups: Option<Vec<usize>>,
     columns: Option<&[&str]>,
-) -> SphResult<Snapshot> {
+    keep: Option<RowFilter>,
+) -> SphResult<(Snapshot, usize)> {
     let length = reader.len();
     let builder =
         ParquetRecordBatchReaderBuilder::try_new(reader).map_err(|e| SphError::parquet(path, e))?;
@@ -151,21 +168,29 @@ fn decode<R: parquet::file::reader::ChunkReader + 'static>(
     }
     let reader = builder.build().map_err(|e| SphError::parquet(path, e))?;
     let schema = arrow_array::RecordBatchReader::schema(&reader);
-    let batches: Vec<RecordBatch> = reader
-        .collect::<Result<_, _>>()
-        .map_err(|e| SphError::parquet(path, e))?;
+    let mut decoded = 0;
+    let mut batches = Vec::new();
+    for batch in reader {
+        let batch = batch.map_err(|e| SphError::parquet(path, e))?;
+        decoded += batch.num_rows();
+        batches.push(match keep {
+            Some(keep) => arrow_select::filter::filter_record_batch(&batch, &keep(&batch)?)
+                .map_err(|e| SphError::parquet(path, e))?,
+            None => batch,
+        });
+    }
     let batch = arrow_select::concat::concat_batches(&schema, &batches)
         .map_err(|e| SphError::parquet(path, e))?;
-    if i64::try_from(batch.num_rows()) != Ok(declared) {
+    if i64::try_from(decoded) != Ok(declared) {
         return Err(SphError::parquet(
             path,
             format!(
-                "the footer declares {declared} rows, the row groups hold {}: the file is corrupt",
-                batch.num_rows()
+                "the footer declares {declared} rows, the row groups hold {decoded}: the file \
+                 is corrupt"
             ),
         ));
     }
-    Ok(Snapshot { batch, metadata })
+    Ok((Snapshot { batch, metadata }, decoded))
 }
 
 /// `"0.5"` or `"[0.0, 1.5]"` as numbers; `None` for anything else.

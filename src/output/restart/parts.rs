@@ -1,7 +1,7 @@
 //! The files of one step of a distributed run's snapshot: finding them, checking that they
 //! are one run's complete set, and reading them whole or a rank's share.
 
-use super::{Snapshot, read_rows_from, read_snapshot, row_group_count};
+use super::{Snapshot, read_rows_from, read_rows_kept, read_snapshot, row_group_count};
 use crate::error::{SphError, SphResult};
 use arrow_array::{Array, Float64Array, StringArray};
 use arrow_schema::DataType;
@@ -209,8 +209,8 @@ fn row_groups_of(file: usize, path: &Path) -> SphResult<Vec<RowGroup>> {
 pub struct RegionRead {
     /// The rows in the region.
     pub snapshot: Snapshot,
-    /// Rows of the row groups read (those whose box meets the region), before the rows
-    /// outside it were dropped.
+    /// Rows of the row groups read (those whose box meets the region), decoded 8192 at a
+    /// time, the rows outside the region dropped from each batch as it is decoded.
     pub rows_read: usize,
     /// Row groups read, of `groups` in the step's files.
     pub groups_read: usize,
@@ -223,8 +223,8 @@ pub struct RegionRead {
 /// The rows of a snapshot (one step's files, [`snapshot_parts`]) in a part of space: only the
 /// row groups whose box ([`RowGroup`], from the footers' `x`, `y`, `z` statistics) meets the
 /// box `lower <= x < upper` (m) are read, and of their rows those at positions `owns` accepts
-/// are kept (`owns` must accept no point outside the box). Rows are written in cell order, so
-/// a row group covers a compact stretch of space and a region reads few beyond its own.
+/// are kept (`owns` must accept no point outside the box). Rows are written in Z order of the
+/// positions, so a row group covers a compact box and a region reads few beyond its own.
 /// Every file's footer is read and the set checked as by [`read_snapshot_parts`].
 ///
 /// ```
@@ -265,18 +265,16 @@ pub fn read_snapshot_region(
         groups_read += own.len();
         // A file none of whose row groups meets the region still has a footer to check.
         let file = std::fs::File::open(p).map_err(|e| SphError::io("opening", p, e))?;
-        let s = read_rows_from(file, p, Some(own), None)?;
-        rows_read += s.batch.num_rows();
-        let x = positions(&s.batch, p)?;
-        let keep: arrow_array::BooleanArray = (0..s.batch.num_rows())
-            .map(|row| Some(owns(x(row))))
-            .collect();
-        let batch = arrow_select::filter::filter_record_batch(&s.batch, &keep)
-            .map_err(|e| SphError::parquet(p, e))?;
-        snapshots.push(Snapshot {
-            batch,
-            metadata: s.metadata,
-        });
+        // The rows outside the part are dropped batch by batch as they are decoded.
+        let keep = |batch: &arrow_array::RecordBatch| {
+            let x = positions(batch, p)?;
+            Ok((0..batch.num_rows())
+                .map(|row| Some(owns(x(row))))
+                .collect())
+        };
+        let (s, decoded) = read_rows_kept(file, p, own, &keep)?;
+        rows_read += decoded;
+        snapshots.push(s);
     }
     if parts.len() > 1 || rank_of(&parts[0]).is_some() {
         check_parts(&parts, &snapshots)?;
