@@ -11,9 +11,10 @@
 //! ghosts_per_rank=.. ghost_fraction_max=.. imbalance_max=.. rebalances=..
 //! peak_rss_max_bytes=.. peak_rss_mean_bytes=.. cells_max=.. walls_max=.. wall_ghosts_max=..
 //! restart_rows_read_max=.. restart_groups_read_max=.. restart_groups=..
-//! peak_private_max_bytes=..` (the largest and mean peak resident memory of the ranks'
-//! processes, and the largest less the pages shared with the node's other processes: code,
-//! libraries, MPI's shared memory; the most cells a rank's neighbour
+//! peak_private_max_bytes=.. refresh_share=..` (the largest and mean peak resident memory
+//! of the ranks' processes, and the largest less the pages shared with the node's other
+//! processes: code, libraries, MPI's shared memory; the largest share of a rank's time in
+//! the halo refreshes, as `exchange_share` is in the exchange; the most cells a rank's neighbour
 //! search stores, the most walls and wall ghosts a rank holds, and after `--restart-from` the
 //! most rows and row groups of the snapshot a rank read, of its row groups), and with
 //! `--check` also runs the same scene on one rank (rank 0,
@@ -272,6 +273,7 @@ fn run_rank<D: Dim>(
         (0usize, 0usize, 0usize, 0usize, 0.0f64);
     let (mut walls, mut wall_ghosts) = (0usize, 0usize);
     let mut refreshes = 0;
+    let mut refresh_seconds = 0.0;
     for _ in 0..args.steps {
         sim.step()?;
         let d = sim.world().resource::<Decomposition>();
@@ -282,12 +284,13 @@ fn run_rank<D: Dim>(
         wall_ghosts = wall_ghosts.max(d.wall_ghosts);
         imbalance = imbalance.max(d.imbalance);
         // The refreshes of the step just done (the exchange reports the step before it).
-        let (b, n) = sim
+        let halo = sim
             .world()
-            .resource::<ecsph::systems::decomposition::Halo>()
-            .refreshed();
+            .resource::<ecsph::systems::decomposition::Halo>();
+        let (b, n) = halo.refreshed();
         refresh_bytes += b;
         refreshes = n;
+        refresh_seconds += halo.refresh_seconds();
     }
     let wall = t0.elapsed().as_secs_f64();
     let collectives = (ranks.collectives() - calls_before) as f64 / args.steps.max(1) as f64;
@@ -321,6 +324,7 @@ fn run_rank<D: Dim>(
         read[1],
         read[2],
         rss - shared,
+        refresh_seconds / wall.max(1e-12),
     ];
     ranks.max(&mut maxima)?;
     let mut sums = [
@@ -349,7 +353,7 @@ fn run_rank<D: Dim>(
          ghosts_per_rank={:.0} ghost_fraction_max={:.4} imbalance_max={:.4} rebalances={rebalances} \
          peak_rss_max_bytes={:.0} peak_rss_mean_bytes={:.0} cells_max={:.0} walls_max={:.0} \
          wall_ghosts_max={:.0} restart_rows_read_max={:.0} restart_groups_read_max={:.0} \
-         restart_groups={:.0} peak_private_max_bytes={:.0}",
+         restart_groups={:.0} peak_private_max_bytes={:.0} refresh_share={:.4}",
         args.scene,
         rayon::current_num_threads(),
         args.steps,
@@ -370,6 +374,7 @@ fn run_rank<D: Dim>(
         maxima[8],
         maxima[9],
         maxima[10],
+        maxima[11],
     );
     let mut identical = true;
     if args.check {

@@ -228,6 +228,7 @@ pub struct Halo {
     indexed: bool,
     bytes: AtomicUsize,
     count: AtomicUsize,
+    nanos: AtomicUsize,
 }
 
 impl Halo {
@@ -267,6 +268,12 @@ impl Halo {
         )
     }
 
+    /// Wall time this rank spent in refreshes since the last exchange (s): packing, the
+    /// all-to-all (waiting for the other ranks included) and decoding the messages.
+    pub fn refresh_seconds(&self) -> f64 {
+        self.nanos.load(Ordering::Relaxed) as f64 * 1e-9
+    }
+
     pub(super) fn reset(
         &mut self,
         (send, recv): (Vec<Vec<Entity>>, Vec<Vec<Entity>>),
@@ -279,6 +286,7 @@ impl Halo {
         self.indexed = false;
         self.bytes.store(0, Ordering::Relaxed);
         self.count.store(0, Ordering::Relaxed);
+        self.nanos.store(0, Ordering::Relaxed);
     }
 
     /// One collective exchange: `pack(q, out)` writes what rank `q` gets; returns what each
@@ -288,6 +296,7 @@ impl Halo {
         ranks: &Ranks,
         mut pack: impl FnMut(usize, &mut Vec<f64>) -> SphResult<()>,
     ) -> SphResult<Vec<Vec<f64>>> {
+        let t0 = std::time::Instant::now();
         let mut send = Vec::with_capacity(ranks.size());
         let mut failed = Ok(());
         let mut out = Vec::new();
@@ -304,7 +313,7 @@ impl Halo {
             .fetch_add(send.iter().map(Vec::len).sum(), Ordering::Relaxed);
         self.count.fetch_add(1, Ordering::Relaxed);
         let got = ranks.all_to_all(send)?;
-        Ok(got
+        let got = got
             .iter()
             .enumerate()
             .map(|(q, b)| {
@@ -314,7 +323,10 @@ impl Halo {
                     from_bytes(b).collect()
                 }
             })
-            .collect())
+            .collect();
+        let nanos = usize::try_from(t0.elapsed().as_nanos()).unwrap_or(usize::MAX);
+        self.nanos.fetch_add(nanos, Ordering::Relaxed);
+        Ok(got)
     }
 
     fn dense(&self) -> SphResult<(&[Vec<u32>], &[Vec<u32>])> {
