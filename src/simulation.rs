@@ -892,7 +892,8 @@ impl<D: Dim> Simulation<D> {
         let read = read.and_then(|snapshot| snapshot.restore::<D>(&mut self.world, path));
         self.agree_across_ranks(read)?;
         // The decomposition starts afresh, on whatever number of ranks this run has: its
-        // first exchange cuts space as the read did and finds each particle on its owner.
+        // first exchange cuts space as the read did, on the restored positions (or the first
+        // drift's), so that it moves only what that drift carried across a cut.
         if let Some(mut d) = self.world.get_resource_mut::<Decomposition>() {
             *d = Decomposition::default();
             d.restart = info;

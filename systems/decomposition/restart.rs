@@ -1,5 +1,5 @@
 //! A restart read per rank: each rank reads the rows of a snapshot that lie in its part of
-//! space, so that the first exchange finds every particle on its owner.
+//! space, so that the first exchange moves only what the first drift carried across a cut.
 
 use super::{DomainDecomposition, Partition};
 use crate::error::SphResult;
