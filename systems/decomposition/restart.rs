@@ -34,8 +34,9 @@ pub struct RestartRead {
 /// of ranks) for a run of dimension `n` decomposed by `config`. Collective.
 ///
 /// 1. Each rank reads the fluid positions of its count share of the row groups (three or
-///    four columns), and the ranks cut space as the first exchange will
-///    ([`Partition::distributed`] of the same points: the same cuts).
+///    four columns), and the ranks cut space as the first exchange would on the restored
+///    positions ([`Partition::distributed`] of the same points: the same cuts; the first
+///    exchange itself cuts after the first drift, and moves what the drift carried across).
 /// 2. Each rank reads the row groups whose box, by the footers' `x`, `y`, `z` statistics,
 ///    meets its part, and keeps the rows in it, fluid and walls
 ///    ([`read_snapshot_region`]).
