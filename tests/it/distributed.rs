@@ -146,13 +146,18 @@ fn taylor_green() -> TaylorGreen {
     }
 }
 
+/// What a scene's `build_with` applies to its builder: the decomposition, when there is one.
+fn decomposed<D: Dim>(
+    d: Option<DomainDecomposition>,
+) -> impl FnOnce(SimulationBuilder<D>) -> SimulationBuilder<D> {
+    move |b| match d {
+        Some(d) => b.add_plugin(d),
+        None => b,
+    }
+}
+
 fn build_tg(d: Option<DomainDecomposition>) -> Simulation<D2> {
-    taylor_green()
-        .build_with(None, |b| match d {
-            Some(d) => b.add_plugin(d),
-            None => b,
-        })
-        .unwrap()
+    taylor_green().build_with(None, decomposed(d)).unwrap()
 }
 
 fn dam_break() -> DamBreak {
@@ -160,12 +165,7 @@ fn dam_break() -> DamBreak {
 }
 
 fn build_db(d: Option<DomainDecomposition>) -> Simulation<D2> {
-    dam_break()
-        .build_with(None, |b| match d {
-            Some(d) => b.add_plugin(d),
-            None => b,
-        })
-        .unwrap()
+    dam_break().build_with(None, decomposed(d)).unwrap()
 }
 
 fn assert_same(one: &Outcome, many: &Outcome, what: &str) {
@@ -221,10 +221,7 @@ fn the_kernel_gradient_correction_on_two_ranks_is_bit_identical() {
             kernel_correction: true,
             ..taylor_green()
         }
-        .build_with(None, |b| match d {
-            Some(d) => b.add_plugin(d),
-            None => b,
-        })
+        .build_with(None, decomposed(d))
         .unwrap()
     };
     let steps = 20;
@@ -277,13 +274,7 @@ fn a_shaken_tank_s_walls_cross_the_cuts_bit_identically() {
         frequency_ratio: 10.0,
         ..Default::default()
     };
-    let build = |d: Option<DomainDecomposition>| {
-        tank.build_with(None, |b| match d {
-            Some(d) => b.add_plugin(d),
-            None => b,
-        })
-        .unwrap()
-    };
+    let build = |d: Option<DomainDecomposition>| tank.build_with(None, decomposed(d)).unwrap();
     let steps = 80;
     let one = run(0, steps, build, |d| d);
     let many = run(3, steps, build, |d| d);
@@ -305,14 +296,7 @@ fn the_dam_break_probes_reduce_over_the_ranks() {
             ..d
         }
     };
-    let build = |d: Option<DomainDecomposition>| {
-        scene
-            .build_with(None, |b| match d {
-                Some(d) => b.add_plugin(d),
-                None => b,
-            })
-            .unwrap()
-    };
+    let build = |d: Option<DomainDecomposition>| scene.build_with(None, decomposed(d)).unwrap();
     let steps = 20;
     let mut one = build(None);
     one.run_steps(steps).unwrap();
@@ -773,14 +757,7 @@ fn taylor_green_3d_by_bisection_and_in_slabs_is_bit_identical() {
         shifting: Some(ParticleShifting::default()),
         ..TaylorGreen3d::default()
     };
-    let build = |d: Option<DomainDecomposition>| {
-        scene
-            .build_with(None, |b| match d {
-                Some(d) => b.add_plugin(d),
-                None => b,
-            })
-            .unwrap()
-    };
+    let build = |d: Option<DomainDecomposition>| scene.build_with(None, decomposed(d)).unwrap();
     let steps = 10;
     let mut one = build(None);
     one.run_steps(steps).unwrap();
@@ -923,14 +900,7 @@ fn a_scene_built_per_rank_holds_only_its_share_and_runs_bit_identical() {
             relax_iterations,
             ..TaylorGreen::default()
         };
-        let build = |d: Option<DomainDecomposition>| {
-            scene
-                .build_with(None, |b| match d {
-                    Some(d) => b.add_plugin(d),
-                    None => b,
-                })
-                .unwrap()
-        };
+        let build = |d: Option<DomainDecomposition>| scene.build_with(None, decomposed(d)).unwrap();
         let one = run(0, steps, build, |d| d);
         let many = run(3, steps, build, |d| d);
         assert!(
@@ -997,12 +967,7 @@ fn the_memory_budget_refuses_one_rank_and_the_scene_runs_on_four() {
     let two = rank_particles(1600, 2, 2, dx, radius) * per;
     assert!(four < two);
     let budget = ((four + two) / 2.0) as u64;
-    let build = |d: Option<DomainDecomposition>| {
-        scene.build_with(None, |b| match d {
-            Some(d) => b.add_plugin(d),
-            None => b,
-        })
-    };
+    let build = |d: Option<DomainDecomposition>| scene.build_with(None, decomposed(d));
     let refused = ThreadRanks::run(1, |comm| {
         build(Some(
             DomainDecomposition::new(Ranks::new(comm)).memory_budget(budget),
