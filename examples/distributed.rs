@@ -11,10 +11,12 @@
 //! ghosts_per_rank=.. ghost_fraction_max=.. imbalance_max=.. rebalances=..
 //! peak_rss_max_bytes=.. peak_rss_mean_bytes=.. cells_max=.. walls_max=.. wall_ghosts_max=..
 //! restart_rows_read_max=.. restart_groups_read_max=.. restart_groups=..
-//! peak_private_max_bytes=.. refresh_share=..` (the largest and mean peak resident memory
+//! peak_private_max_bytes=.. refresh_share=.. refresh_transfer_share=..` (the largest and mean peak resident memory
 //! of the ranks' processes, and the largest less the pages shared with the node's other
 //! processes: code, libraries, MPI's shared memory; the largest share of a rank's time in
-//! the halo refreshes, as `exchange_share` is in the exchange; the most cells a rank's neighbour
+//! the halo refreshes, as `exchange_share` is in the exchange, and of it the transfers alone,
+//! replayed after the run with the ranks met before each: what an overlap could hide at most;
+//! the most cells a rank's neighbour
 //! search stores, the most walls and wall ghosts a rank holds, and after `--restart-from` the
 //! most rows and row groups of the snapshot a rank read, of its row groups), and with
 //! `--check` also runs the same scene on one rank (rank 0,
@@ -274,6 +276,7 @@ fn run_rank<D: Dim>(
     let (mut walls, mut wall_ghosts) = (0usize, 0usize);
     let mut refreshes = 0;
     let mut refresh_seconds = 0.0;
+    let mut last_refresh_bytes = 0;
     for _ in 0..args.steps {
         sim.step()?;
         let d = sim.world().resource::<Decomposition>();
@@ -289,12 +292,19 @@ fn run_rank<D: Dim>(
             .resource::<ecsph::systems::decomposition::Halo>();
         let (b, n) = halo.refreshed();
         refresh_bytes += b;
+        last_refresh_bytes = b;
         refreshes = n;
         refresh_seconds += halo.refresh_seconds();
     }
     let wall = t0.elapsed().as_secs_f64();
     let collectives = (ranks.collectives() - calls_before) as f64 / args.steps.max(1) as f64;
     let (seconds_after, rebalances) = exchange_stats(&sim);
+    let sent_to = sim
+        .world()
+        .resource::<ecsph::systems::decomposition::Halo>()
+        .sent_to();
+    let transfer =
+        replay_refresh_transfers(&ranks, &sent_to, last_refresh_bytes, refreshes, args.steps)?;
     // Per-rank figures reduced over the ranks: the largest share, the mean bytes and ghosts.
     let steps = args.steps.max(1) as f64;
     // Ranks that are threads of one process share its peak.
@@ -325,6 +335,7 @@ fn run_rank<D: Dim>(
         read[2],
         rss - shared,
         refresh_seconds / wall.max(1e-12),
+        transfer / wall.max(1e-12),
     ];
     ranks.max(&mut maxima)?;
     let mut sums = [
@@ -335,13 +346,16 @@ fn run_rank<D: Dim>(
     ];
     ranks.sum(&mut sums)?;
     sim.finish()?;
-    let state = owned_state(&mut sim);
-    let flat: Vec<u8> = state
-        .iter()
-        .flatten()
-        .flat_map(|v| v.to_le_bytes())
-        .collect();
-    let all = ranks.all_gather(&flat)?;
+    // Every rank's state, on rank 0 only and only for the check.
+    let mut send = vec![Vec::new(); size];
+    if args.check {
+        send[0] = owned_state(&mut sim)
+            .iter()
+            .flatten()
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
+    }
+    let all = ranks.all_to_all(send)?;
     if me != 0 {
         return Ok(None);
     }
@@ -353,7 +367,8 @@ fn run_rank<D: Dim>(
          ghosts_per_rank={:.0} ghost_fraction_max={:.4} imbalance_max={:.4} rebalances={rebalances} \
          peak_rss_max_bytes={:.0} peak_rss_mean_bytes={:.0} cells_max={:.0} walls_max={:.0} \
          wall_ghosts_max={:.0} restart_rows_read_max={:.0} restart_groups_read_max={:.0} \
-         restart_groups={:.0} peak_private_max_bytes={:.0} refresh_share={:.4}",
+         restart_groups={:.0} peak_private_max_bytes={:.0} refresh_share={:.4} \
+         refresh_transfer_share={:.4}",
         args.scene,
         rayon::current_num_threads(),
         args.steps,
@@ -375,6 +390,7 @@ fn run_rank<D: Dim>(
         maxima[9],
         maxima[10],
         maxima[11],
+        maxima[12],
     );
     let mut identical = true;
     if args.check {
@@ -423,6 +439,37 @@ fn dispatch(args: &Args, comm: Arc<dyn Communicator>) -> SphResult<Option<(Strin
         SceneKind::TaylorGreen3d => run_rank::<D3>(args, comm, build_3d),
         _ => run_rank::<D2>(args, comm, build_2d),
     }
+}
+
+/// The transfers alone of the run's halo refreshes, replayed: each step's `refreshes`
+/// all-to-alls carrying the last step's `bytes` (split over the destination ranks as this
+/// rank's halo copies are, `sent_to`), each started once the ranks have met, so that none
+/// waits inside it for a slower one. Returns this rank's seconds inside the all-to-alls: the
+/// most that overlapping the refreshes with the interior's pair work could hide.
+fn replay_refresh_transfers(
+    ranks: &Ranks,
+    sent_to: &[usize],
+    bytes: usize,
+    refreshes: usize,
+    steps: u64,
+) -> SphResult<f64> {
+    let copies = sent_to.iter().sum::<usize>().max(1);
+    let per = bytes / refreshes.max(1);
+    // Whole values per destination, as a refresh sends them.
+    let sizes: Vec<usize> = sent_to
+        .iter()
+        .map(|&n| (per * n / copies) / 8 * 8)
+        .collect();
+    let mut seconds = 0.0;
+    for _ in 0..steps * refreshes as u64 {
+        ranks.sum(&mut [0.0])?;
+        let send = sizes.iter().map(|&n| vec![0u8; n]).collect();
+        let t0 = Instant::now();
+        let got = ranks.all_to_all(send)?;
+        seconds += t0.elapsed().as_secs_f64();
+        drop(got);
+    }
+    Ok(seconds)
 }
 
 fn exchange_stats<D: Dim>(sim: &Simulation<D>) -> (f64, u64) {

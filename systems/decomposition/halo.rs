@@ -259,6 +259,11 @@ impl Halo {
         self.send.iter().map(Vec::len).sum()
     }
 
+    /// Copies of this rank's fluid particles that rank `q` holds, by `q` (0 for this rank).
+    pub fn sent_to(&self) -> Vec<usize> {
+        self.send.iter().map(Vec::len).collect()
+    }
+
     /// Bytes this rank sent in refreshes, and the number of refreshes, since the last
     /// exchange.
     pub fn refreshed(&self) -> (usize, usize) {
