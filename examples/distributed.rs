@@ -91,6 +91,10 @@ struct Args {
     /// The least halo depth in kernel supports (the scene's systems may declare more).
     #[arg(long, default_value_t = 1.0)]
     halo_supports: f64,
+    /// Hold as ghosts all the other ranks' particles within the halo width of the box around
+    /// a rank's own, not only those within it of one of them (`DomainDecomposition::trim_halo`).
+    #[arg(long)]
+    halo_by_box: bool,
     /// How the ranks divide space.
     #[arg(long, value_enum, default_value = "bisection")]
     partition: PartitionKind,
@@ -242,6 +246,7 @@ fn run_rank<D: Dim>(
             PartitionKind::Slabs => Partitioning::Slabs(args.axis),
         })
         .halo_supports(args.halo_supports)
+        .trim_halo(!args.halo_by_box)
         .rebalance_above(args.rebalance_above);
     let decomposition = match args.memory_budget {
         Some(bytes) => decomposition.memory_budget(bytes),

@@ -3,7 +3,8 @@
 
 use super::wire::{Class, FluidClass, WallClass, coords};
 use super::{
-    Carrier, Decomposition, DomainDecomposition, Halo, HaloDepth, Partition, carrier, wire_width,
+    Carrier, Decomposition, DomainDecomposition, Halo, HaloDepth, Partition, carrier, reach,
+    wire_width,
 };
 use crate::components::{
     Fluid, Ghost, ParticleId, Position, SurfaceVelocity, Wall, WallAcceleration, WallBody,
@@ -204,19 +205,40 @@ fn exchange_in<D: Dim>(
         }
     }
 
-    // The halo: every owned fluid particle within `dec.halo` of the box around another
-    // rank's fluid and walls (the walls are extrapolated from the fluid around them), and
-    // every owned wall particle within `dec.halo` of the box around its fluid.
+    // The halo: every owned fluid particle within `dec.halo` of another rank's fluid and
+    // walls (the walls are extrapolated from the fluid around them), and every owned wall
+    // particle within `dec.halo` of its fluid; the candidates are those within it of the
+    // box around them, trimmed to reach (`reach`) unless the plugin says not to.
     let fluid_box = Bounds::around(particles.iter().map(|p| p.1), D::N);
     let all_box = fluid_box.union(&Bounds::around(walls.iter().map(|p| p.1), D::N));
     let boxes = gather_boxes(ranks, &[all_box, fluid_box])?;
-    let fluid_send = send_lists::<D, _>(me, &boxes[0], domain, dec.halo, &particles, |p| p.1);
+    let mut fluid_send = send_lists::<D, _>(me, &boxes[0], domain, dec.halo, &particles, |p| p.1);
+    let mut wall_send = if walled {
+        send_lists::<D, _>(me, &boxes[1], domain, dec.halo, &walls, |p| p.1)
+    } else {
+        vec![Vec::new(); size]
+    };
+    if config.trim_halo {
+        let fluid_at: Vec<[f64; 3]> = particles.iter().map(|p| p.1).collect();
+        let walls_at: Vec<[f64; 3]> = walls.iter().map(|p| p.1).collect();
+        bytes_sent += reach::trim::<D>(
+            ranks,
+            domain,
+            dec.halo,
+            (all_box.lower, all_box.upper),
+            reach::Candidates {
+                fluid_at: &fluid_at,
+                fluid: &mut fluid_send,
+                walls_at: &walls_at,
+                walls: &mut wall_send,
+            },
+        )?;
+    }
     let fluid =
         ghost_exchange::<D, FluidClass>(world, ranks, &particles, fluid_send, &config.carried)?;
     bytes_sent += fluid.2;
     let wall_halo = if walled {
-        let send = send_lists::<D, _>(me, &boxes[1], domain, dec.halo, &walls, |p| p.1);
-        let w = ghost_exchange::<D, WallClass>(world, ranks, &walls, send, &wall_carried)?;
+        let w = ghost_exchange::<D, WallClass>(world, ranks, &walls, wall_send, &wall_carried)?;
         bytes_sent += w.2;
         (w.0, w.1)
     } else {

@@ -30,11 +30,16 @@
 //!    a part re-cut) with its [`WallParticle`](crate::components::WallParticle) fields, its
 //!    surface velocity, wall body and acceleration where it has them, and the same carried
 //!    components;
-//! 3. sends every owned fluid particle within the halo width of another rank's particles
-//!    (the distance to the box around its fluid and walls, through the periodic faces) to
-//!    that rank, and every owned wall particle within the halo width of another rank's fluid,
-//!    where each overwrites the fields of a ghost entity kept from the last step (ghosts are
-//!    spawned or despawned only when their number changes).
+//! 3. sends every owned fluid particle within the halo width of one of another rank's fluid
+//!    or wall particles (through the periodic faces) to that rank, and every owned wall
+//!    particle within the halo width of one of another rank's fluid particles, where each
+//!    overwrites the fields of a ghost entity kept from the last step (ghosts are spawned or
+//!    despawned only when their number changes). The candidates are the particles within the
+//!    width of the box around the other rank's; the ranks swap the candidates' positions and
+//!    each keeps those within the width of one of the other's (`DomainDecomposition::trim_halo`;
+//!    a halo measured from the box takes a layer of particles the other rank's never come
+//!    within one support of: along a cut, its particles lie up to half a spacing inside the
+//!    box's face).
 //!
 //! The exchange sits after the drift because the drift's own pair sums (the continuity
 //! form's prediction) use the previous step's neighbour list, whose ghosts the previous step's
@@ -67,6 +72,7 @@ mod exchange;
 pub mod halo;
 pub mod partition;
 pub(crate) mod points;
+mod reach;
 pub mod restart;
 mod wire;
 
@@ -209,6 +215,12 @@ pub struct DomainDecomposition {
     /// The most memory a rank may hold (`None`: no limit), checked by
     /// [`Simulation::check_memory_budget`] before a scene spawns its particles.
     pub budget: Option<MemoryBudget>,
+    /// Whether a rank holds as ghosts only the other ranks' particles within the halo width
+    /// of one of its own (default), rather than all those within it of the box around them
+    /// (57% of the owned particles against 65% on the 3D Taylor-Green vortex in 32^3 cubes,
+    /// for 8 bytes per coordinate of a candidate in one more all-to-all). The same bits
+    /// either way.
+    pub trim_halo: bool,
     /// The user components that travel with their particles ([`carry`](Self::carry)).
     carried: Vec<Carrier>,
 }
@@ -222,6 +234,7 @@ impl DomainDecomposition {
             halo_supports: 1.0,
             rebalance_above: 0.1,
             budget: None,
+            trim_halo: true,
             carried: Vec::new(),
         }
     }
@@ -256,6 +269,13 @@ impl DomainDecomposition {
     /// A halo at least `supports` kernel support radii deep.
     pub fn halo_supports(mut self, supports: f64) -> Self {
         self.halo_supports = supports;
+        self
+    }
+
+    /// Ghosts of the other ranks' particles within the halo width of one of this rank's
+    /// (`true`, the default) or of the box around them (`false`: no trimming exchange).
+    pub fn trim_halo(mut self, trim: bool) -> Self {
+        self.trim_halo = trim;
         self
     }
 

@@ -795,6 +795,103 @@ fn taylor_green_3d_by_bisection_and_in_slabs_is_bit_identical() {
     }
 }
 
+/// The fluid particles a rank holds right after this step's exchange: id, position, ghost.
+#[derive(Resource, Default)]
+struct AtExchange(Vec<(u64, DVec3, bool)>);
+
+fn record_at_exchange(
+    particles: Query<(&ParticleId, &Position<D3>, Has<Ghost>), With<Fluid>>,
+    mut at: ResMut<AtExchange>,
+) {
+    at.0 = particles.iter().map(|(id, r, g)| (id.0, r.0, g)).collect();
+}
+
+/// The halo trimmed to reach (the default) holds exactly the other ranks' particles within
+/// one support of one of the rank's own at the exchange's positions, no more and no fewer
+/// (brute force over every pair),
+/// fewer than the halo measured from the box around them, and either way the run is the
+/// one-rank run bit for bit: the 3D Taylor-Green vortex on 4 ranks by bisection and on 8.
+#[test]
+fn the_halo_holds_exactly_the_particles_within_one_support_of_a_rank_s_own() {
+    use ecsph::validation::taylor_green_3d::TaylorGreen3d;
+    type Points = Vec<(u64, DVec3)>;
+    let scene = TaylorGreen3d {
+        n: 16,
+        relax_iterations: 10,
+        shifting: Some(ParticleShifting::default()),
+        ..TaylorGreen3d::default()
+    };
+    let build = |d: Option<DomainDecomposition>| scene.build_with(None, decomposed(d)).unwrap();
+    let steps = 6;
+    let mut one = build(None);
+    one.run_steps(steps).unwrap();
+    let one = owned_state(&mut one);
+    for ranks in [4, 8] {
+        let mut trimmed = 0;
+        for trim in [true, false] {
+            let parts = ThreadRanks::run(ranks, |comm| {
+                let d = DomainDecomposition::new(Ranks::new(comm)).trim_halo(trim);
+                let mut sim = build(Some(d));
+                sim.world_mut().insert_resource(AtExchange::default());
+                sim.add_systems(SphSystems::Neighbours, record_at_exchange);
+                sim.run_steps(steps).unwrap();
+                let world = sim.world();
+                let at = &world.resource::<AtExchange>().0;
+                let points = |ghost: bool| -> Points {
+                    at.iter()
+                        .filter(|p| p.2 == ghost)
+                        .map(|&(id, r, _)| (id, r))
+                        .collect()
+                };
+                let (own, ghosts) = (points(false), points(true));
+                let radius = world.resource::<SmoothingKernel>().radius();
+                let domain = world.resource::<Domain<D3>>().clone();
+                (owned_state(&mut sim), own, ghosts, radius, domain)
+            });
+            let mut many = BTreeMap::new();
+            for p in &parts {
+                many.extend(p.0.clone());
+            }
+            assert_eq!(
+                many, one,
+                "{ranks} ranks, trimmed {trim}: the one-rank state"
+            );
+            let everyone: Points = parts.iter().flat_map(|p| p.1.clone()).collect();
+            let mut held = 0;
+            for (rank, (_, own, ghosts, radius, domain)) in parts.iter().enumerate() {
+                let ids: std::collections::BTreeSet<u64> = own.iter().map(|p| p.0).collect();
+                let near: std::collections::BTreeSet<u64> = everyone
+                    .iter()
+                    .filter(|(id, x)| {
+                        !ids.contains(id)
+                            && own
+                                .iter()
+                                .any(|(_, y)| domain.separation(*x, *y).length() < *radius)
+                    })
+                    .map(|p| p.0)
+                    .collect();
+                let got: std::collections::BTreeSet<u64> = ghosts.iter().map(|p| p.0).collect();
+                assert!(
+                    near.is_subset(&got),
+                    "{ranks} ranks, trimmed {trim}, rank {rank}: a neighbour is not a ghost"
+                );
+                if trim {
+                    assert_eq!(got, near, "{ranks} ranks, rank {rank}: ghosts beyond reach");
+                }
+                held += got.len();
+            }
+            if trim {
+                trimmed = held;
+            } else {
+                assert!(
+                    trimmed < held,
+                    "{ranks} ranks: {trimmed} ghosts trimmed, {held} by the box"
+                );
+            }
+        }
+    }
+}
+
 /// More ranks than useful: a 6 x 6 lattice filling a periodic box, cut among 40 ranks,
 /// leaves ranks without a particle; they take part in every collective with nothing to send,
 /// and the run is the one-rank run bit for bit.
