@@ -19,7 +19,6 @@ use crate::dim::Dim;
 use crate::distributed::{Ranks, from_bytes};
 use crate::error::SphResult;
 use crate::resources::Domain;
-use std::collections::HashMap;
 
 /// The relative margin on the width: positions compared here and in the neighbour search
 /// round differently through a periodic face, so a pair a hair inside `R` there is kept here.
@@ -93,19 +92,28 @@ pub(super) fn trim<D: Dim>(
             &periods,
             (lower, upper),
         );
-        c.fluid[q].retain(|&i| grid.within(c.fluid_at[i as usize], false));
-        c.walls[q].retain(|&i| grid.within(c.walls_at[i as usize], true));
+        let mut last = None;
+        c.fluid[q].retain(|&i| grid.within(c.fluid_at[i as usize], false, &mut last));
+        let mut last = None;
+        c.walls[q].retain(|&i| grid.within(c.walls_at[i as usize], true, &mut last));
     }
     Ok(bytes)
 }
 
 /// Another rank's candidate positions, and their periodic images, that lie within `reach`
-/// of this rank's box, by cell of side `reach` (unwrapped coordinates: an image lies outside
-/// the domain).
+/// of this rank's box, sorted by cell of side `reach` in a dense block of cells around them
+/// (unwrapped coordinates: an image lies outside the domain).
 struct Grid {
-    cells: HashMap<[i64; 3], Vec<([f64; 3], bool)>>,
     reach: f64,
     n: usize,
+    /// The lower corner of the block and its cells per axis (1 past `n`).
+    lower: [f64; 3],
+    dims: [usize; 3],
+    /// `start[c]..start[c + 1]`: the points of cell `c` (x fastest), their coordinates by
+    /// axis (zeros past `n`) and whether each is a fluid particle.
+    start: Vec<u32>,
+    axes: [Vec<f64>; 3],
+    fluid: Vec<bool>,
 }
 
 impl Grid {
@@ -116,8 +124,8 @@ impl Grid {
         periods: &[Option<f64>; 3],
         (lower, upper): ([f64; 3], [f64; 3]),
     ) -> Self {
-        let mut cells: HashMap<[i64; 3], Vec<([f64; 3], bool)>> = HashMap::new();
         let gap = |k: usize, y: f64| (lower[k] - y).max(y - upper[k]).max(0.0);
+        let mut images: Vec<([f64; 3], bool)> = Vec::new();
         for (x, fluid) in points {
             // The shifts along each axis that bring `x` within reach of the box: an image
             // through each periodic face it is near (a box spanning most of a period is near
@@ -145,34 +153,132 @@ impl Grid {
                             x[1] + shifts[1][b],
                             x[2] + shifts[2][c],
                         ];
-                        cells.entry(cell(y, reach, n)).or_default().push((y, fluid));
+                        images.push((y, fluid));
                     }
                 }
             }
         }
-        Grid { cells, reach, n }
+        let mut low = [0.0; 3];
+        let mut dims = [1; 3];
+        if !images.is_empty() {
+            for k in 0..n {
+                let (lo, hi) = images
+                    .iter()
+                    .fold((f64::INFINITY, f64::NEG_INFINITY), |m, p| {
+                        (m.0.min(p.0[k]), m.1.max(p.0[k]))
+                    });
+                low[k] = lo;
+                dims[k] = ((hi - lo) / reach) as usize + 1;
+            }
+        }
+        let mut grid = Grid {
+            reach,
+            n,
+            lower: low,
+            dims,
+            start: Vec::new(),
+            axes: Default::default(),
+            fluid: Vec::with_capacity(images.len()),
+        };
+        // Counting sort by cell.
+        let cells: Vec<usize> = images
+            .iter()
+            .map(|p| grid.index(grid.cell(p.0).expect("a point of the block")))
+            .collect();
+        let mut start = vec![0u32; dims.iter().product::<usize>() + 1];
+        for &c in &cells {
+            start[c + 1] += 1;
+        }
+        for c in 1..start.len() {
+            start[c] += start[c - 1];
+        }
+        let mut next = start.clone();
+        let mut order = vec![0usize; images.len()];
+        for (i, &c) in cells.iter().enumerate() {
+            order[next[c] as usize] = i;
+            next[c] += 1;
+        }
+        for (k, axis) in grid.axes.iter_mut().enumerate() {
+            axis.extend(order.iter().map(|&i| images[i].0[k]));
+        }
+        grid.fluid.extend(order.iter().map(|&i| images[i].1));
+        grid.start = start;
+        grid
+    }
+
+    /// The cell of `x` in the block, per axis (`None` past its cells and their neighbours).
+    fn cell(&self, x: [f64; 3]) -> Option<[isize; 3]> {
+        let mut c = [0isize; 3];
+        for k in 0..self.n {
+            let v = ((x[k] - self.lower[k]) / self.reach).floor();
+            if !(v >= -1.0 && v <= self.dims[k] as f64) {
+                return None;
+            }
+            c[k] = (v as isize).min(self.dims[k] as isize - 1);
+        }
+        Some(c)
+    }
+
+    fn index(&self, c: [isize; 3]) -> usize {
+        (c[0] as usize) + self.dims[0] * (c[1] as usize + self.dims[1] * c[2] as usize)
     }
 
     /// Whether a point of the grid (a fluid one only, with `fluid_only`) lies within reach of
-    /// `x`, a point of this rank's box.
-    fn within(&self, x: [f64; 3], fluid_only: bool) -> bool {
-        let home = cell(x, self.reach, self.n);
+    /// `x`, a point of this rank's box. First the point `last` found for the candidate
+    /// before (neighbours in memory are mostly neighbours in space), then the cell of `x`,
+    /// then the cells around it.
+    fn within(&self, x: [f64; 3], fluid_only: bool, last: &mut Option<usize>) -> bool {
+        let Some(home) = self.cell(x) else {
+            return false;
+        };
         let r2 = self.reach * self.reach;
-        let span = |k: usize| if k < self.n { -1..=1 } else { 0..=0 };
+        let n = self.n;
+        let [ax, ay, az] = &self.axes;
+        if let Some(j) = *last {
+            let d2 = (x[0] - ax[j]).powi(2) + (x[1] - ay[j]).powi(2) + (x[2] - az[j]).powi(2);
+            if d2 < r2 {
+                return true;
+            }
+        }
+        // A cell's points in one pass without an early exit, which the compiler puts on the
+        // vector lanes (the coordinates past `n` are zeros on both sides).
+        let mut hit = |c: [isize; 3]| -> bool {
+            let i = self.index(c);
+            let (a, b) = (self.start[i] as usize, self.start[i + 1] as usize);
+            let d2 = |j: usize| {
+                (x[0] - ax[j]) * (x[0] - ax[j])
+                    + (x[1] - ay[j]) * (x[1] - ay[j])
+                    + (x[2] - az[j]) * (x[2] - az[j])
+            };
+            let found = if fluid_only {
+                (a..b).find(|&j| self.fluid[j] && d2(j) < r2)
+            } else if (a..b).fold(false, |hit, j| hit | (d2(j) < r2)) {
+                (a..b).find(|&j| d2(j) < r2)
+            } else {
+                None
+            };
+            found.map(|j| *last = Some(j)).is_some()
+        };
+        let inside = |c: [isize; 3]| (0..n).all(|k| c[k] >= 0 && c[k] < self.dims[k] as isize);
+        if inside(home) && hit(home) {
+            return true;
+        }
+        // The distance from `x` to cell `j` along axis `k`: a neighbour cell farther than
+        // reach (a corner, mostly) is not read.
+        let gap = |k: usize, j: isize| {
+            let lo = self.lower[k] + j as f64 * self.reach;
+            (lo - x[k]).max(x[k] - (lo + self.reach)).max(0.0)
+        };
+        let span = |k: usize| if k < n { -1..=1 } else { 0..=0 };
         for a in span(0) {
             for b in span(1) {
                 for c in span(2) {
-                    let key = [home[0] + a, home[1] + b, home[2] + c];
-                    let Some(points) = self.cells.get(&key) else {
+                    let cell = [home[0] + a, home[1] + b, home[2] + c];
+                    if (a, b, c) == (0, 0, 0) || !inside(cell) {
                         continue;
-                    };
-                    let hit = points.iter().any(|(y, fluid)| {
-                        (*fluid || !fluid_only) && {
-                            let d2: f64 = (0..self.n).map(|k| (x[k] - y[k]).powi(2)).sum();
-                            d2 < r2
-                        }
-                    });
-                    if hit {
+                    }
+                    let g2: f64 = (0..n).map(|k| gap(k, cell[k]).powi(2)).sum();
+                    if g2 < r2 && hit(cell) {
                         return true;
                     }
                 }
@@ -180,16 +286,6 @@ impl Grid {
         }
         false
     }
-}
-
-fn cell(x: [f64; 3], side: f64, n: usize) -> [i64; 3] {
-    std::array::from_fn(|k| {
-        if k < n {
-            (x[k] / side).floor() as i64
-        } else {
-            0
-        }
-    })
 }
 
 #[cfg(test)]
@@ -209,11 +305,14 @@ mod tests {
             &periods,
             bounds,
         );
-        assert!(grid.within([0.06, 0.5, 0.0], false));
-        assert!(grid.within([0.96, 0.5, 0.0], false), "through x = 1");
-        assert!(!grid.within([0.5, 0.5, 0.0], false));
+        assert!(grid.within([0.06, 0.5, 0.0], false, &mut None));
+        assert!(
+            grid.within([0.96, 0.5, 0.0], false, &mut None),
+            "through x = 1"
+        );
+        assert!(!grid.within([0.5, 0.5, 0.0], false, &mut None));
         // Along the open axis y there is no image.
-        assert!(!grid.within([0.06, 0.65, 0.0], false));
+        assert!(!grid.within([0.06, 0.65, 0.0], false, &mut None));
         // A wall point serves the fluid's test only.
         let walls = Grid::new(
             [([0.02, 0.5, 0.0], false)].into_iter(),
@@ -222,8 +321,8 @@ mod tests {
             &periods,
             bounds,
         );
-        assert!(walls.within([0.06, 0.5, 0.0], false));
-        assert!(!walls.within([0.06, 0.5, 0.0], true));
+        assert!(walls.within([0.06, 0.5, 0.0], false, &mut None));
+        assert!(!walls.within([0.06, 0.5, 0.0], true, &mut None));
     }
 
     #[test]
@@ -237,11 +336,14 @@ mod tests {
             &periods,
             bounds,
         );
-        assert!(grid.within([0.5, 0.5, 0.6 - 1e-12], false));
-        assert!(grid.within([0.5, 0.5, 0.6], false), "inside the margin");
-        assert!(!grid.within([0.5, 0.5, 0.6 + 1e-6], false));
+        assert!(grid.within([0.5, 0.5, 0.6 - 1e-12], false, &mut None));
         assert!(
-            !grid.within([0.5, 0.6, 0.6], false),
+            grid.within([0.5, 0.5, 0.6], false, &mut None),
+            "inside the margin"
+        );
+        assert!(!grid.within([0.5, 0.5, 0.6 + 1e-6], false, &mut None));
+        assert!(
+            !grid.within([0.5, 0.6, 0.6], false, &mut None),
             "a corner of the cells' block"
         );
     }
