@@ -745,11 +745,8 @@ fn bisection_on_four_ranks_is_bit_identical_with_a_one_support_halo() {
     }
 }
 
-/// The 3D Taylor-Green vortex with shifting and the entropy equation on 2, 3 and 4 ranks by
-/// bisection and on 2 ranks in slabs: the one-rank state bit for bit.
-#[test]
-fn taylor_green_3d_by_bisection_and_in_slabs_is_bit_identical() {
-    use ecsph::systems::decomposition::Partitioning;
+/// The 3D Taylor-Green vortex at 16^3 with shifting and the entropy equation.
+fn build_tg3d(d: Option<DomainDecomposition>) -> Simulation<D3> {
     use ecsph::validation::taylor_green_3d::TaylorGreen3d;
     let scene = TaylorGreen3d {
         n: 16,
@@ -757,11 +754,24 @@ fn taylor_green_3d_by_bisection_and_in_slabs_is_bit_identical() {
         shifting: Some(ParticleShifting::default()),
         ..TaylorGreen3d::default()
     };
-    let build = |d: Option<DomainDecomposition>| scene.build_with(None, decomposed(d)).unwrap();
-    let steps = 10;
-    let mut one = build(None);
+    scene.build_with(None, decomposed(d)).unwrap()
+}
+
+/// [`build_tg3d`] on one rank after `steps` steps.
+fn one_rank_3d(steps: u64) -> State {
+    let mut one = build_tg3d(None);
     one.run_steps(steps).unwrap();
-    let one = owned_state(&mut one);
+    owned_state(&mut one)
+}
+
+/// The 3D Taylor-Green vortex with shifting and the entropy equation on 2, 3 and 4 ranks by
+/// bisection and on 2 ranks in slabs: the one-rank state bit for bit.
+#[test]
+fn taylor_green_3d_by_bisection_and_in_slabs_is_bit_identical() {
+    use ecsph::systems::decomposition::Partitioning;
+    let build = build_tg3d;
+    let steps = 10;
+    let one = one_rank_3d(steps);
     for (ranks, how) in [
         (2, Partitioning::Bisection),
         (3, Partitioning::Bisection),
@@ -813,19 +823,10 @@ fn record_at_exchange(
 /// one-rank run bit for bit: the 3D Taylor-Green vortex on 4 ranks by bisection and on 8.
 #[test]
 fn the_halo_holds_exactly_the_particles_within_one_support_of_a_rank_s_own() {
-    use ecsph::validation::taylor_green_3d::TaylorGreen3d;
     type Points = Vec<(u64, DVec3)>;
-    let scene = TaylorGreen3d {
-        n: 16,
-        relax_iterations: 10,
-        shifting: Some(ParticleShifting::default()),
-        ..TaylorGreen3d::default()
-    };
-    let build = |d: Option<DomainDecomposition>| scene.build_with(None, decomposed(d)).unwrap();
+    let build = build_tg3d;
     let steps = 6;
-    let mut one = build(None);
-    one.run_steps(steps).unwrap();
-    let one = owned_state(&mut one);
+    let one = one_rank_3d(steps);
     for ranks in [4, 8] {
         let mut trimmed = 0;
         for trim in [true, false] {
