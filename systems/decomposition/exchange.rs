@@ -219,17 +219,15 @@ fn exchange_in<D: Dim>(
         vec![Vec::new(); size]
     };
     if config.trim_halo {
-        let fluid_at: Vec<[f64; 3]> = particles.iter().map(|p| p.1).collect();
-        let walls_at: Vec<[f64; 3]> = walls.iter().map(|p| p.1).collect();
         bytes_sent += reach::trim::<D>(
             ranks,
             domain,
             dec.halo,
             (all_box.lower, all_box.upper),
             reach::Candidates {
-                fluid_at: &fluid_at,
+                fluid_at: &particles,
                 fluid: &mut fluid_send,
-                walls_at: &walls_at,
+                walls_at: &walls,
                 walls: &mut wall_send,
             },
         )?;

@@ -19,6 +19,7 @@ use crate::dim::Dim;
 use crate::distributed::{Ranks, from_bytes};
 use crate::error::SphResult;
 use crate::resources::Domain;
+use bevy_ecs::entity::Entity;
 
 /// The relative margin on the width: positions compared here and in the neighbour search
 /// round differently through a periodic face, so a pair a hair inside `R` there is kept here.
@@ -28,9 +29,9 @@ const MARGIN: f64 = 1e-9;
 /// `fluid_at`) and the wall particles (`walls[q]`, into `walls_at`) within `width` of the
 /// box around that rank's own.
 pub(super) struct Candidates<'a> {
-    pub fluid_at: &'a [[f64; 3]],
+    pub fluid_at: &'a [(Entity, [f64; 3])],
     pub fluid: &'a mut [Vec<u32>],
-    pub walls_at: &'a [[f64; 3]],
+    pub walls_at: &'a [(Entity, [f64; 3])],
     pub walls: &'a mut [Vec<u32>],
 }
 
@@ -57,8 +58,8 @@ pub(super) fn trim<D: Dim>(
             out.extend((c.fluid[q].len() as u64).to_le_bytes());
             let points = c.fluid[q]
                 .iter()
-                .map(|&i| c.fluid_at[i as usize])
-                .chain(c.walls[q].iter().map(|&i| c.walls_at[i as usize]));
+                .map(|&i| c.fluid_at[i as usize].1)
+                .chain(c.walls[q].iter().map(|&i| c.walls_at[i as usize].1));
             for x in points {
                 for v in &x[..D::N] {
                     out.extend(v.to_le_bytes());
@@ -93,9 +94,9 @@ pub(super) fn trim<D: Dim>(
             (lower, upper),
         );
         let mut last = None;
-        c.fluid[q].retain(|&i| grid.within(c.fluid_at[i as usize], false, &mut last));
+        c.fluid[q].retain(|&i| grid.within(c.fluid_at[i as usize].1, false, &mut last));
         let mut last = None;
-        c.walls[q].retain(|&i| grid.within(c.walls_at[i as usize], true, &mut last));
+        c.walls[q].retain(|&i| grid.within(c.walls_at[i as usize].1, true, &mut last));
     }
     Ok(bytes)
 }
