@@ -9,9 +9,9 @@
 
 use bevy_ecs::system::RunSystemOnce;
 use clap::Parser;
-use ecsph::components::register_particle_columns;
 use ecsph::output::ParquetOutput;
 use ecsph::prelude::*;
+use ecsph::systems::core::register_particle_columns;
 use ecsph::testing::{LatticeWorld, SplitMix64};
 use std::time::Instant;
 

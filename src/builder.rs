@@ -13,22 +13,28 @@
 //! isentropic, without `.body_force(..)` force-free: a scene schedules only what it asks for.
 
 use crate::dim::{Dim, Vector};
-use crate::eos::EquationOfState;
+use crate::domain::Domain;
 use crate::error::{SphError, SphResult};
 use crate::kernel::{KernelKind, SmoothingKernel};
 use crate::output::{OutputConfig, RunMetadata};
 use crate::plugin::{Scene, SphPlugin, SphScheme};
-use crate::resources::*;
 use crate::simulation::Simulation;
+use crate::systems::body_force::BodyForce;
+use crate::systems::checks::EnergyInvariant;
 use crate::systems::checks::StabilityChecks;
 use crate::systems::core::Core;
+use crate::systems::density::DensityForm;
 use crate::systems::density::SummationDensity;
 use crate::systems::density::molteni_colagrossi2009::ContinuityDensity;
 use crate::systems::dissipation::PaperDissipation;
 use crate::systems::dissipation::{DissipationModel, DissipationPlugin};
+use crate::systems::entropy::EntropyForm;
 use crate::systems::eos::EosPlugin;
+use crate::systems::eos::EquationOfState;
 use crate::systems::pressure::PressureForce;
 use crate::systems::shifting::ParticleShifting;
+use crate::systems::timestep::TimeStepping;
+use crate::systems::walls::WallBoundary;
 use bevy_ecs::prelude::Resource;
 use std::any::{Any, TypeId};
 
@@ -207,9 +213,9 @@ impl<D: Dim> SimulationBuilder<D> {
 
     /// Stops the run cleanly on SIGINT or SIGTERM: the current step completes, the output is
     /// finished, and the step returns [`SphError::Interrupted`] naming the snapshot to restart
-    /// from. Pushes [`StopOnSignals`](crate::stop::StopOnSignals).
+    /// from. Pushes [`StopOnSignals`](crate::systems::stop::StopOnSignals).
     pub fn stop_on_signals(self) -> Self {
-        self.add_plugin(crate::stop::StopOnSignals)
+        self.add_plugin(crate::systems::stop::StopOnSignals)
     }
 
     fn scene(&self) -> Scene<'_, D> {

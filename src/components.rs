@@ -34,7 +34,7 @@ pub struct Force<D: Dim>(pub D::Vector);
 
 /// The dissipative force `Q_i^V` alone (N). Optional: the dissipation systems write it on
 /// the fluid particles that have it, which are those of a scene whose plugins ask for it
-/// (the paper's entropy form `h_i = -u_i . Q_i^V`, [`EntropyForm::Paper`](crate::resources::EntropyForm),
+/// (the paper's entropy form `h_i = -u_i . Q_i^V`, [`EntropyForm::Paper`](crate::systems::entropy::EntropyForm),
 /// or [`RecordViscousForce`](crate::systems::dissipation::RecordViscousForce) for analysis),
 /// so that the default model does not store it (16 B per particle in 2D, 24 B in 3D, plus
 /// the ECS's change ticks).
@@ -264,19 +264,4 @@ impl<D: Dim> WallParticle<D> {
             dense: DenseIndex(0),
         }
     }
-}
-
-/// Registers the columns of the components above in the particle table, with the names
-/// common SPH readers use (`x, y, z, vx, vy, vz, m, rho`): the module that owns the data
-/// declares how it is exported.
-pub fn register_particle_columns<D: Dim>(cols: &mut crate::output::ParticleColumns) {
-    let vol = if D::N == 2 { "m^2" } else { "m^3" };
-    let pressure = if D::N == 2 { "N/m" } else { "Pa" };
-    // The integrator state first: with it a restart continues bit for bit.
-    crate::state::register_state_columns::<D>(cols);
-    cols.add_f64::<Mass>("m", "kg", |c| c.0);
-    cols.add_f64::<Volume>("V", vol, |c| c.0);
-    cols.add_f64::<Pressure>("p", pressure, |c| c.0);
-    cols.add_f64::<Temperature>("T", "K", |c| c.0);
-    cols.add_kind();
 }

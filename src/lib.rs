@@ -1,10 +1,13 @@
 #![doc = include_str!("../README.md")]
 
 pub mod builder;
+pub mod clock;
+pub mod columns;
 pub mod components;
 pub mod dim;
 pub mod distributed;
-pub mod eos;
+pub mod domain;
+
 pub mod error;
 pub mod kernel;
 pub mod math;
@@ -13,7 +16,6 @@ pub mod output;
 #[cfg(feature = "validation")]
 pub mod plain;
 pub mod plugin;
-pub mod resources;
 pub mod scene;
 pub mod schedule;
 pub mod schemes;
@@ -31,48 +33,58 @@ pub mod systems;
 /// Everything a scene, a user system or a user plugin usually needs.
 pub mod prelude {
     pub use crate::builder::SimulationBuilder;
+    pub use crate::clock::{Clock, DtLimit};
     pub use crate::components::*;
     pub use crate::dim::{D2, D3, Dim, Vector};
     pub use crate::distributed::{Communicator, Ranks, ThreadRanks};
-    pub use crate::eos::{
-        Eos, EquationOfState, IdealGas, Mechanical, ThermoState, WeaklyCompressible,
-    };
+    pub use crate::domain::Domain;
     pub use crate::error::{SphError, SphResult};
     pub use crate::kernel::{Kernel, KernelEval, KernelKind, SmoothingKernel};
     pub use crate::neighbours::NeighbourList;
+    pub use crate::neighbours::{HalfPairLoops, NeighbourSkin, find_neighbours};
+    pub use crate::output::write_output;
     pub use crate::output::{
         Codec, Every, OnExisting, OutputConfig, ParticleColumns, RunMetadata, VtkFormat,
     };
     pub use crate::plugin::{Scene, SphPlugin, SphScheme};
-    pub use crate::resources::*;
+    pub use crate::schedule::{RunStatus, healthy};
     pub use crate::schedule::{SphStep, SphSystems};
     pub use crate::schemes::Colagrossi2017;
     pub use crate::simulation::Simulation;
-    pub use crate::stop::{StopOnSignals, StopReason, StopRequest};
+    pub use crate::stop::{StopReason, StopRequest};
+    pub use crate::systems::body_force::BodyForce;
     pub use crate::systems::body_force::body_force;
+    pub use crate::systems::checks::EnergyInvariant;
     pub use crate::systems::checks::StabilityChecks;
     pub use crate::systems::decomposition::{DomainDecomposition, Partitioning};
+    pub use crate::systems::density::DensityForm;
     pub use crate::systems::density::antuono2010::Antuono2010;
     pub use crate::systems::density::molteni_colagrossi2009::ContinuityDensity;
     pub use crate::systems::density::summation_density;
     pub use crate::systems::diagnostics::diagnostics;
+    pub use crate::systems::diagnostics::{Diagnostics, DiagnosticsLog};
+    pub use crate::systems::dissipation::Viscosity;
     pub use crate::systems::dissipation::fused::{SeparatePairLoops, pressure_and_dissipation};
     pub use crate::systems::dissipation::{
         DissipationModel, DissipationPlugin, EspanolRevenga2003, FourthMomentCorrected,
         FourthMomentCorrection, MonaghanClearyGingold, Morris1997, PaperDissipation,
         RecordViscousForce, dissipation,
     };
+    pub use crate::systems::entropy::EntropyForm;
     pub use crate::systems::entropy::entropy_rate;
+    pub use crate::systems::eos::{
+        Eos, EquationOfState, IdealGas, Mechanical, ThermoState, WeaklyCompressible,
+    };
     pub use crate::systems::eos::{EosPlugin, EosSummary, equation_of_state};
     pub use crate::systems::integrate::{kick, kick_drift};
-    pub use crate::systems::neighbours::{HalfPairLoops, NeighbourSkin, find_neighbours};
-    pub use crate::systems::output::write_output;
     pub use crate::systems::pressure::{
         BonetLok1999, PressureForce, clear_forces, corrected_pressure_force, pressure_force,
     };
     pub use crate::systems::shifting::{
         ConsistentShifting, ParticleShifting, ShiftingWork, TransportVelocity,
     };
+    pub use crate::systems::stop::StopOnSignals;
+    pub use crate::systems::timestep::TimeStepping;
     pub use crate::systems::timestep::time_step;
     pub use crate::systems::walls::motion::{
         HarmonicRotation, HarmonicTranslation, PrescribedMotion, RigidState, SteadyRotation,
@@ -80,6 +92,7 @@ pub mod prelude {
     };
     pub use crate::systems::walls::penetration::{WallPenetration, WallPenetrationCount};
     pub use crate::systems::walls::work::WallWork;
+    pub use crate::systems::walls::{WallBoundary, WallSlip};
     pub use bevy_ecs::prelude::*;
     pub use glam::{DVec2, DVec3};
 }

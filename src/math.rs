@@ -24,6 +24,8 @@
 
 // fdlibm's split of ln 2: the head has 32 significant bits, so `k * LN2_HI` is exact for
 // |k| < 2^21 and `x - k * LN2_HI` is exact (Sterbenz) in exp's reduction.
+use crate::dim::Vector;
+
 const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000); // 6.93147180369123816490e-01
 const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76); // 1.90821492927058770002e-10
 const INV_LN2: f64 = std::f64::consts::LOG2_E; // 1 / ln 2
@@ -178,10 +180,55 @@ pub fn ln_in_place(x: &mut [f64]) {
     ln_portable(x)
 }
 
+/// SplitMix64 (Steele, Lea & Flood 2014): a tiny, fast, seedable generator for test data
+/// and initial perturbations; not for statistics that need a long period.
+#[derive(Clone, Debug)]
+pub struct SplitMix64(u64);
+
+const GOLDEN_GAMMA: u64 = 0x9E37_79B9_7F4A_7C15;
+
+/// The SplitMix64 finaliser (Stafford's mix 13): a bijection of `u64` whose output bits each
+/// depend on every input bit; a hash of an id.
+pub fn mix64(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+impl SplitMix64 {
+    /// A generator with seed `seed`.
+    pub fn new(seed: u64) -> Self {
+        Self(seed)
+    }
+    /// The next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(GOLDEN_GAMMA);
+        mix64(self.0)
+    }
+    /// Skips `n` draws of [`next_u64`](Self::next_u64) at once (the generator is a counter):
+    /// what a rank that builds only its share of a seeded scene does to draw the same values
+    /// for its points as one rank drawing them all.
+    pub fn skip(&mut self, n: u64) {
+        self.0 = self.0.wrapping_add(GOLDEN_GAMMA.wrapping_mul(n));
+    }
+    /// Uniform in `[0, 1)`.
+    pub fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+    /// Uniform in `[-1, 1)` per component.
+    pub fn vector<V: Vector>(&mut self) -> V {
+        let mut v = V::ZERO;
+        for k in 0..V::DIM {
+            v.set(k, 2.0 * self.uniform() - 1.0);
+        }
+        v
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    use super::SplitMix64;
     use super::*;
-    use crate::testing::SplitMix64;
 
     /// Distance in ulps between two finite doubles of the same sign.
     fn ulps(a: f64, b: f64) -> u64 {

@@ -1,5 +1,5 @@
 //! The step of the full model written over plain arrays, without the ECS: the speed limit
-//! the ECS step is measured against (`examples/bench.rs`, `ecs_over_plain`).
+//! the ECS step is measured against (`examples/bench/`, `ecs_over_plain`).
 //!
 //! Same algorithm and the same pair loops as the systems (neighbour list, summation density,
 //! EOS, pressure II.19, MCG II.43 with pairwise-split heating II.12, kick-drift-kick with the
@@ -10,10 +10,9 @@
 //! which makes the timing comparison one of overhead alone.
 
 use crate::dim::{Dim, Vector};
-use crate::eos::Eos;
+use crate::domain::Domain;
 use crate::kernel::SmoothingKernel;
 use crate::neighbours::NeighbourList;
-use crate::resources::Domain;
 use crate::state::StateArrays;
 use crate::systems::density::{half_kernel_sums, kernel_sums};
 use crate::systems::dissipation::MonaghanClearyGingold;
@@ -21,6 +20,7 @@ use crate::systems::dissipation::fused::{
     half_pressure_dissipation_sums, pressure_dissipation_sums,
 };
 use crate::systems::dissipation::{Unweighted, WallPairs};
+use crate::systems::eos::Eos;
 use crate::with_kernel;
 
 /// A periodic or open fluid scene as plain arrays.
@@ -272,10 +272,11 @@ mod tests {
     use super::*;
     use crate::components::{ParticleId, Position, Velocity};
     use crate::dim::D2;
-    use crate::eos::WeaklyCompressible;
     use crate::kernel::KernelKind;
-    use crate::resources::{EntropyForm, TimeStepping};
     use crate::simulation::Simulation;
+    use crate::systems::entropy::EntropyForm;
+    use crate::systems::eos::WeaklyCompressible;
+    use crate::systems::timestep::TimeStepping;
     use crate::testing::{SplitMix64, lattice, perturb};
     use glam::DVec2;
 

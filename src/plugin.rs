@@ -15,11 +15,12 @@
 //! [`add_plugin`](crate::builder::SimulationBuilder::add_plugin) pushes any other.
 
 use crate::dim::Dim;
+use crate::domain::Domain;
 use crate::error::SphResult;
 use crate::kernel::SmoothingKernel;
 use crate::output::{ParticleColumns, RunMetadata};
-use crate::resources::{Domain, TimeStepping};
 use crate::simulation::Simulation;
+use crate::systems::timestep::TimeStepping;
 use std::any::Any;
 
 /// A capability of a scene: parameters, resources, systems and columns, added as one unit.

@@ -8,10 +8,10 @@
 
 use crate::dim::{Dim, Vector};
 use crate::distributed::Ranks;
+use crate::domain::Domain;
 use crate::error::SphResult;
 use crate::kernel::SmoothingKernel;
 use crate::neighbours::{GridFrame, NeighbourList};
-use crate::resources::Domain;
 use crate::systems::decomposition::points::SpreadPoints;
 use crate::systems::density::kernel_sums;
 use crate::systems::shifting::lind2012::shift_sums;

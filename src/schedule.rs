@@ -10,7 +10,8 @@
 //! without an ambiguity. Ambiguity detection is on: two systems with conflicting data access
 //! and no order between them are a build error, not a race.
 
-use crate::resources::{Clock, healthy};
+use crate::clock::Clock;
+use crate::error::SphError;
 use bevy_ecs::prelude::*;
 use bevy_ecs::schedule::{LogLevel, ScheduleBuildSettings, ScheduleLabel, SingleThreadedExecutor};
 
@@ -208,4 +209,25 @@ pub(crate) fn take_system_errors() -> Option<String> {
             Some(std::mem::take(&mut *e).join("; "))
         }
     })
+}
+
+/// The first error a system hit this step; later sets are skipped once it is set.
+#[derive(Resource, Clone, Debug, Default)]
+pub struct RunStatus {
+    /// The error, if any.
+    pub error: Option<SphError>,
+}
+
+impl RunStatus {
+    /// Records `e` unless an earlier error is already recorded.
+    pub fn fail(&mut self, e: SphError) {
+        if self.error.is_none() {
+            self.error = Some(e);
+        }
+    }
+}
+
+/// Run condition: no system has failed this step.
+pub fn healthy(status: Res<RunStatus>) -> bool {
+    status.error.is_none()
 }

@@ -1,14 +1,14 @@
 //! Schemes: named bundles of plugins, a model as a paper states it.
 
 use crate::dim::Dim;
-use crate::eos::EquationOfState;
 use crate::plugin::{SphPlugin, SphScheme};
-use crate::resources::EntropyForm;
 use crate::systems::density::SummationDensity;
 use crate::systems::dissipation::{
     DissipationPlugin, FourthMomentCorrected, MonaghanClearyGingold,
 };
+use crate::systems::entropy::EntropyForm;
 use crate::systems::eos::EosPlugin;
+use crate::systems::eos::EquationOfState;
 use crate::systems::pressure::PressureForce;
 use bevy_ecs::prelude::Resource;
 

@@ -221,7 +221,7 @@ pub trait ScatterLoop: Sync {
     /// As [`ParticleLoop::WIDE`].
     const WIDE: bool = true;
     /// Adds the terms of `i`'s stored pairs to `i` and to its neighbours.
-    fn particle<L: Lanes>(&self, i: usize, out: &mut crate::neighbours::Scatter<'_, Self::Out>);
+    fn particle<L: Lanes>(&self, i: usize, out: &mut Scatter<'_, Self::Out>);
 }
 
 /// `p.particle(i, out)` for `i` in `range`, on the portable lanes.
@@ -229,7 +229,7 @@ pub trait ScatterLoop: Sync {
 pub(crate) fn portable_scatter<P: ScatterLoop>(
     p: &P,
     range: std::ops::Range<usize>,
-    out: &mut crate::neighbours::Scatter<'_, P::Out>,
+    out: &mut Scatter<'_, P::Out>,
 ) {
     for i in range {
         p.particle::<Portable>(i, out);
@@ -245,7 +245,7 @@ pub(crate) fn portable_scatter<P: ScatterLoop>(
 pub(crate) unsafe fn avx2_scatter<P: ScatterLoop>(
     p: &P,
     range: std::ops::Range<usize>,
-    out: &mut crate::neighbours::Scatter<'_, P::Out>,
+    out: &mut Scatter<'_, P::Out>,
 ) {
     for i in range {
         p.particle::<x86::Avx>(i, out);
@@ -305,6 +305,57 @@ pub(crate) fn portable_block<P: ParticleLoop>(p: &P, start: usize, out: &mut [P:
 pub(crate) unsafe fn avx2_block<P: ParticleLoop>(p: &P, start: usize, out: &mut [P::Out]) {
     for (k, o) in out.iter_mut().enumerate() {
         *o = p.particle::<x86::Avx>(start + k);
+    }
+}
+
+/// An output shared by parallel tasks that write disjoint elements of it: a scatter pass's
+/// chunks (disjoint windows) or the build's permutations (each element once).
+#[derive(Clone, Copy)]
+pub(crate) struct SyncPtr<T>(pub(crate) *mut T);
+// SAFETY: it is dereferenced only where the writers' elements are disjoint: inside the window
+// of a chunk (`Scatter::update`, `par_scatter_lanes`), or at the distinct slots of a
+// permutation (`rebuild_with_walls`).
+unsafe impl<T: Send> Send for SyncPtr<T> {}
+unsafe impl<T: Send> Sync for SyncPtr<T> {}
+
+impl<T> SyncPtr<T> {
+    /// The pointer to element `i` (taking `self` whole, so that closures capture the
+    /// `Sync` wrapper and not the raw pointer).
+    #[inline(always)]
+    pub(crate) fn at(self, i: usize) -> *mut T {
+        self.0.wrapping_add(i)
+    }
+}
+
+/// Write access of one chunk of a scatter pass: the chunk's particles and those of the next
+/// chunk (mod `K`), where its half-list pairs land.
+pub struct Scatter<'a, T> {
+    pub(crate) ptr: SyncPtr<T>,
+    pub(crate) n: usize,
+    pub(crate) start: usize,
+    pub(crate) span: usize,
+    pub(crate) _out: std::marker::PhantomData<&'a mut [T]>,
+}
+
+impl<T> Scatter<'_, T> {
+    /// `f(&mut out[j])`.
+    ///
+    /// # Panics
+    /// If `j` lies outside this chunk's window (see [`NeighbourList::par_scatter_lanes`](crate::neighbours::NeighbourList::par_scatter_lanes)).
+    #[inline(always)]
+    pub fn update(&mut self, j: usize, f: impl FnOnce(&mut T)) {
+        let off = if j >= self.start {
+            j - self.start
+        } else {
+            j + self.n - self.start
+        };
+        assert!(
+            j < self.n && off < self.span,
+            "scatter to {j} outside the chunk window"
+        );
+        // SAFETY: `j < n` is in bounds of the output, and inside this chunk's window, which no
+        // chunk running at the same time shares; `&mut self` keeps the reference unique.
+        f(unsafe { &mut *self.ptr.0.add(j) })
     }
 }
 

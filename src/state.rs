@@ -14,9 +14,9 @@
 //!
 //! Adding a state variable is one line here (and the component it names).
 
+use crate::columns::ParticleColumns;
 use crate::components::{Density, Entropy, EntropyRate, FluidParticle, Force, Position, Velocity};
 use crate::dim::{Dim, Vector};
-use crate::output::ParticleColumns;
 use bevy_ecs::query::QueryData;
 
 /// A value of the state: a scalar or a vector, read and written per component.

@@ -34,10 +34,7 @@
 //! [`Simulation::finish`]: crate::simulation::Simulation::finish
 //! [`SphError::Interrupted`]: crate::error::SphError::Interrupted
 
-use crate::dim::Dim;
 use crate::error::{SphError, SphResult};
-use crate::plugin::SphPlugin;
-use crate::simulation::Simulation;
 use bevy_ecs::prelude::*;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -127,38 +124,6 @@ impl StopRequest {
     pub fn clear(&self) {
         self.requested.store(false, Ordering::SeqCst);
         self.signal.store(0, Ordering::SeqCst);
-    }
-}
-
-/// A [`StopRequest`] is its own plugin: it inserts (a clone of) itself as a resource.
-impl<D: Dim> SphPlugin<D> for StopRequest {
-    fn name(&self) -> &'static str {
-        "stop request"
-    }
-    fn family(&self) -> Option<&'static str> {
-        Some("stop")
-    }
-    fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
-        sim.world_mut().insert_resource(self.clone());
-        Ok(())
-    }
-}
-
-/// The plugin that stops the run on SIGINT / SIGTERM: [`StopRequest::on_signals`] as a
-/// resource.
-#[derive(Copy, Clone, Debug, Default)]
-pub struct StopOnSignals;
-
-impl<D: Dim> SphPlugin<D> for StopOnSignals {
-    fn name(&self) -> &'static str {
-        "stop on signals"
-    }
-    fn family(&self) -> Option<&'static str> {
-        Some("stop")
-    }
-    fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
-        sim.world_mut().insert_resource(StopRequest::on_signals()?);
-        Ok(())
     }
 }
 

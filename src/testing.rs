@@ -15,58 +15,19 @@
 //! }
 //! ```
 
+use crate::clock::Clock;
 use crate::components::*;
 use crate::dim::{Dim, Vector, pow_n};
-use crate::eos::{Eos, WeaklyCompressible};
+use crate::domain::Domain;
 use crate::kernel::{KernelKind, SmoothingKernel};
 use crate::neighbours::NeighbourList;
-use crate::resources::*;
+use crate::schedule::RunStatus;
+use crate::systems::diagnostics::{Diagnostics, DiagnosticsLog};
+use crate::systems::eos::{Eos, WeaklyCompressible};
+use crate::systems::timestep::TimeStepping;
 use bevy_ecs::prelude::*;
 
-/// SplitMix64 (Steele, Lea & Flood 2014): a tiny, fast, seedable generator for test data
-/// and initial perturbations; not for statistics that need a long period.
-#[derive(Clone, Debug)]
-pub struct SplitMix64(u64);
-
-const GOLDEN_GAMMA: u64 = 0x9E37_79B9_7F4A_7C15;
-
-/// The SplitMix64 finaliser (Stafford's mix 13): a bijection of `u64` whose output bits each
-/// depend on every input bit; a hash of an id.
-pub fn mix64(mut z: u64) -> u64 {
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-impl SplitMix64 {
-    /// A generator with seed `seed`.
-    pub fn new(seed: u64) -> Self {
-        Self(seed)
-    }
-    /// The next 64 random bits.
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(GOLDEN_GAMMA);
-        mix64(self.0)
-    }
-    /// Skips `n` draws of [`next_u64`](Self::next_u64) at once (the generator is a counter):
-    /// what a rank that builds only its share of a seeded scene does to draw the same values
-    /// for its points as one rank drawing them all.
-    pub fn skip(&mut self, n: u64) {
-        self.0 = self.0.wrapping_add(GOLDEN_GAMMA.wrapping_mul(n));
-    }
-    /// Uniform in `[0, 1)`.
-    pub fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-    }
-    /// Uniform in `[-1, 1)` per component.
-    pub fn vector<V: Vector>(&mut self) -> V {
-        let mut v = V::ZERO;
-        for k in 0..V::DIM {
-            v.set(k, 2.0 * self.uniform() - 1.0);
-        }
-        v
-    }
-}
+pub use crate::math::{SplitMix64, mix64};
 
 pub use crate::scene::{hex_lattice, lattice};
 

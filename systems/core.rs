@@ -4,16 +4,19 @@
 //! can still be replaced or removed one by one
 //! ([`Simulation::replace_system`](crate::simulation::Simulation::replace_system)).
 
-use crate::components::register_particle_columns;
+use crate::clock::Clock;
+use crate::components::{Mass, Pressure, Temperature, Volume};
 use crate::dim::Dim;
 use crate::error::SphResult;
-use crate::neighbours::NeighbourList;
+use crate::neighbours::{self, NeighbourList};
 use crate::output::{ParticleColumns, RunMetadata};
 use crate::plugin::SphPlugin;
-use crate::resources::{Clock, Diagnostics, DiagnosticsLog, RunStatus};
+use crate::schedule::RunStatus;
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
-use crate::systems::{diagnostics, eos::EosSummary, integrate, neighbours, pressure, timestep};
+use crate::state::register_state_columns;
+use crate::systems::diagnostics::{Diagnostics, DiagnosticsLog};
+use crate::systems::{diagnostics, eos::EosSummary, integrate, pressure, timestep};
 
 /// The core plugin: [`integrate::kick_drift`] (Drift), [`neighbours::find_neighbours`]
 /// (Neighbours), [`pressure::clear_forces`] (first in Pressure), [`integrate::kick`] (Kick), [`timestep::time_step`] (Timestep),
@@ -55,4 +58,19 @@ impl<D: Dim> SphPlugin<D> for Core {
             .add_system(SphSystems::Diagnostics, diagnostics::diagnostics::<D>);
         Ok(())
     }
+}
+
+/// Registers the columns of the core components ([`crate::components`]) in the particle table, with the names
+/// common SPH readers use (`x, y, z, vx, vy, vz, m, rho`): the module that owns the data
+/// declares how it is exported.
+pub fn register_particle_columns<D: Dim>(cols: &mut ParticleColumns) {
+    let vol = if D::N == 2 { "m^2" } else { "m^3" };
+    let pressure = if D::N == 2 { "N/m" } else { "Pa" };
+    // The integrator state first: with it a restart continues bit for bit.
+    register_state_columns::<D>(cols);
+    cols.add_f64::<Mass>("m", "kg", |c| c.0);
+    cols.add_f64::<Volume>("V", vol, |c| c.0);
+    cols.add_f64::<Pressure>("p", pressure, |c| c.0);
+    cols.add_f64::<Temperature>("T", "K", |c| c.0);
+    cols.add_kind();
 }

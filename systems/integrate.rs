@@ -14,9 +14,10 @@
 //! the predicted `u*` differs from `u_(n+1)` by `O(dt^2)`, which keeps the scheme second order
 //! (verified by halving `dt` in `tests/conservation.rs`).
 
+use crate::clock::Clock;
 use crate::components::{Entropy, EntropyRate, Fluid, Force, HalfStep, Mass, Position, Velocity};
 use crate::dim::Dim;
-use crate::resources::{Clock, Domain};
+use crate::domain::Domain;
 use bevy_ecs::prelude::*;
 use rayon::prelude::*;
 

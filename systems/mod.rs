@@ -7,19 +7,19 @@
 //! | `Drift` | [`integrate::kick_drift`]; [`walls::adami2012::move_walls`], [`density::molteni_colagrossi2009::continuity_predict`] | [`core::Core`]; walls, continuity | first half kick, drift, velocity/entropy prediction |
 //! | `Kinematics` | [`walls::motion::prescribe_wall_motion`] | [`walls::motion::PrescribedMotion`] | rigid wall motion, `a_w` of Adami et al. 2012 eq. 27 |
 //! | `Exchange` | [`decomposition::exchange`] (and the halo refreshes between the sets, [`decomposition::HaloRefresh`]) | [`decomposition::DomainDecomposition`] | distributed runs: migration and halo |
-//! | `Neighbours` | [`neighbours::find_neighbours`] | [`core::Core`] (each pair once: [`neighbours::HalfPairLoops`]; a Verlet skin: [`neighbours::NeighbourSkin`]) | cell list, CSR pairs |
+//! | `Neighbours` | [`find_neighbours`](crate::neighbours::find_neighbours) | [`core::Core`] (each pair once: [`HalfPairLoops`](crate::neighbours::HalfPairLoops); a Verlet skin: [`NeighbourSkin`](crate::neighbours::NeighbourSkin)) | cell list, CSR pairs |
 //! | `Density` | [`density::summation_density`] or [`density::molteni_colagrossi2009::continuity_density`] | [`density::SummationDensity`] (default), [`density::molteni_colagrossi2009::ContinuityDensity`] | II.13, II.16; d/dt of II.13 |
 //! | `Eos` | [`eos::equation_of_state`] | [`eos::EosPlugin`] | II.3, II.4 |
-//! | `Walls` | [`walls::adami2012::extrapolate_walls`], [`walls::work::wall_pressure_power`] | [`WallBoundary`](crate::resources::WallBoundary) | Adami et al. 2012; the walls' work |
+//! | `Walls` | [`walls::adami2012::extrapolate_walls`], [`walls::work::wall_pressure_power`] | [`WallBoundary`](crate::systems::walls::WallBoundary) | Adami et al. 2012; the walls' work |
 //! | `Pressure` | [`pressure::clear_forces`], [`pressure::pressure_force`] (or [`pressure::corrected_pressure_force`]); [`shifting::transport_velocity`] or [`shifting::consistent_shift_velocity`] | [`core::Core`], [`pressure::PressureForce`] (or [`pressure::BonetLok1999`]); [`shifting::TransportVelocity`] or [`shifting::ConsistentShifting`] | II.19 (Bonet & Lok 1999); Adami et al. 2013 extra stress; Sun et al. 2019 convective terms |
 //! | `Dissipation` | [`dissipation::dissipation`] | [`dissipation::DissipationPlugin`] | II.43, II.46, III.55 |
-//! | `BodyForces` | [`body_force::body_force`] and user forces | [`BodyForce`](crate::resources::BodyForce) | `m_i f_i` of II.19 |
-//! | `Entropy` | [`entropy::entropy_rate`] | [`EntropyForm`](crate::resources::EntropyForm) | II.12 |
+//! | `BodyForces` | [`body_force::body_force`] and user forces | [`BodyForce`](crate::systems::body_force::BodyForce) | `m_i f_i` of II.19 |
+//! | `Entropy` | [`entropy::entropy_rate`] | [`EntropyForm`](crate::systems::entropy::EntropyForm) | II.12 |
 //! | `Kick` | [`integrate::kick`]; [`walls::work::accumulate_wall_work`] | [`core::Core`]; walls | closing half kick |
 //! | `Shifting` | [`shifting::shift_particles`] (or [`shifting::transport_shift`]) | [`shifting::ParticleShifting`] (or [`shifting::TransportVelocity`], [`shifting::ConsistentShifting`]) | Lind et al. 2012 (Adami et al. 2013, Sun et al. 2019) |
 //! | `Timestep` | [`timestep::time_step`] | [`core::Core`] | CFL, viscous and force limits |
 //! | `Diagnostics` | [`diagnostics::diagnostics`], [`checks::energy_check`] | [`core::Core`], [`checks::StabilityChecks`] | II.7, A.2, momenta |
-//! | `Output` | [`output::write_output`] | [`OutputConfig`](crate::output::OutputConfig) | Parquet tables |
+//! | `Output` | [`write_output`](crate::output::write_output) | [`OutputConfig`](crate::output::OutputConfig) | Parquet tables |
 
 pub mod body_force;
 pub mod checks;
@@ -31,10 +31,9 @@ pub mod dissipation;
 pub mod entropy;
 pub mod eos;
 pub mod integrate;
-pub mod neighbours;
-pub mod output;
 pub mod pressure;
 pub mod shifting;
+pub mod stop;
 pub mod timestep;
 pub mod walls;
 

@@ -6,17 +6,19 @@
 //! shear viscosity alone would under-estimate the limit by a factor 3 for MCG.
 //! Also the run's check for non-finite velocities and forces.
 
+use crate::clock::{Clock, DtLimit};
 use crate::components::{
     Density, Fluid, Force, Ghost, Mass, ParticleId, Position, Pressure, Velocity,
 };
 use crate::dim::{Dim, Vector};
 use crate::distributed::{Ranks, ranks_of};
-use crate::eos::Eos;
 use crate::error::SphError;
 use crate::kernel::SmoothingKernel;
-use crate::resources::{Clock, DtLimit, RunStatus, TimeStepping, Viscosity};
+use crate::schedule::RunStatus;
 use crate::simd::Lanes;
 use crate::systems::checks::StabilityChecks;
+use crate::systems::dissipation::Viscosity;
+use crate::systems::eos::Eos;
 use crate::systems::eos::EosSummary;
 use crate::systems::integrate::CHUNK;
 use bevy_ecs::prelude::*;
@@ -464,6 +466,56 @@ pub fn time_step<D: Dim>(
     clock.dt = dt;
     clock.limit = limit;
     clock.ready = true;
+}
+
+/// Time-step control (the explicit limits of weakly-compressible SPH, Monaghan 1992 and
+/// Morris et al. 1997, with the viscous limit on the longitudinal viscosity):
+/// `dt = min(C_cfl h / (c0 + |u|max), C_nu rho_min h^2 / mu_L, C_f sqrt(h / |a|max), dt_max)`.
+#[derive(Resource, Copy, Clone, Debug, PartialEq)]
+pub struct TimeStepping {
+    /// Acoustic CFL factor `C_cfl`.
+    pub cfl: f64,
+    /// Viscous factor `C_nu`.
+    pub viscous: f64,
+    /// Force factor `C_f`.
+    pub force: f64,
+    /// Upper bound on `dt` (s).
+    pub dt_max: f64,
+    /// A fixed step (s), overriding the limits (for convergence studies).
+    pub fixed: Option<f64>,
+}
+
+impl TimeStepping {
+    /// Checks the factors (finite, positive) and `dt_max` (positive).
+    pub fn validate(&self) -> Result<(), SphError> {
+        let positive = crate::error::require_positive;
+        positive("time_stepping.cfl", self.cfl)?;
+        positive("time_stepping.viscous", self.viscous)?;
+        positive("time_stepping.force", self.force)?;
+        if !(self.dt_max > 0.0) {
+            return Err(SphError::InvalidParameter {
+                name: "time_stepping.dt_max",
+                value: self.dt_max,
+                reason: "must be positive",
+            });
+        }
+        if let Some(dt) = self.fixed {
+            positive("time_stepping.fixed", dt)?;
+        }
+        Ok(())
+    }
+}
+
+impl Default for TimeStepping {
+    fn default() -> Self {
+        Self {
+            cfl: 0.25,
+            viscous: 0.125,
+            force: 0.25,
+            dt_max: f64::INFINITY,
+            fixed: None,
+        }
+    }
 }
 
 #[cfg(test)]

@@ -8,7 +8,7 @@ in one run on one machine, and prints the ratio.
 
 ``--same-size DIR`` (peers installed in DIR by ``install.sh``): each peer's own 2D scene on
 1 thread (SPlisHSPlasH 2.19 WCSPH dam break, salva2d 0.11 DFSPH block, PySPH 1.0b2 WCSPH dam
-break), then ecsph's full model (``examples/bench.rs``: periodic box, summation density, EOS,
+break), then ecsph's full model (``examples/bench/``: periodic box, summation density, EOS,
 pressure, MCG, entropy) at the peer's fluid-particle count and neighbour count, alternated
 twice (peer, ecsph, peer, ecsph); one line ``RESULT case=peer peer=.. scene=.. n=..
 neighbours=.. peer_particle_steps_per_s=.. ecsph_particle_steps_per_s=.. ratio=..

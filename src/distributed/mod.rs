@@ -24,7 +24,7 @@
 //!   ([`decomposition::halo`](crate::systems::decomposition::halo));
 //! - the global quantities that enter the state are maxima and minima, exact in any order.
 //!
-//! Sums that only report (the [`Diagnostics`](crate::resources::Diagnostics)) are reduced in
+//! Sums that only report (the [`Diagnostics`](crate::systems::diagnostics::Diagnostics)) are reduced in
 //! rank order: identical on every rank, equal to the one-rank sums to round-off.
 //!
 //! # Failures
@@ -126,7 +126,7 @@ pub fn from_bytes(bytes: &[u8]) -> impl Iterator<Item = f64> + '_ {
 ///
 /// Each operation returns [`SphError::OnRank`] when another rank has failed (see the
 /// [module docs](self)); a system passes that error to
-/// [`RunStatus::fail`](crate::resources::RunStatus::fail) and returns, as for its own errors.
+/// [`RunStatus::fail`](crate::schedule::RunStatus::fail) and returns, as for its own errors.
 #[derive(Resource, Clone)]
 pub struct Ranks {
     comm: Arc<dyn Communicator>,
@@ -241,7 +241,7 @@ impl Ranks {
     /// [`Simulation::step`](crate::simulation::Simulation::step) with the step's own error.
     /// Returns another rank's failure if there was one; `Ok` when this rank failed (its own
     /// error is the step's result) or when an agreement inside the step already found the
-    /// failure (it is in the step's [`RunStatus`](crate::resources::RunStatus)).
+    /// failure (it is in the step's [`RunStatus`](crate::schedule::RunStatus)).
     pub fn end_step(&self, local: Option<&SphError>) -> SphResult<()> {
         if self.agreed_failure.swap(false, Ordering::SeqCst) {
             return Ok(());

@@ -59,27 +59,34 @@
 //! # Ok::<(), SphError>(())
 //! ```
 
-mod columns;
 mod order;
 pub mod restart;
+mod system;
 pub mod vtk;
 
-pub use columns::{Extract, ParticleColumn, ParticleColumns};
+pub use crate::columns::{Extract, ParticleColumn, ParticleColumns};
+pub use system::write_output;
 pub use vtk::VtkFormat;
 
+mod diagnostics;
+use diagnostics::diagnostics_batch;
+pub use diagnostics::{diagnostics_schema, field_with_unit};
+
+mod encode;
+pub use encode::encode;
+
+use crate::clock::Clock;
 use crate::dim::Dim;
 use crate::error::{SphError, SphResult};
 use crate::neighbours::NeighbourList;
-use crate::resources::{Clock, Diagnostics, DiagnosticsLog};
-use arrow_array::{ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
-use arrow_schema::{DataType, Field, Schema, SchemaRef};
+use crate::systems::diagnostics::{Diagnostics, DiagnosticsLog};
+use arrow_array::{ArrayRef, Float64Array, RecordBatch, UInt64Array};
+use arrow_schema::{DataType, Field, Schema};
 use bevy_ecs::prelude::*;
-use parquet::arrow::ArrowWriter;
 use parquet::basic::{Compression, ZstdLevel};
 use parquet::file::metadata::KeyValue;
 use parquet::file::properties::WriterProperties;
 use std::fs;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -652,157 +659,6 @@ impl ParquetOutput {
         self.diagnostics_flushed = logged;
         Ok(Some(path))
     }
-}
-
-/// Encodes one batch into `w` as a complete Parquet file (footer written); returns `w`.
-/// A failure of `w` itself (disk full, ...) is reported as [`SphError::Io`], anything else
-/// as [`SphError::Parquet`].
-pub fn encode<W: Write + Send>(
-    w: W,
-    batch: &RecordBatch,
-    props: WriterProperties,
-    path: &Path,
-) -> SphResult<W> {
-    let seen = Arc::new(std::sync::Mutex::new(None));
-    let classify =
-        |e: parquet::errors::ParquetError| match seen.lock().ok().and_then(|mut s| s.take()) {
-            Some(io) => SphError::io("writing", path, io),
-            None => SphError::parquet(path, e),
-        };
-    let sink = Sink {
-        inner: w,
-        error: seen.clone(),
-    };
-    let mut writer = ArrowWriter::try_new(sink, batch.schema(), Some(props)).map_err(&classify)?;
-    writer.write(batch).map_err(&classify)?;
-    Ok(writer.into_inner().map_err(&classify)?.inner)
-}
-
-/// Remembers the first I/O error of the wrapped writer, which the Parquet writer passes on
-/// only as text.
-struct Sink<W> {
-    inner: W,
-    error: Arc<std::sync::Mutex<Option<std::io::Error>>>,
-}
-
-impl<W> Sink<W> {
-    fn record(&self, e: &std::io::Error) {
-        if let Ok(mut slot) = self.error.lock()
-            && slot.is_none()
-        {
-            *slot = Some(std::io::Error::new(e.kind(), e.to_string()));
-        }
-    }
-}
-
-impl<W: Write> Write for Sink<W> {
-    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        self.inner.write(buf).inspect_err(|e| self.record(e))
-    }
-    fn flush(&mut self) -> std::io::Result<()> {
-        self.inner.flush().inspect_err(|e| self.record(e))
-    }
-}
-
-/// A field with its SI unit in the field metadata under `unit` (as the particle columns).
-pub fn field_with_unit(name: &str, data_type: DataType, nullable: bool, unit: &str) -> Field {
-    let f = Field::new(name, data_type, nullable);
-    if unit.is_empty() {
-        f
-    } else {
-        f.with_metadata(std::collections::HashMap::from([(
-            "unit".to_string(),
-            unit.to_string(),
-        )]))
-    }
-}
-
-/// The schema of the `diagnostics/` table for dimension `D`, each field with its unit
-/// (energies relative to the EOS reference state, see [`Diagnostics::internal`]).
-pub fn diagnostics_schema<D: Dim>() -> SchemaRef {
-    let f64 = |name: &str, unit: &str| field_with_unit(name, DataType::Float64, false, unit);
-    let density = if D::N == 2 { "kg/m^2" } else { "kg/m^3" };
-    let mut fields = vec![
-        Field::new("step", DataType::UInt64, false),
-        f64("time", "s"),
-        f64("dt", "s"),
-        Field::new("dt_limit", DataType::Utf8, false),
-        f64("kinetic", "J"),
-        f64("internal", "J"),
-        f64("potential", "J"),
-        f64("total", "J"),
-    ];
-    for (k, c) in momentum_names::<D>().into_iter().enumerate() {
-        let unit = if k < D::N { "kg m/s" } else { "kg m^2/s" };
-        fields.push(f64(c, unit));
-    }
-    fields.push(f64("dissipation", "W"));
-    fields.push(f64("max_speed", "m/s"));
-    fields.push(f64("rho_min", density));
-    fields.push(f64("rho_max", density));
-    fields.push(Field::new("particles", DataType::UInt64, false));
-    fields.push(Field::new("inside_walls", DataType::UInt64, false));
-    fields.push(Field::new("wall_corrections", DataType::UInt64, false));
-    fields.push(f64("wall_depth_max", "m"));
-    fields.push(f64("wall_work", "J"));
-    Arc::new(Schema::new(fields))
-}
-
-/// Linear then angular momentum column names: `px, py, lz` in 2D, six columns in 3D.
-fn momentum_names<D: Dim>() -> Vec<&'static str> {
-    if D::N == 2 {
-        vec!["px", "py", "lz"]
-    } else {
-        vec!["px", "py", "pz", "lx", "ly", "lz"]
-    }
-}
-
-fn diagnostics_batch<D: Dim>(
-    rows: &[Diagnostics],
-) -> Result<RecordBatch, arrow_schema::ArrowError> {
-    let f = |g: &dyn Fn(&Diagnostics) -> f64| -> ArrayRef {
-        Arc::new(rows.iter().map(g).collect::<Float64Array>())
-    };
-    let mut cols: Vec<ArrayRef> = vec![
-        Arc::new(rows.iter().map(|d| d.step).collect::<UInt64Array>()),
-        f(&|d| d.time),
-        f(&|d| d.dt),
-        Arc::new(
-            rows.iter()
-                .map(|d| Some(d.dt_limit.name()))
-                .collect::<StringArray>(),
-        ),
-        f(&|d| d.kinetic),
-        f(&|d| d.internal),
-        f(&|d| d.potential),
-        f(&|d| d.total),
-    ];
-    if D::N == 2 {
-        cols.push(f(&|d| d.momentum.x));
-        cols.push(f(&|d| d.momentum.y));
-        cols.push(f(&|d| d.angular_momentum.z));
-    } else {
-        for k in 0..3 {
-            cols.push(f(&|d| d.momentum[k]));
-        }
-        for k in 0..3 {
-            cols.push(f(&|d| d.angular_momentum[k]));
-        }
-    }
-    cols.push(f(&|d| d.dissipation));
-    cols.push(f(&|d| d.max_speed));
-    cols.push(f(&|d| d.min_density));
-    cols.push(f(&|d| d.max_density));
-    for g in [
-        |d: &Diagnostics| d.particles,
-        |d: &Diagnostics| d.inside_walls,
-        |d: &Diagnostics| d.wall_corrections,
-    ] {
-        cols.push(Arc::new(rows.iter().map(g).collect::<UInt64Array>()));
-    }
-    cols.push(f(&|d| d.wall_depth_max));
-    cols.push(f(&|d| d.wall_work));
-    RecordBatch::try_new(diagnostics_schema::<D>(), cols)
 }
 
 #[cfg(test)]

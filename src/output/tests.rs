@@ -1,10 +1,13 @@
 use super::restart::read_snapshot_from;
 use super::*;
-use crate::components::{Density, Fluid, register_particle_columns};
+use crate::components::{Density, Fluid};
 use crate::dim::{D2, D3};
-use crate::systems::{density::summation_density, neighbours::find_neighbours};
+use crate::neighbours::find_neighbours;
+use crate::systems::core::register_particle_columns;
+use crate::systems::density::summation_density;
 use crate::testing::LatticeWorld;
 use bevy_ecs::system::RunSystemOnce;
+use std::io::Write;
 use std::path::Path;
 
 /// A user component exported through the registry.

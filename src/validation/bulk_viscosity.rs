@@ -20,12 +20,13 @@
 
 use crate::components::*;
 use crate::dim::{Dim, Vector};
-use crate::eos::{EquationOfState, WeaklyCompressible};
+use crate::domain::Domain;
 use crate::error::SphResult;
 use crate::kernel::{KernelKind, SmoothingKernel};
-use crate::resources::{Domain, TimeStepping};
 use crate::simulation::Simulation;
 use crate::systems::dissipation::{EspanolRevenga2003, FourthMomentCorrected, PaperDissipation};
+use crate::systems::eos::{EquationOfState, WeaklyCompressible};
+use crate::systems::timestep::TimeStepping;
 use crate::testing::{LatticeWorld, lattice};
 use bevy_ecs::prelude::*;
 use bevy_ecs::system::RunSystemOnce;
@@ -180,7 +181,7 @@ pub fn static_coefficient_on<D: Dim>(
         u.0 = e * k.dot(r.0).sin();
     }
     world
-        .run_system_once(crate::systems::neighbours::find_neighbours::<D>)
+        .run_system_once(crate::neighbours::find_neighbours::<D>)
         .expect("neighbours");
     world
         .run_system_once(crate::systems::density::summation_density::<D>)

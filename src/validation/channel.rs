@@ -12,14 +12,15 @@
 
 use crate::components::{Fluid, Position, Velocity};
 use crate::dim::D2;
-use crate::eos::WeaklyCompressible;
+use crate::domain::Domain;
 use crate::error::SphResult;
 use crate::kernel::KernelKind;
 use crate::output::OutputConfig;
-use crate::resources::{Domain, WallBoundary};
 use crate::scene::{Share, fluid_block_range, wall_layers_for, wall_layers_range};
 use crate::simulation::Simulation;
 use crate::systems::dissipation::PaperDissipation;
+use crate::systems::eos::WeaklyCompressible;
+use crate::systems::walls::WallBoundary;
 use bevy_ecs::prelude::With;
 use glam::DVec2;
 use std::f64::consts::PI;

@@ -27,17 +27,18 @@
 
 use crate::components::{Density, Fluid, Ghost, Position, Pressure};
 use crate::dim::D2;
-use crate::eos::WeaklyCompressible;
+use crate::domain::Domain;
 use crate::error::SphResult;
 use crate::kernel::{KernelEval, KernelKind, SmoothingKernel, WendlandC2};
 use crate::output::OutputConfig;
-use crate::resources::{Domain, WallBoundary, WallSlip};
 use crate::scene::{Tank, spawn_tank, wall_layers_for};
 use crate::simulation::Simulation;
 use crate::systems::density::antuono2010::Antuono2010;
 use crate::systems::density::molteni_colagrossi2009::ContinuityDensity;
 use crate::systems::dissipation::MonaghanClearyGingold;
+use crate::systems::eos::WeaklyCompressible;
 use crate::systems::walls::penetration::{WallPenetration, WallPenetrationCount};
+use crate::systems::walls::{WallBoundary, WallSlip};
 pub use crate::validation::hydrostatic::Diffusion;
 use bevy_ecs::prelude::{With, Without};
 use glam::DVec2;

@@ -12,12 +12,12 @@
 
 use crate::components::{Density, Fluid, Mass, Position};
 use crate::dim::D2;
-use crate::eos::WeaklyCompressible;
 use crate::error::SphResult;
 use crate::kernel::KernelKind;
 use crate::output::OutputConfig;
-use crate::resources::DensityForm;
 use crate::simulation::Simulation;
+use crate::systems::density::DensityForm;
+use crate::systems::eos::WeaklyCompressible;
 use bevy_ecs::prelude::With;
 use glam::DVec2;
 

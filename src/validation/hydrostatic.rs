@@ -18,16 +18,17 @@
 
 use crate::components::{Density, Fluid, Mass, Position, Pressure, Velocity};
 use crate::dim::D2;
-use crate::eos::WeaklyCompressible;
+use crate::domain::Domain;
 use crate::error::SphResult;
 use crate::kernel::{KernelKind, SmoothingKernel};
 use crate::output::OutputConfig;
-use crate::resources::{Domain, WallBoundary, WallSlip};
 use crate::scene::{Tank, spawn_tank, wall_layers_for};
 use crate::simulation::Simulation;
 use crate::systems::density::antuono2010::Antuono2010;
 use crate::systems::density::molteni_colagrossi2009::ContinuityDensity;
 use crate::systems::dissipation::MonaghanClearyGingold;
+use crate::systems::eos::WeaklyCompressible;
+use crate::systems::walls::{WallBoundary, WallSlip};
 use bevy_ecs::prelude::With;
 use glam::DVec2;
 

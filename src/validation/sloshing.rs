@@ -22,17 +22,18 @@
 
 use crate::components::{Fluid, Mass, Position};
 use crate::dim::D2;
-use crate::eos::WeaklyCompressible;
+use crate::domain::Domain;
 use crate::error::SphResult;
 use crate::kernel::{KernelKind, SmoothingKernel};
 use crate::output::OutputConfig;
-use crate::resources::{Domain, WallBoundary, WallSlip};
 use crate::scene::{CLOSED, Tank, spawn_tank, wall_layers_for};
 use crate::simulation::Simulation;
 use crate::systems::density::antuono2010::Antuono2010;
 use crate::systems::dissipation::MonaghanClearyGingold;
+use crate::systems::eos::WeaklyCompressible;
 use crate::systems::walls::motion::{HarmonicTranslation, PrescribedMotion, WallMotion};
 use crate::systems::walls::penetration::WallPenetration;
+use crate::systems::walls::{WallBoundary, WallSlip};
 use crate::validation::hydrostatic::hydrostatic_start;
 use bevy_ecs::prelude::With;
 use glam::DVec2;

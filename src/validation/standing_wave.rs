@@ -10,15 +10,17 @@
 
 use crate::components::{Density, Fluid, Mass, Position};
 use crate::dim::D2;
-use crate::eos::WeaklyCompressible;
+use crate::domain::Domain;
 use crate::error::SphResult;
 use crate::kernel::KernelKind;
 use crate::output::OutputConfig;
-use crate::resources::{DensityForm, Domain, WallBoundary, WallSlip};
 use crate::scene::{fluid_block, wall_layers, wall_layers_for};
 use crate::simulation::Simulation;
+use crate::systems::density::DensityForm;
 use crate::systems::dissipation::PaperDissipation;
+use crate::systems::eos::WeaklyCompressible;
 use crate::systems::walls::penetration::WallPenetration;
+use crate::systems::walls::{WallBoundary, WallSlip};
 use crate::validation::elliptical_drop::DropDensity;
 use bevy_ecs::prelude::With;
 use glam::DVec2;

@@ -11,14 +11,15 @@
 
 use crate::components::{Mass, Position, Velocity};
 use crate::dim::{D2, Dim};
-use crate::eos::WeaklyCompressible;
+use crate::domain::Domain;
 use crate::error::SphResult;
 use crate::kernel::KernelKind;
 use crate::output::OutputConfig;
-use crate::resources::{Domain, EntropyForm};
 use crate::simulation::Simulation;
 use crate::systems::checks::StabilityChecks;
 use crate::systems::dissipation::PaperDissipation;
+use crate::systems::entropy::EntropyForm;
+use crate::systems::eos::WeaklyCompressible;
 use crate::systems::shifting::{ConsistentShifting, ParticleShifting, TransportVelocity};
 use glam::DVec2;
 use std::f64::consts::PI;

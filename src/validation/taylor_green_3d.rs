@@ -21,13 +21,14 @@
 
 use crate::components::Mass;
 use crate::dim::D3;
-use crate::eos::WeaklyCompressible;
+use crate::domain::Domain;
 use crate::error::SphResult;
 use crate::kernel::KernelKind;
 use crate::output::OutputConfig;
-use crate::resources::{Domain, EntropyForm};
 use crate::simulation::Simulation;
 use crate::systems::dissipation::PaperDissipation;
+use crate::systems::entropy::EntropyForm;
+use crate::systems::eos::WeaklyCompressible;
 use crate::systems::shifting::ParticleShifting;
 use crate::validation::taylor_green::PackedStart;
 use glam::DVec3;

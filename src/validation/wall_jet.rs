@@ -10,14 +10,16 @@
 
 use crate::components::*;
 use crate::dim::D2;
-use crate::eos::WeaklyCompressible;
+use crate::domain::Domain;
 use crate::error::SphResult;
 use crate::kernel::{KernelKind, SmoothingKernel};
-use crate::resources::*;
 use crate::scene::{fluid_block_len, fluid_block_range, wall_layers_for};
 use crate::simulation::Simulation;
+use crate::systems::density::DensityForm;
 use crate::systems::dissipation::MonaghanClearyGingold;
+use crate::systems::eos::WeaklyCompressible;
 use crate::systems::walls::penetration::WallPenetration;
+use crate::systems::walls::{WallBoundary, WallSlip};
 use glam::DVec2;
 
 /// The scene's parameters.

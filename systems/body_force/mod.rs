@@ -6,7 +6,7 @@ use crate::dim::{Dim, Vector};
 use crate::error::{SphError, SphResult};
 use crate::output::RunMetadata;
 use crate::plugin::{Scene, SphPlugin};
-use crate::resources::BodyForce;
+
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
 use bevy_ecs::prelude::*;
@@ -52,6 +52,11 @@ pub fn body_force<D: Dim>(
         force.0 += g * m.0;
     }
 }
+
+/// A uniform body force per unit mass `f` (m/s^2), e.g. gravity; its potential is
+/// `U(r) = -f . r` (II.7).
+#[derive(Resource, Copy, Clone, Debug, Default, PartialEq)]
+pub struct BodyForce<D: Dim>(pub D::Vector);
 
 #[cfg(test)]
 mod tests {

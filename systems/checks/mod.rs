@@ -4,7 +4,7 @@
 //! | check | where | error |
 //! |---|---|---|
 //! | particle state at the start (finite, positive mass, walls well formed) | [`validate_particles`], before the first step | `InvalidParticle` |
-//! | a particle outside a bounded domain | the neighbour build ([`find_neighbours`](crate::systems::neighbours::find_neighbours)), which sorts the particles into cells anyway | `OutsideDomain` |
+//! | a particle outside a bounded domain | the neighbour build ([`find_neighbours`](crate::neighbours::find_neighbours)), which sorts the particles into cells anyway | `OutsideDomain` |
 //! | non-finite velocity or force, `rho/rho0` outside [`StabilityChecks::density_band`], `dt` below [`StabilityChecks::dt_floor`] | the time-step pass ([`time_step`](crate::systems::timestep::time_step)), fused into its loop over the particles | `Unstable` / `NonFinite` |
 //! | total energy rising beyond [`StabilityChecks::energy_rise`] | [`energy_check`], after the diagnostics | `Unstable` |
 //! | every particle finite after every set ([`StabilityChecks::debug_invariants`]) | [`invariant_check`], one after each set | `NonFinite` |
@@ -12,17 +12,19 @@
 //! The per-particle checks sit in the passes that touch the particles anyway, so that the
 //! envelope costs a few comparisons per particle, not a pass of its own.
 
+use crate::clock::Clock;
 use crate::components::*;
 use crate::dim::{Dim, Vector};
 use crate::error::{SphError, SphResult};
 use crate::output::RunMetadata;
 use crate::plugin::SphPlugin;
-use crate::resources::{
-    Clock, Diagnostics, DiagnosticsLog, EnergyInvariant, RunStatus, TimeStepping, WallBoundary,
-};
+use crate::schedule::RunStatus;
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
+use crate::systems::diagnostics::{Diagnostics, DiagnosticsLog};
 use crate::systems::timestep::StepReport;
+use crate::systems::timestep::TimeStepping;
+use crate::systems::walls::WallBoundary;
 use bevy_ecs::prelude::*;
 
 /// The stability envelope a run is checked against each step, at the cost of a few
@@ -262,4 +264,17 @@ pub fn validate_particles<D: Dim>(world: &mut World) -> SphResult<()> {
         return Err(SphError::EmptyScene);
     }
     Ok(())
+}
+
+/// Whether the scene's total energy is an invariant: false when a plugin does work on the
+/// fluid from outside (walls, shifting; see
+/// [`SphPlugin::conserves_energy`]), and the energy
+/// check of [`StabilityChecks`] is then not applied.
+#[derive(Resource, Copy, Clone, Debug, PartialEq, Eq)]
+pub struct EnergyInvariant(pub bool);
+
+impl Default for EnergyInvariant {
+    fn default() -> Self {
+        Self(true)
+    }
 }

@@ -11,9 +11,11 @@ use crate::components::{
 };
 use crate::dim::Dim;
 use crate::distributed::{Ranks, from_bytes, to_bytes};
+use crate::domain::Domain;
 use crate::error::{SphError, SphResult};
 use crate::kernel::SmoothingKernel;
-use crate::resources::{Domain, RunStatus, WallBoundary};
+use crate::schedule::RunStatus;
+use crate::systems::walls::WallBoundary;
 use bevy_ecs::archetype::ArchetypeId;
 use bevy_ecs::prelude::*;
 use std::time::Instant;
@@ -358,7 +360,7 @@ fn replicated<M: Component>(world: &mut World, ranks: &Ranks, count: usize) -> S
     let mut q = world.query_filtered::<&ParticleId, (With<M>, Without<Ghost>)>();
     let hash = q
         .iter(world)
-        .fold(0u64, |h, id| h.wrapping_add(crate::testing::mix64(id.0)));
+        .fold(0u64, |h, id| h.wrapping_add(crate::math::mix64(id.0)));
     let mine = [f64::from_bits(count as u64), f64::from_bits(hash)];
     let every = ranks.all_gather(&to_bytes(&mine))?;
     let first: Vec<f64> = from_bytes(&every[0]).collect();
@@ -379,7 +381,7 @@ fn unique_ids<M: Component>(world: &mut World, ranks: &Ranks) -> SphResult<()> {
     let mut send = vec![Vec::<u8>::new(); size];
     let mut q = world.query_filtered::<&ParticleId, (With<M>, Without<Ghost>)>();
     for id in q.iter(world) {
-        send[(crate::testing::mix64(id.0) % size as u64) as usize].extend(id.0.to_le_bytes());
+        send[(crate::math::mix64(id.0) % size as u64) as usize].extend(id.0.to_le_bytes());
     }
     let got = ranks.all_to_all(send)?;
     let mut ids: Vec<u64> = got

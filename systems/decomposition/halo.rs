@@ -29,7 +29,7 @@ use crate::components::{
 use crate::dim::{Dim, Vector};
 use crate::distributed::{Ranks, from_bytes, to_bytes};
 use crate::error::{SphError, SphResult};
-use crate::resources::RunStatus;
+use crate::schedule::RunStatus;
 use crate::schedule::SphSystems;
 use bevy_ecs::prelude::*;
 use glam::{DMat3, DVec2, DVec3};

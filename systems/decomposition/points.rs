@@ -9,8 +9,8 @@ use super::exchange::halo_lists;
 use super::{Partition, Partitioning};
 use crate::dim::{Dim, Vector};
 use crate::distributed::{Ranks, from_bytes, to_bytes};
+use crate::domain::Domain;
 use crate::error::{SphError, SphResult};
-use crate::resources::Domain;
 
 /// A rank's points of a set spread over the ranks: its own (those in its part of space), then
 /// its ghosts (query order).

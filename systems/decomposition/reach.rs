@@ -17,8 +17,8 @@
 
 use crate::dim::Dim;
 use crate::distributed::{Ranks, from_bytes};
+use crate::domain::Domain;
 use crate::error::SphResult;
-use crate::resources::Domain;
 use bevy_ecs::entity::Entity;
 
 /// The relative margin on the width: positions compared here and in the neighbour search

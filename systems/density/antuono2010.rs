@@ -24,8 +24,8 @@ use crate::kernel::{Kernel, KernelEval};
 use crate::neighbours::NeighbourList;
 use crate::output::RunMetadata;
 use crate::plugin::{Scene, SphPlugin};
-use crate::resources::DensityForm;
 use crate::simulation::Simulation;
+use crate::systems::density::DensityForm;
 use bevy_ecs::prelude::*;
 use glam::{DMat3, DVec3};
 
@@ -114,11 +114,11 @@ pub fn renormalised_gradients<D: Dim, K: Kernel>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::clock::Clock;
     use crate::components::{Density, HalfStep, Position};
     use crate::dim::D2;
-    use crate::resources::Clock;
+    use crate::neighbours::find_neighbours;
     use crate::systems::density::molteni_colagrossi2009::continuity_predict;
-    use crate::systems::neighbours::find_neighbours;
     use crate::testing::LatticeWorld;
     use bevy_ecs::system::RunSystemOnce;
     use glam::DVec2;

@@ -3,7 +3,7 @@
 //! wall particles count in the sum like fluid particles.
 //!
 //! [`molteni_colagrossi2009`]: the continuity equation with density diffusion, for
-//! free-surface scenes (opt-in, [`DensityForm::Continuity`](crate::resources::DensityForm)).
+//! free-surface scenes (opt-in, [`DensityForm::Continuity`](crate::systems::density::DensityForm)).
 //! [`antuono2010`]: the same with the renormalised density gradient in the diffusion, which
 //! keeps the hydrostatic state (delta-SPH).
 
@@ -17,7 +17,7 @@ use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::{NeighbourList, Scatter};
 use crate::output::RunMetadata;
 use crate::plugin::SphPlugin;
-use crate::resources::DensityForm;
+
 use crate::schedule::SphSystems;
 use crate::simd::{Lanes, ParticleLoop, ScatterLoop};
 use crate::simulation::Simulation;
@@ -162,12 +162,45 @@ pub fn summation_density<D: Dim>(
     }
 }
 
+/// How the density (and so the volume `V = m / rho`) of a fluid particle is obtained.
+#[derive(Resource, Copy, Clone, Debug, Default, PartialEq)]
+pub enum DensityForm {
+    /// Summation (II.13, II.16), the paper's form: `rho_i = m_i sum_j W_ij`. Exact energy
+    /// budget; at a free surface the missing neighbours lower `rho` (the kernel's truncated
+    /// support), so a free surface feels a spurious tension.
+    #[default]
+    Summation,
+    /// The continuity equation in the volume form consistent with II.19,
+    /// `drho_i/dt = -m_i sum_j F(r_ij) u_ij . r_ij` (the time derivative of II.13), plus the
+    /// density diffusion of Molteni & Colagrossi (2009),
+    /// `2 delta h c0 sum_j (rho_j - rho_i) F(r_ij) V_j` (kg/(m^n s)), which damps the
+    /// acoustic noise the continuity form lets grow. A free surface keeps `rho = rho0`.
+    /// `delta = 0` gives the bare continuity equation, whose energy budget closes like the
+    /// summation's up to the time-integration error.
+    Continuity {
+        /// Diffusion coefficient `delta` (dimensionless; 0.1 is usual).
+        delta: f64,
+    },
+}
+
+impl DensityForm {
+    /// Name, for metadata.
+    pub fn name(&self) -> String {
+        match self {
+            DensityForm::Summation => "summation (II.13)".into(),
+            DensityForm::Continuity { delta } => {
+                format!("continuity (time derivative of II.13), delta-SPH diffusion delta={delta}")
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::dim::{D2, D3};
     use crate::kernel::KernelKind;
-    use crate::systems::neighbours::find_neighbours;
+    use crate::neighbours::find_neighbours;
     use crate::testing::{LatticeWorld, rel_err};
     use bevy_ecs::system::RunSystemOnce;
 

@@ -23,18 +23,20 @@
 //! averaged (trapezoidal rule, second order); the diffusion is taken at the start, explicitly.
 
 use super::antuono2010::{RenormalisedDiffusion, renormalised_gradients};
+use crate::clock::Clock;
 use crate::components::{DenseIndex, Density, Fluid, HalfStep, Mass, Velocity, Volume, Wall};
 use crate::dim::{Dim, Vector};
-use crate::eos::Eos;
 use crate::error::{SphError, SphResult};
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
 use crate::output::RunMetadata;
 use crate::plugin::{Scene, SphPlugin};
-use crate::resources::{Clock, DensityForm, RunStatus};
+use crate::schedule::RunStatus;
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
 use crate::systems::decomposition::Halo;
+use crate::systems::density::DensityForm;
+use crate::systems::eos::Eos;
 use crate::systems::gather;
 use crate::systems::shifting::ParticleShifting;
 use crate::with_kernel;
@@ -231,7 +233,8 @@ pub fn continuity_density<D: Dim>(
 mod tests {
     use super::*;
     use crate::dim::D2;
-    use crate::systems::{density::summation_density, neighbours::find_neighbours};
+    use crate::neighbours::find_neighbours;
+    use crate::systems::density::summation_density;
     use crate::testing::LatticeWorld;
     use bevy_ecs::system::RunSystemOnce;
     use glam::DVec2;

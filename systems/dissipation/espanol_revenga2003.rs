@@ -16,7 +16,7 @@
 use super::{DissipationModel, validate_viscosities};
 use crate::dim::Vector;
 use crate::error::{SphError, SphResult};
-use crate::resources::Viscosity;
+use crate::systems::dissipation::Viscosity;
 use bevy_ecs::prelude::*;
 
 /// The III.55 model with shear viscosity `mu` and second viscosity `lambda` (Pa s).

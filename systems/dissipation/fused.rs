@@ -30,13 +30,13 @@ use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::{NeighbourList, Scatter};
 use crate::output::RunMetadata;
 use crate::plugin::SphPlugin;
-use crate::resources::WallBoundary;
 use crate::schedule::Slot;
 use crate::simd::{Lanes, ParticleLoop, ScatterLoop, map4};
 use crate::simulation::Simulation;
 use crate::systems::gather;
 use crate::systems::integrate::CHUNK;
 use crate::systems::pressure::pressure_force;
+use crate::systems::walls::WallBoundary;
 use crate::systems::walls::work::WallWork;
 use crate::with_kernel;
 use bevy_ecs::prelude::*;
@@ -46,7 +46,7 @@ use rayon::prelude::*;
 pub const METADATA_KEY: &str = "fused_pair_loops";
 
 /// Opt-out of the fusion: the scene keeps [`pressure_force`] and the dissipation system as
-/// two pair passes (the same results, about 15% slower per step: `examples/bench.rs`).
+/// two pair passes (the same results, about 15% slower per step: `examples/bench/`).
 #[derive(Resource, Copy, Clone, Debug, Default)]
 pub struct SeparatePairLoops;
 
@@ -425,8 +425,8 @@ pub fn pressure_and_dissipation<D: Dim, M: DissipationModel>(
 mod tests {
     use super::*;
     use crate::dim::{D2, D3};
+    use crate::domain::Domain;
     use crate::kernel::WendlandC2;
-    use crate::resources::Domain;
     use crate::systems::dissipation::MonaghanClearyGingold;
     use crate::testing::{SplitMix64, lattice, perturb};
 

@@ -10,8 +10,8 @@
 
 use super::DissipationModel;
 use crate::dim::Vector;
-use crate::resources::Viscosity;
 use crate::simd::Lanes;
+use crate::systems::dissipation::Viscosity;
 use bevy_ecs::prelude::*;
 
 /// The MCG model with shear viscosity `mu` (Pa s):

@@ -12,7 +12,7 @@
 
 use super::DissipationModel;
 use crate::dim::Vector;
-use crate::resources::Viscosity;
+use crate::systems::dissipation::Viscosity;
 use bevy_ecs::prelude::*;
 
 /// The Morris model with shear viscosity `mu` (Pa s): `Q_ij / (F V_i V_j) = -2 mu u_ij`.

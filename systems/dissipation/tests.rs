@@ -1,8 +1,9 @@
 use crate::components::*;
 use crate::dim::{D2, D3, Dim, Vector};
 
+use crate::neighbours::find_neighbours;
+use crate::systems::density::summation_density;
 use crate::systems::dissipation::PaperDissipation;
-use crate::systems::{density::summation_density, neighbours::find_neighbours};
 use crate::testing::{LatticeWorld, SplitMix64};
 use bevy_ecs::prelude::*;
 use bevy_ecs::system::RunSystemOnce;

@@ -15,7 +15,7 @@ use crate::dim::{Dim, Vector};
 use crate::error::{SphError, SphResult};
 use crate::output::RunMetadata;
 use crate::plugin::SphPlugin;
-use crate::resources::{EntropyForm, RunStatus};
+use crate::schedule::RunStatus;
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
 use crate::systems::dissipation::keep_viscous_force;
@@ -152,15 +152,39 @@ pub fn entropy_rate<D: Dim>(
     }
 }
 
+/// How viscous heating enters the entropy equation (II.12).
+#[derive(Resource, Copy, Clone, Debug, Default, PartialEq, Eq)]
+pub enum EntropyForm {
+    /// `m_i T_i ds_i/dt = sum_j` half of each pair's dissipation `-u_ij . Q_ij`
+    /// (`(n+2) mu sum_j F (u_ij.e_ij)^2 V_i V_j` for MCG). The default: it is invariant under a
+    /// Galilean boost and never negative for MCG and Morris, so every particle's entropy obeys
+    /// the second law in every frame; the total is the same as the paper's form.
+    #[default]
+    PairwiseSplit,
+    /// The paper's II.12, `m_i T_i ds_i/dt = -u_i . Q_i^V`: same total, but frame-dependent per
+    /// particle and may be negative.
+    Paper,
+}
+
+impl EntropyForm {
+    /// Lower-case name for metadata.
+    pub fn name(self) -> &'static str {
+        match self {
+            EntropyForm::PairwiseSplit => "pairwise_split",
+            EntropyForm::Paper => "paper",
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::dim::D2;
-    use crate::eos::Eos;
+    use crate::neighbours::find_neighbours;
     use crate::systems::density::summation_density;
     use crate::systems::dissipation::PaperDissipation;
+    use crate::systems::eos::Eos;
     use crate::systems::eos::equation_of_state;
-    use crate::systems::neighbours::find_neighbours;
     use crate::testing::{LatticeWorld, SplitMix64};
     use bevy_ecs::system::RunSystemOnce;
     use glam::DVec2;

@@ -168,7 +168,7 @@ pub fn corrected_pressure_force<D: Dim>(
     mut particles: PressureParticles<D>,
     walls: Query<(&DenseIndex, &Pressure, &Volume), (With<Wall>, Without<Fluid>)>,
     halo: Option<Res<crate::systems::decomposition::Halo>>,
-    mut status: ResMut<crate::resources::RunStatus>,
+    mut status: ResMut<crate::schedule::RunStatus>,
     mut scratch: Local<CorrectedPressureScratch<D>>,
 ) {
     let CorrectedPressureScratch {
@@ -202,7 +202,8 @@ mod tests {
     use super::*;
     use crate::components::{Force, Position};
     use crate::dim::D2;
-    use crate::systems::{density::summation_density, neighbours::find_neighbours};
+    use crate::neighbours::find_neighbours;
+    use crate::systems::density::summation_density;
     use crate::testing::LatticeWorld;
     use bevy_ecs::system::RunSystemOnce;
     use glam::DVec2;
@@ -323,7 +324,7 @@ mod tests {
         world.run_system_once(find_neighbours::<D2>).unwrap();
         world.run_system_once(summation_density::<D2>).unwrap();
         world
-            .run_system_once(crate::systems::eos::equation_of_state::<crate::eos::Eos>)
+            .run_system_once(crate::systems::eos::equation_of_state::<crate::systems::eos::Eos>)
             .unwrap();
         world
             .run_system_once(corrected_pressure_force::<D2>)

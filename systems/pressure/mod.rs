@@ -175,10 +175,9 @@ mod tests {
     use super::*;
     use crate::components::Position;
     use crate::dim::D2;
-    use crate::eos::Eos;
-    use crate::systems::{
-        density::summation_density, eos::equation_of_state, neighbours::find_neighbours,
-    };
+    use crate::neighbours::find_neighbours;
+    use crate::systems::eos::Eos;
+    use crate::systems::{density::summation_density, eos::equation_of_state};
     use crate::testing::LatticeWorld;
     use bevy_ecs::system::RunSystemOnce;
     use glam::{DVec2, DVec3};

@@ -20,17 +20,19 @@
 //! is not conservative: [`ShiftingWork`] records what it does (the shift's compression work
 //! to first order, and `dt sum_i u_i . f_A,i` of the extra stress).
 
+use crate::clock::Clock;
 use crate::components::{DenseIndex, Density, Fluid, Force, Mass, Position, Pressure, Velocity};
 use crate::components::{Volume, Wall};
 use crate::dim::{Dim, Vector};
+use crate::domain::Domain;
 use crate::error::{SphError, SphResult};
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
 use crate::output::RunMetadata;
 use crate::plugin::SphPlugin;
-use crate::resources::{Clock, DensityForm, Domain};
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
+use crate::systems::density::DensityForm;
 use crate::systems::gather;
 use crate::systems::shifting::ShiftingWork;
 use crate::systems::shifting::lind2012::{compression_work, owned_sum};
@@ -270,9 +272,10 @@ mod tests {
     use super::*;
     use crate::dim::D2;
     use crate::kernel::WendlandC2;
+    use crate::neighbours::find_neighbours;
+    use crate::systems::density::summation_density;
     use crate::systems::pressure::clear_forces;
     use crate::systems::shifting::lind2012::tests::density_spread;
-    use crate::systems::{density::summation_density, neighbours::find_neighbours};
     use crate::testing::LatticeWorld;
     use bevy_ecs::system::RunSystemOnce;
     use glam::DVec2;
@@ -418,7 +421,7 @@ mod tests {
         let result = Simulation::<D2>::builder()
             .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
             .kernel(crate::kernel::KernelKind::WendlandC2, 0.1)
-            .eos(crate::eos::WeaklyCompressible::linear(1.0, 10.0))
+            .eos(crate::systems::eos::WeaklyCompressible::linear(1.0, 10.0))
             .add_plugin(TransportVelocity {
                 background_pressure: -1.0,
                 extra_stress: true,

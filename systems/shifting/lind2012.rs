@@ -11,13 +11,15 @@
 //! particle positions: it breaks the exact momentum and energy conservation of the model,
 //! which is why it is opt-in.
 
+use crate::clock::Clock;
 use crate::components::{DenseIndex, Fluid, Mass, Position, Pressure, Velocity, Volume, Wall};
 use crate::dim::{Dim, Vector};
 use crate::distributed::{Ranks, ranks_of};
+use crate::domain::Domain;
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
-use crate::resources::DensityForm;
-use crate::resources::{Clock, Domain, RunStatus};
+use crate::schedule::RunStatus;
+use crate::systems::density::DensityForm;
 use crate::systems::gather;
 use crate::with_kernel;
 use bevy_ecs::prelude::*;
@@ -358,7 +360,8 @@ pub(crate) mod tests {
     use super::*;
     use crate::components::Density;
     use crate::dim::D2;
-    use crate::systems::{density::summation_density, neighbours::find_neighbours};
+    use crate::neighbours::find_neighbours;
+    use crate::systems::density::summation_density;
     use crate::testing::LatticeWorld;
     use bevy_ecs::system::RunSystemOnce;
     use glam::DVec2;
@@ -423,7 +426,7 @@ pub(crate) mod tests {
     /// `sum_i m_i (|u_i|^2 / 2 + e(rho_i))` after summation density (J).
     fn energy(world: &mut World) -> f64 {
         use crate::components::{Density, Entropy, Mass};
-        use crate::eos::Eos;
+        use crate::systems::eos::Eos;
         world.run_system_once(find_neighbours::<D2>).unwrap();
         world.run_system_once(summation_density::<D2>).unwrap();
         world

@@ -20,7 +20,7 @@
 //!   field). Both are zero on walls.
 //! - The continuity equation's terms of the same formulation have nothing to act on with
 //!   summation density (II.13), which follows the shifted positions by construction; with the
-//!   continuity form ([`DensityForm::Continuity`](crate::resources::DensityForm::Continuity))
+//!   continuity form ([`DensityForm::Continuity`](crate::systems::density::DensityForm::Continuity))
 //!   they are not added.
 //!
 //! Like [`TransportVelocity`](super::TransportVelocity), `du` is evaluated at the force
@@ -28,6 +28,7 @@
 //! particles are moved by [`transport_shift`] (the Shifting set), so nothing crosses a step
 //! boundary. [`ShiftingWork`] records the shift's compression work and `dt sum_i u_i . f_i`.
 
+use crate::clock::Clock;
 use crate::components::{DenseIndex, Density, Fluid, Force, Velocity, Volume, Wall};
 use crate::dim::{Dim, Vector};
 use crate::distributed::Ranks;
@@ -36,7 +37,7 @@ use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
 use crate::output::RunMetadata;
 use crate::plugin::SphPlugin;
-use crate::resources::{Clock, RunStatus};
+use crate::schedule::RunStatus;
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
 use crate::systems::gather;
@@ -259,9 +260,10 @@ mod tests {
     use super::*;
     use crate::components::Position;
     use crate::dim::D2;
+    use crate::neighbours::find_neighbours;
+    use crate::systems::density::summation_density;
     use crate::systems::pressure::clear_forces;
     use crate::systems::shifting::lind2012::tests::density_spread;
-    use crate::systems::{density::summation_density, neighbours::find_neighbours};
     use crate::testing::LatticeWorld;
     use bevy_ecs::system::RunSystemOnce;
     use glam::DVec2;
@@ -415,7 +417,7 @@ mod tests {
     fn negative_parameters_are_refused() {
         let err = Simulation::<D2>::builder()
             .kernel(crate::kernel::KernelKind::WendlandC2, 0.1)
-            .eos(crate::eos::WeaklyCompressible::linear(1.0, 10.0))
+            .eos(crate::systems::eos::WeaklyCompressible::linear(1.0, 10.0))
             .add_plugin(ConsistentShifting {
                 coefficient: -1.0,
                 ..Default::default()

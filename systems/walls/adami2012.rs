@@ -12,14 +12,16 @@
 //!
 //! A wall particle with no fluid neighbour keeps `p_w = 0` and shows its own velocity.
 
+use crate::clock::Clock;
 use crate::components::{
     DenseIndex, Density, Fluid, Ghost, Position, Pressure, SurfaceVelocity, Velocity, Wall,
     WallAcceleration, WallBody, WallSlipVelocity,
 };
 use crate::dim::{Dim, Vector};
+use crate::domain::Domain;
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
-use crate::resources::{BodyForce, Clock, Domain};
+use crate::systems::body_force::BodyForce;
 use crate::systems::gather;
 use crate::with_kernel;
 use bevy_ecs::prelude::*;
@@ -152,7 +154,7 @@ mod tests {
     use crate::components::{FluidParticle, WallParticle};
     use crate::dim::D2;
     use crate::kernel::KernelKind;
-    use crate::systems::neighbours::find_neighbours;
+    use crate::neighbours::find_neighbours;
     use crate::testing::insert_default_resources;
     use bevy_ecs::system::RunSystemOnce;
     use glam::DVec2;

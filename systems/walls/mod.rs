@@ -31,10 +31,11 @@ use crate::dim::Dim;
 use crate::error::SphResult;
 use crate::output::RunMetadata;
 use crate::plugin::SphPlugin;
-use crate::resources::WallBoundary;
+
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
 use crate::systems::decomposition::refresh_wall_ghosts;
+use bevy_ecs::prelude::Resource;
 
 /// The wall treatment of Adami, Hu & Adams (2012): the boundary as a resource,
 /// [`adami2012::move_walls`] in the Drift set (after the fluid's drift),
@@ -90,4 +91,36 @@ impl<D: Dim> SphPlugin<D> for WallBoundary {
             .add_system(SphSystems::Kick, work::accumulate_wall_work);
         Ok(())
     }
+}
+
+/// How wall particles act on the fluid's dissipation term.
+#[derive(Copy, Clone, Debug, Default, PartialEq, Eq)]
+pub enum WallSlip {
+    /// No-slip: the wall shows the fluid the mirrored velocity `2 u_w - u~_w` (Adami, Hu &
+    /// Adams 2012), so the fluid's velocity goes to `u_w` at the wall surface.
+    #[default]
+    NoSlip,
+    /// Free-slip: walls take no part in the dissipation term (no shear stress at the wall);
+    /// pressure still keeps the fluid out.
+    FreeSlip,
+}
+
+impl WallSlip {
+    /// Name, for metadata.
+    pub fn name(self) -> &'static str {
+        match self {
+            WallSlip::NoSlip => "no-slip",
+            WallSlip::FreeSlip => "free-slip",
+        }
+    }
+}
+
+/// The wall treatment of a scene with [`Wall`](crate::components::Wall) particles: the
+/// generalised wall boundary condition of Adami, Hu & Adams (2012), see `systems::walls`.
+#[derive(Resource, Copy, Clone, Debug, Default, PartialEq)]
+pub struct WallBoundary {
+    /// Velocity condition for the dissipation term.
+    pub slip: WallSlip,
+    /// What a fluid particle found inside a wall does to the run (default: an error).
+    pub penetration: crate::systems::walls::penetration::WallPenetration,
 }

@@ -43,14 +43,16 @@
 //! # Ok::<(), SphError>(())
 //! ```
 
+use crate::clock::Clock;
 use crate::components::{Fluid, Position, Velocity, Wall, WallAcceleration, WallBody};
 use crate::dim::{Dim, Vector};
+use crate::domain::Domain;
 use crate::error::{SphError, SphResult};
 use crate::output::{ParticleColumns, RunMetadata};
 use crate::plugin::{Scene, SphPlugin};
-use crate::resources::{Clock, Domain, WallBoundary};
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
+use crate::systems::walls::WallBoundary;
 use bevy_ecs::prelude::*;
 use glam::{DQuat, DVec3};
 use std::sync::Arc;

@@ -18,13 +18,15 @@
 //! those of its position before the correction for the rest of the step (it moved less than
 //! one wall spacing).
 
+use crate::clock::Clock;
 use crate::components::{
     DenseIndex, Fluid, HalfStep, ParticleId, Position, Velocity, Volume, Wall,
 };
 use crate::dim::{Dim, Vector};
+use crate::domain::Domain;
 use crate::error::SphError;
 use crate::neighbours::NeighbourList;
-use crate::resources::{Clock, Domain, RunStatus};
+use crate::schedule::RunStatus;
 use crate::systems::gather;
 use bevy_ecs::prelude::*;
 
@@ -192,7 +194,7 @@ pub fn find_exit<D: Dim>(
 /// after the neighbour search.
 pub fn wall_penetration<D: Dim>(
     clock: Res<Clock>,
-    boundary: Res<crate::resources::WallBoundary>,
+    boundary: Res<crate::systems::walls::WallBoundary>,
     domain: Res<Domain<D>>,
     mut list: ResMut<NeighbourList<D>>,
     mut count: ResMut<WallPenetrationCount>,
@@ -326,9 +328,9 @@ mod tests {
     use crate::components::{FluidParticle, WallParticle};
     use crate::dim::D2;
     use crate::kernel::{KernelKind, SmoothingKernel};
-    use crate::resources::WallBoundary;
+    use crate::neighbours::find_neighbours;
     use crate::scene::wall_layers;
-    use crate::systems::neighbours::find_neighbours;
+    use crate::systems::walls::WallBoundary;
     use crate::testing::insert_default_resources;
     use bevy_ecs::system::RunSystemOnce;
     use glam::DVec2;

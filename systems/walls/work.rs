@@ -17,7 +17,7 @@
 //! holds for the continuity form, whose rate is the time derivative of II.13. The dissipation
 //! of a wall pair heats the fluid in the wall's frame (see [`dissipation`](crate::systems::dissipation)),
 //! so its share is the friction power `P_f = sum_(i, w) Q_iw . u_w^s` with `u_w^s` the
-//! surface's velocity, zero at a fixed wall; with [`EntropyForm::Paper`](crate::resources::EntropyForm)
+//! surface's velocity, zero at a fixed wall; with [`EntropyForm::Paper`](crate::systems::entropy::EntropyForm)
 //! the heating is `-u_i . Q_i^V` and the wall pairs' share is zero.
 //!
 //! `W_walls` is the trapezoidal integral of `P_p + P_f` over the steps, second order like the
@@ -25,11 +25,11 @@
 //! `VALIDATION.md`. Not included: the density diffusion and particle shifting (not wall terms)
 //! and the corrections of [`WallPenetration::PushOut`](super::penetration::WallPenetration).
 
+use crate::clock::Clock;
 use crate::components::{DenseIndex, Fluid, Pressure, Velocity, Volume, Wall};
 use crate::dim::{Dim, Vector};
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
-use crate::resources::Clock;
 use crate::systems::gather;
 use crate::with_kernel;
 use bevy_ecs::prelude::*;
@@ -140,7 +140,7 @@ pub fn wall_pressure_power<D: Dim>(
 pub fn reduce_wall_power(
     ranks: Option<Res<crate::distributed::Ranks>>,
     mut work: ResMut<WallWork>,
-    mut status: ResMut<crate::resources::RunStatus>,
+    mut status: ResMut<crate::schedule::RunStatus>,
 ) {
     let Some(ranks) = crate::distributed::ranks_of(ranks.as_deref()) else {
         return;

@@ -667,7 +667,7 @@ fn half_pair_loops_give_the_full_lists_run_to_round_off() {
 }
 
 fn half_against_full(shifting: bool) {
-    use ecsph::systems::neighbours::PAIR_STORAGE_KEY;
+    use ecsph::neighbours::PAIR_STORAGE_KEY;
     let n = 48;
     let run = |half: bool, threads: usize| {
         ecsph::testing::on_threads(threads, false, || {

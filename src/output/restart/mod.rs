@@ -1,10 +1,10 @@
 //! Reading snapshots back: restart a run from a `particles/` file.
 
 use super::META_PREFIX;
+use crate::clock::{Clock, DtLimit};
 use crate::components::{Fluid, FluidParticle, Wall, WallParticle};
 use crate::dim::{Dim, Vector};
 use crate::error::{SphError, SphResult};
-use crate::resources::{Clock, DtLimit};
 use crate::state::ParticleState;
 use arrow_array::{Array, Float64Array, RecordBatch, StringArray, UInt64Array};
 use arrow_schema::DataType;

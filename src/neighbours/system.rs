@@ -2,15 +2,17 @@
 //! [`DenseIndex`] every step, or, with a Verlet skin ([`NeighbourSkin`]), when the particles
 //! have moved far enough since the last build.
 
+use crate::clock::Clock;
 use crate::components::{DenseIndex, Fluid, Ghost, ParticleId, Position, Wall};
 use crate::dim::{Dim, Vector};
 use crate::distributed::{Ranks, ranks_of};
+use crate::domain::Domain;
 use crate::error::{SphError, SphResult};
 use crate::kernel::SmoothingKernel;
 use crate::neighbours::{CHUNK, GridFrame, NeighbourList};
 use crate::output::RunMetadata;
 use crate::plugin::{Scene, SphPlugin};
-use crate::resources::{Clock, Domain, RunStatus};
+use crate::schedule::RunStatus;
 use crate::simulation::Simulation;
 use bevy_ecs::prelude::*;
 use rayon::prelude::*;

@@ -4,12 +4,16 @@
 //! the same on every vector unit), the lanes are added in lane order and the chunks in chunk
 //! order, so the sums do not depend on the thread count or the machine.
 
+mod log;
+pub use log::{Diagnostics, DiagnosticsLog};
+
+use crate::clock::Clock;
 use crate::components::{Density, Entropy, Fluid, Ghost, Mass, Position, Velocity, ViscousHeating};
 use crate::dim::{Dim, Vector};
 use crate::distributed::{Ranks, ranks_of};
-use crate::eos::{Eos, EquationOfState};
-use crate::resources::{BodyForce, Clock, Diagnostics, DiagnosticsLog};
 use crate::simd::Lanes;
+use crate::systems::body_force::BodyForce;
+use crate::systems::eos::{Eos, EquationOfState};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
 use rayon::prelude::*;
@@ -420,7 +424,7 @@ pub fn diagnostics<D: Dim>(
     mut diag: ResMut<Diagnostics>,
     mut log: ResMut<DiagnosticsLog>,
     ranks: Option<Res<Ranks>>,
-    mut status: ResMut<crate::resources::RunStatus>,
+    mut status: ResMut<crate::schedule::RunStatus>,
     particles: Query<
         (
             &Mass,

@@ -1,13 +1,15 @@
 //! Output: writes a particle snapshot and the pending diagnostics rows to Parquet when the
 //! [`ParquetOutput`] cadence says so (see [`crate::output`]).
 
+use crate::clock::Clock;
 use crate::dim::Dim;
 use crate::error::SphResult;
 use crate::output::{OutputConfig, ParquetOutput, RunMetadata};
 use crate::plugin::SphPlugin;
-use crate::resources::{Clock, DiagnosticsLog, RunStatus};
+use crate::schedule::RunStatus;
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
+use crate::systems::diagnostics::DiagnosticsLog;
 use bevy_ecs::prelude::*;
 
 /// Parquet output: opens the run directory (per its [`OnExisting`](crate::output::OnExisting)

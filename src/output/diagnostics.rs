@@ -1,0 +1,109 @@
+//! The `diagnostics/` table: its schema (each column with its SI unit) and one batch of rows.
+
+use crate::dim::Dim;
+use crate::systems::diagnostics::Diagnostics;
+use arrow_array::{ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
+use arrow_schema::{DataType, Field, Schema, SchemaRef};
+use bevy_ecs::prelude::*;
+use std::sync::Arc;
+
+/// A field with its SI unit in the field metadata under `unit` (as the particle columns).
+pub fn field_with_unit(name: &str, data_type: DataType, nullable: bool, unit: &str) -> Field {
+    let f = Field::new(name, data_type, nullable);
+    if unit.is_empty() {
+        f
+    } else {
+        f.with_metadata(std::collections::HashMap::from([(
+            "unit".to_string(),
+            unit.to_string(),
+        )]))
+    }
+}
+
+/// The schema of the `diagnostics/` table for dimension `D`, each field with its unit
+/// (energies relative to the EOS reference state, see [`Diagnostics::internal`]).
+pub fn diagnostics_schema<D: Dim>() -> SchemaRef {
+    let f64 = |name: &str, unit: &str| field_with_unit(name, DataType::Float64, false, unit);
+    let density = if D::N == 2 { "kg/m^2" } else { "kg/m^3" };
+    let mut fields = vec![
+        Field::new("step", DataType::UInt64, false),
+        f64("time", "s"),
+        f64("dt", "s"),
+        Field::new("dt_limit", DataType::Utf8, false),
+        f64("kinetic", "J"),
+        f64("internal", "J"),
+        f64("potential", "J"),
+        f64("total", "J"),
+    ];
+    for (k, c) in momentum_names::<D>().into_iter().enumerate() {
+        let unit = if k < D::N { "kg m/s" } else { "kg m^2/s" };
+        fields.push(f64(c, unit));
+    }
+    fields.push(f64("dissipation", "W"));
+    fields.push(f64("max_speed", "m/s"));
+    fields.push(f64("rho_min", density));
+    fields.push(f64("rho_max", density));
+    fields.push(Field::new("particles", DataType::UInt64, false));
+    fields.push(Field::new("inside_walls", DataType::UInt64, false));
+    fields.push(Field::new("wall_corrections", DataType::UInt64, false));
+    fields.push(f64("wall_depth_max", "m"));
+    fields.push(f64("wall_work", "J"));
+    Arc::new(Schema::new(fields))
+}
+
+/// Linear then angular momentum column names: `px, py, lz` in 2D, six columns in 3D.
+fn momentum_names<D: Dim>() -> Vec<&'static str> {
+    if D::N == 2 {
+        vec!["px", "py", "lz"]
+    } else {
+        vec!["px", "py", "pz", "lx", "ly", "lz"]
+    }
+}
+
+pub(super) fn diagnostics_batch<D: Dim>(
+    rows: &[Diagnostics],
+) -> Result<RecordBatch, arrow_schema::ArrowError> {
+    let f = |g: &dyn Fn(&Diagnostics) -> f64| -> ArrayRef {
+        Arc::new(rows.iter().map(g).collect::<Float64Array>())
+    };
+    let mut cols: Vec<ArrayRef> = vec![
+        Arc::new(rows.iter().map(|d| d.step).collect::<UInt64Array>()),
+        f(&|d| d.time),
+        f(&|d| d.dt),
+        Arc::new(
+            rows.iter()
+                .map(|d| Some(d.dt_limit.name()))
+                .collect::<StringArray>(),
+        ),
+        f(&|d| d.kinetic),
+        f(&|d| d.internal),
+        f(&|d| d.potential),
+        f(&|d| d.total),
+    ];
+    if D::N == 2 {
+        cols.push(f(&|d| d.momentum.x));
+        cols.push(f(&|d| d.momentum.y));
+        cols.push(f(&|d| d.angular_momentum.z));
+    } else {
+        for k in 0..3 {
+            cols.push(f(&|d| d.momentum[k]));
+        }
+        for k in 0..3 {
+            cols.push(f(&|d| d.angular_momentum[k]));
+        }
+    }
+    cols.push(f(&|d| d.dissipation));
+    cols.push(f(&|d| d.max_speed));
+    cols.push(f(&|d| d.min_density));
+    cols.push(f(&|d| d.max_density));
+    for g in [
+        |d: &Diagnostics| d.particles,
+        |d: &Diagnostics| d.inside_walls,
+        |d: &Diagnostics| d.wall_corrections,
+    ] {
+        cols.push(Arc::new(rows.iter().map(g).collect::<UInt64Array>()));
+    }
+    cols.push(f(&|d| d.wall_depth_max));
+    cols.push(f(&|d| d.wall_work));
+    RecordBatch::try_new(diagnostics_schema::<D>(), cols)
+}
