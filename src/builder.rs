@@ -33,7 +33,7 @@ use crate::systems::eos::EosPlugin;
 use crate::systems::eos::EquationOfState;
 use crate::systems::pressure::PressureForce;
 use crate::systems::shifting::ParticleShifting;
-use crate::systems::timestep::TimeStepping;
+use crate::systems::timestep::{PluginStepLimits, TimeStepping};
 use crate::systems::walls::WallBoundary;
 use bevy_ecs::prelude::Resource;
 use std::any::{Any, TypeId};
@@ -114,8 +114,10 @@ impl<D: Dim> SimulationBuilder<D> {
         self
     }
 
-    /// Removes the plugin of `family`, if any.
-    pub fn without_family(mut self, family: &str) -> Self {
+    /// Removes the plugin of the family `F` names (e.g.
+    /// [`ShiftingFamily`](crate::systems::shifting::ShiftingFamily)), if any.
+    pub fn without_family<F: ?Sized + 'static>(mut self) -> Self {
+        let family = crate::plugin::Family::of::<F>();
         self.plugins.retain(|p| p.family() != Some(family));
         self
     }
@@ -233,7 +235,7 @@ impl<D: Dim> SimulationBuilder<D> {
         self.time_stepping.validate()?;
         self.domain.validate(self.kernel.radius())?;
         let scene = self.scene();
-        if scene.family("eos").is_none() {
+        if scene.family::<crate::systems::eos::EosFamily>().is_none() {
             return Err(SphError::InvalidParameter {
                 name: "eos",
                 value: f64::NAN,
@@ -282,6 +284,14 @@ impl<D: Dim> SimulationBuilder<D> {
         m.set("walls", "none");
         m.set("shifting", "none");
         m.set("plugins", self.plugin_names().join(", "));
+        let limits: Vec<&str> = self
+            .plugins
+            .iter()
+            .flat_map(|p| p.time_step_limits().iter().copied())
+            .collect();
+        if !limits.is_empty() {
+            m.set("time_step_limits_added", limits.join(", "));
+        }
         for p in &self.plugins {
             p.describe(&mut m);
         }
@@ -326,6 +336,13 @@ impl<D: Dim> SimulationBuilder<D> {
         world.insert_resource(EnergyInvariant(
             self.plugins.iter().all(|p| p.conserves_energy()),
         ));
+        let mut limits = PluginStepLimits::default();
+        for p in &self.plugins {
+            for &name in p.time_step_limits() {
+                limits.register(name)?;
+            }
+        }
+        world.insert_resource(limits);
         for p in &self.plugins {
             p.build(&mut sim)?;
         }

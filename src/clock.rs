@@ -35,6 +35,9 @@ pub enum DtLimit {
     Maximum,
     /// A fixed step set by the user.
     Fixed,
+    /// A limit a plugin added, by the name it registered
+    /// ([`SphPlugin::time_step_limits`](crate::plugin::SphPlugin::time_step_limits)).
+    Plugin(&'static str),
 }
 
 impl DtLimit {
@@ -47,10 +50,12 @@ impl DtLimit {
             DtLimit::Force => "force",
             DtLimit::Maximum => "maximum",
             DtLimit::Fixed => "fixed",
+            DtLimit::Plugin(name) => name,
         }
     }
 
-    /// Parses [`DtLimit::name`].
+    /// Parses [`DtLimit::name`] of a built-in limit (a plugin's:
+    /// [`PluginStepLimits::limit`](crate::systems::timestep::PluginStepLimits::limit)).
     pub fn from_name(name: &str) -> Option<Self> {
         [
             DtLimit::None,

@@ -160,6 +160,17 @@ pub enum SphError {
         /// Axis (0 = x).
         axis: usize,
     },
+    /// Two plugins of a scene that cannot run together (one cannot read the neighbour list
+    /// the other makes, for instance).
+    #[error("{plugin} cannot run with {other}: {reason}")]
+    Incompatible {
+        /// The plugin that refuses.
+        plugin: &'static str,
+        /// The plugin it refuses.
+        other: &'static str,
+        /// Why, and what would work.
+        reason: String,
+    },
     /// The schedule could not be built (for example an ambiguity between systems).
     #[error("the schedule could not be built: {0}")]
     Schedule(String),

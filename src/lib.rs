@@ -46,7 +46,7 @@ pub mod prelude {
     pub use crate::output::{
         Codec, Every, OnExisting, OutputConfig, ParticleColumns, RunMetadata, VtkFormat,
     };
-    pub use crate::plugin::{Scene, SphPlugin, SphScheme};
+    pub use crate::plugin::{Family, PairLists, Scene, SphPlugin, SphScheme};
     pub use crate::schedule::{RunStatus, healthy};
     pub use crate::schedule::{SphStep, SphSystems};
     pub use crate::schemes::Colagrossi2017;
@@ -84,8 +84,8 @@ pub mod prelude {
         ConsistentShifting, ParticleShifting, ShiftingWork, TransportVelocity,
     };
     pub use crate::systems::stop::StopOnSignals;
-    pub use crate::systems::timestep::TimeStepping;
     pub use crate::systems::timestep::time_step;
+    pub use crate::systems::timestep::{PluginStepLimits, TimeStepping};
     pub use crate::systems::walls::motion::{
         HarmonicRotation, HarmonicTranslation, PrescribedMotion, RigidState, SteadyRotation,
         WallMotion,

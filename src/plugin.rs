@@ -21,7 +21,7 @@ use crate::kernel::SmoothingKernel;
 use crate::output::{ParticleColumns, RunMetadata};
 use crate::simulation::Simulation;
 use crate::systems::timestep::TimeStepping;
-use std::any::Any;
+use std::any::{Any, TypeId};
 
 /// A capability of a scene: parameters, resources, systems and columns, added as one unit.
 ///
@@ -69,9 +69,21 @@ pub trait SphPlugin<D: Dim>: Any + Send + Sync {
 
     /// The family this plugin belongs to when a scene may hold at most one of that family
     /// (one equation of state, one density form, one dissipation model); `None` (the default)
-    /// when any number may be combined (user forces, probes).
-    fn family(&self) -> Option<&'static str> {
+    /// when any number may be combined (user forces, probes). A user's family is a marker
+    /// type of their own: `Some(Family::of::<MyFamily>())`.
+    fn family(&self) -> Option<Family> {
         None
+    }
+
+    /// What the plugin's systems can read of the neighbour list: a list that stores each pair
+    /// once ([`HalfPairLoops`](crate::neighbours::HalfPairLoops)) and a list built wider than
+    /// the kernel support ([`NeighbourSkin`](crate::neighbours::NeighbourSkin)). Those two
+    /// plugins refuse, with [`SphError::Incompatible`](crate::error::SphError::Incompatible),
+    /// a scene holding a plugin that cannot. Default: [`PairLists::ANY`], right for a plugin
+    /// with no pair system (a body force, a probe); a plugin whose systems loop over pairs
+    /// states what they support.
+    fn pair_lists(&self, _scene: &Scene<'_, D>) -> PairLists {
+        PairLists::ANY
     }
 
     /// Checks the plugin's parameters against the scene before anything is built.
@@ -85,6 +97,14 @@ pub trait SphPlugin<D: Dim>: Any + Send + Sync {
     /// is then off for the scene, which the run metadata states.
     fn conserves_energy(&self) -> bool {
         true
+    }
+
+    /// The names of the time-step limits the plugin's systems propose each step
+    /// ([`PluginStepLimits::propose`](crate::systems::timestep::PluginStepLimits::propose)),
+    /// registered when the scene is built: the step is then the smallest of the built-in
+    /// limits and these. Default: none.
+    fn time_step_limits(&self) -> &'static [&'static str] {
+        &[]
     }
 
     /// Writes what the plugin is and its parameters into the run metadata (one key each).
@@ -101,6 +121,102 @@ pub trait SphPlugin<D: Dim>: Any + Send + Sync {
     /// ([`crate::systems::dissipation::fused`]). Default: nothing.
     fn finish(&self, _sim: &mut Simulation<D>) -> SphResult<()> {
         Ok(())
+    }
+}
+
+/// A family of plugins of which a scene holds at most one ([`SphPlugin::family`]), named by a
+/// marker type of the module that owns the family (e.g.
+/// [`DissipationFamily`](crate::systems::dissipation::DissipationFamily)); a user's family is
+/// a type of their own crate.
+///
+/// ```
+/// use ecsph::plugin::Family;
+/// use ecsph::systems::dissipation::DissipationFamily;
+/// enum MyForces {}
+/// assert_eq!(Family::of::<MyForces>().name(), "MyForces");
+/// assert_ne!(Family::of::<MyForces>(), Family::of::<DissipationFamily>());
+/// ```
+#[derive(Copy, Clone, Debug)]
+pub struct Family {
+    id: TypeId,
+    name: &'static str,
+}
+
+impl Family {
+    /// The family named by the marker type `F`.
+    pub fn of<F: ?Sized + 'static>() -> Self {
+        let full = std::any::type_name::<F>();
+        Self {
+            id: TypeId::of::<F>(),
+            name: full.rsplit("::").next().unwrap_or(full),
+        }
+    }
+
+    /// The marker type's name, for messages.
+    pub fn name(self) -> &'static str {
+        self.name
+    }
+}
+
+impl PartialEq for Family {
+    fn eq(&self, other: &Self) -> bool {
+        self.id == other.id
+    }
+}
+
+impl Eq for Family {}
+
+impl std::hash::Hash for Family {
+    fn hash<H: std::hash::Hasher>(&self, state: &mut H) {
+        self.id.hash(state);
+    }
+}
+
+/// What a plugin's pair systems can read of the neighbour list ([`SphPlugin::pair_lists`]).
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+pub struct PairLists {
+    /// Each unordered pair stored once ([`NeighbourList::rebuild_half`]): the systems add
+    /// each pair's terms to both particles
+    /// ([`NeighbourList::par_scatter_lanes`]).
+    ///
+    /// [`NeighbourList::rebuild_half`]: crate::neighbours::NeighbourList::rebuild_half
+    /// [`NeighbourList::par_scatter_lanes`]: crate::neighbours::NeighbourList::par_scatter_lanes
+    pub half: bool,
+    /// A list built with a radius above the kernel support and kept over several steps
+    /// ([`NeighbourList::refresh`](crate::neighbours::NeighbourList::refresh)): the systems
+    /// neither size anything by the list's radius nor assume that every listed pair is
+    /// within the support.
+    pub skin: bool,
+    /// Why the plugin cannot read what it refuses, for the error that names it (empty when
+    /// it reads any list).
+    pub why: &'static str,
+}
+
+impl PairLists {
+    /// Any list: a plugin without pair systems, or one whose pair systems have half-list forms
+    /// and read only what the kernel weighs.
+    pub const ANY: Self = Self {
+        half: true,
+        skin: true,
+        why: "",
+    };
+    /// Full lists (each pair from both sides), with or without a skin.
+    pub const FULL: Self = Self {
+        half: false,
+        skin: true,
+        why: "",
+    };
+    /// Full lists built with the kernel support exactly (walls, a domain decomposition: their
+    /// layers and exchanges are sized by it).
+    pub const FULL_EXACT: Self = Self {
+        half: false,
+        skin: false,
+        why: "",
+    };
+
+    /// These lists, refused for `why`.
+    pub const fn because(self, why: &'static str) -> Self {
+        Self { why, ..self }
     }
 }
 
@@ -132,12 +248,18 @@ impl<D: Dim> Scene<'_, D> {
             .find_map(|p| (p.as_ref() as &dyn Any).downcast_ref::<P>())
     }
 
-    /// The scene's plugin of `family`, if it has one.
-    pub fn family(&self, family: &str) -> Option<&dyn SphPlugin<D>> {
+    /// The scene's plugin of the family `F` names, if it has one.
+    pub fn family<F: ?Sized + 'static>(&self) -> Option<&dyn SphPlugin<D>> {
+        let family = Family::of::<F>();
         self.plugins
             .iter()
             .find(|p| p.family() == Some(family))
             .map(|p| p.as_ref())
+    }
+
+    /// The scene's plugins, in build order.
+    pub fn plugins(&self) -> impl Iterator<Item = &dyn SphPlugin<D>> {
+        self.plugins.iter().map(|p| p.as_ref())
     }
 
     /// The names of the scene's plugins, in build order.

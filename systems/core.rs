@@ -10,7 +10,7 @@ use crate::dim::Dim;
 use crate::error::SphResult;
 use crate::neighbours::{self, NeighbourList};
 use crate::output::{ParticleColumns, RunMetadata};
-use crate::plugin::SphPlugin;
+use crate::plugin::{Family, SphPlugin};
 use crate::schedule::RunStatus;
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
@@ -29,8 +29,8 @@ impl<D: Dim> SphPlugin<D> for Core {
     fn name(&self) -> &'static str {
         "core"
     }
-    fn family(&self) -> Option<&'static str> {
-        Some("core")
+    fn family(&self) -> Option<Family> {
+        Some(Family::of::<CoreFamily>())
     }
     fn describe(&self, m: &mut RunMetadata) {
         m.set(
@@ -74,3 +74,7 @@ pub fn register_particle_columns<D: Dim>(cols: &mut ParticleColumns) {
     cols.add_f64::<Temperature>("T", "K", |c| c.0);
     cols.add_kind();
 }
+
+/// The core family (a scene holds at most one plugin of it): the marker of
+/// [`Family::of`](crate::plugin::Family::of).
+pub enum CoreFamily {}

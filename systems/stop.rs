@@ -3,7 +3,7 @@
 
 use crate::dim::Dim;
 use crate::error::SphResult;
-use crate::plugin::SphPlugin;
+use crate::plugin::{Family, SphPlugin};
 use crate::simulation::Simulation;
 use crate::stop::StopRequest;
 
@@ -12,8 +12,8 @@ impl<D: Dim> SphPlugin<D> for StopRequest {
     fn name(&self) -> &'static str {
         "stop request"
     }
-    fn family(&self) -> Option<&'static str> {
-        Some("stop")
+    fn family(&self) -> Option<Family> {
+        Some(Family::of::<StopFamily>())
     }
     fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
         sim.world_mut().insert_resource(self.clone());
@@ -30,11 +30,15 @@ impl<D: Dim> SphPlugin<D> for StopOnSignals {
     fn name(&self) -> &'static str {
         "stop on signals"
     }
-    fn family(&self) -> Option<&'static str> {
-        Some("stop")
+    fn family(&self) -> Option<Family> {
+        Some(Family::of::<StopFamily>())
     }
     fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
         sim.world_mut().insert_resource(StopRequest::on_signals()?);
         Ok(())
     }
 }
+
+/// The stop family (a scene holds at most one plugin of it): the marker of
+/// [`Family::of`](crate::plugin::Family::of).
+pub enum StopFamily {}

@@ -29,14 +29,16 @@ pub const PAIR_STORAGE_KEY: &str = "pair_storage";
 /// pair forces are antisymmetric to the last bit. Measured speed: `BENCHMARKS.md`, "Round
 /// five".
 ///
-/// For the scenes those passes make up: summation density, the built-in pressure force and
-/// one dissipation model in the fused pass (the default), optionally the Fickian particle
-/// shifting ([`ParticleShifting`](crate::systems::shifting::ParticleShifting), whose three
-/// pair sums have half forms too), without walls, the other shifting methods, the
-/// fourth-moment correction or a domain decomposition; its
-/// [`validate`](SphPlugin::validate) refuses any other scene. A user's pair system that reads
-/// the list through [`NeighbourList::par_compute`] or
-/// [`par_compute_lanes`](NeighbourList::par_compute_lanes) panics on a half list, naming it.
+/// Each plugin states whether its pair systems have half-list forms
+/// ([`SphPlugin::pair_lists`]); [`validate`](SphPlugin::validate) refuses a scene with one
+/// that has not, with [`SphError::Incompatible`] naming it and why. The built-in passes with
+/// half forms: summation density, the built-in pressure force and one dissipation model in
+/// the fused pass (the default), and the Fickian particle shifting
+/// ([`ParticleShifting`](crate::systems::shifting::ParticleShifting)); walls, the other
+/// shifting methods, the continuity density, the fourth-moment correction and a domain
+/// decomposition read full lists. A user's pair system added without a plugin that says so,
+/// and that reads the list through [`NeighbourList::par_compute`] or
+/// [`par_compute_lanes`](NeighbourList::par_compute_lanes), panics on a half list, naming it.
 #[derive(Copy, Clone, Debug, Default)]
 pub struct HalfPairLoops;
 
@@ -48,37 +50,18 @@ impl<D: Dim> SphPlugin<D> for HalfPairLoops {
         m.set(PAIR_STORAGE_KEY, "half");
     }
     fn validate(&self, scene: &Scene<'_, D>) -> SphResult<()> {
-        use crate::systems::density::SummationDensity;
-        use crate::systems::dissipation::fused::SeparatePairLoops;
-        use crate::systems::pressure::PressureForce;
-        use crate::systems::shifting::ParticleShifting;
-        let refuse = |what: String| {
-            Err(SphError::Schedule(format!(
-                "HalfPairLoops: {what}; its half-list passes are summation density and the \
-                 fused pressure and dissipation pass without walls, and the Fickian shifting \
-                 (Lind et al. 2012)"
-            )))
-        };
-        if scene.plugin::<SummationDensity>().is_none() {
-            return refuse("the scene's density is not summation density".into());
-        }
-        if scene.plugin::<PressureForce>().is_none() {
-            return refuse("the scene's pressure force is not the built-in one (II.19)".into());
-        }
-        if scene.plugin::<SeparatePairLoops>().is_some() {
-            return refuse("the scene asks for separate pair loops".into());
-        }
-        if scene.family("dissipation").is_none() {
-            return refuse("the scene has no dissipation model".into());
-        }
-        for family in ["walls", "shifting", "decomposition"] {
-            if let Some(p) = scene.family(family) {
-                // The Fickian shifting's pair sums have half-list forms; the other shifting
-                // methods' do not.
-                if family == "shifting" && scene.plugin::<ParticleShifting>().is_some() {
-                    continue;
-                }
-                return refuse(format!("the scene has {} ({family})", p.name()));
+        for p in scene.plugins() {
+            let lists = p.pair_lists(scene);
+            if !lists.half {
+                return Err(SphError::Incompatible {
+                    plugin: "HalfPairLoops",
+                    other: p.name(),
+                    reason: format!(
+                        "it reads full neighbour lists only ({}); leave HalfPairLoops out of \
+                         this scene",
+                        lists.why
+                    ),
+                });
             }
         }
         Ok(())
@@ -87,21 +70,6 @@ impl<D: Dim> SphPlugin<D> for HalfPairLoops {
         sim.world_mut()
             .resource_mut::<NeighbourList<D>>()
             .set_half(true);
-        Ok(())
-    }
-    fn finish(&self, sim: &mut Simulation<D>) -> SphResult<()> {
-        // The fourth-moment correction shares the dissipation family's name with the plain
-        // model; its resource tells them apart.
-        if sim
-            .world()
-            .contains_resource::<crate::systems::dissipation::FourthMomentCorrection<D>>()
-        {
-            return Err(SphError::Schedule(
-                "HalfPairLoops: the scene has the fourth-moment correction, whose weighted pairs \
-                 have no half-list pass"
-                    .into(),
-            ));
-        }
         Ok(())
     }
 }
@@ -152,12 +120,18 @@ impl<D: Dim> SphPlugin<D> for NeighbourSkin {
                 reason: "must be in (0, 1] (a fraction of the kernel support)",
             });
         }
-        for family in ["walls", "decomposition"] {
-            if let Some(p) = scene.family(family) {
-                return Err(SphError::Schedule(format!(
-                    "NeighbourSkin: the scene has {} ({family}), whose lists and exchanges are                      sized by the kernel support; the skin covers fluid-only scenes",
-                    p.name()
-                )));
+        for p in scene.plugins() {
+            let lists = p.pair_lists(scene);
+            if !lists.skin {
+                return Err(SphError::Incompatible {
+                    plugin: "NeighbourSkin",
+                    other: p.name(),
+                    reason: format!(
+                        "it needs lists built with the kernel support exactly ({}); leave \
+                         NeighbourSkin out of this scene",
+                        lists.why
+                    ),
+                });
             }
         }
         Ok(())

@@ -661,5 +661,9 @@ impl ParquetOutput {
     }
 }
 
+/// The output family (a scene holds at most one plugin of it): the marker of
+/// [`Family::of`](crate::plugin::Family::of).
+pub enum OutputFamily {}
+
 #[cfg(test)]
 mod tests;

@@ -5,7 +5,7 @@ use crate::clock::Clock;
 use crate::dim::Dim;
 use crate::error::SphResult;
 use crate::output::{OutputConfig, ParquetOutput, RunMetadata};
-use crate::plugin::SphPlugin;
+use crate::plugin::{Family, SphPlugin};
 use crate::schedule::RunStatus;
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
@@ -18,8 +18,8 @@ impl<D: Dim> SphPlugin<D> for OutputConfig {
     fn name(&self) -> &'static str {
         "parquet_output"
     }
-    fn family(&self) -> Option<&'static str> {
-        Some("output")
+    fn family(&self) -> Option<Family> {
+        Some(Family::of::<crate::output::OutputFamily>())
     }
     fn describe(&self, m: &mut RunMetadata) {
         m.set("codec", self.codec.name());

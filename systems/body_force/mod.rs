@@ -5,7 +5,7 @@ use crate::components::{Fluid, Force, Mass};
 use crate::dim::{Dim, Vector};
 use crate::error::{SphError, SphResult};
 use crate::output::RunMetadata;
-use crate::plugin::{Scene, SphPlugin};
+use crate::plugin::{Family, Scene, SphPlugin};
 
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
@@ -18,8 +18,8 @@ impl<D: Dim> SphPlugin<D> for BodyForce<D> {
     fn name(&self) -> &'static str {
         "body_force"
     }
-    fn family(&self) -> Option<&'static str> {
-        Some("body_force")
+    fn family(&self) -> Option<Family> {
+        Some(Family::of::<BodyForceFamily>())
     }
     fn validate(&self, _scene: &Scene<'_, D>) -> SphResult<()> {
         if !self.0.is_finite() {
@@ -57,6 +57,10 @@ pub fn body_force<D: Dim>(
 /// `U(r) = -f . r` (II.7).
 #[derive(Resource, Copy, Clone, Debug, Default, PartialEq)]
 pub struct BodyForce<D: Dim>(pub D::Vector);
+
+/// The body-force family (a scene holds at most one plugin of it): the marker of
+/// [`Family::of`](crate::plugin::Family::of).
+pub enum BodyForceFamily {}
 
 #[cfg(test)]
 mod tests {

@@ -17,7 +17,7 @@ use crate::components::*;
 use crate::dim::{Dim, Vector};
 use crate::error::{SphError, SphResult};
 use crate::output::RunMetadata;
-use crate::plugin::SphPlugin;
+use crate::plugin::{Family, SphPlugin};
 use crate::schedule::RunStatus;
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
@@ -61,8 +61,8 @@ impl<D: Dim> SphPlugin<D> for StabilityChecks {
     fn name(&self) -> &'static str {
         "stability_checks"
     }
-    fn family(&self) -> Option<&'static str> {
-        Some("checks")
+    fn family(&self) -> Option<Family> {
+        Some(Family::of::<ChecksFamily>())
     }
     fn describe(&self, m: &mut RunMetadata) {
         m.set(
@@ -278,3 +278,7 @@ impl Default for EnergyInvariant {
         Self(true)
     }
 }
+
+/// The stability-check family (a scene holds at most one plugin of it): the marker of
+/// [`Family::of`](crate::plugin::Family::of).
+pub enum ChecksFamily {}

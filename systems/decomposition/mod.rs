@@ -90,7 +90,7 @@ use crate::dim::Dim;
 use crate::distributed::Ranks;
 use crate::error::{SphError, SphResult};
 use crate::output::RunMetadata;
-use crate::plugin::{Scene, SphPlugin};
+use crate::plugin::{Family, PairLists, Scene, SphPlugin};
 use crate::schedule::SphSystems;
 use crate::schedule::healthy;
 use crate::simulation::Simulation;
@@ -316,8 +316,11 @@ impl<D: Dim> SphPlugin<D> for DomainDecomposition {
     fn name(&self) -> &'static str {
         "domain_decomposition"
     }
-    fn family(&self) -> Option<&'static str> {
-        Some("decomposition")
+    fn pair_lists(&self, _scene: &Scene<'_, D>) -> PairLists {
+        PairLists::FULL_EXACT.because("the halo is one support deep")
+    }
+    fn family(&self) -> Option<Family> {
+        Some(Family::of::<DecompositionFamily>())
     }
     fn validate(&self, _scene: &Scene<'_, D>) -> SphResult<()> {
         if let Partitioning::Slabs(Some(a)) = self.partitioning
@@ -473,3 +476,7 @@ impl Decomposition {
         self.partition.owner(x)
     }
 }
+
+/// The domain-decomposition family (a scene holds at most one plugin of it): the marker of
+/// [`Family::of`](crate::plugin::Family::of).
+pub enum DecompositionFamily {}

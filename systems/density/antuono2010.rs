@@ -23,7 +23,7 @@ use crate::error::SphResult;
 use crate::kernel::{Kernel, KernelEval};
 use crate::neighbours::NeighbourList;
 use crate::output::RunMetadata;
-use crate::plugin::{Scene, SphPlugin};
+use crate::plugin::{Family, PairLists, Scene, SphPlugin};
 use crate::simulation::Simulation;
 use crate::systems::density::DensityForm;
 use bevy_ecs::prelude::*;
@@ -46,8 +46,11 @@ impl<D: Dim> SphPlugin<D> for Antuono2010 {
     fn name(&self) -> &'static str {
         "continuity_density_antuono2010"
     }
-    fn family(&self) -> Option<&'static str> {
-        Some("density")
+    fn pair_lists(&self, _scene: &Scene<'_, D>) -> PairLists {
+        PairLists::FULL.because("the renormalised gradient has a full-list pass")
+    }
+    fn family(&self) -> Option<Family> {
+        Some(Family::of::<crate::systems::density::DensityFamily>())
     }
     fn validate(&self, scene: &Scene<'_, D>) -> SphResult<()> {
         <ContinuityDensity as SphPlugin<D>>::validate(

@@ -16,7 +16,7 @@ use crate::error::SphResult;
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::{NeighbourList, Scatter};
 use crate::output::RunMetadata;
-use crate::plugin::SphPlugin;
+use crate::plugin::{Family, SphPlugin};
 
 use crate::schedule::SphSystems;
 use crate::simd::{Lanes, ParticleLoop, ScatterLoop};
@@ -35,8 +35,8 @@ impl<D: Dim> SphPlugin<D> for SummationDensity {
     fn name(&self) -> &'static str {
         "summation_density"
     }
-    fn family(&self) -> Option<&'static str> {
-        Some("density")
+    fn family(&self) -> Option<Family> {
+        Some(Family::of::<DensityFamily>())
     }
     fn describe(&self, m: &mut RunMetadata) {
         m.set("density", DensityForm::Summation.name());
@@ -194,6 +194,10 @@ impl DensityForm {
         }
     }
 }
+
+/// The density-form family (a scene holds at most one plugin of it): the marker of
+/// [`Family::of`](crate::plugin::Family::of).
+pub enum DensityFamily {}
 
 #[cfg(test)]
 mod tests {

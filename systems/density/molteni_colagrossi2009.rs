@@ -30,7 +30,7 @@ use crate::error::{SphError, SphResult};
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
 use crate::output::RunMetadata;
-use crate::plugin::{Scene, SphPlugin};
+use crate::plugin::{Family, PairLists, Scene, SphPlugin};
 use crate::schedule::RunStatus;
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
@@ -54,8 +54,11 @@ impl<D: Dim> SphPlugin<D> for ContinuityDensity {
     fn name(&self) -> &'static str {
         "continuity_density"
     }
-    fn family(&self) -> Option<&'static str> {
-        Some("density")
+    fn pair_lists(&self, _scene: &Scene<'_, D>) -> PairLists {
+        PairLists::FULL.because("the continuity rate and its diffusion have full-list passes")
+    }
+    fn family(&self) -> Option<Family> {
+        Some(Family::of::<crate::systems::density::DensityFamily>())
     }
     fn validate(&self, scene: &Scene<'_, D>) -> SphResult<()> {
         if !(self.delta.is_finite() && self.delta >= 0.0) {

@@ -51,7 +51,7 @@ use crate::error::SphResult;
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
 use crate::output::{ParticleColumns, RunMetadata};
-use crate::plugin::{Scene, SphPlugin};
+use crate::plugin::{Family, PairLists, Scene, SphPlugin};
 use crate::schedule::RunStatus;
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
@@ -476,8 +476,12 @@ impl<D: Dim, M: DissipationModel> SphPlugin<D> for FourthMomentCorrected<M> {
     fn name(&self) -> &'static str {
         self.0.name()
     }
-    fn family(&self) -> Option<&'static str> {
-        Some("dissipation")
+    fn pair_lists(&self, _scene: &Scene<'_, D>) -> PairLists {
+        PairLists::FULL
+            .because("the fourth-moment correction's weighted pairs have a full-list pass only")
+    }
+    fn family(&self) -> Option<Family> {
+        Some(Family::of::<crate::systems::dissipation::DissipationFamily>())
     }
     fn validate(&self, scene: &Scene<'_, D>) -> SphResult<()> {
         SphPlugin::<D>::validate(&DissipationPlugin(self.0), scene)

@@ -29,7 +29,7 @@ use crate::error::SphResult;
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::{NeighbourList, Scatter};
 use crate::output::RunMetadata;
-use crate::plugin::SphPlugin;
+use crate::plugin::{PairLists, Scene, SphPlugin};
 use crate::schedule::Slot;
 use crate::simd::{Lanes, ParticleLoop, ScatterLoop, map4};
 use crate::simulation::Simulation;
@@ -53,6 +53,9 @@ pub struct SeparatePairLoops;
 impl<D: Dim> SphPlugin<D> for SeparatePairLoops {
     fn name(&self) -> &'static str {
         "separate_pair_loops"
+    }
+    fn pair_lists(&self, _scene: &Scene<'_, D>) -> PairLists {
+        PairLists::FULL.because("the separate pressure and dissipation passes read full lists")
     }
     fn describe(&self, m: &mut RunMetadata) {
         m.set(METADATA_KEY, "no");

@@ -43,7 +43,7 @@ use crate::error::{SphError, SphResult};
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
 use crate::output::{ParticleColumns, RunMetadata};
-use crate::plugin::{Scene, SphPlugin};
+use crate::plugin::{Family, Scene, SphPlugin};
 use crate::schedule::SphSystems;
 use crate::simd::Lanes;
 use crate::simulation::Simulation;
@@ -132,8 +132,8 @@ impl<D: Dim, M: DissipationModel> SphPlugin<D> for DissipationPlugin<M> {
     fn name(&self) -> &'static str {
         self.0.name()
     }
-    fn family(&self) -> Option<&'static str> {
-        Some("dissipation")
+    fn family(&self) -> Option<Family> {
+        Some(Family::of::<DissipationFamily>())
     }
     fn validate(&self, _scene: &Scene<'_, D>) -> SphResult<()> {
         self.0.validate(D::N)
@@ -558,6 +558,10 @@ impl Viscosity {
         self.lambda + 2.0 * self.mu / D::N as f64
     }
 }
+
+/// The dissipation-model family (a scene holds at most one plugin of it): the marker of
+/// [`Family::of`](crate::plugin::Family::of).
+pub enum DissipationFamily {}
 
 #[cfg(test)]
 mod tests;

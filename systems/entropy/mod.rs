@@ -14,7 +14,7 @@ use crate::components::{
 use crate::dim::{Dim, Vector};
 use crate::error::{SphError, SphResult};
 use crate::output::RunMetadata;
-use crate::plugin::SphPlugin;
+use crate::plugin::{Family, SphPlugin};
 use crate::schedule::RunStatus;
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
@@ -30,8 +30,8 @@ impl<D: Dim> SphPlugin<D> for EntropyForm {
     fn name(&self) -> &'static str {
         "entropy_rate"
     }
-    fn family(&self) -> Option<&'static str> {
-        Some("entropy")
+    fn family(&self) -> Option<Family> {
+        Some(Family::of::<EntropyFamily>())
     }
     fn describe(&self, m: &mut RunMetadata) {
         m.set("entropy", EntropyForm::name(*self));
@@ -175,6 +175,10 @@ impl EntropyForm {
         }
     }
 }
+
+/// The entropy-equation family (a scene holds at most one plugin of it): the marker of
+/// [`Family::of`](crate::plugin::Family::of).
+pub enum EntropyFamily {}
 
 #[cfg(test)]
 mod tests {

@@ -173,6 +173,10 @@ impl std::ops::Deref for Eos {
     }
 }
 
+/// The equation-of-state family (a scene holds at most one plugin of it): the marker of
+/// [`Family::of`](crate::plugin::Family::of).
+pub enum EosFamily {}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -12,7 +12,7 @@ use crate::components::{Density, Entropy, Fluid, Ghost, Pressure, Temperature};
 use crate::dim::Dim;
 use crate::error::{SphError, SphResult};
 use crate::output::RunMetadata;
-use crate::plugin::{Scene, SphPlugin};
+use crate::plugin::{Family, Scene, SphPlugin};
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
 use crate::systems::eos::{Eos, EquationOfState};
@@ -29,8 +29,8 @@ impl<D: Dim, E: EquationOfState + Resource + Clone> SphPlugin<D> for EosPlugin<E
     fn name(&self) -> &'static str {
         "eos"
     }
-    fn family(&self) -> Option<&'static str> {
-        Some("eos")
+    fn family(&self) -> Option<Family> {
+        Some(Family::of::<crate::systems::eos::EosFamily>())
     }
     fn validate(&self, _scene: &Scene<'_, D>) -> SphResult<()> {
         for (name, value) in [

@@ -32,7 +32,7 @@ use crate::error::SphResult;
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
 use crate::output::RunMetadata;
-use crate::plugin::SphPlugin;
+use crate::plugin::{Family, PairLists, Scene, SphPlugin};
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
 use crate::systems::gather;
@@ -64,8 +64,11 @@ impl<D: Dim> SphPlugin<D> for BonetLok1999 {
     fn name(&self) -> &'static str {
         "pressure_force_bonet_lok1999"
     }
-    fn family(&self) -> Option<&'static str> {
-        Some("pressure")
+    fn pair_lists(&self, _scene: &Scene<'_, D>) -> PairLists {
+        PairLists::FULL.because("the corrected gradient has a full-list pass only")
+    }
+    fn family(&self) -> Option<Family> {
+        Some(Family::of::<crate::systems::pressure::PressureFamily>())
     }
     fn conserves_energy(&self) -> bool {
         false

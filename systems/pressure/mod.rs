@@ -14,7 +14,7 @@ use crate::dim::{Dim, Vector};
 use crate::error::SphResult;
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
-use crate::plugin::SphPlugin;
+use crate::plugin::{Family, PairLists, Scene, SphPlugin};
 use crate::schedule::SphSystems;
 use crate::simd::{Lanes, ParticleLoop, map4};
 use crate::simulation::Simulation;
@@ -32,8 +32,21 @@ impl<D: Dim> SphPlugin<D> for PressureForce {
     fn name(&self) -> &'static str {
         "pressure_force"
     }
-    fn family(&self) -> Option<&'static str> {
-        Some("pressure")
+    fn pair_lists(&self, scene: &Scene<'_, D>) -> PairLists {
+        // II.19's half-list form is the fused pressure and dissipation pass, which a scene
+        // has when it has a dissipation model (and does not ask for separate loops, which
+        // refuse half lists themselves).
+        let fused = scene
+            .family::<crate::systems::dissipation::DissipationFamily>()
+            .is_some();
+        PairLists {
+            half: fused,
+            skin: true,
+            why: "without a dissipation model to fuse with, II.19 has a full-list pass only",
+        }
+    }
+    fn family(&self) -> Option<Family> {
+        Some(Family::of::<PressureFamily>())
     }
     fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
         sim.add_system(SphSystems::Pressure, pressure_force::<D>);
@@ -169,6 +182,10 @@ pub(crate) fn add_to_forces<D: Dim>(particles: &mut PressureParticles<D>, force:
         }
     }
 }
+
+/// The pressure-force family (a scene holds at most one plugin of it): the marker of
+/// [`Family::of`](crate::plugin::Family::of).
+pub enum PressureFamily {}
 
 #[cfg(test)]
 mod tests {

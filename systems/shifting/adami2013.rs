@@ -29,7 +29,7 @@ use crate::error::{SphError, SphResult};
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
 use crate::output::RunMetadata;
-use crate::plugin::SphPlugin;
+use crate::plugin::{Family, PairLists, Scene, SphPlugin};
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
 use crate::systems::density::DensityForm;
@@ -237,9 +237,12 @@ impl<D: Dim> SphPlugin<D> for TransportVelocity {
     fn name(&self) -> &'static str {
         "transport_velocity_adami2013"
     }
+    fn pair_lists(&self, _scene: &Scene<'_, D>) -> PairLists {
+        PairLists::FULL.because("the transport velocity's pair sums have full-list passes only")
+    }
     /// One of the shifting methods: it takes the place of another.
-    fn family(&self) -> Option<&'static str> {
-        Some("shifting")
+    fn family(&self) -> Option<Family> {
+        Some(Family::of::<crate::systems::shifting::ShiftingFamily>())
     }
     /// The shift moves particles without a force, and the extra stress is not the gradient
     /// of an energy: not conservative.

@@ -19,7 +19,7 @@ pub use sun2019::{ConsistentShifting, consistent_shift_velocity};
 use crate::dim::Dim;
 use crate::error::SphResult;
 use crate::output::RunMetadata;
-use crate::plugin::SphPlugin;
+use crate::plugin::{Family, SphPlugin};
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
 
@@ -29,8 +29,8 @@ impl<D: Dim> SphPlugin<D> for ParticleShifting {
     fn name(&self) -> &'static str {
         "shifting_lind2012"
     }
-    fn family(&self) -> Option<&'static str> {
-        Some("shifting")
+    fn family(&self) -> Option<Family> {
+        Some(Family::of::<ShiftingFamily>())
     }
     /// The shift moves particles without a force: not conservative.
     fn conserves_energy(&self) -> bool {
@@ -46,3 +46,7 @@ impl<D: Dim> SphPlugin<D> for ParticleShifting {
         Ok(())
     }
 }
+
+/// The shifting family (a scene holds at most one plugin of it): the marker of
+/// [`Family::of`](crate::plugin::Family::of).
+pub enum ShiftingFamily {}

@@ -36,7 +36,7 @@ use crate::error::{SphError, SphResult};
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
 use crate::output::RunMetadata;
-use crate::plugin::SphPlugin;
+use crate::plugin::{Family, PairLists, Scene, SphPlugin};
 use crate::schedule::RunStatus;
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
@@ -219,9 +219,12 @@ impl<D: Dim> SphPlugin<D> for ConsistentShifting {
     fn name(&self) -> &'static str {
         "consistent_shifting_sun2019"
     }
+    fn pair_lists(&self, _scene: &Scene<'_, D>) -> PairLists {
+        PairLists::FULL.because("the consistent shifting's pair sums have full-list passes only")
+    }
     /// One of the shifting methods: it takes the place of another.
-    fn family(&self) -> Option<&'static str> {
-        Some("shifting")
+    fn family(&self) -> Option<Family> {
+        Some(Family::of::<crate::systems::shifting::ShiftingFamily>())
     }
     /// The shift moves particles without a force, and the consistency force's second part
     /// is not antisymmetric: not conservative.

@@ -30,7 +30,7 @@ use crate::components::{Pressure, WallSlipVelocity};
 use crate::dim::Dim;
 use crate::error::SphResult;
 use crate::output::RunMetadata;
-use crate::plugin::SphPlugin;
+use crate::plugin::{Family, PairLists, Scene, SphPlugin};
 
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
@@ -46,8 +46,12 @@ impl<D: Dim> SphPlugin<D> for WallBoundary {
     fn name(&self) -> &'static str {
         "walls_adami2012"
     }
-    fn family(&self) -> Option<&'static str> {
-        Some("walls")
+    fn pair_lists(&self, _scene: &Scene<'_, D>) -> PairLists {
+        PairLists::FULL_EXACT
+            .because("the wall layers and the extrapolation are sized by the kernel support")
+    }
+    fn family(&self) -> Option<Family> {
+        Some(Family::of::<WallsFamily>())
     }
     /// Walls do work on the fluid (a moving wall; the extrapolated wall pressure), and the
     /// plugin accounts for it in [`work::WallWork`]: the balance `E - W_walls` is checked.
@@ -124,3 +128,7 @@ pub struct WallBoundary {
     /// What a fluid particle found inside a wall does to the run (default: an error).
     pub penetration: crate::systems::walls::penetration::WallPenetration,
 }
+
+/// The wall-treatment family (a scene holds at most one plugin of it): the marker of
+/// [`Family::of`](crate::plugin::Family::of).
+pub enum WallsFamily {}

@@ -352,3 +352,147 @@ fn the_energy_invariant_is_stated() {
     );
     assert!(!shifted.world().resource::<EnergyInvariant>().0);
 }
+
+/// Two user plugins of a family of the user's own: the second takes the first's place, as a
+/// built-in family's does; and a user pair pass that declares full lists only is refused by
+/// `HalfPairLoops` (and by nothing else) when the scene is built, naming it.
+#[test]
+fn a_user_family_and_a_user_pair_pass_declare_themselves() {
+    enum ForcingFamily {}
+    struct Forcing(&'static str, PairLists);
+    impl SphPlugin<D2> for Forcing {
+        fn name(&self) -> &'static str {
+            self.0
+        }
+        fn family(&self) -> Option<Family> {
+            Some(Family::of::<ForcingFamily>())
+        }
+        fn pair_lists(&self, _scene: &Scene<'_, D2>) -> PairLists {
+            self.1
+        }
+        fn build(&self, _sim: &mut Simulation<D2>) -> SphResult<()> {
+            Ok(())
+        }
+    }
+    let full = PairLists::FULL.because("my pair sum has a full-list form only");
+    let base = || {
+        Simulation::<D2>::builder()
+            .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
+            .kernel(KernelKind::WendlandC2, 0.065)
+            .eos(liquid())
+            .paper_dissipation(PaperDissipation::MonaghanClearyGingold, 1e-2)
+    };
+    let b = base()
+        .add_plugin(Forcing("a", PairLists::ANY))
+        .add_plugin(Forcing("b", full));
+    let names = b.plugin_names();
+    assert!(names.contains(&"b") && !names.contains(&"a"), "{names:?}");
+    assert!(b.build().is_ok());
+    let b = base()
+        .add_plugin(Forcing("a", PairLists::ANY))
+        .without_family::<ForcingFamily>();
+    assert!(!b.plugin_names().contains(&"a"));
+
+    let err = base()
+        .add_plugin(Forcing("mine", full))
+        .add_plugin(HalfPairLoops)
+        .build()
+        .err();
+    match err {
+        Some(
+            e @ SphError::Incompatible {
+                plugin: "HalfPairLoops",
+                other: "mine",
+                ..
+            },
+        ) => {
+            assert!(
+                e.to_string()
+                    .contains("my pair sum has a full-list form only"),
+                "{e}"
+            )
+        }
+        e => panic!("{e:?}"),
+    }
+    // A full list with a skin is what it reads: NeighbourSkin takes it.
+    assert!(
+        base()
+            .add_plugin(Forcing("mine", full))
+            .add_plugin(NeighbourSkin::default())
+            .build()
+            .is_ok()
+    );
+}
+
+/// A time-step limit of a user's plugin: proposed each step from the particles, it sets `dt`
+/// when it is the smallest (the clock and the diagnostics name it), and not otherwise; a name
+/// already taken is refused when the scene is built.
+#[test]
+fn a_plugin_adds_a_time_step_limit() {
+    struct Capped(f64, &'static [&'static str]);
+    #[derive(Resource)]
+    struct Cap(f64);
+    fn propose(cap: Res<Cap>, mut limits: ResMut<PluginStepLimits>) {
+        limits.propose("user_cap", cap.0).unwrap();
+    }
+    impl SphPlugin<D2> for Capped {
+        fn name(&self) -> &'static str {
+            "capped"
+        }
+        fn time_step_limits(&self) -> &'static [&'static str] {
+            self.1
+        }
+        fn build(&self, sim: &mut Simulation<D2>) -> SphResult<()> {
+            sim.world_mut().insert_resource(Cap(self.0));
+            sim.add_systems(SphSystems::BodyForces, propose);
+            Ok(())
+        }
+    }
+    let run = |cap: f64| {
+        let mut sim = scene(|b| b.add_plugin(Capped(cap, &["user_cap"])));
+        sim.run_steps(3).unwrap();
+        (
+            sim.clock().dt,
+            sim.clock().limit,
+            sim.diagnostics().dt_limit,
+        )
+    };
+    let (free_dt, free_limit, _) = run(f64::INFINITY);
+    assert_eq!(free_limit, DtLimit::Acoustic);
+    let cap = 0.5 * free_dt;
+    let (dt, limit, logged) = run(cap);
+    assert_eq!(
+        (dt, limit, logged),
+        (
+            cap,
+            DtLimit::Plugin("user_cap"),
+            DtLimit::Plugin("user_cap")
+        )
+    );
+    assert_eq!(limit.name(), "user_cap");
+    let (dt, limit, _) = run(2.0 * free_dt);
+    assert_eq!(
+        (dt.to_bits(), limit),
+        (free_dt.to_bits(), DtLimit::Acoustic)
+    );
+
+    for taken in [&["acoustic"], &["user_cap"]] {
+        let err = Simulation::<D2>::builder()
+            .kernel(KernelKind::WendlandC2, 0.1)
+            .eos(liquid())
+            .add_plugin(Capped(1.0, &["user_cap"]))
+            .add_plugin(Capped(1.0, taken))
+            .build()
+            .err();
+        assert!(
+            matches!(
+                err,
+                Some(SphError::InvalidParameter {
+                    name: "time_step_limits",
+                    ..
+                })
+            ),
+            "{taken:?}: {err:?}"
+        );
+    }
+}

@@ -1249,3 +1249,51 @@ fn a_wall_scene_restarts_on_fewer_and_more_ranks_reading_shares() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A plugin's time-step limit proposed only where some particles are (here, by the ranks
+/// that own a particle left of x = 0.3): the ranks take the smallest over all of them, so 3
+/// ranks step as one does, bit for bit.
+#[test]
+fn a_plugin_s_time_step_limit_is_the_same_on_every_rank() {
+    struct Capped;
+    fn propose(
+        clock: Res<Clock>,
+        particles: Query<&Position<D2>, (With<Fluid>, Without<Ghost>)>,
+        mut limits: ResMut<PluginStepLimits>,
+    ) {
+        if clock.ready && particles.iter().any(|r| r.0.x < 0.3) {
+            // Below the acoustic limit after the first step, so it sets every later one.
+            limits.propose("left_cap", 0.8 * clock.dt).unwrap();
+        }
+    }
+    impl SphPlugin<D2> for Capped {
+        fn name(&self) -> &'static str {
+            "capped"
+        }
+        fn time_step_limits(&self) -> &'static [&'static str] {
+            &["left_cap"]
+        }
+        fn build(&self, sim: &mut Simulation<D2>) -> SphResult<()> {
+            sim.add_systems(SphSystems::BodyForces, propose);
+            Ok(())
+        }
+    }
+    let build = |d: Option<DomainDecomposition>| {
+        taylor_green()
+            .build_with(None, |b| decomposed(d)(b.add_plugin(Capped)))
+            .unwrap()
+    };
+    let steps = 12;
+    let one = run(0, steps, build, |d| d);
+    let three = run(3, steps, build, |d| d);
+    assert_same(&one, &three, "3 ranks, a plugin's limit");
+    // Each capped step is 0.8 of the one before: the limit set them, and the run covered
+    // less time than the uncapped one.
+    let free = run(0, steps, build_tg, |d| d);
+    assert!(
+        one.time < 0.5 * free.time,
+        "{} against {}",
+        one.time,
+        free.time
+    );
+}

@@ -600,7 +600,10 @@ fn fusion_is_an_implementation_a_scene_can_opt_out_of() {
     assert!(pos("pressure_force") < pos("user_dissipation"), "{names:?}");
     assert!(!has(&names, "pressure_and_dissipation"), "{names:?}");
 
-    let sim = builder().without_family("pressure").build().unwrap();
+    let sim = builder()
+        .without_family::<ecsph::systems::pressure::PressureFamily>()
+        .build()
+        .unwrap();
     assert_eq!(meta(&sim), None);
     assert!(sim.has_system(dissipation::<D2, MonaghanClearyGingold>));
 }
@@ -795,19 +798,25 @@ fn neighbour_skin_gives_the_rebuilt_lists_run_to_round_off() {
         .walls(WallBoundary::default())
         .add_plugin(NeighbourSkin::default())
         .build()
-        .err()
-        .map(|e| e.to_string())
-        .unwrap_or_default();
+        .err();
     assert!(
-        err.contains("NeighbourSkin") && err.contains("walls"),
-        "{err}"
+        matches!(
+            err,
+            Some(SphError::Incompatible {
+                plugin: "NeighbourSkin",
+                other: "walls_adami2012",
+                ..
+            })
+        ),
+        "{err:?}"
     );
 }
 
-/// `HalfPairLoops` covers summation density and the fused pressure and dissipation pass: a
-/// scene with any other pair pass is refused when it is built, naming what is in the way,
-/// and a user's pair pass that reads full lists fails its step (the panic's message, printed
-/// where it happens, names `HalfPairLoops`) instead of summing half the pairs.
+/// `HalfPairLoops` covers the plugins whose pair systems have half-list forms
+/// (`SphPlugin::pair_lists`): a scene with any other is refused when it is built, with a
+/// typed error naming the plugin in the way and why, and a user's pair pass added without a
+/// plugin that reads full lists fails its step (the panic's message, printed where it
+/// happens, names `HalfPairLoops`) instead of summing half the pairs.
 #[test]
 fn half_pair_loops_refuse_the_scenes_they_do_not_cover() {
     use ecsph::systems::dissipation::fused::SeparatePairLoops;
@@ -820,46 +829,62 @@ fn half_pair_loops_refuse_the_scenes_they_do_not_cover() {
             .add_plugin(HalfPairLoops)
     };
     let mcg = PaperDissipation::MonaghanClearyGingold;
-    let refused = |b: SimulationBuilder<D2>, needle: &str| {
+    let refused = |b: SimulationBuilder<D2>, name: &str, why: &str| {
         let Err(err) = b.build() else {
-            panic!("not refused: {needle}")
+            panic!("not refused: {name}")
         };
         let msg = err.to_string();
-        assert!(
-            matches!(err, SphError::Schedule(_))
-                && msg.contains("HalfPairLoops")
-                && msg.contains(needle),
-            "{msg}"
-        );
+        match err {
+            SphError::Incompatible { plugin, other, .. } => assert!(
+                plugin == "HalfPairLoops" && other == name && msg.contains(why),
+                "{msg}"
+            ),
+            e => panic!("another error: {e}"),
+        }
     };
-    refused(base(), "no dissipation model");
+    refused(base(), "pressure_force", "without a dissipation model");
     refused(
         base()
             .paper_dissipation(mcg, 1e-2)
             .add_plugin(ConsistentShifting::default()),
-        "consistent_shifting_sun2019 (shifting)",
+        "consistent_shifting_sun2019",
+        "consistent shifting's pair sums",
     );
     refused(
         base()
             .paper_dissipation(mcg, 1e-2)
             .add_plugin(SeparatePairLoops),
-        "separate pair loops",
+        "separate_pair_loops",
+        "separate pressure and dissipation passes",
     );
     refused(
         base()
             .paper_dissipation(mcg, 1e-2)
             .density(DensityForm::Continuity { delta: 0.1 }),
-        "summation density",
+        "continuity_density",
+        "continuity rate",
     );
     refused(
         base().scheme(Colagrossi2017::new(liquid(), 1e-2)),
-        "fourth-moment",
+        "mcg",
+        "fourth-moment correction",
     );
     refused(
         base()
             .paper_dissipation(mcg, 1e-2)
             .walls(WallBoundary::default()),
-        "walls",
+        "walls_adami2012",
+        "sized by the kernel support",
+    );
+    // The scenes it covers build: summation density, II.19 and MCG in the fused pass, with
+    // or without the Fickian shifting.
+    assert!(base().paper_dissipation(mcg, 1e-2).build().is_ok());
+    assert!(
+        base()
+            .paper_dissipation(mcg, 1e-2)
+            .add_plugin(ParticleShifting::default())
+            .build()
+            .is_ok()
     );
 
     fn full_list_pass(list: Res<NeighbourList<D2>>) {

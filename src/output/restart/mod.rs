@@ -6,6 +6,7 @@ use crate::components::{Fluid, FluidParticle, Wall, WallParticle};
 use crate::dim::{Dim, Vector};
 use crate::error::{SphError, SphResult};
 use crate::state::ParticleState;
+use crate::systems::timestep::PluginStepLimits;
 use arrow_array::{Array, Float64Array, RecordBatch, StringArray, UInt64Array};
 use arrow_schema::DataType;
 use bevy_ecs::prelude::*;
@@ -390,7 +391,10 @@ impl Snapshot {
         let limit = self
             .metadata
             .get("dt_limit")
-            .and_then(|n| DtLimit::from_name(n))
+            .and_then(|n| match world.get_resource::<PluginStepLimits>() {
+                Some(plugins) => plugins.limit(n),
+                None => DtLimit::from_name(n),
+            })
             .unwrap_or_default();
         let vec = |cols: &[&Float64Array], row: usize| {
             let mut v = D::Vector::ZERO;

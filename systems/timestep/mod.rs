@@ -6,7 +6,10 @@
 //! shear viscosity alone would under-estimate the limit by a factor 3 for MCG.
 //! Also the run's check for non-finite velocities and forces.
 
-use crate::clock::{Clock, DtLimit};
+mod limits;
+pub use limits::{PluginStepLimits, StepLimits, StepReport, TimeStepping, likely_cause};
+
+use crate::clock::Clock;
 use crate::components::{
     Density, Fluid, Force, Ghost, Mass, ParticleId, Position, Pressure, Velocity,
 };
@@ -23,93 +26,6 @@ use crate::systems::eos::EosSummary;
 use crate::systems::integrate::CHUNK;
 use bevy_ecs::prelude::*;
 use rayon::prelude::*;
-
-/// The candidate steps (s).
-#[derive(Copy, Clone, Debug, Default, PartialEq)]
-pub struct StepLimits {
-    /// Acoustic limit.
-    pub acoustic: f64,
-    /// Viscous limit (infinite when inviscid).
-    pub viscous: f64,
-    /// Force limit (infinite when no force acts).
-    pub force: f64,
-}
-
-impl StepLimits {
-    /// The smallest limit, `dt_max` and `fixed` applied, and which one it is.
-    pub fn choose(&self, stepping: &TimeStepping) -> (f64, DtLimit) {
-        if let Some(dt) = stepping.fixed {
-            return (dt, DtLimit::Fixed);
-        }
-        let mut best = (self.acoustic, DtLimit::Acoustic);
-        for cand in [
-            (self.viscous, DtLimit::Viscous),
-            (self.force, DtLimit::Force),
-            (stepping.dt_max, DtLimit::Maximum),
-        ] {
-            if cand.0 < best.0 {
-                best = cand;
-            }
-        }
-        best
-    }
-}
-
-/// What the last time-step pass found: the step just taken and the limits the new state
-/// implies; the diagnostics use it to explain an energy rise.
-#[derive(Resource, Copy, Clone, Debug, Default, PartialEq)]
-pub struct StepReport {
-    /// The step just taken (s).
-    pub dt_used: f64,
-    /// The limits of the state after it.
-    pub limits: StepLimits,
-}
-
-impl StepReport {
-    /// The limit the step just taken violated, if any (see [`likely_cause`]).
-    pub fn violated(&self, stepping: &TimeStepping) -> Option<String> {
-        let acoustic = self.dt_used / (self.limits.acoustic / stepping.cfl);
-        let viscous = self.dt_used / (self.limits.viscous / stepping.viscous);
-        if acoustic > 1.0 {
-            Some(format!(
-                "dt was {acoustic:.2}x the acoustic CFL limit h/(c+|u|)"
-            ))
-        } else if viscous > 1.0 {
-            Some(format!(
-                "viscous limit exceeded: dt was {viscous:.2}x rho h^2 / (2 mu + lambda)"
-            ))
-        } else {
-            None
-        }
-    }
-}
-
-/// The most likely cause of a blow-up, from the step just taken (`dt_used`, s) and the limits
-/// the state now implies.
-/// The step is compared with the stability limits themselves (factor 1), not with the safety
-/// factors.
-pub fn likely_cause(
-    dt_used: f64,
-    limits: &StepLimits,
-    stepping: &TimeStepping,
-    rho_ratio: f64,
-    pressure: f64,
-) -> String {
-    if let Some(limit) = (StepReport {
-        dt_used,
-        limits: *limits,
-    })
-    .violated(stepping)
-    {
-        limit
-    } else if pressure < 0.0 && rho_ratio < 1.0 {
-        "tensile instability: negative pressure where the density fell below rho0 (free surface or expansion)".into()
-    } else if rho_ratio > 1.0 {
-        "strong compression: particles are being pushed together faster than the pressure resolves (raise c0 or lower dt)".into()
-    } else {
-        "not one of the step's limits: check h/dx, the initial state and the model".into()
-    }
-}
 
 /// What the time step reads from the particles: the largest `|u|^2` (m^2/s^2) and `|a|^2`
 /// (m^2/s^4), the smallest density (kg/m^n), over the particles that pass the checks, and the
@@ -307,6 +223,7 @@ pub fn time_step<D: Dim>(
     mut status: ResMut<RunStatus>,
     mut report: ResMut<StepReport>,
     ranks: Option<Res<Ranks>>,
+    mut plugin_limits: Option<ResMut<PluginStepLimits>>,
     particles: Query<
         (
             &ParticleId,
@@ -377,12 +294,22 @@ pub fn time_step<D: Dim>(
     if let Some(ranks) = ranks_of(ranks.as_deref())
         && bad.is_none()
     {
-        let mut e = [u2_max, a2_max, -rho_min, c_max];
+        let mut e = vec![u2_max, a2_max, -rho_min, c_max];
+        // The plugins' limits are minima: their negatives go up in the same reduction (the
+        // same registration order on every rank).
+        if let Some(p) = &plugin_limits {
+            e.extend(p.proposed().iter().map(|&dt| -dt));
+        }
         if let Err(err) = ranks.max(&mut e) {
             status.fail(err);
             return;
         }
         [u2_max, a2_max, rho_min, c_max] = [e[0], e[1], -e[2], e[3]];
+        if let Some(p) = &mut plugin_limits {
+            for (dt, &m) in p.proposed_mut().iter_mut().zip(&e[4..]) {
+                *dt = -m;
+            }
+        }
     }
     let h = kernel.h;
     let mu_l = dissipation.map_or(0.0, |d| d.longitudinal().max(d.mu));
@@ -437,7 +364,14 @@ pub fn time_step<D: Dim>(
         });
         return;
     }
-    let (dt, limit) = limits.choose(&stepping);
+    let (dt, limit) = match &mut plugin_limits {
+        Some(p) => {
+            let chosen = limits.choose_with(&stepping, p);
+            p.clear();
+            chosen
+        }
+        None => limits.choose(&stepping),
+    };
     if clock.first_dt == 0.0 {
         clock.first_dt = dt;
     }
@@ -468,59 +402,10 @@ pub fn time_step<D: Dim>(
     clock.ready = true;
 }
 
-/// Time-step control (the explicit limits of weakly-compressible SPH, Monaghan 1992 and
-/// Morris et al. 1997, with the viscous limit on the longitudinal viscosity):
-/// `dt = min(C_cfl h / (c0 + |u|max), C_nu rho_min h^2 / mu_L, C_f sqrt(h / |a|max), dt_max)`.
-#[derive(Resource, Copy, Clone, Debug, PartialEq)]
-pub struct TimeStepping {
-    /// Acoustic CFL factor `C_cfl`.
-    pub cfl: f64,
-    /// Viscous factor `C_nu`.
-    pub viscous: f64,
-    /// Force factor `C_f`.
-    pub force: f64,
-    /// Upper bound on `dt` (s).
-    pub dt_max: f64,
-    /// A fixed step (s), overriding the limits (for convergence studies).
-    pub fixed: Option<f64>,
-}
-
-impl TimeStepping {
-    /// Checks the factors (finite, positive) and `dt_max` (positive).
-    pub fn validate(&self) -> Result<(), SphError> {
-        let positive = crate::error::require_positive;
-        positive("time_stepping.cfl", self.cfl)?;
-        positive("time_stepping.viscous", self.viscous)?;
-        positive("time_stepping.force", self.force)?;
-        if !(self.dt_max > 0.0) {
-            return Err(SphError::InvalidParameter {
-                name: "time_stepping.dt_max",
-                value: self.dt_max,
-                reason: "must be positive",
-            });
-        }
-        if let Some(dt) = self.fixed {
-            positive("time_stepping.fixed", dt)?;
-        }
-        Ok(())
-    }
-}
-
-impl Default for TimeStepping {
-    fn default() -> Self {
-        Self {
-            cfl: 0.25,
-            viscous: 0.125,
-            force: 0.25,
-            dt_max: f64::INFINITY,
-            fixed: None,
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::clock::DtLimit;
     use crate::dim::D2;
     use crate::systems::dissipation::PaperDissipation;
     use crate::testing::LatticeWorld;
