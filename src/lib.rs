@@ -50,7 +50,7 @@ pub mod prelude {
     pub use crate::schedule::{RunStatus, healthy};
     pub use crate::schedule::{SphStep, SphSystems};
     pub use crate::schemes::Colagrossi2017;
-    pub use crate::simulation::Simulation;
+    pub use crate::simulation::{RefreshAfter, Simulation};
     pub use crate::stop::{StopReason, StopRequest};
     pub use crate::systems::body_force::BodyForce;
     pub use crate::systems::body_force::body_force;

@@ -13,7 +13,7 @@ use crate::output::{ParticleColumns, RunMetadata};
 use crate::plugin::{Family, SphPlugin};
 use crate::schedule::RunStatus;
 use crate::schedule::SphSystems;
-use crate::simulation::Simulation;
+use crate::simulation::{RefreshAfter, Simulation};
 use crate::state::register_state_columns;
 use crate::systems::diagnostics::{Diagnostics, DiagnosticsLog};
 use crate::systems::{diagnostics, eos::EosSummary, integrate, pressure, timestep};
@@ -56,6 +56,13 @@ impl<D: Dim> SphPlugin<D> for Core {
             .add_system(SphSystems::Kick, integrate::kick::<D>)
             .add_system(SphSystems::Timestep, timestep::time_step::<D>)
             .add_system(SphSystems::Diagnostics, diagnostics::diagnostics::<D>);
+        // The neighbour list of a restored state (its dense indices order the snapshot).
+        sim.on_refresh(
+            RefreshAfter::FailedStep,
+            SphSystems::Neighbours,
+            "neighbour list",
+            |sim| sim.run_once(neighbours::find_neighbours::<D>),
+        );
         Ok(())
     }
 }

@@ -35,7 +35,31 @@ pub struct Simulation<D: Dim> {
     placed: Vec<(Interned<dyn SystemSet>, Slot)>,
     /// Systems standing in for several others (see [`Simulation::fuse_systems`]).
     fusions: Vec<Fusion<D>>,
+    /// What the plugins need redone on a state put back into the World
+    /// ([`Simulation::on_refresh`]).
+    refreshes: Vec<Refresh<D>>,
     _d: PhantomData<D>,
+}
+
+/// When a registered refresh runs ([`Simulation::on_refresh`]).
+#[derive(Copy, Clone, Debug, PartialEq, Eq, Hash)]
+pub enum RefreshAfter {
+    /// A failed step put the last good state back (a run with output, on one process), before
+    /// that state is written as the snapshot to restart from: what the state does not hold
+    /// and the snapshot shows (the neighbour list, the volumes, the pressures) is computed
+    /// from it again.
+    FailedStep,
+    /// A snapshot was read ([`Simulation::restart_from`]): what the first step reads before
+    /// it computes it (the continuity form's prediction reads the last step's neighbour list).
+    Restart,
+}
+
+/// A plugin's refresh: what to run, after what, and where in the step it belongs.
+struct Refresh<D: Dim> {
+    after: RefreshAfter,
+    set: SphSystems,
+    name: &'static str,
+    run: fn(&mut Simulation<D>) -> SphResult<()>,
 }
 
 /// One system standing in for several (a fused pair pass): what it replaced, where those
@@ -60,6 +84,62 @@ impl<D: Dim> std::fmt::Debug for Simulation<D> {
 }
 
 impl<D: Dim> Simulation<D> {
+    /// Registers `run` to be done after `after` (a plugin's build does this for the state
+    /// its systems derive: the density plugins their volumes, the equation of state its
+    /// pressures). Refreshes run in the order of their `set` in the step, then of
+    /// registration; `name` is for the error a failing one returns.
+    pub fn on_refresh(
+        &mut self,
+        after: RefreshAfter,
+        set: SphSystems,
+        name: &'static str,
+        run: fn(&mut Simulation<D>) -> SphResult<()>,
+    ) -> &mut Self {
+        self.refreshes.push(Refresh {
+            after,
+            set,
+            name,
+            run,
+        });
+        self
+    }
+
+    /// Runs the refreshes registered for `after`, in step order; the first error stops them.
+    pub(crate) fn refresh(&mut self, after: RefreshAfter) -> SphResult<()> {
+        let mut todo: Vec<(
+            usize,
+            SphSystems,
+            &'static str,
+            fn(&mut Self) -> SphResult<()>,
+        )> = self
+            .refreshes
+            .iter()
+            .enumerate()
+            .filter(|(_, r)| r.after == after)
+            .map(|(k, r)| (k, r.set, r.name, r.run))
+            .collect();
+        todo.sort_by_key(|&(k, set, ..)| (SphSystems::ALL.iter().position(|&s| s == set), k));
+        for (_, _, name, run) in todo {
+            run(self).map_err(|e| match e {
+                SphError::System(m) => SphError::System(format!("refresh `{name}`: {m}")),
+                e => e,
+            })?;
+        }
+        Ok(())
+    }
+
+    /// The names of the refreshes registered for `after`, in the order they run.
+    pub fn refresh_names(&self, after: RefreshAfter) -> Vec<&'static str> {
+        let mut v: Vec<(Option<usize>, usize, &'static str)> = self
+            .refreshes
+            .iter()
+            .enumerate()
+            .filter(|(_, r)| r.after == after)
+            .map(|(k, r)| (SphSystems::ALL.iter().position(|&s| s == r.set), k, r.name))
+            .collect();
+        v.sort();
+        v.into_iter().map(|(.., n)| n).collect()
+    }
     /// Starts a builder.
     pub fn builder() -> SimulationBuilder<D> {
         SimulationBuilder::new()
@@ -81,6 +161,7 @@ impl<D: Dim> Simulation<D> {
             slots: HashMap::new(),
             placed: Vec::new(),
             fusions: Vec::new(),
+            refreshes: Vec::new(),
             _d: PhantomData,
         }
     }

@@ -1,5 +1,6 @@
 //! The step with its rollback to the last good state, the stop, the finish and the restart.
 
+use super::RefreshAfter;
 use super::*;
 use crate::clock::Clock;
 use crate::components::*;
@@ -11,8 +12,6 @@ use crate::schedule::RunStatus;
 use crate::schedule::take_system_errors;
 use crate::state::{ParticleState, StateQuery};
 use crate::systems;
-use crate::systems::density::DensityForm;
-use crate::systems::eos::Eos;
 use bevy_ecs::prelude::*;
 use bevy_ecs::system::RunSystemOnce;
 
@@ -83,14 +82,14 @@ impl<D: Dim> LastGood<D> {
 }
 
 impl<D: Dim> Simulation<D> {
-    pub(super) fn run_once<M>(&mut self, system: impl IntoSystem<(), (), M>) -> SphResult<()> {
+    pub(crate) fn run_once<M>(&mut self, system: impl IntoSystem<(), (), M>) -> SphResult<()> {
         self.world
             .run_system_once(system)
             .map_err(|e| SphError::System(e.to_string()))?;
         self.take_error()
     }
 
-    pub(super) fn take_error(&mut self) -> SphResult<()> {
+    pub(crate) fn take_error(&mut self) -> SphResult<()> {
         if let Some(message) = take_system_errors() {
             return Err(SphError::System(message));
         }
@@ -139,7 +138,7 @@ impl<D: Dim> Simulation<D> {
     /// result, or another rank's failure.
     ///
     /// [`Ranks::end_step`]: crate::distributed::Ranks::end_step
-    pub(super) fn agree_across_ranks(&mut self, result: SphResult<()>) -> SphResult<()> {
+    pub(crate) fn agree_across_ranks(&mut self, result: SphResult<()>) -> SphResult<()> {
         let Some(ranks) = self.ranks().cloned() else {
             return result;
         };
@@ -282,30 +281,7 @@ impl<D: Dim> Simulation<D> {
         // would wait for the other ranks: the failing state is all this rank leaves.
         let distributed = self.ranks().is_some();
         if !distributed && self.last_good.restore(&mut self.world) {
-            // The continuity form's density is state (restored above); summation's is not.
-            let summation = !matches!(
-                self.world.get_resource::<DensityForm>(),
-                Some(DensityForm::Continuity { .. })
-            );
-            if !summation {
-                for (m, rho, mut v) in self
-                    .world
-                    .query_filtered::<(&Mass, &Density, &mut Volume), With<Fluid>>()
-                    .iter_mut(&mut self.world)
-                {
-                    v.0 = m.0 / rho.0;
-                }
-            }
-            let refreshed = self
-                .run_once(crate::neighbours::find_neighbours::<D>)
-                .is_ok()
-                && (!summation
-                    || self
-                        .run_once(systems::density::summation_density::<D>)
-                        .is_ok())
-                && self
-                    .run_once(systems::eos::equation_of_state::<Eos>)
-                    .is_ok();
+            let refreshed = self.refresh(RefreshAfter::FailedStep).is_ok();
             let step = self.world.resource::<Clock>().step;
             if refreshed && out.last_snapshot() != Some(step) {
                 let _ = out.write_snapshot::<D>(&mut self.world);
@@ -378,28 +354,7 @@ impl<D: Dim> Simulation<D> {
             .initialize(&mut self.world)
             .map_err(|e| SphError::Schedule(e.to_string(self.schedule.graph(), &self.world)))?;
         self.validate_particles()?;
-        // The continuity form's prediction sums, in the drift of the first step, over the
-        // neighbour list of the restored positions, which the uninterrupted run had built
-        // in the step before: build it here (after the decomposition's first exchange in a
-        // distributed run), or the first step would sum over the scene's initial list.
-        if matches!(
-            self.world
-                .get_resource::<crate::systems::density::DensityForm>(),
-            Some(crate::systems::density::DensityForm::Continuity { .. })
-        ) {
-            crate::systems::decomposition::exchange::<D>(&mut self.world);
-            let exchanged = self.take_error();
-            self.agree_across_ranks(exchanged)?;
-            let mut listed = self.run_once(crate::neighbours::find_neighbours::<D>);
-            if listed.is_ok()
-                && self
-                    .world
-                    .contains_resource::<crate::systems::decomposition::Halo>()
-            {
-                listed = self.run_once(crate::systems::decomposition::index_halo);
-            }
-            self.agree_across_ranks(listed)?;
-        }
+        self.refresh(RefreshAfter::Restart)?;
         Ok(())
     }
 

@@ -20,7 +20,7 @@ use crate::plugin::{Family, SphPlugin};
 
 use crate::schedule::SphSystems;
 use crate::simd::{Lanes, ParticleLoop, ScatterLoop};
-use crate::simulation::Simulation;
+use crate::simulation::{RefreshAfter, Simulation};
 use crate::systems::integrate::CHUNK;
 use crate::with_kernel;
 use bevy_ecs::prelude::*;
@@ -44,6 +44,13 @@ impl<D: Dim> SphPlugin<D> for SummationDensity {
     fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
         sim.world_mut().insert_resource(DensityForm::Summation);
         sim.add_system(SphSystems::Density, summation_density::<D>);
+        // The density and the volumes of a restored state, from its positions.
+        sim.on_refresh(
+            RefreshAfter::FailedStep,
+            SphSystems::Density,
+            "summation density",
+            |sim| sim.run_once(summation_density::<D>),
+        );
         Ok(())
     }
 }

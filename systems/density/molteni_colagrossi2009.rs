@@ -33,7 +33,7 @@ use crate::output::RunMetadata;
 use crate::plugin::{Family, PairLists, Scene, SphPlugin};
 use crate::schedule::RunStatus;
 use crate::schedule::SphSystems;
-use crate::simulation::Simulation;
+use crate::simulation::{RefreshAfter, Simulation};
 use crate::systems::decomposition::Halo;
 use crate::systems::density::DensityForm;
 use crate::systems::eos::Eos;
@@ -88,6 +88,45 @@ impl<D: Dim> SphPlugin<D> for ContinuityDensity {
             .insert_resource(DensityForm::Continuity { delta: self.delta });
         sim.add_system(SphSystems::Drift, continuity_predict::<D>)
             .add_system(SphSystems::Density, continuity_density::<D>);
+        // The density is state (a failed step restores it); the volumes follow from it.
+        sim.on_refresh(
+            RefreshAfter::FailedStep,
+            SphSystems::Density,
+            "volumes of the continuity density",
+            |sim| {
+                let world = sim.world_mut();
+                for (m, rho, mut v) in world
+                    .query_filtered::<(&Mass, &Density, &mut Volume), With<Fluid>>()
+                    .iter_mut(world)
+                {
+                    v.0 = m.0 / rho.0;
+                }
+                Ok(())
+            },
+        );
+        // The prediction sums, in the drift of the first step, over the neighbour list of the
+        // restored positions, which the uninterrupted run had built in the step before:
+        // build it (after the decomposition's first exchange in a distributed run), or the
+        // first step would sum over the scene's initial list.
+        sim.on_refresh(
+            RefreshAfter::Restart,
+            SphSystems::Neighbours,
+            "neighbour list of the restored state",
+            |sim| {
+                crate::systems::decomposition::exchange::<D>(sim.world_mut());
+                let exchanged = sim.take_error();
+                sim.agree_across_ranks(exchanged)?;
+                let mut listed = sim.run_once(crate::neighbours::find_neighbours::<D>);
+                if listed.is_ok()
+                    && sim
+                        .world()
+                        .contains_resource::<crate::systems::decomposition::Halo>()
+                {
+                    listed = sim.run_once(crate::systems::decomposition::index_halo);
+                }
+                sim.agree_across_ranks(listed)
+            },
+        );
         Ok(())
     }
 }

@@ -14,7 +14,7 @@ use crate::error::{SphError, SphResult};
 use crate::output::RunMetadata;
 use crate::plugin::{Family, Scene, SphPlugin};
 use crate::schedule::SphSystems;
-use crate::simulation::Simulation;
+use crate::simulation::{RefreshAfter, Simulation};
 use crate::systems::eos::{Eos, EquationOfState};
 use crate::systems::integrate::CHUNK;
 use bevy_ecs::prelude::*;
@@ -58,6 +58,13 @@ impl<D: Dim, E: EquationOfState + Resource + Clone> SphPlugin<D> for EosPlugin<E
         sim.world_mut().insert_resource(Eos::new(self.0.clone()));
         sim.world_mut().insert_resource(self.0.clone());
         sim.add_system(SphSystems::Eos, equation_of_state::<E>);
+        // The pressures and temperatures of a restored state, from its density and entropy.
+        sim.on_refresh(
+            RefreshAfter::FailedStep,
+            SphSystems::Eos,
+            "equation of state",
+            |sim| sim.run_once(equation_of_state::<Eos>),
+        );
         Ok(())
     }
 }

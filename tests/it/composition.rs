@@ -496,3 +496,60 @@ fn a_plugin_adds_a_time_step_limit() {
         );
     }
 }
+
+/// A user plugin's refresh of a restored state: registered at build, it runs in step order
+/// with the built-in ones when a failed step puts the last good state back (before the
+/// snapshot to restart from is written), and not on a step that succeeds.
+#[test]
+fn a_plugin_refreshes_a_restored_state() {
+    #[derive(Resource, Default)]
+    struct Refreshed(u32);
+    #[derive(Resource)]
+    struct FailAt(u64);
+    fn fail(clock: Res<Clock>, at: Res<FailAt>, mut status: ResMut<RunStatus>) {
+        if clock.step + 1 == at.0 {
+            status.fail(SphError::System("injected".into()));
+        }
+    }
+    struct Mine;
+    impl SphPlugin<D2> for Mine {
+        fn name(&self) -> &'static str {
+            "mine"
+        }
+        fn build(&self, sim: &mut Simulation<D2>) -> SphResult<()> {
+            sim.world_mut().init_resource::<Refreshed>();
+            sim.world_mut().insert_resource(FailAt(3));
+            sim.add_systems(SphSystems::BodyForces, fail);
+            sim.on_refresh(
+                RefreshAfter::FailedStep,
+                SphSystems::Pressure,
+                "mine",
+                |sim| {
+                    sim.world_mut().resource_mut::<Refreshed>().0 += 1;
+                    Ok(())
+                },
+            );
+            Ok(())
+        }
+    }
+    let dir = std::env::temp_dir().join(format!("ecsph-refresh-{}", std::process::id()));
+    let mut sim = scene(|b| {
+        b.add_plugin(Mine)
+            .output(OutputConfig::new(&dir).on_existing(OnExisting::Overwrite))
+    });
+    assert_eq!(
+        sim.refresh_names(RefreshAfter::FailedStep),
+        [
+            "neighbour list",
+            "summation density",
+            "equation of state",
+            "mine"
+        ]
+    );
+    sim.run_steps(2).unwrap();
+    assert_eq!(sim.world().resource::<Refreshed>().0, 0);
+    let err = sim.step().unwrap_err();
+    assert!(err.to_string().contains("injected"), "{err}");
+    assert_eq!(sim.world().resource::<Refreshed>().0, 1);
+    std::fs::remove_dir_all(&dir).ok();
+}
