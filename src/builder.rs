@@ -26,6 +26,7 @@ use crate::systems::core::Core;
 use crate::systems::density::DensityForm;
 use crate::systems::density::SummationDensity;
 use crate::systems::density::molteni_colagrossi2009::ContinuityDensity;
+use crate::systems::diagnostics::ExternalWork;
 use crate::systems::dissipation::PaperDissipation;
 use crate::systems::dissipation::{DissipationModel, DissipationPlugin};
 use crate::systems::entropy::EntropyForm;
@@ -292,6 +293,14 @@ impl<D: Dim> SimulationBuilder<D> {
         if !limits.is_empty() {
             m.set("time_step_limits_added", limits.join(", "));
         }
+        let work: Vec<&str> = self
+            .plugins
+            .iter()
+            .flat_map(|p| p.work_terms().iter().copied())
+            .collect();
+        if !work.is_empty() {
+            m.set("work_terms", work.join(", "));
+        }
         for p in &self.plugins {
             p.describe(&mut m);
         }
@@ -343,6 +352,13 @@ impl<D: Dim> SimulationBuilder<D> {
             }
         }
         world.insert_resource(limits);
+        let mut work = ExternalWork::default();
+        for p in &self.plugins {
+            for &name in p.work_terms() {
+                work.register(name)?;
+            }
+        }
+        world.insert_resource(work);
         for p in &self.plugins {
             p.build(&mut sim)?;
         }

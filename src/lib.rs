@@ -62,7 +62,7 @@ pub mod prelude {
     pub use crate::systems::density::molteni_colagrossi2009::ContinuityDensity;
     pub use crate::systems::density::summation_density;
     pub use crate::systems::diagnostics::diagnostics;
-    pub use crate::systems::diagnostics::{Diagnostics, DiagnosticsLog};
+    pub use crate::systems::diagnostics::{Diagnostics, DiagnosticsLog, ExternalWork};
     pub use crate::systems::dissipation::Viscosity;
     pub use crate::systems::dissipation::fused::{SeparatePairLoops, pressure_and_dissipation};
     pub use crate::systems::dissipation::{

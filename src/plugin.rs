@@ -107,6 +107,15 @@ pub trait SphPlugin<D: Dim>: Any + Send + Sync {
         &[]
     }
 
+    /// The names of the work terms the plugin's systems add to
+    /// ([`ExternalWork::add`](crate::systems::diagnostics::ExternalWork::add)): the work its
+    /// forces do on the fluid that the model's energy budget does not hold. Registered when
+    /// the scene is built; each is a diagnostics column (`work_<name>`) and enters the energy
+    /// check's balance, so the check stays on. Default: none.
+    fn work_terms(&self) -> &'static [&'static str] {
+        &[]
+    }
+
     /// Writes what the plugin is and its parameters into the run metadata (one key each).
     fn describe(&self, _metadata: &mut RunMetadata) {}
 

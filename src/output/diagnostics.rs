@@ -1,7 +1,7 @@
 //! The `diagnostics/` table: its schema (each column with its SI unit) and one batch of rows.
 
 use crate::dim::Dim;
-use crate::systems::diagnostics::Diagnostics;
+use crate::systems::diagnostics::{Diagnostics, ExternalWork};
 use arrow_array::{ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
 use arrow_schema::{DataType, Field, Schema, SchemaRef};
 use bevy_ecs::prelude::*;
@@ -23,6 +23,12 @@ pub fn field_with_unit(name: &str, data_type: DataType, nullable: bool, unit: &s
 /// The schema of the `diagnostics/` table for dimension `D`, each field with its unit
 /// (energies relative to the EOS reference state, see [`Diagnostics::internal`]).
 pub fn diagnostics_schema<D: Dim>() -> SchemaRef {
+    diagnostics_schema_with::<D>(&[])
+}
+
+/// [`diagnostics_schema`] followed by a `work_<name>` column (J) for each of the plugins'
+/// work terms ([`ExternalWork`](crate::systems::diagnostics::ExternalWork)).
+pub fn diagnostics_schema_with<D: Dim>(work_terms: &[&str]) -> SchemaRef {
     let f64 = |name: &str, unit: &str| field_with_unit(name, DataType::Float64, false, unit);
     let density = if D::N == 2 { "kg/m^2" } else { "kg/m^3" };
     let mut fields = vec![
@@ -48,6 +54,9 @@ pub fn diagnostics_schema<D: Dim>() -> SchemaRef {
     fields.push(Field::new("wall_corrections", DataType::UInt64, false));
     fields.push(f64("wall_depth_max", "m"));
     fields.push(f64("wall_work", "J"));
+    for name in work_terms {
+        fields.push(f64(&ExternalWork::column(name), "J"));
+    }
     Arc::new(Schema::new(fields))
 }
 
@@ -62,6 +71,7 @@ fn momentum_names<D: Dim>() -> Vec<&'static str> {
 
 pub(super) fn diagnostics_batch<D: Dim>(
     rows: &[Diagnostics],
+    work_terms: &[&str],
 ) -> Result<RecordBatch, arrow_schema::ArrowError> {
     let f = |g: &dyn Fn(&Diagnostics) -> f64| -> ArrayRef {
         Arc::new(rows.iter().map(g).collect::<Float64Array>())
@@ -105,5 +115,8 @@ pub(super) fn diagnostics_batch<D: Dim>(
     }
     cols.push(f(&|d| d.wall_depth_max));
     cols.push(f(&|d| d.wall_work));
-    RecordBatch::try_new(diagnostics_schema::<D>(), cols)
+    for k in 0..work_terms.len() {
+        cols.push(f(&|d| d.work.get(k).copied().unwrap_or(0.0)));
+    }
+    RecordBatch::try_new(diagnostics_schema_with::<D>(work_terms), cols)
 }

@@ -70,7 +70,7 @@ pub use vtk::VtkFormat;
 
 mod diagnostics;
 use diagnostics::diagnostics_batch;
-pub use diagnostics::{diagnostics_schema, field_with_unit};
+pub use diagnostics::{diagnostics_schema, diagnostics_schema_with, field_with_unit};
 
 mod encode;
 pub use encode::encode;
@@ -604,6 +604,23 @@ impl ParquetOutput {
             extra.push(("wall_work", format!("{:e}", w.work)));
             extra.push(("wall_power", format!("{:e}", w.power())));
         }
+        // The plugins' work terms so far (over every rank, from the latest diagnostics): a
+        // restart continues them.
+        let mut work_keys = Vec::new();
+        if let (Some(w), Some(d)) = (
+            world.get_resource::<crate::systems::diagnostics::ExternalWork>(),
+            world.get_resource::<crate::systems::diagnostics::Diagnostics>(),
+        ) {
+            for (name, value) in w.names().iter().zip(&d.work) {
+                work_keys.push((
+                    crate::systems::diagnostics::ExternalWork::column(name),
+                    format!("{value:e}"),
+                ));
+            }
+        }
+        for (k, v) in &work_keys {
+            extra.push((k.as_str(), v.clone()));
+        }
         if let Some(e) = error {
             extra.push(("error", e));
         }
@@ -641,7 +658,11 @@ impl ParquetOutput {
             self.diagnostics_flushed = logged;
             return Ok(None);
         }
-        let batch = diagnostics_batch::<D>(&rows)
+        let work_terms: Vec<&str> = world
+            .get_resource::<crate::systems::diagnostics::ExternalWork>()
+            .map(|w| w.names().to_vec())
+            .unwrap_or_default();
+        let batch = diagnostics_batch::<D>(&rows, &work_terms)
             .map_err(|e| SphError::parquet(&self.config.dir.join("diagnostics"), e))?;
         let metadata = world
             .get_resource::<RunMetadata>()

@@ -90,7 +90,8 @@ impl<D: Dim> SphPlugin<D> for StabilityChecks {
 }
 
 /// Fails the run when the total energy of a scene whose energy balance closes
-/// ([`EnergyInvariant`]), less the walls' work, rises by more than
+/// ([`EnergyInvariant`]), less the walls' work and the plugins' work terms
+/// ([`ExternalWork`](crate::systems::diagnostics::ExternalWork)), rises by more than
 /// [`StabilityChecks::energy_rise`] times the initial kinetic energy: the balance may fall
 /// (dissipation without heating) but never rise beyond the integration error.
 pub fn energy_check(
@@ -115,7 +116,8 @@ pub fn energy_check(
     }
     // The balance: what the fluid gained less what the walls gave it, beyond the tolerance
     // and the rounding of the energy terms themselves.
-    let gain = (d.total - d.wall_work) - (first.total - first.wall_work);
+    let work = |d: &Diagnostics| d.wall_work + d.work.iter().sum::<f64>();
+    let gain = (d.total - work(d)) - (first.total - work(first));
     if gain > tol * first.kinetic + 8.0 * f64::EPSILON * d.energy_magnitude {
         status.fail(SphError::Unstable {
             step: d.step,

@@ -54,6 +54,10 @@ pub struct Diagnostics {
     /// `sum_i |m_i e_i|` (J): the scale of the internal energy's round-off, against which
     /// the energy check judges a change of the total.
     pub energy_magnitude: f64,
+    /// The plugins' work terms so far, over every rank (J), in the order of
+    /// [`ExternalWork::names`](super::ExternalWork::names): `total - wall_work - sum(work)`
+    /// is the invariant of a scene whose plugins account for their work.
+    pub work: Vec<f64>,
 }
 
 /// The recent steps' [`Diagnostics`], in order, bounded: it keeps the first row (the

@@ -5,7 +5,9 @@
 //! order, so the sums do not depend on the thread count or the machine.
 
 mod log;
+mod work;
 pub use log::{Diagnostics, DiagnosticsLog};
+pub use work::ExternalWork;
 
 use crate::clock::Clock;
 use crate::components::{Density, Entropy, Fluid, Ghost, Mass, Position, Velocity, ViscousHeating};
@@ -421,6 +423,7 @@ pub fn diagnostics<D: Dim>(
     body: Option<Res<BodyForce<D>>>,
     penetration: Option<Res<crate::systems::walls::penetration::WallPenetrationCount>>,
     wall_work: Option<Res<crate::systems::walls::work::WallWork>>,
+    external: Option<Res<ExternalWork>>,
     mut diag: ResMut<Diagnostics>,
     mut log: ResMut<DiagnosticsLog>,
     ranks: Option<Res<Ranks>>,
@@ -484,12 +487,21 @@ pub fn diagnostics<D: Dim>(
             }
         }
     }
-    if let Some(ranks) = ranks_of(ranks.as_deref())
-        && let Err(e) = total.reduce(ranks)
-    {
-        status.fail(e);
-        return;
+    // The plugins' work terms: each rank's share, summed over the ranks (in rank order).
+    let mut work = external.map_or_else(Vec::new, |w| w.values().to_vec());
+    if let Some(ranks) = ranks_of(ranks.as_deref()) {
+        if let Err(e) = total.reduce(ranks) {
+            status.fail(e);
+            return;
+        }
+        if !work.is_empty()
+            && let Err(e) = ranks.sum(&mut work)
+        {
+            status.fail(e);
+            return;
+        }
     }
+    d.work = work;
     let Partial {
         kinetic,
         internal,

@@ -553,3 +553,118 @@ fn a_plugin_refreshes_a_restored_state() {
     assert_eq!(sim.world().resource::<Refreshed>().0, 1);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A user's force that does work the model's budget does not hold (a uniform push, not the
+/// gradient of the body-force potential): with its work declared as a term and added each
+/// step, the energy check stays on and the balance `total - sum(work)` closes to the
+/// integration error; undeclared, the same run fails the check. The term is a diagnostics
+/// column and a restart continues it.
+#[test]
+fn a_plugin_s_work_enters_the_energy_balance() {
+    const PUSH: f64 = 2.0; // m/s^2
+    struct Push(bool);
+    fn push(
+        clock: Res<Clock>,
+        mut account: ResMut<Account>,
+        mut work: ResMut<ExternalWork>,
+        mut particles: Query<(&Mass, &Velocity<D2>, &mut Force<D2>), With<Fluid>>,
+    ) {
+        // The power at this force evaluation, at the velocity the forces see (the prediction
+        // `u*`, within O(dt^2) of the end-of-step velocity).
+        let mut power = 0.0;
+        for (m, u, mut f) in &mut particles {
+            f.0.x += m.0 * PUSH;
+            power += m.0 * PUSH * u.0.x;
+        }
+        // Kick-drift-kick applies each evaluation's force for half of the step before it
+        // and half of the step after: the work is the trapezoidal sum of the powers.
+        if account.on && clock.ready {
+            let dw = 0.5 * clock.dt * (account.previous + power);
+            work.add("push", dw).unwrap();
+        }
+        account.previous = power;
+    }
+    #[derive(Resource)]
+    struct Account {
+        on: bool,
+        previous: f64,
+    }
+    impl SphPlugin<D2> for Push {
+        fn name(&self) -> &'static str {
+            "push"
+        }
+        fn work_terms(&self) -> &'static [&'static str] {
+            if self.0 { &["push"] } else { &[] }
+        }
+        fn build(&self, sim: &mut Simulation<D2>) -> SphResult<()> {
+            sim.world_mut().insert_resource(Account {
+                on: self.0,
+                previous: 0.0,
+            });
+            sim.add_systems(SphSystems::BodyForces, push);
+            Ok(())
+        }
+    }
+    let steps = 40;
+    // Undeclared: the push's work reads as energy created.
+    let mut sim = scene(|b| b.add_plugin(Push(false)));
+    let err = sim.run_steps(steps).unwrap_err();
+    assert!(
+        matches!(err, SphError::Unstable { quantity, .. } if quantity.contains("energy")),
+        "{err}"
+    );
+
+    let dir = std::env::temp_dir().join(format!("ecsph-work-{}", std::process::id()));
+    let mut sim = scene(|b| {
+        b.add_plugin(Push(true)).output(
+            OutputConfig::new(&dir)
+                .every_steps(20)
+                .on_existing(OnExisting::Overwrite),
+        )
+    });
+    sim.run_steps(steps).unwrap();
+    let (first, last) = {
+        let log = sim.world().resource::<DiagnosticsLog>();
+        (log.first().unwrap().clone(), log.last().unwrap().clone())
+    };
+    let w = last.work[0];
+    // The push did work of the order of the initial kinetic energy, far beyond the check's
+    // 5%. The trapezoidal sum is the work kick-drift-kick does, to second order in dt.
+    // Summed as `P dt` at each evaluation instead, the last force's second half-kick (half a
+    // step) would be counted in full, `M a |u| dt / 2` (7e-4 J here, 2% of the work): the
+    // bound of 0.2% of the work tells the two apart.
+    // The same scene unpushed drifts by its own integration error (0.6% of the initial
+    // kinetic energy in these 40 steps, dissipation at the predicted velocity): the push's
+    // balance must be that drift.
+    let mut free = scene(|b| b);
+    free.run_steps(steps).unwrap();
+    let drift = {
+        let log = free.world().resource::<DiagnosticsLog>();
+        log.last().unwrap().total - log.first().unwrap().total
+    };
+    let balance = (last.total - w) - first.total - drift;
+    assert!(balance.abs() < 2e-3 * w, "balance {balance:e}, work {w:e}");
+    sim.finish().unwrap();
+    let files = ecsph::output::table_files(&dir, "diagnostics").unwrap();
+    let table = ecsph::output::restart::read_snapshot(files.last().unwrap()).unwrap();
+    let column = table.batch.column_by_name("work_push").unwrap();
+    let column = column
+        .as_any()
+        .downcast_ref::<ecsph::arrow_array::Float64Array>()
+        .unwrap();
+    assert_eq!(column.value(column.len() - 1), w);
+    // A restart from the last snapshot continues the term from its total.
+    let snaps = ecsph::output::table_files(&dir, "particles").unwrap();
+    let mut again = Simulation::<D2>::builder()
+        .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
+        .kernel(KernelKind::WendlandC2, 1.5 / 12.0)
+        .eos(liquid())
+        .dissipation(MonaghanClearyGingold::new(1e-2))
+        .entropy(EntropyForm::PairwiseSplit)
+        .add_plugin(Push(true))
+        .build()
+        .unwrap();
+    again.restart_from(snaps.last().unwrap()).unwrap();
+    assert_eq!(again.world().resource::<ExternalWork>().values(), &[w]);
+    std::fs::remove_dir_all(&dir).ok();
+}

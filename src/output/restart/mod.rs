@@ -573,6 +573,25 @@ impl Snapshot {
                 get("wall_power").unwrap_or(0.0),
             );
         }
+        // The plugins' work terms continue from the snapshot's totals, held by rank 0 (the
+        // diagnostics sum the ranks' shares).
+        let first_rank = world
+            .get_resource::<crate::distributed::Ranks>()
+            .is_none_or(|r| r.rank() == 0);
+        if let Some(mut w) = world.get_resource_mut::<crate::systems::diagnostics::ExternalWork>() {
+            let values: Vec<f64> = w
+                .names()
+                .iter()
+                .map(|name| {
+                    let key = crate::systems::diagnostics::ExternalWork::column(name);
+                    match self.metadata.get(&key).and_then(|v| v.parse::<f64>().ok()) {
+                        Some(v) if first_rank => v,
+                        _ => 0.0,
+                    }
+                })
+                .collect();
+            w.set_values(&values);
+        }
         *world.resource_mut::<Clock>() = Clock {
             time,
             step,
