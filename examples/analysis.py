@@ -95,9 +95,12 @@ def main(run: Path) -> None:
         # a broken lattice or a wrong viscosity is off by tens of percent.
         assert abs(error) < 0.05, f"fitted decay rate {slope:.4f} is {100 * error:+.1f}% off the analytic {analytic:.4f}"
         # Heat returned: internal energy is relative to the reference state, so the total is
-        # readable at the kinetic energy's scale.
-        drift = max(abs(e - diag["total"][0]) for e in diag["total"].to_list()) / k[0]
-        print(f"total energy constant to {drift:.2e} E_k(0) (internal energy gained {(diag['internal'][-1] - diag['internal'][0]) / k[0]:+.4f} E_k(0))")
+        # readable at the kinetic energy's scale. The balance is the total less the work of
+        # the walls and of every plugin's work term (the `work_*` columns: the shifting's).
+        work_columns = ["wall_work"] + [c for c in diag.columns if c.startswith("work_")]
+        balance = (diag["total"] - sum(diag[c] for c in work_columns)).to_list()
+        drift = max(abs(e - balance[0]) for e in balance) / k[0]
+        print(f"total energy less the work terms ({', '.join(work_columns)}) constant to {drift:.2e} E_k(0) (internal energy gained {(diag['internal'][-1] - diag['internal'][0]) / k[0]:+.4f} E_k(0))")
         limit = 1e-4 if meta.get("ecsph.energy_invariant", "").startswith("yes") else 1e-2
         assert drift < limit, f"total energy drifted by {drift:.2e} E_k(0) (limit {limit})"
     print(f"OK: {snaps.height} snapshots x {snaps['particles'][0]} particles, {diag.height} diagnostics rows")

@@ -16,6 +16,7 @@ mod common;
 
 use clap::Parser;
 use common::{Column, Series, Style, write_table};
+use ecsph::validation::SceneBuild;
 use ecsph::validation::hydrostatic::{Diffusion, HydrostaticTank};
 use std::time::Instant;
 

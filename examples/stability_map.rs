@@ -220,20 +220,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             runs.push(taylor_green("mcg", kernel, 0.25, h, 100.0));
         }
     }
-    for r in &runs {
-        println!(
-            "{:<14} {:<7} {:<14} cfl={:<5} h/dx={:<4} Re={:<6} {:<11} cause={:<20} error={:.3e}",
-            r.scene,
-            r.model,
-            r.kernel.name(),
-            r.cfl,
-            r.h_over_dx,
-            r.re,
-            r.status,
-            r.cause,
-            r.error
-        );
-    }
     write(&args.out.join("runs.parquet"), &runs)?;
     plot(&args.out.join("stability_map.png"), &runs)?;
     println!(

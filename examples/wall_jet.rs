@@ -54,11 +54,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         Err(e @ SphError::WallPenetration { .. }) => Some(e.to_string()),
                         Err(e) => return Err(e.into()),
                     };
-                    let log = sim.diagnostics_log();
-                    let inside: u64 = log.iter().map(|d| d.inside_walls).sum();
-                    let corrected: u64 = log.iter().map(|d| d.wall_corrections).sum();
-                    let max_inside = log.iter().map(|d| d.inside_walls).max().unwrap_or(0);
-                    let deepest = log.iter().map(|d| d.wall_depth_max).fold(0.0, f64::max);
+                    let column = |name| {
+                        let k = sim.diagnostics_column_index(name).expect("a walls column");
+                        let log = sim.diagnostics_log().iter();
+                        log.map(move |d| d.columns[k]).collect::<Vec<f64>>()
+                    };
+                    let inside: u64 = column("inside_walls").iter().map(|&c| c as u64).sum();
+                    let corrected: u64 = column("wall_corrections").iter().map(|&c| c as u64).sum();
+                    let max_inside = column("inside_walls")
+                        .iter()
+                        .fold(0.0, |a: f64, &b| a.max(b))
+                        as u64;
+                    let deepest = column("wall_depth_max")
+                        .iter()
+                        .fold(0.0, |a: f64, &b| a.max(b));
                     let steps = sim.clock().step;
                     let left_inside = scene.inside_plate(&mut sim);
                     println!(

@@ -26,7 +26,7 @@ use crate::systems::core::Core;
 use crate::systems::density::DensityForm;
 use crate::systems::density::SummationDensity;
 use crate::systems::density::molteni_colagrossi2009::ContinuityDensity;
-use crate::systems::diagnostics::ExternalWork;
+use crate::systems::diagnostics::{DiagnosticsColumns, ExternalWork};
 use crate::systems::dissipation::PaperDissipation;
 use crate::systems::dissipation::{DissipationModel, DissipationPlugin};
 use crate::systems::entropy::EntropyForm;
@@ -359,6 +359,13 @@ impl<D: Dim> SimulationBuilder<D> {
             }
         }
         world.insert_resource(work);
+        let mut diagnostics = DiagnosticsColumns::default();
+        for p in &self.plugins {
+            for &column in p.diagnostics_columns() {
+                diagnostics.register(column)?;
+            }
+        }
+        world.insert_resource(diagnostics);
         for p in &self.plugins {
             p.build(&mut sim)?;
         }

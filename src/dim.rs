@@ -56,79 +56,66 @@ pub trait Vector:
     fn splat(v: f64) -> Self;
 }
 
-impl Vector for DVec2 {
-    const DIM: usize = 2;
-    const ZERO: Self = DVec2::ZERO;
-    #[inline(always)]
-    fn dot(self, other: Self) -> f64 {
-        DVec2::dot(self, other)
-    }
-    #[inline(always)]
-    fn length_squared(self) -> f64 {
-        DVec2::length_squared(self)
-    }
-    #[inline(always)]
-    fn get(self, k: usize) -> f64 {
-        self[k]
-    }
-    #[inline(always)]
-    fn set(&mut self, k: usize, value: f64) {
-        self[k] = value;
-    }
-    fn from_slice(c: &[f64]) -> Self {
-        DVec2::new(c[0], c[1])
-    }
-    #[inline(always)]
-    fn cross3(self, other: Self) -> DVec3 {
-        DVec3::new(0.0, 0.0, self.perp_dot(other))
-    }
-    fn to_3d(self) -> DVec3 {
-        self.extend(0.0)
-    }
-    fn is_finite(self) -> bool {
-        DVec2::is_finite(self)
-    }
-    fn splat(v: f64) -> Self {
-        DVec2::splat(v)
-    }
+/// The [`Vector`] methods that `DVec2` and `DVec3` implement alike (glam's own).
+macro_rules! glam_vector {
+    ($v:ident, $n:literal, [$($k:literal),*], cross3 |$a:ident, $b:ident| $cross:expr, to_3d |$c:ident| $to3:expr) => {
+        impl Vector for $v {
+            const DIM: usize = $n;
+            const ZERO: Self = $v::ZERO;
+            #[inline(always)]
+            fn dot(self, other: Self) -> f64 {
+                $v::dot(self, other)
+            }
+            #[inline(always)]
+            fn length_squared(self) -> f64 {
+                $v::length_squared(self)
+            }
+            #[inline(always)]
+            fn get(self, k: usize) -> f64 {
+                self[k]
+            }
+            #[inline(always)]
+            fn set(&mut self, k: usize, value: f64) {
+                self[k] = value;
+            }
+            fn from_slice(c: &[f64]) -> Self {
+                $v::new($(c[$k]),*)
+            }
+            #[inline(always)]
+            fn cross3(self, other: Self) -> DVec3 {
+                let ($a, $b) = (self, other);
+                $cross
+            }
+            fn to_3d(self) -> DVec3 {
+                let $c = self;
+                $to3
+            }
+            fn is_finite(self) -> bool {
+                $v::is_finite(self)
+            }
+            fn splat(v: f64) -> Self {
+                $v::splat(v)
+            }
+        }
+    };
 }
 
-impl Vector for DVec3 {
-    const DIM: usize = 3;
-    const ZERO: Self = DVec3::ZERO;
-    #[inline(always)]
-    fn dot(self, other: Self) -> f64 {
-        DVec3::dot(self, other)
-    }
-    #[inline(always)]
-    fn length_squared(self) -> f64 {
-        DVec3::length_squared(self)
-    }
-    #[inline(always)]
-    fn get(self, k: usize) -> f64 {
-        self[k]
-    }
-    #[inline(always)]
-    fn set(&mut self, k: usize, value: f64) {
-        self[k] = value;
-    }
-    fn from_slice(c: &[f64]) -> Self {
-        DVec3::new(c[0], c[1], c[2])
-    }
-    #[inline(always)]
-    fn cross3(self, other: Self) -> DVec3 {
-        self.cross(other)
-    }
-    fn to_3d(self) -> DVec3 {
-        self
-    }
-    fn is_finite(self) -> bool {
-        DVec3::is_finite(self)
-    }
-    fn splat(v: f64) -> Self {
-        DVec3::splat(v)
-    }
-}
+glam_vector!(
+    DVec2,
+    2,
+    [0, 1],
+    cross3 | a,
+    b | DVec3::new(0.0, 0.0, a.perp_dot(b)),
+    to_3d | a | a.extend(0.0)
+);
+glam_vector!(
+    DVec3,
+    3,
+    [0, 1, 2],
+    cross3 | a,
+    b | a.cross(b),
+    to_3d | a | a
+);
 
 /// A spatial dimension: the vector type and `n`.
 pub trait Dim: Copy + Clone + Debug + Default + PartialEq + Send + Sync + 'static {

@@ -311,8 +311,30 @@ fn location(id: Option<u64>, position: &[f64]) -> String {
 /// `Result` with [`SphError`].
 pub type SphResult<T> = Result<T, SphError>;
 
+/// `Ok` if `value` is finite and `>= 0`, else [`SphError::InvalidParameter`] naming it:
+/// how a plugin's [`build`](crate::plugin::SphPlugin::build) checks a coefficient, a
+/// viscosity or a pressure that may be zero.
+///
+/// ```
+/// use ecsph::error::{SphError, require_non_negative};
+/// assert!(require_non_negative("delta", 0.0).is_ok());
+/// let err = require_non_negative("delta", -0.1).unwrap_err();
+/// assert!(matches!(err, SphError::InvalidParameter { name: "delta", .. }));
+/// ```
+pub fn require_non_negative(name: &'static str, value: f64) -> SphResult<()> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(())
+    } else {
+        Err(SphError::InvalidParameter {
+            name,
+            value,
+            reason: "must be finite and >= 0",
+        })
+    }
+}
+
 /// `Ok` if `value` is finite and positive, else [`SphError::InvalidParameter`] naming it.
-pub(crate) fn require_positive(name: &'static str, value: f64) -> SphResult<()> {
+pub fn require_positive(name: &'static str, value: f64) -> SphResult<()> {
     if value.is_finite() && value > 0.0 {
         Ok(())
     } else {

@@ -30,6 +30,22 @@ pub mod validation;
 #[path = "../systems/mod.rs"]
 pub mod systems;
 
+/// The guides under `docs/`, as crate documentation (their examples are doc-tests).
+pub mod guide {
+    #[doc = include_str!("../docs/model.md")]
+    pub mod model {}
+    #[doc = include_str!("../docs/output.md")]
+    pub mod output {}
+    #[doc = include_str!("../docs/running.md")]
+    pub mod running {}
+}
+
+/// What the exported macros name; not part of the API.
+#[doc(hidden)]
+pub mod __private {
+    pub use rayon;
+}
+
 /// Everything a scene, a user system or a user plugin usually needs.
 pub mod prelude {
     pub use crate::builder::SimulationBuilder;
@@ -93,6 +109,8 @@ pub mod prelude {
     pub use crate::systems::walls::penetration::{WallPenetration, WallPenetrationCount};
     pub use crate::systems::walls::work::WallWork;
     pub use crate::systems::walls::{WallBoundary, WallSlip};
+    #[cfg(feature = "validation")]
+    pub use crate::validation::SceneBuild;
     pub use bevy_ecs::prelude::*;
     pub use glam::{DVec2, DVec3};
 }

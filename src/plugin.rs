@@ -116,6 +116,14 @@ pub trait SphPlugin<D: Dim>: Any + Send + Sync {
         &[]
     }
 
+    /// The diagnostics columns the plugin's systems fill each step
+    /// ([`DiagnosticsColumns::set`](crate::systems::diagnostics::DiagnosticsColumns::set)):
+    /// registered when the scene is built, each reduced over the ranks and written as a
+    /// column of the `diagnostics/` table with its unit. Default: none.
+    fn diagnostics_columns(&self) -> &'static [crate::systems::diagnostics::DiagnosticsColumn] {
+        &[]
+    }
+
     /// Writes what the plugin is and its parameters into the run metadata (one key each).
     fn describe(&self, _metadata: &mut RunMetadata) {}
 

@@ -19,7 +19,6 @@ use crate::components::{Entropy, EntropyRate, Fluid, Force, HalfStep, Mass, Posi
 use crate::dim::Dim;
 use crate::domain::Domain;
 use bevy_ecs::prelude::*;
-use rayon::prelude::*;
 
 /// Stage 1: half kick, drift, prediction.
 pub fn kick_drift<D: Dim>(
@@ -56,46 +55,11 @@ pub fn kick_drift<D: Dim>(
         u.0 = mid.velocity + du;
         s.0 = mid.entropy + ds;
     };
-    match particles.contiguous_iter_mut() {
-        // Table by table, in parallel chunks: each particle on its own, so any split gives
-        // the same result.
-        Ok(tables) => {
-            for (mut r, mut u, mut s, mut mid, f, m, sdot) in tables {
-                (
-                    r.par_chunks_mut(CHUNK),
-                    u.par_chunks_mut(CHUNK),
-                    s.par_chunks_mut(CHUNK),
-                    mid.par_chunks_mut(CHUNK),
-                    f.par_chunks(CHUNK),
-                    m.par_chunks(CHUNK),
-                    sdot.par_chunks(CHUNK),
-                )
-                    .into_par_iter()
-                    .for_each(|(r, u, s, mid, f, m, sdot)| {
-                        for k in 0..r.len() {
-                            one(
-                                &mut r[k],
-                                &mut u[k],
-                                &mut s[k],
-                                &mut mid[k],
-                                &f[k],
-                                &m[k],
-                                &sdot[k],
-                            );
-                        }
-                    });
-            }
-        }
-        Err(_) => {
-            for (mut r, mut u, mut s, mut mid, f, m, sdot) in &mut particles {
-                one(&mut r, &mut u, &mut s, &mut mid, f, m, sdot);
-            }
-        }
-    }
+    // Each particle on its own: any split of the chunks gives the same result.
+    crate::for_each_particle!(particles, |mut r, mut u, mut s, mut mid, f, m, sdot| {
+        one(r, u, s, mid, f, m, sdot)
+    });
 }
-
-/// Particles per parallel chunk of the per-particle systems.
-pub(crate) const CHUNK: usize = 2048;
 
 /// Stage 3: closing half kick with the new forces; advances the [`Clock`].
 pub fn kick<D: Dim>(
@@ -122,31 +86,9 @@ pub fn kick<D: Dim>(
         u.0 = mid.velocity + f.0 * (half / m.0);
         s.0 = mid.entropy + half * sdot.0;
     };
-    match particles.contiguous_iter_mut() {
-        Ok(tables) => {
-            for (mut u, mut s, mid, f, m, sdot) in tables {
-                (
-                    u.par_chunks_mut(CHUNK),
-                    s.par_chunks_mut(CHUNK),
-                    mid.par_chunks(CHUNK),
-                    f.par_chunks(CHUNK),
-                    m.par_chunks(CHUNK),
-                    sdot.par_chunks(CHUNK),
-                )
-                    .into_par_iter()
-                    .for_each(|(u, s, mid, f, m, sdot)| {
-                        for k in 0..u.len() {
-                            one(&mut u[k], &mut s[k], &mid[k], &f[k], &m[k], &sdot[k]);
-                        }
-                    });
-            }
-        }
-        Err(_) => {
-            for (mut u, mut s, mid, f, m, sdot) in &mut particles {
-                one(&mut u, &mut s, mid, f, m, sdot);
-            }
-        }
-    }
+    crate::for_each_particle!(particles, |mut u, mut s, mid, f, m, sdot| {
+        one(u, s, mid, f, m, sdot)
+    });
     clock.time += clock.dt;
     clock.step += 1;
 }

@@ -52,3 +52,93 @@ pub fn gather<T: Copy + Default>(
         out[dense as usize] = value;
     }
 }
+
+/// Particles per parallel chunk of [`for_each_particle!`](crate::for_each_particle): large
+/// enough to amortise rayon's task, small enough to balance 16 threads on 10^5 particles.
+pub const PARTICLE_CHUNK: usize = 2048;
+
+/// Runs a body once for every particle of a query, in parallel chunks of [`PARTICLE_CHUNK`]
+/// over bevy's table slices: the scatter beside [`gather`], and the loop of every
+/// per-particle system.
+///
+/// `for_each_particle!(query, |a, mut b, _| body)` names the query's columns in order: `a` is
+/// bound to `&A` of a `&A` column, `mut b` to `&mut B` of a `&mut B` column, `_` skips one.
+/// Each particle is on its own, so any split of the chunks, on any number of threads, gives
+/// the same bits. A query that is not dense (a sparse-set component) runs the same body
+/// serially. The columns are components (`&T`, `&mut T`); the filter is free.
+///
+/// ```
+/// use ecsph::bevy_ecs::system::RunSystemOnce;
+/// use ecsph::prelude::*;
+///
+/// /// `F_i += m_i g` (N) with `g = (0, -9.81)` m/s^2, `m_i` in kg.
+/// fn gravity(mut particles: Query<(&Mass, &mut Force<D2>), With<Fluid>>) {
+///     let g = DVec2::new(0.0, -9.81);
+///     ecsph::for_each_particle!(particles, |m, mut f| f.0 += g * m.0);
+/// }
+///
+/// let mut world = World::new();
+/// world.spawn((Fluid, Mass(2.0), Force::<D2>(DVec2::ZERO)));
+/// world.run_system_once(gravity).unwrap();
+/// let f = world.query::<&Force<D2>>().single(&world).unwrap().0;
+/// assert_eq!(f, DVec2::new(0.0, -19.62));
+/// ```
+#[macro_export]
+macro_rules! for_each_particle {
+    ($query:expr, |$($rest:tt)*) => {
+        $crate::for_each_particle!(@munch ($query) [] [] $($rest)*)
+    };
+    // Sorts the columns, up to the closing `|`: every one into the table's pattern, the named
+    // ones into the chunks.
+    (@munch $q:tt [$($pat:tt)*] [$($named:tt)*] mut $n:ident, $($rest:tt)*) => {
+        $crate::for_each_particle!(@munch $q [$($pat)* (mut $n)] [$($named)* (mut $n)] $($rest)*)
+    };
+    (@munch $q:tt [$($pat:tt)*] [$($named:tt)*] mut $n:ident | $($body:tt)*) => {
+        $crate::for_each_particle!(@loop $q [$($pat)* (mut $n)] [$($named)* (mut $n)] $($body)*)
+    };
+    (@munch $q:tt [$($pat:tt)*] [$($named:tt)*] _, $($rest:tt)*) => {
+        $crate::for_each_particle!(@munch $q [$($pat)* (_)] [$($named)*] $($rest)*)
+    };
+    (@munch $q:tt [$($pat:tt)*] [$($named:tt)*] _ | $($body:tt)*) => {
+        $crate::for_each_particle!(@loop $q [$($pat)* (_)] [$($named)*] $($body)*)
+    };
+    (@munch $q:tt [$($pat:tt)*] [$($named:tt)*] $n:ident, $($rest:tt)*) => {
+        $crate::for_each_particle!(@munch $q [$($pat)* ($n)] [$($named)* (ref $n)] $($rest)*)
+    };
+    (@munch $q:tt [$($pat:tt)*] [$($named:tt)*] $n:ident | $($body:tt)*) => {
+        $crate::for_each_particle!(@loop $q [$($pat)* ($n)] [$($named)* (ref $n)] $($body)*)
+    };
+    (@loop ($q:expr) [$($pat:tt)*] [$(($kind:ident $n:ident))*] $($body:tt)*) => {{
+        use $crate::__private::rayon::prelude::*;
+        // One column makes the patterns' parentheses redundant.
+        match $q.contiguous_iter_mut() {
+            Ok(tables) => {
+                #[allow(unused_parens)]
+                for ($($pat),*) in tables {
+                    ($($crate::for_each_particle!(@chunks $kind $n)),*)
+                        .into_par_iter()
+                        .for_each(|($($n),*)| {
+                            let len = [$($n.len()),*][0];
+                            for k in 0..len {
+                                $(let $n = $crate::for_each_particle!(@row $kind $n k);)*
+                                $($body)*;
+                            }
+                        });
+                }
+            }
+            Err(_) => {
+                #[allow(unused_parens)]
+                for ($($pat),*) in $q.iter_mut() {
+                    $(let $n = $crate::for_each_particle!(@item $kind $n);)*
+                    $($body)*;
+                }
+            }
+        }
+    }};
+    (@chunks mut $n:ident) => { $n.par_chunks_mut($crate::systems::PARTICLE_CHUNK) };
+    (@chunks ref $n:ident) => { $n.par_chunks($crate::systems::PARTICLE_CHUNK) };
+    (@row mut $n:ident $k:ident) => { &mut $n[$k] };
+    (@row ref $n:ident $k:ident) => { &$n[$k] };
+    (@item mut $n:ident) => { &mut *$n };
+    (@item ref $n:ident) => { $n };
+}

@@ -1,7 +1,7 @@
 //! The `diagnostics/` table: its schema (each column with its SI unit) and one batch of rows.
 
 use crate::dim::Dim;
-use crate::systems::diagnostics::{Diagnostics, ExternalWork};
+use crate::systems::diagnostics::{ColumnType, Diagnostics, DiagnosticsColumn, ExternalWork};
 use arrow_array::{ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
 use arrow_schema::{DataType, Field, Schema, SchemaRef};
 use bevy_ecs::prelude::*;
@@ -20,15 +20,46 @@ pub fn field_with_unit(name: &str, data_type: DataType, nullable: bool, unit: &s
     }
 }
 
-/// The schema of the `diagnostics/` table for dimension `D`, each field with its unit
-/// (energies relative to the EOS reference state, see [`Diagnostics::internal`]).
+/// The built-in columns of the `diagnostics/` table (3D names included), which a plugin's
+/// [`DiagnosticsColumn`] may not take.
+pub const BUILT_IN_DIAGNOSTICS: &[&str] = &[
+    "step",
+    "time",
+    "dt",
+    "dt_limit",
+    "kinetic",
+    "internal",
+    "potential",
+    "total",
+    "px",
+    "py",
+    "pz",
+    "lx",
+    "ly",
+    "lz",
+    "dissipation",
+    "max_speed",
+    "rho_min",
+    "rho_max",
+    "particles",
+    "wall_work",
+];
+
+/// The schema of the `diagnostics/` table for dimension `D` of a scene without plugin
+/// columns, each field with its unit (energies relative to the EOS reference state, see
+/// [`Diagnostics::internal`]).
 pub fn diagnostics_schema<D: Dim>() -> SchemaRef {
-    diagnostics_schema_with::<D>(&[])
+    diagnostics_schema_with::<D>(&[], &[])
 }
 
 /// [`diagnostics_schema`] followed by a `work_<name>` column (J) for each of the plugins'
-/// work terms ([`ExternalWork`](crate::systems::diagnostics::ExternalWork)).
-pub fn diagnostics_schema_with<D: Dim>(work_terms: &[&str]) -> SchemaRef {
+/// work terms ([`ExternalWork`](crate::systems::diagnostics::ExternalWork)), then each
+/// plugin's registered column
+/// ([`DiagnosticsColumns`](crate::systems::diagnostics::DiagnosticsColumns)).
+pub fn diagnostics_schema_with<D: Dim>(
+    work_terms: &[&str],
+    columns: &[DiagnosticsColumn],
+) -> SchemaRef {
     let f64 = |name: &str, unit: &str| field_with_unit(name, DataType::Float64, false, unit);
     let density = if D::N == 2 { "kg/m^2" } else { "kg/m^3" };
     let mut fields = vec![
@@ -50,12 +81,16 @@ pub fn diagnostics_schema_with<D: Dim>(work_terms: &[&str]) -> SchemaRef {
     fields.push(f64("rho_min", density));
     fields.push(f64("rho_max", density));
     fields.push(Field::new("particles", DataType::UInt64, false));
-    fields.push(Field::new("inside_walls", DataType::UInt64, false));
-    fields.push(Field::new("wall_corrections", DataType::UInt64, false));
-    fields.push(f64("wall_depth_max", "m"));
     fields.push(f64("wall_work", "J"));
     for name in work_terms {
         fields.push(f64(&ExternalWork::column(name), "J"));
+    }
+    for c in columns {
+        let ty = match c.ty {
+            ColumnType::F64 => DataType::Float64,
+            ColumnType::U64 => DataType::UInt64,
+        };
+        fields.push(field_with_unit(c.name, ty, false, c.unit));
     }
     Arc::new(Schema::new(fields))
 }
@@ -72,6 +107,7 @@ fn momentum_names<D: Dim>() -> Vec<&'static str> {
 pub(super) fn diagnostics_batch<D: Dim>(
     rows: &[Diagnostics],
     work_terms: &[&str],
+    columns: &[DiagnosticsColumn],
 ) -> Result<RecordBatch, arrow_schema::ArrowError> {
     let f = |g: &dyn Fn(&Diagnostics) -> f64| -> ArrayRef {
         Arc::new(rows.iter().map(g).collect::<Float64Array>())
@@ -106,17 +142,24 @@ pub(super) fn diagnostics_batch<D: Dim>(
     cols.push(f(&|d| d.max_speed));
     cols.push(f(&|d| d.min_density));
     cols.push(f(&|d| d.max_density));
-    for g in [
-        |d: &Diagnostics| d.particles,
-        |d: &Diagnostics| d.inside_walls,
-        |d: &Diagnostics| d.wall_corrections,
-    ] {
-        cols.push(Arc::new(rows.iter().map(g).collect::<UInt64Array>()));
-    }
-    cols.push(f(&|d| d.wall_depth_max));
+    cols.push(Arc::new(
+        rows.iter().map(|d| d.particles).collect::<UInt64Array>(),
+    ));
     cols.push(f(&|d| d.wall_work));
     for k in 0..work_terms.len() {
         cols.push(f(&|d| d.work.get(k).copied().unwrap_or(0.0)));
     }
-    RecordBatch::try_new(diagnostics_schema_with::<D>(work_terms), cols)
+    for (k, c) in columns.iter().enumerate() {
+        let value = |d: &Diagnostics| d.columns.get(k).copied().unwrap_or(0.0);
+        cols.push(match c.ty {
+            ColumnType::F64 => f(&value),
+            // A count, whole and >= 0 by `DiagnosticsColumns::set`.
+            ColumnType::U64 => Arc::new(
+                rows.iter()
+                    .map(|d| value(d) as u64)
+                    .collect::<UInt64Array>(),
+            ),
+        });
+    }
+    RecordBatch::try_new(diagnostics_schema_with::<D>(work_terms, columns), cols)
 }

@@ -70,7 +70,9 @@ pub use vtk::VtkFormat;
 
 mod diagnostics;
 use diagnostics::diagnostics_batch;
-pub use diagnostics::{diagnostics_schema, diagnostics_schema_with, field_with_unit};
+pub use diagnostics::{
+    BUILT_IN_DIAGNOSTICS, diagnostics_schema, diagnostics_schema_with, field_with_unit,
+};
 
 mod encode;
 pub use encode::encode;
@@ -305,7 +307,11 @@ pub const META_PREFIX: &str = "ecsph.";
 ///   particle table gains `surface_vx, surface_vy[, surface_vz]` (m/s, sliding walls) in
 ///   scenes with walls and `body, x0, y0[, z0]` (wall bodies in prescribed motion) where a
 ///   scene has them, and snapshots carry `ecsph.wall_work` and `ecsph.wall_power`.
-pub const SCHEMA_VERSION: u32 = 3;
+/// - 4: the diagnostics end with a `work_<name>` column (J) per plugin work term, then the
+///   plugins' registered columns; `inside_walls`, `wall_corrections` and `wall_depth_max`
+///   are the walls' registered columns, present in scenes with walls only; the particle
+///   table is unchanged.
+pub const SCHEMA_VERSION: u32 = 4;
 
 /// The state of a run's Parquet output (a resource).
 #[derive(Resource, Debug)]
@@ -611,10 +617,14 @@ impl ParquetOutput {
             world.get_resource::<crate::systems::diagnostics::ExternalWork>(),
             world.get_resource::<crate::systems::diagnostics::Diagnostics>(),
         ) {
-            for (name, value) in w.names().iter().zip(&d.work) {
+            for ((name, value), power) in w.names().iter().zip(&d.work).zip(&d.work_power) {
                 work_keys.push((
                     crate::systems::diagnostics::ExternalWork::column(name),
                     format!("{value:e}"),
+                ));
+                work_keys.push((
+                    crate::systems::diagnostics::ExternalWork::power_key(name),
+                    format!("{power:e}"),
                 ));
             }
         }
@@ -662,7 +672,11 @@ impl ParquetOutput {
             .get_resource::<crate::systems::diagnostics::ExternalWork>()
             .map(|w| w.names().to_vec())
             .unwrap_or_default();
-        let batch = diagnostics_batch::<D>(&rows, &work_terms)
+        let columns: Vec<crate::systems::diagnostics::DiagnosticsColumn> = world
+            .get_resource::<crate::systems::diagnostics::DiagnosticsColumns>()
+            .map(|c| c.columns().to_vec())
+            .unwrap_or_default();
+        let batch = diagnostics_batch::<D>(&rows, &work_terms, &columns)
             .map_err(|e| SphError::parquet(&self.config.dir.join("diagnostics"), e))?;
         let metadata = world
             .get_resource::<RunMetadata>()

@@ -420,6 +420,24 @@ impl<D: Dim> Simulation<D> {
         self.world.resource::<Diagnostics>()
     }
 
+    /// The latest value of the plugins' diagnostics column `name` (over every rank; see
+    /// [`DiagnosticsColumns`](crate::systems::diagnostics::DiagnosticsColumns)), `None` if
+    /// no plugin registered it.
+    pub fn diagnostics_column(&self, name: &str) -> Option<f64> {
+        let k = self.diagnostics_column_index(name)?;
+        Some(self.diagnostics().columns.get(k).copied().unwrap_or(0.0))
+    }
+
+    /// The slot of the plugins' diagnostics column `name` in every row's
+    /// [`Diagnostics::columns`], `None` if no plugin registered it.
+    pub fn diagnostics_column_index(&self, name: &str) -> Option<usize> {
+        self.world
+            .get_resource::<crate::systems::diagnostics::DiagnosticsColumns>()?
+            .columns()
+            .iter()
+            .position(|c| c.name == name)
+    }
+
     /// The diagnostics of the recent steps (all of them up to
     /// [`DiagnosticsLog::DEFAULT_CAPACITY`]; see [`DiagnosticsLog`]).
     pub fn diagnostics_log(&self) -> &[Diagnostics] {

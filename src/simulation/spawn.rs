@@ -104,30 +104,26 @@ impl<D: Dim> Simulation<D> {
     /// # Ok::<(), SphError>(())
     /// ```
     pub fn despawn_fluid(&mut self) -> usize {
-        let fluid: Vec<Entity> = self
-            .world
-            .query_filtered::<Entity, With<Fluid>>()
-            .iter(&self.world)
-            .collect();
-        for &e in &fluid {
-            self.world.despawn(e);
-        }
-        fluid.len()
+        self.despawn_all::<With<Fluid>>()
     }
 
     /// Despawns every wall particle (ghosts of a distributed run included) and returns how
     /// many there were: with [`despawn_fluid`](Self::despawn_fluid), what a scene with walls
     /// does before [`restart_from`](Self::restart_from) brings the snapshot's walls.
     pub fn despawn_walls(&mut self) -> usize {
-        let walls: Vec<Entity> = self
+        self.despawn_all::<With<Wall>>()
+    }
+
+    fn despawn_all<F: bevy_ecs::query::QueryFilter>(&mut self) -> usize {
+        let all: Vec<Entity> = self
             .world
-            .query_filtered::<Entity, With<Wall>>()
+            .query_filtered::<Entity, F>()
             .iter(&self.world)
             .collect();
-        for &e in &walls {
+        for &e in &all {
             self.world.despawn(e);
         }
-        walls.len()
+        all.len()
     }
 
     /// The next free particle id: one past the largest id of any particle (fluid or wall).

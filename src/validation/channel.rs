@@ -10,6 +10,8 @@
 //! - Couette: `u = v0 y / L + sum_{n>=1} 2 v0 / (n pi) (-1)^n sin(n pi y / L)
 //!   exp(-nu n^2 pi^2 t / L^2)`.
 
+use super::SceneBuild;
+use crate::builder::SimulationBuilder;
 use crate::components::{Fluid, Position, Velocity};
 use crate::dim::D2;
 use crate::domain::Domain;
@@ -262,11 +264,7 @@ impl Channel {
         if self.flow == ChannelFlow::Poiseuille {
             b = b.body_force(DVec2::new(self.force, 0.0));
         }
-        b = extra(b);
-        if let Some(o) = output {
-            b = b.output(o);
-        }
-        b.build()
+        super::finish(b, output, extra)
     }
 
     fn layers(&self) -> usize {
@@ -274,18 +272,24 @@ impl Channel {
         wall_layers_for(&kernel, self.dx())
     }
 
-    /// Builds the scene, optionally with Parquet output.
-    pub fn build(&self, output: Option<OutputConfig>) -> SphResult<Simulation<D2>> {
-        self.build_with(output, |b| b)
+    /// `max_i |u_x,i - u(y_i, t)| / peak` over the fluid at the simulation's time.
+    pub fn linf_rel(&self, sim: &mut Simulation<D2>) -> f64 {
+        let t = sim.clock().time;
+        let world = sim.world_mut();
+        world
+            .query_filtered::<(&Position<D2>, &Velocity<D2>), With<Fluid>>()
+            .iter(world)
+            .map(|(r, u)| (u.0.x - self.exact(r.0.y, t)).abs())
+            .fold(0.0, f64::max)
+            / self.peak()
     }
+}
 
-    /// [`build`](Self::build) with `extra` applied to the builder before the output.
-    pub fn build_with(
+impl SceneBuild<D2> for Channel {
+    fn build_with(
         &self,
         output: Option<OutputConfig>,
-        extra: impl FnOnce(
-            crate::builder::SimulationBuilder<D2>,
-        ) -> crate::builder::SimulationBuilder<D2>,
+        extra: impl FnOnce(SimulationBuilder<D2>) -> SimulationBuilder<D2>,
     ) -> SphResult<Simulation<D2>> {
         let mut sim = self.empty_with(output, extra)?;
         // Each rank of a distributed run spawns only its share of the fluid and of the walls
@@ -321,18 +325,6 @@ impl Channel {
         sim.calibrate_masses(self.rho0)?;
         sim.initialize()?;
         Ok(sim)
-    }
-
-    /// `max_i |u_x,i - u(y_i, t)| / peak` over the fluid at the simulation's time.
-    pub fn linf_rel(&self, sim: &mut Simulation<D2>) -> f64 {
-        let t = sim.clock().time;
-        let world = sim.world_mut();
-        world
-            .query_filtered::<(&Position<D2>, &Velocity<D2>), With<Fluid>>()
-            .iter(world)
-            .map(|(r, u)| (u.0.x - self.exact(r.0.y, t)).abs())
-            .fold(0.0, f64::max)
-            / self.peak()
     }
 }
 

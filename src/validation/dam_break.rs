@@ -25,6 +25,8 @@
 //! Fluids Struct. 48, 407; `H = 0.3 m`, sensors at 3, 30 and 80 mm, [`LOBOVSKY_2014`]), as
 //! digitised in PySPH's `examples/db_exp_data.py`.
 
+use super::SceneBuild;
+use crate::builder::SimulationBuilder;
 use crate::components::{Density, Fluid, Ghost, Position, Pressure};
 use crate::dim::D2;
 use crate::domain::Domain;
@@ -33,8 +35,6 @@ use crate::kernel::{KernelEval, KernelKind, SmoothingKernel, WendlandC2};
 use crate::output::OutputConfig;
 use crate::scene::{Tank, spawn_tank, wall_layers_for};
 use crate::simulation::Simulation;
-use crate::systems::density::antuono2010::Antuono2010;
-use crate::systems::density::molteni_colagrossi2009::ContinuityDensity;
 use crate::systems::dissipation::MonaghanClearyGingold;
 use crate::systems::eos::WeaklyCompressible;
 use crate::systems::walls::penetration::{WallPenetration, WallPenetrationCount};
@@ -279,78 +279,6 @@ impl DamBreak {
         big_t * (self.a / (self.time_factor * self.g)).sqrt()
     }
 
-    /// Builds the scene, optionally with Parquet output.
-    pub fn build(&self, output: Option<OutputConfig>) -> SphResult<Simulation<D2>> {
-        self.build_with(output, |b| b)
-    }
-
-    /// Builds the scene with `extra` applied to the builder before the output is added (a
-    /// distributed run's decomposition plugin, a user's probe).
-    pub fn build_with(
-        &self,
-        output: Option<OutputConfig>,
-        extra: impl FnOnce(
-            crate::builder::SimulationBuilder<D2>,
-        ) -> crate::builder::SimulationBuilder<D2>,
-    ) -> SphResult<Simulation<D2>> {
-        let (a, dx) = (self.a, self.dx());
-        let h = self.h_over_dx * dx;
-        let layers = wall_layers_for(&SmoothingKernel::new(KernelKind::WendlandC2, h), dx);
-        let pad = (layers as f64 + 1.0) * dx;
-        let tank = self.tank * a;
-        let column = self.column * a;
-        let nu = self.alpha * h * self.c0() / 8.0;
-        let mut b = Simulation::<D2>::builder()
-            .name("dam_break")
-            // The box around the closed tank, with room to spare.
-            .domain(Domain::bounded(
-                DVec2::new(-pad - 2.0 * a, -pad),
-                DVec2::new(tank.x + pad + 2.0 * a, tank.y + 12.0 * a),
-            ))
-            .kernel(KernelKind::WendlandC2, h)
-            .eos(WeaklyCompressible::linear(self.rho0, self.c0()))
-            .dissipation(MonaghanClearyGingold::new(self.rho0 * nu))
-            .body_force(DVec2::new(0.0, -self.g))
-            .walls(WallBoundary {
-                slip: WallSlip::FreeSlip,
-                penetration: self.penetration,
-            });
-        b = match self.diffusion {
-            Diffusion::Antuono2010 => b.add_plugin(Antuono2010 { delta: self.delta }),
-            Diffusion::MolteniColagrossi2009 => {
-                b.add_plugin(ContinuityDensity { delta: self.delta })
-            }
-        };
-        b = extra(b);
-        if let Some(o) = output {
-            b = b.output(o);
-        }
-        let mut sim = b.build()?;
-        // Each rank of a distributed run spawns only its share of the fluid and of the
-        // walls; the first exchange sends each particle to its owner.
-        spawn_tank(
-            &mut sim,
-            &Tank {
-                fluid: (DVec2::ZERO, column),
-                walls: (DVec2::ZERO, tank, [[true, true], [true, true], [false; 2]]),
-                dx,
-                layers,
-                body: None,
-            },
-        );
-        // Hydrostatic start, p = rho0 g (column height - y).
-        let (rho0, c2, g) = (self.rho0, self.c0() * self.c0(), self.g);
-        let world = sim.world_mut();
-        for (r, mut rho) in world
-            .query_filtered::<(&Position<D2>, &mut Density), With<Fluid>>()
-            .iter_mut(world)
-        {
-            rho.0 = rho0 + rho0 * g * (column.y - r.0.y) / c2;
-        }
-        sim.initialize()?;
-        Ok(sim)
-    }
-
     /// Fluid particles found inside the walls and pushed back out over the steps run, and the
     /// deepest (m).
     pub fn wall_corrections(&self, sim: &Simulation<D2>) -> (u64, u64, f64) {
@@ -417,5 +345,61 @@ impl DamBreak {
             .chunks_exact(2)
             .map(|s| if s[0] > 0.0 { s[1] / s[0] / scale } else { 0.0 })
             .collect())
+    }
+}
+
+impl SceneBuild<D2> for DamBreak {
+    fn build_with(
+        &self,
+        output: Option<OutputConfig>,
+        extra: impl FnOnce(SimulationBuilder<D2>) -> SimulationBuilder<D2>,
+    ) -> SphResult<Simulation<D2>> {
+        let (a, dx) = (self.a, self.dx());
+        let h = self.h_over_dx * dx;
+        let layers = wall_layers_for(&SmoothingKernel::new(KernelKind::WendlandC2, h), dx);
+        let pad = (layers as f64 + 1.0) * dx;
+        let tank = self.tank * a;
+        let column = self.column * a;
+        let nu = self.alpha * h * self.c0() / 8.0;
+        let mut b = Simulation::<D2>::builder()
+            .name("dam_break")
+            // The box around the closed tank, with room to spare.
+            .domain(Domain::bounded(
+                DVec2::new(-pad - 2.0 * a, -pad),
+                DVec2::new(tank.x + pad + 2.0 * a, tank.y + 12.0 * a),
+            ))
+            .kernel(KernelKind::WendlandC2, h)
+            .eos(WeaklyCompressible::linear(self.rho0, self.c0()))
+            .dissipation(MonaghanClearyGingold::new(self.rho0 * nu))
+            .body_force(DVec2::new(0.0, -self.g))
+            .walls(WallBoundary {
+                slip: WallSlip::FreeSlip,
+                penetration: self.penetration,
+            });
+        b = self.diffusion.add_to(b, self.delta);
+        let mut sim = super::finish(b, output, extra)?;
+        // Each rank of a distributed run spawns only its share of the fluid and of the
+        // walls; the first exchange sends each particle to its owner.
+        spawn_tank(
+            &mut sim,
+            &Tank {
+                fluid: (DVec2::ZERO, column),
+                walls: (DVec2::ZERO, tank, [[true, true], [true, true], [false; 2]]),
+                dx,
+                layers,
+                body: None,
+            },
+        );
+        // Hydrostatic start, p = rho0 g (column height - y).
+        let (rho0, c2, g) = (self.rho0, self.c0() * self.c0(), self.g);
+        let world = sim.world_mut();
+        for (r, mut rho) in world
+            .query_filtered::<(&Position<D2>, &mut Density), With<Fluid>>()
+            .iter_mut(world)
+        {
+            rho.0 = rho0 + rho0 * g * (column.y - r.0.y) / c2;
+        }
+        sim.initialize()?;
+        Ok(sim)
     }
 }

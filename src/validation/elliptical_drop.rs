@@ -10,6 +10,8 @@
 //! Semi-axes are measured from second moments (`<x^2> = (a R)^2 / 4` for a uniform ellipse),
 //! normalised by the initial disc's own moments so that the lattice's discreteness cancels.
 
+use super::SceneBuild;
+use crate::builder::SimulationBuilder;
 use crate::components::{Density, Fluid, Mass, Position};
 use crate::dim::D2;
 use crate::error::SphResult;
@@ -112,8 +114,31 @@ impl EllipticalDrop {
         0.5 * self.rho0 * self.a0 * self.a0 * (self.radius * self.radius - r.length_squared())
     }
 
-    /// Builds the scene, optionally with Parquet output.
-    pub fn build(&self, output: Option<OutputConfig>) -> SphResult<Simulation<D2>> {
+    /// `(sqrt <x^2>, sqrt <y^2>)` of the fluid (m), mass-weighted.
+    pub fn moments(sim: &mut Simulation<D2>) -> (f64, f64) {
+        let world = sim.world_mut();
+        let (mut m, mut x2, mut y2, mut cx, mut cy) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for (r, mass) in world
+            .query_filtered::<(&Position<D2>, &Mass), With<Fluid>>()
+            .iter(world)
+        {
+            m += mass.0;
+            cx += mass.0 * r.0.x;
+            cy += mass.0 * r.0.y;
+            x2 += mass.0 * r.0.x * r.0.x;
+            y2 += mass.0 * r.0.y * r.0.y;
+        }
+        let (cx, cy) = (cx / m, cy / m);
+        ((x2 / m - cx * cx).sqrt(), (y2 / m - cy * cy).sqrt())
+    }
+}
+
+impl SceneBuild<D2> for EllipticalDrop {
+    fn build_with(
+        &self,
+        output: Option<OutputConfig>,
+        extra: impl FnOnce(SimulationBuilder<D2>) -> SimulationBuilder<D2>,
+    ) -> SphResult<Simulation<D2>> {
         let dx = self.dx();
         let mut b = Simulation::<D2>::builder()
             .name("elliptical_drop")
@@ -122,10 +147,7 @@ impl EllipticalDrop {
         if let DropDensity::Continuity(delta) = self.density {
             b = b.density(DensityForm::Continuity { delta });
         }
-        if let Some(o) = output {
-            b = b.output(o);
-        }
-        let mut sim = b.build()?;
+        let mut sim = super::finish(b, output, extra)?;
         let n = self.n_radius as isize;
         let r2 = self.radius * self.radius;
         let points: Vec<DVec2> = (-n..n)
@@ -157,24 +179,6 @@ impl EllipticalDrop {
         }
         sim.initialize()?;
         Ok(sim)
-    }
-
-    /// `(sqrt <x^2>, sqrt <y^2>)` of the fluid (m), mass-weighted.
-    pub fn moments(sim: &mut Simulation<D2>) -> (f64, f64) {
-        let world = sim.world_mut();
-        let (mut m, mut x2, mut y2, mut cx, mut cy) = (0.0, 0.0, 0.0, 0.0, 0.0);
-        for (r, mass) in world
-            .query_filtered::<(&Position<D2>, &Mass), With<Fluid>>()
-            .iter(world)
-        {
-            m += mass.0;
-            cx += mass.0 * r.0.x;
-            cy += mass.0 * r.0.y;
-            x2 += mass.0 * r.0.x * r.0.x;
-            y2 += mass.0 * r.0.y * r.0.y;
-        }
-        let (cx, cy) = (cx / m, cy / m);
-        ((x2 / m - cx * cx).sqrt(), (y2 / m - cy * cy).sqrt())
     }
 }
 

@@ -16,6 +16,8 @@
 //! particles next to the bottom against `rho0 g H`, and the number of fluid particles found
 //! inside the wall region (left of `x = 0`, right of `x = L`, below `y = 0`).
 
+use super::SceneBuild;
+use crate::builder::SimulationBuilder;
 use crate::components::{Density, Fluid, Mass, Position, Pressure, Velocity};
 use crate::dim::D2;
 use crate::domain::Domain;
@@ -39,6 +41,16 @@ pub enum Diffusion {
     Antuono2010,
     /// Molteni & Colagrossi (2009).
     MolteniColagrossi2009,
+}
+
+impl Diffusion {
+    /// Adds the term with coefficient `delta` to `b`.
+    pub fn add_to(self, b: SimulationBuilder<D2>, delta: f64) -> SimulationBuilder<D2> {
+        match self {
+            Diffusion::Antuono2010 => b.add_plugin(Antuono2010 { delta }),
+            Diffusion::MolteniColagrossi2009 => b.add_plugin(ContinuityDensity { delta }),
+        }
+    }
 }
 
 /// A hydrostatic-tank scene.
@@ -135,54 +147,6 @@ impl HydrostaticTank {
         self.mach_factor * (self.g * self.depth).sqrt()
     }
 
-    /// Builds the scene, optionally with Parquet output.
-    pub fn build(&self, output: Option<OutputConfig>) -> SphResult<Simulation<D2>> {
-        let (depth, dx) = (self.depth, self.dx());
-        let h = self.h_over_dx * dx;
-        let layers = wall_layers_for(&SmoothingKernel::new(KernelKind::WendlandC2, h), dx);
-        let pad = (layers as f64 + 1.0) * dx;
-        let tank = DVec2::new(self.width, 1.5 * depth);
-        let nu = self.alpha * h * self.c0() / 8.0;
-        let mut b = Simulation::<D2>::builder()
-            .name("hydrostatic_tank")
-            .domain(Domain::bounded(
-                DVec2::new(-pad, -pad),
-                DVec2::new(tank.x + pad, 3.0 * depth),
-            ))
-            .kernel(KernelKind::WendlandC2, h)
-            .eos(WeaklyCompressible::linear(self.rho0, self.c0()))
-            .dissipation(MonaghanClearyGingold::new(self.rho0 * nu))
-            .body_force(DVec2::new(0.0, -self.g))
-            .walls(WallBoundary {
-                slip: WallSlip::NoSlip,
-                ..Default::default()
-            });
-        b = match self.diffusion {
-            Diffusion::Antuono2010 => b.add_plugin(Antuono2010 { delta: self.delta }),
-            Diffusion::MolteniColagrossi2009 => {
-                b.add_plugin(ContinuityDensity { delta: self.delta })
-            }
-        };
-        if let Some(o) = output {
-            b = b.output(o);
-        }
-        let mut sim = b.build()?;
-        // Each rank's share of the fluid and of the walls (the tank open at the top).
-        spawn_tank(
-            &mut sim,
-            &Tank {
-                fluid: (DVec2::ZERO, DVec2::new(self.width, depth)),
-                walls: (DVec2::ZERO, tank, [[true, true], [true, false], [false; 2]]),
-                dx,
-                layers,
-                body: None,
-            },
-        );
-        hydrostatic_start(&mut sim, self.rho0, self.c0(), self.g, depth, dx);
-        sim.initialize()?;
-        Ok(sim)
-    }
-
     /// The exact pressure at height `y` (Pa).
     pub fn pressure(&self, y: f64) -> f64 {
         let c2 = self.c0() * self.c0();
@@ -219,5 +183,50 @@ impl HydrostaticTank {
         s.max_speed /= (self.g * depth).sqrt();
         s.bottom_pressure_bias = if count > 0 { bias / count as f64 } else { 0.0 };
         s
+    }
+}
+
+impl SceneBuild<D2> for HydrostaticTank {
+    fn build_with(
+        &self,
+        output: Option<OutputConfig>,
+        extra: impl FnOnce(SimulationBuilder<D2>) -> SimulationBuilder<D2>,
+    ) -> SphResult<Simulation<D2>> {
+        let (depth, dx) = (self.depth, self.dx());
+        let h = self.h_over_dx * dx;
+        let layers = wall_layers_for(&SmoothingKernel::new(KernelKind::WendlandC2, h), dx);
+        let pad = (layers as f64 + 1.0) * dx;
+        let tank = DVec2::new(self.width, 1.5 * depth);
+        let nu = self.alpha * h * self.c0() / 8.0;
+        let mut b = Simulation::<D2>::builder()
+            .name("hydrostatic_tank")
+            .domain(Domain::bounded(
+                DVec2::new(-pad, -pad),
+                DVec2::new(tank.x + pad, 3.0 * depth),
+            ))
+            .kernel(KernelKind::WendlandC2, h)
+            .eos(WeaklyCompressible::linear(self.rho0, self.c0()))
+            .dissipation(MonaghanClearyGingold::new(self.rho0 * nu))
+            .body_force(DVec2::new(0.0, -self.g))
+            .walls(WallBoundary {
+                slip: WallSlip::NoSlip,
+                ..Default::default()
+            });
+        b = self.diffusion.add_to(b, self.delta);
+        let mut sim = super::finish(b, output, extra)?;
+        // Each rank's share of the fluid and of the walls (the tank open at the top).
+        spawn_tank(
+            &mut sim,
+            &Tank {
+                fluid: (DVec2::ZERO, DVec2::new(self.width, depth)),
+                walls: (DVec2::ZERO, tank, [[true, true], [true, false], [false; 2]]),
+                dx,
+                layers,
+                body: None,
+            },
+        );
+        hydrostatic_start(&mut sim, self.rho0, self.c0(), self.g, depth, dx);
+        sim.initialize()?;
+        Ok(sim)
     }
 }

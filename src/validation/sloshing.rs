@@ -20,6 +20,8 @@
 //! radius `R` touching the wall, `eta_R = (1 / rho0) sum_i m_i w(xi_i - R)` less its initial
 //! value, against the same window applied to the series.
 
+use super::SceneBuild;
+use crate::builder::SimulationBuilder;
 use crate::components::{Fluid, Mass, Position};
 use crate::dim::D2;
 use crate::domain::Domain;
@@ -180,64 +182,6 @@ impl SloshingTank {
             .sum()
     }
 
-    /// Builds the scene at rest in its hydrostatic state, optionally with Parquet output.
-    pub fn build(&self, output: Option<OutputConfig>) -> SphResult<Simulation<D2>> {
-        self.build_with(output, |b| b)
-    }
-
-    /// Builds the scene with `extra` applied to the builder before the output is added (a
-    /// distributed run's decomposition plugin, a user's probe).
-    pub fn build_with(
-        &self,
-        output: Option<OutputConfig>,
-        extra: impl FnOnce(
-            crate::builder::SimulationBuilder<D2>,
-        ) -> crate::builder::SimulationBuilder<D2>,
-    ) -> SphResult<Simulation<D2>> {
-        let dx = self.dx();
-        let h = self.h_over_dx * dx;
-        let layers = wall_layers_for(&SmoothingKernel::new(KernelKind::WendlandC2, h), dx);
-        let pad = (layers as f64 + 1.0) * dx;
-        let reach = 2.0 * self.amplitude.abs();
-        let nu = self.nu();
-        let mut b = Simulation::<D2>::builder()
-            .name("sloshing_tank")
-            .domain(Domain::bounded(
-                DVec2::new(-pad - reach, -pad),
-                DVec2::new(self.width + pad + reach, self.height + pad),
-            ))
-            .kernel(KernelKind::WendlandC2, h)
-            .eos(WeaklyCompressible::linear(self.rho0, self.c0()))
-            .dissipation(MonaghanClearyGingold::new(self.rho0 * nu))
-            .body_force(DVec2::new(0.0, -self.g))
-            .walls(WallBoundary {
-                slip: WallSlip::FreeSlip,
-                penetration: self.penetration,
-            })
-            .add_plugin(PrescribedMotion::<D2>::new(0, self.motion()))
-            .add_plugin(Antuono2010 { delta: self.delta });
-        b = extra(b);
-        if let Some(o) = output {
-            b = b.output(o);
-        }
-        let mut sim = b.build()?;
-        // Each rank of a distributed run spawns only its share of the fluid and of the tank
-        // (one wall body); the first exchange sends each particle to its owner.
-        spawn_tank(
-            &mut sim,
-            &Tank {
-                fluid: (DVec2::ZERO, DVec2::new(self.width, self.depth)),
-                walls: (DVec2::ZERO, DVec2::new(self.width, self.height), CLOSED),
-                dx,
-                layers,
-                body: Some(0),
-            },
-        );
-        hydrostatic_start(&mut sim, self.rho0, self.c0(), self.g, self.depth, dx);
-        sim.initialize()?;
-        Ok(sim)
-    }
-
     /// `(beta_1, eta_R)` now (m), before subtracting their initial values: the first mode's
     /// mass moment and the left-wall window's column height, in the tank's frame.
     pub fn raw_measures(&self, sim: &mut Simulation<D2>) -> (f64, f64) {
@@ -255,6 +199,53 @@ impl SloshingTank {
             column += m.0 * window(xi - r, r);
         }
         (2.0 * beta / (width * rho0), column / rho0)
+    }
+}
+
+impl SceneBuild<D2> for SloshingTank {
+    fn build_with(
+        &self,
+        output: Option<OutputConfig>,
+        extra: impl FnOnce(SimulationBuilder<D2>) -> SimulationBuilder<D2>,
+    ) -> SphResult<Simulation<D2>> {
+        let dx = self.dx();
+        let h = self.h_over_dx * dx;
+        let layers = wall_layers_for(&SmoothingKernel::new(KernelKind::WendlandC2, h), dx);
+        let pad = (layers as f64 + 1.0) * dx;
+        let reach = 2.0 * self.amplitude.abs();
+        let nu = self.nu();
+        let b = Simulation::<D2>::builder()
+            .name("sloshing_tank")
+            .domain(Domain::bounded(
+                DVec2::new(-pad - reach, -pad),
+                DVec2::new(self.width + pad + reach, self.height + pad),
+            ))
+            .kernel(KernelKind::WendlandC2, h)
+            .eos(WeaklyCompressible::linear(self.rho0, self.c0()))
+            .dissipation(MonaghanClearyGingold::new(self.rho0 * nu))
+            .body_force(DVec2::new(0.0, -self.g))
+            .walls(WallBoundary {
+                slip: WallSlip::FreeSlip,
+                penetration: self.penetration,
+            })
+            .add_plugin(PrescribedMotion::<D2>::new(0, self.motion()))
+            .add_plugin(Antuono2010 { delta: self.delta });
+        let mut sim = super::finish(b, output, extra)?;
+        // Each rank of a distributed run spawns only its share of the fluid and of the tank
+        // (one wall body); the first exchange sends each particle to its owner.
+        spawn_tank(
+            &mut sim,
+            &Tank {
+                fluid: (DVec2::ZERO, DVec2::new(self.width, self.depth)),
+                walls: (DVec2::ZERO, DVec2::new(self.width, self.height), CLOSED),
+                dx,
+                layers,
+                body: Some(0),
+            },
+        );
+        hydrostatic_start(&mut sim, self.rho0, self.c0(), self.g, self.depth, dx);
+        sim.initialize()?;
+        Ok(sim)
     }
 }
 

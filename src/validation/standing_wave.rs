@@ -8,6 +8,8 @@
 //! `exp(-4 nu k^2 t)` for weak viscosity, the amplitude as `exp(-2 nu k^2 t)` (Lamb 1932, §348).
 //! The measured rate gives an effective viscosity `nu_eff`; `nu_eff / nu = 1` is exact.
 
+use super::SceneBuild;
+use crate::builder::SimulationBuilder;
 use crate::components::{Density, Fluid, Mass, Position};
 use crate::dim::D2;
 use crate::domain::Domain;
@@ -116,8 +118,31 @@ impl StandingWave {
         )
     }
 
-    /// Builds the scene, optionally with Parquet output.
-    pub fn build(&self, output: Option<OutputConfig>) -> SphResult<Simulation<D2>> {
+    /// The wave's amplitude as the projection of the fluid's velocity on the initial mode
+    /// shape, `c = sum m u . u_0(r) / sum m |u_0(r)|^2` (1 at the start): oscillates as
+    /// `cos(omega t) exp(-2 nu k^2 t)`. Unlike the kinetic energy it ignores the acoustic and
+    /// settling motion of other shapes that a weakly-compressible start carries.
+    pub fn mode_amplitude(&self, sim: &mut Simulation<D2>) -> f64 {
+        let world = sim.world_mut();
+        let (mut num, mut den) = (0.0, 0.0);
+        for (r, u, m) in world
+            .query_filtered::<(&Position<D2>, &crate::components::Velocity<D2>, &Mass), With<Fluid>>()
+            .iter(world)
+        {
+            let mode = self.velocity(r.0);
+            num += m.0 * u.0.dot(mode);
+            den += m.0 * mode.length_squared();
+        }
+        num / den
+    }
+}
+
+impl SceneBuild<D2> for StandingWave {
+    fn build_with(
+        &self,
+        output: Option<OutputConfig>,
+        extra: impl FnOnce(SimulationBuilder<D2>) -> SimulationBuilder<D2>,
+    ) -> SphResult<Simulation<D2>> {
         let dx = self.wavelength / self.n_wavelength as f64;
         let h = self.h_over_dx * dx;
         let depth = self.depth * self.wavelength;
@@ -145,10 +170,7 @@ impl StandingWave {
         if let DropDensity::Continuity(delta) = self.density {
             b = b.density(DensityForm::Continuity { delta });
         }
-        if let Some(o) = output {
-            b = b.output(o);
-        }
-        let mut sim = b.build()?;
+        let mut sim = super::finish(b, output, extra)?;
         let (lo, hi) = (DVec2::new(0.0, -depth), DVec2::new(self.wavelength, 0.0));
         sim.spawn_fluid(&fluid_block::<D2>(lo, hi, dx), dx, |r| self.velocity(r));
         let walls = wall_layers::<D2>(lo, hi, dx, layers, [[false; 2], [true, false], [false; 2]]);
@@ -188,26 +210,6 @@ impl StandingWave {
         }
         sim.initialize()?;
         Ok(sim)
-    }
-}
-
-impl StandingWave {
-    /// The wave's amplitude as the projection of the fluid's velocity on the initial mode
-    /// shape, `c = sum m u . u_0(r) / sum m |u_0(r)|^2` (1 at the start): oscillates as
-    /// `cos(omega t) exp(-2 nu k^2 t)`. Unlike the kinetic energy it ignores the acoustic and
-    /// settling motion of other shapes that a weakly-compressible start carries.
-    pub fn mode_amplitude(&self, sim: &mut Simulation<D2>) -> f64 {
-        let world = sim.world_mut();
-        let (mut num, mut den) = (0.0, 0.0);
-        for (r, u, m) in world
-            .query_filtered::<(&Position<D2>, &crate::components::Velocity<D2>, &Mass), With<Fluid>>()
-            .iter(world)
-        {
-            let mode = self.velocity(r.0);
-            num += m.0 * u.0.dot(mode);
-            den += m.0 * mode.length_squared();
-        }
-        num / den
     }
 }
 

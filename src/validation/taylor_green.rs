@@ -9,6 +9,8 @@
 //! with the entropy equation, plus particle shifting);
 //! [`TaylorGreen::plain`] is the paper's model as it stands, without shifting.
 
+use super::SceneBuild;
+use crate::builder::SimulationBuilder;
 use crate::components::{Mass, Position, Velocity};
 use crate::dim::{D2, Dim};
 use crate::domain::Domain;
@@ -143,19 +145,25 @@ impl TaylorGreen {
         -0.25 * ((4.0 * PI * r.x).cos() + (4.0 * PI * r.y).cos())
     }
 
-    /// Builds the scene, optionally with Parquet output.
-    pub fn build(&self, output: Option<OutputConfig>) -> SphResult<Simulation<D2>> {
-        self.build_with(output, |b| b)
+    /// `L1 = mean | |u_i| - |u_exact(r_i, t)| | / mean |u_exact|` at the simulation's time.
+    pub fn l1_error(&self, sim: &mut Simulation<D2>) -> f64 {
+        let t = sim.clock().time;
+        let world = sim.world_mut();
+        let (mut num, mut den) = (0.0, 0.0);
+        for (r, u) in world.query::<(&Position<D2>, &Velocity<D2>)>().iter(world) {
+            let ue = self.velocity(r.0, t).length();
+            num += (u.0.length() - ue).abs();
+            den += ue;
+        }
+        num / den
     }
+}
 
-    /// Builds the scene with `extra` applied to the builder before the output is added (a
-    /// distributed run's decomposition plugin, a user's probe).
-    pub fn build_with(
+impl SceneBuild<D2> for TaylorGreen {
+    fn build_with(
         &self,
         output: Option<OutputConfig>,
-        extra: impl FnOnce(
-            crate::builder::SimulationBuilder<D2>,
-        ) -> crate::builder::SimulationBuilder<D2>,
+        extra: impl FnOnce(SimulationBuilder<D2>) -> SimulationBuilder<D2>,
     ) -> SphResult<Simulation<D2>> {
         let dx = 1.0 / self.nx as f64;
         let mut b = Simulation::<D2>::builder()
@@ -188,11 +196,7 @@ impl TaylorGreen {
         if let Some(e) = self.entropy {
             b = b.entropy(e);
         }
-        b = extra(b);
-        if let Some(o) = output {
-            b = b.output(o);
-        }
-        let mut sim = b.build()?;
+        let mut sim = super::finish(b, output, extra)?;
         let domain = Domain::<D2>::periodic(DVec2::ZERO, DVec2::ONE);
         let start = PackedStart {
             counts: [self.nx, self.nx, 1],
@@ -211,19 +215,6 @@ impl TaylorGreen {
         )?;
         sim.initialize()?;
         Ok(sim)
-    }
-
-    /// `L1 = mean | |u_i| - |u_exact(r_i, t)| | / mean |u_exact|` at the simulation's time.
-    pub fn l1_error(&self, sim: &mut Simulation<D2>) -> f64 {
-        let t = sim.clock().time;
-        let world = sim.world_mut();
-        let (mut num, mut den) = (0.0, 0.0);
-        for (r, u) in world.query::<(&Position<D2>, &Velocity<D2>)>().iter(world) {
-            let ue = self.velocity(r.0, t).length();
-            num += (u.0.length() - ue).abs();
-            den += ue;
-        }
-        num / den
     }
 }
 

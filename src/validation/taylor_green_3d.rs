@@ -19,6 +19,8 @@
 //! (measured at 32^3: by t = 20 its work removes 57% of the initial kinetic energy, and
 //! `-dE/dt` peaks 15% above the DNS while the viscous part peaks at 38% of it; VALIDATION.md).
 
+use super::SceneBuild;
+use crate::builder::SimulationBuilder;
 use crate::components::Mass;
 use crate::dim::D3;
 use crate::domain::Domain;
@@ -112,20 +114,13 @@ impl TaylorGreen3d {
     pub fn pressure(&self, r: DVec3) -> f64 {
         ((2.0 * r.x).cos() + (2.0 * r.y).cos()) * ((2.0 * r.z).cos() + 2.0) / 16.0
     }
+}
 
-    /// Builds the scene, optionally with Parquet output.
-    pub fn build(&self, output: Option<OutputConfig>) -> SphResult<Simulation<D3>> {
-        self.build_with(output, |b| b)
-    }
-
-    /// Builds the scene with `extra` applied to the builder before the output is added (a
-    /// distributed run's decomposition plugin).
-    pub fn build_with(
+impl SceneBuild<D3> for TaylorGreen3d {
+    fn build_with(
         &self,
         output: Option<OutputConfig>,
-        extra: impl FnOnce(
-            crate::builder::SimulationBuilder<D3>,
-        ) -> crate::builder::SimulationBuilder<D3>,
+        extra: impl FnOnce(SimulationBuilder<D3>) -> SimulationBuilder<D3>,
     ) -> SphResult<Simulation<D3>> {
         let (dx, side) = (self.dx(), self.side());
         let domain = Domain::<D3>::periodic(DVec3::ZERO, DVec3::splat(side));
@@ -141,11 +136,7 @@ impl TaylorGreen3d {
         if let Some(e) = self.entropy {
             b = b.entropy(e);
         }
-        b = extra(b);
-        if let Some(o) = output {
-            b = b.output(o);
-        }
-        let mut sim = b.build()?;
+        let mut sim = super::finish(b, output, extra)?;
         let start = PackedStart {
             counts: [self.n; 3],
             dx,

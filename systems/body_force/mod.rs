@@ -48,9 +48,7 @@ pub fn body_force<D: Dim>(
     mut particles: Query<(&Mass, &mut Force<D>), With<Fluid>>,
 ) {
     let g = f.0;
-    for (m, mut force) in &mut particles {
-        force.0 += g * m.0;
-    }
+    crate::for_each_particle!(particles, |m, mut force| force.0 += g * m.0);
 }
 
 /// A uniform body force per unit mass `f` (m/s^2), e.g. gravity; its potential is

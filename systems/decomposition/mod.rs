@@ -336,13 +336,7 @@ impl<D: Dim> SphPlugin<D> for DomainDecomposition {
             ("DomainDecomposition::halo_supports", self.halo_supports),
             ("DomainDecomposition::rebalance_above", self.rebalance_above),
         ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(SphError::InvalidParameter {
-                    name,
-                    value: v,
-                    reason: "must be finite and non-negative",
-                });
-            }
+            crate::error::require_non_negative(name, v)?;
         }
         Ok(())
     }

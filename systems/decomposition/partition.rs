@@ -78,6 +78,20 @@ impl Partition {
         p
     }
 
+    /// Appends the cut of the ranks `r` at `at` on `axis`, the first `low` of them below it,
+    /// its halves still open; returns its node.
+    fn push_cut(&mut self, axis: usize, at: f64, r: (usize, usize), low: usize) -> usize {
+        self.cuts.push(Cut {
+            axis,
+            at,
+            ranks: r,
+            mid: r.0 + low,
+            below: None,
+            above: None,
+        });
+        self.cuts.len() - 1
+    }
+
     /// Adds the node of ranks `r` over `points`, cut along `fixed` or, when `None`, the
     /// longest extent; returns its index (`None` for one rank).
     fn split(
@@ -106,15 +120,7 @@ impl Partition {
         // left them.
         let (mut below, mut above): (Vec<[f64; 3]>, Vec<[f64; 3]>) =
             points.iter().partition(|p| p[axis] < at);
-        let node = self.cuts.len();
-        self.cuts.push(Cut {
-            axis,
-            at,
-            ranks: r,
-            mid: r.0 + low,
-            below: None,
-            above: None,
-        });
+        let node = self.push_cut(axis, at, r, low);
         let b = self.split(&mut below, n, (r.0, r.0 + low), fixed);
         let a = self.split(&mut above, n, (r.0 + low, r.1), fixed);
         self.cuts[node].below = b;
@@ -178,15 +184,7 @@ impl Partition {
         };
         let (below, above): (Vec<[f64; 3]>, Vec<[f64; 3]>) =
             points.into_iter().partition(|p| p[axis] < at);
-        let node = self.cuts.len();
-        self.cuts.push(Cut {
-            axis,
-            at,
-            ranks: r,
-            mid: r.0 + low,
-            below: None,
-            above: None,
-        });
+        let node = self.push_cut(axis, at, r, low);
         let b = self.split_distributed(ranks, below, n, (r.0, r.0 + low), fixed)?;
         let a = self.split_distributed(ranks, above, n, (r.0 + low, r.1), fixed)?;
         self.cuts[node].below = b;

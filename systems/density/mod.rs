@@ -21,10 +21,8 @@ use crate::plugin::{Family, SphPlugin};
 use crate::schedule::SphSystems;
 use crate::simd::{Lanes, ParticleLoop, ScatterLoop};
 use crate::simulation::{RefreshAfter, Simulation};
-use crate::systems::integrate::CHUNK;
 use crate::with_kernel;
 use bevy_ecs::prelude::*;
-use rayon::prelude::*;
 
 /// Summation density (II.13, II.16), the paper's form and the default:
 /// [`summation_density`] in the Density set.
@@ -67,6 +65,7 @@ pub fn kernel_sums<D: Dim, K: Kernel>(list: &NeighbourList<D>, h: f64, out: &mut
     );
 }
 
+/// The pass of [`kernel_sums`] (a full list) and [`half_kernel_sums`] (a half list).
 struct KernelSums<'a, D: Dim, K: Kernel> {
     list: &'a NeighbourList<D>,
     kern: KernelEval<D, K>,
@@ -92,19 +91,14 @@ impl<D: Dim, K: Kernel> ParticleLoop for KernelSums<'_, D, K> {
 pub fn half_kernel_sums<D: Dim, K: Kernel>(list: &NeighbourList<D>, h: f64, out: &mut Vec<f64>) {
     list.par_scatter_lanes(
         out,
-        &HalfKernelSums::<D, K> {
+        &KernelSums::<D, K> {
             list,
             kern: KernelEval::new(h),
         },
     );
 }
 
-struct HalfKernelSums<'a, D: Dim, K: Kernel> {
-    list: &'a NeighbourList<D>,
-    kern: KernelEval<D, K>,
-}
-
-impl<D: Dim, K: Kernel> ScatterLoop for HalfKernelSums<'_, D, K> {
+impl<D: Dim, K: Kernel> ScatterLoop for KernelSums<'_, D, K> {
     type Out = f64;
     #[inline(always)]
     fn particle<L: Lanes>(&self, i: usize, out: &mut Scatter<'_, f64>) {
@@ -144,29 +138,7 @@ pub fn summation_density<D: Dim>(
         v.0 = 1.0 / s;
         rho.0 = m.0 * s;
     };
-    match particles.contiguous_iter_mut() {
-        Ok(tables) => {
-            for (d, m, mut v, mut rho) in tables {
-                (
-                    d.par_chunks(CHUNK),
-                    m.par_chunks(CHUNK),
-                    v.par_chunks_mut(CHUNK),
-                    rho.par_chunks_mut(CHUNK),
-                )
-                    .into_par_iter()
-                    .for_each(|(d, m, v, rho)| {
-                        for k in 0..d.len() {
-                            one(&d[k], &m[k], &mut v[k], &mut rho[k]);
-                        }
-                    });
-            }
-        }
-        Err(_) => {
-            for (d, m, mut v, mut rho) in &mut particles {
-                one(d, m, &mut v, &mut rho);
-            }
-        }
-    }
+    crate::for_each_particle!(particles, |d, m, mut v, mut rho| one(d, m, v, rho));
 }
 
 /// How the density (and so the volume `V = m / rho`) of a fluid particle is obtained.

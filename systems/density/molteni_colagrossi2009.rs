@@ -61,13 +61,7 @@ impl<D: Dim> SphPlugin<D> for ContinuityDensity {
         Some(Family::of::<crate::systems::density::DensityFamily>())
     }
     fn validate(&self, scene: &Scene<'_, D>) -> SphResult<()> {
-        if !(self.delta.is_finite() && self.delta >= 0.0) {
-            return Err(SphError::InvalidParameter {
-                name: "density.delta",
-                value: self.delta,
-                reason: "must be finite and >= 0",
-            });
-        }
+        crate::error::require_non_negative("density.delta", self.delta)?;
         if scene.plugin::<ParticleShifting>().is_some() {
             return Err(SphError::InvalidParameter {
                 name: "density",

@@ -41,12 +41,6 @@ pub struct Diagnostics {
     pub max_density: f64,
     /// Number of fluid particles.
     pub particles: u64,
-    /// Fluid particles found inside a wall this step (`systems::walls::penetration`).
-    pub inside_walls: u64,
-    /// Of those, how many were put back on the wall surface (`WallPenetration::PushOut`).
-    pub wall_corrections: u64,
-    /// The deepest of them, measured along the way it came in (m; 0 when none).
-    pub wall_depth_max: f64,
     /// The work the walls have done on the fluid since the start, `W_walls` (J; see
     /// [`WallWork`](crate::systems::walls::work::WallWork)): `total - wall_work` is the
     /// invariant of a scene with walls.
@@ -58,6 +52,14 @@ pub struct Diagnostics {
     /// [`ExternalWork::names`](super::ExternalWork::names): `total - wall_work - sum(work)`
     /// is the invariant of a scene whose plugins account for their work.
     pub work: Vec<f64>,
+    /// The plugins' work terms' powers at this step's force evaluation, over every rank (W),
+    /// in the same order ([`ExternalWork::add_power`](super::ExternalWork::add_power); 0 for
+    /// a term accounted otherwise): what a restart's trapezoidal sum continues from.
+    pub work_power: Vec<f64>,
+    /// The plugins' diagnostics columns, each reduced over the ranks, in the order of
+    /// [`DiagnosticsColumns::columns`](super::DiagnosticsColumns::columns) (the walls'
+    /// `inside_walls`, `wall_corrections`, `wall_depth_max` in a scene with walls).
+    pub columns: Vec<f64>,
 }
 
 /// The recent steps' [`Diagnostics`], in order, bounded: it keeps the first row (the

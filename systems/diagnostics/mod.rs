@@ -4,8 +4,10 @@
 //! the same on every vector unit), the lanes are added in lane order and the chunks in chunk
 //! order, so the sums do not depend on the thread count or the machine.
 
+mod columns;
 mod log;
 mod work;
+pub use columns::{ColumnType, DiagnosticsColumn, DiagnosticsColumns, Reduce};
 pub use log::{Diagnostics, DiagnosticsLog};
 pub use work::ExternalWork;
 
@@ -27,9 +29,9 @@ pub fn diagnostics<D: Dim>(
     clock: Res<Clock>,
     eos: Res<Eos>,
     body: Option<Res<BodyForce<D>>>,
-    penetration: Option<Res<crate::systems::walls::penetration::WallPenetrationCount>>,
     wall_work: Option<Res<crate::systems::walls::work::WallWork>>,
     external: Option<Res<ExternalWork>>,
+    columns: Option<Res<DiagnosticsColumns>>,
     mut diag: ResMut<Diagnostics>,
     mut log: ResMut<DiagnosticsLog>,
     ranks: Option<Res<Ranks>>,
@@ -94,7 +96,8 @@ pub fn diagnostics<D: Dim>(
         }
     }
     // The plugins' work terms: each rank's share, summed over the ranks (in rank order).
-    let mut work = external.map_or_else(Vec::new, |w| w.values().to_vec());
+    // The work so far and the last powers, in one collective.
+    let mut work = external.map_or_else(Vec::new, |w| [w.values(), w.powers()].concat());
     if let Some(ranks) = ranks_of(ranks.as_deref()) {
         if let Err(e) = total.reduce(ranks) {
             status.fail(e);
@@ -107,7 +110,17 @@ pub fn diagnostics<D: Dim>(
             return;
         }
     }
+    d.work_power = work.split_off(work.len() / 2);
     d.work = work;
+    if let Some(columns) = columns {
+        match columns.reduced(ranks_of(ranks.as_deref())) {
+            Ok(values) => d.columns = values,
+            Err(e) => {
+                status.fail(e);
+                return;
+            }
+        }
+    }
     let Partial {
         kinetic,
         internal,
@@ -138,9 +151,6 @@ pub fn diagnostics<D: Dim>(
     }
     d.energy_magnitude = magnitude;
     d.wall_work = wall_work.map_or(0.0, |w| w.work);
-    if let Some(p) = penetration {
-        (d.inside_walls, d.wall_corrections, d.wall_depth_max) = (p.inside, p.corrected, p.deepest);
-    }
     log.push(d.clone());
     *diag = d;
 }

@@ -34,13 +34,11 @@ use crate::schedule::Slot;
 use crate::simd::{Lanes, ParticleLoop, ScatterLoop, map4};
 use crate::simulation::Simulation;
 use crate::systems::gather;
-use crate::systems::integrate::CHUNK;
 use crate::systems::pressure::pressure_force;
 use crate::systems::walls::WallBoundary;
 use crate::systems::walls::work::WallWork;
 use crate::with_kernel;
 use bevy_ecs::prelude::*;
-use rayon::prelude::*;
 
 /// The run-metadata key that names the fused passes (`"no"` once they are separated again).
 pub const METADATA_KEY: &str = "fused_pair_loops";
@@ -399,28 +397,7 @@ pub fn pressure_and_dissipation<D: Dim, M: DissipationModel>(
         f.0 += qi;
         heat.0 = hi;
     };
-    match particles.contiguous_iter_mut() {
-        Ok(tables) => {
-            for (d, _, _, _, mut f, mut heat) in tables {
-                (
-                    d.par_chunks(CHUNK),
-                    f.par_chunks_mut(CHUNK),
-                    heat.par_chunks_mut(CHUNK),
-                )
-                    .into_par_iter()
-                    .for_each(|(d, f, heat)| {
-                        for k in 0..d.len() {
-                            one(&d[k], &mut f[k], &mut heat[k]);
-                        }
-                    });
-            }
-        }
-        Err(_) => {
-            for (d, _, _, _, mut f, mut heat) in particles.iter_mut() {
-                one(d, &mut f, &mut heat);
-            }
-        }
-    }
+    crate::for_each_particle!(particles, |d, _, _, _, mut f, mut heat| one(d, f, heat));
     write_viscous_force(&mut viscous, out, |o| o.1.0);
 }
 

@@ -48,12 +48,10 @@ use crate::schedule::SphSystems;
 use crate::simd::Lanes;
 use crate::simulation::Simulation;
 use crate::systems::gather;
-use crate::systems::integrate::CHUNK;
 use crate::systems::walls::work::WallWork;
 use crate::systems::walls::{WallBoundary, WallSlip};
 use crate::with_kernel;
 use bevy_ecs::prelude::*;
-use rayon::prelude::*;
 
 pub use espanol_revenga2003::EspanolRevenga2003;
 pub use fourth_moment::{FourthMomentCorrected, FourthMomentCorrection};
@@ -106,13 +104,7 @@ pub trait DissipationModel: Resource + Copy + std::fmt::Debug {
 /// `Ok` if `mu` is finite and `>= 0` and `lambda` finite: the check every model's
 /// [`DissipationModel::validate`] starts from.
 pub fn validate_viscosities(v: Viscosity) -> SphResult<()> {
-    if !(v.mu.is_finite() && v.mu >= 0.0) {
-        return Err(SphError::InvalidParameter {
-            name: "mu",
-            value: v.mu,
-            reason: "must be finite and >= 0",
-        });
-    }
+    crate::error::require_non_negative("mu", v.mu)?;
     if !v.lambda.is_finite() {
         return Err(SphError::InvalidParameter {
             name: "lambda",
@@ -317,28 +309,7 @@ pub fn dissipation<D: Dim, M: DissipationModel>(
         f.0 += qi;
         heat.0 = hi;
     };
-    match particles.contiguous_iter_mut() {
-        Ok(tables) => {
-            for (d, _, _, mut f, mut heat) in tables {
-                (
-                    d.par_chunks(CHUNK),
-                    f.par_chunks_mut(CHUNK),
-                    heat.par_chunks_mut(CHUNK),
-                )
-                    .into_par_iter()
-                    .for_each(|(d, f, heat)| {
-                        for k in 0..d.len() {
-                            one(&d[k], &mut f[k], &mut heat[k]);
-                        }
-                    });
-            }
-        }
-        Err(_) => {
-            for (d, _, _, mut f, mut heat) in particles.iter_mut() {
-                one(d, &mut f, &mut heat);
-            }
-        }
-    }
+    crate::for_each_particle!(particles, |d, _, _, mut f, mut heat| one(d, f, heat));
     write_viscous_force(&mut viscous, out, |o| o.0);
 }
 
@@ -355,24 +326,7 @@ pub fn write_viscous_force<D: Dim, T: Sync>(
     out: &[T],
     q: impl Fn(&T) -> D::Vector + Sync,
 ) {
-    match particles.contiguous_iter_mut() {
-        Ok(tables) => {
-            for (d, mut v) in tables {
-                (d.par_chunks(CHUNK), v.par_chunks_mut(CHUNK))
-                    .into_par_iter()
-                    .for_each(|(d, v)| {
-                        for (d, v) in d.iter().zip(v) {
-                            v.0 = q(&out[d.0 as usize]);
-                        }
-                    });
-            }
-        }
-        Err(_) => {
-            for (d, mut v) in particles.iter_mut() {
-                v.0 = q(&out[d.0 as usize]);
-            }
-        }
-    }
+    crate::for_each_particle!(particles, |d, mut v| v.0 = q(&out[d.0 as usize]));
 }
 
 /// Keeps the dissipative force `Q_i^V` of every fluid particle as a [`ViscousForce`]

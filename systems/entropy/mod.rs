@@ -19,10 +19,8 @@ use crate::schedule::RunStatus;
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
 use crate::systems::dissipation::keep_viscous_force;
-use crate::systems::integrate::CHUNK;
 use crate::systems::walls::work::WallWork;
 use bevy_ecs::prelude::*;
-use rayon::prelude::*;
 
 /// The entropy equation in the given form: the form as a resource and [`entropy_rate`] in
 /// the Entropy set.
@@ -77,30 +75,7 @@ pub fn entropy_rate<D: Dim>(
                 sdot.0 = heat.0 / (m.0 * t.0);
             };
             let mut particles = particles.p0();
-            match particles.contiguous_iter_mut() {
-                // Each particle on its own: any split of the chunks gives the same result.
-                Ok(tables) => {
-                    for (m, t, heat, mut sdot) in tables {
-                        (
-                            m.par_chunks(CHUNK),
-                            t.par_chunks(CHUNK),
-                            heat.par_chunks(CHUNK),
-                            sdot.par_chunks_mut(CHUNK),
-                        )
-                            .into_par_iter()
-                            .for_each(|(m, t, heat, sdot)| {
-                                for k in 0..m.len() {
-                                    one(&m[k], &t[k], &heat[k], &mut sdot[k]);
-                                }
-                            });
-                    }
-                }
-                Err(_) => {
-                    for (m, t, heat, mut sdot) in &mut particles {
-                        one(m, t, heat, &mut sdot);
-                    }
-                }
-            }
+            crate::for_each_particle!(particles, |m, t, heat, mut sdot| one(m, t, heat, sdot));
         }
         EntropyForm::Paper => {
             if !without_q.is_empty() {
@@ -124,30 +99,7 @@ pub fn entropy_rate<D: Dim>(
                 sdot.0 = -u.0.dot(q.0) / (m.0 * t.0);
             };
             let mut particles = particles.p1();
-            match particles.contiguous_iter_mut() {
-                Ok(tables) => {
-                    for (m, t, u, q, mut sdot) in tables {
-                        (
-                            m.par_chunks(CHUNK),
-                            t.par_chunks(CHUNK),
-                            u.par_chunks(CHUNK),
-                            q.par_chunks(CHUNK),
-                            sdot.par_chunks_mut(CHUNK),
-                        )
-                            .into_par_iter()
-                            .for_each(|(m, t, u, q, sdot)| {
-                                for k in 0..m.len() {
-                                    one(&m[k], &t[k], &u[k], &q[k], &mut sdot[k]);
-                                }
-                            });
-                    }
-                }
-                Err(_) => {
-                    for (m, t, u, q, mut sdot) in &mut particles {
-                        one(m, t, u, q, &mut sdot);
-                    }
-                }
-            }
+            crate::for_each_particle!(particles, |m, t, u, q, mut sdot| one(m, t, u, q, sdot));
         }
     }
 }

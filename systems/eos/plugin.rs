@@ -10,13 +10,13 @@
 
 use crate::components::{Density, Entropy, Fluid, Ghost, Pressure, Temperature};
 use crate::dim::Dim;
-use crate::error::{SphError, SphResult};
+use crate::error::SphResult;
 use crate::output::RunMetadata;
 use crate::plugin::{Family, Scene, SphPlugin};
 use crate::schedule::SphSystems;
 use crate::simulation::{RefreshAfter, Simulation};
+use crate::systems::PARTICLE_CHUNK as CHUNK;
 use crate::systems::eos::{Eos, EquationOfState};
-use crate::systems::integrate::CHUNK;
 use bevy_ecs::prelude::*;
 use rayon::prelude::*;
 
@@ -37,13 +37,7 @@ impl<D: Dim, E: EquationOfState + Resource + Clone> SphPlugin<D> for EosPlugin<E
             ("eos reference density", self.0.reference_density()),
             ("eos reference sound speed", self.0.reference_sound_speed()),
         ] {
-            if !(value.is_finite() && value > 0.0) {
-                return Err(SphError::InvalidParameter {
-                    name,
-                    value,
-                    reason: "must be finite and positive",
-                });
-            }
+            crate::error::require_positive(name, value)?;
         }
         Ok(())
     }

@@ -19,10 +19,8 @@ use crate::schedule::SphSystems;
 use crate::simd::{Lanes, ParticleLoop, map4};
 use crate::simulation::Simulation;
 use crate::systems::gather;
-use crate::systems::integrate::CHUNK;
 use crate::with_kernel;
 use bevy_ecs::prelude::*;
-use rayon::prelude::*;
 
 /// The pressure force of II.19: [`pressure_force`] in the Pressure set.
 #[derive(Copy, Clone, Debug, Default)]
@@ -56,19 +54,7 @@ impl<D: Dim> SphPlugin<D> for PressureForce {
 
 /// Opens the force accumulator of the step: sets every fluid particle's [`Force`] to zero.
 pub fn clear_forces<D: Dim>(mut particles: Query<&mut Force<D>, With<Fluid>>) {
-    match particles.contiguous_iter_mut() {
-        Ok(tables) => {
-            for mut f in tables {
-                f.par_chunks_mut(CHUNK)
-                    .for_each(|f| f.fill(Force(D::Vector::ZERO)));
-            }
-        }
-        Err(_) => {
-            for mut f in &mut particles {
-                f.0 = D::Vector::ZERO;
-            }
-        }
-    }
+    crate::for_each_particle!(particles, |mut f| f.0 = D::Vector::ZERO);
 }
 
 /// Scratch of the pressure system.
@@ -163,24 +149,7 @@ pub(crate) type PressureParticles<'w, 's, D> = Query<
 /// `F_i += force[dense index of i]` for every fluid particle, in parallel over bevy's table
 /// slices.
 pub(crate) fn add_to_forces<D: Dim>(particles: &mut PressureParticles<D>, force: &[D::Vector]) {
-    match particles.contiguous_iter_mut() {
-        Ok(tables) => {
-            for (d, _, _, mut f) in tables {
-                (d.par_chunks(CHUNK), f.par_chunks_mut(CHUNK))
-                    .into_par_iter()
-                    .for_each(|(d, f)| {
-                        for (d, f) in d.iter().zip(f) {
-                            f.0 += force[d.0 as usize];
-                        }
-                    });
-            }
-        }
-        Err(_) => {
-            for (d, _, _, mut f) in particles.iter_mut() {
-                f.0 += force[d.0 as usize];
-            }
-        }
-    }
+    crate::for_each_particle!(particles, |d, _, _, mut f| f.0 += force[d.0 as usize]);
 }
 
 /// The pressure-force family (a scene holds at most one plugin of it): the marker of

@@ -25,12 +25,11 @@ use crate::components::{DenseIndex, Density, Fluid, Force, Mass, Position, Press
 use crate::components::{Volume, Wall};
 use crate::dim::{Dim, Vector};
 use crate::domain::Domain;
-use crate::error::{SphError, SphResult};
+use crate::error::{SphResult, require_non_negative};
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
 use crate::output::RunMetadata;
 use crate::plugin::{Family, PairLists, Scene, SphPlugin};
-use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
 use crate::systems::density::DensityForm;
 use crate::systems::gather;
@@ -228,9 +227,9 @@ pub fn transport_shift<D: Dim>(
         with_kernel!(kernel.kind, K => compression_work::<D, K>(&list, kernel.h, pv2, delta, work));
         work_done.mechanical += owned_sum(&list, work);
     }
-    for (d, _, _, mut r) in &mut fluid {
-        r.0 = domain.wrap(r.0 + delta[d.0 as usize]);
-    }
+    let delta = &*delta;
+    crate::for_each_particle!(fluid, |d, _, _, mut r| r.0 =
+        domain.wrap(r.0 + delta[d.0 as usize]));
 }
 
 impl<D: Dim> SphPlugin<D> for TransportVelocity {
@@ -244,8 +243,13 @@ impl<D: Dim> SphPlugin<D> for TransportVelocity {
     fn family(&self) -> Option<Family> {
         Some(Family::of::<crate::systems::shifting::ShiftingFamily>())
     }
-    /// The shift moves particles without a force, and the extra stress is not the gradient
-    /// of an energy: not conservative.
+    /// The shift moves particles without a force: the energy it adds (the extra motion's
+    /// terms included) is a work term.
+    fn work_terms(&self) -> &'static [&'static str] {
+        &[super::SHIFTING_WORK]
+    }
+    /// Its work is held to first order in the shift only (see
+    /// [`ParticleShifting`](super::ParticleShifting)'s plugin): the energy check stays off.
     fn conserves_energy(&self) -> bool {
         false
     }
@@ -253,19 +257,11 @@ impl<D: Dim> SphPlugin<D> for TransportVelocity {
         m.set("shifting", format!("{self:?}"));
     }
     fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
-        if !(self.background_pressure.is_finite() && self.background_pressure >= 0.0) {
-            return Err(SphError::InvalidParameter {
-                name: "TransportVelocity::background_pressure",
-                value: self.background_pressure,
-                reason: "must be finite and >= 0 (Pa)",
-            });
-        }
-        let world = sim.world_mut();
-        world.insert_resource(*self);
-        world.init_resource::<ShiftingWork>();
-        world.init_resource::<TransportVelocityDifference<D>>();
-        sim.add_system(SphSystems::Pressure, transport_velocity::<D>);
-        sim.add_system(SphSystems::Shifting, transport_shift::<D>);
+        require_non_negative(
+            "TransportVelocity::background_pressure",
+            self.background_pressure,
+        )?;
+        super::add_velocity_shift(sim, *self, transport_velocity::<D>);
         Ok(())
     }
 }
@@ -274,35 +270,27 @@ impl<D: Dim> SphPlugin<D> for TransportVelocity {
 mod tests {
     use super::*;
     use crate::dim::D2;
+    use crate::error::SphError;
     use crate::kernel::WendlandC2;
     use crate::neighbours::find_neighbours;
     use crate::systems::density::summation_density;
     use crate::systems::pressure::clear_forces;
     use crate::systems::shifting::lind2012::tests::density_spread;
+    use crate::systems::shifting::velocity_tests::{
+        evaluate_and_shift, max_velocity_difference, with_velocity_shift,
+    };
     use crate::testing::LatticeWorld;
     use bevy_ecs::system::RunSystemOnce;
     use glam::DVec2;
     use std::f64::consts::PI;
 
-    /// Puts the formulation's resources into a [`LatticeWorld`] (rho0 = 1000 kg/m^2).
-    fn with_transport(mut world: World, background_pressure: f64, dt: f64) -> World {
-        world.insert_resource(TransportVelocity {
+    /// A [`LatticeWorld`] with the formulation's resources (rho0 = 1000 kg/m^2).
+    fn with_transport(world: World, background_pressure: f64, dt: f64) -> World {
+        let params = TransportVelocity {
             background_pressure,
             extra_stress: true,
-        });
-        world.init_resource::<ShiftingWork>();
-        world.init_resource::<TransportVelocityDifference<D2>>();
-        world.resource_mut::<Clock>().dt = dt;
-        world
-    }
-
-    /// One force evaluation's share of the formulation, then its shift.
-    fn evaluate_and_shift(world: &mut World) {
-        world.run_system_once(find_neighbours::<D2>).unwrap();
-        world.run_system_once(summation_density::<D2>).unwrap();
-        world.run_system_once(clear_forces::<D2>).unwrap();
-        world.run_system_once(transport_velocity::<D2>).unwrap();
-        world.run_system_once(transport_shift::<D2>).unwrap();
+        };
+        with_velocity_shift(world, params, dt)
     }
 
     /// On a periodic lattice `sum_j (V_i^2 + V_j^2) F r_ij` vanishes by symmetry: no transport
@@ -318,13 +306,8 @@ mod tests {
             .iter(&world)
             .map(|p| p.0)
             .collect();
-        evaluate_and_shift(&mut world);
-        let du = world
-            .resource::<TransportVelocityDifference<D2>>()
-            .values
-            .iter()
-            .map(|d| d.length())
-            .fold(0.0, f64::max);
+        evaluate_and_shift(&mut world, transport_velocity::<D2>);
+        let du = max_velocity_difference(&world);
         // Round-off of sums of O(1e-3) m/s terms (the scale of one pair's share).
         assert!(du < 1e-12, "max |u~ - u| = {du:e}");
         for (p, q) in world.query::<&Position<D2>>().iter(&world).zip(before) {
@@ -345,7 +328,7 @@ mod tests {
         let mut world = with_transport(world, 1e4, 0.01);
         let before = density_spread(&mut world);
         for _ in 0..20 {
-            evaluate_and_shift(&mut world);
+            evaluate_and_shift(&mut world, transport_velocity::<D2>);
         }
         let after = density_spread(&mut world);
         assert!(

@@ -22,6 +22,8 @@ use crate::output::RunMetadata;
 use crate::plugin::{Family, SphPlugin};
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
+use crate::systems::diagnostics::ExternalWork;
+use bevy_ecs::prelude::*;
 
 /// Shifting as a plugin: the parameters as a resource and [`shift_particles`] in the
 /// Shifting set.
@@ -32,7 +34,13 @@ impl<D: Dim> SphPlugin<D> for ParticleShifting {
     fn family(&self) -> Option<Family> {
         Some(Family::of::<ShiftingFamily>())
     }
-    /// The shift moves particles without a force: not conservative.
+    /// The shift moves particles without a force: the energy it adds is a work term.
+    fn work_terms(&self) -> &'static [&'static str] {
+        &[SHIFTING_WORK]
+    }
+    /// The work term holds the shift's compression energy to first order in the shift
+    /// only, which a disordered start exceeds (a perturbed box: 0.17 of the initial kinetic
+    /// energy unaccounted in the first step): the energy check stays off.
     fn conserves_energy(&self) -> bool {
         false
     }
@@ -42,7 +50,8 @@ impl<D: Dim> SphPlugin<D> for ParticleShifting {
     fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
         sim.world_mut().insert_resource(*self);
         sim.world_mut().init_resource::<ShiftingWork>();
-        sim.add_system(SphSystems::Shifting, shift_particles::<D>);
+        sim.add_system(SphSystems::Shifting, shift_particles::<D>)
+            .add_system(SphSystems::Timestep, account_shifting_work);
         Ok(())
     }
 }
@@ -50,3 +59,89 @@ impl<D: Dim> SphPlugin<D> for ParticleShifting {
 /// The shifting family (a scene holds at most one plugin of it): the marker of
 /// [`Family::of`](crate::plugin::Family::of).
 pub enum ShiftingFamily {}
+
+/// The work term of every shifting method ([`ExternalWork`], column `work_shifting`): the
+/// energy the shift has put into the fluid, [`ShiftingWork::total`].
+pub const SHIFTING_WORK: &str = "shifting";
+
+/// Adds this step's increase of [`ShiftingWork`] to the work term [`SHIFTING_WORK`]: the
+/// diagnostics' `work_shifting`, so that `total - work_shifting` is the balance of a shifted
+/// run. In the Timestep set, after the shift.
+pub fn account_shifting_work(
+    work: Res<ShiftingWork>,
+    mut external: ResMut<ExternalWork>,
+    mut accounted: Local<f64>,
+    mut status: ResMut<crate::schedule::RunStatus>,
+) {
+    let total = work.total();
+    if let Err(e) = external.add(SHIFTING_WORK, total - *accounted) {
+        status.fail(e);
+    }
+    *accounted = total;
+}
+
+/// What the two velocity forms of shifting ([`TransportVelocity`], [`ConsistentShifting`])
+/// add alike: their parameters as a resource, the shifting work and the velocity difference
+/// they record, `velocity` (the method's pair system) in the Pressure set and
+/// [`transport_shift`] in the Shifting set.
+fn add_velocity_shift<D: Dim, R: Resource + Copy, M, N>(
+    sim: &mut Simulation<D>,
+    params: R,
+    velocity: impl IntoScheduleConfigs<bevy_ecs::system::ScheduleSystem, M>
+    + bevy_ecs::schedule::IntoSystemSet<N>
+    + Copy,
+) {
+    let world = sim.world_mut();
+    world.insert_resource(params);
+    world.init_resource::<ShiftingWork>();
+    world.init_resource::<adami2013::TransportVelocityDifference<D>>();
+    sim.add_system(SphSystems::Pressure, velocity);
+    sim.add_system(SphSystems::Shifting, transport_shift::<D>)
+        .add_system(SphSystems::Timestep, account_shifting_work);
+}
+
+/// The set-ups the velocity forms' tests share.
+#[cfg(test)]
+mod velocity_tests {
+    use super::adami2013::TransportVelocityDifference;
+    use super::*;
+    use crate::clock::Clock;
+    use crate::dim::D2;
+    use crate::neighbours::find_neighbours;
+    use crate::systems::density::summation_density;
+    use crate::systems::pressure::clear_forces;
+    use bevy_ecs::system::RunSystemOnce;
+
+    /// Puts a velocity form's parameters and what it records into a lattice world (rho0 =
+    /// 1000 kg/m^2), with the step `dt` (s).
+    pub(crate) fn with_velocity_shift<R: Resource>(mut world: World, params: R, dt: f64) -> World {
+        world.insert_resource(params);
+        world.init_resource::<ShiftingWork>();
+        world.init_resource::<TransportVelocityDifference<D2>>();
+        world.resource_mut::<Clock>().dt = dt;
+        world
+    }
+
+    /// One force evaluation's share of the method (`velocity`, its pair system), then the
+    /// shift.
+    pub(crate) fn evaluate_and_shift<M>(
+        world: &mut World,
+        velocity: impl IntoSystem<(), (), M> + Copy,
+    ) {
+        world.run_system_once(find_neighbours::<D2>).unwrap();
+        world.run_system_once(summation_density::<D2>).unwrap();
+        world.run_system_once(clear_forces::<D2>).unwrap();
+        world.run_system_once(velocity).unwrap();
+        world.run_system_once(transport_shift::<D2>).unwrap();
+    }
+
+    /// The largest `|u~ - u|` the method recorded (m/s).
+    pub(crate) fn max_velocity_difference(world: &World) -> f64 {
+        world
+            .resource::<TransportVelocityDifference<D2>>()
+            .values
+            .iter()
+            .map(|d| d.length())
+            .fold(0.0, f64::max)
+    }
+}

@@ -25,30 +25,29 @@
 //!
 //! Like [`TransportVelocity`](super::TransportVelocity), `du` is evaluated at the force
 //! evaluation's positions (the Pressure set) into [`TransportVelocityDifference`] and the
-//! particles are moved by [`transport_shift`] (the Shifting set), so nothing crosses a step
+//! particles are moved by [`transport_shift`](super::transport_shift) (the Shifting set), so nothing crosses a step
 //! boundary. [`ShiftingWork`] records the shift's compression work and `dt sum_i u_i . f_i`.
 
 use crate::clock::Clock;
 use crate::components::{DenseIndex, Density, Fluid, Force, Velocity, Volume, Wall};
 use crate::dim::{Dim, Vector};
 use crate::distributed::Ranks;
-use crate::error::{SphError, SphResult};
+use crate::error::{SphResult, require_non_negative};
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
 use crate::output::RunMetadata;
 use crate::plugin::{Family, PairLists, Scene, SphPlugin};
 use crate::schedule::RunStatus;
-use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
 use crate::systems::gather;
 use crate::systems::shifting::ShiftingWork;
-use crate::systems::shifting::adami2013::{TransportVelocityDifference, transport_shift};
+use crate::systems::shifting::adami2013::TransportVelocityDifference;
 use crate::systems::shifting::lind2012::{max_speed, owned_sum, shift_sums};
 use crate::with_kernel;
 use bevy_ecs::prelude::*;
 
 /// Parameters of the consistent shifting; as a plugin it adds [`consistent_shift_velocity`]
-/// to the Pressure set and [`transport_shift`] to the Shifting set.
+/// to the Pressure set and [`transport_shift`](super::transport_shift) to the Shifting set.
 #[derive(Resource, Copy, Clone, Debug, PartialEq)]
 pub struct ConsistentShifting {
     /// `A` in `du = A h |u|max sum_j ...` (dimensionless; Sun et al. 2019: 2).
@@ -226,8 +225,13 @@ impl<D: Dim> SphPlugin<D> for ConsistentShifting {
     fn family(&self) -> Option<Family> {
         Some(Family::of::<crate::systems::shifting::ShiftingFamily>())
     }
-    /// The shift moves particles without a force, and the consistency force's second part
-    /// is not antisymmetric: not conservative.
+    /// The shift moves particles without a force: the energy it adds (the extra motion's
+    /// terms included) is a work term.
+    fn work_terms(&self) -> &'static [&'static str] {
+        &[super::SHIFTING_WORK]
+    }
+    /// Its work is held to first order in the shift only (see
+    /// [`ParticleShifting`](super::ParticleShifting)'s plugin): the energy check stays off.
     fn conserves_energy(&self) -> bool {
         false
     }
@@ -240,20 +244,9 @@ impl<D: Dim> SphPlugin<D> for ConsistentShifting {
             ("ConsistentShifting::tensile", self.tensile),
             ("ConsistentShifting::max_fraction", self.max_fraction),
         ] {
-            if !(value.is_finite() && value >= 0.0) {
-                return Err(SphError::InvalidParameter {
-                    name,
-                    value,
-                    reason: "must be finite and >= 0",
-                });
-            }
+            require_non_negative(name, value)?;
         }
-        let world = sim.world_mut();
-        world.insert_resource(*self);
-        world.init_resource::<ShiftingWork>();
-        world.init_resource::<TransportVelocityDifference<D>>();
-        sim.add_system(SphSystems::Pressure, consistent_shift_velocity::<D>);
-        sim.add_system(SphSystems::Shifting, transport_shift::<D>);
+        super::add_velocity_shift(sim, *self, consistent_shift_velocity::<D>);
         Ok(())
     }
 }
@@ -263,32 +256,18 @@ mod tests {
     use super::*;
     use crate::components::Position;
     use crate::dim::D2;
+    use crate::error::SphError;
     use crate::neighbours::find_neighbours;
     use crate::systems::density::summation_density;
-    use crate::systems::pressure::clear_forces;
+    use crate::systems::shifting::velocity_tests::{
+        evaluate_and_shift, max_velocity_difference, with_velocity_shift,
+    };
+
     use crate::systems::shifting::lind2012::tests::density_spread;
     use crate::testing::LatticeWorld;
     use bevy_ecs::system::RunSystemOnce;
     use glam::DVec2;
     use std::f64::consts::PI;
-
-    fn with_consistent(mut world: World, params: ConsistentShifting, dt: f64) -> World {
-        world.insert_resource(params);
-        world.init_resource::<ShiftingWork>();
-        world.init_resource::<TransportVelocityDifference<D2>>();
-        world.resource_mut::<Clock>().dt = dt;
-        world
-    }
-
-    fn evaluate_and_shift(world: &mut World) {
-        world.run_system_once(find_neighbours::<D2>).unwrap();
-        world.run_system_once(summation_density::<D2>).unwrap();
-        world.run_system_once(clear_forces::<D2>).unwrap();
-        world
-            .run_system_once(consistent_shift_velocity::<D2>)
-            .unwrap();
-        world.run_system_once(transport_shift::<D2>).unwrap();
-    }
 
     /// On a periodic lattice the shift sum vanishes by symmetry: no shift and no force,
     /// whatever the flow.
@@ -297,14 +276,9 @@ mod tests {
         let world = LatticeWorld::<D2>::new([12, 12], 0.1, 1.5)
             .velocity(|r| DVec2::new((2.0 * PI * r.y / 1.2).sin(), 0.3))
             .build();
-        let mut world = with_consistent(world, ConsistentShifting::default(), 0.01);
-        evaluate_and_shift(&mut world);
-        let du = world
-            .resource::<TransportVelocityDifference<D2>>()
-            .values
-            .iter()
-            .map(|d| d.length())
-            .fold(0.0, f64::max);
+        let mut world = with_velocity_shift(world, ConsistentShifting::default(), 0.01);
+        evaluate_and_shift(&mut world, consistent_shift_velocity::<D2>);
+        let du = max_velocity_difference(&world);
         // Round-off of sums of O(1) terms times A h |u|max = 0.45 m^2/s.
         assert!(du < 1e-12, "max |du| = {du:e}");
         for f in world.query::<&Force<D2>>().iter(&world) {
@@ -329,10 +303,10 @@ mod tests {
             max_fraction: 0.2,
             ..Default::default()
         };
-        let mut world = with_consistent(world, params, 0.05);
+        let mut world = with_velocity_shift(world, params, 0.05);
         let before = density_spread(&mut world);
         for _ in 0..20 {
-            evaluate_and_shift(&mut world);
+            evaluate_and_shift(&mut world, consistent_shift_velocity::<D2>);
         }
         let after = density_spread(&mut world);
         assert!(

@@ -19,11 +19,11 @@ use crate::error::SphError;
 use crate::kernel::SmoothingKernel;
 use crate::schedule::RunStatus;
 use crate::simd::Lanes;
+use crate::systems::PARTICLE_CHUNK as CHUNK;
 use crate::systems::checks::StabilityChecks;
 use crate::systems::dissipation::Viscosity;
 use crate::systems::eos::Eos;
 use crate::systems::eos::EosSummary;
-use crate::systems::integrate::CHUNK;
 use bevy_ecs::prelude::*;
 use rayon::prelude::*;
 
@@ -60,6 +60,17 @@ impl<D: Dim> Extremes<D> {
     }
 }
 
+/// What the time step reads of a fluid particle.
+type StepData<D> = (
+    &'static ParticleId,
+    &'static Position<D>,
+    &'static Velocity<D>,
+    &'static Force<D>,
+    &'static Mass,
+    &'static Density,
+    &'static Pressure,
+);
+
 /// One particle's contribution to the extremes (`band`: the allowed `rho/rho0`), or it is the
 /// first offender: a non-finite velocity or acceleration, or a density outside the band.
 #[inline(always)]
@@ -67,15 +78,7 @@ fn check_one<D: Dim>(
     e: &mut Extremes<D>,
     band: (f64, f64),
     rho0: f64,
-    (id, r, u, f, m, rho, p): (
-        &ParticleId,
-        &Position<D>,
-        &Velocity<D>,
-        &Force<D>,
-        &Mass,
-        &Density,
-        &Pressure,
-    ),
+    (id, r, u, f, m, rho, p): bevy_ecs::query::QueryItem<'_, '_, StepData<D>>,
 ) {
     let (u2, a2) = (u.0.length_squared(), (f.0 / m.0).length_squared());
     let ratio = rho.0 / rho0;
@@ -224,18 +227,7 @@ pub fn time_step<D: Dim>(
     mut report: ResMut<StepReport>,
     ranks: Option<Res<Ranks>>,
     mut plugin_limits: Option<ResMut<PluginStepLimits>>,
-    particles: Query<
-        (
-            &ParticleId,
-            &Position<D>,
-            &Velocity<D>,
-            &Force<D>,
-            &Mass,
-            &Density,
-            &Pressure,
-        ),
-        (With<Fluid>, Without<Ghost>),
-    >,
+    particles: Query<StepData<D>, (With<Fluid>, Without<Ghost>)>,
 ) {
     let band = checks
         .as_ref()

@@ -71,6 +71,11 @@ impl<D: Dim> SphPlugin<D> for WallBoundary {
                 .add_f64::<crate::components::SurfaceVelocity<D>>(name, "m/s", move |s| s.0.get(k));
         }
     }
+    /// Per step: the fluid particles found inside a wall, those put back on its surface, and
+    /// the deepest of them (m), over every rank.
+    fn diagnostics_columns(&self) -> &'static [crate::systems::diagnostics::DiagnosticsColumn] {
+        &penetration::PENETRATION_COLUMNS
+    }
     fn describe(&self, m: &mut RunMetadata) {
         m.set("walls", self.slip.name());
         m.set("wall_penetration", format!("{:?}", self.penetration));
@@ -92,7 +97,8 @@ impl<D: Dim> SphPlugin<D> for WallBoundary {
             )
             .add_system(SphSystems::Walls, work::wall_pressure_power::<D>)
             .add_system(SphSystems::BodyForces, work::reduce_wall_power)
-            .add_system(SphSystems::Kick, work::accumulate_wall_work);
+            .add_system(SphSystems::Kick, work::accumulate_wall_work)
+            .add_system(SphSystems::Kick, penetration::report_penetration);
         Ok(())
     }
 }

@@ -27,6 +27,7 @@ use crate::domain::Domain;
 use crate::error::SphError;
 use crate::neighbours::NeighbourList;
 use crate::schedule::RunStatus;
+use crate::systems::diagnostics::{DiagnosticsColumn, DiagnosticsColumns};
 use crate::systems::gather;
 use bevy_ecs::prelude::*;
 
@@ -60,6 +61,35 @@ pub struct WallPenetrationCount {
     pub total_corrected: u64,
     /// The largest `deepest` of the steps run (m).
     pub deepest_ever: f64,
+}
+
+/// The diagnostics columns of the walls' penetration check, registered by
+/// [`WallBoundary`](crate::systems::walls::WallBoundary): `inside_walls` (fluid particles found
+/// in a wall this step), `wall_corrections` (of those, put back on the surface) and
+/// `wall_depth_max` (m, the deepest).
+pub const PENETRATION_COLUMNS: [DiagnosticsColumn; 3] = [
+    DiagnosticsColumn::count("inside_walls"),
+    DiagnosticsColumn::count("wall_corrections"),
+    DiagnosticsColumn::max("wall_depth_max", "m"),
+];
+
+/// Reports this step's [`WallPenetrationCount`] into the diagnostics' registered columns
+/// ([`PENETRATION_COLUMNS`]); in the Kick set, after the penetration check of the step.
+pub fn report_penetration(
+    count: Res<WallPenetrationCount>,
+    mut columns: ResMut<DiagnosticsColumns>,
+    mut status: ResMut<RunStatus>,
+) {
+    let [inside, corrected, deepest] = PENETRATION_COLUMNS.map(|c| c.name);
+    for (name, value) in [
+        (inside, count.inside as f64),
+        (corrected, count.corrected as f64),
+        (deepest, count.deepest),
+    ] {
+        if let Err(e) = columns.set(name, value) {
+            status.fail(e);
+        }
+    }
 }
 
 /// Scratch of [`wall_penetration`].

@@ -332,25 +332,30 @@ fn the_colagrossi2017_scheme_is_its_plugins() {
     assert_ne!(by_scheme, literal);
 }
 
-/// Scenes that do work on the fluid say so in the metadata, and the energy check is off for
-/// them; an isolated scene keeps it.
+/// Scenes that do work on the fluid say so in the metadata and turn the energy check off:
+/// the shifting (whose work term holds its energy to first order only) and Bonet & Lok's
+/// corrected force (not the gradient of an energy); an isolated scene keeps it.
 #[test]
 fn the_energy_invariant_is_stated() {
     let sim = scene(|b| b);
-    assert_eq!(
-        sim.world()
-            .resource::<RunMetadata>()
-            .get("energy_invariant"),
-        Some("yes")
-    );
+    let invariant = |sim: &Simulation<D2>| {
+        let m = sim.world().resource::<RunMetadata>();
+        m.get("energy_invariant").unwrap_or_default().to_string()
+    };
+    assert_eq!(invariant(&sim), "yes");
     let shifted = scene(|b| b.particle_shifting(Default::default()));
-    let m = shifted.world().resource::<RunMetadata>();
     assert!(
-        m.get("energy_invariant").unwrap().contains("shifting"),
-        "{:?}",
-        m.get("energy_invariant")
+        invariant(&shifted).contains("shifting"),
+        "{}",
+        invariant(&shifted)
     );
+    let m = shifted.world().resource::<RunMetadata>();
+    assert_eq!(m.get("work_terms"), Some("shifting"));
     assert!(!shifted.world().resource::<EnergyInvariant>().0);
+    let corrected = scene(|b| b.add_plugin(ecsph::systems::pressure::BonetLok1999));
+    let said = invariant(&corrected);
+    assert!(said.contains("pressure_force_bonet_lok1999"), "{said}");
+    assert!(!corrected.world().resource::<EnergyInvariant>().0);
 }
 
 /// Two user plugins of a family of the user's own: the second takes the first's place, as a
@@ -565,30 +570,24 @@ fn a_plugin_s_work_enters_the_energy_balance() {
     struct Push(bool);
     fn push(
         clock: Res<Clock>,
-        mut account: ResMut<Account>,
         mut work: ResMut<ExternalWork>,
+        declared: Res<Declared>,
         mut particles: Query<(&Mass, &Velocity<D2>, &mut Force<D2>), With<Fluid>>,
     ) {
         // The power at this force evaluation, at the velocity the forces see (the prediction
-        // `u*`, within O(dt^2) of the end-of-step velocity).
+        // `u*`, within O(dt^2) of the end-of-step velocity); `add_power` turns it into the
+        // work kick-drift-kick does.
         let mut power = 0.0;
         for (m, u, mut f) in &mut particles {
             f.0.x += m.0 * PUSH;
             power += m.0 * PUSH * u.0.x;
         }
-        // Kick-drift-kick applies each evaluation's force for half of the step before it
-        // and half of the step after: the work is the trapezoidal sum of the powers.
-        if account.on && clock.ready {
-            let dw = 0.5 * clock.dt * (account.previous + power);
-            work.add("push", dw).unwrap();
+        if declared.0 {
+            work.add_power("push", power, &clock).unwrap();
         }
-        account.previous = power;
     }
     #[derive(Resource)]
-    struct Account {
-        on: bool,
-        previous: f64,
-    }
+    struct Declared(bool);
     impl SphPlugin<D2> for Push {
         fn name(&self) -> &'static str {
             "push"
@@ -597,10 +596,7 @@ fn a_plugin_s_work_enters_the_energy_balance() {
             if self.0 { &["push"] } else { &[] }
         }
         fn build(&self, sim: &mut Simulation<D2>) -> SphResult<()> {
-            sim.world_mut().insert_resource(Account {
-                on: self.0,
-                previous: 0.0,
-            });
+            sim.world_mut().insert_resource(Declared(self.0));
             sim.add_systems(SphSystems::BodyForces, push);
             Ok(())
         }
@@ -629,10 +625,10 @@ fn a_plugin_s_work_enters_the_energy_balance() {
     };
     let w = last.work[0];
     // The push did work of the order of the initial kinetic energy, far beyond the check's
-    // 5%. The trapezoidal sum is the work kick-drift-kick does, to second order in dt.
-    // Summed as `P dt` at each evaluation instead, the last force's second half-kick (half a
-    // step) would be counted in full, `M a |u| dt / 2` (7e-4 J here, 2% of the work): the
-    // bound of 0.2% of the work tells the two apart.
+    // 5%. `add_power`'s trapezoidal sum is the work kick-drift-kick does, to second order in
+    // dt. Summed as `P dt` at each evaluation instead, the last force's second half-kick
+    // (half a step) would be counted in full, `M a |u| dt / 2` (7e-4 J here, 2% of the work):
+    // the bound of 0.2% of the work tells the two apart.
     // The same scene unpushed drifts by its own integration error (0.6% of the initial
     // kinetic energy in these 40 steps, dissipation at the predicted velocity): the push's
     // balance must be that drift.
@@ -666,5 +662,124 @@ fn a_plugin_s_work_enters_the_energy_balance() {
         .unwrap();
     again.restart_from(snaps.last().unwrap()).unwrap();
     assert_eq!(again.world().resource::<ExternalWork>().values(), &[w]);
+    // ... and its trapezoidal sum from the snapshot's last power: ten more steps give the
+    // uninterrupted run's work bit for bit.
+    again.run_steps(10).unwrap();
+    sim.run_steps(10).unwrap();
+    assert_eq!(again.diagnostics().work, sim.diagnostics().work);
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// A plugin's own diagnostics column: the largest pressure of each step, registered with
+/// its unit, filled by the plugin's system, reduced over the ranks by its maximum. It is the
+/// largest `Pressure` of the step, a column of the `diagnostics/` table with `unit = Pa`,
+/// and the same on two thread ranks as on one; a name the core already writes is refused.
+#[test]
+fn a_plugin_s_diagnostics_column_is_written_and_reduced_over_ranks() {
+    use ecsph::systems::decomposition::DomainDecomposition;
+    use ecsph::systems::diagnostics::{DiagnosticsColumn, DiagnosticsColumns};
+    struct PeakPressure(&'static str);
+    fn peak(
+        mut columns: ResMut<DiagnosticsColumns>,
+        particles: Query<&Pressure, (With<Fluid>, Without<Ghost>)>,
+    ) {
+        let p = particles.iter().map(|p| p.0).fold(f64::MIN, f64::max);
+        // A rank without particles reports the lowest value the maximum can meet.
+        columns.set("p_max", p.max(-1e300)).unwrap();
+    }
+    impl SphPlugin<D2> for PeakPressure {
+        fn name(&self) -> &'static str {
+            "peak_pressure"
+        }
+        fn diagnostics_columns(&self) -> &'static [DiagnosticsColumn] {
+            const P_MAX: [DiagnosticsColumn; 1] = [DiagnosticsColumn::max("p_max", "Pa")];
+            const TAKEN: [DiagnosticsColumn; 1] = [DiagnosticsColumn::max("kinetic", "J")];
+            if self.0 == "p_max" { &P_MAX } else { &TAKEN }
+        }
+        fn build(&self, sim: &mut Simulation<D2>) -> SphResult<()> {
+            sim.add_systems(SphSystems::Kick, peak);
+            Ok(())
+        }
+    }
+    let err = Simulation::<D2>::builder()
+        .kernel(KernelKind::WendlandC2, 0.1)
+        .eos(liquid())
+        .add_plugin(PeakPressure("kinetic"))
+        .build()
+        .map(|_| ())
+        .unwrap_err();
+    assert!(
+        matches!(
+            err,
+            SphError::InvalidParameter {
+                name: "diagnostics_columns",
+                ..
+            }
+        ),
+        "{err}"
+    );
+
+    let dir = crate::common::scratch_dir("diag-column");
+    let mut sim = scene(|b| {
+        b.add_plugin(PeakPressure("p_max"))
+            .output(OutputConfig::new(&dir).on_existing(OnExisting::Overwrite))
+    });
+    sim.run_steps(5).unwrap();
+    let world = sim.world_mut();
+    let largest = world
+        .query_filtered::<&Pressure, With<Fluid>>()
+        .iter(world)
+        .map(|p| p.0)
+        .fold(f64::MIN, f64::max);
+    assert_eq!(sim.diagnostics_column("p_max"), Some(largest));
+    assert_eq!(sim.diagnostics_column("p_min"), None);
+    let one_rank: Vec<f64> = sim.diagnostics_log().iter().map(|d| d.columns[0]).collect();
+    sim.finish().unwrap();
+    let mut written = Vec::new();
+    for file in ecsph::output::table_files(&dir, "diagnostics").unwrap() {
+        let table = ecsph::output::restart::read_snapshot(&file).unwrap();
+        let schema = table.batch.schema();
+        let field = schema.field_with_name("p_max").unwrap();
+        assert_eq!(field.metadata().get("unit").map(String::as_str), Some("Pa"));
+        let column = table.batch.column_by_name("p_max").unwrap();
+        let column = column
+            .as_any()
+            .downcast_ref::<ecsph::arrow_array::Float64Array>()
+            .unwrap();
+        written.extend(column.values().iter().copied());
+    }
+    assert_eq!(written, one_rank);
+    std::fs::remove_dir_all(&dir).ok();
+
+    // Over ranks: the Taylor-Green scene (each rank spawns its share) on one rank and on two
+    // thread ranks, the column the largest pressure over every rank.
+    use ecsph::validation::SceneBuild;
+    let tg = ecsph::validation::taylor_green::TaylorGreen {
+        nx: 24,
+        relax_iterations: 10,
+        ..Default::default()
+    };
+    let peaks = |d: Option<DomainDecomposition>| {
+        let mut sim = tg
+            .build_with(None, |b| {
+                match d {
+                    Some(d) => b.add_plugin(d),
+                    None => b,
+                }
+                .add_plugin(PeakPressure("p_max"))
+            })
+            .unwrap();
+        sim.run_steps(5).unwrap();
+        let k = sim.diagnostics_column_index("p_max").unwrap();
+        sim.diagnostics_log()
+            .iter()
+            .map(|d| d.columns[k])
+            .collect::<Vec<f64>>()
+    };
+    let one = peaks(None);
+    let on_two = ThreadRanks::run(2, |comm| {
+        peaks(Some(DomainDecomposition::new(Ranks::new(comm))))
+    });
+    assert_eq!(on_two[0], one);
+    assert_eq!(on_two[1], one);
 }

@@ -355,8 +355,7 @@ fn write_dam_break(
 /// one-rank run, bit for bit, walls included.
 #[test]
 fn the_dam_break_restarts_bit_for_bit_on_other_rank_counts() {
-    let dir = std::env::temp_dir().join(format!("ecsph-dist-db-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = crate::common::scratch_dir("dist-db");
     let (first, more) = (10, 10);
     let reference = run(0, first + more, build_db, |d| d);
     let snapshot = write_dam_break(&dir, 3, first, 64);
@@ -445,8 +444,7 @@ fn a_failure_on_one_rank_stops_every_rank() {
 /// on 3 ranks, and on one: both continue the uninterrupted one-rank run bit for bit.
 #[test]
 fn a_two_rank_snapshot_restarts_on_three_ranks_and_on_one() {
-    let dir = std::env::temp_dir().join(format!("ecsph-dist-restart-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = crate::common::scratch_dir("dist-restart");
     let (first, more) = (10, 10);
     let reference = run(0, first + more, build_tg, |d| d);
     let out = || {
@@ -474,28 +472,15 @@ fn a_two_rank_snapshot_restarts_on_three_ranks_and_on_one() {
         sim.restart_from(&snapshot).unwrap();
         assert_eq!(sim.clock().step, first);
     };
-    let three = run(
-        3,
-        more,
-        |d| {
+    for ranks in [3, 0] {
+        let restarted = |d| {
             let mut sim = build_tg(d);
             restart(&mut sim);
             sim
-        },
-        |d| d,
-    );
-    assert_same(&reference, &three, "restarted on 3 ranks");
-    let one = run(
-        0,
-        more,
-        |_| {
-            let mut sim = build_tg(None);
-            restart(&mut sim);
-            sim
-        },
-        |d| d,
-    );
-    assert_same(&reference, &one, "restarted on 1 rank");
+        };
+        let what = format!("restarted on {} rank(s)", ranks.max(1));
+        assert_same(&reference, &run(ranks, more, restarted, |d| d), &what);
+    }
     // A set with a rank's file missing, or with a file of another step under a rank's name,
     // is refused with the file named: nothing is silently lost.
     let second = dir.join(format!("particles/step-{first:012}.r0001.parquet"));
@@ -1101,8 +1086,7 @@ fn the_memory_budget_refuses_one_rank_and_the_scene_runs_on_four() {
 #[test]
 fn a_restart_divides_the_snapshot_by_row_groups() {
     use ecsph::output::restart::{read_snapshot, read_snapshot_share};
-    let dir = std::env::temp_dir().join(format!("ecsph-dist-groups-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = crate::common::scratch_dir("dist-groups");
     let scene = TaylorGreen {
         nx: 40,
         relax_iterations: 0,
@@ -1163,8 +1147,7 @@ fn a_restart_divides_the_snapshot_by_row_groups() {
 #[test]
 fn a_restart_reads_each_ranks_part_of_space() {
     use ecsph::output::restart::snapshot_row_groups;
-    let dir = std::env::temp_dir().join(format!("ecsph-dist-region-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = crate::common::scratch_dir("dist-region");
     let snapshot = write_dam_break(&dir, 3, 10, 64);
     let groups = snapshot_row_groups(&snapshot).unwrap();
     let total: usize = groups.iter().map(|g| g.rows).sum();
@@ -1206,8 +1189,7 @@ fn a_restart_reads_each_ranks_part_of_space() {
 #[test]
 fn a_wall_scene_restarts_on_fewer_and_more_ranks_reading_shares() {
     use ecsph::validation::channel::{Channel, ChannelFlow};
-    let dir = std::env::temp_dir().join(format!("ecsph-dist-walls-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = crate::common::scratch_dir("dist-walls");
     let scene = Channel::morris1997(ChannelFlow::Couette, 10);
     let (first, more) = (10, 10);
     let with = |d: Option<DomainDecomposition>| {

@@ -1,6 +1,6 @@
 //! Free surfaces: Monaghan's elliptical drop with each density treatment.
 
-use ecsph::prelude::PaperDissipation;
+use ecsph::prelude::{PaperDissipation, SceneBuild};
 use ecsph::validation::elliptical_drop::{DropDensity, EllipticalDrop, exact_axes};
 
 /// `(worst semi-major-axis error, |E - E0| / E_k0)` over the run to `t_end`.

@@ -35,8 +35,7 @@ fn empty(h_over_dx: f64) -> Simulation<D2> {
 fn valid() -> &'static (PathBuf, Vec<u8>) {
     static VALID: OnceLock<(PathBuf, Vec<u8>)> = OnceLock::new();
     VALID.get_or_init(|| {
-        let dir = std::env::temp_dir().join(format!("ecsph-hostile-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
+        let dir = crate::common::scratch_dir("hostile");
         let dx = 1.0 / N as f64;
         let mut b = Simulation::<D2>::builder();
         b = b

@@ -42,8 +42,7 @@ fn tg(
 /// blows up, and the error says so.
 #[test]
 fn a_step_beyond_the_cfl_limit_is_caught_with_its_cause() {
-    let dir = std::env::temp_dir().join(format!("ecsph-stab-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = crate::common::scratch_dir("stab");
     let stepping = TimeStepping {
         fixed: Some(4.0 * 0.075 / 11.0),
         ..Default::default()

@@ -5,6 +5,7 @@
 //! energy budget closes in every case, once the shift's own work is counted.
 
 use ecsph::systems::shifting::ShiftingWork;
+use ecsph::validation::SceneBuild;
 use ecsph::validation::taylor_green::{TaylorGreen, log_slope};
 
 struct Run {

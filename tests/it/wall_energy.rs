@@ -146,9 +146,7 @@ fn a_sliding_lid_s_friction_work_is_kinetic_energy_and_heat() {
 }
 
 fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("ecsph-wallwork-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+    crate::common::scratch_dir(&format!("wallwork-{name}"))
 }
 
 /// A restart from a snapshot of the shaken box continues it bit for bit: the wall body's

@@ -7,9 +7,7 @@ use ecsph::validation::channel::{Channel, ChannelFlow, Lattice};
 use std::path::PathBuf;
 
 fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("ecsph-walls-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+    crate::common::scratch_dir(&format!("walls-{name}"))
 }
 
 /// Every particle's `(id, [x, y, vx, vy])`, by id: what a restart must reproduce bit for bit.
@@ -286,7 +284,8 @@ fn dam_break_to_t_20_loses_no_particle_and_leaves_none_in_a_wall() {
     while sim.clock().time < end {
         sim.step().unwrap();
         steps += 1;
-        if steps % 10 == 0 || sim.diagnostics().inside_walls > 0 {
+        let inside_now = sim.diagnostics_column("inside_walls").unwrap();
+        if steps % 10 == 0 || inside_now > 0.0 {
             let world = sim.world_mut();
             let bad: Vec<_> = world
                 .query_filtered::<(&ParticleId, &Position<D2>, &Velocity<D2>), With<Fluid>>()
@@ -297,10 +296,7 @@ fn dam_break_to_t_20_loses_no_particle_and_leaves_none_in_a_wall() {
                 .map(|(id, r, u)| (id.0, r.0, u.0))
                 .collect();
             if !bad.is_empty() {
-                eprintln!(
-                    "step {steps}: {bad:?}; inside this step {}",
-                    sim.diagnostics().inside_walls
-                );
+                eprintln!("step {steps}: {bad:?}; inside this step {inside_now}");
             }
             let inside = bad.len();
             assert_eq!(inside, 0, "step {steps}");
@@ -367,12 +363,12 @@ fn a_tank_shaken_at_resonance_loses_no_particle() {
     let mut max_kinetic = 0.0f64;
     while sim.clock().time < 15.0 {
         sim.step().unwrap();
-        let d = sim.diagnostics();
-        assert_eq!(
-            d.inside_walls, d.wall_corrections,
-            "left inside at step {}",
-            d.step
+        let (inside, corrected) = (
+            sim.diagnostics_column("inside_walls").unwrap(),
+            sim.diagnostics_column("wall_corrections").unwrap(),
         );
+        let d = sim.diagnostics();
+        assert_eq!(inside, corrected, "left inside at step {}", d.step);
         max_kinetic = max_kinetic.max(d.kinetic);
     }
     let pen = *sim.world().resource::<WallPenetrationCount>();

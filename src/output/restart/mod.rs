@@ -579,18 +579,21 @@ impl Snapshot {
             .get_resource::<crate::distributed::Ranks>()
             .is_none_or(|r| r.rank() == 0);
         if let Some(mut w) = world.get_resource_mut::<crate::systems::diagnostics::ExternalWork>() {
-            let values: Vec<f64> = w
-                .names()
+            use crate::systems::diagnostics::ExternalWork;
+            let read = |key: String| match self.metadata.get(&key).and_then(|v| v.parse().ok()) {
+                Some(v) if first_rank => v,
+                _ => 0.0,
+            };
+            let names = w.names().to_vec();
+            let values: Vec<f64> = names
                 .iter()
-                .map(|name| {
-                    let key = crate::systems::diagnostics::ExternalWork::column(name);
-                    match self.metadata.get(&key).and_then(|v| v.parse::<f64>().ok()) {
-                        Some(v) if first_rank => v,
-                        _ => 0.0,
-                    }
-                })
+                .map(|n| read(ExternalWork::column(n)))
                 .collect();
-            w.set_values(&values);
+            let powers: Vec<f64> = names
+                .iter()
+                .map(|n| read(ExternalWork::power_key(n)))
+                .collect();
+            w.restore(&values, &powers);
         }
         *world.resource_mut::<Clock>() = Clock {
             time,

@@ -72,3 +72,11 @@ pub fn all_models(mu: f64) -> Vec<PaperDissipation> {
         PaperDissipation::Newtonian { lambda: 2.0 * mu },
     ]
 }
+
+/// An empty directory of this process under the system's temporary directory, for one test
+/// (named `ecsph-<name>-<pid>`; whatever a failed earlier run left there is removed).
+pub fn scratch_dir(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("ecsph-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
