@@ -80,6 +80,10 @@ pub fn png_chart(
     let mut png = png::Encoder::new(file, size.0, size.1);
     png.set_color(png::ColorType::Rgb);
     png.set_depth(png::BitDepth::Eight);
+    // Charts are flat colours: the adaptive filter and the best deflate make them about a
+    // tenth of the default encoding's size (the committed figures under docs/figures).
+    png.set_compression(png::Compression::Best);
+    png.set_adaptive_filter(png::AdaptiveFilterType::Adaptive);
     png.write_header()?.write_image_data(&pixels)?;
     Ok(())
 }
