@@ -35,7 +35,6 @@ use crate::kernel::{KernelEval, KernelKind, SmoothingKernel, WendlandC2};
 use crate::output::OutputConfig;
 use crate::scene::{Tank, spawn_tank, wall_layers_for};
 use crate::simulation::Simulation;
-use crate::systems::dissipation::MonaghanClearyGingold;
 use crate::systems::eos::WeaklyCompressible;
 use crate::systems::walls::penetration::{WallPenetration, WallPenetrationCount};
 use crate::systems::walls::{WallBoundary, WallSlip};
@@ -361,21 +360,22 @@ impl SceneBuild<D2> for DamBreak {
         let tank = self.tank * a;
         let column = self.column * a;
         let nu = self.alpha * h * self.c0() / 8.0;
-        let mut b = Simulation::<D2>::builder()
-            .name("dam_break")
+        let mut b = super::water_tank(
+            "dam_break",
             // The box around the closed tank, with room to spare.
-            .domain(Domain::bounded(
+            Domain::bounded(
                 DVec2::new(-pad - 2.0 * a, -pad),
                 DVec2::new(tank.x + pad + 2.0 * a, tank.y + 12.0 * a),
-            ))
-            .kernel(KernelKind::WendlandC2, h)
-            .eos(WeaklyCompressible::linear(self.rho0, self.c0()))
-            .dissipation(MonaghanClearyGingold::new(self.rho0 * nu))
-            .body_force(DVec2::new(0.0, -self.g))
-            .walls(WallBoundary {
+            ),
+            h,
+            WeaklyCompressible::linear(self.rho0, self.c0()),
+            self.rho0 * nu,
+            self.g,
+            WallBoundary {
                 slip: WallSlip::FreeSlip,
                 penetration: self.penetration,
-            });
+            },
+        );
         b = self.diffusion.add_to(b, self.delta);
         let mut sim = super::finish(b, output, extra)?;
         // Each rank of a distributed run spawns only its share of the fluid and of the

@@ -28,7 +28,6 @@ use crate::scene::{Tank, spawn_tank, wall_layers_for};
 use crate::simulation::Simulation;
 use crate::systems::density::antuono2010::Antuono2010;
 use crate::systems::density::molteni_colagrossi2009::ContinuityDensity;
-use crate::systems::dissipation::MonaghanClearyGingold;
 use crate::systems::eos::WeaklyCompressible;
 use crate::systems::walls::{WallBoundary, WallSlip};
 use bevy_ecs::prelude::With;
@@ -198,20 +197,21 @@ impl SceneBuild<D2> for HydrostaticTank {
         let pad = (layers as f64 + 1.0) * dx;
         let tank = DVec2::new(self.width, 1.5 * depth);
         let nu = self.alpha * h * self.c0() / 8.0;
-        let mut b = Simulation::<D2>::builder()
-            .name("hydrostatic_tank")
-            .domain(Domain::bounded(
+        let mut b = super::water_tank(
+            "hydrostatic_tank",
+            Domain::bounded(
                 DVec2::new(-pad, -pad),
                 DVec2::new(tank.x + pad, 3.0 * depth),
-            ))
-            .kernel(KernelKind::WendlandC2, h)
-            .eos(WeaklyCompressible::linear(self.rho0, self.c0()))
-            .dissipation(MonaghanClearyGingold::new(self.rho0 * nu))
-            .body_force(DVec2::new(0.0, -self.g))
-            .walls(WallBoundary {
+            ),
+            h,
+            WeaklyCompressible::linear(self.rho0, self.c0()),
+            self.rho0 * nu,
+            self.g,
+            WallBoundary {
                 slip: WallSlip::NoSlip,
                 ..Default::default()
-            });
+            },
+        );
         b = self.diffusion.add_to(b, self.delta);
         let mut sim = super::finish(b, output, extra)?;
         // Each rank's share of the fluid and of the walls (the tank open at the top).

@@ -48,3 +48,25 @@ pub(crate) fn finish<D: Dim>(
         None => b.build(),
     }
 }
+
+/// The physics the water tanks share (the dam break, the hydrostatic tank, the sloshing tank):
+/// the box `domain`, Wendland C2 at `h` (m), the equation of state `eos`, MCG with `mu` (Pa s),
+/// gravity `g` (m/s^2) downwards and the walls of `walls`.
+pub(crate) fn water_tank(
+    name: &str,
+    domain: crate::domain::Domain<crate::dim::D2>,
+    h: f64,
+    eos: crate::systems::eos::WeaklyCompressible,
+    mu: f64,
+    g: f64,
+    walls: crate::systems::walls::WallBoundary,
+) -> SimulationBuilder<crate::dim::D2> {
+    Simulation::<crate::dim::D2>::builder()
+        .name(name)
+        .domain(domain)
+        .kernel(crate::kernel::KernelKind::WendlandC2, h)
+        .eos(eos)
+        .dissipation(crate::systems::dissipation::MonaghanClearyGingold::new(mu))
+        .body_force(glam::DVec2::new(0.0, -g))
+        .walls(walls)
+}

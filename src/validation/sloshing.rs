@@ -31,7 +31,6 @@ use crate::output::OutputConfig;
 use crate::scene::{CLOSED, Tank, spawn_tank, wall_layers_for};
 use crate::simulation::Simulation;
 use crate::systems::density::antuono2010::Antuono2010;
-use crate::systems::dissipation::MonaghanClearyGingold;
 use crate::systems::eos::WeaklyCompressible;
 use crate::systems::walls::motion::{HarmonicTranslation, PrescribedMotion, WallMotion};
 use crate::systems::walls::penetration::WallPenetration;
@@ -214,22 +213,23 @@ impl SceneBuild<D2> for SloshingTank {
         let pad = (layers as f64 + 1.0) * dx;
         let reach = 2.0 * self.amplitude.abs();
         let nu = self.nu();
-        let b = Simulation::<D2>::builder()
-            .name("sloshing_tank")
-            .domain(Domain::bounded(
+        let b = super::water_tank(
+            "sloshing_tank",
+            Domain::bounded(
                 DVec2::new(-pad - reach, -pad),
                 DVec2::new(self.width + pad + reach, self.height + pad),
-            ))
-            .kernel(KernelKind::WendlandC2, h)
-            .eos(WeaklyCompressible::linear(self.rho0, self.c0()))
-            .dissipation(MonaghanClearyGingold::new(self.rho0 * nu))
-            .body_force(DVec2::new(0.0, -self.g))
-            .walls(WallBoundary {
+            ),
+            h,
+            WeaklyCompressible::linear(self.rho0, self.c0()),
+            self.rho0 * nu,
+            self.g,
+            WallBoundary {
                 slip: WallSlip::FreeSlip,
                 penetration: self.penetration,
-            })
-            .add_plugin(PrescribedMotion::<D2>::new(0, self.motion()))
-            .add_plugin(Antuono2010 { delta: self.delta });
+            },
+        )
+        .add_plugin(PrescribedMotion::<D2>::new(0, self.motion()))
+        .add_plugin(Antuono2010 { delta: self.delta });
         let mut sim = super::finish(b, output, extra)?;
         // Each rank of a distributed run spawns only its share of the fluid and of the tank
         // (one wall body); the first exchange sends each particle to its owner.
