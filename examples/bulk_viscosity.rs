@@ -132,6 +132,19 @@ fn dynamic_point<D: Dim>(
     })
 }
 
+/// Prints one 3D point after `label`: kappa/mu against the theory, mu_eff/mu and the time
+/// it took since `started`.
+fn report(label: &str, p: &Point, started: std::time::Instant) {
+    println!(
+        "{label} kappa/mu = {:.4} (theory {:.4}, error {:+.2}%), mu_eff/mu {:.4}, {:.1} s",
+        p.kappa_over_mu,
+        p.expected,
+        100.0 * (p.kappa_over_mu / p.expected - 1.0),
+        p.mu_eff_over_mu,
+        started.elapsed().as_secs_f64()
+    );
+}
+
 /// The 3D dynamic MCG kappa/mu (and mu_eff/mu) over `ns`, extrapolated in n.
 fn dynamic_3d(ns: &[usize], out: &std::path::Path) -> Result<(), Box<dyn std::error::Error>> {
     if ns.len() < 2 || ns.iter().any(|&n| n < 8) || ns.windows(2).any(|w| w[1] <= w[0]) {
@@ -142,14 +155,7 @@ fn dynamic_3d(ns: &[usize], out: &std::path::Path) -> Result<(), Box<dyn std::er
     for &n in ns {
         let started = std::time::Instant::now();
         let p = dynamic_point::<D3>(mcg, n, 1.3, 2.0)?;
-        println!(
-            "3D dynamic MCG h/dx=1.3 n={n:<3} kappa/mu = {:.4} (theory {:.4}, error {:+.2}%), mu_eff/mu {:.4}, {:.1} s",
-            p.kappa_over_mu,
-            p.expected,
-            100.0 * (p.kappa_over_mu / p.expected - 1.0),
-            p.mu_eff_over_mu,
-            started.elapsed().as_secs_f64()
-        );
+        report(&format!("3D dynamic MCG h/dx=1.3 n={n:<3}"), &p, started);
         points.push(p);
     }
     let (p1, p2) = (&points[points.len() - 2], &points[points.len() - 1]);
@@ -184,14 +190,7 @@ fn static_3d(ns: &[usize], out: &std::path::Path) -> Result<(), Box<dyn std::err
         for &n in ns {
             let started = std::time::Instant::now();
             let p = static_point::<D3>(mcg, n, h, false);
-            println!(
-                "3D static MCG h/dx={h:<4} n={n:<3} kappa/mu = {:.4} (theory {:.4}, error {:+.2}%), mu_eff/mu {:.4}, {:.1} s",
-                p.kappa_over_mu,
-                p.expected,
-                100.0 * (p.kappa_over_mu / p.expected - 1.0),
-                p.mu_eff_over_mu,
-                started.elapsed().as_secs_f64()
-            );
+            report(&format!("3D static MCG h/dx={h:<4} n={n:<3}"), &p, started);
             row.push((n, p.kappa_over_mu));
             points.push(p);
         }

@@ -24,7 +24,7 @@
 mod common;
 
 use clap::{Parser, ValueEnum};
-use common::{Column, Series, Style, chart, write_table};
+use common::{Column, Series, chart, write_table};
 use ecsph::prelude::*;
 use ecsph::validation::dam_break::{
     BUCHNER_2002, DamBreak, Diffusion, LOBOVSKY_2014, MARTIN_MOYCE_1952,
@@ -253,12 +253,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                 }
             }
             fronts[ia].push(front.iter().map(|p| p.1).collect());
-            series.push(Series {
-                label: format!("ecsph, a = {a} m, n = {n}"),
-                points: front,
-                style: Style::Line,
-                color: k,
-            });
+            series.push(Series::line(format!("ecsph, a = {a} m, n = {n}"), front, k));
             traces.extend(run_traces);
         }
     }
@@ -298,12 +293,11 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         Scene::WallImpact => "T = t sqrt(g / H)",
     };
     if args.scene == Scene::MartinMoyce {
-        series.push(Series {
-            label: "Martin & Moyce 1952 (n^2 = 2, a = 2.25 in)".into(),
-            points: MARTIN_MOYCE_1952.to_vec(),
-            style: Style::Points,
-            color: 0,
-        });
+        series.push(Series::points(
+            "Martin & Moyce 1952 (n^2 = 2, a = 2.25 in)",
+            MARTIN_MOYCE_1952.to_vec(),
+            0,
+        ));
     }
     write_table(
         &args.out.join("probes.parquet"),
@@ -353,31 +347,23 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                 .iter()
                 .filter(|t| t.y == y)
                 .enumerate()
-                .map(|(i, t)| Series {
-                    label: format!(
+                .map(|(i, t)| {
+                    let label = format!(
                         "ecsph, a = {} m, n = {}, averaged over {SMOOTHING} T",
                         t.a, t.n
-                    ),
-                    points: smoothed(&t.points, SMOOTHING),
-                    style: Style::Line,
-                    color: i + 1,
+                    );
+                    Series::line(label, smoothed(&t.points, SMOOTHING), i + 1)
                 })
                 .collect();
             if let Some((_, data)) = LOBOVSKY_2014.iter().find(|(h, _)| (*h - y).abs() < 1e-9) {
-                s.push(Series {
-                    label: format!("Lobovsky et al. 2014, {:.0} mm of H = 0.3 m", y * 300.0),
-                    points: data.to_vec(),
-                    style: Style::Points,
-                    color: 0,
-                });
+                s.push(Series::points(
+                    format!("Lobovsky et al. 2014, {:.0} mm of H = 0.3 m", y * 300.0),
+                    data.to_vec(),
+                    0,
+                ));
             }
             if (y - 0.2).abs() < 1e-9 {
-                s.push(Series {
-                    label: "Buchner 2002".into(),
-                    points: BUCHNER_2002.to_vec(),
-                    style: Style::Points,
-                    color: 0,
-                });
+                s.push(Series::points("Buchner 2002", BUCHNER_2002.to_vec(), 0));
             }
             chart(
                 &args.out.join(format!("pressure_y{y}.png")),

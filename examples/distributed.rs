@@ -181,49 +181,6 @@ fn build_3d(args: &Args, d: Option<DomainDecomposition>) -> SphResult<Simulation
     .build_with(out, add(d))
 }
 
-/// Values per row of [`owned_state`].
-fn state_width<D: Dim>() -> usize {
-    3 + 3 * D::N
-}
-
-/// Per owned particle, sorted: id, then the bits of r, u and of s, rho (fluid, then
-/// zeros) or of p, 0 and the no-slip velocity (walls).
-fn owned_state<D: Dim>(sim: &mut Simulation<D>) -> Vec<Vec<u64>> {
-    let bits = |v: D::Vector| (0..D::N).map(move |k| v.get(k).to_bits());
-    let world = sim.world_mut();
-    let mut v: Vec<Vec<u64>> = world
-        .query_filtered::<(&ParticleId, &Position<D>, &Velocity<D>, &Entropy, &Density), (With<Fluid>, Without<Ghost>)>()
-        .iter(world)
-        .map(|(id, r, u, s, rho)| {
-            let mut row = vec![id.0];
-            row.extend(bits(r.0).chain(bits(u.0)));
-            row.extend([s.0.to_bits(), rho.0.to_bits()]);
-            row.extend(std::iter::repeat_n(0, D::N));
-            row
-        })
-        .collect();
-    v.extend(
-        world
-            .query_filtered::<(
-                &ParticleId,
-                &Position<D>,
-                &Velocity<D>,
-                &Pressure,
-                &WallSlipVelocity<D>,
-            ), (With<Wall>, Without<Ghost>)>()
-            .iter(world)
-            .map(|(id, r, u, p, slip)| {
-                let mut row = vec![id.0];
-                row.extend(bits(r.0).chain(bits(u.0)));
-                row.extend([p.0.to_bits(), 0]);
-                row.extend(bits(slip.0));
-                row
-            }),
-    );
-    v.sort_unstable();
-    v
-}
-
 /// Replaces the scene's particles, fluid and walls, by the snapshot's and continues from its
 /// step.
 fn restart<D: Dim>(sim: &mut Simulation<D>, snapshot: &std::path::Path) -> SphResult<()> {
@@ -354,7 +311,7 @@ fn run_rank<D: Dim>(
     // Every rank's state, on rank 0 only and only for the check.
     let mut send = vec![Vec::new(); size];
     if args.check {
-        send[0] = owned_state(&mut sim)
+        send[0] = ecsph::testing::state_bits::<D>(sim.world_mut())
             .iter()
             .flatten()
             .flat_map(|v| v.to_le_bytes())
@@ -402,7 +359,7 @@ fn run_rank<D: Dim>(
         let mut merged: Vec<Vec<u64>> = all
             .iter()
             .flat_map(|b| {
-                b.chunks_exact(8 * state_width::<D>())
+                b.chunks_exact(8 * ecsph::testing::state_bits_width::<D>())
                     .map(|c| {
                         c.chunks_exact(8)
                             .map(|w| u64::from_le_bytes(w.try_into().expect("8 bytes")))
@@ -414,7 +371,7 @@ fn run_rank<D: Dim>(
         merged.sort_unstable();
         let mut one = build(args, None)?;
         one.run_steps(start_step + args.steps)?;
-        let reference = owned_state(&mut one);
+        let reference = ecsph::testing::state_bits::<D>(one.world_mut());
         let differing = reference
             .iter()
             .zip(&merged)

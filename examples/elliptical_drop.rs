@@ -13,7 +13,7 @@
 mod common;
 
 use clap::Parser;
-use common::{Column, Series, Style, chart, write_table};
+use common::{Column, Series, chart, write_table};
 use ecsph::prelude::*;
 use ecsph::validation::elliptical_drop::{DropDensity, EllipticalDrop, exact_axes};
 use std::time::Instant;
@@ -120,12 +120,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if let Some(e) = &failed {
             println!("{name:>24} stopped: {e}");
         }
-        series.push(Series {
-            label: name.clone(),
-            points,
-            style: Style::Points,
-            color: k + 1,
-        });
+        series.push(Series::points(name.clone(), points, k + 1));
         results.push((
             name,
             worst,
@@ -141,15 +136,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             (t, 1.0 / exact_axes(100.0, t).0)
         })
         .collect();
-    series.insert(
-        0,
-        Series {
-            label: "analytic".into(),
-            points: exact,
-            style: Style::Line,
-            color: 0,
-        },
-    );
+    series.insert(0, Series::line("analytic", exact, 0));
     write_table(
         &args.out.join("axes.parquet"),
         vec![

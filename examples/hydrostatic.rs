@@ -15,7 +15,7 @@
 mod common;
 
 use clap::Parser;
-use common::{Column, Series, Style, write_table};
+use common::{Column, Series, write_table};
 use ecsph::validation::SceneBuild;
 use ecsph::validation::hydrostatic::{Diffusion, HydrostaticTank};
 use std::time::Instant;
@@ -45,10 +45,11 @@ struct Args {
     out: std::path::PathBuf,
 }
 
-fn main() -> Result<(), Box<dyn std::error::Error>> {
-    common::init_logging();
-    let args = Args::parse();
-    common::set_threads(args.threads)?;
+fn main() -> std::process::ExitCode {
+    common::main(|args: &Args| args.threads, run)
+}
+
+fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     if args.n < 4 || !(args.t_end > 0.0) || args.samples == 0 {
         return Err("need --n >= 4, --t-end > 0 and --samples >= 1".into());
     }
@@ -124,12 +125,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             last.bottom_pressure_bias,
             sim.clock().step
         ));
-        series.push(Series {
-            label: format!("{name}: max |u| / sqrt(gH)"),
+        series.push(Series::line(
+            format!("{name}: max |u| / sqrt(gH)"),
             points,
-            style: Style::Line,
-            color: k,
-        });
+            k,
+        ));
     }
     write_table(
         &args.out.join("states.parquet"),

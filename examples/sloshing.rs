@@ -15,7 +15,7 @@
 mod common;
 
 use clap::Parser;
-use common::{Column, Series, Style, write_table};
+use common::{Column, Series, write_table};
 use ecsph::prelude::*;
 use ecsph::validation::sloshing::{SloshSample, SloshingTank, errors};
 use std::time::Instant;
@@ -58,13 +58,10 @@ struct Args {
 }
 
 fn main() -> std::process::ExitCode {
-    common::exit(run())
+    common::main(|args: &Args| args.threads, run)
 }
 
-fn run() -> Result<(), Box<dyn std::error::Error>> {
-    common::init_logging();
-    let args = Args::parse();
-    common::set_threads(args.threads)?;
+fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     if args.n.iter().any(|&n| n < 8) || !(args.t_end > 0.0) {
         return Err("need every --n >= 8 and --t-end > 0".into());
     }
@@ -121,19 +118,17 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             sim.particle_count(),
             sim.clock().step
         ));
-        series.push(Series {
-            label: format!("SPH, n = {n}"),
-            points: samples.iter().map(|s| (s.time, s.wall)).collect(),
-            style: Style::Line,
-            color: k + 1,
-        });
+        series.push(Series::line(
+            format!("SPH, n = {n}"),
+            samples.iter().map(|s| (s.time, s.wall)).collect(),
+            k + 1,
+        ));
         if k + 1 == args.n.len() {
-            series.push(Series {
-                label: format!("linear theory (nu of n = {n})"),
-                points: samples.iter().map(|s| (s.time, s.wall_theory)).collect(),
-                style: Style::Line,
-                color: 0,
-            });
+            series.push(Series::line(
+                format!("linear theory (nu of n = {n})"),
+                samples.iter().map(|s| (s.time, s.wall_theory)).collect(),
+                0,
+            ));
         }
         rows.extend(samples.into_iter().map(|s| (n, s)));
     }

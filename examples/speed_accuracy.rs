@@ -111,10 +111,11 @@ fn read_pysph(path: &std::path::Path) -> Result<Vec<(String, f64, f64)>, String>
     Ok(out)
 }
 
-fn main() -> Result<(), Box<dyn std::error::Error>> {
-    common::init_logging();
-    let args = Args::parse();
-    common::set_threads(args.threads)?;
+fn main() -> std::process::ExitCode {
+    common::main(|args: &Args| args.threads, run)
+}
+
+fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     // Read first: a bad file is refused before the sweep, not after it.
     let pysph: Vec<(String, f64, f64)> = match &args.pysph {
         Some(path) => read_pysph(path)?,

@@ -49,6 +49,27 @@ fn model_of(name: &str) -> Option<PaperDissipation> {
     }
 }
 
+/// `b` with a linear liquid (rho0 = 1, sound speed `c0` m/s), the fixed step `dt` (s) and
+/// `model`'s dissipation at viscosity `mu` (none for an inviscid name), built.
+fn fixed_step(
+    b: SimulationBuilder<D2>,
+    c0: f64,
+    dt: f64,
+    model: &str,
+    mu: f64,
+) -> SphResult<Simulation<D2>> {
+    let mut b = b
+        .eos(WeaklyCompressible::linear(1.0, c0))
+        .time_stepping(TimeStepping {
+            fixed: Some(dt),
+            ..Default::default()
+        });
+    if let Some(m) = model_of(model) {
+        b = b.paper_dissipation(m, mu);
+    }
+    b.build()
+}
+
 /// A short cause code from the error the run stopped with.
 fn cause_code(e: &SphError) -> String {
     let msg = e.to_string();
@@ -87,18 +108,10 @@ fn taylor_green(model: &'static str, kernel: KernelKind, cfl: f64, h_over_dx: f6
     let limit = h_over_dx / nx as f64 / (scene.c0 + 1.0);
     let result = (|| -> SphResult<f64> {
         let dx = 1.0 / nx as f64;
-        let mut b = Simulation::<D2>::builder()
+        let b = Simulation::<D2>::builder()
             .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
-            .kernel(kernel, h_over_dx * dx)
-            .eos(WeaklyCompressible::linear(1.0, scene.c0))
-            .time_stepping(TimeStepping {
-                fixed: Some(cfl * limit),
-                ..Default::default()
-            });
-        if let Some(m) = model_of(model) {
-            b = b.paper_dissipation(m, 1.0 / re);
-        }
-        let mut sim = b.build()?;
+            .kernel(kernel, h_over_dx * dx);
+        let mut sim = fixed_step(b, scene.c0, cfl * limit, model, 1.0 / re)?;
         sim.spawn_fluid(&ecsph::testing::lattice::<D2>([nx, nx, 1], dx), dx, |r| {
             scene.velocity(r, 0.0)
         });
@@ -107,16 +120,14 @@ fn taylor_green(model: &'static str, kernel: KernelKind, cfl: f64, h_over_dx: f6
         // Inviscid runs are compared with the viscous exact solution at the same Re.
         Ok(scene.l1_error(&mut sim))
     })();
-    classify(
-        "taylor_green",
-        model,
-        kernel,
+    let run = Run::of("taylor_green", model, kernel);
+    Run {
         cfl,
         h_over_dx,
         re,
-        result,
-        0.2,
-    )
+        ..run
+    }
+    .classified(result, 0.2)
 }
 
 fn disc(model: &'static str, cfl: f64, h_over_dx: f64) -> Run {
@@ -124,17 +135,8 @@ fn disc(model: &'static str, cfl: f64, h_over_dx: f64) -> Run {
     let (c0, re) = (10.0, 100.0);
     let limit = h_over_dx * dx / (c0 + 0.5);
     let result = (|| -> SphResult<f64> {
-        let mut b = Simulation::<D2>::builder()
-            .kernel(KernelKind::WendlandC2, h_over_dx * dx)
-            .eos(WeaklyCompressible::linear(1.0, c0))
-            .time_stepping(TimeStepping {
-                fixed: Some(cfl * limit),
-                ..Default::default()
-            });
-        if let Some(m) = model_of(model) {
-            b = b.paper_dissipation(m, 0.5 / re);
-        }
-        let mut sim = b.build()?;
+        let b = Simulation::<D2>::builder().kernel(KernelKind::WendlandC2, h_over_dx * dx);
+        let mut sim = fixed_step(b, c0, cfl * limit, model, 0.5 / re)?;
         let pts: Vec<DVec2> = hex_lattice(30, 34, dx)
             .into_iter()
             .map(|p| p - DVec2::new(0.6, 0.5))
@@ -156,44 +158,46 @@ fn disc(model: &'static str, cfl: f64, h_over_dx: f64) -> Run {
     })();
     // Rigid rotation does not deform the fluid: in the continuum neither E_k nor L changes,
     // so a 1% change in 0.3 s is the method's error, not physics.
-    classify(
-        "rotating_disc",
-        model,
-        KernelKind::WendlandC2,
+    let run = Run::of("rotating_disc", model, KernelKind::WendlandC2);
+    Run {
         cfl,
         h_over_dx,
         re,
-        result,
-        0.01,
-    )
+        ..run
+    }
+    .classified(result, 0.01)
 }
 
-#[allow(clippy::too_many_arguments)]
-fn classify(
-    scene: &'static str,
-    model: &'static str,
-    kernel: KernelKind,
-    cfl: f64,
-    h_over_dx: f64,
-    re: f64,
-    result: SphResult<f64>,
-    threshold: f64,
-) -> Run {
-    let (status, cause, error) = match result {
-        Ok(e) if e.is_finite() && e <= threshold => ("stable", "none".to_string(), e),
-        Ok(e) => ("inaccurate", "none".to_string(), e),
-        Err(e) => ("unstable", cause_code(&e), f64::NAN),
-    };
-    Run {
-        scene,
-        model,
-        kernel,
-        cfl,
-        h_over_dx,
-        re,
-        status,
-        cause,
-        error,
+impl Run {
+    /// A run not yet classified.
+    fn of(scene: &'static str, model: &'static str, kernel: KernelKind) -> Self {
+        Self {
+            scene,
+            model,
+            kernel,
+            cfl: f64::NAN,
+            h_over_dx: f64::NAN,
+            re: f64::NAN,
+            status: "",
+            cause: String::new(),
+            error: f64::NAN,
+        }
+    }
+
+    /// The verdict on the run's L1 error: stable within `threshold`, inaccurate beyond it,
+    /// unstable with the cause of the error it stopped with.
+    fn classified(self, result: SphResult<f64>, threshold: f64) -> Self {
+        let (status, cause, error) = match result {
+            Ok(e) if e.is_finite() && e <= threshold => ("stable", "none".to_string(), e),
+            Ok(e) => ("inaccurate", "none".to_string(), e),
+            Err(e) => ("unstable", cause_code(&e), f64::NAN),
+        };
+        Self {
+            status,
+            cause,
+            error,
+            ..self
+        }
     }
 }
 

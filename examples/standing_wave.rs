@@ -16,7 +16,7 @@
 mod common;
 
 use clap::Parser;
-use common::{Column, Series, Style, chart, parse_model, write_table};
+use common::{Column, Series, chart, parse_model, write_table};
 use ecsph::prelude::*;
 use ecsph::validation::elliptical_drop::DropDensity;
 use ecsph::validation::standing_wave::{StandingWave, fit_rate};
@@ -141,18 +141,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 .as_ref()
                 .map_or(String::new(), |e| format!(", stopped: {e}"))
         );
-        series.push(Series {
-            label: label.clone(),
-            points: history,
-            style: Style::Line,
-            color: k + 1,
-        });
-        series.push(Series {
-            label: format!("{label} maxima"),
-            points: fit.clone(),
-            style: Style::Points,
-            color: k + 1,
-        });
+        series.push(Series::line(label.clone(), history, k + 1));
+        series.push(Series::points(
+            format!("{label} maxima"),
+            fit.clone(),
+            k + 1,
+        ));
         results.push((
             model_name.clone(),
             density.name(),
@@ -167,15 +161,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             (t, (-0.5 * probe.energy_decay() * t).exp())
         })
         .collect();
-    series.insert(
-        0,
-        Series {
-            label: "linear theory exp(-2 nu k^2 t)".into(),
-            points: theory,
-            style: Style::Line,
-            color: 0,
-        },
-    );
+    series.insert(0, Series::line("linear theory exp(-2 nu k^2 t)", theory, 0));
     write_table(
         &args.out.join("energy.parquet"),
         vec![

@@ -134,13 +134,10 @@ struct Args {
 }
 
 fn main() -> std::process::ExitCode {
-    common::exit(run())
+    common::main(|args: &Args| args.threads, run)
 }
 
-fn run() -> Result<(), Box<dyn std::error::Error>> {
-    common::init_logging();
-    let args = Args::parse();
-    common::set_threads(args.threads)?;
+fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let kernel =
         KernelKind::from_name(&args.kernel).ok_or(format!("unknown kernel `{}`", args.kernel))?;
     let model = match args.model.as_str() {

@@ -17,7 +17,7 @@
 mod common;
 
 use clap::Parser;
-use common::{Column, Series, Style, chart, write_table};
+use common::{Column, Series, chart, write_table};
 use ecsph::prelude::*;
 use ecsph::systems::shifting::{ParticleShifting, ShiftingWork};
 use ecsph::validation::taylor_green_3d::{
@@ -63,13 +63,10 @@ struct Args {
 }
 
 fn main() -> std::process::ExitCode {
-    common::exit(run())
+    common::main(|args: &Args| args.threads, run)
 }
 
-fn run() -> Result<(), Box<dyn std::error::Error>> {
-    common::init_logging();
-    let args = Args::parse();
-    common::set_threads(args.threads)?;
+fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     if args.n.is_empty() || args.n.iter().any(|&n| n < 8) {
         return Err("need --n values >= 8".into());
     }
@@ -189,43 +186,37 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             args.h_over_dx,
             samples.last().map_or(f64::NAN, |s| s.1)
         ));
-        eps_series.push(Series {
-            label: format!("ecsph n = {n}: -dE/dt"),
-            points: rate.clone(),
-            style: Style::Line,
-            color: 3 * k + 1,
-        });
-        eps_series.push(Series {
-            label: format!("ecsph n = {n}: Phi_D / M"),
-            points: model_series,
-            style: Style::Line,
-            color: 3 * k + 2,
-        });
-        e_series.push(Series {
-            label: format!("ecsph n = {n}: kinetic E"),
-            points: samples.clone(),
-            style: Style::Line,
-            color: 3 * k + 1,
-        });
-        e_series.push(Series {
-            label: format!("ecsph n = {n}: internal energy gained"),
-            points: rows_out.iter().map(|r| (r.0, r.3)).collect(),
-            style: Style::Line,
-            color: 3 * k + 2,
-        });
-        e_series.push(Series {
-            label: format!("ecsph n = {n}: kinetic + internal gained"),
-            points: rows_out.iter().map(|r| (r.0, r.1 + r.3)).collect(),
-            style: Style::Line,
-            color: 3 * k + 3,
-        });
+        eps_series.push(Series::line(
+            format!("ecsph n = {n}: -dE/dt"),
+            rate.clone(),
+            3 * k + 1,
+        ));
+        eps_series.push(Series::line(
+            format!("ecsph n = {n}: Phi_D / M"),
+            model_series,
+            3 * k + 2,
+        ));
+        e_series.push(Series::line(
+            format!("ecsph n = {n}: kinetic E"),
+            samples.clone(),
+            3 * k + 1,
+        ));
+        e_series.push(Series::line(
+            format!("ecsph n = {n}: internal energy gained"),
+            rows_out.iter().map(|r| (r.0, r.3)).collect(),
+            3 * k + 2,
+        ));
+        e_series.push(Series::line(
+            format!("ecsph n = {n}: kinetic + internal gained"),
+            rows_out.iter().map(|r| (r.0, r.1 + r.3)).collect(),
+            3 * k + 3,
+        ));
     }
-    eps_series.push(Series {
-        label: "spectral DNS 512^3: peak".into(),
-        points: vec![SPECTRAL_PEAK],
-        style: Style::Points,
-        color: 0,
-    });
+    eps_series.push(Series::points(
+        "spectral DNS 512^3: peak",
+        vec![SPECTRAL_PEAK],
+        0,
+    ));
     std::fs::create_dir_all(&args.out)?;
     let [n, t, e, eps, model, internal, total, hdx] = table;
     write_table(

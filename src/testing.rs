@@ -89,6 +89,48 @@ pub fn assert_abs_close(a: f64, b: f64, tol: f64) {
     );
 }
 
+/// Values per row of [`state_bits`]: `3 + 3 n`.
+pub const fn state_bits_width<D: Dim>() -> usize {
+    3 + 3 * D::N
+}
+
+/// The exact state of every particle this rank owns (ghosts left out), one row of
+/// [`state_bits_width`] values per particle, sorted by id: the id, then the bits of `r` and
+/// `u`, then of `s`, `rho` and `n` zeros (fluid) or of `p`, a zero and the no-slip velocity
+/// (walls). Two runs are bit-identical when their rows are equal; the rows of every rank of
+/// a distributed run, merged and sorted, equal one rank's.
+pub fn state_bits<D: Dim>(world: &mut World) -> Vec<Vec<u64>> {
+    let bits = |v: D::Vector| (0..D::N).map(move |k| v.get(k).to_bits());
+    let mut rows: Vec<Vec<u64>> = world
+        .query_filtered::<(&ParticleId, &Position<D>, &Velocity<D>, &Entropy, &Density), (With<Fluid>, Without<Ghost>)>()
+        .iter(world)
+        .map(|(id, r, u, s, rho)| {
+            let mut row = vec![id.0];
+            row.extend(bits(r.0).chain(bits(u.0)));
+            row.extend([s.0.to_bits(), rho.0.to_bits()]);
+            row.extend(std::iter::repeat_n(0, D::N));
+            row
+        })
+        .collect();
+    let mut walls = world.query_filtered::<(
+        &ParticleId,
+        &Position<D>,
+        &Velocity<D>,
+        &Pressure,
+        &WallSlipVelocity<D>,
+    ), (With<Wall>, Without<Ghost>)>();
+    let walls = walls.iter(world).map(|(id, r, u, p, slip)| {
+        let mut row = vec![id.0];
+        row.extend(bits(r.0).chain(bits(u.0)));
+        row.extend([p.0.to_bits(), 0]);
+        row.extend(bits(slip.0));
+        row
+    });
+    rows.extend(walls);
+    rows.sort_unstable();
+    rows
+}
+
 /// The resources every built-in system may read, with defaults: a kernel, a domain, the
 /// clock, the run status, an empty neighbour list, a linear liquid (`rho0 = 1000`,
 /// `c0 = 10`), time stepping and diagnostics.

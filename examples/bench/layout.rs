@@ -48,17 +48,7 @@ pub(crate) fn pair_layout<D: Dim>(n: usize, h_over_dx: f64, threads: usize) {
     let radius = 2.0 * h_over_dx / n as f64;
     let h = h_over_dx / n as f64;
     let count = pts.len() as f64;
-    let best_of = |f: &mut dyn FnMut()| {
-        (0..40)
-            .map(|_| {
-                let start = Instant::now();
-                f();
-                start.elapsed().as_secs_f64()
-            })
-            .fold(f64::INFINITY, f64::min)
-            * 1e9
-            / count
-    };
+    let best_of = |f: &mut dyn FnMut()| best_of_40(count, f);
     let kern = KernelEval::<D, WendlandC2>::new(h);
 
     /// `j`'s position as `i` sees it (minimum image applied) and `r_ij^2`, per stored pair in

@@ -37,6 +37,19 @@ use ecsph::prelude::*;
 use ecsph::testing::{SplitMix64, lattice, perturb};
 use std::time::Instant;
 
+/// The best of 40 runs of `f`, in ns per particle of `count` particles.
+fn best_of_40(count: f64, f: &mut dyn FnMut()) -> f64 {
+    (0..40)
+        .map(|_| {
+            let start = Instant::now();
+            f();
+            start.elapsed().as_secs_f64()
+        })
+        .fold(f64::INFINITY, f64::min)
+        * 1e9
+        / count
+}
+
 #[derive(Parser, Debug)]
 struct Args {
     /// Also the large sizes (2D 1e6, 3D 64^3).

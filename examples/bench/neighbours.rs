@@ -101,17 +101,7 @@ pub(crate) fn neighbour_build<D: Dim>(n: usize, h_over_dx: f64) {
     use ecsph::systems::dissipation::{WallPairs, dissipation_sums};
     use ecsph::systems::pressure::pressure_sums;
     let h = h_over_dx / n as f64;
-    let best_of = |f: &mut dyn FnMut()| {
-        (0..40)
-            .map(|_| {
-                let start = Instant::now();
-                f();
-                start.elapsed().as_secs_f64()
-            })
-            .fold(f64::INFINITY, f64::min)
-            * 1e9
-            / count
-    };
+    let best_of = |f: &mut dyn FnMut()| best_of_40(count, f);
     // Each pass on the machine's widest lanes, then on the portable ones (same results).
     let mut timed = Vec::new();
     for portable in [false, true] {

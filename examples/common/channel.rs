@@ -1,7 +1,7 @@
 //! The runner behind the `poiseuille` and `couette` examples: a resolution study of one
 //! channel flow against its series solution.
 
-use super::{Column, Series, Style, chart, parse_model, write_table};
+use super::{Column, Series, chart, parse_model, write_table};
 use bevy_ecs::prelude::With;
 use clap::Parser;
 use ecsph::prelude::*;
@@ -134,18 +134,8 @@ pub fn run(flow: ChannelFlow) -> Result<(), Box<dyn std::error::Error>> {
                 (y, scene.exact(y * scene.width, *t) / scene.peak())
             })
             .collect();
-        series.push(Series {
-            label: format!("series t = {t} s"),
-            points: exact,
-            style: Style::Line,
-            color: k,
-        });
-        series.push(Series {
-            label: format!("SPH t = {t} s"),
-            points: p.clone(),
-            style: Style::Points,
-            color: k,
-        });
+        series.push(Series::line(format!("series t = {t} s"), exact, k));
+        series.push(Series::points(format!("SPH t = {t} s"), p.clone(), k));
     }
     write_table(
         &out.join("profiles.parquet"),

@@ -148,6 +148,18 @@ pub fn set_threads(threads: usize) -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
+/// What an example's `main` does: logging on (`RUST_LOG`), the arguments parsed, rayon's
+/// pool sized to `threads(&args)` (0: rayon's default), then `run(args)`, whose error is
+/// printed and whose exit status is returned ([`exit`]).
+pub fn main<A: clap::Parser>(
+    threads: impl Fn(&A) -> usize,
+    run: impl FnOnce(A) -> Result<(), Box<dyn std::error::Error>>,
+) -> std::process::ExitCode {
+    init_logging();
+    let args = A::parse();
+    exit(set_threads(threads(&args)).and_then(|()| run(args)))
+}
+
 /// How a series is drawn.
 #[derive(Clone, Copy, PartialEq, Eq)]
 pub enum Style {
@@ -167,6 +179,30 @@ pub struct Series {
     pub style: Style,
     /// Palette index.
     pub color: usize,
+}
+
+impl Series {
+    /// A series drawn as a line in palette colour `color`.
+    pub fn line(label: impl Into<String>, points: Vec<(f64, f64)>, color: usize) -> Self {
+        let label = label.into();
+        Self {
+            label,
+            points,
+            style: Style::Line,
+            color,
+        }
+    }
+
+    /// A series drawn as markers in palette colour `color`.
+    pub fn points(label: impl Into<String>, points: Vec<(f64, f64)>, color: usize) -> Self {
+        let label = label.into();
+        Self {
+            label,
+            points,
+            style: Style::Points,
+            color,
+        }
+    }
 }
 
 /// A chart of `series` with axis labels (linear axes, ranges from the data).

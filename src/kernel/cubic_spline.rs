@@ -11,11 +11,7 @@ impl Kernel for CubicSpline {
     const KIND: KernelKind = KernelKind::CubicSpline;
     const SUPPORT: f64 = 2.0;
     fn sigma(n: usize) -> f64 {
-        match n {
-            2 => 10.0 / (7.0 * PI),
-            3 => 1.0 / PI,
-            _ => unimplemented!("ecsph supports n = 2 and n = 3"),
-        }
+        super::by_dimension(n, 10.0 / (7.0 * PI), 1.0 / PI)
     }
     #[inline(always)]
     fn w(q: f64) -> f64 {

@@ -22,11 +22,11 @@ impl Kernel for Gaussian {
     const KIND: KernelKind = KernelKind::Gaussian;
     const SUPPORT: f64 = 3.0;
     fn sigma(n: usize) -> f64 {
-        match n {
-            2 => 1.0 / (PI * (1.0 - 50.5 * E9)),
-            3 => 1.0 / (PI.powf(1.5) * ERF3 - 171.6 * PI * E9),
-            _ => unimplemented!("ecsph supports n = 2 and n = 3"),
-        }
+        super::by_dimension(
+            n,
+            1.0 / (PI * (1.0 - 50.5 * E9)),
+            1.0 / (PI.powf(1.5) * ERF3 - 171.6 * PI * E9),
+        )
     }
     #[inline(always)]
     fn w(q: f64) -> f64 {

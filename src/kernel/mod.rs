@@ -29,6 +29,19 @@ use crate::simd::Lanes;
 use bevy_ecs::prelude::Resource;
 use std::marker::PhantomData;
 
+/// `sigma_2` for `n = 2`, `sigma_3` for `n = 3`: the normalisation of a kernel by dimension.
+///
+/// # Panics
+/// For any other `n` (ecsph's dimensions are 2 and 3).
+#[inline]
+pub fn by_dimension(n: usize, sigma_2: f64, sigma_3: f64) -> f64 {
+    match n {
+        2 => sigma_2,
+        3 => sigma_3,
+        _ => unimplemented!("ecsph supports n = 2 and n = 3"),
+    }
+}
+
 /// A radial SPH kernel, as dimensionless shape functions of `q = r / h`.
 pub trait Kernel: Copy + Send + Sync + 'static {
     /// Which [`KernelKind`] this is.
@@ -42,7 +55,8 @@ pub trait Kernel: Copy + Send + Sync + 'static {
     /// `f(q) = -w'(q) / q >= 0`, finite at `q = 0`.
     fn f(q: f64) -> f64;
     /// `w` of two arguments, each lane equal to `w` bit for bit; a kernel overrides it with
-    /// branch-free lanes so that the two share vector instructions.
+    /// branch-free lanes so that the two share vector instructions (where the scalar form
+    /// already inlines to the same instructions per lane, this default serves).
     #[inline(always)]
     fn w2(q: [f64; 2]) -> [f64; 2] {
         [Self::w(q[0]), Self::w(q[1])]

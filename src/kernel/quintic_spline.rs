@@ -18,11 +18,7 @@ impl Kernel for QuinticSpline {
     const KIND: KernelKind = KernelKind::QuinticSpline;
     const SUPPORT: f64 = 3.0;
     fn sigma(n: usize) -> f64 {
-        match n {
-            2 => 7.0 / (478.0 * PI),
-            3 => 1.0 / (120.0 * PI),
-            _ => unimplemented!("ecsph supports n = 2 and n = 3"),
-        }
+        super::by_dimension(n, 7.0 / (478.0 * PI), 1.0 / (120.0 * PI))
     }
     #[inline(always)]
     fn w(q: f64) -> f64 {

@@ -11,11 +11,7 @@ impl Kernel for WendlandC2 {
     const KIND: KernelKind = KernelKind::WendlandC2;
     const SUPPORT: f64 = 2.0;
     fn sigma(n: usize) -> f64 {
-        match n {
-            2 => 7.0 / (4.0 * PI),
-            3 => 21.0 / (16.0 * PI),
-            _ => unimplemented!("ecsph supports n = 2 and n = 3"),
-        }
+        super::by_dimension(n, 7.0 / (4.0 * PI), 21.0 / (16.0 * PI))
     }
     #[inline(always)]
     fn w(q: f64) -> f64 {

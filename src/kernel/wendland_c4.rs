@@ -9,17 +9,11 @@ use std::f64::consts::PI;
 #[derive(Copy, Clone, Debug, Default)]
 pub struct WendlandC4;
 
-// `w2` / `f2`: the trait's per-lane defaults (the scalar forms below inline to the same
-// instructions per lane).
 impl Kernel for WendlandC4 {
     const KIND: KernelKind = KernelKind::WendlandC4;
     const SUPPORT: f64 = 2.0;
     fn sigma(n: usize) -> f64 {
-        match n {
-            2 => 9.0 / (4.0 * PI),
-            3 => 495.0 / (256.0 * PI),
-            _ => unimplemented!("ecsph supports n = 2 and n = 3"),
-        }
+        super::by_dimension(n, 9.0 / (4.0 * PI), 495.0 / (256.0 * PI))
     }
     #[inline(always)]
     fn w(q: f64) -> f64 {

@@ -17,17 +17,11 @@ fn t7(q: f64) -> f64 {
     t4 * t2 * t
 }
 
-// `w2` / `f2`: the trait's per-lane defaults (the scalar forms below inline to the same
-// instructions per lane).
 impl Kernel for WendlandC6 {
     const KIND: KernelKind = KernelKind::WendlandC6;
     const SUPPORT: f64 = 2.0;
     fn sigma(n: usize) -> f64 {
-        match n {
-            2 => 39.0 / (14.0 * PI),
-            3 => 1365.0 / (512.0 * PI),
-            _ => unimplemented!("ecsph supports n = 2 and n = 3"),
-        }
+        super::by_dimension(n, 39.0 / (14.0 * PI), 1365.0 / (512.0 * PI))
     }
     #[inline(always)]
     fn w(q: f64) -> f64 {

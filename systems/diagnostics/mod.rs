@@ -24,6 +24,16 @@ use bevy_ecs::prelude::*;
 use glam::DVec3;
 use rayon::prelude::*;
 
+/// What the diagnostics read of every owned fluid particle.
+pub type DiagnosticsData<D> = (
+    &'static Mass,
+    &'static Position<D>,
+    &'static Velocity<D>,
+    &'static Density,
+    &'static Entropy,
+    &'static ViscousHeating,
+);
+
 /// Computes [`Diagnostics`] and appends them to the [`DiagnosticsLog`].
 pub fn diagnostics<D: Dim>(
     clock: Res<Clock>,
@@ -36,17 +46,7 @@ pub fn diagnostics<D: Dim>(
     mut log: ResMut<DiagnosticsLog>,
     ranks: Option<Res<Ranks>>,
     mut status: ResMut<crate::schedule::RunStatus>,
-    particles: Query<
-        (
-            &Mass,
-            &Position<D>,
-            &Velocity<D>,
-            &Density,
-            &Entropy,
-            &ViscousHeating,
-        ),
-        (With<Fluid>, Without<Ghost>),
-    >,
+    particles: Query<DiagnosticsData<D>, (With<Fluid>, Without<Ghost>)>,
 ) {
     let g = body.map(|b| b.0.to_3d());
     let mut d = Diagnostics {
@@ -228,14 +228,7 @@ mod tests {
         world.run_system_once(diagnostics::<D>).unwrap();
         let d = world.resource::<Diagnostics>().clone();
         let g = world.resource::<BodyForce<D>>().0;
-        let mut query = world.query_filtered::<(
-            &Mass,
-            &Position<D>,
-            &Velocity<D>,
-            &Density,
-            &Entropy,
-            &ViscousHeating,
-        ), (With<Fluid>, Without<Ghost>)>();
+        let mut query = world.query_filtered::<DiagnosticsData<D>, (With<Fluid>, Without<Ghost>)>();
         let eos = world.resource::<Eos>();
         let e_ref = eos.reference_energy();
         // (sum, sum of |term|) per quantity.

@@ -372,16 +372,7 @@ fn add_lanes<L: Lanes>(s: &mut LaneSums, b: &Block, three_d: bool, g: Option<DVe
 /// The sums of one chunk's particles (at most [`CHUNK`]), [`BLOCK`] at a time; gravity `g`
 /// (m/s², none: no potential energy).
 pub(super) fn chunk_sums<'a, D: Dim>(
-    particles: impl Iterator<
-        Item = (
-            &'a Mass,
-            &'a Position<D>,
-            &'a Velocity<D>,
-            &'a Density,
-            &'a Entropy,
-            &'a ViscousHeating,
-        ),
-    >,
+    particles: impl Iterator<Item = bevy_ecs::query::QueryItem<'a, 'a, super::DiagnosticsData<D>>>,
     eos: &Eos,
     e_ref: f64,
     g: Option<DVec3>,

@@ -18,8 +18,8 @@
 
 use super::{
     DissipationAcc, DissipationModel, DissipationSums, FourthMomentCorrection, PairWeights,
-    Unweighted, ViscousForceQuery, WallPairs, WallQuery, dissipation, gather_velocities,
-    record_friction, wall_pairs, write_viscous_force,
+    ViscousForceQuery, WallPairs, WallQuery, dissipation, gather_velocities, record_friction,
+    wall_pairs, write_viscous_force,
 };
 use crate::components::{
     DenseIndex, Fluid, Force, Pressure, Velocity, ViscousHeating, Volume, Wall,
@@ -348,14 +348,8 @@ pub fn pressure_and_dissipation<D: Dim, M: DissipationModel>(
             .chain(wall_pressure.iter().map(|(d, p, v)| (d.0, p.0 * v.0 * v.0))),
     );
     let pairs = wall_pairs(&list, boundary.as_deref());
-    gather_velocities(
-        &list,
-        pairs,
-        particles.iter().map(|(d, u, v, ..)| (d.0, (u.0, v.0))),
-        &walls,
-        vel,
-        wall_u,
-    );
+    let velocities = particles.iter().map(|(d, u, v, ..)| (d.0, (u.0, v.0)));
+    gather_velocities(&list, pairs, velocities, &walls, vel, wall_u);
     let correction = correction.filter(|c| c.len() == list.len());
     let h = kernel.h;
     match correction.as_deref() {
@@ -367,28 +361,11 @@ pub fn pressure_and_dissipation<D: Dim, M: DissipationModel>(
             );
             with_kernel!(kernel.kind, K => half_pressure_dissipation_sums::<D, K, M>(&list, h, model, pv2, vel, out));
         }
-        None => {
-            with_kernel!(kernel.kind, K => pressure_dissipation_sums::<D, K, M, _>(&list, h, model, &Unweighted, pv2, vel, pairs, wall_u, out));
-        }
-        Some(c) if D::N == 2 => {
-            let rows = c.rows::<5>();
-            with_kernel!(kernel.kind, K => pressure_dissipation_sums::<D, K, M, _>(&list, h, model, &rows, pv2, vel, pairs, wall_u, out));
-        }
-        Some(c) => {
-            let rows = c.rows::<15>();
-            with_kernel!(kernel.kind, K => pressure_dissipation_sums::<D, K, M, _>(&list, h, model, &rows, pv2, vel, pairs, wall_u, out));
-        }
+        correction => with_weights!(D, correction, w => with_kernel!(kernel.kind, K =>
+            pressure_dissipation_sums::<D, K, M, _>(&list, h, model, w, pv2, vel, pairs, wall_u, out))),
     }
-    record_friction(
-        work,
-        pairs,
-        &list,
-        &kernel,
-        model,
-        correction.as_deref(),
-        vel,
-        wall_u,
-    );
+    let c = correction.as_deref();
+    record_friction(work, pairs, &list, &kernel, model, c, vel, wall_u);
     let out = &*out;
     let one = |d: &DenseIndex, f: &mut Force<D>, heat: &mut ViscousHeating| {
         let (p, (qi, hi)) = out[d.0 as usize];
@@ -407,7 +384,7 @@ mod tests {
     use crate::dim::{D2, D3};
     use crate::domain::Domain;
     use crate::kernel::WendlandC2;
-    use crate::systems::dissipation::MonaghanClearyGingold;
+    use crate::systems::dissipation::{MonaghanClearyGingold, Unweighted};
     use crate::testing::{SplitMix64, lattice, perturb};
 
     type Sums<D> = Vec<(<D as Dim>::Vector, (<D as Dim>::Vector, f64))>;

@@ -21,6 +21,28 @@
 //! [`SimulationBuilder::dissipation`](crate::builder::SimulationBuilder::dissipation): the pair
 //! loop is monomorphised for it, so it runs at the built-in models' speed.
 
+/// Runs `$body` with `$w` bound to the pair weights of this step: [`Unweighted`] without
+/// the fourth-moment correction, its rows of 5 (2D) or 15 (3D) quartics with it (the const
+/// width the pair loops unroll over). `$D` is the dimension.
+macro_rules! with_weights {
+    ($D:ty, $correction:expr, $w:ident => $body:expr) => {
+        match $correction {
+            None => {
+                let $w = &$crate::systems::dissipation::Unweighted;
+                $body
+            }
+            Some(c) if <$D as $crate::dim::Dim>::N == 2 => {
+                let $w = &c.rows::<5>();
+                $body
+            }
+            Some(c) => {
+                let $w = &c.rows::<15>();
+                $body
+            }
+        }
+    };
+}
+
 pub mod espanol_revenga2003;
 pub mod fourth_moment;
 pub mod fused;
@@ -270,39 +292,14 @@ pub fn dissipation<D: Dim, M: DissipationModel>(
     let model = *model;
     let DissipationScratch { vel, wall_u, out } = &mut *scratch;
     let pairs = wall_pairs(&list, boundary.as_deref());
-    gather_velocities(
-        &list,
-        pairs,
-        particles.iter().map(|(d, u, v, ..)| (d.0, (u.0, v.0))),
-        &walls,
-        vel,
-        wall_u,
-    );
+    let velocities = particles.iter().map(|(d, u, v, ..)| (d.0, (u.0, v.0)));
+    gather_velocities(&list, pairs, velocities, &walls, vel, wall_u);
     // The correction, when its plugin put it there, is this step's (its system runs first).
     let correction = correction.filter(|c| c.len() == list.len());
-    match correction.as_deref() {
-        None => {
-            with_kernel!(kernel.kind, K => dissipation_sums::<D, K, M>(&list, kernel.h, model, vel, pairs, wall_u, out));
-        }
-        Some(c) if D::N == 2 => {
-            let rows = c.rows::<5>();
-            with_kernel!(kernel.kind, K => weighted_dissipation_sums::<D, K, M, _>(&list, kernel.h, model, &rows, vel, pairs, wall_u, out));
-        }
-        Some(c) => {
-            let rows = c.rows::<15>();
-            with_kernel!(kernel.kind, K => weighted_dissipation_sums::<D, K, M, _>(&list, kernel.h, model, &rows, vel, pairs, wall_u, out));
-        }
-    }
-    record_friction(
-        work,
-        pairs,
-        &list,
-        &kernel,
-        model,
-        correction.as_deref(),
-        vel,
-        wall_u,
-    );
+    with_weights!(D, correction.as_deref(), w => with_kernel!(kernel.kind, K =>
+        weighted_dissipation_sums::<D, K, M, _>(&list, kernel.h, model, w, vel, pairs, wall_u, out)));
+    let c = correction.as_deref();
+    record_friction(work, pairs, &list, &kernel, model, c, vel, wall_u);
     let out = &*out;
     let one = |d: &DenseIndex, f: &mut Force<D>, heat: &mut ViscousHeating| {
         let (qi, hi) = out[d.0 as usize];
@@ -412,17 +409,8 @@ fn record_friction<D: Dim, M: DissipationModel>(
     let (Some(mut work), WallPairs::NoSlip) = (work, pairs) else {
         return;
     };
-    work.friction_power = match correction {
-        None => {
-            with_kernel!(kernel.kind, K => friction_power::<D, K, M, _>(list, kernel.h, model, &Unweighted, vel, wall_u))
-        }
-        Some(c) if D::N == 2 => {
-            with_kernel!(kernel.kind, K => friction_power::<D, K, M, _>(list, kernel.h, model, &c.rows::<5>(), vel, wall_u))
-        }
-        Some(c) => {
-            with_kernel!(kernel.kind, K => friction_power::<D, K, M, _>(list, kernel.h, model, &c.rows::<15>(), vel, wall_u))
-        }
-    };
+    work.friction_power = with_weights!(D, correction, w => with_kernel!(kernel.kind, K =>
+        friction_power::<D, K, M, _>(list, kernel.h, model, w, vel, wall_u)));
 }
 
 /// The friction power of the walls on the fluid, `sum_(i, w) Q_iw . u_w^s` (W), over the wall

@@ -21,15 +21,14 @@
 //! to first order, and `dt sum_i u_i . f_A,i` of the extra stress).
 
 use crate::clock::Clock;
+use crate::components::Volume;
 use crate::components::{DenseIndex, Density, Fluid, Force, Mass, Position, Pressure, Velocity};
-use crate::components::{Volume, Wall};
 use crate::dim::{Dim, Vector};
 use crate::domain::Domain;
 use crate::error::{SphResult, require_non_negative};
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
-use crate::output::RunMetadata;
-use crate::plugin::{Family, PairLists, Scene, SphPlugin};
+use crate::plugin::{PairLists, Scene, SphPlugin};
 use crate::simulation::Simulation;
 use crate::systems::density::DensityForm;
 use crate::systems::gather;
@@ -144,7 +143,7 @@ pub fn transport_velocity<D: Dim>(
         ),
         With<Fluid>,
     >,
-    walls: Query<(&DenseIndex, &Volume), (With<Wall>, Without<Fluid>)>,
+    walls: super::WallVolumes,
     mut scratch: Local<TransportScratch<D>>,
 ) {
     let TransportScratch {
@@ -156,14 +155,7 @@ pub fn transport_velocity<D: Dim>(
         power,
     } = &mut *scratch;
     let n = list.len();
-    gather(
-        vol,
-        n,
-        fluid
-            .iter()
-            .map(|(d, v, ..)| (d.0, v.0))
-            .chain(walls.iter().map(|(d, v)| (d.0, v.0))),
-    );
+    super::gather_volumes(vol, n, fluid.iter().map(|(d, v, ..)| (d.0, v.0)), &walls);
     // Walls keep mass 0 here: they have no transport velocity.
     gather(mass, n, fluid.iter().map(|(d, _, m, ..)| (d.0, m.0)));
     with_kernel!(kernel.kind, K => background_sums::<D, K>(&list, kernel.h, vol, sums));
@@ -239,23 +231,7 @@ impl<D: Dim> SphPlugin<D> for TransportVelocity {
     fn pair_lists(&self, _scene: &Scene<'_, D>) -> PairLists {
         PairLists::FULL.because("the transport velocity's pair sums have full-list passes only")
     }
-    /// One of the shifting methods: it takes the place of another.
-    fn family(&self) -> Option<Family> {
-        Some(Family::of::<crate::systems::shifting::ShiftingFamily>())
-    }
-    /// The shift moves particles without a force: the energy it adds (the extra motion's
-    /// terms included) is a work term.
-    fn work_terms(&self) -> &'static [&'static str] {
-        &[super::SHIFTING_WORK]
-    }
-    /// Its work is held to first order in the shift only (see
-    /// [`ParticleShifting`](super::ParticleShifting)'s plugin): the energy check stays off.
-    fn conserves_energy(&self) -> bool {
-        false
-    }
-    fn describe(&self, m: &mut RunMetadata) {
-        m.set("shifting", format!("{self:?}"));
-    }
+    super::shifting_plugin_methods!();
     fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
         require_non_negative(
             "TransportVelocity::background_pressure",
@@ -275,9 +251,8 @@ mod tests {
     use crate::neighbours::find_neighbours;
     use crate::systems::density::summation_density;
     use crate::systems::pressure::clear_forces;
-    use crate::systems::shifting::lind2012::tests::density_spread;
     use crate::systems::shifting::velocity_tests::{
-        evaluate_and_shift, max_velocity_difference, with_velocity_shift,
+        evaluate_and_shift, max_velocity_difference, spread_before_and_after, with_velocity_shift,
     };
     use crate::testing::LatticeWorld;
     use bevy_ecs::system::RunSystemOnce;
@@ -326,11 +301,7 @@ mod tests {
             .perturbed(0.35, 7)
             .build();
         let mut world = with_transport(world, 1e4, 0.01);
-        let before = density_spread(&mut world);
-        for _ in 0..20 {
-            evaluate_and_shift(&mut world, transport_velocity::<D2>);
-        }
-        let after = density_spread(&mut world);
+        let (before, after) = spread_before_and_after(&mut world, transport_velocity::<D2>);
         assert!(
             after < 0.5 * before,
             "density spread {before:.3e} -> {after:.3e}"

@@ -8,6 +8,37 @@
 //! - [`sun2019`]: consistent shifting (Sun et al. 2019): the delta-plus shift as a velocity,
 //!   with the convective terms of the extra motion in the momentum equation.
 
+/// The plugin methods every shifting method shares, written once: its family (one shifting
+/// method per scene), its work term [`SHIFTING_WORK`], the energy check off and the method's
+/// parameters in the run metadata (key `shifting`).
+///
+/// The work term holds the shift's compression energy to first order in the shift only,
+/// which a disordered start exceeds (a perturbed box: 0.17 of the initial kinetic energy
+/// unaccounted in the first step): hence `conserves_energy() == false`.
+macro_rules! shifting_plugin_methods {
+    () => {
+        /// One of the shifting methods: it takes the place of another.
+        fn family(&self) -> Option<$crate::plugin::Family> {
+            Some($crate::plugin::Family::of::<
+                $crate::systems::shifting::ShiftingFamily,
+            >())
+        }
+        /// The shift moves particles without a force: the energy it adds (a velocity
+        /// form's extra motion included) is a work term.
+        fn work_terms(&self) -> &'static [&'static str] {
+            &[$crate::systems::shifting::SHIFTING_WORK]
+        }
+        /// Its work is held to first order in the shift only: the energy check stays off.
+        fn conserves_energy(&self) -> bool {
+            false
+        }
+        fn describe(&self, m: &mut $crate::output::RunMetadata) {
+            m.set("shifting", format!("{self:?}"));
+        }
+    };
+}
+pub(crate) use shifting_plugin_methods;
+
 pub mod adami2013;
 pub mod lind2012;
 pub mod sun2019;
@@ -18,8 +49,7 @@ pub use sun2019::{ConsistentShifting, consistent_shift_velocity};
 
 use crate::dim::Dim;
 use crate::error::SphResult;
-use crate::output::RunMetadata;
-use crate::plugin::{Family, SphPlugin};
+use crate::plugin::SphPlugin;
 use crate::schedule::SphSystems;
 use crate::simulation::Simulation;
 use crate::systems::diagnostics::ExternalWork;
@@ -31,22 +61,7 @@ impl<D: Dim> SphPlugin<D> for ParticleShifting {
     fn name(&self) -> &'static str {
         "shifting_lind2012"
     }
-    fn family(&self) -> Option<Family> {
-        Some(Family::of::<ShiftingFamily>())
-    }
-    /// The shift moves particles without a force: the energy it adds is a work term.
-    fn work_terms(&self) -> &'static [&'static str] {
-        &[SHIFTING_WORK]
-    }
-    /// The work term holds the shift's compression energy to first order in the shift
-    /// only, which a disordered start exceeds (a perturbed box: 0.17 of the initial kinetic
-    /// energy unaccounted in the first step): the energy check stays off.
-    fn conserves_energy(&self) -> bool {
-        false
-    }
-    fn describe(&self, m: &mut RunMetadata) {
-        m.set("shifting", format!("{self:?}"));
-    }
+    shifting_plugin_methods!();
     fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
         sim.world_mut().insert_resource(*self);
         sim.world_mut().init_resource::<ShiftingWork>();
@@ -78,6 +93,32 @@ pub fn account_shifting_work(
         status.fail(e);
     }
     *accounted = total;
+}
+
+/// The wall particles' volumes, which the velocity forms' pair sums read beside the fluid's.
+pub type WallVolumes<'w, 's> = Query<
+    'w,
+    's,
+    (
+        &'static crate::components::DenseIndex,
+        &'static crate::components::Volume,
+    ),
+    (
+        With<crate::components::Wall>,
+        Without<crate::components::Fluid>,
+    ),
+>;
+
+/// `V` of the fluid (`(dense index, V)` pairs) and of the walls into `vol`, in list order
+/// (m^n).
+fn gather_volumes(
+    vol: &mut Vec<f64>,
+    n: usize,
+    fluid: impl Iterator<Item = (u32, f64)>,
+    walls: &WallVolumes,
+) {
+    let walls = walls.iter().map(|(d, v)| (d.0, v.0));
+    crate::systems::gather(vol, n, fluid.chain(walls));
 }
 
 /// What the two velocity forms of shifting ([`TransportVelocity`], [`ConsistentShifting`])
@@ -133,6 +174,20 @@ mod velocity_tests {
         world.run_system_once(clear_forces::<D2>).unwrap();
         world.run_system_once(velocity).unwrap();
         world.run_system_once(transport_shift::<D2>).unwrap();
+    }
+
+    /// 20 steps of [`evaluate_and_shift`] with `velocity`: returns the relative spread of
+    /// summation density before and after.
+    pub(crate) fn spread_before_and_after<M>(
+        world: &mut World,
+        velocity: impl IntoSystem<(), (), M> + Copy,
+    ) -> (f64, f64) {
+        use super::lind2012::tests::density_spread;
+        let before = density_spread(world);
+        for _ in 0..20 {
+            evaluate_and_shift(world, velocity);
+        }
+        (before, density_spread(world))
     }
 
     /// The largest `|u~ - u|` the method recorded (m/s).

@@ -29,14 +29,13 @@
 //! boundary. [`ShiftingWork`] records the shift's compression work and `dt sum_i u_i . f_i`.
 
 use crate::clock::Clock;
-use crate::components::{DenseIndex, Density, Fluid, Force, Velocity, Volume, Wall};
+use crate::components::{DenseIndex, Density, Fluid, Force, Velocity, Volume};
 use crate::dim::{Dim, Vector};
 use crate::distributed::Ranks;
 use crate::error::{SphResult, require_non_negative};
 use crate::kernel::{Kernel, KernelEval, SmoothingKernel};
 use crate::neighbours::NeighbourList;
-use crate::output::RunMetadata;
-use crate::plugin::{Family, PairLists, Scene, SphPlugin};
+use crate::plugin::{PairLists, Scene, SphPlugin};
 use crate::schedule::RunStatus;
 use crate::simulation::Simulation;
 use crate::systems::gather;
@@ -128,7 +127,7 @@ pub fn consistent_shift_velocity<D: Dim>(
     mut difference: ResMut<TransportVelocityDifference<D>>,
     mut work_done: ResMut<ShiftingWork>,
     mut fluid: Query<(&DenseIndex, &Volume, &Density, &Velocity<D>, &mut Force<D>), With<Fluid>>,
-    walls: Query<(&DenseIndex, &Volume), (With<Wall>, Without<Fluid>)>,
+    walls: super::WallVolumes,
     mut scratch: Local<ConsistentScratch<D>>,
 ) {
     let ConsistentScratch {
@@ -158,14 +157,7 @@ pub fn consistent_shift_velocity<D: Dim>(
     if strength == 0.0 {
         return;
     }
-    gather(
-        vol,
-        n,
-        fluid
-            .iter()
-            .map(|(d, v, ..)| (d.0, v.0))
-            .chain(walls.iter().map(|(d, v)| (d.0, v.0))),
-    );
+    super::gather_volumes(vol, n, fluid.iter().map(|(d, v, ..)| (d.0, v.0)), &walls);
     with_kernel!(kernel.kind, K => shift_sums::<D, K>(&list, kernel.h, params.tensile, vol, w_ref, values));
     // The cap on the step's displacement, as a speed.
     let cap = if clock.dt > 0.0 {
@@ -221,23 +213,7 @@ impl<D: Dim> SphPlugin<D> for ConsistentShifting {
     fn pair_lists(&self, _scene: &Scene<'_, D>) -> PairLists {
         PairLists::FULL.because("the consistent shifting's pair sums have full-list passes only")
     }
-    /// One of the shifting methods: it takes the place of another.
-    fn family(&self) -> Option<Family> {
-        Some(Family::of::<crate::systems::shifting::ShiftingFamily>())
-    }
-    /// The shift moves particles without a force: the energy it adds (the extra motion's
-    /// terms included) is a work term.
-    fn work_terms(&self) -> &'static [&'static str] {
-        &[super::SHIFTING_WORK]
-    }
-    /// Its work is held to first order in the shift only (see
-    /// [`ParticleShifting`](super::ParticleShifting)'s plugin): the energy check stays off.
-    fn conserves_energy(&self) -> bool {
-        false
-    }
-    fn describe(&self, m: &mut RunMetadata) {
-        m.set("shifting", format!("{self:?}"));
-    }
+    super::shifting_plugin_methods!();
     fn build(&self, sim: &mut Simulation<D>) -> SphResult<()> {
         for (name, value) in [
             ("ConsistentShifting::coefficient", self.coefficient),
@@ -260,10 +236,9 @@ mod tests {
     use crate::neighbours::find_neighbours;
     use crate::systems::density::summation_density;
     use crate::systems::shifting::velocity_tests::{
-        evaluate_and_shift, max_velocity_difference, with_velocity_shift,
+        evaluate_and_shift, max_velocity_difference, spread_before_and_after, with_velocity_shift,
     };
 
-    use crate::systems::shifting::lind2012::tests::density_spread;
     use crate::testing::LatticeWorld;
     use bevy_ecs::system::RunSystemOnce;
     use glam::DVec2;
@@ -304,11 +279,7 @@ mod tests {
             ..Default::default()
         };
         let mut world = with_velocity_shift(world, params, 0.05);
-        let before = density_spread(&mut world);
-        for _ in 0..20 {
-            evaluate_and_shift(&mut world, consistent_shift_velocity::<D2>);
-        }
-        let after = density_spread(&mut world);
+        let (before, after) = spread_before_and_after(&mut world, consistent_shift_velocity::<D2>);
         assert!(
             after < 0.5 * before,
             "density spread {before:e} -> {after:e}"

@@ -202,6 +202,34 @@ mod tests {
         world
     }
 
+    /// Asserts that the wall pressure continues the hydrostatic profile `p_w = rho_g (H - y_w)`
+    /// (`rho_g` in Pa/m, `H = height` in m) to 1e-3 of its value at every wall particle
+    /// `keep` selects; returns how many it checked.
+    fn check_wall_profile<D: Dim>(
+        world: &mut World,
+        rho_g: f64,
+        height: f64,
+        keep: impl Fn(D::Vector) -> bool,
+    ) -> usize {
+        let mut checked = 0;
+        for (r, p) in world
+            .query_filtered::<(&Position<D>, &Pressure), With<Wall>>()
+            .iter(world)
+        {
+            if keep(r.0) {
+                let expect = rho_g * (height - r.0.get(1));
+                let at = r.0;
+                assert!(
+                    (p.0 - expect).abs() < 1e-3 * expect,
+                    "p_w {} vs {expect} at {at:?}",
+                    p.0
+                );
+                checked += 1;
+            }
+        }
+        checked
+    }
+
     /// Fluid above y = 0 in hydrostatic balance `p = rho0 g (H - y)`, walls below: the
     /// extrapolated wall pressure continues the hydrostatic profile into the wall,
     /// `p_w = rho0 g (H - y_w)`, exactly for a linear profile up to the kernel's lattice
@@ -212,28 +240,19 @@ mod tests {
         let dx = 0.1;
         let (h, rho0, g, height) = (1.3 * dx, 1000.0, 9.81, 2.0);
         let mut world = strip(g, g, 3.0, 0.0);
-        let mut checked = 0;
-        for (r, p, slip) in world
-            .query_filtered::<(&Position<D2>, &Pressure, &WallSlipVelocity<D2>), With<Wall>>()
+        // Away from the open ends of the strip, and within reach of the fluid.
+        let inner = |r: DVec2| r.x >= 0.6 && r.x <= 3.4 && r.y >= 0.5 * dx - 2.0 * h;
+        assert!(check_wall_profile::<D2>(&mut world, rho0 * g, height, inner) > 20);
+        for (r, slip) in world
+            .query_filtered::<(&Position<D2>, &WallSlipVelocity<D2>), With<Wall>>()
             .iter(&world)
         {
-            // Away from the open ends of the strip, and within reach of the fluid.
-            if r.0.x < 0.6 || r.0.x > 3.4 || r.0.y < 0.5 * dx - 2.0 * h {
-                continue;
-            }
-            let expect = rho0 * g * (height - r.0.y);
-            assert!(
-                (p.0 - expect).abs() < 1e-3 * expect,
-                "p_w {} vs {expect} at {}",
-                p.0,
-                r.0
-            );
             // u~_w is the fluid's velocity averaged over the kernel: positive; the mirror is
             // its negative, and vanishes nowhere (the wall is not the fluid).
-            assert!(slip.0.x < 0.0 && slip.0.y.abs() < 1e-12, "{}", slip.0);
-            checked += 1;
+            if inner(r.0) {
+                assert!(slip.0.x < 0.0 && slip.0.y.abs() < 1e-12, "{}", slip.0);
+            }
         }
-        assert!(checked > 20);
     }
 
     /// A floor accelerating upwards at `a` (eq. 27's `a_w`) under a fluid in the matching
@@ -244,24 +263,8 @@ mod tests {
         let dx = 0.1;
         let (h, rho0, g, a, height) = (1.3 * dx, 1000.0, 9.81, 4.0, 2.0);
         let mut world = strip(g, g + a, 0.0, a);
-        let mut checked = 0;
-        for (r, p) in world
-            .query_filtered::<(&Position<D2>, &Pressure), With<Wall>>()
-            .iter(&world)
-        {
-            if r.0.x < 0.6 || r.0.x > 3.4 || r.0.y < 0.5 * dx - 2.0 * h {
-                continue;
-            }
-            let expect = rho0 * (g + a) * (height - r.0.y);
-            assert!(
-                (p.0 - expect).abs() < 1e-3 * expect,
-                "p_w {} vs {expect} at {}",
-                p.0,
-                r.0
-            );
-            checked += 1;
-        }
-        assert!(checked > 20);
+        let inner = |r: DVec2| r.x >= 0.6 && r.x <= 3.4 && r.y >= 0.5 * dx - 2.0 * h;
+        assert!(check_wall_profile::<D2>(&mut world, rho0 * (g + a), height, inner) > 20);
     }
 
     /// The same in 3D, with the scene helpers: a fluid slab over a floor of three layers,
@@ -306,23 +309,8 @@ mod tests {
         }
         world.run_system_once(find_neighbours::<D3>).unwrap();
         world.run_system_once(extrapolate_walls::<D3>).unwrap();
-        let mut checked = 0;
-        for (r, p) in world
-            .query_filtered::<(&Position<D3>, &Pressure), With<Wall>>()
-            .iter(&world)
-        {
-            if r.0.y < 0.5 * dx - 2.0 * h {
-                continue;
-            }
-            let expect = rho0 * g * (height - r.0.y);
-            assert!(
-                (p.0 - expect).abs() < 1e-3 * expect,
-                "p_w {} vs {expect} at {}",
-                p.0,
-                r.0
-            );
-            checked += 1;
-        }
+        let reached = |r: DVec3| r.y >= 0.5 * dx - 2.0 * h;
+        let checked = check_wall_profile::<D3>(&mut world, rho0 * g, height, reached);
         assert_eq!(
             checked,
             2 * 10 * 10,

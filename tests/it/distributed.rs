@@ -11,44 +11,28 @@ use ecsph::validation::dam_break::DamBreak;
 use ecsph::validation::taylor_green::TaylorGreen;
 use std::collections::BTreeMap;
 
-/// Per particle id: the bits of r, u, s, rho of a fluid particle, and of r, u, p and the
-/// no-slip velocity of a wall particle.
+/// Per particle id: its row of [`ecsph::testing::state_bits`] (the bits of r, u, s, rho of a
+/// fluid particle, and of r, u, p and the no-slip velocity of a wall particle).
 type State = BTreeMap<u64, Vec<u64>>;
 
 fn owned_state<D: Dim>(sim: &mut Simulation<D>) -> State {
-    use ecsph::dim::Vector;
-    let bits = |v: D::Vector| (0..D::N).map(move |k| v.get(k).to_bits());
-    let world = sim.world_mut();
-    let mut state: State = world
-        .query_filtered::<(
-            &ParticleId,
-            &Position<D>,
-            &Velocity<D>,
-            &Entropy,
-            &Density,
-        ), (With<Fluid>, Without<Ghost>)>()
-        .iter(world)
-        .map(|(id, r, u, s, rho)| {
-            let mut b: Vec<u64> = bits(r.0).chain(bits(u.0)).collect();
-            b.extend([s.0.to_bits(), rho.0.to_bits()]);
-            (id.0, b)
-        })
-        .collect();
-    for (id, r, u, p, slip) in world
-        .query_filtered::<(
-            &ParticleId,
-            &Position<D>,
-            &Velocity<D>,
-            &Pressure,
-            &WallSlipVelocity<D>,
-        ), (With<Wall>, Without<Ghost>)>()
-        .iter(world)
-    {
-        let mut b: Vec<u64> = bits(r.0).chain(bits(u.0)).chain(bits(slip.0)).collect();
-        b.push(p.0.to_bits());
-        assert!(state.insert(id.0, b).is_none(), "id {} twice", id.0);
-    }
+    let rows = ecsph::testing::state_bits::<D>(sim.world_mut());
+    let count = rows.len();
+    let state: State = rows.into_iter().map(|row| (row[0], row)).collect();
+    assert_eq!(state.len(), count, "an id twice");
     state
+}
+
+/// The paper's model (II.13, II.19, II.43, II.12; linear EOS, c0 = 10 m/s, mu = 0.01 Pa s)
+/// in the periodic box `[0, size)` with kernel radius `h`, decomposed by `d` if given; no
+/// particles yet.
+fn paper_box(size: DVec2, h: f64, d: Option<DomainDecomposition>) -> Simulation<D2> {
+    let scheme = Colagrossi2017::new(WeaklyCompressible::linear(1.0, 10.0), 0.01);
+    let b = Simulation::<D2>::builder()
+        .domain(Domain::periodic(DVec2::ZERO, size))
+        .kernel(KernelKind::WendlandC2, h)
+        .scheme(scheme);
+    decomposed(d)(b).build().unwrap()
 }
 
 struct Outcome {
@@ -886,17 +870,7 @@ fn ranks_without_particles_run_along() {
     let n = 6;
     let dx = 1.0 / n as f64;
     let build = |d: Option<DomainDecomposition>| {
-        let mut b = Simulation::<D2>::builder()
-            .domain(Domain::periodic(DVec2::ZERO, DVec2::splat(1.0)))
-            .kernel(KernelKind::WendlandC2, 1.3 * dx)
-            .scheme(Colagrossi2017::new(
-                WeaklyCompressible::linear(1.0, 10.0),
-                0.01,
-            ));
-        if let Some(d) = d {
-            b = b.add_plugin(d);
-        }
-        let mut sim = b.build().unwrap();
+        let mut sim = paper_box(DVec2::splat(1.0), 1.3 * dx, d);
         let lattice = ecsph::scene::lattice::<D2>([n, n, 1], dx);
         let tau = 2.0 * std::f64::consts::PI;
         sim.spawn_fluid(&lattice, dx, |r| DVec2::new(0.01 * (tau * r.y).sin(), 0.0));
@@ -936,17 +910,7 @@ fn a_scene_built_per_rank_holds_only_its_share_and_runs_bit_identical() {
     let counts = [24, 18, 1];
     let dx = 1.0 / 24.0;
     let build = |d: Option<DomainDecomposition>| {
-        let mut b = Simulation::<D2>::builder()
-            .domain(Domain::periodic(DVec2::ZERO, DVec2::new(1.0, 0.75)))
-            .kernel(KernelKind::WendlandC2, 1.5 * dx)
-            .scheme(Colagrossi2017::new(
-                WeaklyCompressible::linear(1.0, 10.0),
-                0.01,
-            ));
-        if let Some(d) = d {
-            b = b.add_plugin(d);
-        }
-        let mut sim = b.build().unwrap();
+        let mut sim = paper_box(DVec2::new(1.0, 0.75), 1.5 * dx, d);
         let range = sim.share().range(lattice_len::<D2>(counts));
         let mut points = lattice_range::<D2>(counts, dx, range.clone());
         ecsph::testing::perturb_from(&mut points, 0.2 * dx, 7, range.start);

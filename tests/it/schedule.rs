@@ -358,20 +358,7 @@ fn bad_scenes_are_typed_errors() {
         })
         .build()
         .unwrap();
-    sim.spawn(FluidParticle::new(
-        0,
-        DVec2::new(0.5, 0.5),
-        DVec2::ZERO,
-        1e-3,
-        0.0,
-    ));
-    sim.spawn(FluidParticle::new(
-        1,
-        DVec2::new(0.99, 0.5),
-        DVec2::new(50.0, 0.0),
-        1e-3,
-        0.0,
-    ));
+    spawn_two_particles(&mut sim, DVec2::new(0.99, 0.5), DVec2::new(50.0, 0.0));
     let err = sim.run_steps(100).unwrap_err();
     assert!(
         matches!(err, SphError::OutsideDomain { id: 1, .. }),

@@ -95,16 +95,17 @@ fn a_step_beyond_the_cfl_limit_is_caught_with_its_cause() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// The default checks with the debug invariants on.
+fn debug_invariants() -> StabilityChecks {
+    StabilityChecks {
+        debug_invariants: true,
+        ..Default::default()
+    }
+}
+
 #[test]
 fn a_stable_run_passes_the_checks() {
-    let mut sim = tg(
-        TimeStepping::default(),
-        StabilityChecks {
-            debug_invariants: true,
-            ..Default::default()
-        },
-        None,
-    );
+    let mut sim = tg(TimeStepping::default(), debug_invariants(), None);
     sim.run_steps(100).unwrap();
 }
 
@@ -183,14 +184,7 @@ fn poison(mut q: Query<&mut Force<D2>, With<Fluid>>) {
 /// With the debug invariants on, the first set that produced a non-finite value is named.
 #[test]
 fn debug_invariants_name_the_set_that_broke_the_state() {
-    let mut sim = tg(
-        TimeStepping::default(),
-        StabilityChecks {
-            debug_invariants: true,
-            ..Default::default()
-        },
-        None,
-    );
+    let mut sim = tg(TimeStepping::default(), debug_invariants(), None);
     sim.add_systems(SphSystems::BodyForces, poison);
     let err = sim.step().unwrap_err();
     let SphError::NonFinite {
@@ -210,20 +204,7 @@ fn a_particle_outside_a_bounded_box_at_start_is_rejected() {
         .eos(WeaklyCompressible::linear(1.0, 10.0))
         .build()
         .unwrap();
-    sim.spawn(FluidParticle::new(
-        0,
-        DVec2::new(0.5, 0.5),
-        DVec2::ZERO,
-        1e-3,
-        0.0,
-    ));
-    sim.spawn(FluidParticle::new(
-        1,
-        DVec2::new(1.5, 0.5),
-        DVec2::ZERO,
-        1e-3,
-        0.0,
-    ));
+    spawn_two_particles(&mut sim, DVec2::new(1.5, 0.5), DVec2::ZERO);
     let err = sim.initialize().unwrap_err();
     assert!(
         matches!(err, SphError::OutsideDomain { id: 1, step: 0, .. }),

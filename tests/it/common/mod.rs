@@ -80,3 +80,11 @@ pub fn scratch_dir(name: &str) -> std::path::PathBuf {
     let _ = std::fs::remove_dir_all(&d);
     d
 }
+
+/// Two lone fluid particles of 1e-3 kg: particle 0 at rest at (0.5, 0.5) m, particle 1 at
+/// `r` (m) moving with `u` (m/s).
+pub fn spawn_two_particles(sim: &mut Simulation<D2>, r: DVec2, u: DVec2) {
+    let still = DVec2::new(0.5, 0.5);
+    sim.spawn(FluidParticle::new(0, still, DVec2::ZERO, 1e-3, 0.0));
+    sim.spawn(FluidParticle::new(1, r, u, 1e-3, 0.0));
+}
