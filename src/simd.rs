@@ -257,11 +257,73 @@ const WIDE: u8 = 1;
 const NARROW: u8 = 2;
 static PATH: AtomicU8 = AtomicU8::new(UNKNOWN);
 
+/// Held by whoever changes [`PATH`] for a while ([`with_path`]), so that two callers (two
+/// tests of one binary) cannot switch it under each other's runs.
+static PATH_OWNER: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+thread_local! {
+    /// Whether this thread holds [`PATH_OWNER`] (a nested call does not wait for itself).
+    static OWNS_PATH: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Waits for [`PATH_OWNER`] unless this thread holds it already.
+fn own_path() -> Option<std::sync::MutexGuard<'static, ()>> {
+    (!OWNS_PATH.get()).then(|| {
+        PATH_OWNER
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    })
+}
+
 /// Forces the portable path (`true`) or goes back to the widest the machine has (`false`).
 /// Results are the same either way; benchmarks use it to time both in one process. The
-/// environment variable `ECSPH_SIMD=portable` does the same for a whole run.
+/// environment variable `ECSPH_SIMD=portable` does the same for a whole run. It waits while
+/// a [`with_path`] elsewhere holds the path.
 pub fn set_portable(portable: bool) {
+    let _owner = own_path();
     PATH.store(if portable { NARROW } else { detect() }, Ordering::Relaxed);
+}
+
+/// `f()` on the portable lanes (`portable`) or on the widest the machine has, the previous
+/// path restored afterwards (also when `f` panics). One caller at a time holds the path: a
+/// second `with_path` (or [`set_portable`]) on another thread waits until `f` returns, so
+/// that a test comparing the two paths compares what it says. A nested call on the same
+/// thread does not wait; `f` must not call either from another thread (a rayon worker of
+/// its own would wait for `f`).
+///
+/// ```
+/// let (narrow, wide) = (
+///     ecsph::simd::with_path(true, ecsph::simd::avx2),
+///     ecsph::simd::with_path(false, ecsph::simd::avx2),
+/// );
+/// assert!(!narrow);
+/// assert_eq!(wide, ecsph::simd::avx2_available());
+/// ```
+pub fn with_path<R>(portable: bool, f: impl FnOnce() -> R) -> R {
+    struct Restore {
+        path: u8,
+        owned: bool,
+    }
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            PATH.store(self.path, Ordering::Relaxed);
+            OWNS_PATH.set(self.owned);
+        }
+    }
+    let _owner = own_path();
+    let _restore = Restore {
+        path: PATH.load(Ordering::Relaxed),
+        owned: OWNS_PATH.get(),
+    };
+    OWNS_PATH.set(true);
+    PATH.store(if portable { NARROW } else { detect() }, Ordering::Relaxed);
+    f()
+}
+
+/// Whether the widest path of this machine is AVX2 (`ECSPH_SIMD=portable` aside): where it
+/// is not, the two paths of [`with_path`] are the same and a comparison of them is empty.
+pub fn avx2_available() -> bool {
+    detect() == WIDE
 }
 
 fn detect() -> u8 {

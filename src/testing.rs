@@ -31,18 +31,16 @@ pub use crate::math::{SplitMix64, mix64};
 
 pub use crate::scene::{hex_lattice, lattice};
 
-/// `f()` on a rayon pool of `threads` threads, on the portable lanes if `portable`
-/// ([`crate::simd::set_portable`], restored after): how the tests check that a result does
-/// not depend on the thread count or the vector unit.
+/// `f()` on a rayon pool of `threads` threads, on the portable lanes if `portable` and on
+/// the widest otherwise ([`crate::simd::with_path`]: no other caller changes the path
+/// meanwhile): how the tests check that a result does not depend on the thread count or the
+/// vector unit.
 pub fn on_threads<R: Send>(threads: usize, portable: bool, f: impl FnOnce() -> R + Send) -> R {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .expect("a thread pool");
-    crate::simd::set_portable(portable);
-    let out = pool.install(f);
-    crate::simd::set_portable(false);
-    out
+    crate::simd::with_path(portable, || pool.install(f))
 }
 
 /// Moves every point by a uniform random offset of at most `amplitude` (m) per axis.

@@ -171,11 +171,15 @@ fn the_scan_is_the_same_on_every_vector_unit() {
         r: f64,
         portable: bool,
     ) -> (Vec<Vec<u32>>, Option<(usize, usize)>) {
-        crate::simd::set_portable(portable);
         let ids: Vec<u64> = (0..pts.len() as u64).collect();
         let mut list = NeighbourList::<D>::default();
-        list.rebuild(pts, &ids, domain, r);
-        crate::simd::set_portable(false);
+        crate::simd::with_path(portable, || {
+            assert_eq!(
+                crate::simd::avx2(),
+                !portable && crate::simd::avx2_available()
+            );
+            list.rebuild(pts, &ids, domain, r);
+        });
         (
             (0..list.len()).map(|i| list.of(i).to_vec()).collect(),
             list.coincident,

@@ -38,9 +38,9 @@
 //!     .scheme(Colagrossi2017::new(WeaklyCompressible::linear(1.0, 10.0), 0.01))
 //!     .output(OutputConfig::new(&dir).every_steps(5).on_existing(OnExisting::Overwrite))
 //!     .build()?;
-//! sim.spawn_fluid(&ecsph::scene::lattice::<D2>([16, 16, 1], dx), dx, |r| {
-//!     DVec2::new(0.0, 0.1 * (2.0 * std::f64::consts::PI * r.x).sin())
-//! });
+//! let tau = 2.0 * std::f64::consts::PI;
+//! let points = ecsph::scene::lattice::<D2>([16, 16, 1], dx);
+//! sim.spawn_fluid(&points, dx, |r| DVec2::new(0.0, 0.1 * (tau * r.x).sin()));
 //! sim.run_steps(10)?;
 //! sim.finish()?;
 //!
@@ -52,7 +52,12 @@
 //! let vy = last.batch.column_by_name("vy").unwrap();
 //! let vy = vy.as_any().downcast_ref::<Float64Array>().unwrap();
 //! let peak = vy.values().iter().fold(0.0f64, |a, &v| a.max(v.abs()));
-//! assert!(peak < 0.1 && peak > 0.09); // a shear wave decaying
+//! // A shear wave decaying as exp(-nu k^2 t) (nu = 0.01 m^2/s, k = 2 pi / m) from the
+//! // lattice's largest speed: within a tenth of the decay is nu_eff within 10% of nu.
+//! let t: f64 = last.metadata["time"].parse().unwrap();
+//! let start = points.iter().map(|r| 0.1 * (tau * r.x).sin()).fold(0.0, f64::max);
+//! let expected = start * (-0.01 * tau * tau * t).exp();
+//! assert!((peak / expected - 1.0).abs() < 0.1 * (1.0 - expected / start), "{peak}");
 //! let unit = last.batch.schema().field_with_name("vy").unwrap().metadata()["unit"].clone();
 //! assert_eq!(unit, "m/s");
 //! # std::fs::remove_dir_all(&dir).unwrap();

@@ -353,7 +353,15 @@ impl<D: Dim> Simulation<D> {
         self.schedule
             .initialize(&mut self.world)
             .map_err(|e| SphError::Schedule(e.to_string(self.schedule.graph(), &self.world)))?;
-        self.validate_particles()?;
+        self.validate_particles().map_err(|e| match e {
+            SphError::EmptyScene => SphError::Restart {
+                path: path.display().to_string(),
+                reason: "the snapshot holds no fluid particles (a run continues from a \
+                         particles table with at least one fluid row)"
+                    .into(),
+            },
+            e => e,
+        })?;
         self.refresh(RefreshAfter::Restart)?;
         Ok(())
     }

@@ -359,16 +359,15 @@ mod tests {
             alpha: 0.0,
             ..SloshingTank::default()
         };
-        // Quasi-static (steady part) at t = 0 of the forcing: X'' = A omega^2.
+        // Undamped from rest, each mode is `a_n (cos w t - cos w_n t)`: `beta` at
+        // `t = pi / w_n` gives its steady amplitude `a_n` (the denominator is ~2). The modes'
+        // amplitudes add up to the quasi-static tilt at the forcing's peak, X'' = A omega^2.
         let w = slow.omega();
         let steady: f64 = (1..4000)
             .step_by(2)
             .map(|n| {
-                let wn = slow.omega_n(n);
-                4.0 * slow.width * slow.amplitude * w * w / ((n * n) as f64 * PI * PI * slow.g)
-                    * wn
-                    * wn
-                    / (wn * wn - w * w)
+                let t = PI / slow.omega_n(n);
+                slow.beta(n, t) / ((w * t).cos() + 1.0)
             })
             .sum();
         let tilt = slow.amplitude * w * w * slow.width / (2.0 * slow.g);

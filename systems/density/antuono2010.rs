@@ -181,6 +181,8 @@ mod tests {
         );
         assert!(mc_all > 1e-4, "{mc_all}");
         assert!(an_all < 1e-12, "{an_all}");
-        assert!(an_interior <= an_all);
+        // On the disordered block Molteni & Colagrossi's term moves the interior too, far
+        // above the round-off that bounds Antuono's everywhere.
+        assert!(mc_interior > 1e4 * 1e-12, "{mc_interior}");
     }
 }

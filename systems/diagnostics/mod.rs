@@ -151,6 +151,24 @@ pub fn diagnostics<D: Dim>(
     }
     d.energy_magnitude = magnitude;
     d.wall_work = wall_work.map_or(0.0, |w| w.work);
+    // An energy that overflows (a particle's state far outside the equation of state's
+    // range) would leave every later balance NaN, which no comparison catches: the run stops.
+    if !d.total.is_finite() {
+        status.fail(crate::error::SphError::Unstable {
+            step: d.step,
+            time: d.time,
+            stage: "Diagnostics",
+            id: None,
+            position: Vec::new(),
+            quantity: "total energy",
+            value: d.total,
+            cause: format!(
+                "the internal energy is {}: a particle's entropy or density is outside the \
+                 range its equation of state can evaluate",
+                d.internal
+            ),
+        });
+    }
     log.push(d.clone());
     *diag = d;
 }

@@ -163,7 +163,8 @@ fn mcg_gives_no_force_for_rigid_translation_and_rotation() {
 /// Transverse shear wave `u = (0, U sin kx)` on a periodic lattice: every model's continuum
 /// limit is `mu lap(u) = -mu k^2 u` (II.40 with `div u = 0`). The discrete MCG and Morris
 /// operators reach it up to the lattice quadrature error (MCG about -4% at h/dx = 2, Wendland
-/// C2) and the resolution error `~0.05 (2 pi k h)^2`; 8% covers both at `k h = 2 pi / 20`.
+/// C2) and the resolution error `~0.05 (k h)^2` (0.5% at `k h = 2 pi / 20`): 8% is twice
+/// their sum.
 #[test]
 fn shear_wave_force_matches_mu_laplacian() {
     let n = 40;

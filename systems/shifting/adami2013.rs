@@ -333,8 +333,23 @@ mod tests {
             total.length() < 1e-12 * largest * forces.len() as f64,
             "sum {total} of forces up to {largest:e}"
         );
+        // The work recorded is the extra stress's power times dt (these forces are the
+        // extra stress alone: cleared before), to round-off of the sum.
+        let (mut power, mut scale) = (0.0, 0.0);
+        for (u, f) in world.query::<(&Velocity<D2>, &Force<D2>)>().iter(&world) {
+            power += u.0.dot(f.0);
+            scale += u.0.length() * f.0.length();
+        }
         let work = world.resource::<ShiftingWork>().kinetic;
-        assert!(work != 0.0 && work.is_finite(), "recorded work {work}");
+        assert!(
+            power.abs() > 1e-6 * scale,
+            "a flow the stress does work on: {power}"
+        );
+        assert!(
+            (work - 0.01 * power).abs() <= 1e-12 * 0.01 * scale,
+            "recorded work {work}, dt sum u.f = {}",
+            0.01 * power
+        );
     }
 
     /// The pair sum is `V_i div A` of `A = g (x) d`: for `g = (sin 2 pi x, 0)` and a uniform

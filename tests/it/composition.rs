@@ -268,7 +268,13 @@ fn a_user_plugin_is_built_like_a_builtin_one() {
         }
     ));
 
-    let mut sim = scene(|b| b.add_plugin(TracerPlugin(3.0)));
+    let dt = 1e-3;
+    let mut sim = scene(|b| {
+        b.add_plugin(TracerPlugin(3.0)).time_stepping(TimeStepping {
+            fixed: Some(dt),
+            ..Default::default()
+        })
+    });
     let entities: Vec<Entity> = sim
         .world_mut()
         .query_filtered::<Entity, With<Fluid>>()
@@ -278,14 +284,15 @@ fn a_user_plugin_is_built_like_a_builtin_one() {
         sim.world_mut().entity_mut(e).insert(Tracer::default());
     }
     sim.run_steps(4).unwrap();
-    let t = sim.clock().time;
-    // The first evaluation (dt of the first step) and four steps.
+    assert_eq!(sim.clock().step, 4);
+    // The Output set ran at the first force evaluation and after each of the four steps,
+    // each time adding `rate dt`: 5 x 3 x 1e-3, to the round-off of five additions.
+    let want = 5.0 * 3.0 * dt;
     for tr in sim.world_mut().query::<&Tracer>().iter(sim.world()) {
         assert!(
-            tr.0 > 3.0 * t && tr.0 < 3.0 * t * 1.5,
-            "{} vs {}",
-            tr.0,
-            3.0 * t
+            (tr.0 - want).abs() <= 5.0 * f64::EPSILON * want,
+            "{} vs {want}",
+            tr.0
         );
     }
     assert!(sim.world().resource::<ParticleColumns>().contains("tracer"));

@@ -50,10 +50,12 @@ fn elliptical_drop_follows_the_analytic_axes_with_the_continuity_form() {
 }
 
 /// The viscous standing wave's amplitude decays at `2 nu_eff k^2`; linear theory gives
-/// `nu_eff = nu`. With the continuity form at 20 particles per wavelength (h/dx = 2): MCG
-/// measured 1.13, Morris 0.77; at 40: MCG 0.94, Morris 0.51 (VALIDATION.md). MCG converges
-/// on nu while Morris's free-surface error grows: the bound for MCG is its n = 20
-/// discretisation error (20%), and Morris must fall clearly below both it and 1.
+/// `nu_eff = nu`. With the continuity form (h/dx = 2), MCG reads 1.077, 0.938, 0.913 at 20,
+/// 40, 80 particles per wavelength and Morris 0.725, 0.514, 0.457 (VALIDATION.md, fitted over
+/// 4 periods; this test's 3 periods read 1.12 and 0.77 at 20). The bound for MCG at 20 is its
+/// resolution error there, estimated by its change from 20 to 80 (0.16), plus the ~4% the
+/// leading-order theory itself leaves out: 20%. Morris falls clearly below both it and 1:
+/// its free-surface error grows with resolution.
 #[test]
 fn standing_wave_decay_mcg_is_right_at_a_free_surface_morris_is_not() {
     use ecsph::validation::standing_wave::{StandingWave, fit_rate};
@@ -220,7 +222,9 @@ fn hydrostatic_tank_stays_at_rest_with_the_renormalised_diffusion() {
         "bottom pressure bias: Antuono {bias:.3e}, Molteni-Colagrossi {mc_bias:.3e}; max speed after 1 s {speed:.3e} sqrt(gH); {in_walls} in walls"
     );
     assert!(bias.abs() < mach2, "bias {bias} vs g H / c0^2 = {mach2}");
-    assert!(speed < 5e-3, "spurious speed {speed} sqrt(gH)");
+    // README.md: below 1e-3 sqrt(gH) at 20 particles over the depth; the spurious speed
+    // falls at first order in dx (7.98e-4 at 20 against 1.47e-3 at 10 here), so 2e-3 at 10.
+    assert!(speed < 2e-3, "spurious speed {speed} sqrt(gH)");
     assert_eq!(in_walls, 0);
     assert!(mc_bias < -5.0 * mach2, "Molteni-Colagrossi bias {mc_bias}");
 }

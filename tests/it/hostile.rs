@@ -128,6 +128,52 @@ fn restart_reason(path: &Path, r: SphResult<()>) -> String {
     }
 }
 
+/// Files that are not a snapshot of this scene, read as a user would meet them: each error
+/// names the file and says what was expected.
+#[test]
+fn restart_errors_name_the_file_and_what_was_expected() {
+    let no_rows = rewritten(
+        |c| c.iter_mut().for_each(|(_, col)| *col = col.slice(0, 0)),
+        |_| {},
+    );
+    let (path, r) = restart_bytes("no_rows.parquet", &no_rows);
+    let m = restart_reason(&path, r);
+    assert!(m.contains("the snapshot holds no fluid particles"), "{m}");
+    let foreign = rewritten(|_| {}, |kv| kv.clear());
+    let (path, r) = restart_bytes("no_metadata.parquet", &foreign);
+    let m = restart_reason(&path, r);
+    assert!(
+        m.contains("no `ecsph.dimension` metadata") && m.contains("snapshot of a 2d run"),
+        "{m}"
+    );
+    let three_d = rewritten(
+        |_| {},
+        |kv| {
+            for (k, v) in kv.iter_mut() {
+                if k == "ecsph.dimension" {
+                    *v = "3d".into();
+                }
+            }
+        },
+    );
+    let (path, r) = restart_bytes("three_d.parquet", &three_d);
+    let m = restart_reason(&path, r);
+    assert!(
+        m.contains("dimension is `3d`, this simulation's `2d`"),
+        "{m}"
+    );
+    // Each message, as a user reads it, starts with the file.
+    let shown = SphError::Restart {
+        path: path.display().to_string(),
+        reason: m,
+    }
+    .to_string();
+    assert!(
+        shown.starts_with(&format!("cannot restart from {}", path.display())),
+        "{shown}"
+    );
+}
+
 #[test]
 fn the_valid_snapshot_restarts() {
     let (_, bytes) = valid();
@@ -266,7 +312,7 @@ fn named_hostile_files_are_typed_errors() {
             "three_d",
             "dimension",
             "3d",
-            "the snapshot is 3d, the simulation is 2d",
+            "the snapshot's dimension is `3d`, this simulation's `2d`",
         ),
         ("other_h", "h", "0.2", "its `h` is 0.2"),
         (
@@ -401,8 +447,29 @@ proptest! {
         let mut sim = empty(1.3);
         match sim.restart_from(&path) {
             Ok(()) => {
-                // What loaded is a state the checks accept; one step runs or fails typed.
-                let _ = sim.step();
+                // What loaded is a state the checks accept: one step either advances the
+                // clock to a finite state or stops with the run's own verdict on it.
+                let step = sim.clock().step;
+                match sim.step() {
+                    Ok(()) => {
+                        prop_assert_eq!(sim.clock().step, step + 1);
+                        let d = sim.diagnostics();
+                        prop_assert!(d.total.is_finite() && d.kinetic.is_finite(), "{:?}", d);
+                    }
+                    Err(e) => prop_assert!(
+                        matches!(
+                            e,
+                            SphError::Unstable { .. }
+                                | SphError::NonFinite { .. }
+                                | SphError::InvalidParticle { .. }
+                                | SphError::CoincidentParticles { .. }
+                                | SphError::SupportTooLarge { .. }
+                        ),
+                        "{:?}: a step of the loaded state failed with {}",
+                        d,
+                        e
+                    ),
+                }
             }
             Err(SphError::Parquet { path: p, .. } | SphError::Restart { path: p, .. }) => {
                 prop_assert_eq!(p, path.display().to_string());

@@ -136,6 +136,36 @@ fn tables_hold_every_snapshot_and_step_with_metadata() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// Snapshots by simulated time: the step is shortened to land on each multiple of the
+/// interval, where a snapshot is written (fixed dt = 3 ms, interval 10 ms: t = 0, 0.01, 0.02,
+/// 0.03, 0.04 at steps 0, 4, 8, 12, 16), and `finish` adds the last state (step 18).
+#[test]
+fn snapshots_every_time_land_on_the_interval() {
+    let dir = temp_dir("every_time");
+    let mut sim = scene_with(Some(OutputConfig::new(&dir).every_time(0.01)));
+    sim.world_mut().insert_resource(TimeStepping {
+        fixed: Some(3e-3),
+        ..Default::default()
+    });
+    sim.run_steps(18).unwrap();
+    sim.finish().unwrap();
+    let written: Vec<(u64, f64)> = table_files(&dir, "particles")
+        .unwrap()
+        .iter()
+        .map(|f| {
+            let m = read_snapshot(f).unwrap().metadata;
+            (m["step"].parse().unwrap(), m["time"].parse().unwrap())
+        })
+        .collect();
+    let steps: Vec<u64> = written.iter().map(|w| w.0).collect();
+    assert_eq!(steps, [0, 4, 8, 12, 16, 18], "{written:?}");
+    for (k, &(_, t)) in written.iter().take(5).enumerate() {
+        assert!((t - 0.01 * k as f64).abs() < 1e-15, "{written:?}");
+    }
+    assert!((written[5].1 - 0.046).abs() < 1e-15, "{written:?}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn restart_continues_bit_for_bit() {
     let dir = temp_dir("restart");
@@ -167,6 +197,66 @@ fn restart_continues_bit_for_bit() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// Restart bit for bit where the state is more than positions and velocities: with the
+/// continuity density (the integrated density comes from the snapshot) and with each pair
+/// stored once (the half list rebuilt from the restored particles): every bit of
+/// `r, u, s, rho` after 10 steps more equals the run that never stopped. With the Verlet
+/// skin as well it does not: the restart builds the list at a step where the run that never
+/// stopped reused an older one, whose pairs come in another order (the sums agree to
+/// round-off, not bit for bit; see the next test).
+#[test]
+fn restart_continues_bit_for_bit_with_continuity_density_and_with_half_lists() {
+    let continuity = |b: SimulationBuilder<D2>| b.density(DensityForm::Continuity { delta: 0.1 });
+    let half = |b: SimulationBuilder<D2>| b.add_plugin(HalfPairLoops);
+    let configurations: [(
+        &str,
+        &dyn Fn(SimulationBuilder<D2>) -> SimulationBuilder<D2>,
+    ); 2] = [("continuity", &continuity), ("half", &half)];
+    for (name, configure) in configurations {
+        let dir = temp_dir(&format!("restart-{name}"));
+        let build = |output: Option<OutputConfig>| {
+            let dx = 1.0 / N as f64;
+            let mut b = configure(
+                Simulation::<D2>::builder()
+                    .name("parquet_test")
+                    .domain(Domain::periodic(DVec2::ZERO, DVec2::ONE))
+                    .kernel(KernelKind::WendlandC2, 1.3 * dx)
+                    .eos(WeaklyCompressible::linear(1.0, 10.0))
+                    .dissipation(MonaghanClearyGingold::new(1e-2))
+                    .entropy(EntropyForm::PairwiseSplit),
+            );
+            if let Some(o) = output {
+                b = b.output(o);
+            }
+            b.build().unwrap()
+        };
+        let mut full = build(Some(OutputConfig::new(&dir).every_steps(10)));
+        let dx = 1.0 / N as f64;
+        let mut pts = ecsph::testing::lattice::<D2>([N, N, 1], dx);
+        ecsph::testing::perturb(&mut pts, 0.1 * dx, 4);
+        full.spawn_fluid(&pts, dx, |_| DVec2::ZERO);
+        set_velocities(&mut full, 0.3, 5, |_| DVec2::ZERO);
+        full.run_steps(20).unwrap();
+        full.finish().unwrap();
+        let reference = ecsph::testing::state_bits::<D2>(full.world_mut());
+        let mut fresh = build(None);
+        fresh
+            .restart_from(dir.join("particles/step-000000000010.r0000.parquet"))
+            .unwrap();
+        fresh.run_steps(10).unwrap();
+        assert_eq!(
+            fresh.clock().time.to_bits(),
+            full.clock().time.to_bits(),
+            "{name}"
+        );
+        assert!(
+            ecsph::testing::state_bits::<D2>(fresh.world_mut()) == reference,
+            "{name}: the restarted run differs from the continuous one"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
+
 #[test]
 fn restart_mismatches_are_typed_errors() {
     let dir = temp_dir("mismatch");
@@ -183,7 +273,7 @@ fn restart_mismatches_are_typed_errors() {
     let err = sim3.restart_from(&file).unwrap_err();
     assert!(
         err.to_string()
-            .contains("the snapshot is 2d, the simulation is 3d"),
+            .contains("the snapshot's dimension is `2d`, this simulation's `3d`"),
         "{err}"
     );
     // Not a Parquet file; a missing file.
@@ -409,6 +499,14 @@ fn a_signal_stops_the_run_after_its_step_with_a_final_snapshot() {
         fresh.restart_from(last).unwrap();
         fresh.run_steps(3).unwrap();
         fresh.finish().unwrap();
+        // Bit for bit the run that was never stopped.
+        let mut straight = scene_with(None);
+        straight.run_steps(step + 3).unwrap();
+        assert!(
+            ecsph::testing::state_bits::<D2>(fresh.world_mut())
+                == ecsph::testing::state_bits::<D2>(straight.world_mut()),
+            "SIG{signal}: the continued run differs from the uninterrupted one"
+        );
         eprintln!(
             "SIG{signal}: stopped after step {step} with exit status {status}; {reads} complete \
              reads while the run wrote; restarted from {}",
@@ -416,6 +514,68 @@ fn a_signal_stops_the_run_after_its_step_with_a_final_snapshot() {
         );
         std::fs::remove_dir_all(&dir).unwrap();
     }
+}
+
+#[test]
+#[ignore = "started as a child process by a_second_signal_exits_at_once"]
+fn child_waits_with_signals_handled() {
+    if std::env::var("ECSPH_CHILD_WAIT").is_err() {
+        return;
+    }
+    let stop = StopRequest::on_signals().unwrap();
+    eprintln!("ready");
+    // A step that takes long: the first signal only asks for the stop.
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(60) {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    std::process::exit(if stop.pending().is_some() { 3 } else { 4 });
+}
+
+/// A second signal while the first stop is pending exits the process at once, with 128 + the
+/// second signal, for a user who does not want to wait for the step.
+#[test]
+fn a_second_signal_exits_at_once() {
+    use std::io::BufRead;
+    let mut child = std::process::Command::new(std::env::current_exe().unwrap())
+        .args([
+            "--exact",
+            "parquet::child_waits_with_signals_handled",
+            "--ignored",
+            "--test-threads=1",
+            "--nocapture",
+        ])
+        .env("ECSPH_CHILD_WAIT", "1")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stderr = std::io::BufReader::new(child.stderr.take().unwrap());
+    let mut line = String::new();
+    while !line.contains("ready") {
+        line.clear();
+        assert!(
+            stderr.read_line(&mut line).unwrap() > 0,
+            "the child ended before it was ready"
+        );
+    }
+    let pid = child.id().to_string();
+    let kill = |signal: &str| {
+        let sent = std::process::Command::new("kill")
+            .args([format!("-{signal}"), pid.clone()])
+            .status()
+            .unwrap();
+        assert!(sent.success());
+    };
+    kill("INT");
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "the first signal should only ask"
+    );
+    kill("TERM");
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(143), "{status:?}");
 }
 
 /// The diagnostics log keeps a bounded window; a run with output writes every row before the
@@ -627,8 +787,42 @@ fn older_schema_versions_are_read_and_newer_ones_refused() {
     let mut sim = fixture_scene();
     sim.restart_from(&v0).unwrap();
     assert_eq!((sim.clock().step, sim.particle_count()), (6, 144));
+    // What was restored is the file's rows, bit for bit.
+    let ids = column::<UInt64Array>(&old.batch, "id");
+    let cols = ["x", "y", "vx", "vy", "m"].map(|c| column::<Float64Array>(&old.batch, c));
+    let row_of: std::collections::HashMap<u64, usize> =
+        (0..ids.len()).map(|k| (ids.value(k), k)).collect();
+    let world = sim.world_mut();
+    for (id, r, u, m) in world
+        .query::<(&ParticleId, &Position<D2>, &Velocity<D2>, &Mass)>()
+        .iter(world)
+    {
+        let k = row_of[&id.0];
+        let want = [r.0.x, r.0.y, u.0.x, u.0.y, m.0];
+        for (c, w) in cols.iter().zip(want) {
+            assert_eq!(c.value(k).to_bits(), w.to_bits(), "particle {}", id.0);
+        }
+    }
+    // It continues as the paper's model does: over three steps (after the first) the dissipation turns kinetic
+    // energy into heat and the total stays put, to within 1% of what was turned (a heating
+    // lost on restart would leave all of it unaccounted).
+    sim.step().unwrap();
+    let start = sim.diagnostics().clone();
     sim.run_steps(3).unwrap();
-    assert!(sim.diagnostics().kinetic > 0.1);
+    let end = sim.diagnostics();
+    let turned = start.kinetic - end.kinetic;
+    assert!(
+        turned > 0.0,
+        "no dissipation: {} -> {}",
+        start.kinetic,
+        end.kinetic
+    );
+    assert!(
+        (end.total - start.total).abs() < 0.01 * turned,
+        "total {} -> {} while {turned:e} J turned to heat",
+        start.total,
+        end.total
+    );
 
     // What this build writes carries the current version.
     let dir = temp_dir("schema");

@@ -1,6 +1,6 @@
 //! Property tests on random particle sets, over every kernel and dissipation model:
 //! the neighbour list equals brute force, pair forces sum to zero, MCG exerts no torque,
-//! the dissipation is non-negative, density is positive.
+//! the dissipation is non-negative, the density is II.13's sum.
 
 use bevy_ecs::prelude::*;
 use bevy_ecs::system::RunSystemOnce;
@@ -97,19 +97,36 @@ proptest! {
     fn pair_forces_sum_to_zero_density_positive_dissipation_non_negative(c in cloud(), model in models()) {
         let mut w = world(&c);
         forces(&mut w, model);
-        let (mut sum, mut scale, mut heat) = (DVec2::ZERO, 0.0, 0.0);
-        for (f, rho, h) in w.query::<(&Force<D2>, &Density, &ViscousHeating)>().iter(&w) {
-            prop_assert!(rho.0 > 0.0);
+        // II.13 by brute force over every pair (the self term included): the same positive
+        // terms summed in another order, so within n eps of the largest sum (n <= 80 here).
+        let kernel = SmoothingKernel::new(c.kernel, c.h);
+        let domain = w.resource::<Domain<D2>>().clone();
+        let at: Vec<(DVec2, f64)> = w
+            .query::<(&Position<D2>, &Density)>()
+            .iter(&w)
+            .map(|(r, rho)| (r.0, rho.0))
+            .collect();
+        for &(ri, rho) in &at {
+            let want: f64 = at
+                .iter()
+                .map(|&(rj, _)| 1e-3 * kernel.w::<D2>(domain.separation(ri, rj).length()))
+                .sum();
+            prop_assert!((rho - want).abs() <= 1e-13 * want, "rho {} against II.13 {}", rho, want);
+        }
+        let (mut sum, mut scale, mut heat, mut heat_scale) = (DVec2::ZERO, 0.0, 0.0, 0.0);
+        for (f, h) in w.query::<(&Force<D2>, &ViscousHeating)>().iter(&w) {
             sum += f.0;
             scale += f.0.length();
             heat += h.0;
+            heat_scale += h.0.abs();
             if !matches!(model, PaperDissipation::Newtonian { .. }) {
                 prop_assert!(h.0 >= 0.0, "{:?} heating {}", model, h.0);
             }
         }
         prop_assert!(sum.length() <= 1e-12 * scale.max(1e-300), "sum {} scale {}", sum, scale);
         // III.55 with lambda <= mu keeps Phi_D >= 0 (positive definiteness, appendix A).
-        prop_assert!(heat >= -1e-12 * scale.max(1e-300), "Phi_D = {}", heat);
+        // Round-off of a sum of heating shares (W) against their own size.
+        prop_assert!(heat >= -1e-12 * heat_scale.max(1e-300), "Phi_D = {}", heat);
     }
 
     #[test]

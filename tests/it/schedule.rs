@@ -169,6 +169,39 @@ fn results_do_not_depend_on_the_thread_count() {
     assert_eq!(d1, d2);
 }
 
+/// Whole runs are bit-identical on 1, 3 and 7 threads where every parallel loop splits: a
+/// Poiseuille channel with no-slip walls (the wall extrapolation, the penetration check)
+/// and particle shifting, with more fluid particles than one `systems::PARTICLE_CHUNK`.
+#[test]
+fn a_wall_scene_with_shifting_is_the_same_on_1_3_and_7_threads() {
+    use ecsph::validation::SceneBuild;
+    use ecsph::validation::channel::{Channel, ChannelFlow};
+    let run = |threads: usize| {
+        ecsph::testing::on_threads(threads, false, || {
+            let scene = Channel::morris1997(ChannelFlow::Poiseuille, 192);
+            let shifted =
+                |b: SimulationBuilder<D2>| b.particle_shifting(ParticleShifting::default());
+            let mut sim = scene.build_with(None, shifted).unwrap();
+            let fluid = sim.particle_count();
+            sim.run_steps(15).unwrap();
+            let state = ecsph::testing::state_bits::<D2>(sim.world_mut());
+            (fluid, state, sim.diagnostics().clone())
+        })
+    };
+    let one = run(1);
+    assert!(
+        one.0 > ecsph::systems::PARTICLE_CHUNK && one.1.len() > one.0,
+        "{} fluid particles, {} in all",
+        one.0,
+        one.1.len()
+    );
+    for threads in [3, 7] {
+        let other = run(threads);
+        assert!(other.1 == one.1, "{threads} threads: another state");
+        assert_eq!(other.2, one.2, "{threads} threads");
+    }
+}
+
 /// The general form (III.55) refuses `lambda < -2 mu / n` (negative bulk viscosity) unless
 /// asked; `lambda = -2 mu / n` itself (kappa = 0) and Morris (pairs dissipate `>= 0`) build.
 #[test]
@@ -446,12 +479,21 @@ fn paper_box_3d() -> Simulation<D3> {
 /// channels with no-slip (a sliding lid) and free-slip walls.
 #[test]
 fn results_do_not_depend_on_the_vector_unit() {
+    use ecsph::simd::{avx2, avx2_available, with_path};
     use ecsph::validation::channel::ChannelFlow;
+    if !avx2_available() {
+        eprintln!("no AVX2 here: both paths are the portable one, the comparison is empty");
+    }
+    // Each run holds the path (`with_path`): no other test switches it meanwhile.
     fn both<T: PartialEq + std::fmt::Debug>(run: impl Fn() -> T) {
-        ecsph::simd::set_portable(true);
-        let portable = run();
-        ecsph::simd::set_portable(false);
-        let wide = run();
+        let portable = with_path(true, || {
+            assert!(!avx2());
+            run()
+        });
+        let wide = with_path(false, || {
+            assert_eq!(avx2(), avx2_available());
+            run()
+        });
         assert_eq!(portable, wide);
     }
     both(|| {

@@ -63,13 +63,25 @@ fn packed_start_reaches_the_accuracy_target_where_the_lattice_start_fails() {
         shifted.shift_work,
         packed.budget
     );
-    // Lattice start: L1 0.34 (VALIDATION.md); shifted 0.0283; packed 0.0139.
-    assert!(lattice.l1 > 0.2, "lattice L1 {}", lattice.l1);
-    assert!(shifted.l1 <= 0.03, "shifted L1 {}", shifted.l1);
-    // The accuracy target at nx 50 (PySPH's best scheme on this machine gets 0.061), met by
-    // the packed start (0.0139) and by the default, packed + weak shifting (0.0090).
-    assert!(packed.l1 <= 0.02, "packed L1 {}", packed.l1);
-    assert!(best.l1 <= 0.012, "default L1 {}", best.l1);
+    // The accuracy target at nx 50 is PySPH's best scheme on this vortex, 0.061
+    // (BENCHMARKS.md, peers): the shifted lattice, the packed start and the default meet it,
+    // in that order of accuracy (VALIDATION.md: 0.0283, 0.0139, 0.0090), while the regular
+    // lattice start breaks up (0.34): an order of magnitude worse than the packed start.
+    const PYSPH_BEST: f64 = 0.061;
+    assert!(
+        lattice.l1 > 10.0 * packed.l1,
+        "lattice L1 {} against packed {}",
+        lattice.l1,
+        packed.l1
+    );
+    assert!(shifted.l1 < PYSPH_BEST, "shifted L1 {}", shifted.l1);
+    assert!(
+        best.l1 < packed.l1 && packed.l1 < shifted.l1,
+        "default {}, packed {}, shifted {}",
+        best.l1,
+        packed.l1,
+        shifted.l1
+    );
     assert!(best.budget < 1e-4, "default energy budget {}", best.budget);
     assert!(
         (packed.decay / b - 1.0).abs() < 0.1,
@@ -100,17 +112,27 @@ fn packed_start_reaches_the_accuracy_target_where_the_lattice_start_fails() {
         "shifted energy budget {}",
         shifted.budget
     );
-    // And it converges: coarser is worse.
-    let coarse = run(&TaylorGreen {
-        nx: 25,
-        ..packed_scene
-    });
-    assert!(
-        coarse.l1 > packed.l1,
-        "nx 25: {}, nx 50: {}",
-        coarse.l1,
-        packed.l1
-    );
+    // And it converges at the expected order. At fixed h/dx the error has a first-order
+    // part (the zeroth-order error of SPH sums on disordered particles, Quinlan et al. 2006)
+    // and second-order ones (kernel smoothing ~ h^2, the time integration ~ dt^2 with dt ~ dx):
+    // the order fitted over nx 25, 35, 50 lies between 1 and 2 where both converge. Each
+    // resolution has its own packing, whose randomness moves a local order by a few tenths
+    // (VALIDATION.md: 1.64, 0.73, 0.93 over nx 25-200): the band is [0.7, 2.2].
+    let l1: Vec<(f64, f64)> = [25, 35]
+        .into_iter()
+        .map(|nx| {
+            let coarse = run(&TaylorGreen {
+                nx,
+                ..packed_scene.clone()
+            });
+            (nx as f64, coarse.l1)
+        })
+        .chain([(50.0, packed.l1)])
+        .collect();
+    let logs: Vec<(f64, f64)> = l1.iter().map(|&(nx, e)| (nx.ln(), e)).collect();
+    let order = -log_slope(&logs);
+    eprintln!("packed start, L1 over nx 25, 35, 50: {l1:?}: order {order:.2}");
+    assert!((0.7..=2.2).contains(&order), "order {order} from {l1:?}");
 }
 
 /// Consistent shifting (Sun et al. 2019) in place of the default's displacement: the same

@@ -140,9 +140,27 @@ fn a_shaken_box_gains_the_walls_work_and_nothing_else() {
 #[test]
 fn a_sliding_lid_s_friction_work_is_kinetic_energy_and_heat() {
     check_balance(Drive::Lid, EntropyForm::PairwiseSplit, 0.5);
-    let mut sim = water_box(20, Drive::Lid, EntropyForm::Paper, None, None, false);
-    sim.run_steps(20).unwrap();
-    assert_eq!(sim.world().resource::<WallWork>().friction_power, 0.0);
+    // The paper's form (II.12 as printed): the wall pairs return their kinetic change as
+    // heat, so the friction does no net work; the walls' pressure still does (the
+    // extrapolated wall pressure is not derived from an energy: 0.33 J here, more than the
+    // 0.29 J of kinetic energy the lid drives), and `E - E0 - W` is the integration error:
+    // under 1% of W, and second order in dt.
+    let paper = |dt: Option<f64>| {
+        let mut sim = water_box(20, Drive::Lid, EntropyForm::Paper, dt, None, false);
+        let (err, w) = balance(&mut sim, 0.5);
+        (err, w, sim.clock().dt)
+    };
+    let (err, w, dt) = paper(None);
+    let (err1, ..) = paper(Some(dt));
+    let (err2, ..) = paper(Some(0.5 * dt));
+    eprintln!(
+        "Lid Paper: max|W| {w:.4e} J; max|E - E0 - W| {err:.3e} (adaptive), {err1:.3e} (dt \
+         {dt:.3e}), {err2:.3e} (dt/2): ratio {:.2}",
+        err1 / err2
+    );
+    assert!(w > 0.1, "the walls did no work: {w}");
+    assert!(err < 0.01 * w, "residual {err} against work {w}");
+    assert!(err1 / err2 > 3.0, "not second order: {err1} -> {err2}");
 }
 
 fn temp_dir(name: &str) -> PathBuf {

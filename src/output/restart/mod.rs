@@ -341,16 +341,23 @@ impl Snapshot {
                 crate::output::SCHEMA_VERSION
             )));
         }
-        let dim = self
-            .metadata
-            .get("dimension")
-            .map(String::as_str)
-            .unwrap_or("missing");
-        if dim != D::NAME {
-            return Err(restart(format!(
-                "the snapshot is {dim}, the simulation is {}",
-                D::NAME
-            )));
+        match self.metadata.get("dimension").map(String::as_str) {
+            Some(dim) if dim == D::NAME => {}
+            Some(dim) => {
+                return Err(restart(format!(
+                    "the snapshot's dimension is `{dim}`, this simulation's `{}`: a run \
+                     continues in its own dimension only",
+                    D::NAME
+                )));
+            }
+            None => {
+                return Err(restart(format!(
+                    "the file carries no `{META_PREFIX}dimension` metadata, so it is not a \
+                     particles table ecsph wrote (expected a snapshot of a {} run, as \
+                     `particles/` holds)",
+                    D::NAME
+                )));
+            }
         }
         if world
             .query_filtered::<(), With<Fluid>>()
